@@ -1,0 +1,637 @@
+//! The robot's side of P2OS, sans-IO: session state machine (sync, OPEN, CLOSE, watchdog),
+//! command handling, differential-drive kinematics with the profile's limits, and SIPs.
+//!
+//! Time is passed in (seconds on the caller's clock); the robot never reads a clock, so the
+//! same code runs against tokio's real or paused clock and inside the simulated world.
+
+use std::collections::VecDeque;
+
+use earshot_base::codec::Packet;
+use earshot_base::command::{num, Command};
+use earshot_base::packets::{ConfigPac, Identity, Sip, SipExtensions, FLAG_ESTOP, FLAG_MOTORS_ENABLED};
+use earshot_base::state::wrap_pi;
+use earshot_base::{Pose2, Profile};
+
+/// Settings of an emulated robot.
+#[derive(Debug, Clone)]
+pub struct RobotConfig {
+    /// The model: identity strings, conversion factors and limits.
+    pub profile: Profile,
+    /// SIP period, s (firmware default 0.1).
+    pub sip_cycle_s: f64,
+    /// Firmware watchdog, s (default 2): motion stops when no packet arrives for this long.
+    pub watchdog_s: f64,
+    /// Battery voltage reported, V.
+    pub battery_v: f64,
+    /// Report the heading as AMRISim does (−2048…2047) rather than as firmware (0…4095).
+    pub signed_heading: bool,
+    /// Where the robot stands in the world at start (its odometry starts at zero).
+    pub start: Pose2,
+}
+
+impl RobotConfig {
+    /// Firmware defaults for `profile`.
+    pub fn new(profile: Profile) -> Self {
+        Self {
+            profile,
+            sip_cycle_s: 0.1,
+            watchdog_s: 2.0,
+            battery_v: 12.8,
+            signed_heading: false,
+            start: Pose2::default(),
+        }
+    }
+}
+
+/// Session state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Session {
+    /// Waiting for SYNC `next` (0, 1 or 2), as after power-up or CLOSE.
+    WaitSync {
+        /// The sync number expected next.
+        next: u8,
+    },
+    /// Synced, waiting for OPEN.
+    Synced,
+    /// Open: servers running, SIPs flowing.
+    Open,
+}
+
+/// What the emulated robot is doing, for tests and for the simulated world.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotSnapshot {
+    /// Ground-truth pose in the world frame.
+    pub truth: Pose2,
+    /// The firmware's odometry pose (starts at zero, reset by SETO).
+    pub odometry: Pose2,
+    /// Forward speed, m/s.
+    pub linear_m_s: f64,
+    /// Turn rate, rad/s.
+    pub angular_rad_s: f64,
+    /// Session state.
+    pub session: Session,
+    /// Motors enabled.
+    pub motors_enabled: bool,
+    /// The watchdog has stopped the robot.
+    pub watchdog_tripped: bool,
+    /// Sessions opened so far.
+    pub sessions_opened: u32,
+    /// Packets received with a good checksum.
+    pub packets_received: u64,
+}
+
+/// Fault and condition knobs a test or scenario may turn at any time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Conditions {
+    /// Multipliers on each wheel's actual speed (1.0 = healthy; 0.9 = 10 % slow).
+    pub wheel_gain: (f64, f64),
+    /// Wheels stalled (left, right): they do not turn and the SIP says so.
+    pub stalled: (bool, bool),
+    /// Front bumper bits pressed (0 = none).
+    pub front_bumpers: u8,
+    /// The E-stop button is pressed: no motion, flag set.
+    pub estop_button: bool,
+}
+
+impl Default for Conditions {
+    fn default() -> Self {
+        Self {
+            wheel_gain: (1.0, 1.0),
+            stalled: (false, false),
+            front_bumpers: 0,
+            estop_button: false,
+        }
+    }
+}
+
+/// Where the robot is heading to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Target {
+    /// Velocity setpoints, mm/s and deg/s.
+    Velocity { v: f64, w: f64 },
+    /// Absolute odometric heading setpoint, rad, with translation v mm/s.
+    Heading { v: f64, th: f64 },
+}
+
+/// An emulated P2OS robot.
+#[derive(Debug, Clone)]
+pub struct Robot {
+    cfg: RobotConfig,
+    session: Session,
+    motors_enabled: bool,
+    target: Target,
+    /// Current speeds, mm/s and deg/s.
+    v: f64,
+    w: f64,
+    /// Limits set by SETV/SETA/SETRV/SETRA, in command units.
+    max_v: f64,
+    accel: f64,
+    decel: f64,
+    max_w: f64,
+    rot_accel: f64,
+    rot_decel: f64,
+    truth: Pose2,
+    odom: Pose2,
+    /// Continuous odometric heading, for the SIP's heading field.
+    now_s: f64,
+    last_packet_s: f64,
+    watchdog_tripped: bool,
+    sessions_opened: u32,
+    packets_received: u64,
+    conditions: Conditions,
+    wheel_speeds: (f64, f64),
+    log: VecDeque<Command>,
+}
+
+/// Commands kept in the robot's log.
+const LOG_LEN: usize = 4096;
+/// Integration step, s.
+const STEP_S: f64 = 0.005;
+
+impl Robot {
+    /// A robot at its starting pose, waiting for sync.
+    pub fn new(cfg: RobotConfig) -> Self {
+        let p = &cfg.profile;
+        Self {
+            max_v: p.max_speed_m_s * 1000.0,
+            accel: p.accel_m_s2 * 1000.0,
+            decel: p.decel_m_s2 * 1000.0,
+            max_w: p.max_turn_rate_deg_s,
+            rot_accel: p.rot_accel_deg_s2,
+            rot_decel: p.rot_decel_deg_s2,
+            truth: cfg.start,
+            cfg,
+            session: Session::WaitSync { next: 0 },
+            motors_enabled: false,
+            target: Target::Velocity { v: 0.0, w: 0.0 },
+            v: 0.0,
+            w: 0.0,
+            odom: Pose2::default(),
+            now_s: 0.0,
+            last_packet_s: 0.0,
+            watchdog_tripped: false,
+            sessions_opened: 0,
+            packets_received: 0,
+            conditions: Conditions::default(),
+            wheel_speeds: (0.0, 0.0),
+            log: VecDeque::new(),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RobotConfig {
+        &self.cfg
+    }
+
+    /// Current conditions.
+    pub fn conditions(&self) -> Conditions {
+        self.conditions
+    }
+
+    /// Changes conditions (faults) from now on.
+    pub fn set_conditions(&mut self, c: Conditions) {
+        self.conditions = c;
+    }
+
+    /// Puts the robot at a world pose (teleport; odometry unchanged).
+    pub fn set_truth(&mut self, pose: Pose2) {
+        self.truth = pose;
+    }
+
+    /// The session state.
+    pub fn session(&self) -> Session {
+        self.session
+    }
+
+    /// Whether SIPs are due.
+    pub fn is_open(&self) -> bool {
+        self.session == Session::Open
+    }
+
+    /// Commands received, oldest first (bounded).
+    pub fn log(&self) -> impl Iterator<Item = &Command> {
+        self.log.iter()
+    }
+
+    /// A snapshot for observers.
+    pub fn snapshot(&self) -> RobotSnapshot {
+        RobotSnapshot {
+            truth: self.truth,
+            odometry: self.odom,
+            linear_m_s: self.v / 1000.0,
+            angular_rad_s: self.w.to_radians(),
+            session: self.session,
+            motors_enabled: self.motors_enabled,
+            watchdog_tripped: self.watchdog_tripped,
+            sessions_opened: self.sessions_opened,
+            packets_received: self.packets_received,
+        }
+    }
+
+    /// Handles one received packet at `now_s` (after advancing to it); returns the replies.
+    pub fn handle(&mut self, packet: &Packet, now_s: f64) -> Vec<Packet> {
+        self.advance_to(now_s);
+        self.packets_received += 1;
+        self.last_packet_s = now_s;
+        self.watchdog_tripped = false;
+        match self.session {
+            Session::WaitSync { next } => {
+                // Sync numbers are answered even out of order (AMRISim does the same), so a
+                // client that restarts its handshake is never stuck.
+                if packet.kind <= 2 {
+                    let n = packet.kind;
+                    self.session = if n == 2 {
+                        Session::Synced
+                    } else {
+                        Session::WaitSync {
+                            next: (n + 1).max(next.min(2)),
+                        }
+                    };
+                    return vec![self.sync_reply(n)];
+                }
+                Vec::new()
+            }
+            Session::Synced => match packet.kind {
+                num::OPEN => {
+                    self.open_session();
+                    Vec::new()
+                }
+                n if n <= 2 => {
+                    self.session = Session::WaitSync { next: 0 };
+                    self.handle(packet, now_s)
+                }
+                _ => Vec::new(),
+            },
+            Session::Open => {
+                let cmd = Command::from_packet(packet);
+                if self.log.len() == LOG_LEN {
+                    self.log.pop_front();
+                }
+                self.log.push_back(cmd.clone());
+                self.command(cmd)
+            }
+        }
+    }
+
+    fn sync_reply(&self, n: u8) -> Packet {
+        if n == 2 {
+            let (name, class, subclass) = self.cfg.profile.identity;
+            Identity {
+                name: name.into(),
+                class: class.into(),
+                subclass: subclass.into(),
+            }
+            .encode()
+        } else {
+            Packet::new(n, Vec::new())
+        }
+    }
+
+    fn open_session(&mut self) {
+        self.session = Session::Open;
+        self.sessions_opened += 1;
+        // Motors are disabled after every connect, whatever their state before (§3.1).
+        self.motors_enabled = false;
+        self.target = Target::Velocity { v: 0.0, w: 0.0 };
+        let p = &self.cfg.profile;
+        self.max_v = p.max_speed_m_s * 1000.0;
+        self.max_w = p.max_turn_rate_deg_s;
+    }
+
+    fn close_session(&mut self) {
+        self.session = Session::WaitSync { next: 0 };
+        self.motors_enabled = false;
+        self.target = Target::Velocity { v: 0.0, w: 0.0 };
+    }
+
+    fn set_velocity(&mut self, v: Option<f64>, w: Option<f64>) {
+        let (old_v, old_w) = match self.target {
+            Target::Velocity { v, w } => (v, w),
+            Target::Heading { v, .. } => (v, 0.0),
+        };
+        self.target = Target::Velocity {
+            v: v.unwrap_or(old_v),
+            w: w.unwrap_or(old_w),
+        };
+    }
+
+    fn command(&mut self, cmd: Command) -> Vec<Packet> {
+        let top_v = self.cfg.profile.max_speed_m_s * 1000.0;
+        let top_w = self.cfg.profile.max_turn_rate_deg_s;
+        match cmd {
+            Command::Close => self.close_session(),
+            Command::Open | Command::Pulse | Command::Sync(_) => {}
+            Command::Enable(on) => {
+                self.motors_enabled = on && !self.conditions.estop_button;
+                if !on {
+                    self.target = Target::Velocity { v: 0.0, w: 0.0 };
+                }
+            }
+            Command::Config => return vec![self.config_pac()],
+            Command::Vel(v) => self.set_velocity(Some(f64::from(v)), None),
+            Command::RotVel(w) => self.set_velocity(None, Some(f64::from(w))),
+            Command::Vel2 { left, right } => {
+                // Firmware recomposes wheel speeds into translation and rotation (§5).
+                let d = self.cfg.profile.vel2_divisor_mm_s;
+                let (l, r) = (f64::from(left) * d, f64::from(right) * d);
+                let track_mm = self.cfg.profile.track_m() * 1000.0;
+                self.target = Target::Velocity {
+                    v: (l + r) / 2.0,
+                    w: ((r - l) / track_mm).to_degrees(),
+                };
+            }
+            Command::Head(deg) => {
+                let v = self.target_v();
+                let th = nearest_heading(self.odom.yaw_rad, f64::from(deg).to_radians());
+                self.target = Target::Heading { v, th };
+            }
+            Command::DeltaHead(deg) => {
+                let v = self.target_v();
+                let base = match self.target {
+                    Target::Heading { th, .. } => th,
+                    Target::Velocity { .. } => self.odom.yaw_rad,
+                };
+                self.target = Target::Heading {
+                    v,
+                    th: base + f64::from(deg).to_radians(),
+                };
+            }
+            Command::Stop => self.target = Target::Velocity { v: 0.0, w: 0.0 },
+            Command::EStop => {
+                self.target = Target::Velocity { v: 0.0, w: 0.0 };
+                self.v = 0.0;
+                self.w = 0.0;
+            }
+            Command::SetMaxVel(v) => self.max_v = f64::from(v.abs()).min(top_v),
+            Command::SetMaxRotVel(w) => self.max_w = f64::from(w.abs()).min(top_w),
+            // Negative SETA/SETRA set the deceleration (pitfall 6).
+            Command::SetAccel(a) if a >= 0 => self.accel = f64::from(a),
+            Command::SetAccel(a) => self.decel = f64::from(-a),
+            Command::SetRotAccel(a) if a >= 0 => self.rot_accel = f64::from(a),
+            Command::SetRotAccel(a) => self.rot_decel = f64::from(-a),
+            Command::ResetOdometry => self.odom = Pose2::default(),
+            Command::Sonar(_) | Command::BumpStall(_) | Command::Other { .. } => {}
+        }
+        Vec::new()
+    }
+
+    fn target_v(&self) -> f64 {
+        match self.target {
+            Target::Velocity { v, .. } | Target::Heading { v, .. } => v,
+        }
+    }
+
+    fn config_pac(&self) -> Packet {
+        let p = &self.cfg.profile;
+        let (name, class, subclass) = p.identity;
+        ConfigPac {
+            class: class.into(),
+            subclass: subclass.into(),
+            serial: "EMU".into(),
+            rot_vel_top: p.max_turn_rate_deg_s as u16,
+            trans_vel_top: (p.max_speed_m_s * 1000.0) as u16,
+            name: name.into(),
+            sip_cycle_ms: (self.cfg.sip_cycle_s * 1000.0).round() as u8,
+            host_baud: 0,
+            watchdog_ms: (self.cfg.watchdog_s * 1000.0) as u16,
+            rot_vel_max: self.max_w as u16,
+            trans_vel_max: self.max_v as u16,
+            rot_accel: self.rot_accel as u16,
+            rot_decel: self.rot_decel as u16,
+            trans_accel: self.accel as u16,
+            trans_decel: self.decel as u16,
+        }
+        .encode()
+    }
+
+    /// Advances the kinematics and the watchdog to `now_s`.
+    pub fn advance_to(&mut self, now_s: f64) {
+        while now_s - self.now_s > 1e-12 {
+            let dt = (now_s - self.now_s).min(STEP_S);
+            self.step(dt);
+            self.now_s += dt;
+        }
+    }
+
+    /// The robot's own clock, s.
+    pub fn now_s(&self) -> f64 {
+        self.now_s
+    }
+
+    fn step(&mut self, dt: f64) {
+        if self.is_open() && self.now_s - self.last_packet_s > self.cfg.watchdog_s {
+            self.watchdog_tripped = true;
+        }
+        let can_move = self.is_open()
+            && self.motors_enabled
+            && !self.watchdog_tripped
+            && !self.conditions.estop_button;
+        let (v_goal, w_goal) = if can_move {
+            match self.target {
+                Target::Velocity { v, w } => (v, w),
+                Target::Heading { v, th } => {
+                    // Turn at the highest rate from which the rotational deceleration still
+                    // stops on the setpoint.
+                    let err = (th - self.odom.yaw_rad).to_degrees();
+                    let w = (2.0 * self.rot_decel * err.abs()).sqrt().min(self.max_w);
+                    (v, w.copysign(err))
+                }
+            }
+        } else {
+            (0.0, 0.0)
+        };
+        let v_goal = v_goal.clamp(-self.max_v, self.max_v);
+        let w_goal = w_goal.clamp(-self.max_w, self.max_w);
+        self.v = ramp(self.v, v_goal, self.accel, self.decel, dt);
+        self.w = ramp(self.w, w_goal, self.rot_accel, self.rot_decel, dt);
+        if self.conditions.estop_button {
+            self.v = 0.0;
+            self.w = 0.0;
+        }
+        // Wheels, with faults applied: what the ground and the encoders both see.
+        let half_track_mm = self.cfg.profile.track_m() * 500.0;
+        let w_rad = self.w.to_radians();
+        let (mut l, mut r) = (self.v - w_rad * half_track_mm, self.v + w_rad * half_track_mm);
+        l *= self.conditions.wheel_gain.0;
+        r *= self.conditions.wheel_gain.1;
+        if self.conditions.stalled.0 {
+            l = 0.0;
+        }
+        if self.conditions.stalled.1 {
+            r = 0.0;
+        }
+        self.wheel_speeds = (l, r);
+        let v_m = (l + r) / 2000.0;
+        let w = (r - l) / (2.0 * half_track_mm);
+        for pose in [&mut self.truth, &mut self.odom] {
+            // Midpoint integration: exact for constant v, w over a step to second order.
+            let mid = pose.yaw_rad + w * dt / 2.0;
+            pose.x_m += v_m * mid.cos() * dt;
+            pose.y_m += v_m * mid.sin() * dt;
+            pose.yaw_rad += w * dt;
+        }
+    }
+
+    /// The SIP describing the robot now (platform units, 15-bit X/Y, wrapped heading).
+    pub fn sip(&self) -> Sip {
+        let p = &self.cfg.profile;
+        let to_units = |m: f64| ((m * 1000.0 / p.dist_conv_mm).round() as i64).rem_euclid(32768) as u16;
+        let turn = i64::from(p.angle_units_per_turn);
+        let th_units = (self.odom.yaw_rad / p.angle_conv_rad()).round() as i64;
+        let mut th = th_units.rem_euclid(turn);
+        if self.cfg.signed_heading && th >= turn / 2 {
+            th -= turn;
+        }
+        let vel = |mm_s: f64| (mm_s / p.vel_conv_mm_s).round().clamp(-32767.0, 32767.0) as i16;
+        let c = &self.conditions;
+        let stall_and_bumpers = u16::from(c.stalled.0)
+            | (u16::from(c.stalled.1) << 8)
+            | (u16::from(c.front_bumpers & 0x7F) << 9);
+        let mut flags = 0;
+        if self.motors_enabled {
+            flags |= FLAG_MOTORS_ENABLED;
+        }
+        if c.estop_button {
+            flags |= FLAG_ESTOP;
+        }
+        let arcos = p.key.ends_with("-sh");
+        let battery_dv = (self.cfg.battery_v * 10.0).round().clamp(0.0, 255.0) as u8;
+        Sip {
+            moving: self.v.abs() > 0.5 || self.w.abs() > 0.05,
+            x: to_units(self.odom.x_m),
+            y: to_units(self.odom.y_m),
+            th: th as i16,
+            left_vel: vel(self.wheel_speeds.0),
+            right_vel: vel(self.wheel_speeds.1),
+            battery_dv,
+            stall_and_bumpers,
+            control: th as i16,
+            flags,
+            compass: 0,
+            sonars: Vec::new(),
+            digin: 0xFF,
+            digout: 0xFF,
+            ext: if arcos {
+                SipExtensions {
+                    battery_dv_x10: Some(u16::from(battery_dv)),
+                    charge_state: Some(0),
+                    rot_vel_x10: Some((self.w * 10.0).round() as i16),
+                    fault_flags: Some(0),
+                    lat_vel: Some(0),
+                    temperature_c: Some(-127),
+                    state_of_charge: Some(0),
+                }
+            } else {
+                SipExtensions::default()
+            },
+            ..Sip::default()
+        }
+    }
+}
+
+/// Moves `cur` toward `goal` by at most `accel·dt` when speeding up and `decel·dt` when
+/// slowing down (including through zero).
+fn ramp(cur: f64, goal: f64, accel: f64, decel: f64, dt: f64) -> f64 {
+    let speeding_up = goal.abs() > cur.abs() && (cur == 0.0 || goal.signum() == cur.signum());
+    let rate = if speeding_up { accel } else { decel };
+    let max = rate.max(0.0) * dt;
+    cur + (goal - cur).clamp(-max, max)
+}
+
+/// The continuous heading nearest `current` that has the absolute direction `target`.
+fn nearest_heading(current: f64, target: f64) -> f64 {
+    current + wrap_pi(target - current)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use earshot_base::profile;
+
+    fn open_robot() -> Robot {
+        let mut r = Robot::new(RobotConfig::new(profile::by_key("p3dx").unwrap()));
+        for n in 0..3 {
+            assert_eq!(r.handle(&Packet::new(n, vec![]), 0.0)[0].kind, n);
+        }
+        r.handle(&Command::Open.to_packet(), 0.0);
+        r.handle(&Command::Enable(true).to_packet(), 0.0);
+        r
+    }
+
+    #[test]
+    fn accelerates_cruises_and_stops_by_the_profile() {
+        let mut r = open_robot();
+        r.handle(&Command::Vel(300).to_packet(), 0.0);
+        r.handle(&Command::Pulse.to_packet(), 1.0);
+        // 300 mm/s² for 1 s: 0.15 m, at full speed.
+        assert!((r.snapshot().truth.x_m - 0.15).abs() < 1e-3);
+        assert!((r.snapshot().linear_m_s - 0.3).abs() < 1e-9);
+        r.handle(&Command::Stop.to_packet(), 1.0);
+        r.advance_to(3.0);
+        assert!((r.snapshot().truth.x_m - 0.30).abs() < 1e-3);
+        assert_eq!(r.snapshot().linear_m_s, 0.0);
+    }
+
+    #[test]
+    fn watchdog_stops_and_resumes() {
+        let mut r = open_robot();
+        r.handle(&Command::Vel(200).to_packet(), 0.0);
+        r.advance_to(5.0);
+        let s = r.snapshot();
+        assert!(s.watchdog_tripped);
+        assert_eq!(s.linear_m_s, 0.0);
+        // Next command: accelerates back to the last setpoint.
+        r.handle(&Command::Pulse.to_packet(), 5.0);
+        r.advance_to(6.0);
+        assert!((r.snapshot().linear_m_s - 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn motors_disabled_after_every_open() {
+        let mut r = open_robot();
+        r.handle(&Command::Close.to_packet(), 0.0);
+        assert_eq!(r.session(), Session::WaitSync { next: 0 });
+        for n in 0..3 {
+            r.handle(&Packet::new(n, vec![]), 0.0);
+        }
+        r.handle(&Command::Open.to_packet(), 0.0);
+        assert!(!r.snapshot().motors_enabled);
+        r.handle(&Command::Vel(300).to_packet(), 0.0);
+        r.advance_to(1.0);
+        assert_eq!(r.snapshot().truth.x_m, 0.0);
+    }
+
+    #[test]
+    fn dhead_turns_by_the_angle() {
+        let mut r = open_robot();
+        r.handle(&Command::DeltaHead(90).to_packet(), 0.0);
+        for t in 1..=10 {
+            r.handle(&Command::Pulse.to_packet(), f64::from(t));
+        }
+        assert!((r.snapshot().odometry.yaw_rad - std::f64::consts::FRAC_PI_2).abs() < 0.01);
+    }
+
+    #[test]
+    fn sip_encodes_odometry_in_platform_units() {
+        let mut r = open_robot();
+        r.odom = Pose2 {
+            x_m: 20.0,
+            y_m: -1.0,
+            yaw_rad: -0.5 * std::f64::consts::PI,
+        };
+        let sip = r.sip();
+        // 20 m / 0.485 mm = 41237 units → 15-bit wrap.
+        assert_eq!(sip.x, (41237 % 32768) as u16);
+        assert_eq!(sip.y, (32768 - 2062) as u16);
+        assert_eq!(sip.th, 3072);
+    }
+
+    #[test]
+    fn vel2_recomposes_into_translation_and_rotation() {
+        let mut r = open_robot();
+        r.handle(&Command::Vel2 { left: 10, right: 10 }.to_packet(), 0.0);
+        r.advance_to(1.5);
+        assert!((r.snapshot().linear_m_s - 0.2).abs() < 1e-9);
+        assert!(r.snapshot().angular_rad_s.abs() < 1e-9);
+    }
+}
