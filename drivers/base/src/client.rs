@@ -688,6 +688,9 @@ impl Actor {
             match end {
                 End::Closed => break,
                 End::Lost(reason) => {
+                    // Release the device first: a serial port is opened exclusively, so the
+                    // old handle would make every reopen fail as busy.
+                    drop(session);
                     warn!("link to {} lost: {reason}", self.cfg.endpoint);
                     let _ = self.events.send(BaseEvent::LinkLost {
                         reason: reason.clone(),
