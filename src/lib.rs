@@ -1,1 +1,8 @@
-//! earshot
+//! earshot: a robot that follows its leader by ear, and learns its own follow controller.
+//!
+//! The daemon crate: CLI, configuration, and the commands built on the driver crates
+//! (`earshot-base` for the P2OS robot, `earshot-ears` for hearing, `earshot-sim` for the
+//! simulated world). Only this crate knows files, the command line and systemd.
+
+pub mod basecmd;
+pub mod config;

@@ -1,1 +1,202 @@
-fn main() {}
+//! The `earshot` command line.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use earshot::basecmd;
+use earshot::config::{parse_port, BaseConfig, Config, ConfigError};
+
+#[derive(Parser)]
+#[command(
+    name = "earshot",
+    version,
+    about = "A robot that follows its leader by ear"
+)]
+struct Cli {
+    /// Log level filter (also RUST_LOG), e.g. info, debug, earshot_base=trace.
+    #[arg(long, global = true, default_value = "info")]
+    log: String,
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+/// Where the base is, from a config file and/or flags (flags win).
+#[derive(clap::Args, Clone)]
+struct BaseArgs {
+    /// Serial device, tcp://HOST:PORT (MobileSim: tcp://localhost:8101), or emulator[:PROFILE].
+    #[arg(long)]
+    base: Option<String>,
+    /// Baud rate for a serial port; omit to try 9600, 38400, 19200, 115200, 57600.
+    #[arg(long)]
+    baud: Option<u32>,
+    /// Robot profile, instead of the one the robot's identity selects.
+    #[arg(long)]
+    profile: Option<String>,
+    /// A config file whose [base] table supplies the defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Bring-up: connect, print identity, profile, battery, pose, SIP rate, then close.
+    Probe {
+        #[command(flatten)]
+        base: BaseArgs,
+        /// How long to listen to SIPs before reporting.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the P2OS robot emulator for any client (ARIA, ROS drivers, earshot).
+    Emulate {
+        /// Serve on a new pseudo-terminal (the default when --tcp is not given).
+        #[arg(long)]
+        pty: bool,
+        /// Also (or only) listen on this TCP address, e.g. 127.0.0.1:8101.
+        #[arg(long)]
+        tcp: Option<String>,
+        /// Robot model to emulate.
+        #[arg(long, default_value = "p3dx")]
+        profile: String,
+        /// Seed of the fault injector.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Drive open-loop at a speed and turn rate for some seconds, printing odometry, then stop.
+    Drive {
+        #[command(flatten)]
+        base: BaseArgs,
+        /// Forward speed, m/s (negative: backward).
+        #[arg(long, allow_negative_numbers = true)]
+        speed_m_s: f64,
+        /// Turn rate, deg/s, counter-clockwise positive.
+        #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
+        turn_deg_s: f64,
+        /// How long.
+        #[arg(long)]
+        seconds: f64,
+    },
+    /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
+    Square {
+        #[command(flatten)]
+        base: BaseArgs,
+        /// Side of the square, m.
+        #[arg(long, default_value_t = 1.0)]
+        side_m: f64,
+        /// Cruise speed, m/s.
+        #[arg(long, default_value_t = 0.3)]
+        speed_m_s: f64,
+    },
+}
+
+fn base_config(args: &BaseArgs, need_port: bool) -> Result<BaseConfig> {
+    let mut cfg = match &args.config {
+        Some(path) => Config::load(path)?.base,
+        None => BaseConfig::default(),
+    };
+    match &args.base {
+        Some(text) => {
+            cfg.port = parse_port(text)
+                .map_err(|why| anyhow::anyhow!("--base {text:?}: expected {why}"))?;
+        }
+        None if need_port && args.config.is_none() => anyhow::bail!(
+            "no base given: pass --base /dev/ttyUSB0 (or tcp://HOST:PORT, or emulator), \
+             or --config FILE with a [base] port"
+        ),
+        None => {}
+    }
+    if let Some(b) = args.baud {
+        cfg.baud = (b != 0).then_some(b);
+    }
+    if let Some(p) = &args.profile {
+        if earshot_base::profile::by_key(p).is_none() {
+            anyhow::bail!(
+                "--profile {p:?}: unknown; known profiles: {}",
+                earshot_base::profile::keys()
+            );
+        }
+        cfg.profile = Some(p.clone());
+    }
+    Ok(cfg)
+}
+
+async fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Cmd::Probe {
+            base,
+            seconds,
+            json,
+        } => {
+            let cfg = base_config(&base, true)?;
+            basecmd::probe(&cfg, seconds, json).await.map(|_| ())
+        }
+        Cmd::Emulate {
+            pty,
+            tcp,
+            profile,
+            seed,
+        } => basecmd::emulate(&profile, pty, tcp.as_deref(), seed).await,
+        Cmd::Drive {
+            base,
+            speed_m_s,
+            turn_deg_s,
+            seconds,
+        } => {
+            let cfg = base_config(&base, true)?;
+            basecmd::drive(&cfg, speed_m_s, turn_deg_s, seconds).await
+        }
+        Cmd::Square {
+            base,
+            side_m,
+            speed_m_s,
+        } => {
+            let cfg = base_config(&base, false)?;
+            basecmd::square(&cfg, side_m, speed_m_s)
+                .await
+                .context("square demo failed")
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("earshot: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match runtime.block_on(run(cli)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("earshot: {e:#}");
+            // Usage and configuration mistakes exit 2; failures at run time exit 1.
+            let usage = e.downcast_ref::<ConfigError>().is_some()
+                || matches!(
+                    e.downcast_ref::<earshot_base::BaseError>(),
+                    Some(
+                        earshot_base::BaseError::BadEndpoint { .. }
+                            | earshot_base::BaseError::UnknownProfile { .. }
+                    )
+                );
+            ExitCode::from(if usage { 2 } else { 1 })
+        }
+    }
+}

@@ -36,6 +36,10 @@ pub struct ClientConfig {
     pub endpoint: Endpoint,
     /// A profile key to use instead of the one the robot's identity selects.
     pub profile: Option<String>,
+    /// A forward-speed cap below the profile's, m/s.
+    pub max_speed_m_s: Option<f64>,
+    /// A turn-rate cap below the profile's, deg/s.
+    pub max_turn_rate_deg_s: Option<f64>,
     /// How long to wait for each sync echo.
     pub sync_step_timeout: Duration,
     /// How many times a sync step is re-sent before the baud (or the attempt) is given up.
@@ -74,6 +78,8 @@ impl ClientConfig {
         Self {
             endpoint,
             profile: None,
+            max_speed_m_s: None,
+            max_turn_rate_deg_s: None,
             sync_step_timeout: Duration::from_millis(400),
             sync_retries: 2,
             first_sip_timeout: Duration::from_millis(2000),
@@ -302,7 +308,11 @@ impl Client {
             let w = (r - l) / p.track_m();
             return self.set_velocity((l + r) / 2.0, w).await;
         }
-        let q = |v: f64| (v * 1000.0 / p.vel2_divisor_mm_s).round().clamp(-127.0, 127.0) as i8;
+        let q = |v: f64| {
+            (v * 1000.0 / p.vel2_divisor_mm_s)
+                .round()
+                .clamp(-127.0, 127.0) as i8
+        };
         self.request(Request::Wheels {
             left: q(l),
             right: q(r),
@@ -516,10 +526,12 @@ async fn sync(
 async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
     let port = cfg.endpoint.to_string();
     let forced = match &cfg.profile {
-        Some(key) => Some(profile::by_key(key).ok_or_else(|| BaseError::UnknownProfile {
-            key: key.clone(),
-            known: profile::keys(),
-        })?),
+        Some(key) => Some(
+            profile::by_key(key).ok_or_else(|| BaseError::UnknownProfile {
+                key: key.clone(),
+                known: profile::keys(),
+            })?,
+        ),
         None => None,
     };
     let bauds: Vec<Option<u32>> = match cfg.endpoint.bauds() {
@@ -535,9 +547,13 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
         let started = Instant::now();
         let mut io = cfg.endpoint.open(baud.unwrap_or(9600)).await?;
         // Stale bytes (an open session's SIPs, a modem's noise) must not pass for echoes.
-        drain(&mut io, Duration::from_millis(60), Duration::from_millis(300))
-            .await
-            .map_err(io_err)?;
+        drain(
+            &mut io,
+            Duration::from_millis(60),
+            Duration::from_millis(300),
+        )
+        .await
+        .map_err(io_err)?;
         let mut dec = Decoder::new();
         let identity = match sync(&mut io, &mut dec, cfg, &mut seen).await {
             Ok(SyncOutcome::Synced(id)) => id,
@@ -550,7 +566,10 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
             }
             Err(e) => return Err(io_err(e)),
         };
-        let mut profile = match (&forced, profile::for_identity(&identity.name, &identity.subclass)) {
+        let mut profile = match (
+            &forced,
+            profile::for_identity(&identity.name, &identity.subclass),
+        ) {
             (Some(p), found) => {
                 if let Some(f) = found.filter(|f| f.dist_conv_mm != p.dist_conv_mm) {
                     warn!(
@@ -609,15 +628,25 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
         if let Some(c) = &config {
             // The robot's own tops win over the table when they are lower.
             if c.trans_vel_top > 0 {
-                profile.max_speed_m_s = profile.max_speed_m_s.min(f64::from(c.trans_vel_top) / 1000.0);
+                profile.max_speed_m_s = profile
+                    .max_speed_m_s
+                    .min(f64::from(c.trans_vel_top) / 1000.0);
             }
             if c.rot_vel_top > 0 {
                 profile.max_turn_rate_deg_s =
                     profile.max_turn_rate_deg_s.min(f64::from(c.rot_vel_top));
             }
         }
+        if let Some(v) = cfg.max_speed_m_s {
+            profile.max_speed_m_s = profile.max_speed_m_s.min(v);
+        }
+        if let Some(w) = cfg.max_turn_rate_deg_s {
+            profile.max_turn_rate_deg_s = profile.max_turn_rate_deg_s.min(w);
+        }
         if cfg.enable_motors {
-            write_cmd(&mut io, &Command::Enable(true)).await.map_err(io_err)?;
+            write_cmd(&mut io, &Command::Enable(true))
+                .await
+                .map_err(io_err)?;
         }
         let info = Connected {
             identity,
@@ -782,7 +811,12 @@ impl Actor {
         None
     }
 
-    async fn send(&self, io: &mut BoxTransport, sent: &mut Sent, cmd: &Command) -> Result<(), String> {
+    async fn send(
+        &self,
+        io: &mut BoxTransport,
+        sent: &mut Sent,
+        cmd: &Command,
+    ) -> Result<(), String> {
         let ready = sent.last_write + self.cfg.command_gap;
         if Instant::now() < ready {
             tokio::time::sleep_until(ready).await;

@@ -304,10 +304,7 @@ mod tests {
         let mut sync2 = vec![0xFA, 0xFB, 0x18, 0x02];
         sync2.extend_from_slice(b"AMRISim\0Pioneer\0p3dx\0");
         sync2.extend_from_slice(&[0xEB, 0xBD]);
-        check(
-            Packet::new(2, b"AMRISim\0Pioneer\0p3dx\0".to_vec()),
-            &sync2,
-        );
+        check(Packet::new(2, b"AMRISim\0Pioneer\0p3dx\0".to_vec()), &sync2);
     }
 
     #[test]

@@ -157,7 +157,9 @@ pub fn for_identity(name: &str, subclass: &str) -> Option<Profile> {
 
 fn match_subclass(subclass: &str) -> Option<Profile> {
     let sub = subclass.to_ascii_lowercase();
-    all().into_iter().find(|p| p.subclasses.contains(&sub.as_str()))
+    all()
+        .into_iter()
+        .find(|p| p.subclasses.contains(&sub.as_str()))
 }
 
 #[cfg(test)]

@@ -211,9 +211,7 @@ impl StateTracker {
         s.angular_rad_s = match sip.ext.rot_vel_x10 {
             Some(v) => (f64::from(v) / 10.0).to_radians(),
             // ARIA's derivation when ROTVEL is absent: (R − L)/2 × DiffConv.
-            None => {
-                f64::from(sip.right_vel - sip.left_vel) * p.vel_conv_mm_s / 2.0 * p.diff_conv
-            }
+            None => f64::from(sip.right_vel - sip.left_vel) * p.vel_conv_mm_s / 2.0 * p.diff_conv,
         };
         s.battery_v = match sip.ext.battery_dv_x10 {
             Some(dv) if dv > 0 => f64::from(dv) / 10.0,

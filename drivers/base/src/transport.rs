@@ -88,7 +88,9 @@ impl Endpoint {
             });
         }
         if text.contains("://") {
-            return Err(bad("only tcp:// URLs and serial device paths are understood"));
+            return Err(bad(
+                "only tcp:// URLs and serial device paths are understood",
+            ));
         }
         if text.is_empty() {
             return Err(bad("empty; give a serial device such as /dev/ttyUSB0"));
@@ -207,9 +209,18 @@ mod tests {
         ));
         assert!(matches!(
             Endpoint::parse("/dev/ttyUSB0", Some(9600)).unwrap(),
-            Endpoint::Serial { baud: Some(9600), .. }
+            Endpoint::Serial {
+                baud: Some(9600),
+                ..
+            }
         ));
-        for bad in ["tcp://localhost", "tcp://:80", "udp://x:1", "", "tcp://h:99999"] {
+        for bad in [
+            "tcp://localhost",
+            "tcp://:80",
+            "udp://x:1",
+            "",
+            "tcp://h:99999",
+        ] {
             assert!(Endpoint::parse(bad, None).is_err(), "{bad}");
         }
         assert!(Endpoint::parse("/dev/ttyS0", Some(12)).is_err());

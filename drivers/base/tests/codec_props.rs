@@ -33,41 +33,58 @@ fn arb_command() -> impl Strategy<Value = Command> {
 
 fn arb_sip() -> impl Strategy<Value = Sip> {
     (
-        (any::<bool>(), 0u16..32768, 0u16..32768, any::<i16>(), any::<i16>(), any::<i16>()),
+        (
+            any::<bool>(),
+            0u16..32768,
+            0u16..32768,
+            any::<i16>(),
+            any::<i16>(),
+            any::<i16>(),
+        ),
         (any::<u8>(), any::<u16>(), any::<u16>()),
         proptest::collection::vec((0u8..32, any::<u16>()), 0..24),
         (any::<u8>(), any::<u8>()),
         0usize..=7,
-        (any::<u16>(), any::<i8>(), any::<i16>(), any::<u16>(), any::<i16>(), any::<i8>(), any::<u8>()),
+        (
+            any::<u16>(),
+            any::<i8>(),
+            any::<i16>(),
+            any::<u16>(),
+            any::<i16>(),
+            any::<i8>(),
+            any::<u8>(),
+        ),
     )
-        .prop_map(|((moving, x, y, th, l, r), (bat, sb, flags), sonars, (digin, digout), n_ext, e)| {
-            // Extensions are a prefix: the first n_ext are present.
-            let ext = SipExtensions {
-                battery_dv_x10: (n_ext > 0).then_some(e.0),
-                charge_state: (n_ext > 1).then_some(e.1),
-                rot_vel_x10: (n_ext > 2).then_some(e.2),
-                fault_flags: (n_ext > 3).then_some(e.3),
-                lat_vel: (n_ext > 4).then_some(e.4),
-                temperature_c: (n_ext > 5).then_some(e.5),
-                state_of_charge: (n_ext > 6).then_some(e.6),
-            };
-            Sip {
-                moving,
-                x,
-                y,
-                th,
-                left_vel: l,
-                right_vel: r,
-                battery_dv: bat,
-                stall_and_bumpers: sb,
-                flags,
-                sonars,
-                digin,
-                digout,
-                ext,
-                ..Sip::default()
-            }
-        })
+        .prop_map(
+            |((moving, x, y, th, l, r), (bat, sb, flags), sonars, (digin, digout), n_ext, e)| {
+                // Extensions are a prefix: the first n_ext are present.
+                let ext = SipExtensions {
+                    battery_dv_x10: (n_ext > 0).then_some(e.0),
+                    charge_state: (n_ext > 1).then_some(e.1),
+                    rot_vel_x10: (n_ext > 2).then_some(e.2),
+                    fault_flags: (n_ext > 3).then_some(e.3),
+                    lat_vel: (n_ext > 4).then_some(e.4),
+                    temperature_c: (n_ext > 5).then_some(e.5),
+                    state_of_charge: (n_ext > 6).then_some(e.6),
+                };
+                Sip {
+                    moving,
+                    x,
+                    y,
+                    th,
+                    left_vel: l,
+                    right_vel: r,
+                    battery_dv: bat,
+                    stall_and_bumpers: sb,
+                    flags,
+                    sonars,
+                    digin,
+                    digout,
+                    ext,
+                    ..Sip::default()
+                }
+            },
+        )
 }
 
 proptest! {

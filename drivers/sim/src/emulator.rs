@@ -264,7 +264,9 @@ impl Emulator {
         let (master, slave) = tokio_serial::SerialStream::pair().map_err(std::io::Error::from)?;
         let path = {
             use tokio_serial::SerialPort;
-            slave.name().ok_or_else(|| std::io::Error::other("pty without a name"))?
+            slave
+                .name()
+                .ok_or_else(|| std::io::Error::other("pty without a name"))?
         };
         let me = self.clone();
         let task = tokio::spawn(async move {
@@ -389,9 +391,14 @@ mod tests {
         exchange(&mut io, &mut dec, &mut buf, &[0xFA, 0xFB, 3, 1, 0, 1], 1).await;
         let id = exchange(&mut io, &mut dec, &mut buf, &[0xFA, 0xFB, 3, 2, 0, 2], 2).await;
         let id = earshot_base::packets::Identity::decode(&id.data);
-        assert_eq!((id.name.as_str(), id.class.as_str(), id.subclass.as_str()), ("MobileSim", "Pioneer", "p3dx"));
+        assert_eq!(
+            (id.name.as_str(), id.class.as_str(), id.subclass.as_str()),
+            ("MobileSim", "Pioneer", "p3dx")
+        );
         // OPEN(int 1), CONFIG(int 1): a SIP and a CONFIGpac come back.
-        io.write_all(&[0xFA, 0xFB, 0x06, 0x01, 0x3B, 0x01, 0x00, 0x02, 0x3B]).await.unwrap();
+        io.write_all(&[0xFA, 0xFB, 0x06, 0x01, 0x3B, 0x01, 0x00, 0x02, 0x3B])
+            .await
+            .unwrap();
         let cfg = exchange(
             &mut io,
             &mut dec,
@@ -429,7 +436,9 @@ mod tests {
         tokio::time::sleep(Duration::from_millis(550)).await;
         assert_eq!(emu.stats().sent, 0, "no SIP before a session");
         for n in 0..3u8 {
-            io.write_all(&Packet::new(n, vec![]).encode()).await.unwrap();
+            io.write_all(&Packet::new(n, vec![]).encode())
+                .await
+                .unwrap();
         }
         io.write_all(&Command::Open.encode()).await.unwrap();
         tokio::time::sleep(Duration::from_millis(1000)).await;

@@ -8,7 +8,9 @@ use std::collections::VecDeque;
 
 use earshot_base::codec::Packet;
 use earshot_base::command::{num, Command};
-use earshot_base::packets::{ConfigPac, Identity, Sip, SipExtensions, FLAG_ESTOP, FLAG_MOTORS_ENABLED};
+use earshot_base::packets::{
+    ConfigPac, Identity, Sip, SipExtensions, FLAG_ESTOP, FLAG_MOTORS_ENABLED,
+};
 use earshot_base::state::wrap_pi;
 use earshot_base::{Pose2, Profile};
 
@@ -451,7 +453,10 @@ impl Robot {
         // Wheels, with faults applied: what the ground and the encoders both see.
         let half_track_mm = self.cfg.profile.track_m() * 500.0;
         let w_rad = self.w.to_radians();
-        let (mut l, mut r) = (self.v - w_rad * half_track_mm, self.v + w_rad * half_track_mm);
+        let (mut l, mut r) = (
+            self.v - w_rad * half_track_mm,
+            self.v + w_rad * half_track_mm,
+        );
         l *= self.conditions.wheel_gain.0;
         r *= self.conditions.wheel_gain.1;
         if self.conditions.stalled.0 {
@@ -475,7 +480,8 @@ impl Robot {
     /// The SIP describing the robot now (platform units, 15-bit X/Y, wrapped heading).
     pub fn sip(&self) -> Sip {
         let p = &self.cfg.profile;
-        let to_units = |m: f64| ((m * 1000.0 / p.dist_conv_mm).round() as i64).rem_euclid(32768) as u16;
+        let to_units =
+            |m: f64| ((m * 1000.0 / p.dist_conv_mm).round() as i64).rem_euclid(32768) as u16;
         let turn = i64::from(p.angle_units_per_turn);
         let th_units = (self.odom.yaw_rad / p.angle_conv_rad()).round() as i64;
         let mut th = th_units.rem_euclid(turn);
@@ -629,7 +635,14 @@ mod tests {
     #[test]
     fn vel2_recomposes_into_translation_and_rotation() {
         let mut r = open_robot();
-        r.handle(&Command::Vel2 { left: 10, right: 10 }.to_packet(), 0.0);
+        r.handle(
+            &Command::Vel2 {
+                left: 10,
+                right: 10,
+            }
+            .to_packet(),
+            0.0,
+        );
         r.advance_to(1.5);
         assert!((r.snapshot().linear_m_s - 0.2).abs() < 1e-9);
         assert!(r.snapshot().angular_rad_s.abs() < 1e-9);

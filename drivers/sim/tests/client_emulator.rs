@@ -76,7 +76,11 @@ async fn pty_sync_identity_and_probe_fields() {
     assert_eq!(info.baud, Some(9600));
     let cfg = info.config.as_ref().expect("CONFIGpac answered");
     assert_eq!(cfg.watchdog_ms, 2000);
-    assert!(info.sync_time < Duration::from_secs(2), "{:?}", info.sync_time);
+    assert!(
+        info.sync_time < Duration::from_secs(2),
+        "{:?}",
+        info.sync_time
+    );
     let status = client.status();
     assert!((status.robot.battery_v - 12.8).abs() < 1e-9);
     assert_eq!(status.link, Link::Up);
@@ -151,11 +155,18 @@ async fn close_stops_the_motors_first() {
     client.set_velocity(0.4, 0.2).await.unwrap();
     assert!(until(Duration::from_secs(2), || emu.snapshot().linear_m_s > 0.05).await);
     client.close().await.unwrap();
-    assert!(until(Duration::from_secs(2), || emu.command_log().last() == Some(&Command::Close)).await);
+    assert!(
+        until(Duration::from_secs(2), || emu.command_log().last()
+            == Some(&Command::Close))
+        .await
+    );
     assert!(!emu.snapshot().motors_enabled);
     let log = emu.command_log();
     let tail: Vec<_> = log.iter().rev().take(3).rev().cloned().collect();
-    assert_eq!(tail, vec![Command::Stop, Command::Enable(false), Command::Close]);
+    assert_eq!(
+        tail,
+        vec![Command::Stop, Command::Enable(false), Command::Close]
+    );
     assert!(until(Duration::from_secs(3), || emu.snapshot().linear_m_s == 0.0).await);
 }
 
@@ -169,7 +180,11 @@ async fn dropping_the_client_stops_the_robot() {
     client.set_velocity(0.3, 0.0).await.unwrap();
     assert!(until(Duration::from_secs(2), || emu.snapshot().linear_m_s > 0.05).await);
     drop(client);
-    assert!(until(Duration::from_secs(2), || emu.command_log().last() == Some(&Command::Close)).await);
+    assert!(
+        until(Duration::from_secs(2), || emu.command_log().last()
+            == Some(&Command::Close))
+        .await
+    );
     assert!(emu.command_log().contains(&Command::Stop));
 }
 
@@ -195,7 +210,10 @@ async fn firmware_watchdog_stops_a_silent_client_over_pty() {
     assert!(until(Duration::from_secs(2), || emu.snapshot().linear_m_s > 0.1).await);
     assert!(until(Duration::from_secs(5), || emu.snapshot().watchdog_tripped).await);
     let waited = silent_since.elapsed();
-    assert!(waited >= Duration::from_millis(1900), "tripped after {waited:?}");
+    assert!(
+        waited >= Duration::from_millis(1900),
+        "tripped after {waited:?}"
+    );
     assert!(until(Duration::from_secs(3), || emu.snapshot().linear_m_s == 0.0).await);
 }
 
@@ -214,14 +232,34 @@ async fn pty_reconnects_after_the_cable_is_pulled_and_replugged() {
         link_up: false,
         ..Faults::default()
     });
-    assert!(event(&mut events, Duration::from_secs(3), |e| matches!(e, BaseEvent::SipStale)).await.is_some());
-    assert!(event(&mut events, Duration::from_secs(3), |e| matches!(e, BaseEvent::LinkLost { .. })).await.is_some());
-    assert!(until(Duration::from_secs(1), || client.status().link == Link::Reconnecting).await);
+    assert!(event(&mut events, Duration::from_secs(3), |e| matches!(
+        e,
+        BaseEvent::SipStale
+    ))
+    .await
+    .is_some());
+    assert!(event(&mut events, Duration::from_secs(3), |e| matches!(
+        e,
+        BaseEvent::LinkLost { .. }
+    ))
+    .await
+    .is_some());
+    assert!(
+        until(Duration::from_secs(1), || client.status().link
+            == Link::Reconnecting)
+        .await
+    );
     // Motion requested while the link is down is dropped, not queued for later.
     client.set_velocity(0.5, 0.0).await.unwrap();
     emu.set_faults(Faults::default());
-    let back = event(&mut events, Duration::from_secs(5), |e| matches!(e, BaseEvent::Connected { .. })).await;
-    assert!(matches!(back, Some(BaseEvent::Connected { session: 2, .. })), "{back:?}");
+    let back = event(&mut events, Duration::from_secs(5), |e| {
+        matches!(e, BaseEvent::Connected { .. })
+    })
+    .await;
+    assert!(
+        matches!(back, Some(BaseEvent::Connected { session: 2, .. })),
+        "{back:?}"
+    );
     let s = client.status();
     assert_eq!(s.link, Link::Up);
     assert_eq!(s.sessions, 2);
@@ -230,7 +268,9 @@ async fn pty_reconnects_after_the_cable_is_pulled_and_replugged() {
     let log = emu.command_log();
     let reopened = log.iter().rposition(|c| *c == Command::Close).unwrap();
     assert!(
-        !log[reopened..].iter().any(|c| matches!(c, Command::Vel(500))),
+        !log[reopened..]
+            .iter()
+            .any(|c| matches!(c, Command::Vel(500))),
         "a request made while disconnected must not be replayed"
     );
     // Motors are re-enabled for the new session.
@@ -262,10 +302,24 @@ async fn tcp_sync_drive_and_reconnect_after_drop() {
         state = client.next_sip().await.unwrap();
     }
     let expect = trapezoid_distance(0.3, held, 0.3, 0.3);
-    assert!((state.pose.x_m - expect).abs() < 0.01, "{} vs {expect}", state.pose.x_m);
+    assert!(
+        (state.pose.x_m - expect).abs() < 0.01,
+        "{} vs {expect}",
+        state.pose.x_m
+    );
     emu.drop_connections();
-    assert!(event(&mut events, Duration::from_secs(3), |e| matches!(e, BaseEvent::LinkLost { .. })).await.is_some());
-    assert!(event(&mut events, Duration::from_secs(5), |e| matches!(e, BaseEvent::Connected { session: 2, .. })).await.is_some());
+    assert!(event(&mut events, Duration::from_secs(3), |e| matches!(
+        e,
+        BaseEvent::LinkLost { .. }
+    ))
+    .await
+    .is_some());
+    assert!(event(&mut events, Duration::from_secs(5), |e| matches!(
+        e,
+        BaseEvent::Connected { session: 2, .. }
+    ))
+    .await
+    .is_some());
     // Odometry survives the reconnect: the robot did not move, so neither does the pose.
     let after = client.next_sip().await.unwrap();
     assert!((after.pose.x_m - state.pose.x_m).abs() < 0.001);
@@ -294,7 +348,11 @@ async fn injected_garbage_and_corruption_are_counted_and_survived() {
         client.next_sip().await.unwrap();
     }
     let s = client.status();
-    assert!(s.robot.checksum_errors >= 3, "{:?}", s.robot.checksum_errors);
+    assert!(
+        s.robot.checksum_errors >= 3,
+        "{:?}",
+        s.robot.checksum_errors
+    );
     assert!(s.garbage_bytes >= 10, "{}", s.garbage_bytes);
     assert!(s.robot.sips > before + 5);
     assert_eq!(s.link, Link::Up);
@@ -330,7 +388,12 @@ mod virtual_time {
         let truth = emu.snapshot().odometry;
         assert!(truth.x_m > 20.0, "drove past 15.9 m: {}", truth.x_m);
         // Equal to one SIP position unit (0.485 mm).
-        assert!((s.pose.x_m - truth.x_m).abs() < 0.0005, "{} vs {}", s.pose.x_m, truth.x_m);
+        assert!(
+            (s.pose.x_m - truth.x_m).abs() < 0.0005,
+            "{} vs {}",
+            s.pose.x_m,
+            truth.x_m
+        );
         client.close().await.unwrap();
     }
 
@@ -347,7 +410,10 @@ mod virtual_time {
         }
         let yaw = client.status().robot.pose.yaw_rad;
         let truth = emu.snapshot().odometry.yaw_rad;
-        assert!(truth > 2.0 * std::f64::consts::TAU, "turned more than twice");
+        assert!(
+            truth > 2.0 * std::f64::consts::TAU,
+            "turned more than twice"
+        );
         assert!((yaw - truth).abs() < 0.01, "{yaw} vs {truth}");
         client.close().await.unwrap();
     }
@@ -368,12 +434,18 @@ mod virtual_time {
         let mut stop = None;
         for _ in 0..20 {
             client.set_velocity(0.3, 0.0).await.unwrap();
-            stop = event(&mut events, Duration::from_millis(100), |e| matches!(e, BaseEvent::SafetyStop { .. })).await;
+            stop = event(&mut events, Duration::from_millis(100), |e| {
+                matches!(e, BaseEvent::SafetyStop { .. })
+            })
+            .await;
             if stop.is_some() {
                 break;
             }
         }
-        assert!(matches!(stop, Some(BaseEvent::SafetyStop { ref reason }) if reason.contains("stale")), "{stop:?}");
+        assert!(
+            matches!(stop, Some(BaseEvent::SafetyStop { ref reason }) if reason.contains("stale")),
+            "{stop:?}"
+        );
         let n = emu.command_log().len();
         client.set_velocity(0.5, 0.0).await.unwrap();
         tokio::time::sleep(Duration::from_millis(100)).await;
@@ -389,10 +461,16 @@ mod virtual_time {
         let mut events = client.events();
         client.set_velocity(0.3, 0.0).await.unwrap();
         let t0 = Instant::now();
-        let stop = event(&mut events, Duration::from_secs(2), |e| matches!(e, BaseEvent::SafetyStop { .. })).await;
+        let stop = event(&mut events, Duration::from_secs(2), |e| {
+            matches!(e, BaseEvent::SafetyStop { .. })
+        })
+        .await;
         assert!(stop.is_some());
         let after = t0.elapsed();
-        assert!(after >= Duration::from_millis(600) && after < Duration::from_millis(700), "{after:?}");
+        assert!(
+            after >= Duration::from_millis(600) && after < Duration::from_millis(700),
+            "{after:?}"
+        );
         tokio::time::sleep(Duration::from_secs(2)).await;
         assert_eq!(emu.snapshot().linear_m_s, 0.0);
         client.close().await.unwrap();
@@ -409,14 +487,22 @@ mod virtual_time {
             front_bumpers: 0b1,
             ..Conditions::default()
         });
-        let stop = event(&mut events, Duration::from_secs(1), |e| matches!(e, BaseEvent::SafetyStop { .. })).await;
-        assert!(matches!(stop, Some(BaseEvent::SafetyStop { ref reason }) if reason.contains("bumper")), "{stop:?}");
+        let stop = event(&mut events, Duration::from_secs(1), |e| {
+            matches!(e, BaseEvent::SafetyStop { .. })
+        })
+        .await;
+        assert!(
+            matches!(stop, Some(BaseEvent::SafetyStop { ref reason }) if reason.contains("bumper")),
+            "{stop:?}"
+        );
         assert!(client.status().robot.front_bumpers != 0);
         // Forward motion is refused while the bumper is pressed.
         let n = emu.command_log().len();
         client.set_velocity(0.3, 0.0).await.unwrap();
         client.next_sip().await.unwrap();
-        assert!(!emu.command_log()[n..].iter().any(|c| matches!(c, Command::Vel(v) if *v > 0)));
+        assert!(!emu.command_log()[n..]
+            .iter()
+            .any(|c| matches!(c, Command::Vel(v) if *v > 0)));
         client.close().await.unwrap();
     }
 
@@ -426,7 +512,13 @@ mod virtual_time {
         let client = pipe_client(&emu).await;
         tokio::time::sleep(Duration::from_secs(10)).await;
         assert!(!emu.snapshot().watchdog_tripped);
-        assert!(emu.command_log().iter().filter(|c| **c == Command::Pulse).count() >= 30);
+        assert!(
+            emu.command_log()
+                .iter()
+                .filter(|c| **c == Command::Pulse)
+                .count()
+                >= 30
+        );
         client.close().await.unwrap();
     }
 

@@ -34,7 +34,10 @@ fn pitfall_01_checksum_is_big_endian_everything_else_little_endian() {
 #[test]
 fn pitfall_02_pairs_are_high_byte_first_and_odd_byte_is_xored() {
     assert_eq!(checksum(&[0x0B, 0x3B, 0x2C, 0x01]), 0x373C);
-    assert_eq!(checksum(&[0x0F, 0x2B, 0x04, 0x0A, 0x64, 0x0A, 0x32]), 0x770D);
+    assert_eq!(
+        checksum(&[0x0F, 0x2B, 0x04, 0x0A, 0x64, 0x0A, 0x32]),
+        0x770D
+    );
 }
 
 #[test]
@@ -52,13 +55,21 @@ fn pitfall_04_negative_arguments_are_sign_magnitude() {
 
 #[test]
 fn pitfall_05_vel2_low_byte_right_and_sign_rule() {
-    let p = Command::Vel2 { left: -10, right: 10 }.to_packet();
+    let p = Command::Vel2 {
+        left: -10,
+        right: 10,
+    }
+    .to_packet();
     assert_eq!(p.data, [0x1B, 0xF6, 0x09]);
     // The emulator turns it into a left (counter-clockwise) spin.
     let mut r = open_robot();
     r.handle(&p, 0.0);
     r.advance_to(1.0);
-    assert!(r.snapshot().angular_rad_s > 0.5, "{}", r.snapshot().angular_rad_s);
+    assert!(
+        r.snapshot().angular_rad_s > 0.5,
+        "{}",
+        r.snapshot().angular_rad_s
+    );
 }
 
 fn open_robot() -> Robot {
@@ -111,7 +122,10 @@ fn pitfall_07_open_close_config_with_or_without_argument_and_pulse_is_sync0() {
 
 #[test]
 fn pitfall_08_string_may_carry_an_uncounted_nul() {
-    assert_eq!(Arg::decode(&[0x2B, 3, b'a', b'b', b'c', 0]), Arg::Str(b"abc".to_vec()));
+    assert_eq!(
+        Arg::decode(&[0x2B, 3, b'a', b'b', b'c', 0]),
+        Arg::Str(b"abc".to_vec())
+    );
 }
 
 #[test]
@@ -126,14 +140,20 @@ fn pitfall_09_xy_wrap_at_15_bits_heading_in_either_convention() {
 
 #[test]
 fn pitfall_10_sip_tail_and_sonar_count_vary() {
-    let mut classic = Sip { sonars: vec![(1, 500), (2, 600)], ..Sip::default() };
+    let mut classic = Sip {
+        sonars: vec![(1, 500), (2, 600)],
+        ..Sip::default()
+    };
     let p = classic.encode();
     assert_eq!(Sip::decode(&p).unwrap().ext.battery_dv_x10, None);
     classic.sonars.clear();
     classic.ext.battery_dv_x10 = Some(240);
     classic.ext.charge_state = Some(1);
     let d = Sip::decode(&classic.encode()).unwrap();
-    assert_eq!((d.sonars.len(), d.ext.battery_dv_x10, d.ext.rot_vel_x10), (0, Some(240), None));
+    assert_eq!(
+        (d.sonars.len(), d.ext.battery_dv_x10, d.ext.rot_vel_x10),
+        (0, Some(240), None)
+    );
 }
 
 #[tokio::test(start_paused = true)]
@@ -142,14 +162,21 @@ async fn pitfall_11_a_robot_left_open_is_closed_and_resynced() {
     // A client that dies without CLOSE.
     {
         let mut io = (emu.pipe_connector())().await.unwrap();
-        for c in [Command::Sync(0), Command::Sync(1), Command::Sync(2), Command::Open] {
+        for c in [
+            Command::Sync(0),
+            Command::Sync(1),
+            Command::Sync(2),
+            Command::Open,
+        ] {
             io.write_all(&c.encode()).await.unwrap();
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
         tokio::time::sleep(Duration::from_millis(300)).await;
         assert_eq!(emu.snapshot().session, Session::Open);
     }
-    let client = Client::connect(ClientConfig::new(pipe(&emu))).await.unwrap();
+    let client = Client::connect(ClientConfig::new(pipe(&emu)))
+        .await
+        .unwrap();
     assert_eq!(client.info().identity.subclass, "p3dx");
     assert_eq!(emu.snapshot().sessions_opened, 2);
     assert!(emu.command_log().contains(&Command::Close));
@@ -167,10 +194,17 @@ async fn pitfall_12_watchdog_is_fed_and_motors_start_disabled() {
     client.next_sip().await.unwrap();
     tokio::time::sleep(Duration::from_secs(5)).await;
     assert_eq!(emu.snapshot().truth.x_m, 0.0, "disabled motors do not move");
-    assert!(!emu.snapshot().watchdog_tripped, "idle keep-alive feeds the watchdog");
+    assert!(
+        !emu.snapshot().watchdog_tripped,
+        "idle keep-alive feeds the watchdog"
+    );
     client.enable_motors(true).await.unwrap();
     let s = client.next_sip().await.unwrap();
-    let s = if s.motors_enabled { s } else { client.next_sip().await.unwrap() };
+    let s = if s.motors_enabled {
+        s
+    } else {
+        client.next_sip().await.unwrap()
+    };
     assert!(s.motors_enabled);
     client.close().await.unwrap();
 }
@@ -189,6 +223,10 @@ fn pitfall_13_bad_checksums_are_rejected_even_with_nonzero_last_byte() {
 #[test]
 fn pitfall_14_angle_factor_is_two_pi_over_4096() {
     for p in profile::all() {
-        assert!((p.angle_conv_rad() * 4096.0 - std::f64::consts::TAU).abs() < 1e-12, "{}", p.key);
+        assert!(
+            (p.angle_conv_rad() * 4096.0 - std::f64::consts::TAU).abs() < 1e-12,
+            "{}",
+            p.key
+        );
     }
 }
