@@ -1,0 +1,166 @@
+//! The `earshot` binary end to end: probe, drive and emulate against the emulator over a
+//! real pseudo-terminal, and the messages and exit codes of the failures a user can cause.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+fn earshot() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
+    c.env_remove("RUST_LOG");
+    c
+}
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let out = earshot().args(args).output().expect("earshot runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn json(text: &str) -> serde_json::Value {
+    serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+#[test]
+fn probe_json_against_the_builtin_emulator() {
+    let (code, out, err) = run(&["probe", "--base", "emulator", "--seconds", "1", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let v = json(&out);
+    for key in [
+        "name",
+        "class",
+        "subclass",
+        "profile",
+        "battery_v",
+        "sips",
+        "sip_hz",
+        "checksum_errors",
+        "x_m",
+        "y_m",
+        "th_deg",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key} in {v}");
+    }
+    assert_eq!(v["class"], "Pioneer");
+    assert_eq!(v["subclass"], "p3dx");
+    assert_eq!(v["profile"], "p3dx");
+    assert_eq!(v["checksum_errors"], 0);
+    let hz = v["sip_hz"].as_f64().unwrap();
+    assert!((hz - 10.0).abs() < 1.0, "SIP rate {hz}");
+    assert!(v["sips"].as_u64().unwrap() >= 9);
+    assert_eq!(v["motors_enabled"], false, "probe never enables the motors");
+}
+
+#[test]
+fn emulate_prints_its_pty_first_and_serves_probe_and_drive() {
+    let mut child = earshot()
+        .args(["emulate", "--pty", "--profile", "amigobot"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    let path = first.trim().to_string();
+    assert!(path.starts_with("/dev/pts/"), "first line {first:?}");
+
+    let (code, out, err) = run(&[
+        "probe",
+        "--base",
+        &path,
+        "--baud",
+        "9600",
+        "--seconds",
+        "0.5",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v = json(&out);
+    assert_eq!(v["subclass"], "amigo");
+    assert_eq!(v["profile"], "amigobot");
+    assert_eq!(v["baud"], 9600);
+
+    let (code, out, err) = run(&[
+        "drive",
+        "--base",
+        &path,
+        "--speed-m-s",
+        "0.2",
+        "--turn-deg-s",
+        "0",
+        "--seconds",
+        "1",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("stopped"), "{out}");
+    // The last odometry line reports the distance the robot covered and that it stands.
+    let last = out.lines().rev().find(|l| l.starts_with("t ")).unwrap();
+    let x: f64 = last.split_whitespace().nth(4).unwrap().parse().unwrap();
+    assert!((0.12..0.30).contains(&x), "x {x} in {last}");
+    assert!(last.contains("v  0.00"), "{last}");
+
+    // SIGINT ends the emulator cleanly.
+    let pid = child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0));
+}
+
+#[test]
+fn missing_port_names_it_and_the_fix() {
+    let (code, _, err) = run(&["probe", "--base", "/dev/ttyEARSHOT0", "--baud", "9600"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("/dev/ttyEARSHOT0"), "{err}");
+    assert!(err.contains("/dev/serial/by-id"), "{err}");
+    assert_eq!(err.lines().count(), 1, "one clear message: {err}");
+}
+
+#[test]
+fn tcp_without_a_listener_says_what_to_start() {
+    // Bind and drop to find a free loopback port.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let (code, _, err) = run(&["probe", "--base", &format!("tcp://127.0.0.1:{port}")]);
+    assert_eq!(code, 1);
+    assert!(err.contains(&format!("127.0.0.1:{port}")), "{err}");
+    assert!(err.contains("MobileSim"), "{err}");
+}
+
+#[test]
+fn config_mistakes_exit_2_naming_file_and_key() {
+    let dir = std::env::temp_dir().join(format!("earshot-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, "[base]\nport = \"emulator\"\nmax_speed_mps = 1.0\n").unwrap();
+    let (code, _, err) = run(&["probe", "--config", path.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("max_speed_mps"),
+        "{err}"
+    );
+    let (code, _, err) = run(&["probe", "--base", "emulator", "--profile", "roomba"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("roomba") && err.contains("p3dx"), "{err}");
+    let (code, _, err) = run(&["probe", "--config", dir.join("nope.toml").to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("nope.toml"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn probe_without_a_base_explains_how_to_give_one() {
+    let (code, _, err) = run(&["probe"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("--base"), "{err}");
+}
