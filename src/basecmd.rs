@@ -367,3 +367,150 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
     client.close().await?;
     Ok(())
 }
+
+/// `earshot linkbench --json`: the link's figures.
+#[derive(Debug, Serialize)]
+pub struct LinkBench {
+    /// The port or address.
+    pub port: String,
+    /// Connects measured.
+    pub connects: usize,
+    /// Median time from opening the link to the first SIP, ms.
+    pub sync_ms_median: f64,
+    /// Slowest connect, ms.
+    pub sync_ms_max: f64,
+    /// Median SYNC0 → echo round trip: the link's own latency, ms.
+    pub echo_ms_median: f64,
+    /// Command-to-SIP round trips measured (ENABLE toggles seen in the SIP flags).
+    pub round_trips: usize,
+    /// Median command-to-SIP round trip, ms (includes waiting for the next SIP cycle).
+    pub rtt_ms_median: f64,
+    /// 99th percentile, ms.
+    pub rtt_ms_p99: f64,
+    /// Idle interval measured, s.
+    pub idle_s: f64,
+    /// CPU time used by this process while connected and idle, as a share of one core, %.
+    pub idle_cpu_percent: f64,
+}
+
+/// CPU time (user + system) of this process, s, from /proc/self/stat (Linux).
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // USER_HZ is 100 on every Linux ABI earshot targets.
+    Some(ticks / 100.0)
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+/// Measures sync time, command-to-SIP round trip and the idle client's CPU share. The round
+/// trip toggles ENABLE with no velocity commanded, so nothing moves; run it against the
+/// emulator (`earshot emulate` in another process, so its CPU is not counted) or a robot on
+/// blocks.
+pub async fn linkbench(
+    cfg: &BaseConfig,
+    connects: usize,
+    round_trips: usize,
+    idle_s: f64,
+    json: bool,
+) -> Result<LinkBench> {
+    let mut cfg = cfg.clone();
+    cfg.enable_motors = false;
+    // One emulator for the whole bench, so repeated connects meet the same robot.
+    let (cfg, _emulator) = match &cfg.port {
+        BasePort::Emulator(key) => {
+            let p = profile::by_key(key).with_context(|| format!("unknown profile {key}"))?;
+            let emu = Emulator::new(RobotConfig::new(p), 0);
+            let pty = emu.serve_pty().context("cannot create a pseudo-terminal")?;
+            let mut c = cfg.clone();
+            c.port = BasePort::Link(pty.path.clone());
+            c.baud = Some(9600);
+            (c, Some((emu, pty)))
+        }
+        BasePort::Link(_) => (cfg, None),
+    };
+    let mut syncs = Vec::new();
+    let mut echoes = Vec::new();
+    for _ in 0..connects.max(1) {
+        let base = connect(&cfg).await?;
+        syncs.push(base.client.info().sync_time.as_secs_f64() * 1000.0);
+        echoes.push(base.client.info().echo_time.as_secs_f64() * 1000.0);
+        base.client.close().await?;
+    }
+    let base = connect(&cfg).await?;
+    let mut client = base.client;
+    let port = client.port().to_string();
+    let mut rtts = Vec::new();
+    for i in 0..round_trips {
+        let on = i % 2 == 0;
+        // Spread the send time over the SIP cycle, so the figure is not one phase of it.
+        client.next_sip().await?;
+        tokio::time::sleep(Duration::from_millis((i as u64 * 37) % 100)).await;
+        let t0 = Instant::now();
+        client.enable_motors(on).await?;
+        let limit = t0 + Duration::from_secs(2);
+        loop {
+            let s = client.next_sip().await?;
+            if s.motors_enabled == on {
+                rtts.push(t0.elapsed().as_secs_f64() * 1000.0);
+                break;
+            }
+            if Instant::now() > limit {
+                bail!("the robot did not reflect ENABLE {on} in its SIPs within 2 s");
+            }
+        }
+    }
+    client.enable_motors(false).await?;
+    let cpu0 = process_cpu_s();
+    let t0 = Instant::now();
+    tokio::time::sleep(Duration::from_secs_f64(idle_s.max(0.0))).await;
+    let wall = t0.elapsed().as_secs_f64();
+    let idle_cpu_percent = match (cpu0, process_cpu_s()) {
+        (Some(a), Some(b)) if wall > 0.0 => (b - a) / wall * 100.0,
+        _ => f64::NAN,
+    };
+    client.close().await?;
+    syncs.sort_by(f64::total_cmp);
+    echoes.sort_by(f64::total_cmp);
+    rtts.sort_by(f64::total_cmp);
+    let report = LinkBench {
+        port,
+        connects: syncs.len(),
+        sync_ms_median: percentile(&syncs, 0.5),
+        sync_ms_max: syncs.last().copied().unwrap_or(f64::NAN),
+        echo_ms_median: percentile(&echoes, 0.5),
+        round_trips: rtts.len(),
+        rtt_ms_median: percentile(&rtts, 0.5),
+        rtt_ms_p99: percentile(&rtts, 0.99),
+        idle_s: wall,
+        idle_cpu_percent,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!("link          {}", report.port);
+        println!(
+            "sync          median {:.1} ms, max {:.1} ms over {} connects",
+            report.sync_ms_median, report.sync_ms_max, report.connects
+        );
+        println!("sync echo     median {:.3} ms", report.echo_ms_median);
+        println!(
+            "command→SIP   median {:.1} ms, p99 {:.1} ms over {} round trips",
+            report.rtt_ms_median, report.rtt_ms_p99, report.round_trips
+        );
+        println!(
+            "idle client   {:.2} % of one core over {:.1} s",
+            report.idle_cpu_percent, report.idle_s
+        );
+    }
+    Ok(report)
+}

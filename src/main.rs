@@ -81,6 +81,23 @@ enum Cmd {
         #[arg(long)]
         seconds: f64,
     },
+    /// Measure the link: sync time, command-to-SIP round trip, idle client CPU share.
+    Linkbench {
+        #[command(flatten)]
+        base: BaseArgs,
+        /// Connects to time.
+        #[arg(long, default_value_t = 10)]
+        connects: usize,
+        /// ENABLE round trips to time (nothing moves).
+        #[arg(long, default_value_t = 50)]
+        round_trips: usize,
+        /// Seconds of idle connection for the CPU share.
+        #[arg(long, default_value_t = 10.0)]
+        idle_seconds: f64,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
         #[command(flatten)]
@@ -149,6 +166,18 @@ async fn run(cli: Cli) -> Result<()> {
         } => {
             let cfg = base_config(&base, true)?;
             basecmd::drive(&cfg, speed_m_s, turn_deg_s, seconds).await
+        }
+        Cmd::Linkbench {
+            base,
+            connects,
+            round_trips,
+            idle_seconds,
+            json,
+        } => {
+            let cfg = base_config(&base, true)?;
+            basecmd::linkbench(&cfg, connects, round_trips, idle_seconds, json)
+                .await
+                .map(|_| ())
         }
         Cmd::Square {
             base,

@@ -113,8 +113,10 @@ pub struct Connected {
     pub config: Option<ConfigPac>,
     /// The baud rate the robot answered at (serial only).
     pub baud: Option<u32>,
-    /// Time from opening the link to the first SIP.
+    /// Time from opening the link to the first SIP (includes flushing stale input).
     pub sync_time: Duration,
+    /// Round trip of the first answered sync step: the link's own latency.
+    pub echo_time: Duration,
 }
 
 /// State of the link as the client sees it.
@@ -469,7 +471,7 @@ async fn drain(io: &mut BoxTransport, quiet: Duration, max: Duration) -> std::io
 }
 
 enum SyncOutcome {
-    Synced(Identity),
+    Synced(Identity, Duration),
     NoAnswer,
 }
 
@@ -485,9 +487,11 @@ async fn sync(
     let mut misses = 0;
     let mut restarts = 0;
     let max_restarts = 4;
+    let mut echo = None;
     loop {
         write_cmd(io, &Command::Sync(step)).await?;
-        let deadline = Instant::now() + cfg.sync_step_timeout;
+        let sent = Instant::now();
+        let deadline = sent + cfg.sync_step_timeout;
         let packet = read_packet(io, dec, deadline, seen).await?;
         match packet {
             None => {
@@ -498,8 +502,9 @@ async fn sync(
             }
             Some(p) if p.kind == step => {
                 misses = 0;
+                let rtt = *echo.get_or_insert(sent.elapsed());
                 if step == 2 {
-                    return Ok(SyncOutcome::Synced(Identity::decode(&p.data)));
+                    return Ok(SyncOutcome::Synced(Identity::decode(&p.data), rtt));
                 }
                 step += 1;
             }
@@ -555,8 +560,8 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
         .await
         .map_err(io_err)?;
         let mut dec = Decoder::new();
-        let identity = match sync(&mut io, &mut dec, cfg, &mut seen).await {
-            Ok(SyncOutcome::Synced(id)) => id,
+        let (identity, echo_time) = match sync(&mut io, &mut dec, cfg, &mut seen).await {
+            Ok(SyncOutcome::Synced(id, rtt)) => (id, rtt),
             Ok(SyncOutcome::NoAnswer) => continue,
             Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
                 return Err(BaseError::LinkLost {
@@ -654,6 +659,7 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
             config,
             baud: *baud,
             sync_time: started.elapsed(),
+            echo_time,
         };
         info!(
             "connected to {} {} ({}) at {port}{}",
