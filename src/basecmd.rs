@@ -97,6 +97,8 @@ pub struct ProbeReport {
     pub th_deg: f64,
     /// Motors enabled.
     pub motors_enabled: bool,
+    /// The robot's E-stop button is pressed (motors cannot be enabled).
+    pub estop_pressed: bool,
     /// Firmware watchdog, ms, from the CONFIGpac.
     pub watchdog_ms: Option<u16>,
     /// Top speed the client will command, m/s.
@@ -140,6 +142,7 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
         y_m: r.pose.y_m,
         th_deg: r.pose.yaw_wrapped_rad().to_degrees(),
         motors_enabled: r.motors_enabled,
+        estop_pressed: r.estop_pressed,
         watchdog_ms: info.config.as_ref().map(|c| c.watchdog_ms),
         max_speed_m_s: info.profile.max_speed_m_s,
         max_turn_rate_deg_s: info.profile.max_turn_rate_deg_s,

@@ -342,3 +342,23 @@ mod tests {
         check_err("[bsae]\n", &["bsae"]);
     }
 }
+
+#[cfg(test)]
+mod shipped {
+    use super::*;
+
+    /// Every config the project ships parses and validates.
+    #[test]
+    fn shipped_configs_are_valid() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 3);
+    }
+}

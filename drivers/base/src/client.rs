@@ -562,7 +562,13 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
         let mut dec = Decoder::new();
         let (identity, echo_time) = match sync(&mut io, &mut dec, cfg, &mut seen).await {
             Ok(SyncOutcome::Synced(id, rtt)) => (id, rtt),
-            Ok(SyncOutcome::NoAnswer) => continue,
+            Ok(SyncOutcome::NoAnswer) => {
+                match baud {
+                    Some(b) => info!("no sync answer from {port} at {b} baud"),
+                    None => info!("no sync answer from {port}"),
+                }
+                continue;
+            }
             Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
                 return Err(BaseError::LinkLost {
                     port: port.clone(),
