@@ -115,10 +115,13 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
     let client = base.client;
     let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
     let mut watch = client.watch();
+    // One signal listener for the whole wait, so a signal between iterations is not lost.
+    let interrupt = shutdown_signal();
+    tokio::pin!(interrupt);
     while Instant::now() < end {
         tokio::select! {
             _ = tokio::time::sleep_until(end) => break,
-            _ = shutdown_signal() => break,
+            _ = &mut interrupt => break,
             r = watch.changed() => if r.is_err() { break },
         }
     }
@@ -263,10 +266,12 @@ pub async fn drive(cfg: &BaseConfig, speed_m_s: f64, turn_deg_s: f64, seconds: f
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     let mut printed = Instant::now() - Duration::from_secs(1);
     let mut interrupted = false;
+    let interrupt = shutdown_signal();
+    tokio::pin!(interrupt);
     while Instant::now() < end {
         tokio::select! {
             _ = tick.tick() => {}
-            _ = shutdown_signal() => { interrupted = true; break; }
+            _ = &mut interrupt => { interrupted = true; break; }
         }
         client
             .set_velocity(speed_m_s, turn_deg_s.to_radians())
@@ -307,6 +312,8 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
     let t0 = Instant::now();
     let start = client.status().robot.pose;
     let mut printed = Instant::now();
+    let interrupt = shutdown_signal();
+    tokio::pin!(interrupt);
     for leg in 0..4 {
         let heading = f64::from(leg) * 90.0;
         // Turn to the leg's absolute heading (HEAD is idempotent, so re-sending is safe).
@@ -319,7 +326,7 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
             client.send(Command::Head(heading.round() as i32)).await?;
             tokio::select! {
                 r = client.next_sip() => { r?; }
-                _ = shutdown_signal() => { client.close().await?; bail!("interrupted"); }
+                _ = &mut interrupt => { client.close().await?; bail!("interrupted"); }
             }
         }
         let from = client.status().robot.pose;
@@ -342,7 +349,7 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
             }
             tokio::select! {
                 r = client.next_sip() => { r?; }
-                _ = shutdown_signal() => { client.close().await?; bail!("interrupted"); }
+                _ = &mut interrupt => { client.close().await?; bail!("interrupted"); }
             }
         }
         client.stop().await?;

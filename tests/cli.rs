@@ -164,3 +164,47 @@ fn probe_without_a_base_explains_how_to_give_one() {
     assert_ne!(code, 0);
     assert!(err.contains("--base"), "{err}");
 }
+
+#[test]
+fn sigint_during_drive_stops_and_exits_cleanly() {
+    let mut child = earshot()
+        .args([
+            "drive",
+            "--base",
+            "emulator",
+            "--speed-m-s",
+            "0.3",
+            "--seconds",
+            "30",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    // Wait until it is moving: an odometry line with a non-zero speed.
+    let moving = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .take(40)
+        .any(|l| l.starts_with("t ") && !l.contains("v  0.00"));
+    assert!(moving, "never reported motion");
+    let pid = child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+    let last = rest
+        .iter()
+        .rev()
+        .find(|l| l.starts_with("t "))
+        .expect("final odometry");
+    assert!(last.contains("v  0.00"), "stood still at the end: {last}");
+    assert!(
+        rest.iter().any(|l| l == "stopped (interrupted)"),
+        "{rest:?}"
+    );
+}

@@ -156,29 +156,30 @@ pub fn open_serial(path: &str, baud: u32) -> Result<tokio_serial::SerialStream, 
         .stop_bits(tokio_serial::StopBits::One)
         .flow_control(tokio_serial::FlowControl::None)
         .open_native_async()
-        .map_err(|e| {
-            let port = path.to_string();
-            match e.kind {
-                serialport::ErrorKind::Io(io::ErrorKind::PermissionDenied) => {
-                    BaseError::PermissionDenied {
-                        port,
-                        source: io::Error::new(io::ErrorKind::PermissionDenied, e.description),
-                    }
-                }
-                serialport::ErrorKind::Io(io::ErrorKind::NotFound) => BaseError::PortNotFound {
-                    port,
-                    source: io::Error::new(io::ErrorKind::NotFound, e.description),
-                },
-                serialport::ErrorKind::NoDevice if e.description.contains("lock") => {
-                    BaseError::PortBusy { port }
-                }
-                _ => BaseError::SerialOpen {
-                    port,
-                    baud,
-                    source: io::Error::other(e.description),
-                },
-            }
-        })
+        .map_err(|e| open_error(path, baud, e))
+}
+
+/// Maps the serial driver's error onto one that says what to do.
+fn open_error(path: &str, baud: u32, e: serialport::Error) -> BaseError {
+    let port = path.to_string();
+    match e.kind {
+        serialport::ErrorKind::Io(io::ErrorKind::PermissionDenied) => BaseError::PermissionDenied {
+            port,
+            source: io::Error::new(io::ErrorKind::PermissionDenied, e.description),
+        },
+        serialport::ErrorKind::Io(io::ErrorKind::NotFound) => BaseError::PortNotFound {
+            port,
+            source: io::Error::new(io::ErrorKind::NotFound, e.description),
+        },
+        serialport::ErrorKind::NoDevice if e.description.contains("lock") => {
+            BaseError::PortBusy { port }
+        }
+        _ => BaseError::SerialOpen {
+            port,
+            baud,
+            source: io::Error::other(e.description),
+        },
+    }
 }
 
 /// Lists the serial ports the system knows (USB adapters and on-board UARTs), newest
@@ -232,6 +233,25 @@ mod tests {
         let msg = err.to_string();
         assert!(msg.contains("/dev/ttyEARSHOT-NOPE"), "{msg}");
         assert!(msg.contains("/dev/serial/by-id"), "{msg}");
+    }
+
+    #[test]
+    fn permission_denied_says_how_to_join_dialout() {
+        let e = serialport::Error::new(
+            serialport::ErrorKind::Io(io::ErrorKind::PermissionDenied),
+            "Permission denied",
+        );
+        let msg = open_error("/dev/ttyUSB0", 9600, e).to_string();
+        assert!(
+            msg.contains("/dev/ttyUSB0") && msg.contains("usermod -aG dialout"),
+            "{msg}"
+        );
+        let busy = serialport::Error::new(
+            serialport::ErrorKind::NoDevice,
+            "Unable to acquire exclusive lock on serial port",
+        );
+        let msg = open_error("/dev/ttyUSB0", 9600, busy).to_string();
+        assert!(msg.contains("busy") && msg.contains("fuser"), "{msg}");
     }
 
     #[test]

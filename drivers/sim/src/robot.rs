@@ -514,7 +514,7 @@ impl Robot {
             control: th as i16,
             flags,
             compass: 0,
-            sonars: Vec::new(),
+            sonars: self.sonar_readings(),
             digin: 0xFF,
             digout: 0xFF,
             ext: if arcos {
@@ -532,6 +532,24 @@ impl Robot {
             },
             ..Sip::default()
         }
+    }
+}
+
+impl Robot {
+    /// New sonar readings for this SIP: four transducers a cycle, in firing order, as real
+    /// firmware reports only fresh ones. The emulated world has no obstacles, so each reads
+    /// the 5 m no-echo range AMRISim reports.
+    fn sonar_readings(&self) -> Vec<(u8, u16)> {
+        let p = &self.cfg.profile;
+        let n = usize::from(p.sonars);
+        if n == 0 {
+            return Vec::new();
+        }
+        let cycle = (self.now_s / self.cfg.sip_cycle_s.max(1e-3)).round() as usize;
+        let range = (5000.0 / p.range_conv_mm).round().min(f64::from(u16::MAX)) as u16;
+        (0..4.min(n))
+            .map(|k| (((cycle * 4 + k) % n) as u8, range))
+            .collect()
     }
 }
 
@@ -646,5 +664,28 @@ mod tests {
         r.advance_to(1.5);
         assert!((r.snapshot().linear_m_s - 0.2).abs() < 1e-9);
         assert!(r.snapshot().angular_rad_s.abs() < 1e-9);
+    }
+}
+
+#[cfg(test)]
+mod sip_tests {
+    use super::*;
+    use earshot_base::profile;
+
+    #[test]
+    fn sips_rotate_through_every_sonar_in_platform_units() {
+        let mut r = Robot::new(RobotConfig::new(profile::by_key("p2dx").unwrap()));
+        let mut seen = std::collections::BTreeSet::new();
+        for i in 0..4 {
+            r.advance_to(f64::from(i) * 0.1);
+            for (n, range) in r.sip().sonars {
+                seen.insert(n);
+                // 5000 mm / 0.268 mm per unit on P2OS-era firmware.
+                assert_eq!(range, 18657);
+            }
+        }
+        assert_eq!(seen.len(), 16);
+        let decoded = Sip::decode(&r.sip().encode()).unwrap();
+        assert_eq!(decoded.sonars.len(), 4);
     }
 }

@@ -566,3 +566,70 @@ mod virtual_time {
         assert!(err.contains("00 11 6E 6F 69 73 65"), "{err}");
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn silent_serial_port_lists_the_bauds_tried() {
+    // A pty with nobody behind it: the far end is held open and never answers.
+    let (_master, slave) = tokio_serial::SerialStream::pair().unwrap();
+    let path = {
+        use tokio_serial::SerialPort;
+        slave.name().unwrap()
+    };
+    let ep = Endpoint::parse(&path, Some(19200)).unwrap();
+    let err = match Client::connect(ClientConfig::new(ep)).await {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("connected to nothing"),
+    };
+    assert!(err.contains(&path), "{err}");
+    assert!(err.contains("19200 baud"), "{err}");
+    assert!(err.contains("nothing came back"), "{err}");
+}
+
+mod faults {
+    use super::*;
+
+    #[tokio::test(start_paused = true)]
+    async fn added_delay_shows_in_the_echo_and_the_link_still_works() {
+        let emu = p3dx();
+        emu.set_faults(Faults {
+            delay: Duration::from_millis(80),
+            ..Faults::default()
+        });
+        let ep = Endpoint::Pipe {
+            name: "slow".into(),
+            connect: emu.pipe_connector(),
+        };
+        let mut client = Client::connect(ClientConfig::new(ep)).await.unwrap();
+        let echo = client.info().echo_time;
+        assert!(
+            echo >= Duration::from_millis(80) && echo < Duration::from_millis(90),
+            "{echo:?}"
+        );
+        for _ in 0..10 {
+            client.next_sip().await.unwrap();
+        }
+        assert_eq!(client.status().link, Link::Up);
+        client.close().await.unwrap();
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn dropped_packets_lower_the_sip_rate_without_losing_the_link() {
+        let emu = p3dx();
+        let ep = Endpoint::Pipe {
+            name: "lossy".into(),
+            connect: emu.pipe_connector(),
+        };
+        let client = Client::connect(ClientConfig::new(ep)).await.unwrap();
+        emu.set_faults(Faults {
+            drop_probability: 0.3,
+            ..Faults::default()
+        });
+        tokio::time::sleep(Duration::from_secs(20)).await;
+        let s = client.status();
+        assert!(emu.stats().dropped > 30, "{:?}", emu.stats());
+        // 10 Hz less 30 %, measured over the last 2 s.
+        assert!((4.0..9.5).contains(&s.robot.sip_hz), "{}", s.robot.sip_hz);
+        assert_eq!(s.sessions, 1, "no reconnect needed");
+        client.close().await.unwrap();
+    }
+}
