@@ -17,6 +17,35 @@ fn pty_endpoint(path: &str) -> Endpoint {
     Endpoint::parse(path, Some(9600)).unwrap()
 }
 
+async fn pty_client(emu: &Emulator) -> (earshot_sim::PtyServer, Client) {
+    let pty = emu.serve_pty().unwrap();
+    let client = Client::connect(ClientConfig::new(pty_endpoint(&pty.path)))
+        .await
+        .unwrap();
+    (pty, client)
+}
+
+/// Commands `v` m/s every 100 ms for `d`, then STOP; returns how long it was held, s.
+async fn drive_for(client: &Client, v: f64, d: Duration) -> f64 {
+    let t0 = Instant::now();
+    while t0.elapsed() < d {
+        client.set_velocity(v, 0.0).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    client.stop().await.unwrap();
+    t0.elapsed().as_secs_f64()
+}
+
+/// The first SIP that reports the robot standing still (5 s at most).
+async fn settle(client: &mut Client) -> earshot_base::RobotState {
+    let end = Instant::now() + Duration::from_secs(5);
+    let mut state = client.next_sip().await.unwrap();
+    while (state.linear_m_s != 0.0 || state.moving) && Instant::now() < end {
+        state = client.next_sip().await.unwrap();
+    }
+    state
+}
+
 /// Waits until `cond` holds on the emulator, polling every 10 ms, for at most `limit`.
 async fn until(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
     let end = Instant::now() + limit;
@@ -65,10 +94,7 @@ fn trapezoid_distance(v: f64, t: f64, a: f64, d: f64) -> f64 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pty_sync_identity_and_probe_fields() {
     let emu = p3dx();
-    let pty = emu.serve_pty().unwrap();
-    let client = Client::connect(ClientConfig::new(pty_endpoint(&pty.path)))
-        .await
-        .unwrap();
+    let (_pty, client) = pty_client(&emu).await;
     let info = client.info();
     assert_eq!(info.identity.class, "Pioneer");
     assert_eq!(info.identity.subclass, "p3dx");
@@ -90,24 +116,10 @@ async fn pty_sync_identity_and_probe_fields() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pty_drive_one_second_at_0_3_m_s_matches_kinematics() {
     let emu = p3dx();
-    let pty = emu.serve_pty().unwrap();
-    let mut client = Client::connect(ClientConfig::new(pty_endpoint(&pty.path)))
-        .await
-        .unwrap();
+    let (_pty, mut client) = pty_client(&emu).await;
     let start = client.status().robot.pose;
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(1) {
-        client.set_velocity(0.3, 0.0).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    client.stop().await.unwrap();
-    let held = t0.elapsed().as_secs_f64();
-    // Wait for the robot to report standing still.
-    let mut state = client.next_sip().await.unwrap();
-    let end = Instant::now() + Duration::from_secs(5);
-    while (state.linear_m_s != 0.0 || state.moving) && Instant::now() < end {
-        state = client.next_sip().await.unwrap();
-    }
+    let held = drive_for(&client, 0.3, Duration::from_secs(1)).await;
+    let state = settle(&mut client).await;
     let travelled = state.pose.x_m - start.x_m;
     let expect = trapezoid_distance(0.3, held, 0.3, 0.3);
     // One tick of scheduling jitter at 0.3 m/s is ~3 mm; the model allows 1 cm.
@@ -125,10 +137,7 @@ async fn pty_drive_one_second_at_0_3_m_s_matches_kinematics() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pty_rotate_90_degrees() {
     let emu = p3dx();
-    let pty = emu.serve_pty().unwrap();
-    let mut client = Client::connect(ClientConfig::new(pty_endpoint(&pty.path)))
-        .await
-        .unwrap();
+    let (_pty, mut client) = pty_client(&emu).await;
     let end = Instant::now() + Duration::from_secs(6);
     let mut state = client.status().robot;
     // HEAD is absolute, so re-sending it (as the motion watchdog wants) is idempotent.
@@ -148,10 +157,7 @@ async fn pty_rotate_90_degrees() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn close_stops_the_motors_first() {
     let emu = p3dx();
-    let pty = emu.serve_pty().unwrap();
-    let client = Client::connect(ClientConfig::new(pty_endpoint(&pty.path)))
-        .await
-        .unwrap();
+    let (_pty, client) = pty_client(&emu).await;
     client.set_velocity(0.4, 0.2).await.unwrap();
     assert!(until(Duration::from_secs(2), || emu.snapshot().linear_m_s > 0.05).await);
     client.close().await.unwrap();
@@ -173,10 +179,7 @@ async fn close_stops_the_motors_first() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dropping_the_client_stops_the_robot() {
     let emu = p3dx();
-    let pty = emu.serve_pty().unwrap();
-    let client = Client::connect(ClientConfig::new(pty_endpoint(&pty.path)))
-        .await
-        .unwrap();
+    let (_pty, client) = pty_client(&emu).await;
     client.set_velocity(0.3, 0.0).await.unwrap();
     assert!(until(Duration::from_secs(2), || emu.snapshot().linear_m_s > 0.05).await);
     drop(client);
@@ -289,18 +292,8 @@ async fn tcp_sync_drive_and_reconnect_after_drop() {
     assert_eq!(client.info().identity.subclass, "p3dx");
     assert_eq!(client.info().baud, None);
     let mut events = client.events();
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(1) {
-        client.set_velocity(0.3, 0.0).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    client.stop().await.unwrap();
-    let held = t0.elapsed().as_secs_f64();
-    let end = Instant::now() + Duration::from_secs(5);
-    let mut state = client.next_sip().await.unwrap();
-    while (state.linear_m_s != 0.0 || state.moving) && Instant::now() < end {
-        state = client.next_sip().await.unwrap();
-    }
+    let held = drive_for(&client, 0.3, Duration::from_secs(1)).await;
+    let state = settle(&mut client).await;
     let expect = trapezoid_distance(0.3, held, 0.3, 0.3);
     assert!(
         (state.pose.x_m - expect).abs() < 0.01,
@@ -329,10 +322,7 @@ async fn tcp_sync_drive_and_reconnect_after_drop() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn injected_garbage_and_corruption_are_counted_and_survived() {
     let emu = p3dx();
-    let pty = emu.serve_pty().unwrap();
-    let mut client = Client::connect(ClientConfig::new(pty_endpoint(&pty.path)))
-        .await
-        .unwrap();
+    let (_pty, mut client) = pty_client(&emu).await;
     emu.inject_garbage(b"WMS2\r\xFA\xFB\x02\x00\xFA\xFB\x40\x32\x00\x01junk");
     emu.set_faults(Faults {
         corrupt_probability: 0.3,
