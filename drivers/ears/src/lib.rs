@@ -1,15 +1,74 @@
 //! earshot-ears: stereo capture (cpal) and per-ear band intensity (real FFT).
 //!
-//! The crate is laid out by the workspace issue and filled by the ears issue; it knows nothing
-//! of robots. Until then it only fixes the unit the rest of the workspace will see.
+//! - [`band`]: the sans-IO band meter — Hann window, real FFT, band power per ear, smoothing;
+//! - [`capture`]: the PCM seam ([`PcmSource`]) and its real side, a cpal input stream into a
+//!   lock-free ring;
+//! - [`Ears`]: a source and a meter together, polled once per control tick.
+//!
+//! The crate knows nothing of robots.
 
-/// One frame of what the two ears heard, in linear band power (arbitrary but consistent units).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EarFrame {
-    /// Band power in the left ear.
-    pub left: f64,
-    /// Band power in the right ear.
-    pub right: f64,
-    /// Capture time of the block's last sample, seconds on the source's clock.
-    pub at_s: f64,
+pub mod band;
+pub mod capture;
+pub mod error;
+
+pub use band::{power_db, BandConfig, BandMeter, EarFrame};
+pub use capture::{list_input_devices, Capture, CaptureConfig, DeviceInfo, PcmSource};
+pub use error::EarsError;
+
+/// A PCM source feeding a band meter: whatever produced the samples, the same FFT path runs.
+pub struct Ears {
+    source: Box<dyn PcmSource>,
+    meter: BandMeter,
+    block: Vec<f32>,
+    frames: Vec<EarFrame>,
+}
+
+impl Ears {
+    /// Ears on `source` with `band` (whose rate must be the source's).
+    pub fn new(source: Box<dyn PcmSource>, band: BandConfig) -> Result<Self, EarsError> {
+        if band.sample_rate_hz != source.sample_rate_hz() {
+            return Err(EarsError::Config(format!(
+                "band meter set for {} Hz but {} delivers {} Hz",
+                band.sample_rate_hz,
+                source.name(),
+                source.sample_rate_hz()
+            )));
+        }
+        Ok(Self {
+            source,
+            meter: BandMeter::new(band)?,
+            block: Vec::with_capacity(1 << 15),
+            frames: Vec::new(),
+        })
+    }
+
+    /// The meter (for spectra and settings).
+    pub fn meter(&self) -> &BandMeter {
+        &self.meter
+    }
+
+    /// Mutable meter (to keep spectra).
+    pub fn meter_mut(&mut self) -> &mut BandMeter {
+        &mut self.meter
+    }
+
+    /// The source's name.
+    pub fn source_name(&self) -> String {
+        self.source.name()
+    }
+
+    /// Takes everything the source has now through the meter; returns the frames produced
+    /// (possibly none).
+    pub fn poll(&mut self) -> Result<&[EarFrame], EarsError> {
+        self.frames.clear();
+        loop {
+            self.block.clear();
+            let n = self.source.pull(8192, &mut self.block)?;
+            if n == 0 {
+                break;
+            }
+            self.meter.process(&self.block, &mut self.frames);
+        }
+        Ok(&self.frames)
+    }
 }

@@ -1,0 +1,438 @@
+//! Per-ear band intensity, sans-IO: interleaved stereo samples in, one [`EarFrame`] per hop
+//! out. Per channel: a Hann window over the last `fft_size` samples, a real FFT, the power
+//! of the bins inside `[low, high]` Hz (edge bins weighted by their overlap with the band),
+//! and optional exponential smoothing.
+//!
+//! Scale: band power is the mean-square signal power in the band, with samples in [−1, 1].
+//! So white noise of variance σ² reads σ²·(band width)/(fs/2), and a sine of peak amplitude
+//! A inside the band reads A²/2 (a full-scale sine is −3.01 dB).
+
+use std::sync::Arc;
+
+use realfft::num_complex::Complex;
+use realfft::{RealFftPlanner, RealToComplex};
+
+use crate::error::EarsError;
+
+/// Settings of the band meter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BandConfig {
+    /// Sample rate, Hz.
+    pub sample_rate_hz: u32,
+    /// FFT window length, samples (a power of two, 64…65536).
+    pub fft_size: usize,
+    /// Samples between frames (1…fft_size).
+    pub hop: usize,
+    /// Lower band edge, Hz.
+    pub band_low_hz: f64,
+    /// Upper band edge, Hz.
+    pub band_high_hz: f64,
+    /// Exponential smoothing time constant, s (`None`: none).
+    pub smoothing_tau_s: Option<f64>,
+}
+
+impl BandConfig {
+    /// The defaults around a tone at `f0` Hz: 2048-point window, hop 1024, band f0 ± 10 %.
+    pub fn around(sample_rate_hz: u32, f0_hz: f64) -> Self {
+        Self {
+            sample_rate_hz,
+            fft_size: 2048,
+            hop: 1024,
+            band_low_hz: f0_hz * 0.9,
+            band_high_hz: f0_hz * 1.1,
+            smoothing_tau_s: None,
+        }
+    }
+
+    /// Checks the settings against each other and against Nyquist.
+    pub fn validate(&self) -> Result<(), EarsError> {
+        let nyquist = f64::from(self.sample_rate_hz) / 2.0;
+        if !self.fft_size.is_power_of_two() || !(64..=65536).contains(&self.fft_size) {
+            return Err(EarsError::Config(format!(
+                "fft_size {} must be a power of two in 64..=65536",
+                self.fft_size
+            )));
+        }
+        if self.hop == 0 || self.hop > self.fft_size {
+            return Err(EarsError::Config(format!(
+                "hop {} must be in 1..={} (the fft_size)",
+                self.hop, self.fft_size
+            )));
+        }
+        let (lo, hi) = (self.band_low_hz, self.band_high_hz);
+        if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi && hi <= nyquist) {
+            return Err(EarsError::BandOutsideNyquist {
+                low_hz: lo,
+                high_hz: hi,
+                nyquist_hz: nyquist,
+            });
+        }
+        if let Some(tau) = self.smoothing_tau_s {
+            if !(tau.is_finite() && tau > 0.0) {
+                return Err(EarsError::Config(format!(
+                    "smoothing time constant {tau} s must be positive"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Frame period, s.
+    pub fn frame_period_s(&self) -> f64 {
+        self.hop as f64 / f64::from(self.sample_rate_hz)
+    }
+}
+
+/// One frame of what the two ears heard.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EarFrame {
+    /// Left band power (mean square, linear).
+    pub left: f64,
+    /// Right band power (mean square, linear).
+    pub right: f64,
+    /// Left band power, dB re a mean square of 1.
+    pub left_db: f64,
+    /// Right band power, dB.
+    pub right_db: f64,
+    /// Time of the window's last sample, s since the stream's first sample.
+    pub at_s: f64,
+}
+
+/// Power to dB with a floor, so silence reads a finite −200 dB.
+pub fn power_db(p: f64) -> f64 {
+    10.0 * p.max(1e-20).log10()
+}
+
+/// One channel's state.
+struct Channel {
+    /// The last `fft_size` samples, as a ring.
+    ring: Vec<f32>,
+    smoothed: Option<f64>,
+    spectrum: Vec<f32>,
+}
+
+/// The band meter for two channels.
+pub struct BandMeter {
+    cfg: BandConfig,
+    fft: Arc<dyn RealToComplex<f32>>,
+    window: Vec<f32>,
+    /// Bins touching the band, with their weights (overlap of the bin with the band).
+    bins: Vec<(usize, f64)>,
+    /// Scale turning Σ|X|² into mean-square power: 2 / (N·Σw²).
+    scale: f64,
+    alpha: Option<f64>,
+    ch: [Channel; 2],
+    write: usize,
+    since_frame: usize,
+    filled: usize,
+    samples: u64,
+    input: Vec<f32>,
+    output: Vec<Complex<f32>>,
+    scratch: Vec<Complex<f32>>,
+    keep_spectrum: bool,
+}
+
+impl BandMeter {
+    /// A meter for `cfg` (validated).
+    pub fn new(cfg: BandConfig) -> Result<Self, EarsError> {
+        cfg.validate()?;
+        let n = cfg.fft_size;
+        let fft = RealFftPlanner::<f32>::new().plan_fft_forward(n);
+        // Periodic Hann: the windows of hop N/2 sum to a constant.
+        let window: Vec<f32> = (0..n)
+            .map(|i| {
+                let x = std::f64::consts::TAU * i as f64 / n as f64;
+                (0.5 - 0.5 * x.cos()) as f32
+            })
+            .collect();
+        let sum_w2: f64 = window.iter().map(|&w| f64::from(w) * f64::from(w)).sum();
+        let df = f64::from(cfg.sample_rate_hz) / n as f64;
+        let bins = (0..=n / 2)
+            .filter_map(|k| {
+                let lo = (k as f64 - 0.5).max(0.0) * df;
+                let hi = ((k as f64 + 0.5) * df).min(f64::from(cfg.sample_rate_hz) / 2.0);
+                let overlap = (hi.min(cfg.band_high_hz) - lo.max(cfg.band_low_hz)).max(0.0);
+                let width = hi - lo;
+                // DC and Nyquist appear once in the one-sided spectrum: half weight.
+                let edge = if k == 0 || k == n / 2 { 0.5 } else { 1.0 };
+                (overlap > 0.0 && width > 0.0).then(|| (k, overlap / width * edge))
+            })
+            .collect();
+        let alpha = cfg
+            .smoothing_tau_s
+            .map(|tau| 1.0 - (-cfg.frame_period_s() / tau).exp());
+        let channel = || Channel {
+            ring: vec![0.0; n],
+            smoothed: None,
+            spectrum: vec![0.0; n / 2 + 1],
+        };
+        Ok(Self {
+            input: fft.make_input_vec(),
+            output: fft.make_output_vec(),
+            scratch: fft.make_scratch_vec(),
+            fft,
+            window,
+            bins,
+            scale: 2.0 / (n as f64 * sum_w2),
+            alpha,
+            ch: [channel(), channel()],
+            write: 0,
+            since_frame: 0,
+            filled: 0,
+            samples: 0,
+            keep_spectrum: false,
+            cfg,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &BandConfig {
+        &self.cfg
+    }
+
+    /// Keep each frame's full power spectrum for [`BandMeter::spectrum`] (costs a little).
+    pub fn keep_spectrum(&mut self, on: bool) {
+        self.keep_spectrum = on;
+    }
+
+    /// The last frame's one-sided power spectrum per channel (mean-square per bin), when
+    /// kept; bin k is at k·fs/N Hz.
+    pub fn spectrum(&self) -> Option<(&[f32], &[f32])> {
+        self.keep_spectrum
+            .then(|| (&self.ch[0].spectrum[..], &self.ch[1].spectrum[..]))
+    }
+
+    /// Frequency of bin `k`, Hz.
+    pub fn bin_hz(&self, k: usize) -> f64 {
+        k as f64 * f64::from(self.cfg.sample_rate_hz) / self.cfg.fft_size as f64
+    }
+
+    /// Feeds interleaved stereo samples (L, R, L, R, …); appends a frame to `out` at every
+    /// hop once the first window is full. A trailing odd sample is ignored.
+    pub fn process(&mut self, interleaved: &[f32], out: &mut Vec<EarFrame>) {
+        let n = self.cfg.fft_size;
+        for frame in interleaved.chunks_exact(2) {
+            self.ch[0].ring[self.write] = frame[0];
+            self.ch[1].ring[self.write] = frame[1];
+            self.write = (self.write + 1) % n;
+            self.samples += 1;
+            self.since_frame += 1;
+            if self.filled < n {
+                self.filled += 1;
+            }
+            if self.filled == n && self.since_frame >= self.cfg.hop {
+                self.since_frame = 0;
+                let left = self.channel_power(0);
+                let right = self.channel_power(1);
+                out.push(EarFrame {
+                    left,
+                    right,
+                    left_db: power_db(left),
+                    right_db: power_db(right),
+                    at_s: self.samples as f64 / f64::from(self.cfg.sample_rate_hz),
+                });
+            }
+        }
+    }
+
+    fn channel_power(&mut self, c: usize) -> f64 {
+        let n = self.cfg.fft_size;
+        let ch = &mut self.ch[c];
+        // Unroll the ring oldest-first while windowing.
+        let (newer, older) = ch.ring.split_at(self.write);
+        for ((dst, &s), &w) in self
+            .input
+            .iter_mut()
+            .zip(older.iter().chain(newer.iter()))
+            .zip(&self.window)
+        {
+            *dst = s * w;
+        }
+        // Lengths are fixed at construction, so the FFT cannot fail.
+        let _ = self
+            .fft
+            .process_with_scratch(&mut self.input, &mut self.output, &mut self.scratch);
+        let mut p = 0.0;
+        for &(k, w) in &self.bins {
+            p += f64::from(self.output[k].norm_sqr()) * w;
+        }
+        p *= self.scale;
+        if self.keep_spectrum {
+            let scale = self.scale as f32;
+            for (k, (dst, x)) in ch.spectrum.iter_mut().zip(&self.output).enumerate() {
+                let edge = if k == 0 || k == n / 2 { 0.5 } else { 1.0 };
+                *dst = x.norm_sqr() * scale * edge;
+            }
+        }
+        match (self.alpha, ch.smoothed) {
+            (Some(a), Some(prev)) => {
+                let s = prev + a * (p - prev);
+                ch.smoothed = Some(s);
+                s
+            }
+            (Some(_), None) => {
+                ch.smoothed = Some(p);
+                p
+            }
+            (None, _) => p,
+        }
+    }
+}
+
+/// The frequency of the strongest bin within `[lo, hi]` Hz of a spectrum, refined by
+/// parabolic interpolation of the log power over its neighbours.
+pub fn peak_hz(spectrum: &[f32], bin_hz: f64, lo_hz: f64, hi_hz: f64) -> Option<f64> {
+    let lo = (lo_hz / bin_hz).ceil().max(1.0) as usize;
+    let hi = ((hi_hz / bin_hz).floor() as usize).min(spectrum.len().saturating_sub(2));
+    if lo > hi {
+        return None;
+    }
+    let k = (lo..=hi).max_by(|&a, &b| spectrum[a].total_cmp(&spectrum[b]))?;
+    let l = |i: usize| f64::from(spectrum[i].max(1e-30)).ln();
+    let (a, b, c) = (l(k - 1), l(k), l(k + 1));
+    let denom = a - 2.0 * b + c;
+    let delta = if denom.abs() > 1e-12 {
+        (0.5 * (a - c) / denom).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    Some((k as f64 + delta) * bin_hz)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn tone(rate: u32, secs: f64, f: f64, amp_l: f64, amp_r: f64) -> Vec<f32> {
+        let n = (f64::from(rate) * secs) as usize;
+        let mut v = Vec::with_capacity(2 * n);
+        for i in 0..n {
+            let s = (std::f64::consts::TAU * f * i as f64 / f64::from(rate)).sin();
+            v.push((amp_l * s) as f32);
+            v.push((amp_r * s) as f32);
+        }
+        v
+    }
+
+    fn mean_db(frames: &[EarFrame]) -> (f64, f64) {
+        let n = frames.len() as f64;
+        let l = frames.iter().map(|f| f.left).sum::<f64>() / n;
+        let r = frames.iter().map(|f| f.right).sum::<f64>() / n;
+        (power_db(l), power_db(r))
+    }
+
+    fn run(cfg: BandConfig, samples: &[f32]) -> Vec<EarFrame> {
+        let mut m = BandMeter::new(cfg).unwrap();
+        let mut out = Vec::new();
+        m.process(samples, &mut out);
+        out
+    }
+
+    #[test]
+    fn balance_of_a_minus_6_and_minus_12_dbfs_tone_is_6_db() {
+        for rate in [48_000, 44_100, 16_000] {
+            let cfg = BandConfig {
+                band_low_hz: 1800.0,
+                band_high_hz: 2200.0,
+                ..BandConfig::around(rate, 2000.0)
+            };
+            let a_l = 10f64.powf(-6.0 / 20.0);
+            let a_r = 10f64.powf(-12.0 / 20.0);
+            let frames = run(cfg, &tone(rate, 1.0, 2000.0, a_l, a_r));
+            let (l, r) = mean_db(&frames);
+            assert!((l - r - 6.0).abs() < 0.2, "{rate}: balance {}", l - r);
+            // A −6 dBFS sine is −9.03 dB of mean-square power.
+            assert!((l + 9.03).abs() < 0.2, "{rate}: left {l}");
+        }
+    }
+
+    #[test]
+    fn out_of_band_tone_is_attenuated_by_more_than_40_db() {
+        let cfg = BandConfig {
+            band_low_hz: 1800.0,
+            band_high_hz: 2200.0,
+            ..BandConfig::around(48_000, 2000.0)
+        };
+        let inside = mean_db(&run(cfg.clone(), &tone(48_000, 1.0, 2000.0, 0.5, 0.5))).0;
+        let outside = mean_db(&run(cfg, &tone(48_000, 1.0, 5000.0, 0.5, 0.5))).0;
+        assert!(inside - outside >= 40.0, "only {} dB", inside - outside);
+    }
+
+    #[test]
+    fn white_noise_reads_its_band_share() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let sigma = 0.1f64;
+        // Uniform noise of variance σ²: ±σ√3.
+        let a = sigma * 3f64.sqrt();
+        let samples: Vec<f32> = (0..2 * 48_000 * 4)
+            .map(|_| rng.gen_range(-a..a) as f32)
+            .collect();
+        let cfg = BandConfig {
+            band_low_hz: 1800.0,
+            band_high_hz: 2200.0,
+            ..BandConfig::around(48_000, 2000.0)
+        };
+        let (l, r) = mean_db(&run(cfg, &samples));
+        let expect = power_db(sigma * sigma * 400.0 / 24_000.0);
+        assert!(
+            (l - expect).abs() < 0.5 && (r - expect).abs() < 0.5,
+            "{l} {r} vs {expect}"
+        );
+    }
+
+    #[test]
+    fn frames_come_every_hop_with_times() {
+        let cfg = BandConfig::around(48_000, 2000.0);
+        let frames = run(cfg, &tone(48_000, 1.0, 2000.0, 0.1, 0.1));
+        // First frame when 2048 samples are in, then every 1024.
+        assert_eq!(frames.len(), 1 + (48_000 - 2048) / 1024);
+        assert!((frames[0].at_s - 2048.0 / 48_000.0).abs() < 1e-12);
+        assert!((frames[1].at_s - frames[0].at_s - 1024.0 / 48_000.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn smoothing_follows_a_step_with_its_time_constant() {
+        let mut cfg = BandConfig::around(48_000, 2000.0);
+        cfg.smoothing_tau_s = Some(0.2);
+        let mut m = BandMeter::new(cfg).unwrap();
+        let mut out = Vec::new();
+        m.process(&tone(48_000, 1.0, 2000.0, 0.1, 0.1), &mut out);
+        let low = out.last().unwrap().left;
+        out.clear();
+        m.process(&tone(48_000, 0.2, 2000.0, 0.2, 0.2), &mut out);
+        // After one time constant, 1 − 1/e of a 4× step (window lag aside).
+        let frac = (out.last().unwrap().left - low) / (4.0 * low - low);
+        assert!((0.5..0.75).contains(&frac), "{frac}");
+    }
+
+    #[test]
+    fn peak_is_found_between_bins() {
+        let cfg = BandConfig::around(48_000, 2000.0);
+        let mut m = BandMeter::new(cfg).unwrap();
+        m.keep_spectrum(true);
+        let mut out = Vec::new();
+        m.process(&tone(48_000, 0.5, 2311.0, 0.3, 0.3), &mut out);
+        let (l, _) = m.spectrum().unwrap();
+        let f = peak_hz(l, m.bin_hz(1), 1000.0, 4000.0).unwrap();
+        assert!((f - 2311.0).abs() < 3.0, "{f}");
+    }
+
+    #[test]
+    fn bad_settings_are_named() {
+        let mut cfg = BandConfig::around(16_000, 2000.0);
+        cfg.band_high_hz = 9000.0;
+        assert!(matches!(
+            cfg.validate(),
+            Err(EarsError::BandOutsideNyquist { .. })
+        ));
+        let msg = cfg.validate().unwrap_err().to_string();
+        assert!(msg.contains("8000"), "{msg}");
+        let mut cfg = BandConfig::around(48_000, 2000.0);
+        cfg.fft_size = 1000;
+        assert!(cfg.validate().is_err());
+        cfg.fft_size = 1024;
+        cfg.hop = 2048;
+        assert!(cfg.validate().is_err());
+    }
+}

@@ -1,0 +1,465 @@
+//! The PCM seam and its real side: stereo capture with cpal into a lock-free ring.
+//!
+//! The cpal callback only converts the two configured channels to f32 and copies them into
+//! an `rtrb` ring, counting what does not fit (overruns). Stream errors are latched and
+//! returned by the next [`PcmSource::pull`], so a lost device is an error, never a stall.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use cpal::traits::{DeviceTrait, HostTrait, StreamTrait};
+use cpal::{FromSample, SampleFormat, SizedSample};
+
+use crate::error::EarsError;
+
+/// A source of interleaved stereo PCM blocks (L, R, L, R, … as f32 in [−1, 1]): the one seam
+/// between the band meter and whatever produces sound (cpal, the simulated world, a file).
+pub trait PcmSource: Send {
+    /// Sample rate, Hz.
+    fn sample_rate_hz(&self) -> u32;
+    /// A name for messages (device id, or "simulated world").
+    fn name(&self) -> String;
+    /// Appends to `out` up to `max_frames` frames that are available now; returns how many.
+    /// Never blocks.
+    fn pull(&mut self, max_frames: usize, out: &mut Vec<f32>) -> Result<usize, EarsError>;
+}
+
+/// What to capture from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptureConfig {
+    /// Device id (`alsa:hw:1,0`), its id without the host (`hw:1,0`), or its description;
+    /// `None`: the host's default input device.
+    pub device: Option<String>,
+    /// Sample rate; `None`: the device's default.
+    pub sample_rate_hz: Option<u32>,
+    /// Sample format to open the device in (`"i16"`, `"f32"`, …); `None`: the device's
+    /// default. Ask for the format a device really delivers: ALSA's plug layer may drop
+    /// samples when it converts (research/no-hardware.md §2, pitfall 3).
+    pub sample_format: Option<String>,
+    /// Channel index of the left ear.
+    pub left_channel: u16,
+    /// Channel index of the right ear.
+    pub right_channel: u16,
+    /// Ring capacity, s of stereo audio.
+    pub ring_seconds: f64,
+}
+
+impl Default for CaptureConfig {
+    fn default() -> Self {
+        Self {
+            device: None,
+            sample_rate_hz: None,
+            sample_format: None,
+            left_channel: 0,
+            right_channel: 1,
+            ring_seconds: 2.0,
+        }
+    }
+}
+
+/// An input device as `earshot devices` shows it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DeviceInfo {
+    /// Host-qualified id, e.g. `alsa:mockmic`.
+    pub id: String,
+    /// Human-readable description.
+    pub name: String,
+    /// Most input channels of any configuration.
+    pub max_channels: u16,
+    /// Rate ranges offered, Hz.
+    pub rates_hz: Vec<(u32, u32)>,
+    /// Sample formats offered.
+    pub formats: Vec<String>,
+    /// Whether it is the host's default input.
+    pub default: bool,
+}
+
+fn device_id(d: &cpal::Device) -> String {
+    d.id()
+        .map(|id| id.to_string())
+        .unwrap_or_else(|_| d.to_string())
+}
+
+fn device_name(d: &cpal::Device) -> String {
+    d.description()
+        .map(|desc| desc.name().to_string())
+        .unwrap_or_else(|_| d.to_string())
+}
+
+/// Lists the host's input devices with what they offer. Devices that fail to answer are
+/// listed with what is known.
+pub fn list_input_devices(host: &cpal::Host) -> Vec<DeviceInfo> {
+    let default_id = host.default_input_device().map(|d| device_id(&d));
+    let Ok(devices) = host.input_devices() else {
+        return Vec::new();
+    };
+    devices
+        .map(|d| {
+            let id = device_id(&d);
+            let mut info = DeviceInfo {
+                default: default_id.as_deref() == Some(id.as_str()),
+                name: device_name(&d),
+                id,
+                max_channels: 0,
+                rates_hz: Vec::new(),
+                formats: Vec::new(),
+            };
+            if let Ok(configs) = d.supported_input_configs() {
+                for c in configs {
+                    info.max_channels = info.max_channels.max(c.channels());
+                    let r = (c.min_sample_rate(), c.max_sample_rate());
+                    if !info.rates_hz.contains(&r) {
+                        info.rates_hz.push(r);
+                    }
+                    let f = c.sample_format().to_string();
+                    if !info.formats.contains(&f) {
+                        info.formats.push(f);
+                    }
+                }
+            }
+            info
+        })
+        .collect()
+}
+
+/// Finds the device `name` names (or the default).
+fn find_device(host: &cpal::Host, name: Option<&str>) -> Result<cpal::Device, EarsError> {
+    let available = || {
+        list_input_devices(host)
+            .into_iter()
+            .map(|d| format!("{} ({})", d.id, d.name))
+            .collect::<Vec<_>>()
+    };
+    let Some(name) = name else {
+        return host
+            .default_input_device()
+            .ok_or_else(|| EarsError::NoDefaultDevice {
+                available: available(),
+            });
+    };
+    let devices = host.input_devices().map_err(|e| EarsError::Backend {
+        device: name.to_string(),
+        message: e.to_string(),
+    })?;
+    for d in devices {
+        let id = device_id(&d);
+        let bare = id.split_once(':').map(|(_, rest)| rest.to_string());
+        if id == name || bare.as_deref() == Some(name) || device_name(&d) == name {
+            return Ok(d);
+        }
+    }
+    Err(EarsError::NoSuchDevice {
+        name: name.to_string(),
+        available: available(),
+    })
+}
+
+fn parse_format(s: &str) -> Option<SampleFormat> {
+    use SampleFormat::*;
+    Some(match s.to_ascii_lowercase().as_str() {
+        "i8" => I8,
+        "i16" => I16,
+        "i24" => I24,
+        "i32" => I32,
+        "i64" => I64,
+        "u8" => U8,
+        "u16" => U16,
+        "u24" => U24,
+        "u32" => U32,
+        "u64" => U64,
+        "f32" => F32,
+        "f64" => F64,
+        _ => return None,
+    })
+}
+
+/// Live capture from a cpal input device.
+pub struct Capture {
+    _stream: cpal::Stream,
+    consumer: rtrb::Consumer<f32>,
+    overruns: Arc<AtomicU64>,
+    failure: Arc<Mutex<Option<String>>>,
+    rate: u32,
+    device: String,
+    /// The format the stream was opened in.
+    pub format: SampleFormat,
+    /// The device's channel count as opened.
+    pub channels: u16,
+}
+
+/// Picks the narrowest configuration with the channels, rate and format asked for, or says
+/// which of the three the device lacks.
+fn choose_config(
+    configs: &[cpal::SupportedStreamConfigRange],
+    id: &str,
+    wanted_ch: u16,
+    rate: u32,
+    format: SampleFormat,
+) -> Result<cpal::SupportedStreamConfigRange, EarsError> {
+    let max_ch = configs.iter().map(|c| c.channels()).max().unwrap_or(0);
+    if max_ch <= wanted_ch {
+        return Err(EarsError::TooFewChannels {
+            device: id.to_string(),
+            channels: max_ch,
+            wanted: wanted_ch,
+        });
+    }
+    let fits = |c: &cpal::SupportedStreamConfigRange| {
+        c.channels() > wanted_ch && (c.min_sample_rate()..=c.max_sample_rate()).contains(&rate)
+    };
+    if !configs.iter().any(fits) {
+        let offered = configs
+            .iter()
+            .map(|c| format!("{}..{} Hz", c.min_sample_rate(), c.max_sample_rate()))
+            .collect::<Vec<_>>()
+            .join(", ");
+        return Err(EarsError::UnsupportedRate {
+            device: id.to_string(),
+            rate_hz: rate,
+            offered,
+        });
+    }
+    configs
+        .iter()
+        .filter(|c| fits(c) && c.sample_format() == format)
+        .min_by_key(|c| c.channels())
+        .cloned()
+        .ok_or_else(|| EarsError::UnsupportedFormat {
+            device: id.to_string(),
+            format: format.to_string(),
+        })
+}
+
+struct Pick {
+    left: usize,
+    right: usize,
+    channels: usize,
+}
+
+/// Copies the picked channels of an interleaved block into the ring as f32.
+fn copy_block<T>(data: &[T], pick: &Pick, producer: &mut rtrb::Producer<f32>, overruns: &AtomicU64)
+where
+    T: SizedSample,
+    f32: FromSample<T>,
+{
+    let frames = data.len() / pick.channels;
+    let fits = (producer.slots() / 2).min(frames);
+    if fits < frames {
+        overruns.fetch_add((frames - fits) as u64, Ordering::Relaxed);
+    }
+    if let Ok(chunk) = producer.write_chunk_uninit(fits * 2) {
+        let samples = data.chunks_exact(pick.channels).take(fits).flat_map(|f| {
+            [
+                f32::from_sample_(f[pick.left]),
+                f32::from_sample_(f[pick.right]),
+            ]
+        });
+        chunk.fill_from_iter(samples);
+    }
+}
+
+impl Capture {
+    /// Opens and starts the stream `cfg` describes on `host`.
+    pub fn open(host: &cpal::Host, cfg: &CaptureConfig) -> Result<Capture, EarsError> {
+        let device = find_device(host, cfg.device.as_deref())?;
+        let id = device_id(&device);
+        let backend = |e: cpal::Error| EarsError::Backend {
+            device: id.clone(),
+            message: e.to_string(),
+        };
+        let default = device.default_input_config().map_err(backend)?;
+        let wanted_ch = cfg.left_channel.max(cfg.right_channel);
+        let rate = cfg.sample_rate_hz.unwrap_or(default.sample_rate());
+        let format = match &cfg.sample_format {
+            Some(f) => parse_format(f).ok_or_else(|| EarsError::UnsupportedFormat {
+                device: id.clone(),
+                format: f.clone(),
+            })?,
+            None => default.sample_format(),
+        };
+        let configs: Vec<_> = device.supported_input_configs().map_err(backend)?.collect();
+        let chosen = choose_config(&configs, &id, wanted_ch, rate, format)?;
+        let channels = chosen.channels();
+        let stream_cfg = cpal::StreamConfig {
+            channels,
+            sample_rate: rate,
+            buffer_size: cpal::BufferSize::Default,
+        };
+        let capacity = ((cfg.ring_seconds.max(0.1) * f64::from(rate)) as usize * 2).max(4096);
+        let (mut producer, consumer) = rtrb::RingBuffer::new(capacity);
+        let overruns = Arc::new(AtomicU64::new(0));
+        let failure = Arc::new(Mutex::new(None));
+        let pick = Pick {
+            left: usize::from(cfg.left_channel),
+            right: usize::from(cfg.right_channel),
+            channels: usize::from(channels),
+        };
+        let cb_overruns = overruns.clone();
+        let data_cb = move |data: &cpal::Data, _: &cpal::InputCallbackInfo| {
+            macro_rules! copy {
+                ($t:ty) => {
+                    if let Some(s) = data.as_slice::<$t>() {
+                        copy_block(s, &pick, &mut producer, &cb_overruns)
+                    }
+                };
+            }
+            match data.sample_format() {
+                SampleFormat::I8 => copy!(i8),
+                SampleFormat::I16 => copy!(i16),
+                SampleFormat::I24 => copy!(cpal::I24),
+                SampleFormat::I32 => copy!(i32),
+                SampleFormat::I64 => copy!(i64),
+                SampleFormat::U8 => copy!(u8),
+                SampleFormat::U16 => copy!(u16),
+                SampleFormat::U24 => copy!(cpal::U24),
+                SampleFormat::U32 => copy!(u32),
+                SampleFormat::U64 => copy!(u64),
+                SampleFormat::F32 => copy!(f32),
+                SampleFormat::F64 => copy!(f64),
+                _ => {}
+            }
+        };
+        let cb_failure = failure.clone();
+        let err_cb = move |e: cpal::Error| {
+            if let Ok(mut f) = cb_failure.lock() {
+                f.get_or_insert_with(|| e.to_string());
+            }
+        };
+        let stream = device
+            .build_input_stream_raw(stream_cfg, format, data_cb, err_cb, None)
+            .map_err(backend)?;
+        stream.play().map_err(backend)?;
+        tracing::info!(
+            "capturing {id} at {rate} Hz, {channels} channels, {format}, ears on channels {} and {}",
+            cfg.left_channel,
+            cfg.right_channel
+        );
+        Ok(Capture {
+            _stream: stream,
+            consumer,
+            overruns,
+            failure,
+            rate,
+            device: id,
+            format,
+            channels,
+        })
+    }
+
+    /// Frames dropped because the ring was full (the reader fell behind).
+    pub fn overruns(&self) -> u64 {
+        self.overruns.load(Ordering::Relaxed)
+    }
+}
+
+impl PcmSource for Capture {
+    fn sample_rate_hz(&self) -> u32 {
+        self.rate
+    }
+
+    fn name(&self) -> String {
+        self.device.clone()
+    }
+
+    fn pull(&mut self, max_frames: usize, out: &mut Vec<f32>) -> Result<usize, EarsError> {
+        if let Some(message) = self.failure.lock().ok().and_then(|f| f.clone()) {
+            return Err(EarsError::StreamFailed {
+                device: self.device.clone(),
+                message,
+            });
+        }
+        let n = (self.consumer.slots() / 2).min(max_frames) * 2;
+        if n == 0 {
+            return Ok(0);
+        }
+        let start = out.len();
+        out.resize(start + n, 0.0);
+        let (got, _) = self.consumer.pop_partial_slice(&mut out[start..]);
+        let got = got.len();
+        out.truncate(start + got);
+        Ok(got / 2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cpal::{SupportedBufferSize, SupportedStreamConfigRange};
+
+    fn range(ch: u16, lo: u32, hi: u32, f: SampleFormat) -> SupportedStreamConfigRange {
+        SupportedStreamConfigRange::new(ch, lo, hi, SupportedBufferSize::Unknown, f)
+    }
+
+    #[test]
+    fn mono_device_is_refused_naming_it() {
+        let err = choose_config(
+            &[range(1, 8000, 48000, SampleFormat::I16)],
+            "alsa:mono",
+            1,
+            48000,
+            SampleFormat::I16,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            EarsError::TooFewChannels {
+                channels: 1,
+                wanted: 1,
+                ..
+            }
+        ));
+        assert!(err.to_string().contains("alsa:mono"));
+    }
+
+    #[test]
+    fn rate_and_format_are_checked_and_the_narrowest_config_chosen() {
+        let cfgs = [
+            range(2, 44100, 48000, SampleFormat::I16),
+            range(4, 8000, 96000, SampleFormat::I16),
+            range(2, 16000, 16000, SampleFormat::F32),
+        ];
+        let c = choose_config(&cfgs, "d", 1, 48000, SampleFormat::I16).unwrap();
+        assert_eq!(c.channels(), 2);
+        let c = choose_config(&cfgs, "d", 1, 16000, SampleFormat::I16).unwrap();
+        assert_eq!(c.channels(), 4);
+        let err = choose_config(&cfgs, "d", 1, 192000, SampleFormat::I16).unwrap_err();
+        assert!(
+            err.to_string().contains("192000 Hz") && err.to_string().contains("8000..96000"),
+            "{err}"
+        );
+        let err = choose_config(&cfgs, "d", 1, 48000, SampleFormat::U8).unwrap_err();
+        assert!(matches!(err, EarsError::UnsupportedFormat { .. }), "{err}");
+    }
+
+    #[test]
+    fn every_common_format_converts_to_the_same_level() {
+        let pick = Pick {
+            left: 1,
+            right: 0,
+            channels: 2,
+        };
+        let (mut p, mut c) = rtrb::RingBuffer::new(16);
+        let over = AtomicU64::new(0);
+        copy_block(&[0i16, i16::MAX, 0, i16::MIN], &pick, &mut p, &over);
+        copy_block(&[0.0f32, 1.0, 0.0, -1.0], &pick, &mut p, &over);
+        copy_block(&[128u8, 255, 128, 0], &pick, &mut p, &over);
+        let mut v = Vec::new();
+        while let Ok(x) = c.pop() {
+            v.push(x);
+        }
+        // Left is channel 1, right channel 0.
+        for chunk in v.chunks(4) {
+            assert!(
+                (chunk[0] - 1.0).abs() < 0.01 && chunk[1].abs() < 0.01,
+                "{v:?}"
+            );
+            assert!(
+                (chunk[2] + 1.0).abs() < 0.01 && chunk[3].abs() < 0.01,
+                "{v:?}"
+            );
+        }
+        // A full ring counts the frames it could not take.
+        copy_block(&[0.5f32; 40], &pick, &mut p, &over);
+        assert_eq!(over.load(Ordering::Relaxed), 20 - 8);
+    }
+}
