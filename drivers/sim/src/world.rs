@@ -1,0 +1,369 @@
+//! The simulated world: a leader on its course, the acoustics, and the emulated follower,
+//! on one clock. The mock ears ([`SimEars`]) pull PCM up to "now" on tokio's clock (real or
+//! paused), synthesized from the follower pose the robot emulator integrated — so what the
+//! ears hear is what the robot's motion implies. Scenario changes fire at stated times.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use earshot_base::{Pose2, Profile};
+use earshot_ears::{EarsError, PcmSource};
+use serde::{Deserialize, Serialize};
+use tokio::time::Instant;
+
+use crate::acoustics::{AcousticConfig, Acoustics};
+use crate::course::{CourseError, Leader, LeaderPath};
+use crate::emulator::Emulator;
+use crate::robot::RobotConfig;
+
+/// Something a scenario changes mid-run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Change {
+    /// Ear gains (left, right), dB.
+    EarGainDb {
+        /// Left, dB.
+        left_db: f64,
+        /// Right, dB.
+        right_db: f64,
+    },
+    /// Wheel speed multipliers (1.0 = healthy).
+    WheelGain {
+        /// Left.
+        left: f64,
+        /// Right.
+        right: f64,
+    },
+    /// The leader's tone, Hz.
+    ToneHz {
+        /// Hz.
+        hz: f64,
+    },
+    /// The leader's cruise speed, m/s.
+    LeaderSpeed {
+        /// m/s.
+        m_s: f64,
+    },
+    /// The leader's source level, dB at 1 m.
+    SourceLevelDb {
+        /// dB.
+        db: f64,
+    },
+}
+
+/// A change and when it happens, s of world time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scheduled {
+    /// World time, s.
+    pub at_s: f64,
+    /// What changes.
+    pub change: Change,
+}
+
+/// The world's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// How the leader moves.
+    pub leader: LeaderPath,
+    /// The leader waits this long at its start before driving, s.
+    pub leader_wait_s: f64,
+    /// The acoustics.
+    pub acoustics: AcousticConfig,
+    /// The follower starts this far behind the leader, facing the same way, m.
+    pub formation_distance_m: f64,
+    /// Or at this pose (x m, y m, heading deg), if given.
+    pub follower_start: Option<(f64, f64, f64)>,
+    /// Scenario changes.
+    pub schedule: Vec<Scheduled>,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        Self {
+            leader: LeaderPath::paper_course(),
+            leader_wait_s: 0.0,
+            acoustics: AcousticConfig::default(),
+            formation_distance_m: 1.5,
+            follower_start: None,
+            schedule: Vec::new(),
+        }
+    }
+}
+
+struct State {
+    leader: Leader,
+    acoustics: Acoustics,
+    wait_s: f64,
+    last_leader: Pose2,
+    last_follower: Pose2,
+    pending: VecDeque<Scheduled>,
+    applied: Vec<Scheduled>,
+}
+
+/// The world, shared by the mock ears, the experiment and the tests.
+#[derive(Clone)]
+pub struct World {
+    state: Arc<Mutex<State>>,
+    emulator: Emulator,
+    epoch: Instant,
+}
+
+impl World {
+    /// Builds the world and the emulated follower (profile `profile`, at its start pose),
+    /// starting the clock now.
+    pub fn new(cfg: WorldConfig, profile: Profile, seed: u64) -> Result<World, CourseError> {
+        let leader = Leader::new(cfg.leader.clone())?;
+        let start = match cfg.follower_start {
+            Some((x, y, yaw)) => Pose2 {
+                x_m: x,
+                y_m: y,
+                yaw_rad: yaw.to_radians(),
+            },
+            None => {
+                let p = leader.pose();
+                Pose2 {
+                    x_m: p.x_m - cfg.formation_distance_m * p.yaw_rad.cos(),
+                    y_m: p.y_m - cfg.formation_distance_m * p.yaw_rad.sin(),
+                    yaw_rad: p.yaw_rad,
+                }
+            }
+        };
+        let mut robot = RobotConfig::new(profile);
+        robot.start = start;
+        let emulator = Emulator::new(robot, seed);
+        let mut schedule = cfg.schedule.clone();
+        schedule.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        let state = State {
+            last_leader: leader.pose(),
+            leader,
+            acoustics: Acoustics::new(cfg.acoustics.clone()),
+            wait_s: cfg.leader_wait_s.max(0.0),
+            last_follower: start,
+            pending: schedule.into(),
+            applied: Vec::new(),
+        };
+        Ok(World {
+            state: Arc::new(Mutex::new(state)),
+            emulator,
+            epoch: Instant::now(),
+        })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The emulated follower robot.
+    pub fn emulator(&self) -> &Emulator {
+        &self.emulator
+    }
+
+    /// Seconds of world time synthesized so far.
+    pub fn time_s(&self) -> f64 {
+        self.lock().acoustics.time_s()
+    }
+
+    /// Seconds on the world's clock (tokio's, since the world was built).
+    pub fn clock_s(&self) -> f64 {
+        self.epoch.elapsed().as_secs_f64()
+    }
+
+    /// The leader's pose at the current world time.
+    pub fn leader_pose(&self) -> Pose2 {
+        self.lock().leader.pose()
+    }
+
+    /// A copy of the leader (laps, speed, distance).
+    pub fn leader(&self) -> Leader {
+        self.lock().leader.clone()
+    }
+
+    /// The follower's ground-truth pose now.
+    pub fn follower_pose(&self) -> Pose2 {
+        self.emulator.snapshot().truth
+    }
+
+    /// The acoustic settings in force now.
+    pub fn acoustics(&self) -> AcousticConfig {
+        self.lock().acoustics.config().clone()
+    }
+
+    /// Changes applied so far, with their times.
+    pub fn applied(&self) -> Vec<Scheduled> {
+        self.lock().applied.clone()
+    }
+
+    /// Applies a change now (in addition to the schedule).
+    pub fn apply(&self, change: Change) {
+        let mut s = self.lock();
+        let at_s = s.acoustics.time_s();
+        self.apply_locked(&mut s, Scheduled { at_s, change });
+    }
+
+    fn apply_locked(&self, s: &mut State, sc: Scheduled) {
+        let a = s.acoustics.config_mut();
+        match sc.change {
+            Change::EarGainDb { left_db, right_db } => a.ear_gain_db = (left_db, right_db),
+            Change::ToneHz { hz } => a.tone_hz = hz,
+            Change::SourceLevelDb { db } => a.source_level_db = db,
+            Change::LeaderSpeed { m_s } => s.leader.set_speed(m_s),
+            Change::WheelGain { left, right } => {
+                let mut c = self.emulator.with_robot(|r| r.conditions());
+                c.wheel_gain = (left, right);
+                self.emulator.set_conditions(c);
+            }
+        }
+        tracing::info!("world t={:.2} s: {:?}", sc.at_s, sc.change);
+        s.applied.push(sc);
+    }
+
+    /// Synthesizes `frames` frames from the current world time, advancing the leader and
+    /// applying scheduled changes at their exact sample.
+    pub fn synthesize(&self, frames: usize, out: &mut Vec<f32>) {
+        let follower_now = self.emulator.snapshot().truth;
+        let mut s = self.lock();
+        let fs = f64::from(s.acoustics.config().sample_rate_hz);
+        let mut left = frames;
+        let f0 = s.last_follower;
+        let total = frames.max(1) as f64;
+        let lerp = |k: f64| Pose2 {
+            x_m: f0.x_m + (follower_now.x_m - f0.x_m) * k,
+            y_m: f0.y_m + (follower_now.y_m - f0.y_m) * k,
+            yaw_rad: f0.yaw_rad + (follower_now.yaw_rad - f0.yaw_rad) * k,
+        };
+        while left > 0 {
+            let t = s.acoustics.time_s();
+            let mut n = left;
+            if let Some(next) = s.pending.front().copied() {
+                let due = ((next.at_s - t) * fs).ceil().max(0.0) as usize;
+                if due == 0 {
+                    s.pending.pop_front();
+                    self.apply_locked(&mut s, next);
+                    continue;
+                }
+                n = n.min(due);
+            }
+            let done = (frames - left) as f64;
+            let fa = lerp(done / total);
+            let fb = lerp((done + n as f64) / total);
+            let la = s.leader.pose();
+            let dt = n as f64 / fs;
+            // The leader waits at its start, then drives.
+            let drive = (t + dt - s.wait_s).max(0.0) - (t - s.wait_s).max(0.0);
+            s.leader.advance(drive);
+            let lb = s.leader.pose();
+            s.acoustics.synthesize(la, lb, fa, fb, n, out);
+            left -= n;
+        }
+        s.last_leader = s.leader.pose();
+        s.last_follower = follower_now;
+    }
+
+    /// Mock ears fed by this world.
+    pub fn ears(&self) -> SimEars {
+        SimEars {
+            world: self.clone(),
+            name: "simulated world".into(),
+        }
+    }
+}
+
+/// The simulated side of the PCM seam: delivers the audio of the world up to now.
+pub struct SimEars {
+    world: World,
+    name: String,
+}
+
+impl PcmSource for SimEars {
+    fn sample_rate_hz(&self) -> u32 {
+        self.world.lock().acoustics.config().sample_rate_hz
+    }
+
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn pull(&mut self, max_frames: usize, out: &mut Vec<f32>) -> Result<usize, EarsError> {
+        let fs = f64::from(self.sample_rate_hz());
+        let due_total = (self.world.clock_s() * fs).floor() as u64;
+        let done = (self.world.time_s() * fs).round() as u64;
+        let n = (due_total.saturating_sub(done) as usize).min(max_frames);
+        if n > 0 {
+            self.world.synthesize(n, out);
+        }
+        Ok(n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use earshot_base::profile;
+    use earshot_ears::{BandConfig, Ears};
+
+    fn world(cfg: WorldConfig) -> World {
+        World::new(cfg, profile::by_key("p3dx").unwrap(), 3).unwrap()
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn ears_deliver_the_audio_of_elapsed_time() {
+        let w = world(WorldConfig::default());
+        let mut ears = Ears::new(Box::new(w.ears()), BandConfig::around(48_000, 2000.0)).unwrap();
+        tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+        let n = ears.poll().unwrap().len();
+        // 0.5 s at 48 kHz: (24000 − 2048)/1024 + 1 frames.
+        assert_eq!(n, 22);
+        assert!((w.time_s() - 0.5).abs() < 1e-9);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn scheduled_changes_fire_at_their_sample() {
+        let cfg = WorldConfig {
+            schedule: vec![Scheduled {
+                at_s: 0.25,
+                change: Change::EarGainDb {
+                    left_db: -6.0,
+                    right_db: 0.0,
+                },
+            }],
+            ..WorldConfig::default()
+        };
+        let w = world(cfg);
+        let mut pcm = Vec::new();
+        w.synthesize(24_000, &mut pcm);
+        let applied = w.applied();
+        assert_eq!(applied.len(), 1);
+        assert_eq!(applied[0].at_s, 0.25);
+        assert_eq!(w.acoustics().ear_gain_db, (-6.0, 0.0));
+        // Left RMS over 0.1 s before vs after the change: 6 dB (the scene is near still).
+        let rms = |range: std::ops::Range<usize>| {
+            let ms: f64 = range
+                .clone()
+                .map(|i| f64::from(pcm[2 * i]).powi(2))
+                .sum::<f64>()
+                / range.len() as f64;
+            10.0 * ms.log10()
+        };
+        let drop = rms(7200..12000) - rms(12000..16800);
+        assert!((drop - 6.0).abs() < 0.3, "{drop}");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn follower_starts_in_formation_and_the_leader_waits() {
+        let cfg = WorldConfig {
+            leader_wait_s: 1.0,
+            ..WorldConfig::default()
+        };
+        let w = world(cfg);
+        let f = w.follower_pose();
+        let l = w.leader_pose();
+        assert!(((l.x_m - f.x_m) - 1.5).abs() < 1e-9 && (l.y_m - f.y_m).abs() < 1e-9);
+        let mut pcm = Vec::new();
+        w.synthesize(48_000, &mut pcm);
+        assert_eq!(w.leader_pose(), l, "still waiting");
+        w.synthesize(48_000, &mut pcm);
+        assert!((w.leader_pose().x_m - l.x_m - 0.3).abs() < 1e-9);
+    }
+}
