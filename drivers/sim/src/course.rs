@@ -217,10 +217,8 @@ impl Leader {
                 turn_rate_deg_s,
                 ..
             } => {
-                if !(*speed_m_s > 0.0 && *turn_rate_deg_s > 0.0)
-                    || !speed_m_s.is_finite()
-                    || !turn_rate_deg_s.is_finite()
-                {
+                let ok = |v: f64| v.is_finite() && v > 0.0;
+                if !ok(*speed_m_s) || !ok(*turn_rate_deg_s) {
                     return Err(CourseError::BadLimits);
                 }
                 let radius = speed_m_s / turn_rate_deg_s.to_radians();
@@ -339,7 +337,7 @@ impl Leader {
 
     /// Drives for `dt` seconds.
     pub fn advance(&mut self, dt: f64) {
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return;
         }
         self.t += dt;
