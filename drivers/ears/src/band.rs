@@ -105,8 +105,8 @@ pub fn power_db(p: f64) -> f64 {
 
 /// One channel's state.
 struct Channel {
-    /// The last `fft_size` samples, as a ring.
-    ring: Vec<f32>,
+    /// The newest samples, oldest first; a frame is due when it holds `fft_size`.
+    hist: Vec<f32>,
     smoothed: Option<f64>,
     spectrum: Vec<f32>,
 }
@@ -122,9 +122,8 @@ pub struct BandMeter {
     scale: f64,
     alpha: Option<f64>,
     ch: [Channel; 2],
-    write: usize,
-    since_frame: usize,
-    filled: usize,
+    /// Valid samples in each channel's `hist`.
+    len: usize,
     samples: u64,
     input: Vec<f32>,
     output: Vec<Complex<f32>>,
@@ -162,7 +161,7 @@ impl BandMeter {
             .smoothing_tau_s
             .map(|tau| 1.0 - (-cfg.frame_period_s() / tau).exp());
         let channel = || Channel {
-            ring: vec![0.0; n],
+            hist: vec![0.0; n],
             smoothed: None,
             spectrum: vec![0.0; n / 2 + 1],
         };
@@ -176,9 +175,7 @@ impl BandMeter {
             scale: 2.0 / (n as f64 * sum_w2),
             alpha,
             ch: [channel(), channel()],
-            write: 0,
-            since_frame: 0,
-            filled: 0,
+            len: 0,
             samples: 0,
             keep_spectrum: false,
             cfg,
@@ -211,17 +208,22 @@ impl BandMeter {
     /// hop once the first window is full. A trailing odd sample is ignored.
     pub fn process(&mut self, interleaved: &[f32], out: &mut Vec<EarFrame>) {
         let n = self.cfg.fft_size;
-        for frame in interleaved.chunks_exact(2) {
-            self.ch[0].ring[self.write] = frame[0];
-            self.ch[1].ring[self.write] = frame[1];
-            self.write = (self.write + 1) % n;
-            self.samples += 1;
-            self.since_frame += 1;
-            if self.filled < n {
-                self.filled += 1;
+        let mut rest = &interleaved[..interleaved.len() & !1];
+        while !rest.is_empty() {
+            // Deinterleave straight into the two histories, up to the next frame.
+            let take = (n - self.len).min(rest.len() / 2);
+            let (now, later) = rest.split_at(2 * take);
+            let [c0, c1] = &mut self.ch;
+            let span = self.len..self.len + take;
+            let (l, r) = (&mut c0.hist[span.clone()], &mut c1.hist[span]);
+            for ((frame, dl), dr) in now.chunks_exact(2).zip(l).zip(r) {
+                *dl = frame[0];
+                *dr = frame[1];
             }
-            if self.filled == n && self.since_frame >= self.cfg.hop {
-                self.since_frame = 0;
+            rest = later;
+            self.len += take;
+            self.samples += take as u64;
+            if self.len == n {
                 let left = self.channel_power(0);
                 let right = self.channel_power(1);
                 out.push(EarFrame {
@@ -231,6 +233,12 @@ impl BandMeter {
                     right_db: power_db(right),
                     at_s: self.samples as f64 / f64::from(self.cfg.sample_rate_hz),
                 });
+                // Keep the overlap for the next window.
+                let hop = self.cfg.hop;
+                for ch in &mut self.ch {
+                    ch.hist.copy_within(hop..n, 0);
+                }
+                self.len = n - hop;
             }
         }
     }
@@ -238,14 +246,7 @@ impl BandMeter {
     fn channel_power(&mut self, c: usize) -> f64 {
         let n = self.cfg.fft_size;
         let ch = &mut self.ch[c];
-        // Unroll the ring oldest-first while windowing.
-        let (newer, older) = ch.ring.split_at(self.write);
-        for ((dst, &s), &w) in self
-            .input
-            .iter_mut()
-            .zip(older.iter().chain(newer.iter()))
-            .zip(&self.window)
-        {
+        for ((dst, &s), &w) in self.input.iter_mut().zip(&ch.hist).zip(&self.window) {
             *dst = s * w;
         }
         // Lengths are fixed at construction, so the FFT cannot fail.
