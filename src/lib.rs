@@ -6,3 +6,4 @@
 
 pub mod basecmd;
 pub mod config;
+pub mod earscmd;

@@ -98,6 +98,42 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// List audio input devices (channels, rates, formats) and serial ports.
+    Devices {
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// A live meter of the two ears: band level per ear, balance and peak frequency.
+    Listen {
+        /// Audio input device (id such as alsa:hw:1,0, or its description); default: the default input.
+        #[arg(long, conflicts_with = "sim")]
+        device: Option<String>,
+        /// Listen to the simulated world instead of a device.
+        #[arg(long)]
+        sim: bool,
+        /// The band, Hz.
+        #[arg(long, default_value = "1800..2200")]
+        band: String,
+        /// Stop after this long (default: until Ctrl-C).
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Sample rate, Hz (default: the device's).
+        #[arg(long)]
+        rate: Option<u32>,
+        /// Sample format to open the device in (i16, i32, f32, ...; default: the device's).
+        #[arg(long)]
+        format: Option<String>,
+        /// Channel index of the left ear.
+        #[arg(long, default_value_t = 0)]
+        left_channel: u16,
+        /// Channel index of the right ear.
+        #[arg(long, default_value_t = 1)]
+        right_channel: u16,
+        /// One JSON object per update.
+        #[arg(long)]
+        json: bool,
+    },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
         #[command(flatten)]
@@ -178,6 +214,33 @@ async fn run(cli: Cli) -> Result<()> {
             basecmd::linkbench(&cfg, connects, round_trips, idle_seconds, json)
                 .await
                 .map(|_| ())
+        }
+        Cmd::Devices { json } => earshot::earscmd::devices(json),
+        Cmd::Listen {
+            device,
+            sim,
+            band,
+            seconds,
+            rate,
+            format,
+            left_channel,
+            right_channel,
+            json,
+        } => {
+            let band = earshot::earscmd::parse_band(&band)?;
+            let source = if sim {
+                earshot::earscmd::ListenSource::Sim
+            } else {
+                earshot::earscmd::ListenSource::Device(earshot_ears::CaptureConfig {
+                    device,
+                    sample_rate_hz: rate,
+                    sample_format: format,
+                    left_channel,
+                    right_channel,
+                    ..Default::default()
+                })
+            };
+            earshot::earscmd::listen(source, band, seconds, json).await
         }
         Cmd::Square {
             base,

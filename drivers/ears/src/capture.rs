@@ -267,7 +267,19 @@ impl Capture {
             device: id.clone(),
             message: e.to_string(),
         };
-        let default = device.default_input_config().map_err(backend)?;
+        let default = device.default_input_config().map_err(|e| {
+            if cfg.device.is_none() && e.kind() == cpal::ErrorKind::DeviceNotAvailable {
+                // The host names a default it cannot open (no card): say what exists.
+                EarsError::NoDefaultDevice {
+                    available: list_input_devices(host)
+                        .into_iter()
+                        .map(|d| format!("{} ({})", d.id, d.name))
+                        .collect(),
+                }
+            } else {
+                backend(e)
+            }
+        })?;
         let wanted_ch = cfg.left_channel.max(cfg.right_channel);
         let rate = cfg.sample_rate_hz.unwrap_or(default.sample_rate());
         let format = match &cfg.sample_format {

@@ -13,6 +13,8 @@ pub mod error;
 
 pub use band::{power_db, BandConfig, BandMeter, EarFrame};
 pub use capture::{list_input_devices, Capture, CaptureConfig, DeviceInfo, PcmSource};
+/// The audio backend, re-exported so callers pick hosts without a direct dependency.
+pub use cpal;
 pub use error::EarsError;
 
 /// A PCM source feeding a band meter: whatever produced the samples, the same FFT path runs.
@@ -57,16 +59,22 @@ impl Ears {
         self.source.name()
     }
 
-    /// Takes everything the source has now through the meter; returns the frames produced
-    /// (possibly none).
+    /// Takes what the source has now through the meter, at most one second of audio per
+    /// call (a source faster than real time must not hold up the control loop); returns the
+    /// frames produced (possibly none).
     pub fn poll(&mut self) -> Result<&[EarFrame], EarsError> {
         self.frames.clear();
-        loop {
+        let budget = self.source.sample_rate_hz() as usize;
+        let mut taken = 0;
+        while taken < budget {
             self.block.clear();
-            let n = self.source.pull(8192, &mut self.block)?;
+            let n = self
+                .source
+                .pull(8192.min(budget - taken), &mut self.block)?;
             if n == 0 {
                 break;
             }
+            taken += n;
             self.meter.process(&self.block, &mut self.frames);
         }
         Ok(&self.frames)

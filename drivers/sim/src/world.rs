@@ -366,4 +366,43 @@ mod tests {
         w.synthesize(48_000, &mut pcm);
         assert!((w.leader_pose().x_m - l.x_m - 0.3).abs() < 1e-9);
     }
+
+    #[tokio::test(start_paused = true)]
+    async fn wheel_tone_and_leader_speed_change_at_their_time() {
+        let at = |at_s, change| Scheduled { at_s, change };
+        let cfg = WorldConfig {
+            schedule: vec![
+                at(
+                    0.5,
+                    Change::WheelGain {
+                        left: 0.9,
+                        right: 1.0,
+                    },
+                ),
+                at(0.5, Change::ToneHz { hz: 2100.0 }),
+                at(1.0, Change::LeaderSpeed { m_s: 0.6 }),
+            ],
+            ..WorldConfig::default()
+        };
+        let w = world(cfg);
+        let x0 = w.leader_pose().x_m;
+        let mut pcm = Vec::new();
+        w.synthesize(24_000 - 1, &mut pcm);
+        assert!(w.applied().is_empty(), "nothing before 0.5 s");
+        w.synthesize(1, &mut pcm);
+        w.synthesize(1, &mut pcm);
+        assert_eq!(w.applied().len(), 2);
+        assert_eq!(
+            w.emulator().with_robot(|r| r.conditions()).wheel_gain,
+            (0.9, 1.0)
+        );
+        assert_eq!(w.acoustics().tone_hz, 2100.0);
+        w.synthesize(48_000 * 2 - 24_001, &mut pcm);
+        // 1 s at 0.3 m/s, then 1 s at 0.6 m/s.
+        assert!(
+            (w.leader_pose().x_m - x0 - 0.9).abs() < 1e-6,
+            "{}",
+            w.leader_pose().x_m - x0
+        );
+    }
 }
