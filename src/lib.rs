@@ -6,4 +6,7 @@
 
 pub mod basecmd;
 pub mod config;
+pub mod control;
 pub mod earscmd;
+pub mod learn;
+pub mod observer;

@@ -1,0 +1,384 @@
+//! Controllers: what to do next from the recent ear history (paper §8.3–8.6).
+//!
+//! Every controller sees the same thing — the normalized ear values of the last ticks,
+//! oldest first — and returns one of three steering actions. Forward speed is not theirs to
+//! choose: the [`SpeedGovernor`] sets it from the intensity, for all of them alike.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::learn::ffnn::Ffnn;
+
+/// A steering action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Action {
+    /// Turn counter-clockwise (toward +y, the left ear's side).
+    Left,
+    /// Hold the heading.
+    Straight,
+    /// Turn clockwise.
+    Right,
+}
+
+impl Action {
+    /// All three, in network output order.
+    pub const ALL: [Action; 3] = [Action::Left, Action::Straight, Action::Right];
+
+    /// Output index in a network (0 left, 1 straight, 2 right).
+    pub fn index(self) -> usize {
+        match self {
+            Action::Left => 0,
+            Action::Straight => 1,
+            Action::Right => 2,
+        }
+    }
+
+    /// The action for an output index.
+    pub fn from_index(i: usize) -> Action {
+        Action::ALL[i.min(2)]
+    }
+
+    /// The mirror image: left and right swapped (the paper's mirroring, §8.3).
+    pub fn mirrored(self) -> Action {
+        match self {
+            Action::Left => Action::Right,
+            Action::Straight => Action::Straight,
+            Action::Right => Action::Left,
+        }
+    }
+
+    /// Lower-case name, as in memory files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Action::Left => "left",
+            Action::Straight => "straight",
+            Action::Right => "right",
+        }
+    }
+
+    /// Turn-rate sign: +1 left (counter-clockwise), 0, −1 right.
+    pub fn turn_sign(self) -> f64 {
+        match self {
+            Action::Left => 1.0,
+            Action::Straight => 0.0,
+            Action::Right => -1.0,
+        }
+    }
+}
+
+/// What the ears said at one tick, normalized to [0, 1] (ML, MR of the paper).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Sense {
+    /// Left ear.
+    pub left: f64,
+    /// Right ear.
+    pub right: f64,
+}
+
+impl Sense {
+    /// Intensity I = (ML + MR)/2 (§8.6).
+    pub fn intensity(&self) -> f64 {
+        (self.left + self.right) / 2.0
+    }
+
+    /// Energy E = ML + MR (8.3).
+    pub fn energy(&self) -> f64 {
+        self.left + self.right
+    }
+
+    /// Ears swapped.
+    pub fn mirrored(&self) -> Sense {
+        Sense {
+            left: self.right,
+            right: self.left,
+        }
+    }
+}
+
+/// Decides the next action from the recent ear history.
+pub trait Controller: Send {
+    /// `history` holds the latest ticks, oldest first, the current one last (never empty
+    /// when called by the runtime). `previous` is the action taken at the last tick.
+    fn decide(&mut self, history: &[Sense], previous: Action) -> Action;
+    /// A short name for logs and telemetry.
+    fn name(&self) -> String;
+    /// How many ticks of history it reads.
+    fn history_len(&self) -> usize {
+        1
+    }
+}
+
+/// The paper's baseline (Braitenberg): turn toward the louder ear outside a dead zone.
+#[derive(Debug, Clone)]
+pub struct Classic {
+    /// |ML − MR| at or below which it goes straight.
+    pub dead_zone: f64,
+}
+
+impl Controller for Classic {
+    fn decide(&mut self, history: &[Sense], _previous: Action) -> Action {
+        let Some(s) = history.last() else {
+            return Action::Straight;
+        };
+        let d = s.left - s.right;
+        if d > self.dead_zone {
+            Action::Left
+        } else if -d > self.dead_zone {
+            Action::Right
+        } else {
+            Action::Straight
+        }
+    }
+
+    fn name(&self) -> String {
+        format!("classic(dead_zone={})", self.dead_zone)
+    }
+}
+
+/// The random-but-purposeful explorer (§8.3): goes straight when both ears rise and are
+/// close (8.1), keeps its action while either ear rises (8.2), else picks at random.
+#[derive(Debug, Clone)]
+pub struct Explorer {
+    /// The closeness factor f of (8.1): straight when Little·f ≥ Big (e.g. 1.05).
+    pub f: f64,
+    rng: ChaCha8Rng,
+}
+
+impl Explorer {
+    /// An explorer with factor `f`, seeded.
+    pub fn new(f: f64, seed: u64) -> Self {
+        Self {
+            f,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+}
+
+impl Controller for Explorer {
+    fn decide(&mut self, history: &[Sense], previous: Action) -> Action {
+        let n = history.len();
+        if n >= 2 {
+            let (now, before) = (history[n - 1], history[n - 2]);
+            let left_up = now.left > before.left;
+            let right_up = now.right > before.right;
+            let big = now.left.max(now.right);
+            let little = now.left.min(now.right);
+            // (8.1) C_Straight.
+            if left_up && right_up && little * self.f >= big {
+                return Action::Straight;
+            }
+            // (8.2) C_Nochange.
+            if left_up || right_up {
+                return previous;
+            }
+        }
+        // Neither: a random choice from {left, straight, right}.
+        Action::ALL[self.rng.gen_range(0..3)]
+    }
+
+    fn name(&self) -> String {
+        format!("explore(f={})", self.f)
+    }
+
+    fn history_len(&self) -> usize {
+        2
+    }
+}
+
+/// How a network reads the history.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NetKind {
+    /// Current ML, MR only (§8.5): 2 inputs.
+    Reactive,
+    /// The last 4 ticks (§8.6): 8 inputs, oldest first.
+    Memory,
+}
+
+impl NetKind {
+    /// Ticks of history the network reads.
+    pub fn window(self) -> usize {
+        match self {
+            NetKind::Reactive => 1,
+            NetKind::Memory => 4,
+        }
+    }
+
+    /// Network inputs.
+    pub fn inputs(self) -> usize {
+        2 * self.window()
+    }
+
+    /// The network inputs for a history (oldest first); a short history repeats its
+    /// oldest tick, as if the ears had held it.
+    pub fn inputs_from(self, history: &[Sense], out: &mut [f32]) {
+        let w = self.window();
+        for k in 0..w {
+            // k = 0 is the oldest of the window.
+            let back = w - 1 - k;
+            let s = if history.is_empty() {
+                Sense::default()
+            } else {
+                history[history
+                    .len()
+                    .saturating_sub(1 + back)
+                    .min(history.len() - 1)]
+            };
+            out[2 * k] = s.left as f32;
+            out[2 * k + 1] = s.right as f32;
+        }
+    }
+}
+
+/// A trained network as a controller.
+#[derive(Debug, Clone)]
+pub struct Neural {
+    /// The network.
+    pub net: Ffnn,
+    /// How it reads the history.
+    pub kind: NetKind,
+    /// A name (controller id) for telemetry.
+    pub id: String,
+    buf: Vec<f32>,
+}
+
+impl Neural {
+    /// Wraps a network.
+    pub fn new(net: Ffnn, kind: NetKind, id: impl Into<String>) -> Self {
+        Self {
+            buf: vec![0.0; kind.inputs()],
+            net,
+            kind,
+            id: id.into(),
+        }
+    }
+}
+
+impl Controller for Neural {
+    fn decide(&mut self, history: &[Sense], _previous: Action) -> Action {
+        self.kind.inputs_from(history, &mut self.buf);
+        self.net.decide(&self.buf)
+    }
+
+    fn name(&self) -> String {
+        self.id.clone()
+    }
+
+    fn history_len(&self) -> usize {
+        self.kind.window()
+    }
+}
+
+/// Forward speed from intensity, shared by every controller: full speed while the leader
+/// is far (I below `far`), slowing linearly to a stop at `stop` (the top of the band), and
+/// standing above it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SpeedGovernor {
+    /// Cruise speed, m/s.
+    pub max_speed_m_s: f64,
+    /// Intensity below which it drives at full speed.
+    pub far: f64,
+    /// Intensity at and above which it stands.
+    pub stop: f64,
+}
+
+impl SpeedGovernor {
+    /// Forward speed for intensity `i`, m/s.
+    pub fn speed(&self, i: f64) -> f64 {
+        if !i.is_finite() {
+            return 0.0;
+        }
+        let span = (self.stop - self.far).max(1e-9);
+        self.max_speed_m_s * ((self.stop - i) / span).clamp(0.0, 1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s(left: f64, right: f64) -> Sense {
+        Sense { left, right }
+    }
+
+    #[test]
+    fn explorer_rule_8_1_at_its_f_boundary() {
+        let mut e = Explorer::new(1.05, 1);
+        // Both rise; Little·f = 0.50·1.05 = 0.525 ≥ Big 0.525: straight.
+        assert_eq!(
+            e.decide(&[s(0.4, 0.4), s(0.525, 0.5)], Action::Left),
+            Action::Straight
+        );
+        // Just beyond the boundary it is not (8.1) but (8.2): keep the previous action.
+        assert_eq!(
+            e.decide(&[s(0.4, 0.4), s(0.526, 0.5)], Action::Left),
+            Action::Left
+        );
+    }
+
+    #[test]
+    fn explorer_rule_8_2_keeps_the_action_while_either_ear_rises() {
+        let mut e = Explorer::new(1.05, 1);
+        assert_eq!(
+            e.decide(&[s(0.5, 0.5), s(0.6, 0.4)], Action::Right),
+            Action::Right
+        );
+        assert_eq!(
+            e.decide(&[s(0.5, 0.5), s(0.4, 0.6)], Action::Left),
+            Action::Left
+        );
+    }
+
+    #[test]
+    fn explorer_otherwise_picks_at_random_and_is_seeded() {
+        let run = |seed| {
+            let mut e = Explorer::new(1.05, seed);
+            (0..300)
+                .map(|_| e.decide(&[s(0.5, 0.5), s(0.4, 0.4)], Action::Straight))
+                .collect::<Vec<_>>()
+        };
+        let a = run(3);
+        assert_eq!(a, run(3));
+        assert_ne!(a, run(4));
+        for act in Action::ALL {
+            let n = a.iter().filter(|&&x| x == act).count();
+            assert!((70..130).contains(&n), "{act:?}: {n}");
+        }
+    }
+
+    #[test]
+    fn classic_turns_toward_the_louder_ear_outside_its_dead_zone() {
+        let mut c = Classic { dead_zone: 0.02 };
+        assert_eq!(c.decide(&[s(0.53, 0.5)], Action::Straight), Action::Left);
+        assert_eq!(c.decide(&[s(0.5, 0.53)], Action::Straight), Action::Right);
+        assert_eq!(
+            c.decide(&[s(0.51, 0.5)], Action::Straight),
+            Action::Straight
+        );
+    }
+
+    #[test]
+    fn governor_slows_to_a_stop_at_the_top_of_the_band() {
+        let g = SpeedGovernor {
+            max_speed_m_s: 0.4,
+            far: 0.5,
+            stop: 0.7,
+        };
+        assert_eq!(g.speed(0.3), 0.4);
+        assert!((g.speed(0.6) - 0.2).abs() < 1e-12);
+        assert_eq!(g.speed(0.8), 0.0);
+        assert_eq!(g.speed(f64::NAN), 0.0);
+    }
+
+    #[test]
+    fn memory_inputs_are_oldest_first_and_padded() {
+        let mut buf = [0f32; 8];
+        NetKind::Memory.inputs_from(&[s(0.1, 0.2), s(0.3, 0.4)], &mut buf);
+        assert_eq!(buf, [0.1, 0.2, 0.1, 0.2, 0.1, 0.2, 0.3, 0.4]);
+        let mut buf = [0f32; 2];
+        NetKind::Reactive.inputs_from(&[s(0.1, 0.2), s(0.3, 0.4)], &mut buf);
+        assert_eq!(buf, [0.3, 0.4]);
+    }
+}

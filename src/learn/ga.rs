@@ -1,0 +1,515 @@
+//! The Elite GA of §8.4, breeding [`Ffnn`] weights and transfer functions against a
+//! training set.
+//!
+//! Each generation keeps the best `top_percent` of the population unchanged (and does not
+//! evaluate them again), and fills the rest with children of two elite parents (uniform
+//! crossover of weights and transfer functions, then mutation). Fitness is agreement with
+//! the positive examples plus disagreement with the negative ones, each weighted, over the
+//! total weight: 1.0 is perfect.
+//!
+//! Speed comes from the layout: examples are stored input-major (one contiguous column per
+//! input), and a network is evaluated on eight examples at a time in fixed-size lanes the
+//! compiler vectorizes; on x86-64 with AVX2 the same code is compiled for those units and
+//! picked at run time. Evaluation is pure, so splitting the population over threads cannot
+//! change the result: a seed gives the same network on any number of cores.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use super::ffnn::{argmax, Ffnn, Transfer, OUTPUTS};
+use super::trainset::Example;
+
+/// Lanes evaluated together.
+const LANES: usize = 8;
+
+/// A training set laid out for fast evaluation.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    inputs: usize,
+    n: usize,
+    /// Column per input, each padded to a multiple of [`LANES`].
+    cols: Vec<Vec<f32>>,
+    target: Vec<u8>,
+    /// Weight for agreeing (positives) — or for disagreeing (negatives) — with the target.
+    weight: Vec<f32>,
+    negative: Vec<f32>,
+    total: f64,
+}
+
+impl Dataset {
+    /// Lays out `examples` (all with `inputs` inputs).
+    pub fn new(examples: &[Example], inputs: usize) -> Dataset {
+        let n = examples.len();
+        let padded = n.div_ceil(LANES) * LANES;
+        let mut cols = vec![vec![0.0f32; padded]; inputs];
+        let mut target = vec![0u8; padded];
+        let mut weight = vec![0.0f32; padded];
+        let mut negative = vec![0.0f32; padded];
+        for (j, e) in examples.iter().enumerate() {
+            for (i, col) in cols.iter_mut().enumerate() {
+                col[j] = e.inputs.get(i).copied().unwrap_or(0.0);
+            }
+            target[j] = e.action.index() as u8;
+            weight[j] = e.weight as f32;
+            negative[j] = if e.positive { 0.0 } else { 1.0 };
+        }
+        let total = examples.iter().map(|e| e.weight).sum();
+        Dataset {
+            inputs,
+            n,
+            cols,
+            target,
+            weight,
+            negative,
+            total,
+        }
+    }
+
+    /// Examples in the set.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether it is empty.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Network inputs per example.
+    pub fn inputs(&self) -> usize {
+        self.inputs
+    }
+
+    /// Fitness of `net` on this set, in [0, 1].
+    pub fn fitness(&self, net: &Ffnn) -> f64 {
+        if self.total <= 0.0 {
+            return 0.0;
+        }
+        f64::from(score(self, net)) / self.total
+    }
+
+    /// Share of positive examples whose action the network takes, and of negative examples
+    /// whose action it avoids (unweighted).
+    pub fn accuracy(&self, net: &Ffnn) -> f64 {
+        if self.n == 0 {
+            return 0.0;
+        }
+        let mut x = vec![0.0f32; self.inputs];
+        let mut right = 0usize;
+        for j in 0..self.n {
+            for (i, v) in x.iter_mut().enumerate() {
+                *v = self.cols[i][j];
+            }
+            let hit = net.decide(&x).index() as u8 == self.target[j];
+            if hit != (self.negative[j] > 0.0) {
+                right += 1;
+            }
+        }
+        right as f64 / self.n as f64
+    }
+}
+
+#[inline(always)]
+fn score_generic(d: &Dataset, net: &Ffnn) -> f32 {
+    let (ih, ho) = net.weights.split_at(net.inputs * net.hidden);
+    let inputs = net.inputs.min(d.inputs);
+    let mut total = 0.0f32;
+    let chunks = d.target.len() / LANES;
+    for c in 0..chunks {
+        let base = c * LANES;
+        let mut out = [[0.0f32; LANES]; OUTPUTS];
+        for h in 0..net.hidden {
+            let mut acc = [0.0f32; LANES];
+            for i in 0..inputs {
+                let w = ih[h * net.inputs + i];
+                let col = &d.cols[i][base..base + LANES];
+                for l in 0..LANES {
+                    acc[l] += w * col[l];
+                }
+            }
+            match net.transfer[h] {
+                Transfer::Discrete => {
+                    for a in &mut acc {
+                        *a = if *a >= 0.0 { 1.0 } else { 0.0 };
+                    }
+                }
+                Transfer::Linear => {}
+                Transfer::Sigmoid => {
+                    for a in &mut acc {
+                        *a = super::ffnn::sigmoid(*a);
+                    }
+                }
+            }
+            for (k, o) in out.iter_mut().enumerate() {
+                let w = ho[k * net.hidden + h];
+                for l in 0..LANES {
+                    o[l] += w * acc[l];
+                }
+            }
+        }
+        let t = &d.target[base..base + LANES];
+        let w = &d.weight[base..base + LANES];
+        let neg = &d.negative[base..base + LANES];
+        for l in 0..LANES {
+            let best = argmax(&[out[0][l], out[1][l], out[2][l]]) as u8;
+            let hit = if best == t[l] { 1.0 } else { 0.0 };
+            // A negative example scores when the network does something else.
+            total += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
+        }
+    }
+    total
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn score_avx2(d: &Dataset, net: &Ffnn) -> f32 {
+    score_generic(d, net)
+}
+
+/// The weighted score of `net` on `d` (same result on every path: same operations, same
+/// order).
+fn score(d: &Dataset, net: &Ffnn) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked for AVX2, the only feature the function
+            // is compiled for; it is otherwise the safe generic code.
+            return unsafe { score_avx2(d, net) };
+        }
+    }
+    score_generic(d, net)
+}
+
+/// GA settings. Defaults: population 100, top 20 %, 200 generations (§8.4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GaConfig {
+    /// Individuals per generation.
+    pub population: usize,
+    /// Share of the population kept as the elite, 0.10–0.33 (the paper's topPercent).
+    pub top_percent: f64,
+    /// Generations M.
+    pub generations: usize,
+    /// Stop early once the best fitness reaches this.
+    pub target_fitness: f64,
+    /// Probability that a child's weight is mutated.
+    pub mutation_rate: f64,
+    /// Standard deviation of a weight mutation.
+    pub mutation_sigma: f64,
+    /// Probability that a child's transfer function is redrawn.
+    pub transfer_mutation_rate: f64,
+    /// Threads for evaluation (1 = this thread only); results do not depend on it.
+    pub threads: usize,
+}
+
+impl Default for GaConfig {
+    fn default() -> Self {
+        Self {
+            population: 100,
+            top_percent: 0.20,
+            generations: 200,
+            target_fitness: 1.0,
+            mutation_rate: 0.15,
+            mutation_sigma: 0.25,
+            transfer_mutation_rate: 0.05,
+            threads: 1,
+        }
+    }
+}
+
+impl GaConfig {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.population < 4 {
+            return Err(format!("population {} must be at least 4", self.population));
+        }
+        if !(0.10..=0.33).contains(&self.top_percent) {
+            return Err(format!(
+                "top_percent {} must lie in 0.10..=0.33 (the paper's range)",
+                self.top_percent
+            ));
+        }
+        if self.generations == 0 {
+            return Err("generations must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// What a generation reports to the callback.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Generation just finished, from 1.
+    pub generation: usize,
+    /// Best fitness so far.
+    pub best: f64,
+    /// Mean fitness of the elite.
+    pub elite_mean: f64,
+}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The best network found.
+    pub best: Ffnn,
+    /// Its fitness.
+    pub fitness: f64,
+    /// Generations run.
+    pub generations: usize,
+    /// Best fitness after each generation.
+    pub history: Vec<f64>,
+}
+
+fn random_net(rng: &mut ChaCha8Rng, inputs: usize, hidden: usize) -> Ffnn {
+    let q = Ffnn::weight_count(inputs, hidden);
+    Ffnn {
+        inputs,
+        hidden,
+        weights: (0..q).map(|_| rng.gen_range(-1.0f32..=1.0)).collect(),
+        transfer: (0..hidden)
+            .map(|_| Transfer::from_code(rng.gen_range(0..3)))
+            .collect(),
+    }
+}
+
+/// Evaluates `pop[from..]` into `fit[from..]`, over `threads` threads.
+fn evaluate(d: &Dataset, pop: &[Ffnn], fit: &mut [f64], from: usize, threads: usize) {
+    let todo = &pop[from..];
+    let out = &mut fit[from..];
+    if threads <= 1 || todo.len() < 2 * threads {
+        for (net, f) in todo.iter().zip(out) {
+            *f = d.fitness(net);
+        }
+        return;
+    }
+    let per = todo.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        for (nets, fs) in todo.chunks(per).zip(out.chunks_mut(per)) {
+            s.spawn(move || {
+                for (net, f) in nets.iter().zip(fs) {
+                    *f = d.fitness(net);
+                }
+            });
+        }
+    });
+}
+
+/// Runs the Elite GA on `data` for a network with `hidden` nodes, seeded with `seed_net`
+/// when given (the current best, §8.5), deterministic for `seed`. `progress` is called after
+/// every generation.
+pub fn evolve(
+    data: &Dataset,
+    hidden: usize,
+    cfg: &GaConfig,
+    seed: u64,
+    seed_net: Option<&Ffnn>,
+    mut progress: impl FnMut(Progress),
+) -> Outcome {
+    let inputs = data.inputs();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let pop_n = cfg.population.max(4);
+    let elite_n = ((pop_n as f64 * cfg.top_percent).round() as usize).clamp(2, pop_n - 1);
+    let mut pop: Vec<Ffnn> = (0..pop_n)
+        .map(|_| random_net(&mut rng, inputs, hidden))
+        .collect();
+    if let Some(s) = seed_net.filter(|s| s.inputs == inputs && s.hidden == hidden) {
+        pop[0] = s.clone();
+    }
+    let mut fit = vec![0.0; pop_n];
+    evaluate(data, &pop, &mut fit, 0, cfg.threads);
+    let normal =
+        Normal::new(0.0f32, cfg.mutation_sigma as f32).unwrap_or(Normal::new(0.0, 0.25).unwrap());
+    let mut history = Vec::with_capacity(cfg.generations);
+    let mut order: Vec<usize> = (0..pop_n).collect();
+    let mut generations = 0;
+    for g in 1..=cfg.generations {
+        // Rank: best first; ties keep the older (lower index) individual first.
+        order.sort_by(|&a, &b| fit[b].total_cmp(&fit[a]).then(a.cmp(&b)));
+        let mut next: Vec<Ffnn> = order[..elite_n].iter().map(|&i| pop[i].clone()).collect();
+        let mut next_fit: Vec<f64> = order[..elite_n].iter().map(|&i| fit[i]).collect();
+        while next.len() < pop_n {
+            let a = &next[rng.gen_range(0..elite_n)];
+            let b = &next[rng.gen_range(0..elite_n)];
+            let mut child = a.clone();
+            for (w, wb) in child.weights.iter_mut().zip(&b.weights) {
+                if rng.gen_bool(0.5) {
+                    *w = *wb;
+                }
+                if rng.gen_bool(cfg.mutation_rate) {
+                    *w = (*w + normal.sample(&mut rng)).clamp(-1.0, 1.0);
+                }
+            }
+            for (t, tb) in child.transfer.iter_mut().zip(&b.transfer) {
+                if rng.gen_bool(0.5) {
+                    *t = *tb;
+                }
+                if rng.gen_bool(cfg.transfer_mutation_rate) {
+                    *t = Transfer::from_code(rng.gen_range(0..3));
+                }
+            }
+            next.push(child);
+            next_fit.push(0.0);
+        }
+        // The elite keep their fitness; only the children are evaluated.
+        evaluate(data, &next, &mut next_fit, elite_n, cfg.threads);
+        pop = next;
+        fit = next_fit;
+        let best = fit.iter().copied().fold(f64::MIN, f64::max);
+        let elite_mean = fit[..elite_n].iter().sum::<f64>() / elite_n as f64;
+        history.push(best);
+        generations = g;
+        progress(Progress {
+            generation: g,
+            best,
+            elite_mean,
+        });
+        if best >= cfg.target_fitness {
+            break;
+        }
+    }
+    let best_i = (0..pop_n)
+        .max_by(|&a, &b| fit[a].total_cmp(&fit[b]).then(b.cmp(&a)))
+        .unwrap_or(0);
+    Outcome {
+        best: pop[best_i].clone(),
+        fitness: fit[best_i],
+        generations,
+        history,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::Action;
+
+    fn ex(l: f32, r: f32, a: Action, positive: bool) -> Example {
+        Example {
+            inputs: vec![l, r],
+            action: a,
+            positive,
+            weight: 1.0,
+        }
+    }
+
+    #[test]
+    fn vectorized_score_equals_the_plain_forward_pass() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let examples: Vec<Example> = (0..203)
+            .map(|i| {
+                ex(
+                    rng.gen_range(0.0..1.0),
+                    rng.gen_range(0.0..1.0),
+                    Action::from_index(i % 3),
+                    i % 4 != 0,
+                )
+            })
+            .collect();
+        let d = Dataset::new(&examples, 2);
+        for _ in 0..20 {
+            let net = random_net(&mut rng, 2, 6);
+            let mut plain = 0.0;
+            for e in &examples {
+                let hit = net.decide(&e.inputs) == e.action;
+                if hit == e.positive {
+                    plain += 1.0;
+                }
+            }
+            assert!((d.fitness(&net) - plain / examples.len() as f64).abs() < 1e-9);
+            assert!((d.accuracy(&net) - plain / examples.len() as f64).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn negatives_reward_a_different_action() {
+        let d = Dataset::new(&[ex(0.9, 0.1, Action::Right, false)], 2);
+        // Always-left network: outputs (1,0,0)·(L+R).
+        let left = Ffnn {
+            inputs: 2,
+            hidden: 1,
+            weights: vec![1.0, 1.0, 1.0, 0.0, 0.0],
+            transfer: vec![Transfer::Linear],
+        };
+        assert_eq!(d.fitness(&left), 1.0);
+        let right = Ffnn {
+            weights: vec![1.0, 1.0, 0.0, 0.0, 1.0],
+            ..left
+        };
+        assert_eq!(d.fitness(&right), 0.0);
+    }
+
+    #[test]
+    fn elitism_never_lets_the_best_fall_and_seed_repeats() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let examples: Vec<Example> = (0..300)
+            .map(|_| {
+                let (l, r) = (rng.gen_range(0.0..1.0f32), rng.gen_range(0.0..1.0f32));
+                let a = if l > r + 0.05 {
+                    Action::Left
+                } else if r > l + 0.05 {
+                    Action::Right
+                } else {
+                    Action::Straight
+                };
+                ex(l, r, a, true)
+            })
+            .collect();
+        let d = Dataset::new(&examples, 2);
+        let cfg = GaConfig {
+            generations: 60,
+            ..GaConfig::default()
+        };
+        let a = evolve(&d, 6, &cfg, 11, None, |_| {});
+        assert!(
+            a.history.windows(2).all(|w| w[1] >= w[0]),
+            "{:?}",
+            a.history
+        );
+        let b = evolve(&d, 6, &cfg, 11, None, |_| {});
+        assert_eq!(a.best, b.best);
+        let threaded = evolve(
+            &d,
+            6,
+            &GaConfig {
+                threads: 3,
+                ..cfg.clone()
+            },
+            11,
+            None,
+            |_| {},
+        );
+        assert_eq!(a.best, threaded.best, "threads do not change the result");
+        let other = evolve(&d, 6, &cfg, 12, None, |_| {});
+        assert_ne!(a.best, other.best);
+    }
+
+    #[test]
+    fn a_seed_network_is_kept_when_it_is_best() {
+        let examples = vec![
+            ex(0.9, 0.1, Action::Left, true),
+            ex(0.1, 0.9, Action::Right, true),
+        ];
+        let d = Dataset::new(&examples, 2);
+        let perfect = Ffnn {
+            inputs: 2,
+            hidden: 1,
+            weights: vec![1.0, -1.0, 1.0, 0.0, -1.0],
+            transfer: vec![Transfer::Linear],
+        };
+        let out = evolve(
+            &d,
+            1,
+            &GaConfig {
+                generations: 5,
+                ..GaConfig::default()
+            },
+            1,
+            Some(&perfect),
+            |_| {},
+        );
+        assert_eq!(out.fitness, 1.0);
+        assert_eq!(out.generations, 1, "stops at the target fitness");
+    }
+}

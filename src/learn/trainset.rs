@@ -1,0 +1,606 @@
+//! Training sets from a recent memory: reactive (§8.5, equations 8.3–8.5, with the
+//! intensity filter and mirroring) and memory-based principal parts (§8.6).
+//!
+//! Each builder has the paper's exact rules ([`Rules::Paper`]) and a robust variant
+//! ([`Rules::Robust`]) for noisy ears (research/experiment-findings.md: per-tick noise is
+//! larger than per-tick signal, so one-tick comparisons are close to coin flips and strict
+//! principal parts starve). The robust variant compares energy over a horizon of k ticks
+//! with a margin, keeps only examples whose action was held over the horizon, uses
+//! negatives, and balances the classes.
+
+use serde::{Deserialize, Serialize};
+
+use super::memory::Sample;
+use crate::control::{Action, NetKind};
+
+/// One training example.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Example {
+    /// Network inputs.
+    pub inputs: Vec<f32>,
+    /// The action the example is about.
+    pub action: Action,
+    /// Positive: reward taking `action`. Negative: reward taking anything else.
+    pub positive: bool,
+    /// Weight in the fitness.
+    pub weight: f64,
+}
+
+/// Which rules build the set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Rules {
+    /// The paper's rules as written.
+    Paper,
+    /// Horizon, margin, held actions, negatives and class balance (see the module docs).
+    Robust,
+}
+
+/// Options of the training-set builders.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainOptions {
+    /// Paper or robust rules.
+    pub rules: Rules,
+    /// Mirror examples (swap ears, swap left/right); assumes symmetric ears (§8.3).
+    pub mirror: bool,
+    /// Intensity filter: keep ticks whose I lies in this band, where the action can
+    /// influence the next reading (audible, and not stopped by the governor).
+    pub intensity_band: (f64, f64),
+    /// Robust: ticks over which energy is compared (the paper's is 1).
+    pub horizon: usize,
+    /// Robust: |ΔE| below this is ambiguous and dropped.
+    pub margin: f64,
+    /// Use negative examples (8.5), rewarding a different action.
+    pub negatives: bool,
+    /// Weight of a negative example relative to a positive one.
+    pub negative_weight: f64,
+    /// Weight examples so each action's positives weigh the same in total.
+    pub balance: bool,
+    /// Principal parts: |ΔI| within this is "stable" (the paper's ε).
+    pub epsilon: f64,
+    /// Principal parts, robust: ticks ahead to look for the rising run that labels a
+    /// dropping one.
+    pub label_horizon: usize,
+}
+
+impl TrainOptions {
+    /// The paper's rules: one-tick energy, positives only, mirroring, ε = 0.001.
+    pub fn paper() -> Self {
+        Self {
+            rules: Rules::Paper,
+            mirror: true,
+            intensity_band: (0.0, 1.0),
+            horizon: 1,
+            margin: 0.0,
+            negatives: false,
+            negative_weight: 1.0,
+            balance: false,
+            epsilon: 0.001,
+            label_horizon: 4,
+        }
+    }
+
+    /// The robust rules.
+    pub fn robust() -> Self {
+        Self {
+            rules: Rules::Robust,
+            mirror: true,
+            intensity_band: (0.0, 1.0),
+            horizon: 5,
+            margin: 0.004,
+            negatives: true,
+            negative_weight: 0.5,
+            balance: true,
+            epsilon: 0.002,
+            label_horizon: 12,
+        }
+    }
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self::robust()
+    }
+}
+
+/// Counts per principal-parts category (§8.6).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Categories {
+    /// Rising runs used.
+    pub rising: usize,
+    /// Stable runs used.
+    pub stable: usize,
+    /// Dropping runs labelled from a rising run.
+    pub dropping_labelled: usize,
+    /// Dropping runs with no rising run to label them: not used.
+    pub dropping_discarded: usize,
+    /// Fluctuating runs (or runs with mixed actions): not used.
+    pub fluctuating: usize,
+}
+
+/// Statistics of a training set.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    /// Ticks in the memory.
+    pub ticks: usize,
+    /// Examples in all.
+    pub examples: usize,
+    /// Positive examples per action (left, straight, right), mirrored ones included.
+    pub positives: [usize; 3],
+    /// Negative examples per action.
+    pub negatives: [usize; 3],
+    /// Examples added by mirroring.
+    pub mirrored: usize,
+    /// Ticks left out by the intensity filter.
+    pub filtered_out: usize,
+    /// Ticks left out as ambiguous (|ΔE| under the margin, or an action not held).
+    pub ambiguous: usize,
+    /// Principal-parts categories (memory-based sets only).
+    pub categories: Option<Categories>,
+}
+
+/// A training set and what went into it.
+#[derive(Debug, Clone)]
+pub struct TrainingSet {
+    /// The network kind it trains.
+    pub kind: NetKind,
+    /// The examples.
+    pub examples: Vec<Example>,
+    /// The statistics.
+    pub stats: Stats,
+}
+
+impl TrainingSet {
+    /// The paper's assumption 3, checked: does the memory hold enough to form a complete
+    /// strategy? Names what is missing: positives of each action, and examples in all.
+    pub fn sufficiency(&self, min_per_action: usize) -> Result<(), Vec<String>> {
+        let mut missing = Vec::new();
+        for a in Action::ALL {
+            let have = self.stats.positives[a.index()];
+            if have < min_per_action {
+                missing.push(format!(
+                    "{} positive '{}' examples (have {have})",
+                    min_per_action,
+                    a.name()
+                ));
+            }
+        }
+        if self.examples.len() < 3 * min_per_action {
+            missing.push(format!(
+                "{} examples in all (have {})",
+                3 * min_per_action,
+                self.examples.len()
+            ));
+        }
+        if missing.is_empty() {
+            Ok(())
+        } else {
+            Err(missing)
+        }
+    }
+
+    fn finish(mut self, opts: &TrainOptions) -> Self {
+        if opts.mirror {
+            let before = self.examples.len();
+            let mirrored: Vec<Example> = self
+                .examples
+                .iter()
+                // The paper mirrors positives; negatives mirror just as well.
+                .map(|e| Example {
+                    inputs: e.inputs.chunks(2).flat_map(|p| [p[1], p[0]]).collect(),
+                    action: e.action.mirrored(),
+                    positive: e.positive,
+                    weight: e.weight,
+                })
+                .collect();
+            self.examples.extend(mirrored);
+            self.stats.mirrored = self.examples.len() - before;
+        }
+        self.stats.positives = [0; 3];
+        self.stats.negatives = [0; 3];
+        for e in &self.examples {
+            if e.positive {
+                self.stats.positives[e.action.index()] += 1;
+            } else {
+                self.stats.negatives[e.action.index()] += 1;
+            }
+        }
+        if opts.balance {
+            // Each action's positives weigh 1/3 of the positive total; negatives likewise.
+            let pos_total: usize = self.stats.positives.iter().sum();
+            let neg_total: usize = self.stats.negatives.iter().sum();
+            for e in &mut self.examples {
+                let (count, total) = if e.positive {
+                    (self.stats.positives[e.action.index()], pos_total)
+                } else {
+                    (self.stats.negatives[e.action.index()], neg_total)
+                };
+                if count > 0 {
+                    e.weight *= total as f64 / (3.0 * count as f64);
+                }
+            }
+        }
+        self.stats.examples = self.examples.len();
+        self
+    }
+}
+
+fn in_band(s: &Sample, band: (f64, f64)) -> bool {
+    let i = s.intensity();
+    i >= band.0 && i <= band.1
+}
+
+/// The reactive set (§8.5). Paper: SA[t] is positive if E[t+1] ≥ E[t] (8.4), negative
+/// otherwise (8.5), for ticks that pass the intensity filter; positives only unless
+/// `negatives`; mirrored. Robust: ΔE over `horizon` ticks, |ΔE| < margin dropped, the action
+/// must be held over the horizon, negatives weighted, classes balanced.
+pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
+    let mut stats = Stats {
+        ticks: memory.len(),
+        ..Stats::default()
+    };
+    let mut examples = Vec::new();
+    let k = match opts.rules {
+        Rules::Paper => 1,
+        Rules::Robust => opts.horizon.max(1),
+    };
+    for t in 0..memory.len().saturating_sub(k) {
+        let s = &memory[t];
+        if !in_band(s, opts.intensity_band) {
+            stats.filtered_out += 1;
+            continue;
+        }
+        let de = memory[t + k].energy() - s.energy();
+        let (positive, keep) = match opts.rules {
+            // (8.4) E[t+1] ≥ E[t] → P; (8.5) E[t+1] < E[t] → N.
+            Rules::Paper => (de >= 0.0, true),
+            Rules::Robust => {
+                let held = memory[t..t + k].iter().all(|m| m.action == s.action);
+                (de > 0.0, held && de.abs() >= opts.margin)
+            }
+        };
+        if !keep {
+            stats.ambiguous += 1;
+            continue;
+        }
+        if !positive && !opts.negatives {
+            continue;
+        }
+        examples.push(Example {
+            inputs: vec![s.left as f32, s.right as f32],
+            action: s.action,
+            positive,
+            weight: if positive { 1.0 } else { opts.negative_weight },
+        });
+    }
+    TrainingSet {
+        kind: NetKind::Reactive,
+        examples,
+        stats,
+    }
+    .finish(opts)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Trend {
+    Rising,
+    Stable,
+    Dropping,
+    Fluctuating,
+}
+
+/// Classifies the run ending at `end` (4 ticks, `end − 3 ..= end`), as §8.6 does: each of
+/// its ticks must rise (ΔI > ε), stay (|ΔI| ≤ ε) or drop (ΔI < −ε) from the tick before,
+/// and all four actions must agree; otherwise it fluctuates.
+fn classify_paper(m: &[Sample], end: usize, eps: f64) -> (Trend, Option<Action>) {
+    let start = end - 3;
+    let action = m[start].action;
+    let consistent = m[start..=end].iter().all(|s| s.action == action);
+    let d: Vec<f64> = (start..=end)
+        .map(|j| m[j].intensity() - m[j - 1].intensity())
+        .collect();
+    let trend = if d.iter().all(|&x| x > eps) {
+        Trend::Rising
+    } else if d.iter().all(|&x| x.abs() <= eps) {
+        Trend::Stable
+    } else if d.iter().all(|&x| x < -eps) {
+        Trend::Dropping
+    } else {
+        Trend::Fluctuating
+    };
+    if consistent {
+        (trend, Some(action))
+    } else {
+        (Trend::Fluctuating, None)
+    }
+}
+
+/// The robust classification: the least-squares slope of I over the run and the tick
+/// before it (5 ticks), against ε per tick; the action of the run's last tick, held over the
+/// last two ticks.
+fn classify_robust(m: &[Sample], end: usize, eps: f64) -> (Trend, Option<Action>) {
+    let start = end - 4;
+    let xs = [-2.0, -1.0, 0.0, 1.0, 2.0];
+    let slope = (start..=end)
+        .zip(xs)
+        .map(|(j, x)| x * m[j].intensity())
+        .sum::<f64>()
+        / xs.iter().map(|x| x * x).sum::<f64>();
+    let action = m[end].action;
+    if m[end - 1].action != action {
+        return (Trend::Fluctuating, None);
+    }
+    let trend = if slope > eps {
+        Trend::Rising
+    } else if slope < -eps {
+        Trend::Dropping
+    } else {
+        Trend::Stable
+    };
+    (trend, Some(action))
+}
+
+fn window_inputs(m: &[Sample], end: usize) -> Vec<f32> {
+    m[end - 3..=end]
+        .iter()
+        .flat_map(|s| [s.left as f32, s.right as f32])
+        .collect()
+}
+
+/// The memory-based set of principal parts (§8.6). Runs of 4 consecutive SA are rising,
+/// stable, dropping or fluctuating; rising and stable runs teach their own (consistent)
+/// action; a dropping run takes the action of an adjacent or overlapping rising run (the
+/// first correct action after the loss), or is not used; fluctuating runs are not used.
+/// Robust rules classify by a 5-tick slope, look `label_horizon` ticks ahead for the
+/// labelling rising run, and add each dropping run's own action as a negative.
+pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
+    let mut stats = Stats {
+        ticks: memory.len(),
+        ..Stats::default()
+    };
+    let mut cats = Categories::default();
+    // Both classifications read the tick before the run: runs end at tick 4 or later.
+    let classes: Vec<(usize, Trend, Option<Action>)> = (4..memory.len())
+        .map(|end| {
+            let (t, a) = match opts.rules {
+                Rules::Paper => classify_paper(memory, end, opts.epsilon),
+                Rules::Robust => classify_robust(memory, end, opts.epsilon),
+            };
+            (end, t, a)
+        })
+        .collect();
+    let mut examples = Vec::new();
+    let look = match opts.rules {
+        // Overlapping (starts inside the dropping run) or adjacent (starts right after it).
+        Rules::Paper => 4,
+        Rules::Robust => opts.label_horizon.max(4),
+    };
+    for (idx, &(end, trend, action)) in classes.iter().enumerate() {
+        if !in_band(&memory[end], opts.intensity_band) {
+            stats.filtered_out += 1;
+            continue;
+        }
+        match (trend, action) {
+            (Trend::Rising, Some(a)) | (Trend::Stable, Some(a)) => {
+                if trend == Trend::Rising {
+                    cats.rising += 1;
+                } else {
+                    cats.stable += 1;
+                }
+                examples.push(Example {
+                    inputs: window_inputs(memory, end),
+                    action: a,
+                    positive: true,
+                    weight: 1.0,
+                });
+            }
+            (Trend::Dropping, own) => {
+                // The first rising run that overlaps this one or starts right after it.
+                let label = classes[idx + 1..]
+                    .iter()
+                    .take_while(|(e, _, _)| *e <= end + look)
+                    .find(|(_, t, a)| *t == Trend::Rising && a.is_some())
+                    .and_then(|(_, _, a)| *a);
+                match label {
+                    Some(a) => {
+                        cats.dropping_labelled += 1;
+                        examples.push(Example {
+                            inputs: window_inputs(memory, end),
+                            action: a,
+                            positive: true,
+                            weight: 1.0,
+                        });
+                    }
+                    None => cats.dropping_discarded += 1,
+                }
+                if let (Some(a), true, Rules::Robust) = (own, opts.negatives, opts.rules) {
+                    examples.push(Example {
+                        inputs: window_inputs(memory, end),
+                        action: a,
+                        positive: false,
+                        weight: opts.negative_weight,
+                    });
+                }
+            }
+            _ => cats.fluctuating += 1,
+        }
+    }
+    stats.categories = Some(cats);
+    TrainingSet {
+        kind: NetKind::Memory,
+        examples,
+        stats,
+    }
+    .finish(opts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mem(rows: &[(f64, f64, Action)]) -> Vec<Sample> {
+        rows.iter()
+            .enumerate()
+            .map(|(i, &(left, right, action))| Sample {
+                t: i as f64 * 0.1,
+                left,
+                right,
+                action,
+            })
+            .collect()
+    }
+
+    use Action::{Left as L, Right as R, Straight as S};
+
+    #[test]
+    fn positives_and_negatives_by_8_4_and_8_5() {
+        let m = mem(&[(0.4, 0.4, L), (0.5, 0.4, R), (0.45, 0.4, S), (0.45, 0.4, L)]);
+        let mut o = TrainOptions::paper();
+        o.mirror = false;
+        o.negatives = true;
+        let set = reactive(&m, &o);
+        // t=0: E rises → P(left); t=1: E falls → N(right); t=2: equal → P(straight) (≥).
+        let got: Vec<(Action, bool)> = set
+            .examples
+            .iter()
+            .map(|e| (e.action, e.positive))
+            .collect();
+        assert_eq!(got, vec![(L, true), (R, false), (S, true)]);
+        // The paper's own use: positives only.
+        o.negatives = false;
+        assert_eq!(reactive(&m, &o).examples.len(), 2);
+    }
+
+    #[test]
+    fn mirroring_swaps_ears_and_turns() {
+        let m = mem(&[(0.6, 0.3, L), (0.7, 0.3, L)]);
+        let set = reactive(&m, &TrainOptions::paper());
+        assert_eq!(set.stats.mirrored, 1);
+        assert_eq!(set.examples[1].inputs, vec![0.3, 0.6]);
+        assert_eq!(set.examples[1].action, R);
+        assert_eq!(set.stats.positives, [1, 0, 1]);
+    }
+
+    #[test]
+    fn intensity_filter_drops_ticks_outside_the_band() {
+        let m = mem(&[(0.05, 0.05, L), (0.5, 0.5, L), (0.6, 0.6, L)]);
+        let mut o = TrainOptions::paper();
+        o.intensity_band = (0.1, 0.9);
+        let set = reactive(&m, &o);
+        assert_eq!(set.stats.filtered_out, 1);
+        assert_eq!(set.examples.len(), 2); // t=1, mirrored
+    }
+
+    #[test]
+    fn robust_rules_use_a_horizon_a_margin_and_held_actions() {
+        // Noise-like ±0.002 wiggles with a slow rise under a held left turn.
+        let m = mem(&[
+            (0.500, 0.50, L),
+            (0.504, 0.50, L),
+            (0.502, 0.50, L),
+            (0.506, 0.50, L),
+            (0.504, 0.50, L),
+            (0.510, 0.50, L),
+            (0.508, 0.50, R),
+        ]);
+        let mut o = TrainOptions::robust();
+        o.mirror = false;
+        o.horizon = 5;
+        o.margin = 0.005;
+        let set = reactive(&m, &o);
+        // t=0: E[5] − E[0] = 0.010 ≥ margin, left held over 0..5: positive.
+        // t=1: the action changes inside the horizon: ambiguous.
+        assert_eq!(set.examples.len(), 1);
+        assert!(set.examples[0].positive && set.examples[0].action == L);
+        assert_eq!(set.stats.ambiguous, 1);
+        // The paper's one-tick rule sees those wiggles as alternating signs.
+        let paper = reactive(
+            &m,
+            &TrainOptions {
+                mirror: false,
+                negatives: true,
+                ..TrainOptions::paper()
+            },
+        );
+        let signs: Vec<bool> = paper.examples.iter().map(|e| e.positive).collect();
+        assert_eq!(signs, vec![true, false, true, false, true, false]);
+    }
+
+    #[test]
+    fn balance_gives_each_action_the_same_weight() {
+        let m = mem(&[
+            (0.4, 0.4, L),
+            (0.5, 0.4, L),
+            (0.6, 0.4, L),
+            (0.7, 0.4, S),
+            (0.8, 0.4, S),
+        ]);
+        let mut o = TrainOptions::paper();
+        o.mirror = false;
+        o.balance = true;
+        let set = reactive(&m, &o);
+        let w = |a: Action| {
+            set.examples
+                .iter()
+                .filter(|e| e.action == a)
+                .map(|e| e.weight)
+                .sum::<f64>()
+        };
+        assert!((w(L) - w(S)).abs() < 1e-12, "{} {}", w(L), w(S));
+    }
+
+    #[test]
+    fn principal_parts_every_category() {
+        // I per tick (ML = MR = I): 5 rising with left, 4 stable with straight, then a
+        // dropping run with right that a following rising run with left labels, then a
+        // fluctuating stretch, then a dropping run nothing rises after.
+        let i = [
+            0.40, 0.41, 0.42, 0.43, 0.44, // rising, left
+            0.44, 0.44, 0.44, 0.44, // stable, straight
+            0.43, 0.42, 0.41, 0.40, // dropping, right
+            0.41, 0.42, 0.43, 0.44, // rising, left
+            0.46, 0.44, 0.47, 0.43, // fluctuating, left
+            0.42, 0.41, 0.40, 0.39, 0.38, // dropping, straight, then the memory ends
+        ];
+        let acts = [
+            L, L, L, L, L, S, S, S, S, R, R, R, R, L, L, L, L, L, L, L, L, S, S, S, S, S,
+        ];
+        let rows: Vec<(f64, f64, Action)> = i.iter().zip(acts).map(|(&v, a)| (v, v, a)).collect();
+        let m = mem(&rows);
+        let mut o = TrainOptions::paper();
+        o.mirror = false;
+        let set = principal_parts(&m, &o);
+        let c = set.stats.categories.unwrap();
+        assert!(c.rising >= 2, "{c:?}");
+        assert!(c.stable >= 1, "{c:?}");
+        assert!(c.dropping_labelled >= 1, "{c:?}");
+        assert!(c.dropping_discarded >= 1, "{c:?}");
+        assert!(c.fluctuating >= 1, "{c:?}");
+        // The dropping run of right turns (ending at tick 12) is taught as left: the action
+        // of the rising run that follows it.
+        let dropping = window_inputs(&m, 12);
+        let e = set
+            .examples
+            .iter()
+            .find(|e| e.inputs == dropping)
+            .expect("labelled");
+        assert_eq!(e.action, L);
+        // No example teaches right: the right turns only ever lost the leader.
+        assert_eq!(set.stats.positives[R.index()], 0);
+        // The last dropping run is not used.
+        let last = window_inputs(&m, 25);
+        assert!(!set.examples.iter().any(|e| e.inputs == last));
+    }
+
+    #[test]
+    fn sufficiency_names_what_is_missing() {
+        let m = mem(&[(0.4, 0.4, L), (0.5, 0.4, L), (0.6, 0.4, L)]);
+        let mut o = TrainOptions::paper();
+        o.mirror = false;
+        let err = reactive(&m, &o).sufficiency(2).unwrap_err();
+        assert!(err.iter().any(|s| s.contains("'straight'")), "{err:?}");
+        assert!(err.iter().any(|s| s.contains("'right'")), "{err:?}");
+        assert!(!err.iter().any(|s| s.contains("'left'")), "{err:?}");
+    }
+}

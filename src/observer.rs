@@ -1,0 +1,199 @@
+//! The goal observer (§8.3, assumption 2): is the follower where it wants to be? Over a
+//! sliding window of ticks, the share with the intensity inside its band and the ears
+//! balanced within a tolerance. It fires when the share falls below a threshold, re-arms
+//! only once the share has climbed a hysteresis above it, and stays quiet for a refractory
+//! time after firing.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::Sense;
+
+/// Observer settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObserverConfig {
+    /// Ticks in the sliding window.
+    pub window_ticks: usize,
+    /// The intensity band of "in formation" (I = (ML+MR)/2).
+    pub band: (f64, f64),
+    /// |ML − MR| within this counts as balanced; match it to the ears' noise and the
+    /// controller's own straight zone, or it fires on a healthy follower.
+    pub balance_tolerance: f64,
+    /// Fire when the in-goal share falls below this.
+    pub threshold: f64,
+    /// Re-arm once the share is back above threshold + hysteresis.
+    pub hysteresis: f64,
+    /// No second firing within this time, s.
+    pub refractory_s: f64,
+}
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        Self {
+            window_ticks: 100,
+            band: (0.35, 0.75),
+            balance_tolerance: 0.05,
+            threshold: 0.5,
+            hysteresis: 0.1,
+            refractory_s: 60.0,
+        }
+    }
+}
+
+/// The observer's state.
+#[derive(Debug, Clone)]
+pub struct Observer {
+    cfg: ObserverConfig,
+    window: VecDeque<bool>,
+    in_goal: usize,
+    armed: bool,
+    last_fired_s: Option<f64>,
+}
+
+impl Observer {
+    /// A fresh, armed observer.
+    pub fn new(cfg: ObserverConfig) -> Self {
+        Self {
+            window: VecDeque::with_capacity(cfg.window_ticks),
+            cfg,
+            in_goal: 0,
+            armed: true,
+            last_fired_s: None,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &ObserverConfig {
+        &self.cfg
+    }
+
+    /// Whether a tick meets the goal.
+    pub fn in_goal(&self, s: &Sense) -> bool {
+        let i = s.intensity();
+        i >= self.cfg.band.0
+            && i <= self.cfg.band.1
+            && (s.left - s.right).abs() <= self.cfg.balance_tolerance
+    }
+
+    /// The in-goal share over the window (1.0 until the first tick).
+    pub fn score(&self) -> f64 {
+        if self.window.is_empty() {
+            1.0
+        } else {
+            self.in_goal as f64 / self.window.len() as f64
+        }
+    }
+
+    /// Takes one tick at time `t_s`; returns true when the observer fires (learning is due).
+    pub fn observe(&mut self, s: &Sense, t_s: f64) -> bool {
+        let ok = self.in_goal(s);
+        if self.window.len() == self.cfg.window_ticks.max(1)
+            && self.window.pop_front() == Some(true)
+        {
+            self.in_goal -= 1;
+        }
+        self.window.push_back(ok);
+        if ok {
+            self.in_goal += 1;
+        }
+        let score = self.score();
+        if !self.armed && score >= self.cfg.threshold + self.cfg.hysteresis {
+            self.armed = true;
+        }
+        let full = self.window.len() >= self.cfg.window_ticks.max(1);
+        let quiet = self
+            .last_fired_s
+            .is_some_and(|t| t_s - t < self.cfg.refractory_s);
+        if full && self.armed && !quiet && score < self.cfg.threshold {
+            self.armed = false;
+            self.last_fired_s = Some(t_s);
+            return true;
+        }
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn good() -> Sense {
+        Sense {
+            left: 0.5,
+            right: 0.52,
+        }
+    }
+
+    fn bad() -> Sense {
+        Sense {
+            left: 0.2,
+            right: 0.5,
+        }
+    }
+
+    fn cfg() -> ObserverConfig {
+        ObserverConfig {
+            window_ticks: 10,
+            refractory_s: 5.0,
+            ..ObserverConfig::default()
+        }
+    }
+
+    #[test]
+    fn fires_when_the_share_falls_below_the_threshold() {
+        let mut o = Observer::new(cfg());
+        let mut t = 0.0;
+        for _ in 0..10 {
+            assert!(!o.observe(&good(), t));
+            t += 0.1;
+        }
+        // Five bad ticks: share 0.5, not below; the sixth makes it 0.4.
+        for _ in 0..5 {
+            assert!(!o.observe(&bad(), t));
+            t += 0.1;
+        }
+        assert!(o.observe(&bad(), t));
+        assert!(o.score() < 0.5);
+    }
+
+    #[test]
+    fn hysteresis_and_refractory_time_stop_a_second_alarm() {
+        let mut o = Observer::new(cfg());
+        let mut fired = Vec::new();
+        let mut t = 0.0;
+        let mut feed = |o: &mut Observer, s: Sense, n: usize, t: &mut f64| {
+            for _ in 0..n {
+                if o.observe(&s, *t) {
+                    fired.push(*t);
+                }
+                *t += 0.1;
+            }
+        };
+        feed(&mut o, bad(), 10, &mut t); // fires once at the 10th tick
+                                         // Back to a 0.5 share only: not re-armed (needs 0.6), so no new alarm after.
+        feed(&mut o, good(), 5, &mut t);
+        feed(&mut o, bad(), 3, &mut t);
+        assert_eq!(fired.len(), 1, "{fired:?}");
+        // Fully recovered (re-armed), then lost again within the refractory time: quiet.
+        let mut o2 = Observer::new(cfg());
+        let mut t2 = 0.0;
+        let mut f2 = 0;
+        for (s, n) in [(bad(), 10), (good(), 10), (bad(), 10)] {
+            for _ in 0..n {
+                f2 += usize::from(o2.observe(&s, t2));
+                t2 += 0.1;
+            }
+        }
+        assert_eq!(f2, 1, "second alarm 2 s after the first is refractory");
+        // After the refractory time it may fire again.
+        for (s, n) in [(good(), 40), (bad(), 10)] {
+            for _ in 0..n {
+                f2 += usize::from(o2.observe(&s, t2));
+                t2 += 0.1;
+            }
+        }
+        assert_eq!(f2, 2);
+    }
+}
