@@ -71,13 +71,31 @@ pub fn exp2(x: f32) -> f32 {
             + f * (0.240_226_5
                 + f * (0.055_504_11
                     + f * (0.009_618_129 + f * (0.001_333_355 + f * 0.000_154_035_3)))));
-    p * f32::from_bits((((n as i32) + 127) as u32) << 23)
+    // 2^n from the bits: adding 1.5·2^23 leaves the integer n + 127 in the low mantissa
+    // bits, so no float-to-int conversion (which does not vectorize) is needed.
+    let biased = (n + (127.0 + 12_582_912.0))
+        .to_bits()
+        .wrapping_sub(0x4B40_0000);
+    p * f32::from_bits(biased << 23)
 }
 
-/// The logistic sigmoid, through [`exp2`]; within 5e-6 of the exact value.
+/// 1/y for y ≥ 1 without a division (a vector division is the slowest instruction on the
+/// GA's hot path): an initial guess from the bits of y, then three Newton steps
+/// r ← r(2 − y·r), each squaring the relative error (12 % → 1.4 % → 2e-4 → 4e-8).
+#[inline(always)]
+pub fn recip(y: f32) -> f32 {
+    let mut r = f32::from_bits(0x7EF3_11C7u32.wrapping_sub(y.to_bits()));
+    for _ in 0..3 {
+        r *= (-y).mul_add(r, 2.0);
+    }
+    r
+}
+
+/// The logistic sigmoid 1/(1 + 2^(−x·log2 e)), through [`exp2`] and [`recip`]; within 5e-6
+/// of the exact value, and branch-free so it vectorizes across examples.
 #[inline(always)]
 pub fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + exp2(-x * std::f32::consts::LOG2_E))
+    recip(1.0 + exp2(-x * std::f32::consts::LOG2_E))
 }
 
 /// A network: weights input→hidden (row per hidden node), then hidden→output (row per

@@ -18,11 +18,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::ffnn::{argmax, Ffnn, Transfer, OUTPUTS};
+use super::ffnn::{Ffnn, Transfer, OUTPUTS};
 use super::trainset::Example;
 
-/// Lanes evaluated together.
-const LANES: usize = 8;
+/// Columns are padded to a multiple of this (padding examples weigh nothing).
+const LANES: usize = 16;
 
 /// A training set laid out for fast evaluation.
 #[derive(Debug, Clone)]
@@ -32,6 +32,8 @@ pub struct Dataset {
     /// Column per input, each padded to a multiple of [`LANES`].
     cols: Vec<Vec<f32>>,
     target: Vec<u8>,
+    /// The target as a float, for the branch-free comparison.
+    target_f: Vec<f32>,
     /// Weight for agreeing (positives) — or for disagreeing (negatives) — with the target.
     weight: Vec<f32>,
     negative: Vec<f32>,
@@ -56,10 +58,12 @@ impl Dataset {
             negative[j] = if e.positive { 0.0 } else { 1.0 };
         }
         let total = examples.iter().map(|e| e.weight).sum();
+        let target_f = target.iter().map(|&t| f32::from(t)).collect();
         Dataset {
             inputs,
             n,
             cols,
+            target_f,
             target,
             weight,
             negative,
@@ -84,10 +88,15 @@ impl Dataset {
 
     /// Fitness of `net` on this set, in [0, 1].
     pub fn fitness(&self, net: &Ffnn) -> f64 {
+        self.fitness_with(net, &mut Scratch::default())
+    }
+
+    /// [`Dataset::fitness`] with reusable buffers.
+    pub fn fitness_with(&self, net: &Ffnn, scratch: &mut Scratch) -> f64 {
         if self.total <= 0.0 {
             return 0.0;
         }
-        f64::from(score(self, net)) / self.total
+        f64::from(score(self, net, scratch)) / self.total
     }
 
     /// Share of positive examples whose action the network takes, and of negative examples
@@ -111,22 +120,33 @@ impl Dataset {
     }
 }
 
+/// Reusable working memory of an evaluation (kept for API stability; the kernel now works
+/// in registers).
+#[derive(Debug, Default, Clone)]
+pub struct Scratch;
+
+/// The network on [`LANES`] examples at a time, everything in registers: for each hidden
+/// node the weighted sum of the input columns, its transfer function, and its share of the
+/// three outputs, then the argmax against the target, accumulated per lane so the sum runs
+/// in a fixed order (deterministic) and vectorizes.
 #[inline(always)]
 fn score_generic(d: &Dataset, net: &Ffnn) -> f32 {
     let (ih, ho) = net.weights.split_at(net.inputs * net.hidden);
     let inputs = net.inputs.min(d.inputs);
-    let mut total = 0.0f32;
-    let chunks = d.target.len() / LANES;
-    for c in 0..chunks {
-        let base = c * LANES;
+    let mut lanes = [0.0f32; LANES];
+    let n = d.target.len();
+    let mut base = 0;
+    while base + LANES <= n {
         let mut out = [[0.0f32; LANES]; OUTPUTS];
         for h in 0..net.hidden {
+            let row = &ih[h * net.inputs..h * net.inputs + inputs];
             let mut acc = [0.0f32; LANES];
-            for i in 0..inputs {
-                let w = ih[h * net.inputs + i];
-                let col = &d.cols[i][base..base + LANES];
+            for (i, &w) in row.iter().enumerate() {
+                let col: &[f32; LANES] = d.cols[i][base..base + LANES]
+                    .try_into()
+                    .expect("columns are padded to whole lanes");
                 for l in 0..LANES {
-                    acc[l] += w * col[l];
+                    acc[l] = w.mul_add(col[l], acc[l]);
                 }
             }
             match net.transfer[h] {
@@ -145,37 +165,57 @@ fn score_generic(d: &Dataset, net: &Ffnn) -> f32 {
             for (k, o) in out.iter_mut().enumerate() {
                 let w = ho[k * net.hidden + h];
                 for l in 0..LANES {
-                    o[l] += w * acc[l];
+                    o[l] = w.mul_add(acc[l], o[l]);
                 }
             }
         }
-        let t = &d.target[base..base + LANES];
-        let w = &d.weight[base..base + LANES];
-        let neg = &d.negative[base..base + LANES];
+        let t: &[f32; LANES] = d.target_f[base..base + LANES].try_into().expect("lanes");
+        let w: &[f32; LANES] = d.weight[base..base + LANES].try_into().expect("lanes");
+        let neg: &[f32; LANES] = d.negative[base..base + LANES].try_into().expect("lanes");
         for l in 0..LANES {
-            let best = argmax(&[out[0][l], out[1][l], out[2][l]]) as u8;
+            let (a, b, c) = (out[0][l], out[1][l], out[2][l]);
+            // Argmax, first on ties, branch-free.
+            // (Plain comparisons: f32::max's NaN rules would keep this loop scalar.)
+            let ab = if b > a { 1.0 } else { 0.0 };
+            let m = if b > a { b } else { a };
+            let best = if c > m { 2.0 } else { ab };
             let hit = if best == t[l] { 1.0 } else { 0.0 };
             // A negative example scores when the network does something else.
-            total += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
+            lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
         }
+        base += LANES;
     }
-    total
+    lanes.iter().sum()
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx512f,fma")]
+fn score_avx512(d: &Dataset, net: &Ffnn) -> f32 {
+    score_generic(d, net)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
 fn score_avx2(d: &Dataset, net: &Ffnn) -> f32 {
     score_generic(d, net)
 }
 
-/// The weighted score of `net` on `d` (same result on every path: same operations, same
-/// order).
-fn score(d: &Dataset, net: &Ffnn) -> f32 {
+/// The weighted score of `net` on `d`. Every path runs the same operations in the same
+/// order (fused multiply-adds are exactly rounded in hardware and in software alike), so
+/// the result does not depend on the CPU.
+fn score(d: &Dataset, net: &Ffnn, _s: &mut Scratch) -> f32 {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU was just checked for AVX2, the only feature the function
-            // is compiled for; it is otherwise the safe generic code.
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU was just checked for the features the function is compiled
+            // for; it is otherwise the safe generic code.
+            return unsafe { score_avx512(d, net) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above, for AVX2 and FMA.
             return unsafe { score_avx2(d, net) };
         }
     }
@@ -279,8 +319,9 @@ fn evaluate(d: &Dataset, pop: &[Ffnn], fit: &mut [f64], from: usize, threads: us
     let todo = &pop[from..];
     let out = &mut fit[from..];
     if threads <= 1 || todo.len() < 2 * threads {
+        let mut scratch = Scratch::default();
         for (net, f) in todo.iter().zip(out) {
-            *f = d.fitness(net);
+            *f = d.fitness_with(net, &mut scratch);
         }
         return;
     }
@@ -288,8 +329,9 @@ fn evaluate(d: &Dataset, pop: &[Ffnn], fit: &mut [f64], from: usize, threads: us
     std::thread::scope(|s| {
         for (nets, fs) in todo.chunks(per).zip(out.chunks_mut(per)) {
             s.spawn(move || {
+                let mut scratch = Scratch::default();
                 for (net, f) in nets.iter().zip(fs) {
-                    *f = d.fitness(net);
+                    *f = d.fitness_with(net, &mut scratch);
                 }
             });
         }
@@ -324,38 +366,74 @@ pub fn evolve(
     let mut history = Vec::with_capacity(cfg.generations);
     let mut order: Vec<usize> = (0..pop_n).collect();
     let mut generations = 0;
+    let mut next: Vec<Ffnn> = pop.clone();
+    let mut next_fit = vec![0.0; pop_n];
+    // ln(1 − p) for the geometric gaps between mutated genes: one draw per mutation
+    // instead of one per gene.
+    let gap = |rng: &mut ChaCha8Rng, p: f64| -> usize {
+        if p <= 0.0 {
+            return usize::MAX;
+        }
+        if p >= 1.0 {
+            return 0;
+        }
+        let u: f64 = rng.gen_range(f64::MIN_POSITIVE..1.0);
+        (u.ln() / (1.0 - p).ln()).floor().min(1e9) as usize
+    };
     for g in 1..=cfg.generations {
         // Rank: best first; ties keep the older (lower index) individual first.
         order.sort_by(|&a, &b| fit[b].total_cmp(&fit[a]).then(a.cmp(&b)));
-        let mut next: Vec<Ffnn> = order[..elite_n].iter().map(|&i| pop[i].clone()).collect();
-        let mut next_fit: Vec<f64> = order[..elite_n].iter().map(|&i| fit[i]).collect();
-        while next.len() < pop_n {
-            let a = &next[rng.gen_range(0..elite_n)];
-            let b = &next[rng.gen_range(0..elite_n)];
-            let mut child = a.clone();
-            for (w, wb) in child.weights.iter_mut().zip(&b.weights) {
-                if rng.gen_bool(0.5) {
-                    *w = *wb;
+        for (slot, &i) in order[..elite_n].iter().enumerate() {
+            next[slot].weights.copy_from_slice(&pop[i].weights);
+            next[slot].transfer.copy_from_slice(&pop[i].transfer);
+            next_fit[slot] = fit[i];
+        }
+        for c in elite_n..pop_n {
+            let (elite, rest) = next.split_at_mut(elite_n);
+            let child = &mut rest[c - elite_n];
+            let a = &elite[rng.gen_range(0..elite_n)];
+            let b = &elite[rng.gen_range(0..elite_n)];
+            // Uniform crossover: one random bit per gene picks the parent.
+            let mut bits = 0u64;
+            for (j, w) in child.weights.iter_mut().enumerate() {
+                if j % 64 == 0 {
+                    bits = rng.gen();
                 }
-                if rng.gen_bool(cfg.mutation_rate) {
-                    *w = (*w + normal.sample(&mut rng)).clamp(-1.0, 1.0);
-                }
+                *w = if bits & 1 == 1 {
+                    b.weights[j]
+                } else {
+                    a.weights[j]
+                };
+                bits >>= 1;
             }
-            for (t, tb) in child.transfer.iter_mut().zip(&b.transfer) {
-                if rng.gen_bool(0.5) {
-                    *t = *tb;
+            for (j, t) in child.transfer.iter_mut().enumerate() {
+                if j % 64 == 0 {
+                    bits = rng.gen();
                 }
-                if rng.gen_bool(cfg.transfer_mutation_rate) {
-                    *t = Transfer::from_code(rng.gen_range(0..3));
-                }
+                *t = if bits & 1 == 1 {
+                    b.transfer[j]
+                } else {
+                    a.transfer[j]
+                };
+                bits >>= 1;
             }
-            next.push(child);
-            next_fit.push(0.0);
+            let mut j = gap(&mut rng, cfg.mutation_rate);
+            while j < child.weights.len() {
+                let w = &mut child.weights[j];
+                *w = (*w + normal.sample(&mut rng)).clamp(-1.0, 1.0);
+                j = j.saturating_add(1 + gap(&mut rng, cfg.mutation_rate));
+            }
+            let mut j = gap(&mut rng, cfg.transfer_mutation_rate);
+            while j < child.transfer.len() {
+                child.transfer[j] = Transfer::from_code(rng.gen_range(0..3));
+                j = j.saturating_add(1 + gap(&mut rng, cfg.transfer_mutation_rate));
+            }
+            next_fit[c] = 0.0;
         }
         // The elite keep their fitness; only the children are evaluated.
         evaluate(data, &next, &mut next_fit, elite_n, cfg.threads);
-        pop = next;
-        fit = next_fit;
+        std::mem::swap(&mut pop, &mut next);
+        std::mem::swap(&mut fit, &mut next_fit);
         let best = fit.iter().copied().fold(f64::MIN, f64::max);
         let elite_mean = fit[..elite_n].iter().sum::<f64>() / elite_n as f64;
         history.push(best);
