@@ -88,15 +88,10 @@ impl Dataset {
 
     /// Fitness of `net` on this set, in [0, 1].
     pub fn fitness(&self, net: &Ffnn) -> f64 {
-        self.fitness_with(net, &mut Scratch::default())
-    }
-
-    /// [`Dataset::fitness`] with reusable buffers.
-    pub fn fitness_with(&self, net: &Ffnn, scratch: &mut Scratch) -> f64 {
         if self.total <= 0.0 {
             return 0.0;
         }
-        f64::from(score(self, net, scratch)) / self.total
+        f64::from(score(self, net)) / self.total
     }
 
     /// Share of positive examples whose action the network takes, and of negative examples
@@ -119,11 +114,6 @@ impl Dataset {
         right as f64 / self.n as f64
     }
 }
-
-/// Reusable working memory of an evaluation (kept for API stability; the kernel now works
-/// in registers).
-#[derive(Debug, Default, Clone)]
-pub struct Scratch;
 
 /// The network on [`LANES`] examples at a time, everything in registers: for each hidden
 /// node the weighted sum of the input columns, its transfer function, and its share of the
@@ -203,7 +193,7 @@ fn score_avx2(d: &Dataset, net: &Ffnn) -> f32 {
 /// The weighted score of `net` on `d`. Every path runs the same operations in the same
 /// order (fused multiply-adds are exactly rounded in hardware and in software alike), so
 /// the result does not depend on the CPU.
-fn score(d: &Dataset, net: &Ffnn, _s: &mut Scratch) -> f32 {
+fn score(d: &Dataset, net: &Ffnn) -> f32 {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f")
@@ -319,9 +309,8 @@ fn evaluate(d: &Dataset, pop: &[Ffnn], fit: &mut [f64], from: usize, threads: us
     let todo = &pop[from..];
     let out = &mut fit[from..];
     if threads <= 1 || todo.len() < 2 * threads {
-        let mut scratch = Scratch::default();
         for (net, f) in todo.iter().zip(out) {
-            *f = d.fitness_with(net, &mut scratch);
+            *f = d.fitness(net);
         }
         return;
     }
@@ -329,9 +318,8 @@ fn evaluate(d: &Dataset, pop: &[Ffnn], fit: &mut [f64], from: usize, threads: us
     std::thread::scope(|s| {
         for (nets, fs) in todo.chunks(per).zip(out.chunks_mut(per)) {
             s.spawn(move || {
-                let mut scratch = Scratch::default();
                 for (net, f) in nets.iter().zip(fs) {
-                    *f = d.fitness_with(net, &mut scratch);
+                    *f = d.fitness(net);
                 }
             });
         }
