@@ -241,8 +241,8 @@ impl Default for GaConfig {
             top_percent: 0.20,
             generations: 200,
             target_fitness: 1.0,
-            mutation_rate: 0.15,
-            mutation_sigma: 0.25,
+            mutation_rate: 0.10,
+            mutation_sigma: 0.10,
             transfer_mutation_rate: 0.05,
             threads: 1,
         }

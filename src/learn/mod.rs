@@ -4,4 +4,5 @@
 pub mod ffnn;
 pub mod ga;
 pub mod memory;
+pub mod train;
 pub mod trainset;

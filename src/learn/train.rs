@@ -1,0 +1,210 @@
+//! From a memory to a controller: build the training set, check it suffices, hold out the
+//! most recent share for validation, breed with the Elite GA (several restarts, keeping
+//! the one that validates best), and package the network with its provenance.
+
+use serde::{Deserialize, Serialize};
+
+use super::ffnn::Ffnn;
+use super::ga::{evolve, Dataset, GaConfig, Progress};
+use super::memory::Sample;
+use super::trainset::{principal_parts, reactive, Stats, TrainOptions, TrainingSet};
+use crate::control::NetKind;
+
+/// Settings of a training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Training-set rules and options.
+    pub options: TrainOptions,
+    /// The GA.
+    pub ga: GaConfig,
+    /// Hidden nodes; `None`: 6 for reactive, 8 for memory-based networks.
+    pub hidden: Option<usize>,
+    /// Independent GA runs; the one with the best validation fitness is kept.
+    pub restarts: usize,
+    /// Share of the memory (its most recent ticks) held out for validation; 0 for none.
+    pub validation_share: f64,
+    /// Fewest positive examples of each action the set must hold (assumption 3).
+    pub min_per_action: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            options: TrainOptions::default(),
+            ga: GaConfig::default(),
+            hidden: None,
+            restarts: 1,
+            validation_share: 0.2,
+            min_per_action: 10,
+        }
+    }
+}
+
+/// A trained controller file: the network and where it came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerFile {
+    /// File format version.
+    pub format: u32,
+    /// Reactive or memory-based.
+    pub kind: NetKind,
+    /// Network inputs.
+    pub inputs: usize,
+    /// The network.
+    pub network: Ffnn,
+    /// The training set's statistics.
+    pub training: Stats,
+    /// The options it was built with.
+    pub options: TrainOptions,
+    /// Best fitness on the training set.
+    pub fitness: f64,
+    /// Unweighted accuracy on the training set.
+    pub accuracy: f64,
+    /// Accuracy on the held-out memory, if any was held out.
+    pub validation_accuracy: Option<f64>,
+    /// Generations run (of the kept restart).
+    pub generations: usize,
+    /// The seed of the kept restart.
+    pub seed: u64,
+    /// Creation time, seconds since the Unix epoch.
+    pub created_unix_s: u64,
+    /// Free-form conditions it was trained in (robot, calibration, scenario).
+    #[serde(default)]
+    pub conditions: std::collections::BTreeMap<String, String>,
+}
+
+impl ControllerFile {
+    /// Reads and checks a controller file.
+    pub fn load(path: &std::path::Path) -> Result<ControllerFile, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read controller {}: {e}", path.display()))?;
+        let c: ControllerFile = serde_json::from_str(&text)
+            .map_err(|e| format!("controller file {}: {e}", path.display()))?;
+        c.network
+            .validate()
+            .map_err(|e| format!("controller file {}: {e}", path.display()))?;
+        if c.network.inputs != c.kind.inputs() {
+            return Err(format!(
+                "controller file {}: a {:?} network needs {} inputs, this one has {}",
+                path.display(),
+                c.kind,
+                c.kind.inputs(),
+                c.network.inputs
+            ));
+        }
+        Ok(c)
+    }
+
+    /// Writes it atomically as pretty JSON.
+    pub fn save(&self, path: &std::path::Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        super::memory::write_atomic(path, text.as_bytes())
+    }
+}
+
+/// Why training could not start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrainError {
+    /// The memory does not hold enough to form a complete strategy (assumption 3).
+    #[error("the memory is not sufficient to train a {kind:?} controller: it needs {}", .missing.join("; "))]
+    Insufficient {
+        /// The kind asked for.
+        kind: NetKind,
+        /// What is missing.
+        missing: Vec<String>,
+    },
+    /// Bad settings.
+    #[error("training settings: {0}")]
+    Config(String),
+}
+
+/// The training set for `kind`.
+pub fn training_set(memory: &[Sample], kind: NetKind, opts: &TrainOptions) -> TrainingSet {
+    match kind {
+        NetKind::Reactive => reactive(memory, opts),
+        NetKind::Memory => principal_parts(memory, opts),
+    }
+}
+
+/// What a training run produced.
+#[derive(Debug, Clone)]
+pub struct Trained {
+    /// The controller.
+    pub controller: ControllerFile,
+    /// Wall time of the GA runs alone, ms (set-up excluded).
+    pub train_ms: f64,
+}
+
+/// Trains a controller of `kind` from `memory`. `seed_net` (the current best) seeds the
+/// first restart's population. `progress` sees every generation of every restart.
+pub fn train(
+    memory: &[Sample],
+    kind: NetKind,
+    cfg: &TrainConfig,
+    seed: u64,
+    seed_net: Option<&Ffnn>,
+    mut progress: impl FnMut(usize, Progress),
+) -> Result<Trained, TrainError> {
+    cfg.ga.validate().map_err(TrainError::Config)?;
+    if !(0.0..0.9).contains(&cfg.validation_share) {
+        return Err(TrainError::Config(format!(
+            "validation_share {} must lie in [0, 0.9)",
+            cfg.validation_share
+        )));
+    }
+    let split = ((memory.len() as f64) * (1.0 - cfg.validation_share)).round() as usize;
+    let (fit_part, val_part) = memory.split_at(split.min(memory.len()));
+    let set = training_set(fit_part, kind, &cfg.options);
+    set.sufficiency(cfg.min_per_action)
+        .map_err(|missing| TrainError::Insufficient { kind, missing })?;
+    let data = Dataset::new(&set.examples, kind.inputs());
+    let val = (!val_part.is_empty()).then(|| {
+        let v = training_set(val_part, kind, &cfg.options);
+        Dataset::new(&v.examples, kind.inputs())
+    });
+    let hidden = cfg.hidden.unwrap_or(match kind {
+        NetKind::Reactive => 6,
+        NetKind::Memory => 8,
+    });
+    let started = std::time::Instant::now();
+    let mut best: Option<(f64, u64, super::ga::Outcome)> = None;
+    for r in 0..cfg.restarts.max(1) {
+        let s = seed.wrapping_add(r as u64);
+        let out = evolve(&data, hidden, &cfg.ga, s, if r == 0 { seed_net } else { None }, |p| {
+            progress(r, p)
+        });
+        let score = match &val {
+            Some(v) if !v.is_empty() => v.fitness(&out.best),
+            _ => out.fitness,
+        };
+        if best.as_ref().is_none_or(|(b, _, _)| score > *b) {
+            best = Some((score, s, out));
+        }
+    }
+    let train_ms = started.elapsed().as_secs_f64() * 1000.0;
+    let (_, kept_seed, out) = best.ok_or_else(|| TrainError::Config("no GA run".into()))?;
+    let accuracy = data.accuracy(&out.best);
+    let validation_accuracy = val.as_ref().filter(|v| !v.is_empty()).map(|v| v.accuracy(&out.best));
+    Ok(Trained {
+        controller: ControllerFile {
+            format: 1,
+            kind,
+            inputs: kind.inputs(),
+            network: out.best,
+            training: set.stats,
+            options: cfg.options.clone(),
+            fitness: out.fitness,
+            accuracy,
+            validation_accuracy,
+            generations: out.generations,
+            seed: kept_seed,
+            created_unix_s: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0),
+            conditions: Default::default(),
+        },
+        train_ms,
+    })
+}

@@ -1,0 +1,51 @@
+//! The learning core end to end: the GA learns the classic controller's map from examples
+//! that controller generates, for three seeds.
+
+use earshot::control::{Action, Classic, Controller, NetKind, Neural, Sense};
+use earshot::learn::ga::{evolve, Dataset, GaConfig};
+use earshot::learn::trainset::Example;
+use rand::{Rng, SeedableRng};
+
+/// Ear pairs as a follower meets them: a level, and a small imbalance.
+fn senses(n: usize, seed: u64) -> Vec<Sense> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            let i: f64 = rng.gen_range(0.2..0.8);
+            let d: f64 = rng.gen_range(-0.12..0.12);
+            Sense {
+                left: (i + d / 2.0).clamp(0.0, 1.0),
+                right: (i - d / 2.0).clamp(0.0, 1.0),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn ga_learns_the_classic_map_to_95_percent_for_three_seeds() {
+    let mut classic = Classic { dead_zone: 0.03 };
+    let label = |c: &mut Classic, s: &Sense| c.decide(&[*s], Action::Straight);
+    let train: Vec<Example> = senses(1000, 1)
+        .iter()
+        .map(|s| Example {
+            inputs: vec![s.left as f32, s.right as f32],
+            action: label(&mut classic, s),
+            positive: true,
+            weight: 1.0,
+        })
+        .collect();
+    let data = Dataset::new(&train, 2);
+    let test = senses(2000, 99);
+    for seed in [1, 2, 3] {
+        let out = evolve(&data, 6, &GaConfig::default(), seed, None, |_| {});
+        assert!(out.generations <= 200);
+        let mut net = Neural::new(out.best, NetKind::Reactive, "learned");
+        let agree = test
+            .iter()
+            .filter(|s| net.decide(&[**s], Action::Straight) == label(&mut classic, s))
+            .count() as f64
+            / test.len() as f64;
+        eprintln!("seed {seed}: agreement {agree:.3}");
+        assert!(agree >= 0.95, "seed {seed}: {:.3} agreement (train fitness {:.3})", agree, out.fitness);
+    }
+}
