@@ -9,4 +9,5 @@ pub mod config;
 pub mod control;
 pub mod earscmd;
 pub mod learn;
+pub mod learncmd;
 pub mod observer;

@@ -134,6 +134,53 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Train a controller offline from a memory file (JSON lines).
+    Train {
+        /// The memory file.
+        #[arg(long)]
+        memory: PathBuf,
+        /// Network kind.
+        #[arg(long, value_parser = ["reactive", "memory"])]
+        kind: String,
+        /// Seed of the GA.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Generations.
+        #[arg(long, default_value_t = 200)]
+        generations: usize,
+        /// Population.
+        #[arg(long, default_value_t = 100)]
+        population: usize,
+        /// Training-set rules: robust (default) or the paper's.
+        #[arg(long, default_value = "robust")]
+        rules: String,
+        /// Do not mirror examples (for robots whose ears are not symmetric).
+        #[arg(long)]
+        no_mirror: bool,
+        /// GA restarts, keeping the one that validates best.
+        #[arg(long, default_value_t = 1)]
+        restarts: usize,
+        /// Where to write the controller (JSON).
+        #[arg(long)]
+        out: PathBuf,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show a controller: its shape, transfer functions and action over a (left, right) grid.
+    Inspect {
+        /// The controller file.
+        controller: PathBuf,
+        /// Grid size N (N×N over [0, 1]²).
+        #[arg(long, default_value_t = 11)]
+        grid: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Also write a PNG heat map.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
         #[command(flatten)]
@@ -242,6 +289,48 @@ async fn run(cli: Cli) -> Result<()> {
             };
             earshot::earscmd::listen(source, band, seconds, json).await
         }
+        Cmd::Train {
+            memory,
+            kind,
+            seed,
+            generations,
+            population,
+            rules,
+            no_mirror,
+            restarts,
+            out,
+            json,
+        } => {
+            let kind = if kind == "memory" {
+                earshot::control::NetKind::Memory
+            } else {
+                earshot::control::NetKind::Reactive
+            };
+            let rules = earshot::learncmd::parse_rules(&rules)?;
+            let mut cfg = earshot::learn::train::TrainConfig::default();
+            cfg.options = match rules {
+                earshot::learn::trainset::Rules::Paper => earshot::learn::trainset::TrainOptions::paper(),
+                earshot::learn::trainset::Rules::Robust => earshot::learn::trainset::TrainOptions::robust(),
+            };
+            cfg.options.mirror = !no_mirror;
+            cfg.ga.generations = generations;
+            cfg.ga.population = population;
+            cfg.restarts = restarts;
+            let args = earshot::learncmd::TrainArgs {
+                memory: &memory,
+                kind,
+                seed,
+                out: &out,
+                json,
+            };
+            earshot::learncmd::run_train(args, &cfg).map(|_| ())
+        }
+        Cmd::Inspect {
+            controller,
+            grid,
+            json,
+            plot,
+        } => earshot::learncmd::run_inspect(&controller, grid, json, plot.as_deref()),
         Cmd::Square {
             base,
             side_m,

@@ -1,0 +1,112 @@
+//! `earshot train` and `earshot inspect` end to end on a memory recorded by the explorer.
+
+mod common;
+
+use std::process::Command;
+
+use earshot::learn::memory::Memory;
+
+fn earshot() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_earshot"))
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("earshot-train-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn train_then_inspect_a_reactive_controller() {
+    let dir = tmp("reactive");
+    let ticks = common::explore(3000, 0.5, 4);
+    let memory = Memory::from_samples(ticks.iter().map(|t| t.sample).collect());
+    let mem_path = dir.join("memory.jsonl");
+    memory.save(&mem_path).unwrap();
+    let out = dir.join("ctl.json");
+    let run = earshot()
+        .args(["train", "--memory", mem_path.to_str().unwrap(), "--kind", "reactive", "--seed", "3"])
+        .args(["--generations", "120", "--out", out.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    for key in ["kind", "examples", "generations", "fitness", "accuracy", "train_ms"] {
+        assert!(r.get(key).is_some(), "{key} missing: {r}");
+    }
+    assert_eq!(r["kind"], "reactive");
+    assert!(r["examples"].as_u64().unwrap() > 500, "{r}");
+    let png = dir.join("map.png");
+    let inspect = earshot()
+        .args(["inspect", out.to_str().unwrap(), "--grid", "21", "--json", "--plot"])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
+    let grid = v["grid"].as_array().unwrap();
+    assert_eq!(grid.len(), 21 * 21);
+    // In the band a follower lives in, a clearly louder left ear means turn left, and a
+    // louder right ear turn right.
+    let (mut right_way, mut cases) = (0, 0);
+    for c in grid {
+        let (l, r) = (c["left"].as_f64().unwrap(), c["right"].as_f64().unwrap());
+        let i = (l + r) / 2.0;
+        if !(0.5..=0.9).contains(&i) || (l - r).abs() < 0.15 {
+            continue;
+        }
+        cases += 1;
+        let want = if l > r { "left" } else { "right" };
+        if c["action"] == want {
+            right_way += 1;
+        }
+    }
+    assert!(cases > 20);
+    assert!(right_way as f64 / cases as f64 >= 0.8, "{right_way}/{cases}");
+    let bytes = std::fs::read(&png).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG"), "a PNG");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_corrupt_memory_trains_on_its_good_lines_and_names_the_bad_ones() {
+    let dir = tmp("corrupt");
+    let ticks = common::explore(2000, 0.5, 5);
+    let memory = Memory::from_samples(ticks.iter().map(|t| t.sample).collect());
+    let mut text = memory.to_jsonl();
+    text.insert_str(0, "not json at all\n");
+    text.push_str("{\"t\": 1.0, \"left\": 0.3, \"ri");
+    let mem_path = dir.join("memory.jsonl");
+    std::fs::write(&mem_path, text).unwrap();
+    let out = dir.join("ctl.json");
+    let run = earshot()
+        .args(["train", "--memory", mem_path.to_str().unwrap(), "--kind", "memory", "--generations", "20"])
+        .args(["--out", out.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(err.contains("memory.jsonl:1:") && err.contains("memory.jsonl:2002:"), "{err}");
+    let r: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!(r["skipped_lines"], 2);
+    assert_eq!(r["kind"], "memory");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn an_insufficient_memory_says_what_is_missing() {
+    let dir = tmp("short");
+    let ticks = common::explore(30, 0.5, 6);
+    let memory = Memory::from_samples(ticks.iter().map(|t| t.sample).collect());
+    let mem_path = dir.join("memory.jsonl");
+    memory.save(&mem_path).unwrap();
+    let run = earshot()
+        .args(["train", "--memory", mem_path.to_str().unwrap(), "--kind", "reactive"])
+        .args(["--out", dir.join("x.json").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(run.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("not sufficient") && err.contains("positive"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
