@@ -25,6 +25,7 @@ fn examples(inputs: usize, n: usize) -> Vec<Example> {
                 action,
                 positive: rng.gen_bool(0.8),
                 weight: 1.0,
+                tick: 0,
             }
         })
         .collect()

@@ -309,8 +309,12 @@ async fn run(cli: Cli) -> Result<()> {
             let rules = earshot::learncmd::parse_rules(&rules)?;
             let mut cfg = earshot::learn::train::TrainConfig::default();
             cfg.options = match rules {
-                earshot::learn::trainset::Rules::Paper => earshot::learn::trainset::TrainOptions::paper(),
-                earshot::learn::trainset::Rules::Robust => earshot::learn::trainset::TrainOptions::robust(),
+                earshot::learn::trainset::Rules::Paper => {
+                    earshot::learn::trainset::TrainOptions::paper()
+                }
+                earshot::learn::trainset::Rules::Robust => {
+                    earshot::learn::trainset::TrainOptions::robust()
+                }
             };
             cfg.options.mirror = !no_mirror;
             cfg.ga.generations = generations;

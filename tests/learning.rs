@@ -32,6 +32,7 @@ fn ga_learns_the_classic_map_to_95_percent_for_three_seeds() {
             action: label(&mut classic, s),
             positive: true,
             weight: 1.0,
+            tick: 0,
         })
         .collect();
     let data = Dataset::new(&train, 2);
@@ -46,6 +47,11 @@ fn ga_learns_the_classic_map_to_95_percent_for_three_seeds() {
             .count() as f64
             / test.len() as f64;
         eprintln!("seed {seed}: agreement {agree:.3}");
-        assert!(agree >= 0.95, "seed {seed}: {:.3} agreement (train fitness {:.3})", agree, out.fitness);
+        assert!(
+            agree >= 0.95,
+            "seed {seed}: {:.3} agreement (train fitness {:.3})",
+            agree,
+            out.fitness
+        );
     }
 }

@@ -25,24 +25,60 @@ fn train_then_inspect_a_reactive_controller() {
     memory.save(&mem_path).unwrap();
     let out = dir.join("ctl.json");
     let run = earshot()
-        .args(["train", "--memory", mem_path.to_str().unwrap(), "--kind", "reactive", "--seed", "3"])
-        .args(["--generations", "120", "--out", out.to_str().unwrap(), "--json"])
+        .args([
+            "train",
+            "--memory",
+            mem_path.to_str().unwrap(),
+            "--kind",
+            "reactive",
+            "--seed",
+            "3",
+        ])
+        .args([
+            "--generations",
+            "120",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ])
         .output()
         .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let r: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
-    for key in ["kind", "examples", "generations", "fitness", "accuracy", "train_ms"] {
+    for key in [
+        "kind",
+        "examples",
+        "generations",
+        "fitness",
+        "accuracy",
+        "train_ms",
+    ] {
         assert!(r.get(key).is_some(), "{key} missing: {r}");
     }
     assert_eq!(r["kind"], "reactive");
     assert!(r["examples"].as_u64().unwrap() > 500, "{r}");
     let png = dir.join("map.png");
     let inspect = earshot()
-        .args(["inspect", out.to_str().unwrap(), "--grid", "21", "--json", "--plot"])
+        .args([
+            "inspect",
+            out.to_str().unwrap(),
+            "--grid",
+            "21",
+            "--json",
+            "--plot",
+        ])
         .arg(&png)
         .output()
         .unwrap();
-    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
+    assert!(
+        inspect.status.success(),
+        "{}",
+        String::from_utf8_lossy(&inspect.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
     let grid = v["grid"].as_array().unwrap();
     assert_eq!(grid.len(), 21 * 21);
@@ -62,7 +98,10 @@ fn train_then_inspect_a_reactive_controller() {
         }
     }
     assert!(cases > 20);
-    assert!(right_way as f64 / cases as f64 >= 0.8, "{right_way}/{cases}");
+    assert!(
+        right_way as f64 / cases as f64 >= 0.8,
+        "{right_way}/{cases}"
+    );
     let bytes = std::fs::read(&png).unwrap();
     assert!(bytes.starts_with(b"\x89PNG"), "a PNG");
     std::fs::remove_dir_all(&dir).unwrap();
@@ -80,13 +119,24 @@ fn a_corrupt_memory_trains_on_its_good_lines_and_names_the_bad_ones() {
     std::fs::write(&mem_path, text).unwrap();
     let out = dir.join("ctl.json");
     let run = earshot()
-        .args(["train", "--memory", mem_path.to_str().unwrap(), "--kind", "memory", "--generations", "20"])
+        .args([
+            "train",
+            "--memory",
+            mem_path.to_str().unwrap(),
+            "--kind",
+            "memory",
+            "--generations",
+            "20",
+        ])
         .args(["--out", out.to_str().unwrap(), "--json"])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{err}");
-    assert!(err.contains("memory.jsonl:1:") && err.contains("memory.jsonl:2002:"), "{err}");
+    assert!(
+        err.contains("memory.jsonl:1:") && err.contains("memory.jsonl:2002:"),
+        "{err}"
+    );
     let r: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     assert_eq!(r["skipped_lines"], 2);
     assert_eq!(r["kind"], "memory");
@@ -101,12 +151,21 @@ fn an_insufficient_memory_says_what_is_missing() {
     let mem_path = dir.join("memory.jsonl");
     memory.save(&mem_path).unwrap();
     let run = earshot()
-        .args(["train", "--memory", mem_path.to_str().unwrap(), "--kind", "reactive"])
+        .args([
+            "train",
+            "--memory",
+            mem_path.to_str().unwrap(),
+            "--kind",
+            "reactive",
+        ])
         .args(["--out", dir.join("x.json").to_str().unwrap()])
         .output()
         .unwrap();
     assert_eq!(run.status.code(), Some(1));
     let err = String::from_utf8_lossy(&run.stderr);
-    assert!(err.contains("not sufficient") && err.contains("positive"), "{err}");
+    assert!(
+        err.contains("not sufficient") && err.contains("positive"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -457,6 +457,7 @@ mod tests {
             action: a,
             positive,
             weight: 1.0,
+            tick: 0,
         }
     }
 

@@ -171,9 +171,14 @@ pub fn train(
     let mut best: Option<(f64, u64, super::ga::Outcome)> = None;
     for r in 0..cfg.restarts.max(1) {
         let s = seed.wrapping_add(r as u64);
-        let out = evolve(&data, hidden, &cfg.ga, s, if r == 0 { seed_net } else { None }, |p| {
-            progress(r, p)
-        });
+        let out = evolve(
+            &data,
+            hidden,
+            &cfg.ga,
+            s,
+            if r == 0 { seed_net } else { None },
+            |p| progress(r, p),
+        );
         let score = match &val {
             Some(v) if !v.is_empty() => v.fitness(&out.best),
             _ => out.fitness,
@@ -185,7 +190,10 @@ pub fn train(
     let train_ms = started.elapsed().as_secs_f64() * 1000.0;
     let (_, kept_seed, out) = best.ok_or_else(|| TrainError::Config("no GA run".into()))?;
     let accuracy = data.accuracy(&out.best);
-    let validation_accuracy = val.as_ref().filter(|v| !v.is_empty()).map(|v| v.accuracy(&out.best));
+    let validation_accuracy = val
+        .as_ref()
+        .filter(|v| !v.is_empty())
+        .map(|v| v.accuracy(&out.best));
     Ok(Trained {
         controller: ControllerFile {
             format: 1,

@@ -24,6 +24,9 @@ pub struct Example {
     pub positive: bool,
     /// Weight in the fitness.
     pub weight: f64,
+    /// Index of the memory tick it was made from (the run's last tick for principal
+    /// parts), for tracing an example back to what happened.
+    pub tick: usize,
 }
 
 /// Which rules build the set.
@@ -77,7 +80,7 @@ impl TrainOptions {
             negative_weight: 1.0,
             balance: false,
             epsilon: 0.001,
-            label_horizon: 4,
+            label_horizon: 12,
         }
     }
 
@@ -192,6 +195,7 @@ impl TrainingSet {
                     action: e.action.mirrored(),
                     positive: e.positive,
                     weight: e.weight,
+                    tick: e.tick,
                 })
                 .collect();
             self.examples.extend(mirrored);
@@ -272,6 +276,7 @@ pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
             action: s.action,
             positive,
             weight: if positive { 1.0 } else { opts.negative_weight },
+            tick: t,
         });
     }
     TrainingSet {
@@ -317,8 +322,8 @@ fn classify_paper(m: &[Sample], end: usize, eps: f64) -> (Trend, Option<Action>)
 }
 
 /// The robust classification: the least-squares slope of I over the run and the tick
-/// before it (5 ticks), against ε per tick; the action of the run's last tick, held over the
-/// last two ticks.
+/// before it (5 ticks), against ε per tick; the run's action must be held over all four
+/// ticks, as in the paper.
 fn classify_robust(m: &[Sample], end: usize, eps: f64) -> (Trend, Option<Action>) {
     let start = end - 4;
     let xs = [-2.0, -1.0, 0.0, 1.0, 2.0];
@@ -328,7 +333,7 @@ fn classify_robust(m: &[Sample], end: usize, eps: f64) -> (Trend, Option<Action>
         .sum::<f64>()
         / xs.iter().map(|x| x * x).sum::<f64>();
     let action = m[end].action;
-    if m[end - 1].action != action {
+    if m[end - 3..end].iter().any(|s| s.action != action) {
         return (Trend::Fluctuating, None);
     }
     let trend = if slope > eps {
@@ -393,6 +398,7 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                     action: a,
                     positive: true,
                     weight: 1.0,
+                    tick: end,
                 });
             }
             (Trend::Dropping, own) => {
@@ -410,6 +416,7 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                             action: a,
                             positive: true,
                             weight: 1.0,
+                            tick: end,
                         });
                     }
                     None => cats.dropping_discarded += 1,
@@ -420,6 +427,7 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                         action: a,
                         positive: false,
                         weight: opts.negative_weight,
+                        tick: end,
                     });
                 }
             }
