@@ -307,19 +307,18 @@ async fn run(cli: Cli) -> Result<()> {
                 earshot::control::NetKind::Reactive
             };
             let rules = earshot::learncmd::parse_rules(&rules)?;
-            let mut cfg = earshot::learn::train::TrainConfig::default();
-            cfg.options = match rules {
-                earshot::learn::trainset::Rules::Paper => {
-                    earshot::learn::trainset::TrainOptions::paper()
-                }
-                earshot::learn::trainset::Rules::Robust => {
-                    earshot::learn::trainset::TrainOptions::robust()
-                }
+            use earshot::learn::trainset::{Rules, TrainOptions};
+            let mut cfg = earshot::learn::train::TrainConfig {
+                options: match rules {
+                    Rules::Paper => TrainOptions::paper(),
+                    Rules::Robust => TrainOptions::robust(),
+                },
+                restarts,
+                ..Default::default()
             };
             cfg.options.mirror = !no_mirror;
             cfg.ga.generations = generations;
             cfg.ga.population = population;
-            cfg.restarts = restarts;
             let args = earshot::learncmd::TrainArgs {
                 memory: &memory,
                 kind,
