@@ -178,21 +178,108 @@ fn score_generic(d: &Dataset, net: &Ffnn) -> f32 {
     lanes.iter().sum()
 }
 
+/// The same network on [`LANES`] examples at a time, for a shape known at compile time:
+/// all hidden pre-activations are built together input by input, so the multiply-adds of
+/// different nodes are independent (no latency chain), and everything stays in registers.
+#[inline(always)]
+fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn) -> f32 {
+    let (ih, ho) = net.weights.split_at(I * H);
+    let mut w_ih = [[0.0f32; I]; H];
+    for (h, row) in w_ih.iter_mut().enumerate() {
+        row.copy_from_slice(&ih[h * I..(h + 1) * I]);
+    }
+    let mut w_ho = [[0.0f32; H]; OUTPUTS];
+    for (k, row) in w_ho.iter_mut().enumerate() {
+        row.copy_from_slice(&ho[k * H..(k + 1) * H]);
+    }
+    let transfer: [Transfer; H] = std::array::from_fn(|h| net.transfer[h]);
+    let mut lanes = [0.0f32; LANES];
+    let n = d.target.len();
+    let mut base = 0;
+    while base + LANES <= n {
+        let mut acc = [[0.0f32; LANES]; H];
+        for i in 0..I {
+            let col: &[f32; LANES] = d.cols[i][base..base + LANES]
+                .try_into()
+                .expect("columns are padded to whole lanes");
+            for h in 0..H {
+                let w = w_ih[h][i];
+                for l in 0..LANES {
+                    acc[h][l] = w.mul_add(col[l], acc[h][l]);
+                }
+            }
+        }
+        for h in 0..H {
+            match transfer[h] {
+                Transfer::Discrete => {
+                    for a in &mut acc[h] {
+                        *a = if *a >= 0.0 { 1.0 } else { 0.0 };
+                    }
+                }
+                Transfer::Linear => {}
+                Transfer::Sigmoid => {
+                    for a in &mut acc[h] {
+                        *a = super::ffnn::sigmoid(*a);
+                    }
+                }
+            }
+        }
+        let mut out = [[0.0f32; LANES]; OUTPUTS];
+        for h in 0..H {
+            for k in 0..OUTPUTS {
+                let w = w_ho[k][h];
+                for l in 0..LANES {
+                    out[k][l] = w.mul_add(acc[h][l], out[k][l]);
+                }
+            }
+        }
+        let t: &[f32; LANES] = d.target_f[base..base + LANES].try_into().expect("lanes");
+        let w: &[f32; LANES] = d.weight[base..base + LANES].try_into().expect("lanes");
+        let neg: &[f32; LANES] = d.negative[base..base + LANES].try_into().expect("lanes");
+        for l in 0..LANES {
+            let (a, b, c) = (out[0][l], out[1][l], out[2][l]);
+            let ab = if b > a { 1.0 } else { 0.0 };
+            let m = if b > a { b } else { a };
+            let best = if c > m { 2.0 } else { ab };
+            let hit = if best == t[l] { 1.0 } else { 0.0 };
+            lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
+        }
+        base += LANES;
+    }
+    lanes.iter().sum()
+}
+
+/// Picks the compiled shape, or the general kernel.
+#[inline(always)]
+fn score_any(d: &Dataset, net: &Ffnn) -> f32 {
+    if net.inputs == d.inputs {
+        match (net.inputs, net.hidden) {
+            // 2-6 is left to the general kernel: measured 47 ms there against 110 ms
+            // fixed (cargo bench --bench ga), unlike 8-8 (162 → 75 ms).
+            (8, 8) => return score_fixed::<8, 8>(d, net),
+            (8, 6) => return score_fixed::<8, 6>(d, net),
+            _ => {}
+        }
+    }
+    score_generic(d, net)
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 fn score_avx512(d: &Dataset, net: &Ffnn) -> f32 {
-    score_generic(d, net)
+    score_any(d, net)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn score_avx2(d: &Dataset, net: &Ffnn) -> f32 {
-    score_generic(d, net)
+    score_any(d, net)
 }
 
 /// The weighted score of `net` on `d`. Every path runs the same operations in the same
-/// order (fused multiply-adds are exactly rounded in hardware and in software alike), so
-/// the result does not depend on the CPU.
+/// order (fused multiply-adds are exactly rounded in hardware and in software alike, and
+/// the fixed-shape kernels sum in the general kernel's order), so the result does not
+/// depend on the CPU.
 fn score(d: &Dataset, net: &Ffnn) -> f32 {
     #[cfg(target_arch = "x86_64")]
     {
@@ -209,7 +296,7 @@ fn score(d: &Dataset, net: &Ffnn) -> f32 {
             return unsafe { score_avx2(d, net) };
         }
     }
-    score_generic(d, net)
+    score_any(d, net)
 }
 
 /// GA settings. Defaults: population 100, top 20 %, 200 generations (§8.4).
