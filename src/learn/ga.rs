@@ -182,6 +182,7 @@ fn score_generic(d: &Dataset, net: &Ffnn) -> f32 {
 /// all hidden pre-activations are built together input by input, so the multiply-adds of
 /// different nodes are independent (no latency chain), and everything stays in registers.
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
 fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn) -> f32 {
     let (ih, ho) = net.weights.split_at(I * H);
     let mut w_ih = [[0.0f32; I]; H];
