@@ -27,9 +27,13 @@ fn precision(
 fn agreement(c: &mut dyn Controller, ticks: &[common::Tick]) -> f64 {
     let mut n = 0;
     let mut ok = 0;
-    for t in ticks.iter().filter(|t| (1.0..=4.0).contains(&t.range)) {
+    let senses: Vec<_> = ticks.iter().map(|t| t.sample.sense()).collect();
+    for (k, t) in ticks.iter().enumerate().skip(4) {
+        if !(1.0..=4.0).contains(&t.range) {
+            continue;
+        }
         n += 1;
-        if c.decide(&[t.sample.sense()], Action::Straight) == common::oracle(t.bearing, 10.0) {
+        if c.decide(&senses[k - 3..=k], Action::Straight) == common::oracle(t.bearing, 10.0) {
             ok += 1;
         }
     }
@@ -58,36 +62,65 @@ fn robust_rules_label_better_and_train_better_than_the_papers() {
             };
             let trained = train(&samples, NetKind::Reactive, &cfg, seed, None, |_, _| {}).unwrap();
             let mut net = Neural::new(trained.controller.network, NetKind::Reactive, "x");
-            row.extend([p, n as f64, pp, pn as f64, agreement(&mut net, &fresh)]);
+            let memory_agreement =
+                match train(&samples, NetKind::Memory, &cfg, seed, None, |_, _| {}) {
+                    Ok(t) => agreement(
+                        &mut Neural::new(t.controller.network, NetKind::Memory, "m"),
+                        &fresh,
+                    ),
+                    // Too few examples to train at all: the paper's principal parts starve.
+                    Err(_) => f64::NAN,
+                };
+            row.extend([
+                p,
+                n as f64,
+                pp,
+                pn as f64,
+                agreement(&mut net, &fresh),
+                memory_agreement,
+            ]);
         }
         let mut classic = Classic { dead_zone: 0.02 };
         row.push(agreement(&mut classic, &fresh));
         rows.push(row);
     }
-    eprintln!("seed | paper: reactive precision (n), principal-parts precision (n), agreement | robust: same | classic 0.02 agreement");
+    eprintln!(
+        "seed | paper: reactive precision (n), principal-parts precision (n), reactive \
+         agreement, memory agreement | robust: same | classic 0.02 agreement"
+    );
     for r in &rows {
+        let f = |v: &[f64]| {
+            format!(
+                "{:.3} ({:4}) {:.3} ({:4}) {:.3} {:.3}",
+                v[0], v[1], v[2], v[3], v[4], v[5]
+            )
+        };
         eprintln!(
-            "{:4} | {:.3} ({:4}) {:.3} ({:4}) {:.3} | {:.3} ({:4}) {:.3} ({:4}) {:.3} | {:.3}",
-            r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11]
+            "{:4} | {} | {} | {:.3}",
+            r[0],
+            f(&r[1..7]),
+            f(&r[7..13]),
+            r[13]
         );
     }
-    let mean = |i: usize| rows.iter().map(|r| r[i]).sum::<f64>() / rows.len() as f64;
-    eprintln!(
-        "mean | {:.3}        {:.3}        {:.3} | {:.3}        {:.3}        {:.3} | {:.3}",
-        mean(1),
-        mean(3),
-        mean(5),
-        mean(6),
-        mean(8),
-        mean(10),
-        mean(11)
-    );
+    let mean = |i: usize| {
+        let v: Vec<f64> = rows
+            .iter()
+            .map(|r| r[i])
+            .filter(|x| x.is_finite())
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let m: Vec<f64> = (0..14).map(mean).collect();
+    eprintln!("mean | {:.3} ({:4.0}) {:.3} ({:4.0}) {:.3} {:.3} | {:.3} ({:4.0}) {:.3} ({:4.0}) {:.3} {:.3} | {:.3}",
+        m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10], m[11], m[12], m[13]);
     // What chose the defaults: the robust rules label better and train a better follower.
     assert!(
-        mean(6) > mean(1) + 0.05,
+        m[7] > m[1] + 0.05,
         "reactive precision {} vs {}",
-        mean(6),
-        mean(1)
+        m[7],
+        m[1]
     );
-    assert!(mean(10) >= mean(5), "agreement {} vs {}", mean(10), mean(5));
+    assert!(m[11] >= m[5], "reactive agreement {} vs {}", m[11], m[5]);
+    assert!(m[12] >= m[6], "memory agreement {} vs {}", m[12], m[6]);
 }

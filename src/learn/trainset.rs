@@ -84,7 +84,18 @@ impl TrainOptions {
         }
     }
 
-    /// The robust rules.
+    /// The robust rules, the defaults. Chosen by `tests/rules_experiment.rs` (explorer
+    /// memories of 3,000 ticks with 0.5 dB of ear noise per tick, five seeds; agreement =
+    /// share of fresh ticks where the trained controller's action turns toward the source):
+    ///
+    /// | | paper | robust |
+    /// |---|---|---|
+    /// | reactive positives that really turned toward the source | 0.477 | 0.655 |
+    /// | principal-parts examples | 70 | 1,436 |
+    /// | reactive controller agreement | 0.648 | 0.829 |
+    /// | memory-based controller agreement | 0.631 (one seed untrainable) | 0.774 |
+    ///
+    /// (The classic controller with a 0.02 dead zone scores 0.944 on the same ticks.)
     pub fn robust() -> Self {
         Self {
             rules: Rules::Robust,
