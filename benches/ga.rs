@@ -7,23 +7,38 @@ use earshot::learn::ga::{evolve, Dataset, GaConfig};
 use earshot::learn::trainset::Example;
 use rand::{Rng, SeedableRng};
 
+/// A learnable set like a follower's: ear pairs near balance at follower levels (earlier
+/// ticks for the memory-based inputs drift toward the current one), labelled by a
+/// dead-zone rule; one example in five is a negative naming a wrong action.
 fn examples(inputs: usize, n: usize) -> Vec<Example> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     (0..n)
         .map(|_| {
-            let x: Vec<f32> = (0..inputs).map(|_| rng.gen_range(0.0..1.0)).collect();
-            let (l, r) = (x[inputs - 2], x[inputs - 1]);
-            let action = if l > r + 0.03 {
+            let i: f32 = rng.gen_range(0.2..0.8);
+            let d: f32 = rng.gen_range(-0.12..0.12);
+            let mut x = Vec::with_capacity(inputs);
+            for k in 0..inputs / 2 {
+                let back = (inputs / 2 - 1 - k) as f32 * 0.01;
+                x.push((i + d / 2.0 - back).clamp(0.0, 1.0));
+                x.push((i - d / 2.0 - back).clamp(0.0, 1.0));
+            }
+            let action = if d > 0.03 {
                 Action::Left
-            } else if r > l + 0.03 {
+            } else if d < -0.03 {
                 Action::Right
             } else {
                 Action::Straight
             };
+            let positive = rng.gen_bool(0.8);
+            let action = if positive {
+                action
+            } else {
+                Action::from_index((action.index() + 1) % 3)
+            };
             Example {
                 inputs: x,
                 action,
-                positive: rng.gen_bool(0.8),
+                positive,
                 weight: 1.0,
                 tick: 0,
             }

@@ -23,6 +23,8 @@ use super::trainset::Example;
 
 /// Columns are padded to a multiple of this (padding examples weigh nothing).
 const LANES: usize = 16;
+/// Examples between two pruning checks.
+const PRUNE_EVERY: usize = 4 * LANES;
 
 /// A training set laid out for fast evaluation.
 #[derive(Debug, Clone)]
@@ -37,6 +39,8 @@ pub struct Dataset {
     /// Weight for agreeing (positives) — or for disagreeing (negatives) — with the target.
     weight: Vec<f32>,
     negative: Vec<f32>,
+    /// Weight of the examples from chunk c on, for pruning.
+    remaining: Vec<f32>,
     total: f64,
 }
 
@@ -59,11 +63,18 @@ impl Dataset {
         }
         let total = examples.iter().map(|e| e.weight).sum();
         let target_f = target.iter().map(|&t| f32::from(t)).collect();
+        let chunks = padded / LANES;
+        let mut remaining = vec![0.0f32; chunks + 1];
+        for c in (0..chunks).rev() {
+            remaining[c] =
+                remaining[c + 1] + weight[c * LANES..(c + 1) * LANES].iter().sum::<f32>();
+        }
         Dataset {
             inputs,
             n,
             cols,
             target_f,
+            remaining,
             target,
             weight,
             negative,
@@ -91,7 +102,21 @@ impl Dataset {
         if self.total <= 0.0 {
             return 0.0;
         }
-        f64::from(score(self, net)) / self.total
+        f64::from(score(self, net, f32::NEG_INFINITY)) / self.total
+    }
+
+    /// The fitness if it exceeds `threshold`; otherwise some value at or below it (the
+    /// evaluation stops as soon as `threshold` is out of reach).
+    pub fn fitness_above(&self, net: &Ffnn, threshold: f64) -> f64 {
+        if self.total <= 0.0 {
+            return 0.0;
+        }
+        // A hair under the threshold, so f32 rounding can never prune a network that
+        // would have reached it.
+        let bound = (threshold * self.total * (1.0 - 1e-5)) as f32;
+        let s = score(self, net, bound);
+        // Either the exact score, or (pruned) an upper bound already below `bound`.
+        f64::from(s) / self.total
     }
 
     /// Share of positive examples whose action the network takes, and of negative examples
@@ -120,7 +145,7 @@ impl Dataset {
 /// three outputs, then the argmax against the target, accumulated per lane so the sum runs
 /// in a fixed order (deterministic) and vectorizes.
 #[inline(always)]
-fn score_generic(d: &Dataset, net: &Ffnn) -> f32 {
+fn score_generic(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     let (ih, ho) = net.weights.split_at(net.inputs * net.hidden);
     let inputs = net.inputs.min(d.inputs);
     let mut lanes = [0.0f32; LANES];
@@ -174,6 +199,14 @@ fn score_generic(d: &Dataset, net: &Ffnn) -> f32 {
             lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
         }
         base += LANES;
+        // Pruning: once even a perfect rest could not reach `bound`, the exact score no
+        // longer matters (the caller only needs to know it is below).
+        if base % PRUNE_EVERY == 0 && base < n {
+            let so_far: f32 = lanes.iter().sum();
+            if so_far + d.remaining[base / LANES] < bound {
+                return so_far + d.remaining[base / LANES];
+            }
+        }
     }
     lanes.iter().sum()
 }
@@ -183,7 +216,7 @@ fn score_generic(d: &Dataset, net: &Ffnn) -> f32 {
 /// different nodes are independent (no latency chain), and everything stays in registers.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
-fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn) -> f32 {
+fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     let (ih, ho) = net.weights.split_at(I * H);
     let mut w_ih = [[0.0f32; I]; H];
     for (h, row) in w_ih.iter_mut().enumerate() {
@@ -246,42 +279,50 @@ fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn) -> f32 {
             lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
         }
         base += LANES;
+        // Pruning: once even a perfect rest could not reach `bound`, the exact score no
+        // longer matters (the caller only needs to know it is below).
+        if base % PRUNE_EVERY == 0 && base < n {
+            let so_far: f32 = lanes.iter().sum();
+            if so_far + d.remaining[base / LANES] < bound {
+                return so_far + d.remaining[base / LANES];
+            }
+        }
     }
     lanes.iter().sum()
 }
 
 /// Picks the compiled shape, or the general kernel.
 #[inline(always)]
-fn score_any(d: &Dataset, net: &Ffnn) -> f32 {
+fn score_any(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     if net.inputs == d.inputs {
         match (net.inputs, net.hidden) {
-            // 2-6 is left to the general kernel: measured 47 ms there against 110 ms
-            // fixed (cargo bench --bench ga), unlike 8-8 (162 → 75 ms).
-            (8, 8) => return score_fixed::<8, 8>(d, net),
-            (8, 6) => return score_fixed::<8, 6>(d, net),
+            // 2-6 is left to the general kernel: measured ~55 ms there against ~95 ms
+            // fixed (cargo bench --bench ga), unlike 8-8 (162 → 75 ms, 39 ms pruned).
+            (8, 8) => return score_fixed::<8, 8>(d, net, bound),
+            (8, 6) => return score_fixed::<8, 6>(d, net, bound),
             _ => {}
         }
     }
-    score_generic(d, net)
+    score_generic(d, net, bound)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-fn score_avx512(d: &Dataset, net: &Ffnn) -> f32 {
-    score_any(d, net)
+fn score_avx512(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    score_any(d, net, bound)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn score_avx2(d: &Dataset, net: &Ffnn) -> f32 {
-    score_any(d, net)
+fn score_avx2(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    score_any(d, net, bound)
 }
 
 /// The weighted score of `net` on `d`. Every path runs the same operations in the same
 /// order (fused multiply-adds are exactly rounded in hardware and in software alike, and
 /// the fixed-shape kernels sum in the general kernel's order), so the result does not
 /// depend on the CPU.
-fn score(d: &Dataset, net: &Ffnn) -> f32 {
+fn score(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f")
@@ -289,15 +330,15 @@ fn score(d: &Dataset, net: &Ffnn) -> f32 {
         {
             // SAFETY: the CPU was just checked for the features the function is compiled
             // for; it is otherwise the safe generic code.
-            return unsafe { score_avx512(d, net) };
+            return unsafe { score_avx512(d, net, bound) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: as above, for AVX2 and FMA.
-            return unsafe { score_avx2(d, net) };
+            return unsafe { score_avx2(d, net, bound) };
         }
     }
-    score_any(d, net)
+    score_any(d, net, bound)
 }
 
 /// GA settings. Defaults: population 100, top 20 %, 200 generations (§8.4).
@@ -393,12 +434,19 @@ fn random_net(rng: &mut ChaCha8Rng, inputs: usize, hidden: usize) -> Ffnn {
 }
 
 /// Evaluates `pop[from..]` into `fit[from..]`, over `threads` threads.
-fn evaluate(d: &Dataset, pop: &[Ffnn], fit: &mut [f64], from: usize, threads: usize) {
+fn evaluate(
+    d: &Dataset,
+    pop: &[Ffnn],
+    fit: &mut [f64],
+    from: usize,
+    threads: usize,
+    threshold: f64,
+) {
     let todo = &pop[from..];
     let out = &mut fit[from..];
     if threads <= 1 || todo.len() < 2 * threads {
         for (net, f) in todo.iter().zip(out) {
-            *f = d.fitness(net);
+            *f = d.fitness_above(net, threshold);
         }
         return;
     }
@@ -407,7 +455,7 @@ fn evaluate(d: &Dataset, pop: &[Ffnn], fit: &mut [f64], from: usize, threads: us
         for (nets, fs) in todo.chunks(per).zip(out.chunks_mut(per)) {
             s.spawn(move || {
                 for (net, f) in nets.iter().zip(fs) {
-                    *f = d.fitness(net);
+                    *f = d.fitness_above(net, threshold);
                 }
             });
         }
@@ -436,7 +484,7 @@ pub fn evolve(
         pop[0] = s.clone();
     }
     let mut fit = vec![0.0; pop_n];
-    evaluate(data, &pop, &mut fit, 0, cfg.threads);
+    evaluate(data, &pop, &mut fit, 0, cfg.threads, f64::NEG_INFINITY);
     let normal =
         Normal::new(0.0f32, cfg.mutation_sigma as f32).unwrap_or(Normal::new(0.0, 0.25).unwrap());
     let mut history = Vec::with_capacity(cfg.generations);
@@ -507,7 +555,13 @@ pub fn evolve(
             next_fit[c] = 0.0;
         }
         // The elite keep their fitness; only the children are evaluated.
-        evaluate(data, &next, &mut next_fit, elite_n, cfg.threads);
+        // A child that cannot beat the weakest elite never joins the next elite (ties go
+        // to the elite, which rank first), so its exact fitness is not needed.
+        let threshold = next_fit[..elite_n]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        evaluate(data, &next, &mut next_fit, elite_n, cfg.threads, threshold);
         std::mem::swap(&mut pop, &mut next);
         std::mem::swap(&mut fit, &mut next_fit);
         let best = fit.iter().copied().fold(f64::MIN, f64::max);
