@@ -11,3 +11,4 @@ pub mod earscmd;
 pub mod learn;
 pub mod learncmd;
 pub mod observer;
+pub mod runtime;

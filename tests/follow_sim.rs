@@ -1,0 +1,101 @@
+//! The tick loop end to end in virtual time: the simulated world (the paper's two-lap
+//! course), the emulated robot over P2OS on an in-memory pipe, the mock ears through the
+//! real FFT path, and the classic controller following by ear.
+
+use std::time::Duration;
+
+use earshot::control::{Classic, SpeedGovernor};
+use earshot::observer::{Observer, ObserverConfig};
+use earshot::runtime::{LoopConfig, Normalizer, Runtime};
+use earshot_base::{profile, Client, ClientConfig, Endpoint};
+use earshot_ears::{BandConfig, Ears};
+use earshot_sim::{World, WorldConfig};
+
+/// The normalized level of the leader heard on the nose at `r` metres (cardioid ears at
+/// ±60° hear a source ahead 2.5 dB down), for the default world.
+fn level_at(norm: &Normalizer, r: f64) -> f64 {
+    let db = -20.0 - 20.0 * r.log10() + 20.0 * 0.75f64.log10();
+    ((db - norm.ref_db + norm.span_db) / norm.span_db).clamp(0.0, 1.0)
+}
+
+#[tokio::test(start_paused = true)]
+async fn classic_follows_the_leader_round_two_laps_by_ear() {
+    let world = World::new(WorldConfig::default(), profile::by_key("p3dx").unwrap(), 1).unwrap();
+    let ep = Endpoint::Pipe {
+        name: "world".into(),
+        connect: world.emulator().pipe_connector(),
+    };
+    let mut ccfg = ClientConfig::new(ep);
+    ccfg.max_speed_m_s = Some(0.5);
+    let client = Client::connect(ccfg).await.unwrap();
+    let ears = Ears::new(
+        Box::new(world.ears()),
+        BandConfig {
+            band_low_hz: 1800.0,
+            band_high_hz: 2200.0,
+            ..BandConfig::around(48_000, 2000.0)
+        },
+    )
+    .unwrap();
+    // 0 dB of normalized scale at the on-axis level 0.5 m away, 60 dB of span.
+    let norm = Normalizer {
+        ref_db: -20.0 + 6.02,
+        span_db: 60.0,
+        gain_db: (0.0, 0.0),
+        swap: false,
+    };
+    let cfg = LoopConfig {
+        tick: Duration::from_millis(100),
+        turn_rate_deg_s: 30.0,
+        governor: SpeedGovernor {
+            max_speed_m_s: 0.45,
+            far: level_at(&norm, 3.0),
+            stop: level_at(&norm, 1.0),
+        },
+        ears_stale: Duration::from_millis(300),
+        memory_ticks: 10_000,
+    };
+    let mut rt = Runtime::new(
+        cfg,
+        ears,
+        norm,
+        client,
+        Box::new(Classic { dead_zone: 0.02 }),
+        Observer::new(ObserverConfig::default()),
+    );
+    let mut worst: f64 = 0.0;
+    let mut sum = 0.0;
+    let mut n = 0.0;
+    let w = world.clone();
+    rt.run_for(Duration::from_secs(250), |_| {
+        let (l, f) = (w.leader_pose(), w.follower_pose());
+        let d = ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt();
+        worst = worst.max(d);
+        sum += d;
+        n += 1.0;
+    })
+    .await
+    .unwrap();
+    let leader = world.leader();
+    eprintln!(
+        "laps {}, mean distance {:.2} m, worst {:.2} m, memory {} ticks, stale stops {}",
+        leader.laps_completed(),
+        sum / n,
+        worst,
+        rt.memory().len(),
+        rt.stale_stops
+    );
+    assert_eq!(leader.laps_completed(), 2, "the leader finished its course");
+    assert!(
+        worst < 4.0,
+        "the follower stayed within earshot: worst {worst:.2} m"
+    );
+    assert!(
+        (1.0..3.0).contains(&(sum / n)),
+        "mean distance {:.2} m",
+        sum / n
+    );
+    assert_eq!(rt.stale_stops, 0);
+    assert!(rt.memory().len() > 2400);
+    rt.shutdown().await.unwrap();
+}
