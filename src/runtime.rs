@@ -9,9 +9,66 @@ use earshot_base::Client;
 use earshot_ears::{power_db, EarFrame, Ears};
 use tokio::time::{Instant, MissedTickBehavior};
 
-use crate::control::{Action, Controller, Sense, SpeedGovernor};
+use crate::control::{Action, Controller, Explorer, NetKind, Neural, Sense, SpeedGovernor};
 use crate::learn::memory::{Memory, Sample};
+use crate::learn::train::{train, TrainConfig};
 use crate::observer::Observer;
+
+/// How a blank robot learns its controller.
+#[derive(Debug, Clone)]
+pub struct LearningConfig {
+    /// Reactive or memory-based network.
+    pub kind: NetKind,
+    /// Explore at least this many ticks before the first training.
+    pub explore_min_ticks: usize,
+    /// The explorer's f of (8.1).
+    pub explore_f: f64,
+    /// Training settings.
+    pub train: TrainConfig,
+    /// Seed of the explorer and the GA.
+    pub seed: u64,
+    /// Retrain from recent memory when the observer fires.
+    pub retrain_on_alarm: bool,
+}
+
+/// Where the lifecycle is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Driving with a given controller, no learning.
+    Fixed,
+    /// Exploring with the random-but-purposeful controller to fill the memory.
+    Exploring,
+    /// Following with a trained network.
+    Following,
+}
+
+/// Something the lifecycle did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LifeEvent {
+    /// A controller was trained and swapped in at this tick.
+    Trained {
+        /// Loop time, s.
+        t: f64,
+        /// Training examples.
+        examples: usize,
+        /// Training accuracy.
+        accuracy: f64,
+        /// GA wall time, ms.
+        train_ms: f64,
+    },
+    /// The memory did not suffice yet; exploration goes on.
+    Insufficient {
+        /// Loop time, s.
+        t: f64,
+        /// What is missing.
+        why: String,
+    },
+    /// The observer fired.
+    Alarm {
+        /// Loop time, s.
+        t: f64,
+    },
+}
 
 /// Maps calibrated band levels (dB) onto the [0, 1] scale controllers and memories share:
 /// n = (dB + gain − ref + span)/span, clamped, with `ref_db` the level that reads 1.
@@ -98,6 +155,12 @@ pub struct Runtime {
     epoch: Instant,
     /// Ticks the robot was held stopped because its ears went stale.
     pub stale_stops: u64,
+    learning: Option<LearningConfig>,
+    phase: Phase,
+    ticks_in_phase: usize,
+    /// What the lifecycle did, in order.
+    pub events: Vec<LifeEvent>,
+    retrains: u32,
 }
 
 impl Runtime {
@@ -123,6 +186,98 @@ impl Runtime {
             last_sense_at: None,
             epoch: Instant::now(),
             stale_stops: 0,
+            learning: None,
+            phase: Phase::Fixed,
+            ticks_in_phase: 0,
+            events: Vec::new(),
+            retrains: 0,
+        }
+    }
+
+    /// Makes this a learning robot: it explores first, then trains and follows.
+    pub fn learn(mut self, cfg: LearningConfig) -> Self {
+        self.controller = Box::new(Explorer::new(cfg.explore_f, cfg.seed));
+        self.learning = Some(cfg);
+        self.phase = Phase::Exploring;
+        self
+    }
+
+    /// The lifecycle phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The controller's name.
+    pub fn controller_name(&self) -> String {
+        self.controller.name()
+    }
+
+    /// Trains from the whole memory, synchronously: under a paused clock no virtual time
+    /// passes, so a seeded run repeats exactly. Returns whether a controller was swapped in.
+    fn train_now(&mut self, t: f64) -> bool {
+        let Some(cfg) = self.learning.clone() else {
+            return false;
+        };
+        let samples = self.memory.to_vec();
+        let seed = cfg.seed.wrapping_add(u64::from(self.retrains) * 1000);
+        match train(&samples, cfg.kind, &cfg.train, seed, None, |_, _| {}) {
+            Ok(trained) => {
+                let c = trained.controller;
+                self.retrains += 1;
+                self.events.push(LifeEvent::Trained {
+                    t,
+                    examples: c.training.examples,
+                    accuracy: c.accuracy,
+                    train_ms: trained.train_ms,
+                });
+                tracing::info!(
+                    "t={t:.1} s: trained a {:?} controller on {} examples (accuracy {:.3}) in {:.0} ms",
+                    cfg.kind,
+                    c.training.examples,
+                    c.accuracy,
+                    trained.train_ms
+                );
+                self.controller = Box::new(Neural::new(
+                    c.network,
+                    cfg.kind,
+                    format!("{:?}-{}", cfg.kind, self.retrains).to_lowercase(),
+                ));
+                self.phase = Phase::Following;
+                self.ticks_in_phase = 0;
+                true
+            }
+            Err(e) => {
+                self.events.push(LifeEvent::Insufficient {
+                    t,
+                    why: e.to_string(),
+                });
+                false
+            }
+        }
+    }
+
+    fn lifecycle(&mut self, t: f64, alarm: bool) {
+        self.ticks_in_phase += 1;
+        let Some(cfg) = &self.learning else {
+            return;
+        };
+        match self.phase {
+            Phase::Exploring => {
+                let due = self.ticks_in_phase >= cfg.explore_min_ticks
+                    && (self.ticks_in_phase - cfg.explore_min_ticks) % 50 == 0;
+                if due {
+                    self.train_now(t);
+                }
+            }
+            Phase::Following => {
+                if alarm {
+                    self.events.push(LifeEvent::Alarm { t });
+                    if cfg.retrain_on_alarm {
+                        self.train_now(t);
+                    }
+                }
+            }
+            Phase::Fixed => {}
         }
     }
 
@@ -179,7 +334,8 @@ impl Runtime {
             right: s.right,
             action: self.action,
         });
-        self.observer.observe(&s, t);
+        let alarm = self.observer.observe(&s, t);
+        self.lifecycle(t, alarm);
         Ok(TickRecord {
             t,
             sense: Some(s),

@@ -18,9 +18,8 @@ fn level_at(norm: &Normalizer, r: f64) -> f64 {
     ((db - norm.ref_db + norm.span_db) / norm.span_db).clamp(0.0, 1.0)
 }
 
-#[tokio::test(start_paused = true)]
-async fn classic_follows_the_leader_round_two_laps_by_ear() {
-    let world = World::new(WorldConfig::default(), profile::by_key("p3dx").unwrap(), 1).unwrap();
+async fn setup(world_cfg: WorldConfig, seed: u64) -> (World, Runtime) {
+    let world = World::new(world_cfg, profile::by_key("p3dx").unwrap(), seed).unwrap();
     let ep = Endpoint::Pipe {
         name: "world".into(),
         connect: world.emulator().pipe_connector(),
@@ -55,7 +54,7 @@ async fn classic_follows_the_leader_round_two_laps_by_ear() {
         ears_stale: Duration::from_millis(300),
         memory_ticks: 10_000,
     };
-    let mut rt = Runtime::new(
+    let rt = Runtime::new(
         cfg,
         ears,
         norm,
@@ -63,11 +62,15 @@ async fn classic_follows_the_leader_round_two_laps_by_ear() {
         Box::new(Classic { dead_zone: 0.02 }),
         Observer::new(ObserverConfig::default()),
     );
+    (world, rt)
+}
+
+/// Runs for `secs` of virtual time; returns (mean, worst) leader–follower distance.
+async fn drive(world: &World, rt: &mut Runtime, secs: u64) -> (f64, f64) {
     let mut worst: f64 = 0.0;
-    let mut sum = 0.0;
-    let mut n = 0.0;
+    let (mut sum, mut n) = (0.0, 0.0);
     let w = world.clone();
-    rt.run_for(Duration::from_secs(250), |_| {
+    rt.run_for(Duration::from_secs(secs), |_| {
         let (l, f) = (w.leader_pose(), w.follower_pose());
         let d = ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt();
         worst = worst.max(d);
@@ -76,12 +79,17 @@ async fn classic_follows_the_leader_round_two_laps_by_ear() {
     })
     .await
     .unwrap();
+    (sum / n, worst)
+}
+
+#[tokio::test(start_paused = true)]
+async fn classic_follows_the_leader_round_two_laps_by_ear() {
+    let (world, mut rt) = setup(WorldConfig::default(), 1).await;
+    let (mean, worst) = drive(&world, &mut rt, 250).await;
     let leader = world.leader();
     eprintln!(
-        "laps {}, mean distance {:.2} m, worst {:.2} m, memory {} ticks, stale stops {}",
+        "laps {}, mean distance {mean:.2} m, worst {worst:.2} m, memory {} ticks, stale stops {}",
         leader.laps_completed(),
-        sum / n,
-        worst,
         rt.memory().len(),
         rt.stale_stops
     );
@@ -90,12 +98,52 @@ async fn classic_follows_the_leader_round_two_laps_by_ear() {
         worst < 4.0,
         "the follower stayed within earshot: worst {worst:.2} m"
     );
-    assert!(
-        (1.0..3.0).contains(&(sum / n)),
-        "mean distance {:.2} m",
-        sum / n
-    );
+    assert!((1.0..3.0).contains(&mean), "mean distance {mean:.2} m");
     assert_eq!(rt.stale_stops, 0);
     assert!(rt.memory().len() > 2400);
     rt.shutdown().await.unwrap();
+}
+
+#[tokio::test(start_paused = true)]
+async fn blank_robot_explores_trains_and_follows() {
+    use earshot::control::NetKind;
+    use earshot::runtime::{LearningConfig, Phase};
+    for seed in [1u64, 2, 3] {
+        let world_cfg = WorldConfig {
+            leader_wait_s: 90.0,
+            ..WorldConfig::default()
+        };
+        let (world, rt) = setup(world_cfg, seed).await;
+        let mut rt = rt.learn(LearningConfig {
+            kind: NetKind::Reactive,
+            explore_min_ticks: 600,
+            explore_f: 1.05,
+            train: earshot::learn::train::TrainConfig::default(),
+            seed,
+            retrain_on_alarm: false,
+        });
+        let (explore_mean, explore_worst) = drive(&world, &mut rt, 90).await;
+        let phase_after_wait = rt.phase();
+        let (mean, worst) = drive(&world, &mut rt, 260).await;
+        eprintln!(
+            "seed {seed}: exploring mean {explore_mean:.2} worst {explore_worst:.2}; phase {phase_after_wait:?}; following mean {mean:.2} m, worst {worst:.2} m, laps {}; events {:?}",
+            world.leader().laps_completed(),
+            rt.events
+        );
+        assert_eq!(
+            phase_after_wait,
+            Phase::Following,
+            "trained before the leader left"
+        );
+        assert_eq!(world.leader().laps_completed(), 2);
+        assert!(
+            worst < 4.0,
+            "seed {seed}: the learned follower stayed within earshot: worst {worst:.2} m"
+        );
+        assert!(
+            (1.0..2.5).contains(&mean),
+            "seed {seed}: mean distance {mean:.2} m"
+        );
+        rt.shutdown().await.unwrap();
+    }
 }

@@ -146,7 +146,7 @@ fn a_corrupt_memory_trains_on_its_good_lines_and_names_the_bad_ones() {
 #[test]
 fn an_insufficient_memory_says_what_is_missing() {
     let dir = tmp("short");
-    let ticks = common::explore(30, 0.5, 6);
+    let ticks = common::explore(10, 0.5, 6);
     let memory = Memory::from_samples(ticks.iter().map(|t| t.sample).collect());
     let mem_path = dir.join("memory.jsonl");
     memory.save(&mem_path).unwrap();

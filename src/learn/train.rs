@@ -36,7 +36,10 @@ impl Default for TrainConfig {
             hidden: None,
             restarts: 1,
             validation_share: 0.2,
-            min_per_action: 10,
+            // Straight positives are the rarest (the explorer goes straight only under
+            // (8.1)); with 10 required, one of three seeds of tests/follow_sim.rs was still
+            // exploring when the leader left, with 4 all three trained in time and followed.
+            min_per_action: 4,
         }
     }
 }

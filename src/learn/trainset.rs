@@ -62,6 +62,8 @@ pub struct TrainOptions {
     pub balance: bool,
     /// Principal parts: |ΔI| within this is "stable" (the paper's ε).
     pub epsilon: f64,
+    /// Robust: |ML − MR| within this is balanced, for straight examples that hold the goal.
+    pub balance_tolerance: f64,
     /// Principal parts, robust: ticks ahead to look for the rising run that labels a
     /// dropping one.
     pub label_horizon: usize,
@@ -80,7 +82,8 @@ impl TrainOptions {
             negative_weight: 1.0,
             balance: false,
             epsilon: 0.001,
-            label_horizon: 12,
+            balance_tolerance: 0.0,
+            label_horizon: 4,
         }
     }
 
@@ -107,6 +110,7 @@ impl TrainOptions {
             negative_weight: 0.5,
             balance: true,
             epsilon: 0.002,
+            balance_tolerance: 0.02,
             label_horizon: 12,
         }
     }
@@ -272,7 +276,19 @@ pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
             Rules::Paper => (de >= 0.0, true),
             Rules::Robust => {
                 let held = memory[t..t + k].iter().all(|m| m.action == s.action);
-                (de > 0.0, held && de.abs() >= opts.margin)
+                // Holding the goal counts too: going straight with balanced ears and the
+                // energy unchanged keeps the follower where it wants to be (a follower held
+                // at the top of the band by the governor sees no energy change at all).
+                let next = &memory[t + 1];
+                let holding = s.action == Action::Straight
+                    && (next.energy() - s.energy()).abs() < opts.margin
+                    && (s.left - s.right).abs() <= opts.balance_tolerance
+                    && (next.left - next.right).abs() <= opts.balance_tolerance;
+                if holding {
+                    (true, true)
+                } else {
+                    (de > 0.0, held && de.abs() >= opts.margin)
+                }
             }
         };
         if !keep {
