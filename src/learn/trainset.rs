@@ -93,10 +93,10 @@ impl TrainOptions {
     ///
     /// | | paper | robust |
     /// |---|---|---|
-    /// | reactive positives that really turned toward the source | 0.477 | 0.655 |
+    /// | reactive positives that really turned toward the source | 0.477 | 0.678 |
     /// | principal-parts examples | 70 | 1,436 |
-    /// | reactive controller agreement | 0.648 | 0.829 |
-    /// | memory-based controller agreement | 0.631 (one seed untrainable) | 0.774 |
+    /// | reactive controller agreement | 0.648 | 0.800 |
+    /// | memory-based controller agreement | 0.701 | 0.774 |
     ///
     /// (The classic controller with a 0.02 dead zone scores 0.944 on the same ticks.)
     pub fn robust() -> Self {
