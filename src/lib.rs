@@ -11,4 +11,5 @@ pub mod earscmd;
 pub mod learn;
 pub mod learncmd;
 pub mod observer;
+pub mod runcmd;
 pub mod runtime;

@@ -181,6 +181,21 @@ enum Cmd {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+    /// Run the follower on the simulated default: explore, train, follow two laps by ear.
+    Run {
+        /// Simulated seconds to run (default: the leader's wait plus two laps).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Virtual time (an in-memory link, paused clock): as fast as the CPU allows.
+        #[arg(long)]
+        fast: bool,
+        /// Seed of the world, the explorer and the GA.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print the summary as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
         #[command(flatten)]
@@ -334,6 +349,7 @@ async fn run(cli: Cli) -> Result<()> {
             json,
             plot,
         } => earshot::learncmd::run_inspect(&controller, grid, json, plot.as_deref()),
+        Cmd::Run { .. } => unreachable!("handled before the runtime is built"),
         Cmd::Square {
             base,
             side_m,
@@ -356,6 +372,38 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
+    // `run --fast` is virtual time: a single-threaded runtime whose clock starts paused and
+    // jumps to the next timer whenever every task waits, so a seeded run repeats exactly.
+    if let Cmd::Run {
+        duration,
+        fast,
+        seed,
+        json,
+    } = cli.command
+    {
+        let mut b = if fast {
+            tokio::runtime::Builder::new_current_thread()
+        } else {
+            tokio::runtime::Builder::new_multi_thread()
+        };
+        b.enable_all();
+        if fast {
+            b.start_paused(true);
+        }
+        return match b.build() {
+            Ok(rt) => match rt.block_on(earshot::runcmd::run_sim(duration, fast, seed, json)) {
+                Ok(_) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("earshot: {e:#}");
+                    ExitCode::from(1)
+                }
+            },
+            Err(e) => {
+                eprintln!("earshot: cannot start the async runtime: {e}");
+                ExitCode::from(1)
+            }
+        };
+    }
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

@@ -147,3 +147,37 @@ async fn blank_robot_explores_trains_and_follows() {
         rt.shutdown().await.unwrap();
     }
 }
+
+#[test]
+fn run_fast_json_summary_repeats_for_a_seed() {
+    let run = || {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_earshot"))
+            .args(["run", "--fast", "--json", "--seed", "2"])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v.as_object_mut().unwrap().remove("wall_s");
+        v
+    };
+    let a = run();
+    for key in [
+        "ticks",
+        "retrains",
+        "controller",
+        "state",
+        "tick_jitter_p99_ms",
+        "stale_stops",
+    ] {
+        assert!(a.get(key).is_some(), "{key} missing in {a}");
+    }
+    assert_eq!(a["state"], "following");
+    assert_eq!(a["laps"], 2);
+    assert!(a["retrains"].as_u64().unwrap() >= 1);
+    assert!(a["max_distance_m"].as_f64().unwrap() < 4.0, "{a}");
+    assert_eq!(a, run(), "the same seed gives the same run");
+}

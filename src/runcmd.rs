@@ -1,0 +1,200 @@
+//! `earshot run` on the simulated world: a blank robot explores around the waiting leader,
+//! trains, and follows it round the paper's two-lap course — by ear, through the real FFT
+//! path, over P2OS (a pseudo-terminal in real time, an in-memory pipe with `--fast`).
+//!
+//! This first cut runs the embedded simulated default; real robots, run folders,
+//! telemetry, plots, the controller library and systemd come with the daemon issue.
+
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use earshot_base::{profile, Client, ClientConfig, Endpoint};
+use earshot_ears::{BandConfig, Ears};
+use earshot_sim::{World, WorldConfig};
+use serde::Serialize;
+
+use crate::control::{NetKind, SpeedGovernor};
+use crate::observer::{Observer, ObserverConfig};
+use crate::runtime::{LearningConfig, LoopConfig, Normalizer, Runtime};
+
+/// The summary printed at exit.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Controllers trained.
+    pub retrains: usize,
+    /// The controller driving at the end.
+    pub controller: String,
+    /// Lifecycle phase at the end.
+    pub state: String,
+    /// 99th percentile of tick lateness, ms (0 in virtual time).
+    pub tick_jitter_p99_ms: f64,
+    /// Ticks held stopped for stale ears.
+    pub stale_stops: u64,
+    /// Laps the leader completed.
+    pub laps: u32,
+    /// Mean leader–follower distance, m.
+    pub mean_distance_m: f64,
+    /// Largest leader–follower distance, m.
+    pub max_distance_m: f64,
+    /// Simulated seconds.
+    pub sim_s: f64,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+}
+
+/// Runs the simulated default for `duration_s` (default: the wait plus two laps).
+pub async fn run_sim(
+    duration_s: Option<f64>,
+    fast: bool,
+    seed: u64,
+    json: bool,
+) -> Result<Summary> {
+    let wall = std::time::Instant::now();
+    let world_cfg = WorldConfig {
+        leader_wait_s: 90.0,
+        ..WorldConfig::default()
+    };
+    let world = World::new(world_cfg, profile::by_key("p3dx").context("p3dx")?, seed)?;
+    let _pty;
+    let endpoint = if fast {
+        Endpoint::Pipe {
+            name: "simulated robot".into(),
+            connect: world.emulator().pipe_connector(),
+        }
+    } else {
+        let pty = world
+            .emulator()
+            .serve_pty()
+            .context("cannot create a pseudo-terminal for the emulated robot")?;
+        let ep = Endpoint::parse(&pty.path, Some(9600))?;
+        _pty = pty;
+        ep
+    };
+    let mut ccfg = ClientConfig::new(endpoint);
+    ccfg.max_speed_m_s = Some(0.5);
+    let client = Client::connect(ccfg).await?;
+    let ears = Ears::new(
+        Box::new(world.ears()),
+        BandConfig {
+            band_low_hz: 1800.0,
+            band_high_hz: 2200.0,
+            ..BandConfig::around(48_000, 2000.0)
+        },
+    )?;
+    // The simulated ears' calibration: 1.0 at the on-axis level 0.5 m from the leader.
+    let norm = Normalizer {
+        ref_db: world.acoustics().source_level_db + 6.02,
+        span_db: 60.0,
+        gain_db: (0.0, 0.0),
+        swap: false,
+    };
+    let level_at = |r: f64| {
+        let db = world.acoustics().source_level_db - 20.0 * r.log10() + 20.0 * 0.75f64.log10();
+        ((db - norm.ref_db + norm.span_db) / norm.span_db).clamp(0.0, 1.0)
+    };
+    let cfg = LoopConfig {
+        tick: Duration::from_millis(100),
+        turn_rate_deg_s: 30.0,
+        governor: SpeedGovernor {
+            max_speed_m_s: 0.45,
+            far: level_at(3.0),
+            stop: level_at(1.0),
+        },
+        ears_stale: Duration::from_millis(300),
+        memory_ticks: 20_000,
+    };
+    let mut rt = Runtime::new(
+        cfg,
+        ears,
+        norm,
+        client,
+        Box::new(crate::control::Classic { dead_zone: 0.02 }),
+        Observer::new(ObserverConfig::default()),
+    )
+    .learn(LearningConfig {
+        kind: NetKind::Reactive,
+        explore_min_ticks: 600,
+        explore_f: 1.05,
+        train: Default::default(),
+        seed,
+        retrain_on_alarm: false,
+    });
+    let duration = duration_s.unwrap_or(90.0 + 2.0 * world.leader().lap_length_m() / 0.3 + 10.0);
+    let (mut ticks, mut sum, mut max) = (0u64, 0.0f64, 0.0f64);
+    let mut late = Vec::new();
+    let start = tokio::time::Instant::now();
+    let w = world.clone();
+    let interrupt = crate::basecmd::shutdown_signal();
+    tokio::pin!(interrupt);
+    let mut interval = tokio::time::interval(Duration::from_millis(100));
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_phase = rt.phase();
+    while start.elapsed().as_secs_f64() < duration {
+        let due = tokio::select! {
+            t = interval.tick() => t,
+            _ = &mut interrupt => break,
+        };
+        late.push((tokio::time::Instant::now() - due).as_secs_f64() * 1000.0);
+        rt.tick().await?;
+        ticks += 1;
+        let (l, f) = (w.leader_pose(), w.follower_pose());
+        let d = ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt();
+        sum += d;
+        max = max.max(d);
+        if rt.phase() != last_phase && !json {
+            eprintln!(
+                "t {:6.1} s: {:?} → {:?} ({})",
+                start.elapsed().as_secs_f64(),
+                last_phase,
+                rt.phase(),
+                rt.controller_name()
+            );
+            last_phase = rt.phase();
+        }
+    }
+    late.sort_by(f64::total_cmp);
+    let p99 = if fast || late.is_empty() {
+        0.0
+    } else {
+        late[((late.len() - 1) as f64 * 0.99) as usize]
+    };
+    let summary = Summary {
+        ticks,
+        retrains: rt
+            .events
+            .iter()
+            .filter(|e| matches!(e, crate::runtime::LifeEvent::Trained { .. }))
+            .count(),
+        controller: rt.controller_name(),
+        state: format!("{:?}", rt.phase()).to_lowercase(),
+        tick_jitter_p99_ms: p99,
+        stale_stops: rt.stale_stops,
+        laps: world.leader().laps_completed(),
+        mean_distance_m: sum / ticks.max(1) as f64,
+        max_distance_m: max,
+        sim_s: start.elapsed().as_secs_f64(),
+        wall_s: wall.elapsed().as_secs_f64(),
+    };
+    rt.shutdown().await?;
+    if json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        println!(
+            "{} ticks ({:.0} s simulated in {:.1} s): {} controller(s) trained, now {} ({}); leader laps {}, distance mean {:.2} m, max {:.2} m; stale stops {}; tick jitter p99 {:.2} ms",
+            summary.ticks,
+            summary.sim_s,
+            summary.wall_s,
+            summary.retrains,
+            summary.state,
+            summary.controller,
+            summary.laps,
+            summary.mean_distance_m,
+            summary.max_distance_m,
+            summary.stale_stops,
+            summary.tick_jitter_p99_ms
+        );
+    }
+    Ok(summary)
+}
