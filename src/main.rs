@@ -195,6 +195,12 @@ enum Cmd {
         /// Print the summary as one JSON object.
         #[arg(long)]
         json: bool,
+        /// Seconds the leader waits at the start while the robot explores.
+        #[arg(long, default_value_t = 200.0)]
+        leader_wait_s: f64,
+        /// Least exploration before the first training, s.
+        #[arg(long, default_value_t = 180.0)]
+        explore_s: f64,
     },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
@@ -379,8 +385,18 @@ fn main() -> ExitCode {
         fast,
         seed,
         json,
+        leader_wait_s,
+        explore_s,
     } = cli.command
     {
+        let opts = earshot::runcmd::RunOptions {
+            duration_s: duration,
+            fast,
+            seed,
+            json,
+            wait_s: leader_wait_s,
+            explore_s,
+        };
         let mut b = if fast {
             tokio::runtime::Builder::new_current_thread()
         } else {
@@ -391,7 +407,7 @@ fn main() -> ExitCode {
             b.start_paused(true);
         }
         return match b.build() {
-            Ok(rt) => match rt.block_on(earshot::runcmd::run_sim(duration, fast, seed, json)) {
+            Ok(rt) => match rt.block_on(earshot::runcmd::run_sim(&opts)) {
                 Ok(_) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("earshot: {e:#}");

@@ -44,16 +44,53 @@ pub struct Summary {
     pub wall_s: f64,
 }
 
-/// Runs the simulated default for `duration_s` (default: the wait plus two laps).
-pub async fn run_sim(
-    duration_s: Option<f64>,
-    fast: bool,
-    seed: u64,
-    json: bool,
-) -> Result<Summary> {
+/// What `earshot run` was asked for.
+#[derive(Debug, Clone, Copy)]
+pub struct RunOptions {
+    /// Simulated seconds (default: the leader's wait plus two laps).
+    pub duration_s: Option<f64>,
+    /// Virtual time.
+    pub fast: bool,
+    /// Seed of the world, the explorer and the GA.
+    pub seed: u64,
+    /// JSON summary.
+    pub json: bool,
+    /// Seconds the leader waits at the start.
+    pub wait_s: f64,
+    /// Least exploration before the first training, s.
+    pub explore_s: f64,
+}
+
+impl Default for RunOptions {
+    /// 200 s of waiting and 180 s of exploration: with 60 s of exploration 3 of 8 seeds lost
+    /// the leader (max distance 10–61 m); with 180 s all 8 followed both laps (mean 1.9–2.1
+    /// m); with 300 s one was lost again (`earshot run --fast --json --seed N
+    /// --explore-s S --leader-wait-s W`, seeds 1–8).
+    fn default() -> Self {
+        Self {
+            duration_s: None,
+            fast: false,
+            seed: 1,
+            json: false,
+            wait_s: 200.0,
+            explore_s: 180.0,
+        }
+    }
+}
+
+/// Runs the simulated default.
+pub async fn run_sim(opts: &RunOptions) -> Result<Summary> {
+    let RunOptions {
+        duration_s,
+        fast,
+        seed,
+        json,
+        wait_s,
+        explore_s,
+    } = *opts;
     let wall = std::time::Instant::now();
     let world_cfg = WorldConfig {
-        leader_wait_s: 90.0,
+        leader_wait_s: wait_s,
         ..WorldConfig::default()
     };
     let world = World::new(world_cfg, profile::by_key("p3dx").context("p3dx")?, seed)?;
@@ -115,13 +152,13 @@ pub async fn run_sim(
     )
     .learn(LearningConfig {
         kind: NetKind::Reactive,
-        explore_min_ticks: 600,
+        explore_min_ticks: (explore_s * 10.0) as usize,
         explore_f: 1.05,
         train: Default::default(),
         seed,
         retrain_on_alarm: false,
     });
-    let duration = duration_s.unwrap_or(90.0 + 2.0 * world.leader().lap_length_m() / 0.3 + 10.0);
+    let duration = duration_s.unwrap_or(wait_s + 2.0 * world.leader().lap_length_m() / 0.3 + 10.0);
     let (mut ticks, mut sum, mut max) = (0u64, 0.0f64, 0.0f64);
     let mut late = Vec::new();
     let start = tokio::time::Instant::now();

@@ -110,19 +110,19 @@ async fn blank_robot_explores_trains_and_follows() {
     use earshot::runtime::{LearningConfig, Phase};
     for seed in [1u64, 2, 3] {
         let world_cfg = WorldConfig {
-            leader_wait_s: 90.0,
+            leader_wait_s: 200.0,
             ..WorldConfig::default()
         };
         let (world, rt) = setup(world_cfg, seed).await;
         let mut rt = rt.learn(LearningConfig {
             kind: NetKind::Reactive,
-            explore_min_ticks: 600,
+            explore_min_ticks: 1800,
             explore_f: 1.05,
             train: earshot::learn::train::TrainConfig::default(),
             seed,
             retrain_on_alarm: false,
         });
-        let (explore_mean, explore_worst) = drive(&world, &mut rt, 90).await;
+        let (explore_mean, explore_worst) = drive(&world, &mut rt, 200).await;
         let phase_after_wait = rt.phase();
         let (mean, worst) = drive(&world, &mut rt, 260).await;
         eprintln!(
