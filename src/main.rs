@@ -201,6 +201,9 @@ enum Cmd {
         /// Least exploration before the first training, s.
         #[arg(long, default_value_t = 180.0)]
         explore_s: f64,
+        /// The run folder (default: runs/sim-seedN-TIME).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
@@ -387,8 +390,10 @@ fn main() -> ExitCode {
         json,
         leader_wait_s,
         explore_s,
+        out,
     } = cli.command
     {
+        let dir = out.unwrap_or_else(|| earshot::runcmd::default_run_dir(seed));
         let opts = earshot::runcmd::RunOptions {
             duration_s: duration,
             fast,
@@ -407,7 +412,7 @@ fn main() -> ExitCode {
             b.start_paused(true);
         }
         return match b.build() {
-            Ok(rt) => match rt.block_on(earshot::runcmd::run_sim(&opts)) {
+            Ok(rt) => match rt.block_on(earshot::runcmd::run_sim(&opts, &dir)) {
                 Ok(_) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("earshot: {e:#}");

@@ -61,6 +61,15 @@ pub struct RunOptions {
     pub explore_s: f64,
 }
 
+/// Where a run's files go.
+pub fn default_run_dir(seed: u64) -> std::path::PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    std::path::PathBuf::from("runs").join(format!("sim-seed{seed}-{secs}"))
+}
+
 impl Default for RunOptions {
     /// 200 s of waiting and 180 s of exploration: with 60 s of exploration 3 of 8 seeds lost
     /// the leader (max distance 10–61 m); with 180 s all 8 followed both laps (mean 1.9–2.1
@@ -79,7 +88,21 @@ impl Default for RunOptions {
 }
 
 /// Runs the simulated default.
-pub async fn run_sim(opts: &RunOptions) -> Result<Summary> {
+pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary> {
+    use std::io::Write;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create the run folder {}", dir.display()))?;
+    // Telemetry streams into a `.partial` file renamed at the end: a crash leaves an
+    // honestly named partial file, never a truncated one that looks complete.
+    let telemetry_tmp = dir.join("telemetry.csv.partial");
+    let mut telemetry = std::io::BufWriter::new(
+        std::fs::File::create(&telemetry_tmp)
+            .with_context(|| format!("cannot write {}", telemetry_tmp.display()))?,
+    );
+    writeln!(
+        telemetry,
+        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m"
+    )?;
     let RunOptions {
         duration_s,
         fast,
@@ -174,10 +197,30 @@ pub async fn run_sim(opts: &RunOptions) -> Result<Summary> {
             _ = &mut interrupt => break,
         };
         late.push((tokio::time::Instant::now() - due).as_secs_f64() * 1000.0);
-        rt.tick().await?;
+        let rec = rt.tick().await?;
         ticks += 1;
         let (l, f) = (w.leader_pose(), w.follower_pose());
         let d = ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt();
+        let (le, ri) = rec
+            .sense
+            .map(|s| (format!("{:.5}", s.left), format!("{:.5}", s.right)))
+            .unwrap_or_default();
+        writeln!(
+            telemetry,
+            "{:.3},{:.4},{:.4},{:.5},{:.4},{:.4},{:.5},{le},{ri},{},{:.3},{},{:.3},{:.4}",
+            rec.t,
+            l.x_m,
+            l.y_m,
+            l.yaw_rad,
+            f.x_m,
+            f.y_m,
+            f.yaw_rad,
+            rec.action.name(),
+            rec.speed_m_s,
+            rt.controller_name(),
+            rec.observer,
+            d
+        )?;
         sum += d;
         max = max.max(d);
         if rt.phase() != last_phase && !json {
@@ -214,6 +257,32 @@ pub async fn run_sim(opts: &RunOptions) -> Result<Summary> {
         sim_s: start.elapsed().as_secs_f64(),
         wall_s: wall.elapsed().as_secs_f64(),
     };
+    // The run folder: memory, events, controllers, telemetry, summary.
+    let write = |name: &str, bytes: &[u8]| {
+        crate::learn::memory::write_atomic(&dir.join(name), bytes)
+            .with_context(|| format!("cannot write {}", dir.join(name).display()))
+    };
+    rt.memory()
+        .save(&dir.join("memory.jsonl"))
+        .with_context(|| format!("cannot write {}", dir.join("memory.jsonl").display()))?;
+    let events: String = rt
+        .events
+        .iter()
+        .filter_map(|e| serde_json::to_string(e).ok())
+        .map(|l| l + "\n")
+        .collect();
+    write("events.jsonl", events.as_bytes())?;
+    for (i, c) in rt.trained.iter().enumerate() {
+        c.save(&dir.join(format!("controller-{}.json", i + 1)))
+            .context("cannot write a trained controller")?;
+    }
+    write(
+        "summary.json",
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    let file = telemetry.into_inner().map_err(|e| e.into_error())?;
+    file.sync_all()?;
+    std::fs::rename(&telemetry_tmp, dir.join("telemetry.csv"))?;
     rt.shutdown().await?;
     if json {
         println!("{}", serde_json::to_string(&summary)?);
@@ -232,6 +301,7 @@ pub async fn run_sim(opts: &RunOptions) -> Result<Summary> {
             summary.stale_stops,
             summary.tick_jitter_p99_ms
         );
+        println!("run folder: {}", dir.display());
     }
     Ok(summary)
 }

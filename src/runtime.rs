@@ -43,7 +43,8 @@ pub enum Phase {
 }
 
 /// Something the lifecycle did.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
 pub enum LifeEvent {
     /// A controller was trained and swapped in at this tick.
     Trained {
@@ -160,6 +161,8 @@ pub struct Runtime {
     ticks_in_phase: usize,
     /// What the lifecycle did, in order.
     pub events: Vec<LifeEvent>,
+    /// Every controller trained, in order.
+    pub trained: Vec<crate::learn::train::ControllerFile>,
     retrains: u32,
 }
 
@@ -190,6 +193,7 @@ impl Runtime {
             phase: Phase::Fixed,
             ticks_in_phase: 0,
             events: Vec::new(),
+            trained: Vec::new(),
             retrains: 0,
         }
     }
@@ -237,6 +241,7 @@ impl Runtime {
                     c.accuracy,
                     trained.train_ms
                 );
+                self.trained.push(c.clone());
                 self.controller = Box::new(Neural::new(
                     c.network,
                     cfg.kind,

@@ -150,9 +150,11 @@ async fn blank_robot_explores_trains_and_follows() {
 
 #[test]
 fn run_fast_json_summary_repeats_for_a_seed() {
+    let dir = std::env::temp_dir().join(format!("earshot-run-{}", std::process::id()));
     let run = || {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_earshot"))
-            .args(["run", "--fast", "--json", "--seed", "2"])
+            .args(["run", "--fast", "--json", "--seed", "2", "--out"])
+            .arg(&dir)
             .output()
             .unwrap();
         assert!(
@@ -180,4 +182,14 @@ fn run_fast_json_summary_repeats_for_a_seed() {
     assert!(a["retrains"].as_u64().unwrap() >= 1);
     assert!(a["max_distance_m"].as_f64().unwrap() < 4.0, "{a}");
     assert_eq!(a, run(), "the same seed gives the same run");
+    // The run folder holds the whole memory and telemetry, one line a tick.
+    let ticks = a["ticks"].as_u64().unwrap() as usize;
+    let memory = std::fs::read_to_string(dir.join("memory.jsonl")).unwrap();
+    assert_eq!(memory.lines().count(), ticks);
+    let telemetry = std::fs::read_to_string(dir.join("telemetry.csv")).unwrap();
+    assert_eq!(telemetry.lines().count(), ticks + 1);
+    assert!(telemetry.starts_with("t_s,leader_x_m"));
+    assert!(dir.join("controller-1.json").exists() && dir.join("summary.json").exists());
+    assert!(!dir.join("telemetry.csv.partial").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
 }
