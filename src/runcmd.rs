@@ -171,7 +171,14 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
         norm,
         client,
         Box::new(crate::control::Classic { dead_zone: 0.02 }),
-        Observer::new(ObserverConfig::default()),
+        // In formation the leader is 1–3 m ahead and near the nose: the band spans the
+        // levels from 3.5 m to 0.9 m, and the balance tolerance the classic controller's
+        // own straight zone plus the ears' noise.
+        Observer::new(ObserverConfig {
+            band: (level_at(3.5), level_at(0.9)),
+            balance_tolerance: 0.04,
+            ..ObserverConfig::default()
+        }),
     )
     .learn(LearningConfig {
         kind: NetKind::Reactive,
