@@ -330,7 +330,9 @@ impl Runtime {
             self.history.drain(..cut);
         }
         self.action = self.controller.decide(&self.history, self.action);
-        let speed = self.cfg.governor.speed(s.intensity());
+        // The louder ear, not the mean: cardioid ears turned away from a close leader hear
+        // it quieter on average and would drive on into it.
+        let speed = self.cfg.governor.speed(s.left.max(s.right));
         let turn = self.action.turn_sign() * self.cfg.turn_rate_deg_s.to_radians();
         self.client.set_velocity(speed, turn).await?;
         self.memory.push(Sample {
