@@ -93,9 +93,9 @@ impl TrainOptions {
     ///
     /// | | paper | robust |
     /// |---|---|---|
-    /// | reactive positives that really turned toward the source | 0.477 | 0.678 |
+    /// | reactive positives that really turned toward the source | 0.477 | 0.624 |
     /// | principal-parts examples | 70 | 1,436 |
-    /// | reactive controller agreement | 0.648 | 0.800 |
+    /// | reactive controller agreement | 0.648 | 0.822 |
     /// | memory-based controller agreement | 0.701 | 0.774 |
     ///
     /// (The classic controller with a 0.02 dead zone scores 0.944 on the same ticks.)
@@ -270,6 +270,13 @@ pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
             stats.filtered_out += 1;
             continue;
         }
+        // Robust rules judge a straight tick over a shorter horizon: the explorer rarely
+        // holds straight for long (only under 8.1), so the full horizon starves the class.
+        let k = if opts.rules == Rules::Robust && s.action == Action::Straight {
+            k.min(2)
+        } else {
+            k
+        };
         let de = memory[t + k].energy() - s.energy();
         let (positive, keep) = match opts.rules {
             // (8.4) E[t+1] ≥ E[t] → P; (8.5) E[t+1] < E[t] → N.
