@@ -140,6 +140,43 @@ impl Dataset {
     }
 }
 
+/// A hidden node's transfer function over a lane of examples.
+#[inline(always)]
+fn apply_transfer(t: Transfer, acc: &mut [f32; LANES]) {
+    match t {
+        Transfer::Discrete => {
+            for a in acc.iter_mut() {
+                *a = if *a >= 0.0 { 1.0 } else { 0.0 };
+            }
+        }
+        Transfer::Linear => {}
+        Transfer::Sigmoid => {
+            for a in acc.iter_mut() {
+                *a = super::ffnn::sigmoid(*a);
+            }
+        }
+    }
+}
+
+/// Scores one lane of examples from the three outputs into the per-lane sums: argmax
+/// (first on ties, branch-free) against the target; a negative example scores when the
+/// network does something else.
+#[inline(always)]
+fn score_lanes(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS], lanes: &mut [f32; LANES]) {
+    let t: &[f32; LANES] = d.target_f[base..base + LANES].try_into().expect("lanes");
+    let w: &[f32; LANES] = d.weight[base..base + LANES].try_into().expect("lanes");
+    let neg: &[f32; LANES] = d.negative[base..base + LANES].try_into().expect("lanes");
+    for l in 0..LANES {
+        let (a, b, c) = (out[0][l], out[1][l], out[2][l]);
+        // (Plain comparisons: f32::max's NaN rules would keep this loop scalar.)
+        let ab = if b > a { 1.0 } else { 0.0 };
+        let m = if b > a { b } else { a };
+        let best = if c > m { 2.0 } else { ab };
+        let hit = if best == t[l] { 1.0 } else { 0.0 };
+        lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
+    }
+}
+
 /// The network on [`LANES`] examples at a time, everything in registers: for each hidden
 /// node the weighted sum of the input columns, its transfer function, and its share of the
 /// three outputs, then the argmax against the target, accumulated per lane so the sum runs
@@ -164,19 +201,7 @@ fn score_generic(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
                     acc[l] = w.mul_add(col[l], acc[l]);
                 }
             }
-            match net.transfer[h] {
-                Transfer::Discrete => {
-                    for a in &mut acc {
-                        *a = if *a >= 0.0 { 1.0 } else { 0.0 };
-                    }
-                }
-                Transfer::Linear => {}
-                Transfer::Sigmoid => {
-                    for a in &mut acc {
-                        *a = super::ffnn::sigmoid(*a);
-                    }
-                }
-            }
+            apply_transfer(net.transfer[h], &mut acc);
             for (k, o) in out.iter_mut().enumerate() {
                 let w = ho[k * net.hidden + h];
                 for l in 0..LANES {
@@ -184,20 +209,7 @@ fn score_generic(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
                 }
             }
         }
-        let t: &[f32; LANES] = d.target_f[base..base + LANES].try_into().expect("lanes");
-        let w: &[f32; LANES] = d.weight[base..base + LANES].try_into().expect("lanes");
-        let neg: &[f32; LANES] = d.negative[base..base + LANES].try_into().expect("lanes");
-        for l in 0..LANES {
-            let (a, b, c) = (out[0][l], out[1][l], out[2][l]);
-            // Argmax, first on ties, branch-free.
-            // (Plain comparisons: f32::max's NaN rules would keep this loop scalar.)
-            let ab = if b > a { 1.0 } else { 0.0 };
-            let m = if b > a { b } else { a };
-            let best = if c > m { 2.0 } else { ab };
-            let hit = if best == t[l] { 1.0 } else { 0.0 };
-            // A negative example scores when the network does something else.
-            lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
-        }
+        score_lanes(d, base, &out, &mut lanes);
         base += LANES;
         // Pruning: once even a perfect rest could not reach `bound`, the exact score no
         // longer matters (the caller only needs to know it is below).
@@ -244,19 +256,7 @@ fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn, bound: f
             }
         }
         for h in 0..H {
-            match transfer[h] {
-                Transfer::Discrete => {
-                    for a in &mut acc[h] {
-                        *a = if *a >= 0.0 { 1.0 } else { 0.0 };
-                    }
-                }
-                Transfer::Linear => {}
-                Transfer::Sigmoid => {
-                    for a in &mut acc[h] {
-                        *a = super::ffnn::sigmoid(*a);
-                    }
-                }
-            }
+            apply_transfer(transfer[h], &mut acc[h]);
         }
         let mut out = [[0.0f32; LANES]; OUTPUTS];
         for h in 0..H {
@@ -267,17 +267,7 @@ fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn, bound: f
                 }
             }
         }
-        let t: &[f32; LANES] = d.target_f[base..base + LANES].try_into().expect("lanes");
-        let w: &[f32; LANES] = d.weight[base..base + LANES].try_into().expect("lanes");
-        let neg: &[f32; LANES] = d.negative[base..base + LANES].try_into().expect("lanes");
-        for l in 0..LANES {
-            let (a, b, c) = (out[0][l], out[1][l], out[2][l]);
-            let ab = if b > a { 1.0 } else { 0.0 };
-            let m = if b > a { b } else { a };
-            let best = if c > m { 2.0 } else { ab };
-            let hit = if best == t[l] { 1.0 } else { 0.0 };
-            lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
-        }
+        score_lanes(d, base, &out, &mut lanes);
         base += LANES;
         // Pruning: once even a perfect rest could not reach `bound`, the exact score no
         // longer matters (the caller only needs to know it is below).
