@@ -87,37 +87,23 @@ impl Default for RunOptions {
     }
 }
 
-/// Runs the simulated default.
-pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary> {
-    use std::io::Write;
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("cannot create the run folder {}", dir.display()))?;
-    // Telemetry streams into a `.partial` file renamed at the end: a crash leaves an
-    // honestly named partial file, never a truncated one that looks complete.
-    let telemetry_tmp = dir.join("telemetry.csv.partial");
-    let mut telemetry = std::io::BufWriter::new(
-        std::fs::File::create(&telemetry_tmp)
-            .with_context(|| format!("cannot write {}", telemetry_tmp.display()))?,
-    );
-    writeln!(
-        telemetry,
-        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m"
-    )?;
-    let RunOptions {
-        duration_s,
-        fast,
-        seed,
-        json,
-        wait_s,
-        explore_s,
-    } = *opts;
-    let wall = std::time::Instant::now();
-    let world_cfg = WorldConfig {
-        leader_wait_s: wait_s,
-        ..WorldConfig::default()
-    };
+/// The simulated world and a tick loop wired to it: the emulated p3dx over P2OS (an
+/// in-memory pipe when `fast`, else a pseudo-terminal), the mock ears through the FFT path,
+/// the simulated ears' calibration, the governor and the observer tuned to that scale, and
+/// the classic controller until [`Runtime::learn`] replaces it.
+pub struct SimSetup {
+    /// The world.
+    pub world: World,
+    /// The loop.
+    pub runtime: Runtime,
+    /// Keeps the pseudo-terminal served in real time.
+    pub pty: Option<earshot_sim::PtyServer>,
+}
+
+/// Builds a [`SimSetup`].
+pub async fn sim_setup(world_cfg: WorldConfig, seed: u64, fast: bool) -> Result<SimSetup> {
     let world = World::new(world_cfg, profile::by_key("p3dx").context("p3dx")?, seed)?;
-    let _pty;
+    let mut pty_server = None;
     let endpoint = if fast {
         Endpoint::Pipe {
             name: "simulated robot".into(),
@@ -129,7 +115,7 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
             .serve_pty()
             .context("cannot create a pseudo-terminal for the emulated robot")?;
         let ep = Endpoint::parse(&pty.path, Some(9600))?;
-        _pty = pty;
+        pty_server = Some(pty);
         ep
     };
     let mut ccfg = ClientConfig::new(endpoint);
@@ -165,7 +151,7 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
         ears_stale: Duration::from_millis(300),
         memory_ticks: 20_000,
     };
-    let mut rt = Runtime::new(
+    let runtime = Runtime::new(
         cfg,
         ears,
         norm,
@@ -179,8 +165,49 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
             balance_tolerance: 0.04,
             ..ObserverConfig::default()
         }),
-    )
-    .learn(LearningConfig {
+    );
+    Ok(SimSetup {
+        world,
+        runtime,
+        pty: pty_server,
+    })
+}
+
+/// Runs the simulated default.
+pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary> {
+    use std::io::Write;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create the run folder {}", dir.display()))?;
+    // Telemetry streams into a `.partial` file renamed at the end: a crash leaves an
+    // honestly named partial file, never a truncated one that looks complete.
+    let telemetry_tmp = dir.join("telemetry.csv.partial");
+    let mut telemetry = std::io::BufWriter::new(
+        std::fs::File::create(&telemetry_tmp)
+            .with_context(|| format!("cannot write {}", telemetry_tmp.display()))?,
+    );
+    writeln!(
+        telemetry,
+        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m"
+    )?;
+    let RunOptions {
+        duration_s,
+        fast,
+        seed,
+        json,
+        wait_s,
+        explore_s,
+    } = *opts;
+    let wall = std::time::Instant::now();
+    let world_cfg = WorldConfig {
+        leader_wait_s: wait_s,
+        ..WorldConfig::default()
+    };
+    let SimSetup {
+        world,
+        runtime,
+        pty: _pty,
+    } = sim_setup(world_cfg, seed, fast).await?;
+    let mut rt = runtime.learn(LearningConfig {
         kind: NetKind::Reactive,
         explore_min_ticks: (explore_s * 10.0) as usize,
         explore_f: 1.05,

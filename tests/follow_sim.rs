@@ -4,65 +4,14 @@
 
 use std::time::Duration;
 
-use earshot::control::{Classic, SpeedGovernor};
-use earshot::observer::{Observer, ObserverConfig};
-use earshot::runtime::{LoopConfig, Normalizer, Runtime};
-use earshot_base::{profile, Client, ClientConfig, Endpoint};
-use earshot_ears::{BandConfig, Ears};
+use earshot::runtime::Runtime;
 use earshot_sim::{World, WorldConfig};
 
-/// The normalized level of the leader heard on the nose at `r` metres (cardioid ears at
-/// ±60° hear a source ahead 2.5 dB down), for the default world.
-fn level_at(norm: &Normalizer, r: f64) -> f64 {
-    let db = -20.0 - 20.0 * r.log10() + 20.0 * 0.75f64.log10();
-    ((db - norm.ref_db + norm.span_db) / norm.span_db).clamp(0.0, 1.0)
-}
-
 async fn setup(world_cfg: WorldConfig, seed: u64) -> (World, Runtime) {
-    let world = World::new(world_cfg, profile::by_key("p3dx").unwrap(), seed).unwrap();
-    let ep = Endpoint::Pipe {
-        name: "world".into(),
-        connect: world.emulator().pipe_connector(),
-    };
-    let mut ccfg = ClientConfig::new(ep);
-    ccfg.max_speed_m_s = Some(0.5);
-    let client = Client::connect(ccfg).await.unwrap();
-    let ears = Ears::new(
-        Box::new(world.ears()),
-        BandConfig {
-            band_low_hz: 1800.0,
-            band_high_hz: 2200.0,
-            ..BandConfig::around(48_000, 2000.0)
-        },
-    )
-    .unwrap();
-    // 0 dB of normalized scale at the on-axis level 0.5 m away, 60 dB of span.
-    let norm = Normalizer {
-        ref_db: -20.0 + 6.02,
-        span_db: 60.0,
-        gain_db: (0.0, 0.0),
-        swap: false,
-    };
-    let cfg = LoopConfig {
-        tick: Duration::from_millis(100),
-        turn_rate_deg_s: 30.0,
-        governor: SpeedGovernor {
-            max_speed_m_s: 0.45,
-            far: level_at(&norm, 3.0),
-            stop: level_at(&norm, 1.0),
-        },
-        ears_stale: Duration::from_millis(300),
-        memory_ticks: 10_000,
-    };
-    let rt = Runtime::new(
-        cfg,
-        ears,
-        norm,
-        client,
-        Box::new(Classic { dead_zone: 0.02 }),
-        Observer::new(ObserverConfig::default()),
-    );
-    (world, rt)
+    let sim = earshot::runcmd::sim_setup(world_cfg, seed, true)
+        .await
+        .unwrap();
+    (sim.world, sim.runtime)
 }
 
 /// Runs for `secs` of virtual time; returns (mean, worst) leader–follower distance.
