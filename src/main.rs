@@ -204,6 +204,9 @@ enum Cmd {
         /// The run folder (default: runs/sim-seedN-TIME).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// The network the robot learns.
+        #[arg(long, value_parser = ["reactive", "memory"], default_value = "reactive")]
+        kind: String,
     },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
@@ -391,6 +394,7 @@ fn main() -> ExitCode {
         leader_wait_s,
         explore_s,
         out,
+        kind,
     } = cli.command
     {
         let dir = out.unwrap_or_else(|| earshot::runcmd::default_run_dir(seed));
@@ -401,6 +405,11 @@ fn main() -> ExitCode {
             json,
             wait_s: leader_wait_s,
             explore_s,
+            kind: if kind == "memory" {
+                earshot::control::NetKind::Memory
+            } else {
+                earshot::control::NetKind::Reactive
+            },
         };
         let mut b = if fast {
             tokio::runtime::Builder::new_current_thread()

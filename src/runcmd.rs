@@ -59,6 +59,8 @@ pub struct RunOptions {
     pub wait_s: f64,
     /// Least exploration before the first training, s.
     pub explore_s: f64,
+    /// The network the robot learns.
+    pub kind: NetKind,
 }
 
 /// Where a run's files go.
@@ -83,6 +85,7 @@ impl Default for RunOptions {
             json: false,
             wait_s: 200.0,
             explore_s: 180.0,
+            kind: NetKind::Reactive,
         }
     }
 }
@@ -196,6 +199,7 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
         json,
         wait_s,
         explore_s,
+        kind,
     } = *opts;
     let wall = std::time::Instant::now();
     let world_cfg = WorldConfig {
@@ -208,7 +212,7 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
         pty: _pty,
     } = sim_setup(world_cfg, seed, fast).await?;
     let mut rt = runtime.learn(LearningConfig {
-        kind: NetKind::Reactive,
+        kind,
         explore_min_ticks: (explore_s * 10.0) as usize,
         explore_f: 1.05,
         train: Default::default(),
