@@ -280,11 +280,7 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
     };
     let summary = Summary {
         ticks,
-        retrains: rt
-            .events
-            .iter()
-            .filter(|e| matches!(e, crate::runtime::LifeEvent::Trained { .. }))
-            .count(),
+        retrains: rt.trained.len(),
         controller: rt.controller_name(),
         state: format!("{:?}", rt.phase()).to_lowercase(),
         tick_jitter_p99_ms: p99,

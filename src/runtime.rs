@@ -163,7 +163,6 @@ pub struct Runtime {
     pub events: Vec<LifeEvent>,
     /// Every controller trained, in order.
     pub trained: Vec<crate::learn::train::ControllerFile>,
-    retrains: u32,
 }
 
 impl Runtime {
@@ -194,7 +193,6 @@ impl Runtime {
             ticks_in_phase: 0,
             events: Vec::new(),
             trained: Vec::new(),
-            retrains: 0,
         }
     }
 
@@ -223,11 +221,10 @@ impl Runtime {
             return false;
         };
         let samples = self.memory.to_vec();
-        let seed = cfg.seed.wrapping_add(u64::from(self.retrains) * 1000);
+        let seed = cfg.seed.wrapping_add(self.trained.len() as u64 * 1000);
         match train(&samples, cfg.kind, &cfg.train, seed, None, |_, _| {}) {
             Ok(trained) => {
                 let c = trained.controller;
-                self.retrains += 1;
                 self.events.push(LifeEvent::Trained {
                     t,
                     examples: c.training.examples,
@@ -245,7 +242,7 @@ impl Runtime {
                 self.controller = Box::new(Neural::new(
                     c.network,
                     cfg.kind,
-                    format!("{:?}-{}", cfg.kind, self.retrains).to_lowercase(),
+                    format!("{:?}-{}", cfg.kind, self.trained.len()).to_lowercase(),
                 ));
                 self.phase = Phase::Following;
                 self.ticks_in_phase = 0;

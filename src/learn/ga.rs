@@ -177,6 +177,17 @@ fn score_lanes(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS], lanes: &
     }
 }
 
+/// Pruning: once even a perfect rest could not reach `bound`, the exact score no longer
+/// matters (the caller only needs to know it is below); returns that upper bound.
+#[inline(always)]
+fn pruned(d: &Dataset, base: usize, n: usize, bound: f32, lanes: &[f32; LANES]) -> Option<f32> {
+    if base % PRUNE_EVERY != 0 || base >= n {
+        return None;
+    }
+    let upper = lanes.iter().sum::<f32>() + d.remaining[base / LANES];
+    (upper < bound).then_some(upper)
+}
+
 /// The network on [`LANES`] examples at a time, everything in registers: for each hidden
 /// node the weighted sum of the input columns, its transfer function, and its share of the
 /// three outputs, then the argmax against the target, accumulated per lane so the sum runs
@@ -211,13 +222,8 @@ fn score_generic(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
         }
         score_lanes(d, base, &out, &mut lanes);
         base += LANES;
-        // Pruning: once even a perfect rest could not reach `bound`, the exact score no
-        // longer matters (the caller only needs to know it is below).
-        if base % PRUNE_EVERY == 0 && base < n {
-            let so_far: f32 = lanes.iter().sum();
-            if so_far + d.remaining[base / LANES] < bound {
-                return so_far + d.remaining[base / LANES];
-            }
+        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+            return upper;
         }
     }
     lanes.iter().sum()
@@ -269,13 +275,8 @@ fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn, bound: f
         }
         score_lanes(d, base, &out, &mut lanes);
         base += LANES;
-        // Pruning: once even a perfect rest could not reach `bound`, the exact score no
-        // longer matters (the caller only needs to know it is below).
-        if base % PRUNE_EVERY == 0 && base < n {
-            let so_far: f32 = lanes.iter().sum();
-            if so_far + d.remaining[base / LANES] < bound {
-                return so_far + d.remaining[base / LANES];
-            }
+        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+            return upper;
         }
     }
     lanes.iter().sum()
