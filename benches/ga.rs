@@ -56,8 +56,15 @@ fn ga(c: &mut Criterion) {
     g.sample_size(10);
     for (name, inputs, hidden) in [("reactive 2-6-3", 2, 6), ("memory 8-8-3", 8, 8)] {
         let data = Dataset::new(&examples(inputs, 1000), inputs);
+        // Each iteration takes the next of eight seeds: a run's cost depends on where its
+        // population wanders (sigmoid nodes, pruning), so one seed alone would flatter or
+        // wrong the kernel.
+        let mut seed = 0u64;
         g.bench_function(format!("{name}, 200 gen x 100 x 1000"), |b| {
-            b.iter(|| evolve(&data, hidden, &cfg, 7, None, |_| {}))
+            b.iter(|| {
+                seed = seed % 8 + 1;
+                evolve(&data, hidden, &cfg, seed, None, |_| {})
+            })
         });
     }
     g.finish();

@@ -1,5 +1,12 @@
 //! The learning core end to end: the GA learns the classic controller's map from examples
 //! that controller generates, for three seeds.
+//!
+//! Measured on 2,000 examples and seeds 1–12: a single 200-generation run reaches 95 % on
+//! 7 seeds (the rest sit on a 0.94 plateau: the no-bias network's ratio boundaries, before
+//! a constant node is tuned to the dead zone); the best of four such runs by training
+//! fitness, as `train` does with `restarts`, on all 12 (lowest 0.951). Larger, heavy-tailed
+//! or log-scaled mutation, node-wise crossover, a 1/5 success rule and soft restarts on
+//! stagnation were tried on single runs and did no better.
 
 use earshot::control::{Action, Classic, Controller, NetKind, Neural, Sense};
 use earshot::learn::ga::{evolve, Dataset, GaConfig};
@@ -21,11 +28,15 @@ fn senses(n: usize, seed: u64) -> Vec<Sense> {
         .collect()
 }
 
+/// Examples the GA learns from: with 1,000 the best of four still generalized below 95 %
+/// on one seed in twelve (0.945 held out at 0.960 trained).
+const N_TRAIN: usize = 2000;
+
 #[test]
 fn ga_learns_the_classic_map_to_95_percent_for_three_seeds() {
     let mut classic = Classic { dead_zone: 0.03 };
     let label = |c: &mut Classic, s: &Sense| c.decide(&[*s], Action::Straight);
-    let train: Vec<Example> = senses(1000, 1)
+    let train: Vec<Example> = senses(N_TRAIN, 1)
         .iter()
         .map(|s| Example {
             inputs: vec![s.left as f32, s.right as f32],
@@ -38,7 +49,19 @@ fn ga_learns_the_classic_map_to_95_percent_for_three_seeds() {
     let data = Dataset::new(&train, 2);
     let test = senses(2000, 99);
     for seed in [1, 2, 3] {
-        let out = evolve(&data, 6, &GaConfig::default(), seed, None, |_| {});
+        let out = (0..4)
+            .map(|k| {
+                evolve(
+                    &data,
+                    6,
+                    &GaConfig::default(),
+                    seed * 1000 + k,
+                    None,
+                    |_| {},
+                )
+            })
+            .max_by(|a, b| a.fitness.total_cmp(&b.fitness))
+            .expect("four runs");
         assert!(out.generations <= 200);
         let mut net = Neural::new(out.best, NetKind::Reactive, "learned");
         let agree = test

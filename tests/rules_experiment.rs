@@ -60,23 +60,30 @@ fn robust_rules_label_better_and_train_better_than_the_papers() {
                 validation_share: 0.0,
                 ..TrainConfig::default()
             };
-            let trained = train(&samples, NetKind::Reactive, &cfg, seed, None, |_, _| {}).unwrap();
-            let mut net = Neural::new(trained.controller.network, NetKind::Reactive, "x");
-            let memory_agreement =
-                match train(&samples, NetKind::Memory, &cfg, seed, None, |_, _| {}) {
+            // Three GA seeds per memory: one run's luck would otherwise outweigh the rules.
+            let ga_seeds = [seed, seed + 10, seed + 20];
+            let mut reactive_agreement = 0.0;
+            let mut memory_agreement = 0.0;
+            for &g in &ga_seeds {
+                let trained = train(&samples, NetKind::Reactive, &cfg, g, None, |_, _| {}).unwrap();
+                let mut net = Neural::new(trained.controller.network, NetKind::Reactive, "x");
+                reactive_agreement += agreement(&mut net, &fresh) / ga_seeds.len() as f64;
+                memory_agreement += match train(&samples, NetKind::Memory, &cfg, g, None, |_, _| {})
+                {
                     Ok(t) => agreement(
                         &mut Neural::new(t.controller.network, NetKind::Memory, "m"),
                         &fresh,
                     ),
                     // Too few examples to train at all: the paper's principal parts starve.
                     Err(_) => f64::NAN,
-                };
+                } / ga_seeds.len() as f64;
+            }
             row.extend([
                 p,
                 n as f64,
                 pp,
                 pn as f64,
-                agreement(&mut net, &fresh),
+                reactive_agreement,
                 memory_agreement,
             ]);
         }

@@ -40,9 +40,9 @@ impl Transfer {
         }
     }
 
-    /// Applies it.
+    /// Applies it; `near` picks [`sigmoid_near`] for sigmoid nodes (see [`Ffnn::near`]).
     #[inline(always)]
-    pub fn apply(self, x: f32) -> f32 {
+    pub fn apply(self, x: f32, near: bool) -> f32 {
         match self {
             Transfer::Discrete => {
                 if x >= 0.0 {
@@ -52,25 +52,28 @@ impl Transfer {
                 }
             }
             Transfer::Linear => x,
+            Transfer::Sigmoid if near => sigmoid_near(x),
             Transfer::Sigmoid => sigmoid(x),
         }
     }
 }
 
 /// 2^x for |x| ≤ 126, to a few parts in 1e6: split into integer and fraction, a degree-6
-/// polynomial for the fraction, the integer into the exponent bits. Branch-free, so it
-/// vectorizes across examples.
+/// polynomial for the fraction (Horner with fused multiply-adds), the integer into the
+/// exponent bits. Branch-free, so it vectorizes across examples.
 #[inline(always)]
 pub fn exp2(x: f32) -> f32 {
     let x = x.clamp(-126.0, 126.0);
     let n = x.floor();
     let f = x - n;
     // Taylor coefficients of 2^f = e^(f ln 2) on [0, 1).
-    let p = 1.0
-        + f * (std::f32::consts::LN_2
-            + f * (0.240_226_5
-                + f * (0.055_504_11
-                    + f * (0.009_618_129 + f * (0.001_333_355 + f * 0.000_154_035_3)))));
+    let p = f
+        .mul_add(0.000_154_035_3, 0.001_333_355)
+        .mul_add(f, 0.009_618_129)
+        .mul_add(f, 0.055_504_11)
+        .mul_add(f, 0.240_226_5)
+        .mul_add(f, std::f32::consts::LN_2)
+        .mul_add(f, 1.0);
     // 2^n from the bits: adding 1.5·2^23 leaves the integer n + 127 in the low mantissa
     // bits, so no float-to-int conversion (which does not vectorize) is needed.
     let biased = (n + (127.0 + 12_582_912.0))
@@ -91,8 +94,30 @@ pub fn recip(y: f32) -> f32 {
     r
 }
 
-/// The logistic sigmoid 1/(1 + 2^(−x·log2 e)), through [`exp2`] and [`recip`]; within 5e-6
-/// of the exact value, and branch-free so it vectorizes across examples.
+/// Where [`sigmoid_near`] is accurate: |x| ≤ this. A network with at most this many inputs
+/// never leaves it (inputs in [0, 1], weights in [−1, 1]), so reactive networks use it.
+pub const SIGMOID_NEAR: f32 = 2.0;
+
+/// The logistic sigmoid for |x| ≤ [`SIGMOID_NEAR`]: 1/2 + x·P(x²), P the least-squares
+/// degree-11 odd fit on Chebyshev points, within 1.3e-7 of the exact value; nine vector
+/// operations (with the clamp that keeps it bounded outside), against some thirty through
+/// [`exp2`] and [`recip`].
+#[inline(always)]
+pub fn sigmoid_near(x: f32) -> f32 {
+    let x = x.clamp(-SIGMOID_NEAR, SIGMOID_NEAR);
+    let x2 = x * x;
+    let p = x2
+        .mul_add(-6.882_376e-7, 1.568_16e-5)
+        .mul_add(x2, -1.988_931_3e-4)
+        .mul_add(x2, 2.070_479e-3)
+        .mul_add(x2, -2.082_722_8e-2)
+        .mul_add(x2, 0.249_999_16);
+    p.mul_add(x, 0.5)
+}
+
+/// The logistic sigmoid 1/(1 + e^−x) over the whole line: 1/(1 + 2^(−x·log2 e)) through
+/// [`exp2`] and [`recip`], within 5e-6 of the exact value, branch-free so it vectorizes
+/// across examples.
 #[inline(always)]
 pub fn sigmoid(x: f32) -> f32 {
     recip(1.0 + exp2(-x * std::f32::consts::LOG2_E))
@@ -159,6 +184,14 @@ impl Ffnn {
         Ok(())
     }
 
+    /// Whether its sigmoid nodes use [`sigmoid_near`]: with inputs in [0, 1] and weights in
+    /// [−1, 1] no pre-activation exceeds the input count, so up to [`SIGMOID_NEAR`] inputs the
+    /// cheap polynomial is as accurate as the general form. The GA scores a network with the
+    /// same choice, so it decides exactly as it was scored.
+    pub fn near(&self) -> bool {
+        self.inputs as f32 <= SIGMOID_NEAR
+    }
+
     /// The three outputs for `x` (length `inputs`).
     pub fn outputs(&self, x: &[f32]) -> [f32; OUTPUTS] {
         let (ih, ho) = self.weights.split_at(self.inputs * self.hidden);
@@ -166,7 +199,7 @@ impl Ffnn {
         for h in 0..self.hidden {
             let row = &ih[h * self.inputs..(h + 1) * self.inputs];
             let a: f32 = row.iter().zip(x).map(|(w, v)| w * v).sum();
-            let a = self.transfer[h].apply(a);
+            let a = self.transfer[h].apply(a, self.near());
             for (k, o) in out.iter_mut().enumerate() {
                 *o += ho[k * self.hidden + h] * a;
             }
@@ -206,6 +239,13 @@ mod tests {
             worst = worst.max((f64::from(sigmoid(x)) - exact).abs());
         }
         assert!(worst < 5e-6, "{worst}");
+        let mut near = 0f64;
+        for i in -20_000..=20_000 {
+            let x = i as f32 * SIGMOID_NEAR / 20_000.0;
+            let exact = 1.0 / (1.0 + (-f64::from(x)).exp());
+            near = near.max((f64::from(sigmoid_near(x)) - exact).abs());
+        }
+        assert!(near < 3e-7, "{near}");
         assert!((exp2(3.0) - 8.0).abs() < 1e-5 && (exp2(-1.5) - 0.353_553_4).abs() < 1e-6);
     }
 

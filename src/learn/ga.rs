@@ -8,17 +8,21 @@
 //! total weight: 1.0 is perfect.
 //!
 //! Speed comes from the layout: examples are stored input-major (one contiguous column per
-//! input), and a network is evaluated on eight examples at a time in fixed-size lanes the
-//! compiler vectorizes; on x86-64 with AVX2 the same code is compiled for those units and
-//! picked at run time. Evaluation is pure, so splitting the population over threads cannot
-//! change the result: a seed gives the same network on any number of cores.
+//! input), and a network is evaluated on sixteen examples at a time in fixed-size lanes the
+//! compiler vectorizes; on x86-64 with AVX-512 or AVX2 the same code is compiled for those
+//! units and picked at run time. Reactive networks (two inputs) get their own kernel and the
+//! polynomial sigmoid (see [`Ffnn::near`]); a child that cannot enter the elite stops being
+//! scored once that is certain. Measured (`cargo bench --bench ga`, mean over seeds 1–8,
+//! one core of this Xeon): reactive 2-6-3 21.7 ms, memory-based 8-8-3 50.2 ms. Evaluation
+//! is pure, so splitting the population over threads cannot change the result: a seed gives
+//! the same network on any number of cores.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::ffnn::{Ffnn, Transfer, OUTPUTS};
+use super::ffnn::{sigmoid, sigmoid_near, Ffnn, Transfer, OUTPUTS};
 use super::trainset::Example;
 
 /// Columns are padded to a multiple of this (padding examples weigh nothing).
@@ -140,9 +144,9 @@ impl Dataset {
     }
 }
 
-/// A hidden node's transfer function over a lane of examples.
+/// A hidden node's transfer function over a lane of examples; `near` as [`Ffnn::near`].
 #[inline(always)]
-fn apply_transfer(t: Transfer, acc: &mut [f32; LANES]) {
+fn apply_transfer(t: Transfer, acc: &mut [f32; LANES], near: bool) {
     match t {
         Transfer::Discrete => {
             for a in acc.iter_mut() {
@@ -150,9 +154,14 @@ fn apply_transfer(t: Transfer, acc: &mut [f32; LANES]) {
             }
         }
         Transfer::Linear => {}
+        Transfer::Sigmoid if near => {
+            for a in acc.iter_mut() {
+                *a = sigmoid_near(*a);
+            }
+        }
         Transfer::Sigmoid => {
             for a in acc.iter_mut() {
-                *a = super::ffnn::sigmoid(*a);
+                *a = sigmoid(*a);
             }
         }
     }
@@ -193,7 +202,7 @@ fn pruned(d: &Dataset, base: usize, n: usize, bound: f32, lanes: &[f32; LANES]) 
 /// three outputs, then the argmax against the target, accumulated per lane so the sum runs
 /// in a fixed order (deterministic) and vectorizes.
 #[inline(always)]
-fn score_generic(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     let (ih, ho) = net.weights.split_at(net.inputs * net.hidden);
     let inputs = net.inputs.min(d.inputs);
     let mut lanes = [0.0f32; LANES];
@@ -212,7 +221,7 @@ fn score_generic(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
                     acc[l] = w.mul_add(col[l], acc[l]);
                 }
             }
-            apply_transfer(net.transfer[h], &mut acc);
+            apply_transfer(net.transfer[h], &mut acc, NEAR);
             for (k, o) in out.iter_mut().enumerate() {
                 let w = ho[k * net.hidden + h];
                 for l in 0..LANES {
@@ -234,7 +243,11 @@ fn score_generic(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
 /// different nodes are independent (no latency chain), and everything stays in registers.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
-fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
+    d: &Dataset,
+    net: &Ffnn,
+    bound: f32,
+) -> f32 {
     let (ih, ho) = net.weights.split_at(I * H);
     let mut w_ih = [[0.0f32; I]; H];
     for (h, row) in w_ih.iter_mut().enumerate() {
@@ -262,7 +275,7 @@ fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn, bound: f
             }
         }
         for h in 0..H {
-            apply_transfer(transfer[h], &mut acc[h]);
+            apply_transfer(transfer[h], &mut acc[h], NEAR);
         }
         let mut out = [[0.0f32; LANES]; OUTPUTS];
         for h in 0..H {
@@ -282,19 +295,70 @@ fn score_fixed<const I: usize, const H: usize>(d: &Dataset, net: &Ffnn, bound: f
     lanes.iter().sum()
 }
 
-/// Picks the compiled shape, or the general kernel.
+/// The reactive shape (two inputs, any hidden count) on [`LANES`] examples at a time: both
+/// input lanes loaded once per lane, then node by node its pre-activation, transfer and
+/// share of the outputs, so only the three output lanes stay live (the all-nodes-at-once
+/// layout of [`score_fixed`] spills at this shape and measured twice as slow).
+#[inline(always)]
+fn score_pair<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    let (ih, ho) = net.weights.split_at(2 * net.hidden);
+    let mut lanes = [0.0f32; LANES];
+    let n = d.target.len();
+    let mut base = 0;
+    while base + LANES <= n {
+        let x0: &[f32; LANES] = d.cols[0][base..base + LANES]
+            .try_into()
+            .expect("columns are padded to whole lanes");
+        let x1: &[f32; LANES] = d.cols[1][base..base + LANES]
+            .try_into()
+            .expect("columns are padded to whole lanes");
+        let mut out = [[0.0f32; LANES]; OUTPUTS];
+        for (h, &t) in net.transfer.iter().enumerate() {
+            let (w0, w1) = (ih[2 * h], ih[2 * h + 1]);
+            let mut acc = [0.0f32; LANES];
+            for l in 0..LANES {
+                acc[l] = w1.mul_add(x1[l], w0.mul_add(x0[l], 0.0));
+            }
+            apply_transfer(t, &mut acc, NEAR);
+            for (k, o) in out.iter_mut().enumerate() {
+                let w = ho[k * net.hidden + h];
+                for l in 0..LANES {
+                    o[l] = w.mul_add(acc[l], o[l]);
+                }
+            }
+        }
+        score_lanes(d, base, &out, &mut lanes);
+        base += LANES;
+        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+            return upper;
+        }
+    }
+    lanes.iter().sum()
+}
+
+/// Picks the compiled shape, or the general kernel, and the network's sigmoid.
 #[inline(always)]
 fn score_any(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    let near = net.near();
+    if net.inputs == 2 && d.inputs == 2 {
+        return if near {
+            score_pair::<true>(d, net, bound)
+        } else {
+            score_pair::<false>(d, net, bound)
+        };
+    }
     if net.inputs == d.inputs {
-        match (net.inputs, net.hidden) {
-            // 2-6 is left to the general kernel: measured ~55 ms there against ~95 ms
-            // fixed (cargo bench --bench ga), unlike 8-8 (162 → 75 ms, 39 ms pruned).
-            (8, 8) => return score_fixed::<8, 8>(d, net, bound),
-            (8, 6) => return score_fixed::<8, 6>(d, net, bound),
+        match (net.inputs, net.hidden, near) {
+            (8, 8, false) => return score_fixed::<8, 8, false>(d, net, bound),
+            (8, 6, false) => return score_fixed::<8, 6, false>(d, net, bound),
             _ => {}
         }
     }
-    score_generic(d, net, bound)
+    if near {
+        score_generic::<true>(d, net, bound)
+    } else {
+        score_generic::<false>(d, net, bound)
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -495,6 +559,8 @@ pub fn evolve(
         let u: f64 = rng.gen_range(f64::MIN_POSITIVE..1.0);
         (u.ln() / (1.0 - p).ln()).floor().min(1e9) as usize
     };
+    let q = Ffnn::weight_count(inputs, hidden);
+    let mut masks = vec![0u64; (q + hidden).div_ceil(64)];
     for g in 1..=cfg.generations {
         // Rank: best first; ties keep the older (lower index) individual first.
         order.sort_by(|&a, &b| fit[b].total_cmp(&fit[a]).then(a.cmp(&b)));
@@ -508,29 +574,28 @@ pub fn evolve(
             let child = &mut rest[c - elite_n];
             let a = &elite[rng.gen_range(0..elite_n)];
             let b = &elite[rng.gen_range(0..elite_n)];
-            // Uniform crossover: one random bit per gene picks the parent.
-            let mut bits = 0u64;
-            for (j, w) in child.weights.iter_mut().enumerate() {
-                if j % 64 == 0 {
-                    bits = rng.gen();
-                }
-                *w = if bits & 1 == 1 {
-                    b.weights[j]
-                } else {
-                    a.weights[j]
-                };
-                bits >>= 1;
+            // Uniform crossover: one random bit per gene (weights, then transfer functions)
+            // picks the parent; the bits are drawn first so the copy loops stay branch-free.
+            for word in masks.iter_mut() {
+                *word = rng.gen();
             }
-            for (j, t) in child.transfer.iter_mut().enumerate() {
-                if j % 64 == 0 {
-                    bits = rng.gen();
-                }
-                *t = if bits & 1 == 1 {
-                    b.transfer[j]
-                } else {
-                    a.transfer[j]
-                };
-                bits >>= 1;
+            let bit = |j: usize| (masks[j / 64] >> (j % 64)) & 1 == 1;
+            for (j, (w, (&wa, &wb))) in child
+                .weights
+                .iter_mut()
+                .zip(a.weights.iter().zip(&b.weights))
+                .enumerate()
+            {
+                *w = if bit(j) { wb } else { wa };
+            }
+            let q = child.weights.len();
+            for (h, (t, (&ta, &tb))) in child
+                .transfer
+                .iter_mut()
+                .zip(a.transfer.iter().zip(&b.transfer))
+                .enumerate()
+            {
+                *t = if bit(q + h) { tb } else { ta };
             }
             let mut j = gap(&mut rng, cfg.mutation_rate);
             while j < child.weights.len() {

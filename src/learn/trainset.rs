@@ -88,15 +88,16 @@ impl TrainOptions {
     }
 
     /// The robust rules, the defaults. Chosen by `tests/rules_experiment.rs` (explorer
-    /// memories of 3,000 ticks with 0.5 dB of ear noise per tick, five seeds; agreement =
-    /// share of fresh ticks where the trained controller's action turns toward the source):
+    /// memories of 3,000 ticks with 0.5 dB of ear noise per tick, five seeds, three GA seeds
+    /// each; agreement = share of fresh ticks where the trained controller's action turns
+    /// toward the source):
     ///
     /// | | paper | robust |
     /// |---|---|---|
     /// | reactive positives that really turned toward the source | 0.477 | 0.624 |
     /// | principal-parts examples | 70 | 1,436 |
-    /// | reactive controller agreement | 0.648 | 0.822 |
-    /// | memory-based controller agreement | 0.701 | 0.774 |
+    /// | reactive controller agreement | 0.742 | 0.794 |
+    /// | memory-based controller agreement | 0.786 | 0.818 |
     ///
     /// (The classic controller with a 0.02 dead zone scores 0.944 on the same ticks.)
     pub fn robust() -> Self {
