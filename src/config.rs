@@ -34,12 +34,189 @@ pub struct RawBase {
     pub enable_motors: Option<bool>,
 }
 
+/// The `[ears]` table as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEars {
+    /// `sim` (the simulated world's microphones) or `cpal` (a sound card).
+    pub source: Option<String>,
+    /// cpal input device name (`earshot devices` lists them); absent: the default device.
+    pub device: Option<String>,
+    /// Capture rate, Hz.
+    pub sample_rate_hz: Option<u32>,
+    /// Channel of the left ear (from 0).
+    pub left_channel: Option<u16>,
+    /// Channel of the right ear (from 0).
+    pub right_channel: Option<u16>,
+    /// Lower band edge, Hz.
+    pub band_low_hz: Option<f64>,
+    /// Upper band edge, Hz.
+    pub band_high_hz: Option<f64>,
+    /// Calibration profile (TOML from `earshot calibrate`), relative to this file.
+    pub calibration: Option<String>,
+    /// Band level that reads 1.0, dB (from the calibration when absent).
+    pub ref_db: Option<f64>,
+    /// dB below `ref_db` that reads 0.0.
+    pub span_db: Option<f64>,
+    /// No fresh frame for this long stops the robot, ms.
+    pub stale_ms: Option<u64>,
+}
+
+/// The `[learning]` table as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLearning {
+    /// `reactive` or `memory`.
+    pub kind: Option<String>,
+    /// Least exploration before the first training, s.
+    pub explore_s: Option<f64>,
+    /// Retrain when the goal observer fires.
+    pub retrain: Option<bool>,
+    /// A retrain learns from this many of the latest seconds.
+    pub recent_s: Option<f64>,
+    /// Exploration when the recent memory does not suffice, s.
+    pub retrain_explore_s: Option<f64>,
+    /// Controller library folder, relative to the working directory.
+    pub library: Option<String>,
+    /// Start from the library's best controller for this robot.
+    pub start_from_library: Option<bool>,
+    /// The robot's name in the library (default: the profile key).
+    pub robot: Option<String>,
+    /// Seed of the explorer and the GA.
+    pub seed: Option<u64>,
+}
+
+/// The `[run]` table as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRun {
+    /// Tick period, ms.
+    pub tick_ms: Option<u64>,
+    /// Turn rate of a left/right action, deg/s.
+    pub turn_rate_deg_s: Option<f64>,
+    /// Forward speed far from the leader, m/s.
+    pub max_forward_m_s: Option<f64>,
+    /// Normalized level below which the governor drives at full speed.
+    pub far_level: Option<f64>,
+    /// Normalized level at which it stops.
+    pub stop_level: Option<f64>,
+    /// Observer band, normalized levels [low, high].
+    pub observer_band: Option<[f64; 2]>,
+    /// Observer balance tolerance |left − right|, normalized.
+    pub balance_tolerance: Option<f64>,
+    /// Run folders go under this folder.
+    pub out_dir: Option<String>,
+    /// The streamed memory file is rotated at this size, MB.
+    pub memory_file_max_mb: Option<f64>,
+}
+
+/// The `[world]` table (simulated runs only).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawWorld {
+    /// Seconds the leader waits at the start.
+    pub leader_wait_s: Option<f64>,
+    /// Seed of the world.
+    pub seed: Option<u64>,
+}
+
 /// The whole file as written.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawConfig {
     /// The robot base.
     pub base: Option<RawBase>,
+    /// The ears.
+    pub ears: Option<RawEars>,
+    /// The learning lifecycle.
+    pub learning: Option<RawLearning>,
+    /// The loop.
+    pub run: Option<RawRun>,
+    /// The simulated world.
+    pub world: Option<RawWorld>,
+}
+
+/// Where the ears listen.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EarsSource {
+    /// The simulated world's microphones (needs the emulator as the base).
+    Sim,
+    /// A sound card through cpal; `None` is the default input device.
+    Cpal(Option<String>),
+}
+
+/// The validated `[ears]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EarsConfig {
+    /// Where.
+    pub source: EarsSource,
+    /// Capture rate, Hz.
+    pub sample_rate_hz: u32,
+    /// Left and right channels.
+    pub channels: (u16, u16),
+    /// Band edges, Hz.
+    pub band_hz: (f64, f64),
+    /// Calibration profile, resolved against the config's folder.
+    pub calibration: Option<PathBuf>,
+    /// Level that reads 1.0, dB (else from the calibration, or the world in simulation).
+    pub ref_db: Option<f64>,
+    /// dB below it that reads 0.0.
+    pub span_db: f64,
+    /// Stale-ears limit.
+    pub stale: Duration,
+}
+
+/// The validated `[learning]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnConfig {
+    /// Network kind.
+    pub kind: crate::control::NetKind,
+    /// Least exploration, s.
+    pub explore_s: f64,
+    /// Retrain on alarm.
+    pub retrain: bool,
+    /// Retrain window, s.
+    pub recent_s: f64,
+    /// Brief exploration, s.
+    pub retrain_explore_s: f64,
+    /// Library folder.
+    pub library: PathBuf,
+    /// Start from the library.
+    pub start_from_library: bool,
+    /// Robot name in the library.
+    pub robot: Option<String>,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// The validated `[run]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// Tick period.
+    pub tick: Duration,
+    /// Turn rate of an action, deg/s.
+    pub turn_rate_deg_s: f64,
+    /// Top forward speed, m/s.
+    pub max_forward_m_s: f64,
+    /// Governor levels (far, stop), normalized; absent in simulation: from the world.
+    pub governor_levels: Option<(f64, f64)>,
+    /// Observer band, normalized; absent in simulation: from the world.
+    pub observer_band: Option<(f64, f64)>,
+    /// Observer balance tolerance.
+    pub balance_tolerance: f64,
+    /// Run folders' parent.
+    pub out_dir: PathBuf,
+    /// Memory file rotation size, bytes.
+    pub memory_file_max_bytes: u64,
+}
+
+/// The validated `[world]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimWorldConfig {
+    /// Leader's wait, s.
+    pub leader_wait_s: f64,
+    /// World seed.
+    pub seed: u64,
 }
 
 /// Where the base is.
@@ -95,11 +272,29 @@ impl Default for BaseConfig {
 }
 
 /// The validated configuration.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Config {
     /// The robot base.
     pub base: BaseConfig,
+    /// The ears.
+    pub ears: EarsConfig,
+    /// The learning lifecycle.
+    pub learning: LearnConfig,
+    /// The loop.
+    pub run: RunConfig,
+    /// The simulated world.
+    pub world: SimWorldConfig,
 }
+
+impl Default for Config {
+    /// Every key at its default (an empty file).
+    fn default() -> Self {
+        Config::parse("", Path::new("<defaults>")).expect("the defaults are valid")
+    }
+}
+
+/// The embedded default, `configs/sim.toml`: the simulated world over the emulator.
+pub const SIM_TOML: &str = include_str!("../configs/sim.toml");
 
 /// A configuration error: the file, the key, and what is allowed.
 #[derive(Debug, thiserror::Error)]
@@ -204,7 +399,97 @@ impl Config {
             b => b,
         };
         let ms = |v: Option<u64>| v.map(Duration::from_millis);
+        let range = |key: &'static str, value: String, allowed: &str| ConfigError::Range {
+            path: path.to_path_buf(),
+            key,
+            value,
+            allowed: allowed.into(),
+        };
+        let e = raw.ears.unwrap_or_default();
+        let source = match e.source.as_deref() {
+            None | Some("sim") => EarsSource::Sim,
+            Some("cpal") => EarsSource::Cpal(e.device.clone()),
+            Some(other) => return Err(range("ears.source", format!("{other:?}"), "\"sim\" or \"cpal\"")),
+        };
+        let low = check(path, "ears.band_low_hz", e.band_low_hz, 20.0, 20_000.0, "Hz")?.unwrap_or(1800.0);
+        let high = check(path, "ears.band_high_hz", e.band_high_hz, 20.0, 20_000.0, "Hz")?.unwrap_or(2200.0);
+        if high <= low {
+            return Err(range("ears.band_high_hz", high.to_string(), &format!("above ears.band_low_hz = {low} Hz")));
+        }
+        let rate = check(path, "ears.sample_rate_hz", e.sample_rate_hz, 8000, 192_000, "Hz")?.unwrap_or(48_000);
+        if high >= f64::from(rate) / 2.0 {
+            return Err(range("ears.band_high_hz", high.to_string(), &format!("below half of ears.sample_rate_hz ({} Hz)", rate / 2)));
+        }
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let ears = EarsConfig {
+            source: source.clone(),
+            sample_rate_hz: rate,
+            channels: (
+                check(path, "ears.left_channel", e.left_channel, 0, 63, "")?.unwrap_or(0),
+                check(path, "ears.right_channel", e.right_channel, 0, 63, "")?.unwrap_or(1),
+            ),
+            band_hz: (low, high),
+            calibration: e.calibration.as_ref().filter(|c| !c.is_empty()).map(|c| dir.join(c)),
+            ref_db: check(path, "ears.ref_db", e.ref_db, -200.0, 50.0, "dB")?,
+            span_db: check(path, "ears.span_db", e.span_db, 10.0, 150.0, "dB")?.unwrap_or(60.0),
+            stale: ms(check(path, "ears.stale_ms", e.stale_ms, 50, 2000, "ms")?).unwrap_or(Duration::from_millis(300)),
+        };
+        if matches!(source, EarsSource::Cpal(_)) && ears.ref_db.is_none() && ears.calibration.is_none() {
+            return Err(range("ears.calibration", "absent".into(), "a calibration profile (run `earshot calibrate`) or ears.ref_db for a sound card"));
+        }
+        let l = raw.learning.unwrap_or_default();
+        let kind = match l.kind.as_deref() {
+            None | Some("reactive") => crate::control::NetKind::Reactive,
+            Some("memory") => crate::control::NetKind::Memory,
+            Some(other) => return Err(range("learning.kind", format!("{other:?}"), "\"reactive\" or \"memory\"")),
+        };
+        let learning = LearnConfig {
+            kind,
+            explore_s: check(path, "learning.explore_s", l.explore_s, 1.0, 3600.0, "s")?.unwrap_or(180.0),
+            retrain: l.retrain.unwrap_or(true),
+            recent_s: check(path, "learning.recent_s", l.recent_s, 10.0, 3600.0, "s")?.unwrap_or(120.0),
+            retrain_explore_s: check(path, "learning.retrain_explore_s", l.retrain_explore_s, 0.0, 600.0, "s")?.unwrap_or(10.0),
+            library: PathBuf::from(l.library.unwrap_or_else(|| "library".into())),
+            start_from_library: l.start_from_library.unwrap_or(true),
+            robot: l.robot,
+            seed: l.seed.unwrap_or(1),
+        };
+        let r = raw.run.unwrap_or_default();
+        let unit = |key: &'static str, v: Option<f64>| check(path, key, v, 0.0, 1.0, "(normalized level)");
+        let governor_levels = match (unit("run.far_level", r.far_level)?, unit("run.stop_level", r.stop_level)?) {
+            (Some(f), Some(s)) if s > f => Some((f, s)),
+            (Some(f), Some(s)) => return Err(range("run.stop_level", s.to_string(), &format!("above run.far_level = {f}"))),
+            (None, None) => None,
+            _ => return Err(range("run.far_level", "one of two".into(), "both run.far_level and run.stop_level, or neither")),
+        };
+        let observer_band = match r.observer_band {
+            Some([a, b]) if (0.0..=1.0).contains(&a) && a < b && b <= 1.0 => Some((a, b)),
+            Some([a, b]) => return Err(range("run.observer_band", format!("[{a}, {b}]"), "[low, high] with 0 <= low < high <= 1")),
+            None => None,
+        };
+        if !matches!(source, EarsSource::Sim) && (governor_levels.is_none() || observer_band.is_none()) {
+            return Err(range("run.far_level", "absent".into(), "run.far_level, run.stop_level and run.observer_band for real ears (the calibration's range step gives them)"));
+        }
+        let run = RunConfig {
+            tick: ms(check(path, "run.tick_ms", r.tick_ms, 20, 1000, "ms")?).unwrap_or(Duration::from_millis(100)),
+            turn_rate_deg_s: check(path, "run.turn_rate_deg_s", r.turn_rate_deg_s, 1.0, 180.0, "deg/s")?.unwrap_or(30.0),
+            max_forward_m_s: check(path, "run.max_forward_m_s", r.max_forward_m_s, 0.0, 2.0, "m/s")?.unwrap_or(0.45),
+            governor_levels,
+            observer_band,
+            balance_tolerance: check(path, "run.balance_tolerance", r.balance_tolerance, 0.0, 1.0, "(normalized)")?.unwrap_or(0.04),
+            out_dir: PathBuf::from(r.out_dir.unwrap_or_else(|| "runs".into())),
+            memory_file_max_bytes: (check(path, "run.memory_file_max_mb", r.memory_file_max_mb, 0.01, 10_000.0, "MB")?.unwrap_or(64.0) * 1e6) as u64,
+        };
+        let w = raw.world.unwrap_or_default();
+        let world = SimWorldConfig {
+            leader_wait_s: check(path, "world.leader_wait_s", w.leader_wait_s, 0.0, 3600.0, "s")?.unwrap_or(200.0),
+            seed: w.seed.unwrap_or(1),
+        };
         Ok(Config {
+            ears,
+            learning,
+            run,
+            world,
             base: BaseConfig {
                 port,
                 baud,

@@ -5,11 +5,14 @@
 //! simulated world). Only this crate knows files, the command line and systemd.
 
 pub mod basecmd;
+pub mod calibration;
 pub mod config;
 pub mod control;
 pub mod earscmd;
 pub mod learn;
 pub mod learncmd;
+pub mod library;
 pub mod observer;
+pub mod plots;
 pub mod runcmd;
 pub mod runtime;

@@ -181,32 +181,44 @@ enum Cmd {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
-    /// Run the follower on the simulated default: explore, train, follow two laps by ear.
+    /// The daemon: hear the leader, drive the base, learn to follow (default: the embedded
+    /// simulated world, configs/sim.toml).
     Run {
-        /// Simulated seconds to run (default: the leader's wait plus two laps).
+        /// Config file (default: the embedded configs/sim.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Seconds to run (default: the leader's wait plus two laps in simulation, else until
+        /// SIGINT/SIGTERM).
         #[arg(long)]
         duration: Option<f64>,
         /// Virtual time (an in-memory link, paused clock): as fast as the CPU allows.
         #[arg(long)]
         fast: bool,
-        /// Seed of the world, the explorer and the GA.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
+        /// Seed of the world, the explorer and the GA (overrides the config's).
+        #[arg(long)]
+        seed: Option<u64>,
         /// Print the summary as one JSON object.
         #[arg(long)]
         json: bool,
-        /// Seconds the leader waits at the start while the robot explores.
-        #[arg(long, default_value_t = 200.0)]
-        leader_wait_s: f64,
-        /// Least exploration before the first training, s.
-        #[arg(long, default_value_t = 180.0)]
-        explore_s: f64,
-        /// The run folder (default: runs/sim-seedN-TIME).
+        /// Seconds the leader waits at the start while the robot explores (overrides
+        /// world.leader_wait_s).
+        #[arg(long)]
+        leader_wait_s: Option<f64>,
+        /// Least exploration before the first training, s (overrides learning.explore_s).
+        #[arg(long)]
+        explore_s: Option<f64>,
+        /// The run folder (default: run.out_dir/sim-seedN-TIME).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// The network the robot learns.
-        #[arg(long, value_parser = ["reactive", "memory"], default_value = "reactive")]
-        kind: String,
+        /// The network the robot learns (overrides learning.kind).
+        #[arg(long, value_parser = ["reactive", "memory"])]
+        kind: Option<String>,
+        /// The controller library folder (overrides learning.library).
+        #[arg(long)]
+        library: Option<PathBuf>,
+        /// Start blank even if the library holds a controller for this robot.
+        #[arg(long)]
+        blank: bool,
     },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
@@ -387,6 +399,7 @@ fn main() -> ExitCode {
     // `run --fast` is virtual time: a single-threaded runtime whose clock starts paused and
     // jumps to the next timer whenever every task waits, so a seeded run repeats exactly.
     if let Cmd::Run {
+        config,
         duration,
         fast,
         seed,
@@ -395,33 +408,61 @@ fn main() -> ExitCode {
         explore_s,
         out,
         kind,
+        library,
+        blank,
     } = cli.command
     {
-        let dir = out.unwrap_or_else(|| earshot::runcmd::default_run_dir(seed));
+        let loaded = match &config {
+            Some(path) => Config::load(path),
+            None => Config::parse(
+                earshot::config::SIM_TOML,
+                std::path::Path::new("configs/sim.toml (embedded)"),
+            ),
+        };
+        let mut cfg = match loaded {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("earshot: {e}");
+                return ExitCode::from(2);
+            }
+        };
+        if let Some(w) = leader_wait_s {
+            cfg.world.leader_wait_s = w;
+        }
+        if let Some(x) = explore_s {
+            cfg.learning.explore_s = x;
+        }
+        if let Some(k) = kind {
+            cfg.learning.kind = if k == "memory" {
+                earshot::control::NetKind::Memory
+            } else {
+                earshot::control::NetKind::Reactive
+            };
+        }
+        if let Some(l) = library {
+            cfg.learning.library = l;
+        }
         let opts = earshot::runcmd::RunOptions {
             duration_s: duration,
             fast,
             seed,
             json,
-            wait_s: leader_wait_s,
-            explore_s,
-            kind: if kind == "memory" {
-                earshot::control::NetKind::Memory
-            } else {
-                earshot::control::NetKind::Reactive
-            },
+            out,
+            blank,
         };
         let mut b = if fast {
             tokio::runtime::Builder::new_current_thread()
         } else {
-            tokio::runtime::Builder::new_multi_thread()
+            let mut b = tokio::runtime::Builder::new_multi_thread();
+            b.worker_threads(2);
+            b
         };
         b.enable_all();
         if fast {
             b.start_paused(true);
         }
         return match b.build() {
-            Ok(rt) => match rt.block_on(earshot::runcmd::run_sim(&opts, &dir)) {
+            Ok(rt) => match rt.block_on(earshot::runcmd::run(&cfg, &opts)) {
                 Ok(_) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("earshot: {e:#}");

@@ -1,19 +1,21 @@
-//! `earshot run` on the simulated world: a blank robot explores around the waiting leader,
-//! trains, and follows it round the paper's two-lap course — by ear, through the real FFT
-//! path, over P2OS (a pseudo-terminal in real time, an in-memory pipe with `--fast`).
-//!
-//! This first cut runs the embedded simulated default; real robots, run folders,
-//! telemetry, plots, the controller library and systemd come with the daemon issue.
+//! `earshot run`, the daemon: loads the config, opens the ears (the simulated world's
+//! microphones or a sound card through cpal) and the base (serial, TCP, or the emulator over
+//! a pseudo-terminal), and runs the tick loop with the learning lifecycle until the duration
+//! ends or SIGINT/SIGTERM; then STOP, CLOSE, and the run folder is completed.
 
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use earshot_base::{profile, Client, ClientConfig, Endpoint};
-use earshot_ears::{BandConfig, Ears};
+use earshot_ears::{BandConfig, Capture, CaptureConfig, Ears};
 use earshot_sim::{World, WorldConfig};
 use serde::Serialize;
 
-use crate::control::{NetKind, SpeedGovernor};
+use crate::config::{BasePort, Config, EarsSource};
+use crate::control::SpeedGovernor;
+use crate::library::Library;
 use crate::observer::{Observer, ObserverConfig};
 use crate::runtime::{LearningConfig, LoopConfig, Normalizer, Runtime};
 
@@ -30,64 +32,49 @@ pub struct Summary {
     pub state: String,
     /// 99th percentile of tick lateness, ms (0 in virtual time).
     pub tick_jitter_p99_ms: f64,
+    /// 99th percentile of tick lateness while a training job ran, ms (null if none ran).
+    pub tick_jitter_p99_training_ms: Option<f64>,
+    /// Longest training job, wall ms.
+    pub max_train_ms: f64,
     /// Ticks held stopped for stale ears.
     pub stale_stops: u64,
-    /// Laps the leader completed.
-    pub laps: u32,
-    /// Mean leader–follower distance, m.
-    pub mean_distance_m: f64,
-    /// Largest leader–follower distance, m.
-    pub max_distance_m: f64,
-    /// Simulated seconds.
+    /// Ticks held stopped while the link was down or just back.
+    pub link_stops: u64,
+    /// Times the goal observer fired.
+    pub alarms: usize,
+    /// Started from this library controller.
+    pub started_from: Option<String>,
+    /// Laps the leader completed (simulation only).
+    pub laps: Option<u32>,
+    /// Mean leader–follower distance, m (simulation only).
+    pub mean_distance_m: Option<f64>,
+    /// Largest leader–follower distance, m (simulation only).
+    pub max_distance_m: Option<f64>,
+    /// Loop seconds.
     pub sim_s: f64,
     /// Wall-clock seconds.
     pub wall_s: f64,
+    /// Peak resident memory, MB (Linux).
+    pub max_rss_mb: Option<f64>,
+    /// The run folder.
+    pub run_dir: String,
 }
 
-/// What `earshot run` was asked for.
-#[derive(Debug, Clone, Copy)]
+/// What `earshot run` was asked for on the command line.
+#[derive(Debug, Clone, Default)]
 pub struct RunOptions {
-    /// Simulated seconds (default: the leader's wait plus two laps).
+    /// Loop seconds (default: the leader's wait plus two laps in simulation, else forever).
     pub duration_s: Option<f64>,
     /// Virtual time.
     pub fast: bool,
-    /// Seed of the world, the explorer and the GA.
-    pub seed: u64,
+    /// Overrides the world's and the learning's seeds.
+    pub seed: Option<u64>,
     /// JSON summary.
     pub json: bool,
-    /// Seconds the leader waits at the start.
-    pub wait_s: f64,
-    /// Least exploration before the first training, s.
-    pub explore_s: f64,
-    /// The network the robot learns.
-    pub kind: NetKind,
-}
-
-/// Where a run's files go.
-pub fn default_run_dir(seed: u64) -> std::path::PathBuf {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    std::path::PathBuf::from("runs").join(format!("sim-seed{seed}-{secs}"))
-}
-
-impl Default for RunOptions {
-    /// 200 s of waiting and 180 s of exploration: with 60 s of exploration 3 of 8 seeds lost
-    /// the leader (max distance 10–61 m); with 180 s all 8 followed both laps (mean 1.9–2.1
-    /// m); with 300 s one was lost again (`earshot run --fast --json --seed N
-    /// --explore-s S --leader-wait-s W`, seeds 1–8).
-    fn default() -> Self {
-        Self {
-            duration_s: None,
-            fast: false,
-            seed: 1,
-            json: false,
-            wait_s: 200.0,
-            explore_s: 180.0,
-            kind: NetKind::Reactive,
-        }
-    }
+    /// The run folder.
+    pub out: Option<PathBuf>,
+    /// Ignore the library: start blank.
+    pub blank: bool,
 }
 
 /// The simulated world and a tick loop wired to it: the emulated p3dx over P2OS (an
@@ -103,9 +90,64 @@ pub struct SimSetup {
     pub pty: Option<earshot_sim::PtyServer>,
 }
 
-/// Builds a [`SimSetup`].
+/// [`sim_setup_with`] with the embedded `configs/sim.toml`.
 pub async fn sim_setup(world_cfg: WorldConfig, seed: u64, fast: bool) -> Result<SimSetup> {
-    let world = World::new(world_cfg, profile::by_key("p3dx").context("p3dx")?, seed)?;
+    let cfg = Config::parse(crate::config::SIM_TOML, Path::new("configs/sim.toml"))?;
+    sim_setup_with(&cfg, world_cfg, seed, fast).await
+}
+
+/// The loop's settings from the config, with the levels the simulated ears imply where the
+/// config leaves them out.
+fn loop_config(cfg: &Config, levels: Option<&dyn Fn(f64) -> f64>) -> Result<(LoopConfig, ObserverConfig)> {
+    let r = &cfg.run;
+    let (far, stop) = match (r.governor_levels, levels) {
+        (Some(g), _) => g,
+        (None, Some(at)) => (at(3.0), at(1.0)),
+        (None, None) => bail!("run.far_level and run.stop_level are needed for real ears"),
+    };
+    // In formation the leader is 1–3 m ahead and near the nose: the band spans the levels
+    // from 3.5 m to 0.9 m, and the balance tolerance the classic controller's own straight
+    // zone plus the ears' noise.
+    let band = match (r.observer_band, levels) {
+        (Some(b), _) => b,
+        (None, Some(at)) => (at(3.5), at(0.9)),
+        (None, None) => bail!("run.observer_band is needed for real ears"),
+    };
+    Ok((
+        LoopConfig {
+            tick: r.tick,
+            turn_rate_deg_s: r.turn_rate_deg_s,
+            governor: SpeedGovernor {
+                max_speed_m_s: r.max_forward_m_s,
+                far,
+                stop,
+            },
+            ears_stale: cfg.ears.stale,
+            memory_ticks: 20_000,
+            link_hold: Duration::from_secs(2),
+        },
+        ObserverConfig {
+            band,
+            balance_tolerance: r.balance_tolerance,
+            ..ObserverConfig::default()
+        },
+    ))
+}
+
+/// Builds a [`SimSetup`] from `cfg`'s `[ears]` band, `[run]` and `[base]` caps.
+pub async fn sim_setup_with(
+    cfg: &Config,
+    world_cfg: WorldConfig,
+    seed: u64,
+    fast: bool,
+) -> Result<SimSetup> {
+    let key = match &cfg.base.port {
+        BasePort::Emulator(k) => k.clone(),
+        BasePort::Link(p) => bail!(
+            "ears.source = \"sim\" needs the simulated robot: set base.port = \"emulator:p3dx\" (it is {p:?}), or ears.source = \"cpal\" for a real robot"
+        ),
+    };
+    let world = World::new(world_cfg, profile::by_key(&key).context("emulator profile")?, seed)?;
     let mut pty_server = None;
     let endpoint = if fast {
         Endpoint::Pipe {
@@ -121,53 +163,36 @@ pub async fn sim_setup(world_cfg: WorldConfig, seed: u64, fast: bool) -> Result<
         pty_server = Some(pty);
         ep
     };
-    let mut ccfg = ClientConfig::new(endpoint);
-    ccfg.max_speed_m_s = Some(0.5);
+    let ccfg: ClientConfig = cfg.base.client_config(endpoint);
     let client = Client::connect(ccfg).await?;
     let ears = Ears::new(
         Box::new(world.ears()),
         BandConfig {
-            band_low_hz: 1800.0,
-            band_high_hz: 2200.0,
-            ..BandConfig::around(48_000, 2000.0)
+            band_low_hz: cfg.ears.band_hz.0,
+            band_high_hz: cfg.ears.band_hz.1,
+            ..BandConfig::around(48_000, (cfg.ears.band_hz.0 + cfg.ears.band_hz.1) / 2.0)
         },
     )?;
     // The simulated ears' calibration: 1.0 at the on-axis level 0.5 m from the leader.
     let norm = Normalizer {
-        ref_db: world.acoustics().source_level_db + 6.02,
-        span_db: 60.0,
+        ref_db: cfg.ears.ref_db.unwrap_or(world.acoustics().source_level_db + 6.02),
+        span_db: cfg.ears.span_db,
         gain_db: (0.0, 0.0),
         swap: false,
     };
-    let level_at = |r: f64| {
-        let db = world.acoustics().source_level_db - 20.0 * r.log10() + 20.0 * 0.75f64.log10();
+    let source_db = world.acoustics().source_level_db;
+    let level_at = move |r: f64| {
+        let db = source_db - 20.0 * r.log10() + 20.0 * 0.75f64.log10();
         ((db - norm.ref_db + norm.span_db) / norm.span_db).clamp(0.0, 1.0)
     };
-    let cfg = LoopConfig {
-        tick: Duration::from_millis(100),
-        turn_rate_deg_s: 30.0,
-        governor: SpeedGovernor {
-            max_speed_m_s: 0.45,
-            far: level_at(3.0),
-            stop: level_at(1.0),
-        },
-        ears_stale: Duration::from_millis(300),
-        memory_ticks: 20_000,
-    };
+    let (lcfg, ocfg) = loop_config(cfg, Some(&level_at))?;
     let runtime = Runtime::new(
-        cfg,
+        lcfg,
         ears,
         norm,
         client,
         Box::new(crate::control::Classic { dead_zone: 0.02 }),
-        // In formation the leader is 1–3 m ahead and near the nose: the band spans the
-        // levels from 3.5 m to 0.9 m, and the balance tolerance the classic controller's
-        // own straight zone plus the ears' noise.
-        Observer::new(ObserverConfig {
-            band: (level_at(3.5), level_at(0.9)),
-            balance_tolerance: 0.04,
-            ..ObserverConfig::default()
-        }),
+        Observer::new(ocfg),
     );
     Ok(SimSetup {
         world,
@@ -176,13 +201,263 @@ pub async fn sim_setup(world_cfg: WorldConfig, seed: u64, fast: bool) -> Result<
     })
 }
 
-/// Runs the simulated default.
-pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary> {
-    use std::io::Write;
-    std::fs::create_dir_all(dir)
+/// Tells systemd (when it started us with `Type=notify`) that the daemon is ready, and
+/// feeds its watchdog; a no-op elsewhere.
+struct Notify {
+    socket: Option<(std::os::unix::net::UnixDatagram, PathBuf)>,
+    every: Option<Duration>,
+    last: Option<std::time::Instant>,
+}
+
+impl Notify {
+    fn from_env() -> Self {
+        let socket = std::env::var_os("NOTIFY_SOCKET").and_then(|p| {
+            let path = PathBuf::from(p);
+            // Abstract sockets ('@…') need a Linux-only address type; the path form is
+            // what systemd hands to services.
+            if path.to_string_lossy().starts_with('@') {
+                return None;
+            }
+            std::os::unix::net::UnixDatagram::unbound()
+                .ok()
+                .map(|s| (s, path))
+        });
+        let every = std::env::var("WATCHDOG_USEC")
+            .ok()
+            .and_then(|v| v.parse::<u64>().ok())
+            .map(|us| Duration::from_micros(us / 2));
+        Self {
+            socket,
+            every,
+            last: None,
+        }
+    }
+
+    fn send(&self, msg: &str) {
+        if let Some((s, path)) = &self.socket {
+            if let Err(e) = s.send_to(msg.as_bytes(), path) {
+                tracing::warn!("cannot notify systemd ({}): {e}", path.display());
+            }
+        }
+    }
+
+    /// Once a tick: a keep-alive at half the watchdog period.
+    fn tick(&mut self) {
+        let Some(every) = self.every else { return };
+        let now = std::time::Instant::now();
+        if self.last.is_none_or(|l| now - l >= every) {
+            self.send("WATCHDOG=1");
+            self.last = Some(now);
+        }
+    }
+}
+
+/// Appends JSON lines to `memory.jsonl`, rotating it to `memory.N.jsonl` at a size, so a
+/// long run's memory grows on disk without bound in no single file.
+struct RotatingLog {
+    dir: PathBuf,
+    max_bytes: u64,
+    file: std::io::BufWriter<std::fs::File>,
+    bytes: u64,
+    rotations: usize,
+}
+
+impl RotatingLog {
+    fn create(dir: &Path, max_bytes: u64) -> Result<Self> {
+        let path = dir.join("memory.jsonl");
+        let file = std::fs::File::create(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            max_bytes,
+            file: std::io::BufWriter::new(file),
+            bytes: 0,
+            rotations: 0,
+        })
+    }
+
+    fn append(&mut self, line: &str) -> Result<()> {
+        if self.bytes + line.len() as u64 + 1 > self.max_bytes && self.bytes > 0 {
+            self.file.flush()?;
+            self.rotations += 1;
+            let from = self.dir.join("memory.jsonl");
+            let to = self.dir.join(format!("memory.{}.jsonl", self.rotations));
+            std::fs::rename(&from, &to)
+                .with_context(|| format!("cannot rotate {} to {}", from.display(), to.display()))?;
+            self.file = std::io::BufWriter::new(
+                std::fs::File::create(&from)
+                    .with_context(|| format!("cannot write {}", from.display()))?,
+            );
+            self.bytes = 0;
+        }
+        writeln!(self.file, "{line}")?;
+        // Flushed every tick: a crash or power cut loses at most the tick in flight.
+        self.file.flush()?;
+        self.bytes += line.len() as u64 + 1;
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<()> {
+        self.file.flush()?;
+        self.file.get_ref().sync_all()?;
+        Ok(())
+    }
+}
+
+/// Peak resident set size, MB (Linux `/proc/self/status`).
+pub fn max_rss_mb() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// The real robot's parts: a sound card and a serial/TCP base (or the emulator without a
+/// world, for a bench test of the ears).
+async fn hardware_setup(cfg: &Config) -> Result<(Runtime, Option<earshot_sim::PtyServer>, String)> {
+    let EarsSource::Cpal(device) = &cfg.ears.source else {
+        bail!("internal: hardware setup without a sound card");
+    };
+    // The ears first: a missing device or a wrong calibration fails before anything moves.
+    let host = earshot_ears::cpal::default_host();
+    let ccfg = CaptureConfig {
+        device: device.clone(),
+        sample_rate_hz: Some(cfg.ears.sample_rate_hz),
+        left_channel: cfg.ears.channels.0,
+        right_channel: cfg.ears.channels.1,
+        ..CaptureConfig::default()
+    };
+    let capture = Capture::open(&host, &ccfg).with_context(|| {
+        format!(
+            "cannot open the ears (ears.device = {:?}); `earshot devices` lists the input devices",
+            device.as_deref().unwrap_or("default")
+        )
+    })?;
+    let pcm_name = earshot_ears::PcmSource::name(&capture);
+    let mut norm = Normalizer {
+        ref_db: cfg.ears.ref_db.unwrap_or(0.0),
+        span_db: cfg.ears.span_db,
+        gain_db: (0.0, 0.0),
+        swap: false,
+    };
+    let mut band = cfg.ears.band_hz;
+    if let Some(path) = &cfg.ears.calibration {
+        let cal = crate::calibration::Calibration::load_for(
+            path,
+            device.as_deref().unwrap_or("default"),
+            cfg.ears.sample_rate_hz,
+        )
+        .map_err(anyhow::Error::msg)?;
+        norm = Normalizer {
+            ref_db: cfg.ears.ref_db.unwrap_or(cal.ref_db),
+            span_db: cal.span_db,
+            gain_db: (cal.gain_db[0], cal.gain_db[1]),
+            swap: cal.swapped,
+        };
+        band = (cal.band_hz[0], cal.band_hz[1]);
+    }
+    let ears = Ears::new(
+        Box::new(capture),
+        BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(cfg.ears.sample_rate_hz, (band.0 + band.1) / 2.0)
+        },
+    )?;
+    let (lcfg, ocfg) = loop_config(cfg, None)?;
+    let mut pty = None;
+    let endpoint = match &cfg.base.port {
+        BasePort::Link(p) => Endpoint::parse(p, cfg.base.baud)?,
+        BasePort::Emulator(key) => {
+            let emu = earshot_sim::Emulator::new(
+                earshot_sim::RobotConfig::new(profile::by_key(key).context("profile")?),
+                0,
+            );
+            let server = emu.serve_pty().context("cannot create a pseudo-terminal")?;
+            let ep = Endpoint::parse(&server.path, Some(9600))?;
+            pty = Some(server);
+            ep
+        }
+    };
+    let client = Client::connect(cfg.base.client_config(endpoint)).await?;
+    let rt = Runtime::new(
+        lcfg,
+        ears,
+        norm,
+        client,
+        Box::new(crate::control::Classic { dead_zone: 0.02 }),
+        Observer::new(ocfg),
+    );
+    Ok((rt, pty, pcm_name))
+}
+
+/// Runs the daemon on `cfg`.
+pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
+    let wall = std::time::Instant::now();
+    let seed = opts.seed.unwrap_or(cfg.learning.seed);
+    let sim = cfg.ears.source == EarsSource::Sim;
+    if opts.fast && !sim {
+        bail!("--fast runs in virtual time and needs the simulated world (ears.source = \"sim\")");
+    }
+    let dir = opts.out.clone().unwrap_or_else(|| {
+        let secs = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
+        cfg.run
+            .out_dir
+            .join(format!("{}-seed{seed}-{secs}", if sim { "sim" } else { "robot" }))
+    });
+    std::fs::create_dir_all(&dir)
         .with_context(|| format!("cannot create the run folder {}", dir.display()))?;
-    // Telemetry streams into a `.partial` file renamed at the end: a crash leaves an
-    // honestly named partial file, never a truncated one that looks complete.
+    let (world, runtime, _pty, robot_default) = if sim {
+        let world_cfg = WorldConfig {
+            leader_wait_s: cfg.world.leader_wait_s,
+            ..WorldConfig::default()
+        };
+        let s = sim_setup_with(cfg, world_cfg, opts.seed.unwrap_or(cfg.world.seed), opts.fast).await?;
+        (Some(s.world), s.runtime, s.pty, "sim-p3dx".to_string())
+    } else {
+        let (rt, pty, _) = hardware_setup(cfg).await?;
+        let key = match &cfg.base.port {
+            BasePort::Emulator(k) => k.clone(),
+            BasePort::Link(_) => cfg.base.profile.clone().unwrap_or_else(|| "robot".into()),
+        };
+        (None, rt, pty, key)
+    };
+    let robot = cfg.learning.robot.clone().unwrap_or(robot_default);
+    let library = Library::new(&cfg.learning.library, &robot);
+    let kind = cfg.learning.kind;
+    let start_from = if cfg.learning.start_from_library && !opts.blank {
+        let (best, bad) = library.best(kind);
+        for b in bad {
+            tracing::warn!("library: skipped {b}");
+        }
+        best
+    } else {
+        None
+    };
+    let ticks_per_s = 1.0 / cfg.run.tick.as_secs_f64();
+    let mut conditions = std::collections::BTreeMap::new();
+    conditions.insert("robot".to_string(), robot.clone());
+    conditions.insert("ears".to_string(), format!("{:?}", cfg.ears.source));
+    conditions.insert("band_hz".to_string(), format!("{:?}", cfg.ears.band_hz));
+    let mut learning = LearningConfig::blank(kind, seed);
+    learning.explore_min_ticks = (cfg.learning.explore_s * ticks_per_s) as usize;
+    learning.retrain_on_alarm = cfg.learning.retrain;
+    learning.recent_ticks = (cfg.learning.recent_s * ticks_per_s) as usize;
+    learning.retrain_explore_ticks = (cfg.learning.retrain_explore_s * ticks_per_s) as usize;
+    learning.worker = !opts.fast;
+    learning.start_from = start_from.as_ref().map(|e| e.controller.clone());
+    learning.library = Some(library.clone());
+    learning.conditions = conditions;
+    let mut rt = runtime.learn(learning);
+    if let Some(e) = &start_from {
+        rt.events.push(crate::runtime::LifeEvent::StartedFrom {
+            t: 0.0,
+            path: e.path.display().to_string(),
+        });
+    }
     let telemetry_tmp = dir.join("telemetry.csv.partial");
     let mut telemetry = std::io::BufWriter::new(
         std::fs::File::create(&telemetry_tmp)
@@ -190,78 +465,120 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
     );
     writeln!(
         telemetry,
-        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m"
+        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training"
     )?;
-    let RunOptions {
-        duration_s,
-        fast,
-        seed,
-        json,
-        wait_s,
-        explore_s,
-        kind,
-    } = *opts;
-    let wall = std::time::Instant::now();
-    let world_cfg = WorldConfig {
-        leader_wait_s: wait_s,
-        ..WorldConfig::default()
-    };
-    let SimSetup {
-        world,
-        runtime,
-        pty: _pty,
-    } = sim_setup(world_cfg, seed, fast).await?;
-    let mut rt = runtime.learn(LearningConfig {
-        kind,
-        explore_min_ticks: (explore_s * 10.0) as usize,
-        explore_f: 1.05,
-        train: Default::default(),
-        seed,
-        retrain_on_alarm: false,
+    let mut memory_log = RotatingLog::create(&dir, cfg.run.memory_file_max_bytes)?;
+    let duration = opts.duration_s.unwrap_or_else(|| match &world {
+        Some(w) => cfg.world.leader_wait_s + 2.0 * w.leader().lap_length_m() / 0.3 + 10.0,
+        None => f64::INFINITY,
     });
-    let duration = duration_s.unwrap_or(wait_s + 2.0 * world.leader().lap_length_m() / 0.3 + 10.0);
+    let mut notify = Notify::from_env();
+    notify.send("READY=1");
+    if !opts.json {
+        eprintln!(
+            "earshot run: {} ears, {:?} controller, run folder {}{}",
+            if sim { "simulated" } else { "sound-card" },
+            kind,
+            dir.display(),
+            start_from
+                .as_ref()
+                .map(|e| format!(", starting from {}", e.path.display()))
+                .unwrap_or_default()
+        );
+    }
     let (mut ticks, mut sum, mut max) = (0u64, 0.0f64, 0.0f64);
     let mut late = Vec::new();
+    let mut late_training = Vec::new();
+    let mut plot_rows = Vec::new();
     let start = tokio::time::Instant::now();
-    let w = world.clone();
     let interrupt = crate::basecmd::shutdown_signal();
     tokio::pin!(interrupt);
-    let mut interval = tokio::time::interval(Duration::from_millis(100));
+    let mut interval = tokio::time::interval(cfg.run.tick);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut last_phase = rt.phase();
+    let mut logged_events = 0;
+    let mut events_file = std::io::BufWriter::new(
+        std::fs::File::create(dir.join("events.jsonl"))
+            .with_context(|| format!("cannot write {}", dir.join("events.jsonl").display()))?,
+    );
+    let mut failure = None;
     while start.elapsed().as_secs_f64() < duration {
         let due = tokio::select! {
             t = interval.tick() => t,
             _ = &mut interrupt => break,
         };
-        late.push((tokio::time::Instant::now() - due).as_secs_f64() * 1000.0);
-        let rec = rt.tick().await?;
+        let lateness = (tokio::time::Instant::now() - due).as_secs_f64() * 1000.0;
+        if rt.training() {
+            late_training.push(lateness);
+        }
+        late.push(lateness);
+        let rec = match rt.tick().await {
+            Ok(r) => r,
+            Err(e) => {
+                failure = Some(e);
+                break;
+            }
+        };
+        notify.tick();
         ticks += 1;
-        let (l, f) = (w.leader_pose(), w.follower_pose());
-        let d = ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt();
+        if rec.sense.is_some() {
+            if let Some(m) = rt.memory().latest() {
+                memory_log.append(&serde_json::to_string(&m)?)?;
+            }
+        }
+        let (lp, fp) = match &world {
+            Some(w) => (Some(w.leader_pose()), Some(w.follower_pose())),
+            None => (None, None),
+        };
+        let (d, hd) = match (lp, fp) {
+            (Some(l), Some(f)) => {
+                let d = ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt();
+                let hd = earshot_base::state::wrap_pi(l.yaw_rad - f.yaw_rad).to_degrees();
+                sum += d;
+                max = max.max(d);
+                plot_rows.push(crate::plots::Row {
+                    t: rec.t,
+                    distance_m: d,
+                    heading_diff_deg: hd,
+                    leader: (l.x_m, l.y_m),
+                    follower: (f.x_m, f.y_m),
+                });
+                (Some(d), Some(hd))
+            }
+            _ => (None, None),
+        };
+        let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or_default();
         let (le, ri) = rec
             .sense
             .map(|s| (format!("{:.5}", s.left), format!("{:.5}", s.right)))
             .unwrap_or_default();
         writeln!(
             telemetry,
-            "{:.3},{:.4},{:.4},{:.5},{:.4},{:.4},{:.5},{le},{ri},{},{:.3},{},{:.3},{:.4}",
+            "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{}",
             rec.t,
-            l.x_m,
-            l.y_m,
-            l.yaw_rad,
-            f.x_m,
-            f.y_m,
-            f.yaw_rad,
+            opt(lp.map(|p| p.x_m), 4),
+            opt(lp.map(|p| p.y_m), 4),
+            opt(lp.map(|p| p.yaw_rad), 5),
+            opt(fp.map(|p| p.x_m), 4),
+            opt(fp.map(|p| p.y_m), 4),
+            opt(fp.map(|p| p.yaw_rad), 5),
             rec.action.name(),
             rec.speed_m_s,
             rt.controller_name(),
             rec.observer,
-            d
+            opt(d, 4),
+            opt(hd, 2),
+            u8::from(rt.training()),
         )?;
-        sum += d;
-        max = max.max(d);
-        if rt.phase() != last_phase && !json {
+        for e in &rt.events[logged_events..] {
+            writeln!(events_file, "{}", serde_json::to_string(e)?)?;
+            tracing::info!("event: {}", serde_json::to_string(e)?);
+        }
+        if rt.events.len() > logged_events {
+            events_file.flush()?;
+        }
+        logged_events = rt.events.len();
+        if rt.phase() != last_phase && !opts.json {
             eprintln!(
                 "t {:6.1} s: {:?} → {:?} ({})",
                 start.elapsed().as_secs_f64(),
@@ -272,70 +589,106 @@ pub async fn run_sim(opts: &RunOptions, dir: &std::path::Path) -> Result<Summary
             last_phase = rt.phase();
         }
     }
-    late.sort_by(f64::total_cmp);
-    let p99 = if fast || late.is_empty() {
-        0.0
-    } else {
-        late[((late.len() - 1) as f64 * 0.99) as usize]
+    notify.send("STOPPING=1");
+    // Stop first: whatever else fails below, the robot is standing.
+    let stopped = rt.client().stop().await;
+    rt.finish_training();
+    for e in &rt.events[logged_events..] {
+        writeln!(events_file, "{}", serde_json::to_string(e)?)?;
+    }
+    events_file.flush()?;
+    events_file.get_ref().sync_all()?;
+    memory_log.finish()?;
+    let pct = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * 0.99) as usize])
     };
     let summary = Summary {
         ticks,
         retrains: rt.trained.len(),
         controller: rt.controller_name(),
         state: format!("{:?}", rt.phase()).to_lowercase(),
-        tick_jitter_p99_ms: p99,
+        tick_jitter_p99_ms: if opts.fast { 0.0 } else { pct(&mut late).unwrap_or(0.0) },
+        tick_jitter_p99_training_ms: if opts.fast { None } else { pct(&mut late_training) },
+        max_train_ms: rt
+            .events
+            .iter()
+            .filter_map(|e| match e {
+                crate::runtime::LifeEvent::Trained { train_ms, .. } => Some(*train_ms),
+                _ => None,
+            })
+            .fold(0.0, f64::max),
         stale_stops: rt.stale_stops,
-        laps: world.leader().laps_completed(),
-        mean_distance_m: sum / ticks.max(1) as f64,
-        max_distance_m: max,
+        link_stops: rt.link_stops,
+        alarms: rt.alarms,
+        started_from: start_from.as_ref().map(|e| e.path.display().to_string()),
+        laps: world.as_ref().map(|w| w.leader().laps_completed()),
+        mean_distance_m: world.as_ref().map(|_| sum / ticks.max(1) as f64),
+        max_distance_m: world.as_ref().map(|_| max),
         sim_s: start.elapsed().as_secs_f64(),
         wall_s: wall.elapsed().as_secs_f64(),
+        max_rss_mb: max_rss_mb(),
+        run_dir: dir.display().to_string(),
     };
-    // The run folder: memory, events, controllers, telemetry, summary.
-    let write = |name: &str, bytes: &[u8]| {
-        crate::learn::memory::write_atomic(&dir.join(name), bytes)
-            .with_context(|| format!("cannot write {}", dir.join(name).display()))
-    };
-    rt.memory()
-        .save(&dir.join("memory.jsonl"))
-        .with_context(|| format!("cannot write {}", dir.join("memory.jsonl").display()))?;
-    let events: String = rt
-        .events
-        .iter()
-        .filter_map(|e| serde_json::to_string(e).ok())
-        .map(|l| l + "\n")
-        .collect();
-    write("events.jsonl", events.as_bytes())?;
     for (i, c) in rt.trained.iter().enumerate() {
         c.save(&dir.join(format!("controller-{}.json", i + 1)))
             .context("cannot write a trained controller")?;
     }
-    write(
-        "summary.json",
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
     let file = telemetry.into_inner().map_err(|e| e.into_error())?;
     file.sync_all()?;
     std::fs::rename(&telemetry_tmp, dir.join("telemetry.csv"))?;
-    rt.shutdown().await?;
-    if json {
+    let closed = rt.shutdown().await;
+    if let Some(w) = &world {
+        // What the robot heard last, for the operator and the tests: the emulator's view.
+        let log: String = w
+            .emulator()
+            .command_log()
+            .iter()
+            .rev()
+            .take(50)
+            .rev()
+            .map(|c| format!("{c:?}\n"))
+            .collect();
+        crate::learn::memory::write_atomic(&dir.join("robot-commands.txt"), log.as_bytes())?;
+    }
+    let plots = if plot_rows.is_empty() {
+        Vec::new()
+    } else {
+        crate::plots::write_run_plots(&dir, &plot_rows)?
+    };
+    crate::learn::memory::write_atomic(
+        &dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    if let Some(e) = failure {
+        return Err(e.context("the loop stopped; the robot was sent STOP"));
+    }
+    stopped.context("STOP at shutdown")?;
+    closed.context("CLOSE at shutdown")?;
+    if opts.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
+        let laps = summary.laps.map(|l| format!("; leader laps {l}")).unwrap_or_default();
+        let dist = match (summary.mean_distance_m, summary.max_distance_m) {
+            (Some(a), Some(b)) => format!(", distance mean {a:.2} m, max {b:.2} m"),
+            _ => String::new(),
+        };
         println!(
-            "{} ticks ({:.0} s simulated in {:.1} s): {} controller(s) trained, now {} ({}); leader laps {}, distance mean {:.2} m, max {:.2} m; stale stops {}; tick jitter p99 {:.2} ms",
+            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; tick jitter p99 {:.2} ms",
             summary.ticks,
             summary.sim_s,
             summary.wall_s,
             summary.retrains,
             summary.state,
             summary.controller,
-            summary.laps,
-            summary.mean_distance_m,
-            summary.max_distance_m,
+            summary.alarms,
             summary.stale_stops,
             summary.tick_jitter_p99_ms
         );
         println!("run folder: {}", dir.display());
+        for p in plots {
+            println!("plot: {}", p.display());
+        }
     }
     Ok(summary)
 }

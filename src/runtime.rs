@@ -1,6 +1,8 @@
 //! The tick loop: sense → decide → act → remember → observe, one loop for real and virtual
-//! time (DESIGN.md "The loop", "Time"). This first cut drives a fixed controller; the
-//! learning lifecycle (explore, train on a worker, swap at a tick boundary) builds on it.
+//! time (DESIGN.md "The loop", "Time"), and the paper's learning lifecycle on top: start
+//! from the library's best controller or explore from blank, train, follow; when the goal
+//! observer fires, retrain from the recent memory on a worker thread while the current
+//! controller keeps driving, and swap the new one in at a tick boundary.
 
 use std::time::Duration;
 
@@ -29,6 +31,41 @@ pub struct LearningConfig {
     pub seed: u64,
     /// Retrain from recent memory when the observer fires.
     pub retrain_on_alarm: bool,
+    /// A retrain learns from this many of the latest ticks.
+    pub recent_ticks: usize,
+    /// When the recent memory does not suffice, explore this many ticks before trying again
+    /// (brief, so the leader stays in earshot).
+    pub retrain_explore_ticks: usize,
+    /// Train on a worker thread (real time); otherwise in the tick itself, which under a
+    /// paused clock costs no virtual time, so a seeded run repeats exactly.
+    pub worker: bool,
+    /// Start from this controller (the library's best) instead of exploring.
+    pub start_from: Option<crate::learn::train::ControllerFile>,
+    /// Store every trained controller here.
+    pub library: Option<crate::library::Library>,
+    /// Written into every trained controller's `conditions`.
+    pub conditions: std::collections::BTreeMap<String, String>,
+}
+
+impl LearningConfig {
+    /// A blank robot with the defaults: 180 s of exploration, (8.1) with f = 1.05,
+    /// retraining on alarm from the last 120 s, 10 s of exploration when that is short.
+    pub fn blank(kind: NetKind, seed: u64) -> Self {
+        Self {
+            kind,
+            explore_min_ticks: 1800,
+            explore_f: 1.05,
+            train: TrainConfig::default(),
+            seed,
+            retrain_on_alarm: true,
+            recent_ticks: 1200,
+            retrain_explore_ticks: 100,
+            worker: false,
+            start_from: None,
+            library: None,
+            conditions: Default::default(),
+        }
+    }
 }
 
 /// Where the lifecycle is.
@@ -68,7 +105,56 @@ pub enum LifeEvent {
     Alarm {
         /// Loop time, s.
         t: f64,
+        /// The observer's score.
+        score: f64,
     },
+    /// Training started (on the worker, or in this tick).
+    TrainingStarted {
+        /// Loop time, s.
+        t: f64,
+        /// Ticks of memory it learns from.
+        ticks: usize,
+        /// Why: "explored", "alarm".
+        reason: String,
+    },
+    /// The run started from a stored controller.
+    StartedFrom {
+        /// Loop time, s.
+        t: f64,
+        /// The controller's file.
+        path: String,
+    },
+    /// A trained controller was stored in the library.
+    Stored {
+        /// Loop time, s.
+        t: f64,
+        /// Its file.
+        path: String,
+    },
+    /// Exploring again because the recent memory did not suffice.
+    Explore {
+        /// Loop time, s.
+        t: f64,
+        /// Ticks of exploration.
+        ticks: usize,
+    },
+}
+
+type TrainResult = Result<crate::learn::train::Trained, crate::learn::train::TrainError>;
+
+/// A training job: on the worker thread, or already done in the tick that started it.
+enum Pending {
+    Worker(std::thread::JoinHandle<TrainResult>),
+    Ready(Box<TrainResult>),
+}
+
+impl Pending {
+    fn is_finished(&self) -> bool {
+        match self {
+            Pending::Worker(h) => h.is_finished(),
+            Pending::Ready(_) => true,
+        }
+    }
 }
 
 /// Maps calibrated band levels (dB) onto the [0, 1] scale controllers and memories share:
@@ -122,6 +208,9 @@ pub struct LoopConfig {
     pub ears_stale: Duration,
     /// Memory capacity, ticks.
     pub memory_ticks: usize,
+    /// After the link comes back (a new session), hold the robot stopped this long so it
+    /// comes to rest before driving on: a drop never lets it carry on blind.
+    pub link_hold: Duration,
 }
 
 /// What one tick did, for telemetry and tests.
@@ -137,7 +226,7 @@ pub struct TickRecord {
     pub speed_m_s: f64,
     /// Observer score after the tick.
     pub observer: f64,
-    /// The robot was held stopped (stale ears).
+    /// The robot was held stopped (stale ears, or the link down or just back).
     pub stopped: bool,
 }
 
@@ -156,6 +245,10 @@ pub struct Runtime {
     epoch: Instant,
     /// Ticks the robot was held stopped because its ears went stale.
     pub stale_stops: u64,
+    /// Ticks the robot was held stopped because the link was down or had just come back.
+    pub link_stops: u64,
+    sessions_seen: u32,
+    hold_until: Option<Instant>,
     learning: Option<LearningConfig>,
     phase: Phase,
     ticks_in_phase: usize,
@@ -163,6 +256,12 @@ pub struct Runtime {
     pub events: Vec<LifeEvent>,
     /// Every controller trained, in order.
     pub trained: Vec<crate::learn::train::ControllerFile>,
+    pending: Option<Pending>,
+    explore_ticks: usize,
+    /// The network driving, when it is one (it seeds a retrain's population, §8.5).
+    current_net: Option<crate::learn::ffnn::Ffnn>,
+    /// Times the observer fired while a trained controller drove.
+    pub alarms: usize,
 }
 
 impl Runtime {
@@ -188,19 +287,38 @@ impl Runtime {
             last_sense_at: None,
             epoch: Instant::now(),
             stale_stops: 0,
+            link_stops: 0,
+            sessions_seen: 0,
+            hold_until: None,
             learning: None,
             phase: Phase::Fixed,
             ticks_in_phase: 0,
             events: Vec::new(),
             trained: Vec::new(),
+            pending: None,
+            explore_ticks: 0,
+            current_net: None,
+            alarms: 0,
         }
     }
 
-    /// Makes this a learning robot: it explores first, then trains and follows.
+    /// Makes this a learning robot: from `start_from` it follows at once, else it explores
+    /// first, then trains and follows.
     pub fn learn(mut self, cfg: LearningConfig) -> Self {
-        self.controller = Box::new(Explorer::new(cfg.explore_f, cfg.seed));
+        if let Some(c) = &cfg.start_from {
+            self.controller = Box::new(Neural::new(
+                c.network.clone(),
+                cfg.kind,
+                format!("{:?}-stored", cfg.kind).to_lowercase(),
+            ));
+            self.current_net = Some(c.network.clone());
+            self.phase = Phase::Following;
+        } else {
+            self.controller = Box::new(Explorer::new(cfg.explore_f, cfg.seed));
+            self.phase = Phase::Exploring;
+            self.explore_ticks = cfg.explore_min_ticks;
+        }
         self.learning = Some(cfg);
-        self.phase = Phase::Exploring;
         self
     }
 
@@ -214,15 +332,76 @@ impl Runtime {
         self.controller.name()
     }
 
-    /// Trains from the whole memory, synchronously: under a paused clock no virtual time
-    /// passes, so a seeded run repeats exactly. Returns whether a controller was swapped in.
-    fn train_now(&mut self, t: f64) -> bool {
+    /// Whether a training job is running on the worker.
+    pub fn training(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// Starts a training job on the last `ticks` of memory (all of it when 0).
+    fn start_training(&mut self, t: f64, ticks: usize, reason: &str) {
         let Some(cfg) = self.learning.clone() else {
-            return false;
+            return;
         };
-        let samples = self.memory.to_vec();
+        if self.pending.is_some() {
+            return;
+        }
+        let mut samples = self.memory.to_vec();
+        if ticks > 0 && samples.len() > ticks {
+            samples.drain(..samples.len() - ticks);
+        }
+        self.events.push(LifeEvent::TrainingStarted {
+            t,
+            ticks: samples.len(),
+            reason: reason.into(),
+        });
         let seed = cfg.seed.wrapping_add(self.trained.len() as u64 * 1000);
-        match train(&samples, cfg.kind, &cfg.train, seed, None, |_, _| {}) {
+        let seed_net = self.current_net.clone();
+        let job = move || {
+            let mut out = train(&samples, cfg.kind, &cfg.train, seed, seed_net.as_ref(), |_, _| {});
+            if let Ok(tr) = &mut out {
+                tr.controller.conditions = cfg.conditions.clone();
+            }
+            out
+        };
+        if !cfg.worker {
+            self.pending = Some(Pending::Ready(Box::new(job())));
+            return;
+        }
+        // The loop keeps its core: the GA is single-threaded and the tick needs well under
+        // a millisecond of the other.
+        match std::thread::Builder::new()
+            .name("earshot-train".into())
+            .spawn(job)
+        {
+            Ok(handle) => self.pending = Some(Pending::Worker(handle)),
+            Err(e) => tracing::error!("cannot start the training thread: {e}"),
+        }
+    }
+
+    /// Swaps in a finished job's controller, at this tick boundary.
+    fn poll_training(&mut self, t: f64) {
+        if !self.pending.as_ref().is_some_and(Pending::is_finished) {
+            return;
+        }
+        let Some(p) = self.pending.take() else {
+            return;
+        };
+        let Some(cfg) = self.learning.clone() else {
+            return;
+        };
+        let result = match p {
+            Pending::Ready(r) => *r,
+            Pending::Worker(h) => match h.join() {
+                Ok(r) => r,
+                Err(_) => {
+                    tracing::error!(
+                        "the training thread panicked; the current controller drives on"
+                    );
+                    return;
+                }
+            },
+        };
+        match result {
             Ok(trained) => {
                 let c = trained.controller;
                 self.events.push(LifeEvent::Trained {
@@ -238,7 +417,20 @@ impl Runtime {
                     c.accuracy,
                     trained.train_ms
                 );
+                if let Some(lib) = &cfg.library {
+                    match lib.store(&c) {
+                        Ok(path) => self.events.push(LifeEvent::Stored {
+                            t,
+                            path: path.display().to_string(),
+                        }),
+                        Err(e) => tracing::error!(
+                            "cannot store the controller in {}: {e}",
+                            lib.dir().display()
+                        ),
+                    }
+                }
                 self.trained.push(c.clone());
+                self.current_net = Some(c.network.clone());
                 self.controller = Box::new(Neural::new(
                     c.network,
                     cfg.kind,
@@ -246,40 +438,75 @@ impl Runtime {
                 ));
                 self.phase = Phase::Following;
                 self.ticks_in_phase = 0;
-                true
             }
             Err(e) => {
                 self.events.push(LifeEvent::Insufficient {
                     t,
                     why: e.to_string(),
                 });
-                false
+                if self.phase == Phase::Following {
+                    // The recent memory lacks an action: explore briefly, then try again.
+                    self.controller = Box::new(Explorer::new(
+                        cfg.explore_f,
+                        cfg.seed.wrapping_add(self.events.len() as u64),
+                    ));
+                    self.phase = Phase::Exploring;
+                    self.ticks_in_phase = 0;
+                    self.explore_ticks = cfg.retrain_explore_ticks;
+                    self.events.push(LifeEvent::Explore {
+                        t,
+                        ticks: cfg.retrain_explore_ticks,
+                    });
+                }
             }
         }
     }
 
     fn lifecycle(&mut self, t: f64, alarm: bool) {
         self.ticks_in_phase += 1;
-        let Some(cfg) = &self.learning else {
+        let Some(cfg) = self.learning.clone() else {
             return;
         };
         match self.phase {
             Phase::Exploring => {
-                let due = self.ticks_in_phase >= cfg.explore_min_ticks
-                    && (self.ticks_in_phase - cfg.explore_min_ticks) % 50 == 0;
+                let due = self.ticks_in_phase >= self.explore_ticks
+                    && (self.ticks_in_phase - self.explore_ticks) % 50 == 0;
                 if due {
-                    self.train_now(t);
+                    // The first training learns from everything explored; a retrain from
+                    // its recent window plus what the brief exploration added.
+                    let ticks = if self.trained.is_empty() {
+                        0
+                    } else {
+                        cfg.recent_ticks
+                    };
+                    self.start_training(t, ticks, "explored");
                 }
             }
             Phase::Following => {
                 if alarm {
-                    self.events.push(LifeEvent::Alarm { t });
+                    self.alarms += 1;
+                    self.events.push(LifeEvent::Alarm {
+                        t,
+                        score: self.observer.score(),
+                    });
                     if cfg.retrain_on_alarm {
-                        self.train_now(t);
+                        self.start_training(t, cfg.recent_ticks, "alarm");
                     }
                 }
             }
             Phase::Fixed => {}
+        }
+        self.poll_training(t);
+    }
+
+    /// Waits for a training job in flight (at shutdown, so its controller is kept).
+    pub fn finish_training(&mut self) {
+        if let Some(p) = &self.pending {
+            while !p.is_finished() {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let t = (Instant::now() - self.epoch).as_secs_f64();
+            self.poll_training(t);
         }
     }
 
@@ -302,9 +529,34 @@ impl Runtime {
         if sense.is_some() {
             self.last_sense_at = Some(now);
         }
-        let fresh = self
-            .last_sense_at
-            .is_some_and(|at| now - at <= self.cfg.ears_stale);
+        // A tick may see frames produced up to one tick before it, so the ears count as stale
+        // one tick early: the stop comes within `ears_stale` of the last frame itself.
+        let limit = self.cfg.ears_stale.saturating_sub(self.cfg.tick);
+        let fresh = self.last_sense_at.is_some_and(|at| now - at < limit);
+        let status = self.client.status();
+        if self.sessions_seen == 0 {
+            self.sessions_seen = status.sessions;
+        }
+        if status.link == earshot_base::client::Link::Reconnecting
+            || status.sessions != self.sessions_seen
+        {
+            self.sessions_seen = status.sessions;
+            self.hold_until = Some(now + self.cfg.link_hold);
+        }
+        if self.hold_until.is_some_and(|h| now < h) {
+            // The link is down or just back: stop, and let the robot come to rest. The
+            // ears and the memory go on, so the controller resumes with a current history.
+            self.link_stops += 1;
+            self.client.set_velocity(0.0, 0.0).await?;
+            return Ok(TickRecord {
+                t,
+                sense: None,
+                action: self.action,
+                speed_m_s: 0.0,
+                observer: self.observer.score(),
+                stopped: true,
+            });
+        }
         let Some(s) = sense.filter(|_| fresh) else {
             // No fresh ear reading: hold the robot until there is one.
             if !fresh {

@@ -64,12 +64,8 @@ async fn blank_robot_explores_trains_and_follows() {
         };
         let (world, rt) = setup(world_cfg, seed).await;
         let mut rt = rt.learn(LearningConfig {
-            kind: NetKind::Reactive,
-            explore_min_ticks: 1800,
-            explore_f: 1.05,
-            train: earshot::learn::train::TrainConfig::default(),
-            seed,
             retrain_on_alarm: false,
+            ..LearningConfig::blank(NetKind::Reactive, seed)
         });
         let (explore_mean, explore_worst) = drive(&world, &mut rt, 200).await;
         let phase_after_wait = rt.phase();
@@ -102,8 +98,10 @@ fn run_fast_json_summary_repeats_for_a_seed() {
     let dir = std::env::temp_dir().join(format!("earshot-run-{}", std::process::id()));
     let run = || {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_earshot"))
-            .args(["run", "--fast", "--json", "--seed", "2", "--out"])
+            .args(["run", "--fast", "--json", "--seed", "2", "--blank", "--out"])
             .arg(&dir)
+            .arg("--library")
+            .arg(dir.join("library"))
             .output()
             .unwrap();
         assert!(
@@ -113,6 +111,7 @@ fn run_fast_json_summary_repeats_for_a_seed() {
         );
         let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         v.as_object_mut().unwrap().remove("wall_s");
+        v.as_object_mut().unwrap().remove("max_rss_mb");
         v
     };
     let a = run();

@@ -134,6 +134,11 @@ impl Memory {
         self.samples.make_contiguous()
     }
 
+    /// The latest tick.
+    pub fn latest(&self) -> Option<Sample> {
+        self.samples.back().copied()
+    }
+
     /// A copy of the samples, oldest first.
     pub fn to_vec(&self) -> Vec<Sample> {
         self.samples.iter().copied().collect()

@@ -108,6 +108,7 @@ pub struct World {
     state: Arc<Mutex<State>>,
     emulator: Emulator,
     epoch: Instant,
+    ears_stalled: Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl World {
@@ -145,6 +146,7 @@ impl World {
             applied: Vec::new(),
         };
         Ok(World {
+            ears_stalled: Arc::default(),
             state: Arc::new(Mutex::new(state)),
             emulator,
             epoch: Instant::now(),
@@ -261,6 +263,13 @@ impl World {
         s.last_follower = follower_now;
     }
 
+    /// A stalled sound card: while set, the ears deliver nothing (the world's audio goes on
+    /// and is lost, as a real card's would be).
+    pub fn set_ears_stalled(&self, stalled: bool) {
+        self.ears_stalled
+            .store(stalled, std::sync::atomic::Ordering::SeqCst);
+    }
+
     /// Mock ears fed by this world.
     pub fn ears(&self) -> SimEars {
         SimEars {
@@ -291,6 +300,15 @@ impl PcmSource for SimEars {
         let done = (self.world.time_s() * fs).round() as u64;
         let n = (due_total.saturating_sub(done) as usize).min(max_frames);
         if n > 0 {
+            if self
+                .world
+                .ears_stalled
+                .load(std::sync::atomic::Ordering::SeqCst)
+            {
+                let mut lost = Vec::new();
+                self.world.synthesize(n, &mut lost);
+                return Ok(0);
+            }
             self.world.synthesize(n, out);
         }
         Ok(n)

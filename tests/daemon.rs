@@ -1,0 +1,303 @@
+//! The daemon (`earshot run`) end to end: the learning lifecycle and the library in virtual
+//! time, the real-time run over the pseudo-terminal ended by SIGTERM, the safety stops, the
+//! systemd handshake, and bad configs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use earshot_sim::WorldConfig;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("earshot-daemon-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn earshot() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_earshot"))
+}
+
+/// `earshot run --fast --json` with these extra arguments; the summary.
+fn run_fast(args: &[&str], out: &Path, library: &Path) -> serde_json::Value {
+    let o = earshot()
+        .args(["run", "--fast", "--json"])
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .arg("--library")
+        .arg(library)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+fn first_telemetry_controller(dir: &Path) -> String {
+    let text = std::fs::read_to_string(dir.join("telemetry.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "controller").unwrap();
+    text.lines().nth(1).unwrap().split(',').nth(col).unwrap().to_string()
+}
+
+#[test]
+fn blank_robot_learns_then_a_second_run_follows_from_the_library() {
+    for seed in ["1", "2", "3"] {
+        let lib = tmp(&format!("lib{seed}"));
+        let first = tmp(&format!("first{seed}"));
+        let a = run_fast(&["--seed", seed], &first, &lib);
+        eprintln!("seed {seed}, blank: {a}");
+        assert_eq!(a["state"], "following", "{a}");
+        assert_eq!(a["laps"], 2, "{a}");
+        assert!(a["retrains"].as_u64().unwrap() >= 1, "{a}");
+        assert!(a["max_distance_m"].as_f64().unwrap() < 4.0, "never lost: {a}");
+        assert!(a["started_from"].is_null());
+        assert!(first_telemetry_controller(&first).starts_with("explore"));
+        // Healthy ears on the plain course: the observer stays quiet after training.
+        assert!(a["alarms"].as_u64().unwrap() <= 1, "observer fired: {a}");
+        let stored: Vec<_> = std::fs::read_dir(lib.join("sim-p3dx")).unwrap().collect();
+        assert_eq!(stored.len() as u64, a["retrains"].as_u64().unwrap());
+
+        let second = tmp(&format!("second{seed}"));
+        let b = run_fast(&["--seed", seed], &second, &lib);
+        eprintln!("seed {seed}, from the library: {b}");
+        assert!(b["started_from"].as_str().unwrap().contains("sim-p3dx"), "{b}");
+        assert_eq!(first_telemetry_controller(&second), "reactive-stored");
+        let events = std::fs::read_to_string(second.join("events.jsonl")).unwrap();
+        assert!(events.lines().next().unwrap().contains("started_from"));
+        assert!(!events.contains("\"explore\""), "no exploration: {events}");
+        assert_eq!(b["laps"], 2, "{b}");
+        assert!(b["max_distance_m"].as_f64().unwrap() < 4.0, "{b}");
+        for d in [lib, first, second] {
+            std::fs::remove_dir_all(d).unwrap();
+        }
+    }
+}
+
+/// Waits until `f` holds, polling; fails after `limit` with `what`.
+fn wait_for(limit: Duration, what: &str, mut f: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !f() {
+        assert!(t0.elapsed() < limit, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
+    let out = tmp("sigterm");
+    let lib = tmp("sigterm-lib");
+    let sock_path = out.with_extension("notify");
+    let _ = std::fs::remove_file(&sock_path);
+    let sock = std::os::unix::net::UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let mut child = earshot()
+        .args(["run", "--config", "configs/sim.toml", "--blank", "--duration", "120"])
+        .arg("--out")
+        .arg(&out)
+        .arg("--library")
+        .arg(&lib)
+        .env("NOTIFY_SOCKET", &sock_path)
+        .env("WATCHDOG_USEC", "400000")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // systemd's handshake: READY once the ears and the base are up, then the watchdog.
+    let mut buf = [0u8; 64];
+    let mut got = Vec::new();
+    while got.len() < 3 {
+        let n = sock.recv(&mut buf).expect("a notification within 30 s");
+        got.push(String::from_utf8_lossy(&buf[..n]).to_string());
+    }
+    assert_eq!(got[0], "READY=1");
+    assert!(got[1..].iter().all(|m| m == "WATCHDOG=1"), "{got:?}");
+    let memory = out.join("memory.jsonl");
+    wait_for(Duration::from_secs(60), "30 ticks of memory", || {
+        std::fs::read_to_string(&memory)
+            .map(|t| t.lines().count() >= 30)
+            .unwrap_or(false)
+    });
+    assert!(Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    assert!(status.success(), "exit {status:?}: {stderr}");
+    let rest: Vec<String> = std::iter::from_fn(|| {
+        sock.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+        sock.recv(&mut buf)
+            .ok()
+            .map(|n| String::from_utf8_lossy(&buf[..n]).to_string())
+    })
+    .collect();
+    assert!(rest.contains(&"STOPPING=1".to_string()), "{rest:?}");
+    // The emulator saw STOP after the last motion command, and the session closed.
+    let log = std::fs::read_to_string(out.join("robot-commands.txt")).unwrap();
+    let lines: Vec<&str> = log.lines().collect();
+    let last_motion = lines
+        .iter()
+        .rposition(|l| l.starts_with("Vel") || l.starts_with("RotVel"))
+        .unwrap_or(0);
+    assert!(
+        lines[last_motion..].iter().any(|l| l.starts_with("Stop")),
+        "no STOP after the last motion: {log}"
+    );
+    assert!(lines.iter().any(|l| l.starts_with("Close")), "{log}");
+    // The memory is complete: one parsable line per tick that heard the ears.
+    let text = std::fs::read_to_string(&memory).unwrap();
+    for (i, l) in text.lines().enumerate() {
+        serde_json::from_str::<earshot::learn::memory::Sample>(l)
+            .unwrap_or_else(|e| panic!("line {}: {e}: {l}", i + 1));
+    }
+    let telemetry = std::fs::read_to_string(out.join("telemetry.csv")).unwrap();
+    let heard = telemetry
+        .lines()
+        .skip(1)
+        .filter(|l| !l.split(',').nth(7).unwrap_or("").is_empty())
+        .count();
+    assert_eq!(text.lines().count(), heard);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    eprintln!("{summary}");
+    assert!(summary["tick_jitter_p99_ms"].as_f64().unwrap() < 20.0, "{summary}");
+    std::fs::remove_dir_all(&out).unwrap();
+    let _ = std::fs::remove_dir_all(&lib); // nothing was trained in three seconds
+    let _ = std::fs::remove_file(&sock_path);
+}
+
+#[tokio::test(start_paused = true)]
+async fn stale_ears_stop_the_robot_within_300_ms_and_it_drives_on_after() {
+    let sim = earshot::runcmd::sim_setup(WorldConfig::default(), 4, true)
+        .await
+        .unwrap();
+    let (world, mut rt) = (sim.world, sim.runtime);
+    rt.run_for(Duration::from_secs(20), |_| {}).await.unwrap();
+    assert!(world.emulator().snapshot().linear_m_s > 0.1, "following");
+    let t_stall = tokio::time::Instant::now();
+    world.set_ears_stalled(true);
+    let mut stopped_at = None;
+    rt.run_for(Duration::from_millis(2000), |r| {
+        if r.stopped && stopped_at.is_none() {
+            stopped_at = Some(tokio::time::Instant::now());
+        }
+    })
+    .await
+    .unwrap();
+    let after = stopped_at.expect("a stop") - t_stall;
+    eprintln!("stop commanded {after:?} after the ears stalled");
+    assert!(after <= Duration::from_millis(300), "{after:?}");
+    let snap = world.emulator().snapshot();
+    assert!(snap.linear_m_s.abs() < 1e-6 && snap.angular_rad_s.abs() < 1e-6, "{snap:?}");
+    assert!(rt.stale_stops > 0);
+    world.set_ears_stalled(false);
+    rt.run_for(Duration::from_secs(3), |_| {}).await.unwrap();
+    assert!(world.emulator().snapshot().linear_m_s > 0.1, "drives on");
+    rt.shutdown().await.unwrap();
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_link_drop_stops_the_robot_and_the_client_reconnects() {
+    let sim = earshot::runcmd::sim_setup(WorldConfig::default(), 5, true)
+        .await
+        .unwrap();
+    let (world, mut rt) = (sim.world, sim.runtime);
+    rt.run_for(Duration::from_secs(20), |_| {}).await.unwrap();
+    let before = world.emulator().snapshot();
+    assert!(before.linear_m_s > 0.1, "following");
+    world.emulator().drop_connections();
+    let mut min_speed = f64::INFINITY;
+    let w = world.clone();
+    rt.run_for(Duration::from_secs(6), |_| {
+        let sn = w.emulator().snapshot();
+        min_speed = min_speed.min(sn.linear_m_s.abs());
+    })
+    .await
+    .unwrap();
+    let after = world.emulator().snapshot();
+    eprintln!("sessions {} → {}, lowest speed {min_speed}", before.sessions_opened, after.sessions_opened);
+    assert!(min_speed < 1e-6, "the robot stopped");
+    assert!(after.sessions_opened > before.sessions_opened, "reconnected");
+    rt.run_for(Duration::from_secs(3), |_| {}).await.unwrap();
+    assert!(world.emulator().snapshot().linear_m_s > 0.1, "follows again");
+    rt.shutdown().await.unwrap();
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
+    let dir = tmp("badcfg");
+    let sim = std::fs::read_to_string("configs/sim.toml").unwrap();
+    let cases = [
+        (
+            "unknown.toml",
+            sim.replace("[run]\n", "[run]\ntick_period = 100\n"),
+            2,
+            vec!["unknown.toml", "tick_period"],
+        ),
+        (
+            "range.toml",
+            sim.replace("tick_ms = 100", "tick_ms = 5"),
+            2,
+            vec!["range.toml", "run.tick_ms", "20..=1000 ms"],
+        ),
+        (
+            "band.toml",
+            sim.replace("band_high_hz = 2200.0", "band_high_hz = 1700.0"),
+            2,
+            vec!["band.toml", "ears.band_high_hz", "above ears.band_low_hz"],
+        ),
+        (
+            "device.toml",
+            sim.replace("source = \"sim\"", "source = \"cpal\"\ndevice = \"no-such-mic\"\nref_db = -20.0")
+                .replace("[run]\n", "[run]\nfar_level = 0.5\nstop_level = 0.8\nobserver_band = [0.4, 0.9]\n"),
+            1,
+            vec!["no-such-mic", "earshot devices"],
+        ),
+    ];
+    for (name, text, code, needles) in cases {
+        let p = write(&dir, name, &text);
+        let o = earshot()
+            .args(["run", "--fast", "--duration", "5", "--config"])
+            .arg(&p)
+            .arg("--out")
+            .arg(dir.join("out"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        eprintln!("{name}: {err}");
+        if name == "device.toml" {
+            // Not --fast: a sound card runs in real time; the ears fail before the base.
+            let o = earshot()
+                .args(["run", "--duration", "5", "--config"])
+                .arg(&p)
+                .arg("--out")
+                .arg(dir.join("out"))
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            eprintln!("{name} (real time): {err}");
+            assert_eq!(o.status.code(), Some(code), "{err}");
+            for n in &needles {
+                assert!(err.contains(n), "{name}: {n:?} missing in {err}");
+            }
+            assert!(!err.contains("connected"), "the base was never reached: {err}");
+            continue;
+        }
+        assert_eq!(o.status.code(), Some(code), "{name}: {err}");
+        for n in &needles {
+            assert!(err.contains(n), "{name}: {n:?} missing in {err}");
+        }
+        assert!(!dir.join("out").join("telemetry.csv").exists());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
