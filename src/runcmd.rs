@@ -218,7 +218,10 @@ impl Notify {
             if path.to_string_lossy().starts_with('@') {
                 return None;
             }
+            // Non-blocking: a notify socket nobody reads must never stall the loop; a
+            // message that does not fit is dropped (systemd reads its socket promptly).
             std::os::unix::net::UnixDatagram::unbound()
+                .and_then(|s| s.set_nonblocking(true).map(|_| s))
                 .ok()
                 .map(|s| (s, path))
         });
@@ -235,8 +238,12 @@ impl Notify {
 
     fn send(&self, msg: &str) {
         if let Some((s, path)) = &self.socket {
-            if let Err(e) = s.send_to(msg.as_bytes(), path) {
-                tracing::warn!("cannot notify systemd ({}): {e}", path.display());
+            match s.send_to(msg.as_bytes(), path) {
+                Ok(_) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    tracing::debug!("systemd's notify socket is full; {msg} dropped");
+                }
+                Err(e) => tracing::warn!("cannot notify systemd ({}): {e}", path.display()),
             }
         }
     }

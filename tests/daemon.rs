@@ -112,6 +112,23 @@ fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
     }
     assert_eq!(got[0], "READY=1");
     assert!(got[1..].iter().all(|m| m == "WATCHDOG=1"), "{got:?}");
+    // Go on reading as systemd would, collecting what comes.
+    sock.set_read_timeout(Some(Duration::from_millis(100))).unwrap();
+    let reader = sock.try_clone().unwrap();
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let done2 = done.clone();
+    let collector = std::thread::spawn(move || {
+        let mut buf = [0u8; 64];
+        let mut got = Vec::new();
+        loop {
+            match reader.recv(&mut buf) {
+                Ok(n) => got.push(String::from_utf8_lossy(&buf[..n]).to_string()),
+                // Empty: done once the daemon has exited (everything it sent is queued).
+                Err(_) if done2.load(std::sync::atomic::Ordering::SeqCst) => break got,
+                Err(_) => {}
+            }
+        }
+    });
     let memory = out.join("memory.jsonl");
     wait_for(Duration::from_secs(60), "30 ticks of memory", || {
         std::fs::read_to_string(&memory)
@@ -127,13 +144,8 @@ fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
     let mut stderr = String::new();
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
     assert!(status.success(), "exit {status:?}: {stderr}");
-    let rest: Vec<String> = std::iter::from_fn(|| {
-        sock.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
-        sock.recv(&mut buf)
-            .ok()
-            .map(|n| String::from_utf8_lossy(&buf[..n]).to_string())
-    })
-    .collect();
+    done.store(true, std::sync::atomic::Ordering::SeqCst);
+    let rest = collector.join().unwrap();
     assert!(rest.contains(&"STOPPING=1".to_string()), "{rest:?}");
     // The emulator saw STOP after the last motion command, and the session closed.
     let log = std::fs::read_to_string(out.join("robot-commands.txt")).unwrap();
