@@ -474,7 +474,7 @@ impl Runtime {
                 if due {
                     // The first training learns from everything explored; a retrain from
                     // its recent window plus what the brief exploration added.
-                    let ticks = if self.trained.is_empty() {
+                    let ticks = if self.current_net.is_none() {
                         0
                     } else {
                         cfg.recent_ticks

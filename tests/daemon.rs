@@ -313,3 +313,100 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A robot started from a controller that turns the wrong way (trained for ears wired the
+/// other way round: its left and right outputs swapped), beside a standing leader: the
+/// observer fires, a retrain learns from the recent memory (exploring briefly when that
+/// lacks an action) while the bad controller still drives, the new one is swapped in at a
+/// tick boundary, and the robot comes back into formation.
+///
+/// (With a moving leader the same start is lost: the observer did not fire while the
+/// leader waited, and once it left, exploration could not collect a positive turn —
+/// experiment-findings.md's "exploration loses a moving leader"; the course issue works on it.)
+#[tokio::test(start_paused = true)]
+async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
+    use earshot::control::NetKind;
+    use earshot::runtime::{LearningConfig, LifeEvent, Phase};
+    use earshot_sim::LeaderPath;
+    for seed in [1u64, 2, 3] {
+        // A good controller first (a blank robot, exploring while the leader waits).
+        let sim = earshot::runcmd::sim_setup(
+            WorldConfig {
+                leader_wait_s: 200.0,
+                ..WorldConfig::default()
+            },
+            seed,
+            true,
+        )
+        .await
+        .unwrap();
+        let mut rt = sim
+            .runtime
+            .learn(LearningConfig::blank(NetKind::Reactive, seed));
+        rt.run_for(Duration::from_secs(190), |_| {}).await.unwrap();
+        assert_eq!(rt.phase(), Phase::Following);
+        let mut wrong = rt.trained[0].clone();
+        rt.shutdown().await.unwrap();
+        let net = &mut wrong.network;
+        let base = net.inputs * net.hidden;
+        for h in 0..net.hidden {
+            net.weights.swap(base + h, base + 2 * net.hidden + h);
+        }
+        let world_cfg = WorldConfig {
+            leader: LeaderPath::Stationary {
+                x_m: 0.0,
+                y_m: 0.0,
+                yaw_deg: 0.0,
+            },
+            follower_start: Some((-2.5, 1.5, 0.0)),
+            ..WorldConfig::default()
+        };
+        let sim = earshot::runcmd::sim_setup(world_cfg, seed + 100, true)
+            .await
+            .unwrap();
+        let (world, rt) = (sim.world, sim.runtime);
+        let mut rt = rt.learn(LearningConfig {
+            start_from: Some(wrong),
+            ..LearningConfig::blank(NetKind::Reactive, seed)
+        });
+        let w = world.clone();
+        let mut distances = Vec::new();
+        rt.run_for(Duration::from_secs(300), |r| {
+            let (l, f) = (w.leader_pose(), w.follower_pose());
+            distances.push((r.t, ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt()));
+        })
+        .await
+        .unwrap();
+        let brief: Vec<String> = rt
+            .events
+            .iter()
+            .filter(|e| !matches!(e, LifeEvent::Insufficient { .. }))
+            .map(|e| serde_json::to_string(e).unwrap())
+            .collect();
+        let worst = distances.iter().map(|d| d.1).fold(0.0, f64::max);
+        let last_minute: Vec<f64> = distances.iter().filter(|d| d.0 > 240.0).map(|d| d.1).collect();
+        let end_worst = last_minute.iter().copied().fold(0.0, f64::max);
+        eprintln!("seed {seed}: worst {worst:.2} m, last minute worst {end_worst:.2} m, events {brief:?}");
+        let alarm = rt
+            .events
+            .iter()
+            .find_map(|e| match e {
+                LifeEvent::Alarm { t, .. } => Some(*t),
+                _ => None,
+            })
+            .expect("the observer fired on the wrong controller");
+        let swap = rt
+            .events
+            .iter()
+            .find_map(|e| match e {
+                LifeEvent::Trained { t, .. } if *t >= alarm => Some(*t),
+                _ => None,
+            })
+            .expect("a retrain after the alarm");
+        assert!(swap < 120.0, "alarm {alarm} s, swap {swap} s");
+        assert_eq!(rt.phase(), Phase::Following);
+        assert!(worst < 8.0, "stayed in earshot: {worst:.2} m");
+        assert!(end_worst < 2.5, "seed {seed}: back in formation: {end_worst:.2} m");
+        rt.shutdown().await.unwrap();
+    }
+}
