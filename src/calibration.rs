@@ -40,8 +40,14 @@ pub struct Calibration {
 impl Calibration {
     /// Reads a profile, checking it was made for `device` at `rate_hz`.
     pub fn load_for(path: &Path, device: &str, rate_hz: u32) -> Result<Calibration, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read the calibration profile {}: {e}", path.display()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            format!(
+                "cannot read the calibration profile {} ({e}); make it on the robot with \
+                     `earshot calibrate --config FILE --out {}`",
+                path.display(),
+                path.display()
+            )
+        })?;
         let c: Calibration = toml::from_str(&text)
             .map_err(|e| format!("calibration profile {}: {e}", path.display()))?;
         if c.device != device || c.sample_rate_hz != rate_hz {

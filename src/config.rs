@@ -409,16 +409,54 @@ impl Config {
         let source = match e.source.as_deref() {
             None | Some("sim") => EarsSource::Sim,
             Some("cpal") => EarsSource::Cpal(e.device.clone()),
-            Some(other) => return Err(range("ears.source", format!("{other:?}"), "\"sim\" or \"cpal\"")),
+            Some(other) => {
+                return Err(range(
+                    "ears.source",
+                    format!("{other:?}"),
+                    "\"sim\" or \"cpal\"",
+                ))
+            }
         };
-        let low = check(path, "ears.band_low_hz", e.band_low_hz, 20.0, 20_000.0, "Hz")?.unwrap_or(1800.0);
-        let high = check(path, "ears.band_high_hz", e.band_high_hz, 20.0, 20_000.0, "Hz")?.unwrap_or(2200.0);
+        let low = check(
+            path,
+            "ears.band_low_hz",
+            e.band_low_hz,
+            20.0,
+            20_000.0,
+            "Hz",
+        )?
+        .unwrap_or(1800.0);
+        let high = check(
+            path,
+            "ears.band_high_hz",
+            e.band_high_hz,
+            20.0,
+            20_000.0,
+            "Hz",
+        )?
+        .unwrap_or(2200.0);
         if high <= low {
-            return Err(range("ears.band_high_hz", high.to_string(), &format!("above ears.band_low_hz = {low} Hz")));
+            return Err(range(
+                "ears.band_high_hz",
+                high.to_string(),
+                &format!("above ears.band_low_hz = {low} Hz"),
+            ));
         }
-        let rate = check(path, "ears.sample_rate_hz", e.sample_rate_hz, 8000, 192_000, "Hz")?.unwrap_or(48_000);
+        let rate = check(
+            path,
+            "ears.sample_rate_hz",
+            e.sample_rate_hz,
+            8000,
+            192_000,
+            "Hz",
+        )?
+        .unwrap_or(48_000);
         if high >= f64::from(rate) / 2.0 {
-            return Err(range("ears.band_high_hz", high.to_string(), &format!("below half of ears.sample_rate_hz ({} Hz)", rate / 2)));
+            return Err(range(
+                "ears.band_high_hz",
+                high.to_string(),
+                &format!("below half of ears.sample_rate_hz ({} Hz)", rate / 2),
+            ));
         }
         let dir = path.parent().unwrap_or(Path::new("."));
         let ears = EarsConfig {
@@ -429,60 +467,154 @@ impl Config {
                 check(path, "ears.right_channel", e.right_channel, 0, 63, "")?.unwrap_or(1),
             ),
             band_hz: (low, high),
-            calibration: e.calibration.as_ref().filter(|c| !c.is_empty()).map(|c| dir.join(c)),
+            calibration: e
+                .calibration
+                .as_ref()
+                .filter(|c| !c.is_empty())
+                .map(|c| dir.join(c)),
             ref_db: check(path, "ears.ref_db", e.ref_db, -200.0, 50.0, "dB")?,
             span_db: check(path, "ears.span_db", e.span_db, 10.0, 150.0, "dB")?.unwrap_or(60.0),
-            stale: ms(check(path, "ears.stale_ms", e.stale_ms, 50, 2000, "ms")?).unwrap_or(Duration::from_millis(300)),
+            stale: ms(check(path, "ears.stale_ms", e.stale_ms, 50, 2000, "ms")?)
+                .unwrap_or(Duration::from_millis(300)),
         };
-        if matches!(source, EarsSource::Cpal(_)) && ears.ref_db.is_none() && ears.calibration.is_none() {
-            return Err(range("ears.calibration", "absent".into(), "a calibration profile (run `earshot calibrate`) or ears.ref_db for a sound card"));
+        if matches!(source, EarsSource::Cpal(_))
+            && ears.ref_db.is_none()
+            && ears.calibration.is_none()
+        {
+            return Err(range(
+                "ears.calibration",
+                "absent".into(),
+                "a calibration profile (run `earshot calibrate`) or ears.ref_db for a sound card",
+            ));
         }
         let l = raw.learning.unwrap_or_default();
         let kind = match l.kind.as_deref() {
             None | Some("reactive") => crate::control::NetKind::Reactive,
             Some("memory") => crate::control::NetKind::Memory,
-            Some(other) => return Err(range("learning.kind", format!("{other:?}"), "\"reactive\" or \"memory\"")),
+            Some(other) => {
+                return Err(range(
+                    "learning.kind",
+                    format!("{other:?}"),
+                    "\"reactive\" or \"memory\"",
+                ))
+            }
         };
         let learning = LearnConfig {
             kind,
-            explore_s: check(path, "learning.explore_s", l.explore_s, 1.0, 3600.0, "s")?.unwrap_or(180.0),
+            explore_s: check(path, "learning.explore_s", l.explore_s, 1.0, 3600.0, "s")?
+                .unwrap_or(180.0),
             retrain: l.retrain.unwrap_or(true),
-            recent_s: check(path, "learning.recent_s", l.recent_s, 10.0, 3600.0, "s")?.unwrap_or(120.0),
-            retrain_explore_s: check(path, "learning.retrain_explore_s", l.retrain_explore_s, 0.0, 600.0, "s")?.unwrap_or(10.0),
+            recent_s: check(path, "learning.recent_s", l.recent_s, 10.0, 3600.0, "s")?
+                .unwrap_or(120.0),
+            retrain_explore_s: check(
+                path,
+                "learning.retrain_explore_s",
+                l.retrain_explore_s,
+                0.0,
+                600.0,
+                "s",
+            )?
+            .unwrap_or(10.0),
             library: PathBuf::from(l.library.unwrap_or_else(|| "library".into())),
             start_from_library: l.start_from_library.unwrap_or(true),
             robot: l.robot,
             seed: l.seed.unwrap_or(1),
         };
         let r = raw.run.unwrap_or_default();
-        let unit = |key: &'static str, v: Option<f64>| check(path, key, v, 0.0, 1.0, "(normalized level)");
-        let governor_levels = match (unit("run.far_level", r.far_level)?, unit("run.stop_level", r.stop_level)?) {
+        let unit =
+            |key: &'static str, v: Option<f64>| check(path, key, v, 0.0, 1.0, "(normalized level)");
+        let governor_levels = match (
+            unit("run.far_level", r.far_level)?,
+            unit("run.stop_level", r.stop_level)?,
+        ) {
             (Some(f), Some(s)) if s > f => Some((f, s)),
-            (Some(f), Some(s)) => return Err(range("run.stop_level", s.to_string(), &format!("above run.far_level = {f}"))),
+            (Some(f), Some(s)) => {
+                return Err(range(
+                    "run.stop_level",
+                    s.to_string(),
+                    &format!("above run.far_level = {f}"),
+                ))
+            }
             (None, None) => None,
-            _ => return Err(range("run.far_level", "one of two".into(), "both run.far_level and run.stop_level, or neither")),
+            _ => {
+                return Err(range(
+                    "run.far_level",
+                    "one of two".into(),
+                    "both run.far_level and run.stop_level, or neither",
+                ))
+            }
         };
         let observer_band = match r.observer_band {
             Some([a, b]) if (0.0..=1.0).contains(&a) && a < b && b <= 1.0 => Some((a, b)),
-            Some([a, b]) => return Err(range("run.observer_band", format!("[{a}, {b}]"), "[low, high] with 0 <= low < high <= 1")),
+            Some([a, b]) => {
+                return Err(range(
+                    "run.observer_band",
+                    format!("[{a}, {b}]"),
+                    "[low, high] with 0 <= low < high <= 1",
+                ))
+            }
             None => None,
         };
-        if !matches!(source, EarsSource::Sim) && (governor_levels.is_none() || observer_band.is_none()) {
+        if !matches!(source, EarsSource::Sim)
+            && (governor_levels.is_none() || observer_band.is_none())
+        {
             return Err(range("run.far_level", "absent".into(), "run.far_level, run.stop_level and run.observer_band for real ears (the calibration's range step gives them)"));
         }
         let run = RunConfig {
-            tick: ms(check(path, "run.tick_ms", r.tick_ms, 20, 1000, "ms")?).unwrap_or(Duration::from_millis(100)),
-            turn_rate_deg_s: check(path, "run.turn_rate_deg_s", r.turn_rate_deg_s, 1.0, 180.0, "deg/s")?.unwrap_or(30.0),
-            max_forward_m_s: check(path, "run.max_forward_m_s", r.max_forward_m_s, 0.0, 2.0, "m/s")?.unwrap_or(0.45),
+            tick: ms(check(path, "run.tick_ms", r.tick_ms, 20, 1000, "ms")?)
+                .unwrap_or(Duration::from_millis(100)),
+            turn_rate_deg_s: check(
+                path,
+                "run.turn_rate_deg_s",
+                r.turn_rate_deg_s,
+                1.0,
+                180.0,
+                "deg/s",
+            )?
+            .unwrap_or(30.0),
+            max_forward_m_s: check(
+                path,
+                "run.max_forward_m_s",
+                r.max_forward_m_s,
+                0.0,
+                2.0,
+                "m/s",
+            )?
+            .unwrap_or(0.45),
             governor_levels,
             observer_band,
-            balance_tolerance: check(path, "run.balance_tolerance", r.balance_tolerance, 0.0, 1.0, "(normalized)")?.unwrap_or(0.04),
+            balance_tolerance: check(
+                path,
+                "run.balance_tolerance",
+                r.balance_tolerance,
+                0.0,
+                1.0,
+                "(normalized)",
+            )?
+            .unwrap_or(0.04),
             out_dir: PathBuf::from(r.out_dir.unwrap_or_else(|| "runs".into())),
-            memory_file_max_bytes: (check(path, "run.memory_file_max_mb", r.memory_file_max_mb, 0.01, 10_000.0, "MB")?.unwrap_or(64.0) * 1e6) as u64,
+            memory_file_max_bytes: (check(
+                path,
+                "run.memory_file_max_mb",
+                r.memory_file_max_mb,
+                0.01,
+                10_000.0,
+                "MB",
+            )?
+            .unwrap_or(64.0)
+                * 1e6) as u64,
         };
         let w = raw.world.unwrap_or_default();
         let world = SimWorldConfig {
-            leader_wait_s: check(path, "world.leader_wait_s", w.leader_wait_s, 0.0, 3600.0, "s")?.unwrap_or(200.0),
+            leader_wait_s: check(
+                path,
+                "world.leader_wait_s",
+                w.leader_wait_s,
+                0.0,
+                3600.0,
+                "s",
+            )?
+            .unwrap_or(200.0),
             seed: w.seed.unwrap_or(1),
         };
         Ok(Config {

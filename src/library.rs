@@ -27,7 +27,13 @@ impl Library {
     pub fn new(root: &Path, robot: &str) -> Self {
         let safe: String = robot
             .chars()
-            .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '_'
+                }
+            })
             .collect();
         Self {
             dir: root.join(safe),
@@ -45,9 +51,10 @@ impl Library {
         let kind = format!("{:?}", c.kind).to_lowercase();
         let mut n = 0;
         loop {
-            let p = self
-                .dir
-                .join(format!("{kind}-{}-seed{}-{n}.json", c.created_unix_s, c.seed));
+            let p = self.dir.join(format!(
+                "{kind}-{}-seed{}-{n}.json",
+                c.created_unix_s, c.seed
+            ));
             if !p.exists() {
                 c.save(&p)?;
                 return Ok(p);
@@ -94,7 +101,11 @@ impl Library {
         let best = found.into_iter().max_by(|a, b| {
             score(a)
                 .total_cmp(&score(b))
-                .then(a.controller.created_unix_s.cmp(&b.controller.created_unix_s))
+                .then(
+                    a.controller
+                        .created_unix_s
+                        .cmp(&b.controller.created_unix_s),
+                )
                 .then(a.path.cmp(&b.path))
         });
         (best, bad)

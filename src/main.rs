@@ -219,6 +219,10 @@ enum Cmd {
         /// Start blank even if the library holds a controller for this robot.
         #[arg(long)]
         blank: bool,
+        /// Keep a default-size training job running beside the loop (results discarded):
+        /// measures the tick jitter under a training load (`tick_jitter_p99_training_ms`).
+        #[arg(long)]
+        train_load: bool,
     },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
@@ -410,6 +414,7 @@ fn main() -> ExitCode {
         kind,
         library,
         blank,
+        train_load,
     } = cli.command
     {
         let loaded = match &config {
@@ -449,6 +454,7 @@ fn main() -> ExitCode {
             json,
             out,
             blank,
+            train_load,
         };
         let mut b = if fast {
             tokio::runtime::Builder::new_current_thread()

@@ -75,6 +75,66 @@ pub struct RunOptions {
     pub out: Option<PathBuf>,
     /// Ignore the library: start blank.
     pub blank: bool,
+    /// Keep a GA training job of the default size running beside the loop all the time
+    /// (its results discarded): measures the loop's jitter under a training load.
+    pub train_load: bool,
+}
+
+/// Back-to-back training jobs on a thread until `stop`: the CPU load of a retrain, kept up.
+fn spawn_train_load(
+    kind: crate::control::NetKind,
+    seed: u64,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<usize> {
+    std::thread::spawn(move || {
+        crate::runtime::idle_priority();
+        // A training set of the default size (1,000 examples) like a follower's: ear pairs
+        // near balance, labelled by a dead-zone rule; each job is a full 200-generation GA.
+        let mut state = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let inputs = kind.inputs();
+        let examples: Vec<crate::learn::trainset::Example> = (0..1000)
+            .map(|_| {
+                let i = 0.2 + 0.6 * next();
+                let d = 0.24 * next() - 0.12;
+                let x: Vec<f32> = (0..inputs)
+                    .map(|k| if k % 2 == 0 { i + d / 2.0 } else { i - d / 2.0 })
+                    .collect();
+                let action = match d {
+                    d if d > 0.03 => crate::control::Action::Left,
+                    d if d < -0.03 => crate::control::Action::Right,
+                    _ => crate::control::Action::Straight,
+                };
+                crate::learn::trainset::Example {
+                    inputs: x,
+                    action,
+                    positive: true,
+                    weight: 1.0,
+                    tick: 0,
+                }
+            })
+            .collect();
+        let data = crate::learn::ga::Dataset::new(&examples, inputs);
+        let hidden = match kind {
+            crate::control::NetKind::Reactive => 6,
+            crate::control::NetKind::Memory => 8,
+        };
+        let cfg = crate::learn::ga::GaConfig {
+            target_fitness: 2.0,
+            ..Default::default()
+        };
+        let mut jobs = 0;
+        while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+            crate::learn::ga::evolve(&data, hidden, &cfg, seed + jobs as u64, None, |_| {});
+            jobs += 1;
+        }
+        jobs
+    })
 }
 
 /// The simulated world and a tick loop wired to it: the emulated p3dx over P2OS (an
@@ -98,7 +158,10 @@ pub async fn sim_setup(world_cfg: WorldConfig, seed: u64, fast: bool) -> Result<
 
 /// The loop's settings from the config, with the levels the simulated ears imply where the
 /// config leaves them out.
-fn loop_config(cfg: &Config, levels: Option<&dyn Fn(f64) -> f64>) -> Result<(LoopConfig, ObserverConfig)> {
+fn loop_config(
+    cfg: &Config,
+    levels: Option<&dyn Fn(f64) -> f64>,
+) -> Result<(LoopConfig, ObserverConfig)> {
     let r = &cfg.run;
     let (far, stop) = match (r.governor_levels, levels) {
         (Some(g), _) => g,
@@ -147,7 +210,11 @@ pub async fn sim_setup_with(
             "ears.source = \"sim\" needs the simulated robot: set base.port = \"emulator:p3dx\" (it is {p:?}), or ears.source = \"cpal\" for a real robot"
         ),
     };
-    let world = World::new(world_cfg, profile::by_key(&key).context("emulator profile")?, seed)?;
+    let world = World::new(
+        world_cfg,
+        profile::by_key(&key).context("emulator profile")?,
+        seed,
+    )?;
     let mut pty_server = None;
     let endpoint = if fast {
         Endpoint::Pipe {
@@ -175,7 +242,10 @@ pub async fn sim_setup_with(
     )?;
     // The simulated ears' calibration: 1.0 at the on-axis level 0.5 m from the leader.
     let norm = Normalizer {
-        ref_db: cfg.ears.ref_db.unwrap_or(world.acoustics().source_level_db + 6.02),
+        ref_db: cfg
+            .ears
+            .ref_db
+            .unwrap_or(world.acoustics().source_level_db + 6.02),
         span_db: cfg.ears.span_db,
         gain_db: (0.0, 0.0),
         swap: false,
@@ -411,9 +481,10 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_secs())
             .unwrap_or(0);
-        cfg.run
-            .out_dir
-            .join(format!("{}-seed{seed}-{secs}", if sim { "sim" } else { "robot" }))
+        cfg.run.out_dir.join(format!(
+            "{}-seed{seed}-{secs}",
+            if sim { "sim" } else { "robot" }
+        ))
     });
     std::fs::create_dir_all(&dir)
         .with_context(|| format!("cannot create the run folder {}", dir.display()))?;
@@ -422,7 +493,13 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
             leader_wait_s: cfg.world.leader_wait_s,
             ..WorldConfig::default()
         };
-        let s = sim_setup_with(cfg, world_cfg, opts.seed.unwrap_or(cfg.world.seed), opts.fast).await?;
+        let s = sim_setup_with(
+            cfg,
+            world_cfg,
+            opts.seed.unwrap_or(cfg.world.seed),
+            opts.fast,
+        )
+        .await?;
         (Some(s.world), s.runtime, s.pty, "sim-p3dx".to_string())
     } else {
         let (rt, pty, _) = hardware_setup(cfg).await?;
@@ -479,6 +556,10 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
         Some(w) => cfg.world.leader_wait_s + 2.0 * w.leader().lap_length_m() / 0.3 + 10.0,
         None => f64::INFINITY,
     });
+    let load_stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let load = opts
+        .train_load
+        .then(|| spawn_train_load(kind, seed, load_stop.clone()));
     let mut notify = Notify::from_env();
     notify.send("READY=1");
     if !opts.json {
@@ -515,7 +596,7 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
             _ = &mut interrupt => break,
         };
         let lateness = (tokio::time::Instant::now() - due).as_secs_f64() * 1000.0;
-        if rt.training() {
+        if rt.training() || load.is_some() {
             late_training.push(lateness);
         }
         late.push(lateness);
@@ -597,6 +678,11 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
         }
     }
     notify.send("STOPPING=1");
+    load_stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    if let Some(h) = load {
+        let jobs = h.join().unwrap_or(0);
+        tracing::info!("training load: {jobs} jobs ran beside the loop");
+    }
     // Stop first: whatever else fails below, the robot is standing.
     let stopped = rt.client().stop().await;
     rt.finish_training();
@@ -615,8 +701,16 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
         retrains: rt.trained.len(),
         controller: rt.controller_name(),
         state: format!("{:?}", rt.phase()).to_lowercase(),
-        tick_jitter_p99_ms: if opts.fast { 0.0 } else { pct(&mut late).unwrap_or(0.0) },
-        tick_jitter_p99_training_ms: if opts.fast { None } else { pct(&mut late_training) },
+        tick_jitter_p99_ms: if opts.fast {
+            0.0
+        } else {
+            pct(&mut late).unwrap_or(0.0)
+        },
+        tick_jitter_p99_training_ms: if opts.fast {
+            None
+        } else {
+            pct(&mut late_training)
+        },
         max_train_ms: rt
             .events
             .iter()
@@ -646,6 +740,14 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
     std::fs::rename(&telemetry_tmp, dir.join("telemetry.csv"))?;
     let closed = rt.shutdown().await;
     if let Some(w) = &world {
+        // The CLOSE is on its way through the pseudo-terminal: let the emulator take it
+        // (a second at most) so its log ends with the session's end.
+        let until = std::time::Instant::now() + Duration::from_secs(1);
+        while w.emulator().snapshot().session == earshot_sim::Session::Open
+            && std::time::Instant::now() < until
+        {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
         // What the robot heard last, for the operator and the tests: the emulator's view.
         let log: String = w
             .emulator()
@@ -675,7 +777,10 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
     if opts.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
-        let laps = summary.laps.map(|l| format!("; leader laps {l}")).unwrap_or_default();
+        let laps = summary
+            .laps
+            .map(|l| format!("; leader laps {l}"))
+            .unwrap_or_default();
         let dist = match (summary.mean_distance_m, summary.max_distance_m) {
             (Some(a), Some(b)) => format!(", distance mean {a:.2} m, max {b:.2} m"),
             _ => String::new(),

@@ -140,6 +140,24 @@ pub enum LifeEvent {
     },
 }
 
+/// Puts the calling thread in Linux's SCHED_IDLE class: it runs only on CPU time nothing
+/// else wants, so a training job on the robot's single core cannot delay a tick. Returns
+/// whether it took (elsewhere it does nothing).
+pub fn idle_priority() -> bool {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid, fully
+        // initialised parameter; it only changes this thread's scheduling class.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+        rc == 0
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        false
+    }
+}
+
 type TrainResult = Result<crate::learn::train::Trained, crate::learn::train::TrainError>;
 
 /// A training job: on the worker thread, or already done in the tick that started it.
@@ -357,7 +375,17 @@ impl Runtime {
         let seed = cfg.seed.wrapping_add(self.trained.len() as u64 * 1000);
         let seed_net = self.current_net.clone();
         let job = move || {
-            let mut out = train(&samples, cfg.kind, &cfg.train, seed, seed_net.as_ref(), |_, _| {});
+            if cfg.worker && !idle_priority() {
+                tracing::debug!("the training thread keeps its normal priority");
+            }
+            let mut out = train(
+                &samples,
+                cfg.kind,
+                &cfg.train,
+                seed,
+                seed_net.as_ref(),
+                |_, _| {},
+            );
             if let Ok(tr) = &mut out {
                 tr.controller.conditions = cfg.conditions.clone();
             }
@@ -367,8 +395,8 @@ impl Runtime {
             self.pending = Some(Pending::Ready(Box::new(job())));
             return;
         }
-        // The loop keeps its core: the GA is single-threaded and the tick needs well under
-        // a millisecond of the other.
+        // The worker runs in SCHED_IDLE (see `idle_priority`): on one core the loop still
+        // gets the CPU the moment its tick is due.
         match std::thread::Builder::new()
             .name("earshot-train".into())
             .spawn(job)

@@ -37,7 +37,13 @@ fn first_telemetry_controller(dir: &Path) -> String {
     let text = std::fs::read_to_string(dir.join("telemetry.csv")).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let col = header.iter().position(|h| *h == "controller").unwrap();
-    text.lines().nth(1).unwrap().split(',').nth(col).unwrap().to_string()
+    text.lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(col)
+        .unwrap()
+        .to_string()
 }
 
 #[test]
@@ -50,7 +56,10 @@ fn blank_robot_learns_then_a_second_run_follows_from_the_library() {
         assert_eq!(a["state"], "following", "{a}");
         assert_eq!(a["laps"], 2, "{a}");
         assert!(a["retrains"].as_u64().unwrap() >= 1, "{a}");
-        assert!(a["max_distance_m"].as_f64().unwrap() < 4.0, "never lost: {a}");
+        assert!(
+            a["max_distance_m"].as_f64().unwrap() < 4.0,
+            "never lost: {a}"
+        );
         assert!(a["started_from"].is_null());
         assert!(first_telemetry_controller(&first).starts_with("explore"));
         // Healthy ears on the plain course: the observer stays quiet after training.
@@ -61,7 +70,10 @@ fn blank_robot_learns_then_a_second_run_follows_from_the_library() {
         let second = tmp(&format!("second{seed}"));
         let b = run_fast(&["--seed", seed], &second, &lib);
         eprintln!("seed {seed}, from the library: {b}");
-        assert!(b["started_from"].as_str().unwrap().contains("sim-p3dx"), "{b}");
+        assert!(
+            b["started_from"].as_str().unwrap().contains("sim-p3dx"),
+            "{b}"
+        );
         assert_eq!(first_telemetry_controller(&second), "reactive-stored");
         let events = std::fs::read_to_string(second.join("events.jsonl")).unwrap();
         assert!(events.lines().next().unwrap().contains("started_from"));
@@ -90,9 +102,17 @@ fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
     let sock_path = out.with_extension("notify");
     let _ = std::fs::remove_file(&sock_path);
     let sock = std::os::unix::net::UnixDatagram::bind(&sock_path).unwrap();
-    sock.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
     let mut child = earshot()
-        .args(["run", "--config", "configs/sim.toml", "--blank", "--duration", "120"])
+        .args([
+            "run",
+            "--config",
+            "configs/sim.toml",
+            "--blank",
+            "--duration",
+            "120",
+        ])
         .arg("--out")
         .arg(&out)
         .arg("--library")
@@ -113,7 +133,8 @@ fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
     assert_eq!(got[0], "READY=1");
     assert!(got[1..].iter().all(|m| m == "WATCHDOG=1"), "{got:?}");
     // Go on reading as systemd would, collecting what comes.
-    sock.set_read_timeout(Some(Duration::from_millis(100))).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
     let reader = sock.try_clone().unwrap();
     let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let done2 = done.clone();
@@ -175,7 +196,10 @@ fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     eprintln!("{summary}");
-    assert!(summary["tick_jitter_p99_ms"].as_f64().unwrap() < 20.0, "{summary}");
+    assert!(
+        summary["tick_jitter_p99_ms"].as_f64().unwrap() < 20.0,
+        "{summary}"
+    );
     std::fs::remove_dir_all(&out).unwrap();
     let _ = std::fs::remove_dir_all(&lib); // nothing was trained in three seconds
     let _ = std::fs::remove_file(&sock_path);
@@ -203,7 +227,10 @@ async fn stale_ears_stop_the_robot_within_300_ms_and_it_drives_on_after() {
     eprintln!("stop commanded {after:?} after the ears stalled");
     assert!(after <= Duration::from_millis(300), "{after:?}");
     let snap = world.emulator().snapshot();
-    assert!(snap.linear_m_s.abs() < 1e-6 && snap.angular_rad_s.abs() < 1e-6, "{snap:?}");
+    assert!(
+        snap.linear_m_s.abs() < 1e-6 && snap.angular_rad_s.abs() < 1e-6,
+        "{snap:?}"
+    );
     assert!(rt.stale_stops > 0);
     world.set_ears_stalled(false);
     rt.run_for(Duration::from_secs(3), |_| {}).await.unwrap();
@@ -230,11 +257,20 @@ async fn a_link_drop_stops_the_robot_and_the_client_reconnects() {
     .await
     .unwrap();
     let after = world.emulator().snapshot();
-    eprintln!("sessions {} → {}, lowest speed {min_speed}", before.sessions_opened, after.sessions_opened);
+    eprintln!(
+        "sessions {} → {}, lowest speed {min_speed}",
+        before.sessions_opened, after.sessions_opened
+    );
     assert!(min_speed < 1e-6, "the robot stopped");
-    assert!(after.sessions_opened > before.sessions_opened, "reconnected");
+    assert!(
+        after.sessions_opened > before.sessions_opened,
+        "reconnected"
+    );
     rt.run_for(Duration::from_secs(3), |_| {}).await.unwrap();
-    assert!(world.emulator().snapshot().linear_m_s > 0.1, "follows again");
+    assert!(
+        world.emulator().snapshot().linear_m_s > 0.1,
+        "follows again"
+    );
     rt.shutdown().await.unwrap();
 }
 
@@ -270,8 +306,14 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
         ),
         (
             "device.toml",
-            sim.replace("source = \"sim\"", "source = \"cpal\"\ndevice = \"no-such-mic\"\nref_db = -20.0")
-                .replace("[run]\n", "[run]\nfar_level = 0.5\nstop_level = 0.8\nobserver_band = [0.4, 0.9]\n"),
+            sim.replace(
+                "source = \"sim\"",
+                "source = \"cpal\"\ndevice = \"no-such-mic\"\nref_db = -20.0",
+            )
+            .replace(
+                "[run]\n",
+                "[run]\nfar_level = 0.5\nstop_level = 0.8\nobserver_band = [0.4, 0.9]\n",
+            ),
             1,
             vec!["no-such-mic", "earshot devices"],
         ),
@@ -302,7 +344,10 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
             for n in &needles {
                 assert!(err.contains(n), "{name}: {n:?} missing in {err}");
             }
-            assert!(!err.contains("connected"), "the base was never reached: {err}");
+            assert!(
+                !err.contains("connected"),
+                "the base was never reached: {err}"
+            );
             continue;
         }
         assert_eq!(o.status.code(), Some(code), "{name}: {err}");
@@ -373,7 +418,10 @@ async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
         let mut distances = Vec::new();
         rt.run_for(Duration::from_secs(300), |r| {
             let (l, f) = (w.leader_pose(), w.follower_pose());
-            distances.push((r.t, ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt()));
+            distances.push((
+                r.t,
+                ((l.x_m - f.x_m).powi(2) + (l.y_m - f.y_m).powi(2)).sqrt(),
+            ));
         })
         .await
         .unwrap();
@@ -384,9 +432,15 @@ async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
             .map(|e| serde_json::to_string(e).unwrap())
             .collect();
         let worst = distances.iter().map(|d| d.1).fold(0.0, f64::max);
-        let last_minute: Vec<f64> = distances.iter().filter(|d| d.0 > 240.0).map(|d| d.1).collect();
+        let last_minute: Vec<f64> = distances
+            .iter()
+            .filter(|d| d.0 > 240.0)
+            .map(|d| d.1)
+            .collect();
         let end_worst = last_minute.iter().copied().fold(0.0, f64::max);
-        eprintln!("seed {seed}: worst {worst:.2} m, last minute worst {end_worst:.2} m, events {brief:?}");
+        eprintln!(
+            "seed {seed}: worst {worst:.2} m, last minute worst {end_worst:.2} m, events {brief:?}"
+        );
         let alarm = rt
             .events
             .iter()
@@ -406,7 +460,156 @@ async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
         assert!(swap < 120.0, "alarm {alarm} s, swap {swap} s");
         assert_eq!(rt.phase(), Phase::Following);
         assert!(worst < 8.0, "stayed in earshot: {worst:.2} m");
-        assert!(end_worst < 2.5, "seed {seed}: back in formation: {end_worst:.2} m");
+        assert!(
+            end_worst < 2.5,
+            "seed {seed}: back in formation: {end_worst:.2} m"
+        );
         rt.shutdown().await.unwrap();
     }
+}
+
+#[test]
+fn the_memory_file_rotates_by_size_and_loses_no_tick() {
+    let dir = tmp("rotate");
+    let sim = std::fs::read_to_string("configs/sim.toml").unwrap();
+    let cfg = write(
+        &dir,
+        "small.toml",
+        &sim.replace("memory_file_max_mb = 64.0", "memory_file_max_mb = 0.02"),
+    );
+    let out = dir.join("out");
+    let o = earshot()
+        .args([
+            "run",
+            "--fast",
+            "--json",
+            "--blank",
+            "--duration",
+            "120",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .arg("--library")
+        .arg(dir.join("lib"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("memory")
+        })
+        .collect();
+    files.sort();
+    assert!(files.len() >= 3, "rotated: {files:?}");
+    let mut lines = 0;
+    let mut last_t = -1.0;
+    // memory.1, memory.2, …, then the live memory.jsonl: time runs on across them.
+    files.sort_by_key(|p| {
+        let n = p.file_name().unwrap().to_string_lossy().to_string();
+        n.split('.')
+            .nth(1)
+            .and_then(|k| k.parse::<u32>().ok())
+            .unwrap_or(u32::MAX)
+    });
+    for f in &files {
+        let bytes = std::fs::metadata(f).unwrap().len();
+        assert!(bytes <= 20_000, "{} is {bytes} bytes", f.display());
+        for l in std::fs::read_to_string(f).unwrap().lines() {
+            let s: earshot::learn::memory::Sample = serde_json::from_str(l).unwrap();
+            assert!(s.t > last_t, "in order across files");
+            last_t = s.t;
+            lines += 1;
+        }
+    }
+    assert_eq!(lines, summary["ticks"].as_u64().unwrap());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Real time, training on the worker thread: the loop keeps ticking while the GA runs, and
+/// the new controller is swapped in at a later tick than the one that started it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
+    use earshot::control::NetKind;
+    use earshot::runtime::{LearningConfig, LifeEvent, Phase};
+    let sim = earshot::runcmd::sim_setup(
+        // Starting 3.5 m back, so going straight changes what it hears and the memory
+        // soon holds every action's positives.
+        WorldConfig {
+            leader_wait_s: 600.0,
+            formation_distance_m: 3.5,
+            ..WorldConfig::default()
+        },
+        3,
+        false,
+    )
+    .await
+    .unwrap();
+    let (_world, rt) = (sim.world, sim.runtime);
+    // One positive per action is enough here: the point is the worker, not the follower,
+    // and a real-time explorer's memory depends on the machine's timing.
+    let mut rt = rt.learn(LearningConfig {
+        explore_min_ticks: 30,
+        worker: true,
+        train: earshot::learn::train::TrainConfig {
+            min_per_action: 1,
+            validation_share: 0.0,
+            ..Default::default()
+        },
+        ..LearningConfig::blank(NetKind::Reactive, 3)
+    });
+    let mut times = Vec::new();
+    let t0 = Instant::now();
+    while rt.phase() != Phase::Following {
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "trained within two minutes: {:?}",
+            rt.events.last()
+        );
+        rt.run_for(Duration::from_millis(500), |r| times.push(r.t))
+            .await
+            .unwrap();
+    }
+    let swap_at = rt
+        .events
+        .iter()
+        .position(|e| matches!(e, LifeEvent::Trained { .. }))
+        .expect("trained");
+    // The job that produced it: the last one started before.
+    let started = rt.events[..swap_at]
+        .iter()
+        .rev()
+        .find_map(|e| match e {
+            LifeEvent::TrainingStarted { t, .. } => Some(*t),
+            _ => None,
+        })
+        .expect("started");
+    let LifeEvent::Trained {
+        t: swapped,
+        train_ms,
+        ..
+    } = rt.events[swap_at]
+    else {
+        unreachable!()
+    };
+    eprintln!("training started at {started:.2} s, swapped at {swapped:.2} s, GA {train_ms:.0} ms");
+    assert!(swapped > started, "swapped at a later tick than it started");
+    let ticks_between = times
+        .iter()
+        .filter(|t| **t > started && **t <= swapped)
+        .count();
+    assert!(ticks_between >= 1, "the loop ticked while the GA ran");
+    let worst_gap = times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    assert!(
+        worst_gap < 0.25,
+        "no tick was skipped for the GA: gap {worst_gap:.3} s"
+    );
+    rt.shutdown().await.unwrap();
 }
