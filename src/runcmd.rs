@@ -381,6 +381,55 @@ impl RotatingLog {
     }
 }
 
+/// Tick lateness in 10 µs bins up to 100 ms (then one overflow bin): a daemon that runs for
+/// weeks keeps a fixed few kilobytes, not every tick's figure.
+pub struct Lateness {
+    bins: Vec<u64>,
+    n: u64,
+}
+
+impl Lateness {
+    const BIN_MS: f64 = 0.01;
+    const BINS: usize = 10_000;
+
+    /// Empty.
+    pub fn new() -> Self {
+        Self {
+            bins: vec![0; Self::BINS + 1],
+            n: 0,
+        }
+    }
+
+    /// Adds one tick's lateness, ms.
+    pub fn add(&mut self, ms: f64) {
+        let i = ((ms.max(0.0) / Self::BIN_MS) as usize).min(Self::BINS);
+        self.bins[i] += 1;
+        self.n += 1;
+    }
+
+    /// The 99th percentile, ms (the upper edge of its bin), or `None` when empty.
+    pub fn p99(&self) -> Option<f64> {
+        if self.n == 0 {
+            return None;
+        }
+        let want = ((self.n - 1) as f64 * 0.99) as u64 + 1;
+        let mut seen = 0;
+        for (i, c) in self.bins.iter().enumerate() {
+            seen += c;
+            if seen >= want {
+                return Some((i + 1) as f64 * Self::BIN_MS);
+            }
+        }
+        Some(Self::BINS as f64 * Self::BIN_MS)
+    }
+}
+
+impl Default for Lateness {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// Peak resident set size, MB (Linux `/proc/self/status`).
 pub fn max_rss_mb() -> Option<f64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -575,8 +624,8 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
         );
     }
     let (mut ticks, mut sum, mut max) = (0u64, 0.0f64, 0.0f64);
-    let mut late = Vec::new();
-    let mut late_training = Vec::new();
+    let mut late = Lateness::new();
+    let mut late_training = Lateness::new();
     let mut plot_rows = Vec::new();
     let start = tokio::time::Instant::now();
     let interrupt = crate::basecmd::shutdown_signal();
@@ -597,9 +646,9 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
         };
         let lateness = (tokio::time::Instant::now() - due).as_secs_f64() * 1000.0;
         if rt.training() || load.is_some() {
-            late_training.push(lateness);
+            late_training.add(lateness);
         }
-        late.push(lateness);
+        late.add(lateness);
         let rec = match rt.tick().await {
             Ok(r) => r,
             Err(e) => {
@@ -692,10 +741,6 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
     events_file.flush()?;
     events_file.get_ref().sync_all()?;
     memory_log.finish()?;
-    let pct = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * 0.99) as usize])
-    };
     let summary = Summary {
         ticks,
         retrains: rt.trained.len(),
@@ -704,13 +749,9 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
         tick_jitter_p99_ms: if opts.fast {
             0.0
         } else {
-            pct(&mut late).unwrap_or(0.0)
+            late.p99().unwrap_or(0.0)
         },
-        tick_jitter_p99_training_ms: if opts.fast {
-            None
-        } else {
-            pct(&mut late_training)
-        },
+        tick_jitter_p99_training_ms: if opts.fast { None } else { late_training.p99() },
         max_train_ms: rt
             .events
             .iter()
@@ -803,4 +844,26 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
         }
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Lateness;
+
+    #[test]
+    fn lateness_p99_from_the_histogram() {
+        let mut l = Lateness::new();
+        assert_eq!(l.p99(), None);
+        for i in 0..1000 {
+            l.add(if i < 990 { 0.5 } else { 7.0 });
+        }
+        assert!((l.p99().unwrap() - 0.51).abs() < 1e-9);
+        l.add(500.0);
+        l.add(3.0);
+        for _ in 0..20 {
+            l.add(3.0);
+        }
+        // 1,022 ticks: the 1,011th smallest is the last of the 3 ms ones.
+        assert!((l.p99().unwrap() - 3.01).abs() < 1e-9, "{:?}", l.p99());
+    }
 }
