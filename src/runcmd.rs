@@ -197,6 +197,25 @@ fn loop_config(
     ))
 }
 
+/// The loop over its parts, driven by the classic controller until `Runtime::learn`
+/// replaces it.
+fn assemble(
+    lcfg: LoopConfig,
+    ocfg: ObserverConfig,
+    ears: Ears,
+    norm: Normalizer,
+    client: Client,
+) -> Runtime {
+    Runtime::new(
+        lcfg,
+        ears,
+        norm,
+        client,
+        Box::new(crate::control::Classic { dead_zone: 0.02 }),
+        Observer::new(ocfg),
+    )
+}
+
 /// Builds a [`SimSetup`] from `cfg`'s `[ears]` band, `[run]` and `[base]` caps.
 pub async fn sim_setup_with(
     cfg: &Config,
@@ -256,14 +275,7 @@ pub async fn sim_setup_with(
         ((db - norm.ref_db + norm.span_db) / norm.span_db).clamp(0.0, 1.0)
     };
     let (lcfg, ocfg) = loop_config(cfg, Some(&level_at))?;
-    let runtime = Runtime::new(
-        lcfg,
-        ears,
-        norm,
-        client,
-        Box::new(crate::control::Classic { dead_zone: 0.02 }),
-        Observer::new(ocfg),
-    );
+    let runtime = assemble(lcfg, ocfg, ears, norm, client);
     Ok(SimSetup {
         world,
         runtime,
@@ -506,15 +518,7 @@ async fn hardware_setup(cfg: &Config) -> Result<(Runtime, Option<earshot_sim::Pt
         }
     };
     let client = Client::connect(cfg.base.client_config(endpoint)).await?;
-    let rt = Runtime::new(
-        lcfg,
-        ears,
-        norm,
-        client,
-        Box::new(crate::control::Classic { dead_zone: 0.02 }),
-        Observer::new(ocfg),
-    );
-    Ok((rt, pty, pcm_name))
+    Ok((assemble(lcfg, ocfg, ears, norm, client), pty, pcm_name))
 }
 
 /// Runs the daemon on `cfg`.

@@ -548,6 +548,18 @@ impl Runtime {
         &self.client
     }
 
+    /// The record of a tick that decided nothing.
+    fn held(&self, t: f64, stopped: bool) -> TickRecord {
+        TickRecord {
+            t,
+            sense: None,
+            action: self.action,
+            speed_m_s: 0.0,
+            observer: self.observer.score(),
+            stopped,
+        }
+    }
+
     /// One tick: sense, decide, act, remember, observe.
     pub async fn tick(&mut self) -> Result<TickRecord> {
         let now = Instant::now();
@@ -572,18 +584,11 @@ impl Runtime {
             self.hold_until = Some(now + self.cfg.link_hold);
         }
         if self.hold_until.is_some_and(|h| now < h) {
-            // The link is down or just back: stop, and let the robot come to rest. The
-            // ears and the memory go on, so the controller resumes with a current history.
+            // The link is down or just back: stop, and let the robot come to rest before
+            // the controller drives again. Nothing is remembered while it stands.
             self.link_stops += 1;
             self.client.set_velocity(0.0, 0.0).await?;
-            return Ok(TickRecord {
-                t,
-                sense: None,
-                action: self.action,
-                speed_m_s: 0.0,
-                observer: self.observer.score(),
-                stopped: true,
-            });
+            return Ok(self.held(t, true));
         }
         let Some(s) = sense.filter(|_| fresh) else {
             // No fresh ear reading: hold the robot until there is one.
@@ -591,14 +596,7 @@ impl Runtime {
                 self.stale_stops += 1;
                 self.client.set_velocity(0.0, 0.0).await?;
             }
-            return Ok(TickRecord {
-                t,
-                sense: None,
-                action: self.action,
-                speed_m_s: 0.0,
-                observer: self.observer.score(),
-                stopped: !fresh,
-            });
+            return Ok(self.held(t, !fresh));
         };
         self.history.push(s);
         let keep = self.controller.history_len().max(8);

@@ -13,7 +13,7 @@
 //! units and picked at run time. Reactive networks (two inputs) get their own kernel and the
 //! polynomial sigmoid (see [`Ffnn::near`]); a child that cannot enter the elite stops being
 //! scored once that is certain. Measured (`cargo bench --bench ga`, mean over seeds 1–8,
-//! one core of this Xeon): reactive 2-6-3 21.7 ms, memory-based 8-8-3 50.2 ms. Evaluation
+//! one core of this Xeon, two runs): reactive 2-6-3 18.8–21.7 ms, memory-based 8-8-3 42–50 ms. Evaluation
 //! is pure, so splitting the population over threads cannot change the result: a seed gives
 //! the same network on any number of cores.
 
@@ -167,6 +167,23 @@ fn apply_transfer(t: Transfer, acc: &mut [f32; LANES], near: bool) {
     }
 }
 
+/// Adds hidden node `h`'s activations, times its output weights, to the three outputs.
+#[inline(always)]
+fn add_node(
+    out: &mut [[f32; LANES]; OUTPUTS],
+    ho: &[f32],
+    hidden: usize,
+    h: usize,
+    acc: &[f32; LANES],
+) {
+    for (k, o) in out.iter_mut().enumerate() {
+        let w = ho[k * hidden + h];
+        for l in 0..LANES {
+            o[l] = w.mul_add(acc[l], o[l]);
+        }
+    }
+}
+
 /// Scores one lane of examples from the three outputs into the per-lane sums: argmax
 /// (first on ties, branch-free) against the target; a negative example scores when the
 /// network does something else.
@@ -222,12 +239,7 @@ fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
                 }
             }
             apply_transfer(net.transfer[h], &mut acc, NEAR);
-            for (k, o) in out.iter_mut().enumerate() {
-                let w = ho[k * net.hidden + h];
-                for l in 0..LANES {
-                    o[l] = w.mul_add(acc[l], o[l]);
-                }
-            }
+            add_node(&mut out, ho, net.hidden, h, &acc);
         }
         score_lanes(d, base, &out, &mut lanes);
         base += LANES;
@@ -320,12 +332,7 @@ fn score_pair<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
                 acc[l] = w1.mul_add(x1[l], w0.mul_add(x0[l], 0.0));
             }
             apply_transfer(t, &mut acc, NEAR);
-            for (k, o) in out.iter_mut().enumerate() {
-                let w = ho[k * net.hidden + h];
-                for l in 0..LANES {
-                    o[l] = w.mul_add(acc[l], o[l]);
-                }
-            }
+            add_node(&mut out, ho, net.hidden, h, &acc);
         }
         score_lanes(d, base, &out, &mut lanes);
         base += LANES;
