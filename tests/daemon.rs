@@ -540,11 +540,8 @@ async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
     use earshot::control::NetKind;
     use earshot::runtime::{LearningConfig, LifeEvent, Phase};
     let sim = earshot::runcmd::sim_setup(
-        // Starting 3.5 m back, so going straight changes what it hears and the memory
-        // soon holds every action's positives.
         WorldConfig {
             leader_wait_s: 600.0,
-            formation_distance_m: 3.5,
             ..WorldConfig::default()
         },
         3,
@@ -553,14 +550,20 @@ async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
     .await
     .unwrap();
     let (_world, rt) = (sim.world, sim.runtime);
-    // One positive per action is enough here: the point is the worker, not the follower,
-    // and a real-time explorer's memory depends on the machine's timing.
+    // The point is the worker, not the follower: a real-time explorer's memory depends on
+    // the machine's timing, so no sufficiency is asked, and the GA is made long (3,000
+    // generations, no early stop: a few hundred ms) so it surely outlasts a tick.
     let mut rt = rt.learn(LearningConfig {
         explore_min_ticks: 30,
         worker: true,
         train: earshot::learn::train::TrainConfig {
-            min_per_action: 1,
+            min_per_action: 0,
             validation_share: 0.0,
+            ga: earshot::learn::ga::GaConfig {
+                generations: 3000,
+                target_fitness: 2.0,
+                ..Default::default()
+            },
             ..Default::default()
         },
         ..LearningConfig::blank(NetKind::Reactive, 3)
@@ -605,7 +608,10 @@ async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
         .iter()
         .filter(|t| **t > started && **t <= swapped)
         .count();
-    assert!(ticks_between >= 1, "the loop ticked while the GA ran");
+    assert!(
+        ticks_between as f64 >= (train_ms / 100.0).floor(),
+        "the loop ticked while the GA ran: {ticks_between} ticks in {train_ms:.0} ms"
+    );
     let worst_gap = times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
     assert!(
         worst_gap < 0.25,
