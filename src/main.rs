@@ -224,6 +224,28 @@ enum Cmd {
         #[arg(long)]
         train_load: bool,
     },
+    /// The paper's experiment (section 8.7) in virtual time: each controller follows the
+    /// leader round the two-lap course and is measured the same way.
+    Course {
+        /// classic, reactive, memory, explore, oracle, or all.
+        #[arg(long, default_value = "all")]
+        controller: String,
+        /// Laps of the leader.
+        #[arg(long, default_value_t = 2)]
+        laps: u32,
+        /// Seed of the world, the explorer and the GA.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Start the learning controllers from this trained controller (no exploration).
+        #[arg(long)]
+        pretrained: Option<PathBuf>,
+        /// One JSON object per controller, a line each.
+        #[arg(long)]
+        json: bool,
+        /// Config file (default: the embedded configs/sim.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
         #[command(flatten)]
@@ -377,7 +399,9 @@ async fn run(cli: Cli) -> Result<()> {
             json,
             plot,
         } => earshot::learncmd::run_inspect(&controller, grid, json, plot.as_deref()),
-        Cmd::Run { .. } => unreachable!("handled before the runtime is built"),
+        Cmd::Run { .. } | Cmd::Course { .. } => {
+            unreachable!("handled before the runtime is built")
+        }
         Cmd::Square {
             base,
             side_m,
@@ -402,6 +426,64 @@ fn main() -> ExitCode {
         .init();
     // `run --fast` is virtual time: a single-threaded runtime whose clock starts paused and
     // jumps to the next timer whenever every task waits, so a seeded run repeats exactly.
+    if let Cmd::Course {
+        controller,
+        laps,
+        seed,
+        pretrained,
+        json,
+        config,
+    } = &cli.command
+    {
+        let loaded = match config {
+            Some(path) => Config::load(path),
+            None => Config::parse(
+                earshot::config::SIM_TOML,
+                std::path::Path::new("configs/sim.toml (embedded)"),
+            ),
+        };
+        let cfg = match loaded {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("earshot: {e}");
+                return ExitCode::from(2);
+            }
+        };
+        let who = match earshot::coursecmd::Who::parse(controller) {
+            Ok(w) => w,
+            Err(e) => {
+                eprintln!("earshot: --controller: {e}");
+                return ExitCode::from(2);
+            }
+        };
+        if *laps == 0 || *laps > 20 {
+            eprintln!("earshot: --laps {laps}: allowed 1..=20");
+            return ExitCode::from(2);
+        }
+        let opts = earshot::coursecmd::CourseOptions {
+            who,
+            laps: *laps,
+            seed: *seed,
+            pretrained: pretrained.clone(),
+        };
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .start_paused(true)
+            .build();
+        return match rt {
+            Ok(rt) => match rt.block_on(earshot::coursecmd::run(&cfg, &opts, *json)) {
+                Ok(_) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("earshot: {e:#}");
+                    ExitCode::from(1)
+                }
+            },
+            Err(e) => {
+                eprintln!("earshot: cannot start the async runtime: {e}");
+                ExitCode::from(1)
+            }
+        };
+    }
     if let Cmd::Run {
         config,
         duration,

@@ -320,6 +320,14 @@ impl Runtime {
         }
     }
 
+    /// Drives with `controller` (no learning).
+    pub fn with_controller(mut self, controller: Box<dyn Controller>) -> Self {
+        self.controller = controller;
+        self.learning = None;
+        self.phase = Phase::Fixed;
+        self
+    }
+
     /// Makes this a learning robot: from `start_from` it follows at once, else it explores
     /// first, then trains and follows.
     pub fn learn(mut self, cfg: LearningConfig) -> Self {
@@ -607,7 +615,10 @@ impl Runtime {
         self.action = self.controller.decide(&self.history, self.action);
         // The louder ear, not the mean: cardioid ears turned away from a close leader hear
         // it quieter on average and would drive on into it.
-        let speed = self.cfg.governor.speed(s.left.max(s.right));
+        let speed = self
+            .controller
+            .speed_m_s(self.cfg.governor.speed(s.left.max(s.right)))
+            .clamp(0.0, self.cfg.governor.max_speed_m_s);
         let turn = self.action.turn_sign() * self.cfg.turn_rate_deg_s.to_radians();
         self.client.set_velocity(speed, turn).await?;
         self.memory.push(Sample {

@@ -108,6 +108,11 @@ pub trait Controller: Send {
     fn history_len(&self) -> usize {
         1
     }
+    /// Forward speed, m/s, given the governor's: the governor's, unless the controller
+    /// knows better (the course's oracle knows the true range).
+    fn speed_m_s(&mut self, governor: f64) -> f64 {
+        governor
+    }
 }
 
 /// The paper's baseline (Braitenberg): turn toward the louder ear outside a dead zone.
