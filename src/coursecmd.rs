@@ -72,6 +72,110 @@ impl Who {
     }
 }
 
+/// The course variants of issue 6: each changes the world at `event_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scenario {
+    /// The paper's course as it is.
+    Plain,
+    /// The follower starts 1.5 m in front of the waiting leader, facing away, with omni ears
+    /// (no front/back cue: only the trend can tell, §8.5).
+    Backward,
+    /// The left ear loses 6 dB halfway round.
+    EarFault,
+    /// The left wheel runs 10 % slow halfway round.
+    MotorBias,
+    /// The leader's tone moves from 2,000 to 2,150 Hz (within the band) halfway round.
+    ToneShift,
+}
+
+impl Scenario {
+    /// Every scenario.
+    pub const ALL: [Scenario; 5] = [
+        Scenario::Plain,
+        Scenario::Backward,
+        Scenario::EarFault,
+        Scenario::MotorBias,
+        Scenario::ToneShift,
+    ];
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Plain => "plain",
+            Scenario::Backward => "backward",
+            Scenario::EarFault => "ear-fault",
+            Scenario::MotorBias => "motor-bias",
+            Scenario::ToneShift => "tone-shift",
+        }
+    }
+
+    /// Parses a name.
+    pub fn parse(s: &str) -> Result<Scenario, String> {
+        Scenario::ALL
+            .iter()
+            .copied()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown scenario {s:?}: plain, backward, ear-fault, motor-bias or tone-shift"
+                )
+            })
+    }
+
+    /// The world for this scenario with the leader waiting `wait_s` and driving `laps`,
+    /// and the time of its event (None for the plain course).
+    pub fn world(self, wait_s: f64, laps: u32) -> Result<(WorldConfig, Option<f64>)> {
+        let mut leader = LeaderPath::paper_course();
+        if let LeaderPath::Course { laps: l, .. } = &mut leader {
+            *l = laps;
+        }
+        let lap_s = earshot_sim::Leader::new(leader.clone())?.lap_length_m() / 0.3;
+        let halfway = wait_s + laps as f64 * lap_s / 2.0;
+        let mut cfg = WorldConfig {
+            leader: leader.clone(),
+            leader_wait_s: wait_s,
+            ..WorldConfig::default()
+        };
+        let at = |change| earshot_sim::Scheduled {
+            at_s: halfway,
+            change,
+        };
+        let event = match self {
+            Scenario::Plain => None,
+            Scenario::Backward => {
+                let p = earshot_sim::Leader::new(leader)?.pose();
+                cfg.follower_start = Some((
+                    p.x_m + 1.5 * p.yaw_rad.cos(),
+                    p.y_m + 1.5 * p.yaw_rad.sin(),
+                    p.yaw_rad,
+                ));
+                cfg.acoustics.directivity = earshot_sim::Directivity::Omni;
+                Some(0.0)
+            }
+            Scenario::EarFault => {
+                cfg.schedule.push(at(earshot_sim::Change::EarGainDb {
+                    left_db: -6.0,
+                    right_db: 0.0,
+                }));
+                Some(halfway)
+            }
+            Scenario::MotorBias => {
+                cfg.schedule.push(at(earshot_sim::Change::WheelGain {
+                    left: 0.9,
+                    right: 1.0,
+                }));
+                Some(halfway)
+            }
+            Scenario::ToneShift => {
+                cfg.schedule
+                    .push(at(earshot_sim::Change::ToneHz { hz: 2150.0 }));
+                Some(halfway)
+            }
+        };
+        Ok((cfg, event))
+    }
+}
+
 /// The classic controller's dead zone on the course.
 pub const CLASSIC_DEAD_ZONE: f64 = 0.02;
 
@@ -140,6 +244,10 @@ pub struct Row {
     pub figures: Figures,
     /// Controllers trained.
     pub retrains: usize,
+    /// When the scenario's event happened, s (null on the plain course).
+    pub event_s: Option<f64>,
+    /// From the event until back in formation (5 s unbroken), s; null if never.
+    pub recovery_s: Option<f64>,
     /// Simulated seconds.
     pub sim_s: f64,
     /// Wall seconds.
@@ -151,6 +259,10 @@ pub struct Row {
 pub struct CourseOptions {
     /// Controllers to run.
     pub who: Vec<Who>,
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Write each controller's plots (and the plotted series as CSV) here.
+    pub plot_dir: Option<PathBuf>,
     /// Laps of the leader.
     pub laps: u32,
     /// Seed.
@@ -168,21 +280,16 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
         }
         _ => None,
     };
-    // Learners explore around the waiting leader, as `run` does; the others start at once.
+    // Learners explore around the waiting leader, as `run` does; the others start at once
+    // (but for `backward`, where the leader waits a minute for them to turn round).
     let wait_s = if who.learns() && pretrained.is_none() {
         cfg.world.leader_wait_s
+    } else if opts.scenario == Scenario::Backward {
+        60.0
     } else {
         5.0
     };
-    let mut leader = LeaderPath::paper_course();
-    if let LeaderPath::Course { laps, .. } = &mut leader {
-        *laps = opts.laps;
-    }
-    let world_cfg = WorldConfig {
-        leader,
-        leader_wait_s: wait_s,
-        ..WorldConfig::default()
-    };
+    let (world_cfg, event_s) = opts.scenario.world(wait_s, opts.laps)?;
     let sim = crate::runcmd::sim_setup_with(cfg, world_cfg, opts.seed, true).await?;
     let (world, mut rt) = (sim.world, sim.runtime);
     let kind = if who == Who::Memory {
@@ -238,8 +345,10 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
     let mut fig = figures(&ticks, &c, wait_s);
     fig.explore_ticks = explore_ticks;
     let row = Row {
+        recovery_s: event_s.and_then(|e| crate::metrics::recovery_s(&ticks, &c, e)),
+        event_s,
         controller: who.name().into(),
-        scenario: "plain".into(),
+        scenario: opts.scenario.name().into(),
         seed: opts.seed,
         laps_completed: world.leader().laps_completed(),
         figures: fig,
@@ -251,11 +360,55 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
     Ok((row, ticks))
 }
 
+/// Writes `<controller>-distance-heading.png`, `<controller>-trajectories.png` and the
+/// plotted series, `<controller>-series.csv`, into `dir`.
+fn write_series(dir: &std::path::Path, row: &Row, ticks: &[Tick]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let rows: Vec<crate::plots::Row> = ticks
+        .iter()
+        .map(|k| crate::plots::Row {
+            t: k.t,
+            distance_m: k.distance_m(),
+            heading_diff_deg: k.heading_diff_deg(),
+            leader: (k.leader.0, k.leader.1),
+            follower: (k.follower.0, k.follower.1),
+        })
+        .collect();
+    let prefix = format!("{}-", row.controller);
+    crate::plots::write_plots(
+        dir,
+        &prefix,
+        &format!("{} ({}): ", row.controller, row.scenario),
+        &rows,
+    )?;
+    let mut csv = String::from("t_s,distance_m,heading_diff_deg,bearing_deg,leader_x_m,leader_y_m,follower_x_m,follower_y_m,action\n");
+    for k in ticks {
+        csv.push_str(&format!(
+            "{:.3},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{}\n",
+            k.t,
+            k.distance_m(),
+            k.heading_diff_deg(),
+            k.bearing_deg(),
+            k.leader.0,
+            k.leader.1,
+            k.follower.0,
+            k.follower.1,
+            k.action.name()
+        ));
+    }
+    let path = dir.join(format!("{prefix}series.csv"));
+    crate::learn::memory::write_atomic(&path, csv.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// Runs every controller asked for; prints the table (or JSON lines) and returns the rows.
 pub async fn run(cfg: &Config, opts: &CourseOptions, json: bool) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for &who in &opts.who {
-        let (row, _ticks) = run_one(cfg, who, opts).await?;
+        let (row, ticks) = run_one(cfg, who, opts).await?;
+        if let Some(dir) = &opts.plot_dir {
+            write_series(dir, &row, &ticks)?;
+        }
         if json {
             println!("{}", serde_json::to_string(&row)?);
         }
@@ -295,6 +448,17 @@ pub async fn run(cfg: &Config, opts: &CourseOptions, json: bool) -> Result<Vec<R
                 f.lost,
                 r.retrains,
                 r.wall_s
+            );
+        }
+        for r in rows.iter().filter(|r| r.event_s.is_some()) {
+            println!(
+                "{}: {} at {:.0} s; back in formation {}",
+                r.controller,
+                r.scenario,
+                r.event_s.unwrap_or(0.0),
+                r.recovery_s
+                    .map(|x| format!("after {x:.1} s"))
+                    .unwrap_or_else(|| "never".into())
             );
         }
     }

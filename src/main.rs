@@ -245,6 +245,13 @@ enum Cmd {
         /// Config file (default: the embedded configs/sim.toml).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// plain, backward, ear-fault, motor-bias or tone-shift.
+        #[arg(long, default_value = "plain")]
+        scenario: String,
+        /// Write each controller's PNGs (distance and heading over time, trajectories) and
+        /// the plotted series (CSV) into this folder.
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
@@ -433,6 +440,8 @@ fn main() -> ExitCode {
         pretrained,
         json,
         config,
+        scenario,
+        plot,
     } = &cli.command
     {
         let loaded = match config {
@@ -460,8 +469,17 @@ fn main() -> ExitCode {
             eprintln!("earshot: --laps {laps}: allowed 1..=20");
             return ExitCode::from(2);
         }
+        let scenario = match earshot::coursecmd::Scenario::parse(scenario) {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("earshot: --scenario: {e}");
+                return ExitCode::from(2);
+            }
+        };
         let opts = earshot::coursecmd::CourseOptions {
             who,
+            scenario,
+            plot_dir: plot.clone(),
             laps: *laps,
             seed: *seed,
             pretrained: pretrained.clone(),

@@ -358,6 +358,12 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 
 /// Writes `distance-heading.png` and `trajectories.png` into `dir`; returns their paths.
 pub fn write_run_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
+    write_plots(dir, "", "", rows)
+}
+
+/// The same plots named `<prefix>distance-heading.png` and `<prefix>trajectories.png`,
+/// with `title` ahead of each panel's title.
+pub fn write_plots(dir: &Path, prefix: &str, title: &str, rows: &[Row]) -> Result<Vec<PathBuf>> {
     let t_end = rows.last().map(|r| r.t).unwrap_or(1.0).max(1.0);
     let mut c = Canvas::new(900, 560);
     let dmax = range(rows.iter().map(|r| r.distance_m)).1.max(1.0);
@@ -369,7 +375,12 @@ pub fn write_run_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
         xr: (0.0, t_end),
         yr: (0.0, dmax * 1.05),
     };
-    top.axes(&mut c, "distance to the leader", "time s", "m");
+    top.axes(
+        &mut c,
+        &format!("{title}distance to the leader"),
+        "time s",
+        "m",
+    );
     top.series(&mut c, rows.iter().map(|r| (r.t, r.distance_m)), BLUE);
     let bottom = Panel {
         x0: 70.0,
@@ -390,7 +401,7 @@ pub fn write_run_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
         rows.iter().map(|r| (r.t, r.heading_diff_deg)),
         ORANGE,
     );
-    let p1 = dir.join("distance-heading.png");
+    let p1 = dir.join(format!("{prefix}distance-heading.png"));
     c.png(&p1)?;
 
     let xs = range(rows.iter().flat_map(|r| [r.leader.0, r.follower.0]));
@@ -407,12 +418,17 @@ pub fn write_run_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
         xr: (cx - span / 2.0, cx + span / 2.0),
         yr: (cy - span / 2.0, cy + span / 2.0),
     };
-    p.axes(&mut c, "trajectories from above", "x m", "y m");
+    p.axes(
+        &mut c,
+        &format!("{title}trajectories from above"),
+        "x m",
+        "y m",
+    );
     p.series(&mut c, rows.iter().map(|r| r.leader), ORANGE);
     p.series(&mut c, rows.iter().map(|r| r.follower), BLUE);
     c.text(80, 652, "leader", ORANGE);
     c.text(140, 652, "follower", BLUE);
-    let p2 = dir.join("trajectories.png");
+    let p2 = dir.join(format!("{prefix}trajectories.png"));
     c.png(&p2)?;
     Ok(vec![p1, p2])
 }
