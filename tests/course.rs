@@ -79,3 +79,127 @@ fn unknown_controller_is_a_usage_error() {
     assert!(String::from_utf8_lossy(&o.stderr)
         .contains("classic, reactive, memory, explore, oracle or all"));
 }
+
+/// Each scenario's event happens when stated and changes the world by the stated amount:
+/// read from the world itself, and for the ear fault also from what the ears report.
+#[tokio::test(start_paused = true)]
+async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
+    use earshot::coursecmd::Scenario;
+    use std::time::Duration;
+    let cfg =
+        earshot::config::Config::parse(earshot::config::SIM_TOML, std::path::Path::new("sim.toml"))
+            .unwrap();
+    for sc in [Scenario::EarFault, Scenario::MotorBias, Scenario::ToneShift] {
+        let (world_cfg, event) = sc.world(5.0, 2).unwrap();
+        let event = event.unwrap();
+        // Halfway through two laps of 36 m at 0.3 m/s (the rounded corners take a little off).
+        let lap_s = 2.0 * (12.0 + 6.0) / 0.3;
+        assert!((event - (5.0 + lap_s)).abs() < 5.0, "halfway: {event}");
+        let sim = earshot::runcmd::sim_setup_with(&cfg, world_cfg, 1, true)
+            .await
+            .unwrap();
+        // The classic follower keeps the leader close (the ears well above their noise); the
+        // step is read in the three ticks either side, before it has turned much.
+        let (world, mut rt) = (sim.world, sim.runtime);
+        let mut diffs = Vec::new();
+        let w = world.clone();
+        let before = (
+            world.acoustics(),
+            world.emulator().with_robot(|r| r.conditions()),
+        );
+        // Up to 2 s before the event, then to 2 s after it.
+        // The world's clock started before the loop's: run to 2 s before the event in
+        // world time, and stamp what the ears report with world time.
+        rt.run_for(
+            Duration::from_secs_f64(event - 2.0 - world.clock_s()),
+            |_| {},
+        )
+        .await
+        .unwrap();
+        let just_before = (
+            world.acoustics(),
+            world.emulator().with_robot(|r| r.conditions()),
+        );
+        rt.run_for(Duration::from_secs(4), |r| {
+            if let Some(s) = r.sense {
+                diffs.push((w.clock_s(), s.left - s.right));
+            }
+        })
+        .await
+        .unwrap();
+        let after = (
+            world.acoustics(),
+            world.emulator().with_robot(|r| r.conditions()),
+        );
+        assert_eq!(
+            before.0, just_before.0,
+            "{sc:?}: nothing changed before the event"
+        );
+        assert_eq!(before.1, just_before.1);
+        match sc {
+            Scenario::EarFault => {
+                assert_eq!(after.0.ear_gain_db, (-6.0, 0.0));
+                // What the ears report: 6 dB on a 60 dB span is 0.1 off the balance.
+                let mean = |from: f64, to: f64| {
+                    let v: Vec<f64> = diffs
+                        .iter()
+                        .filter(|(t, _)| *t >= from && *t < to)
+                        .map(|d| d.1)
+                        .collect();
+                    v.iter().sum::<f64>() / v.len() as f64
+                };
+                let step = mean(event + 0.05, event + 0.35) - mean(event - 0.35, event - 0.05);
+                assert!(
+                    (step + 0.1).abs() < 0.03,
+                    "left − right stepped by {step:.3}"
+                );
+            }
+            Scenario::MotorBias => assert_eq!(after.1.wheel_gain, (0.9, 1.0)),
+            Scenario::ToneShift => assert_eq!(after.0.tone_hz, 2150.0),
+            _ => unreachable!(),
+        }
+        rt.shutdown().await.unwrap();
+    }
+}
+
+#[test]
+fn plots_exist_and_their_series_match_the_figures() {
+    let dir = std::env::temp_dir().join(format!("earshot-course-plot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(["course", "--json", "--controller", "classic", "--plot"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let row: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for f in ["classic-distance-heading.png", "classic-trajectories.png"] {
+        let bytes = std::fs::read(dir.join(f)).unwrap();
+        assert!(bytes.len() > 1000 && bytes.starts_with(b"\x89PNG"), "{f}");
+    }
+    let csv = std::fs::read_to_string(dir.join("classic-series.csv")).unwrap();
+    let d: Vec<(f64, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let mut it = l.split(',');
+            (
+                it.next().unwrap().parse().unwrap(),
+                it.next().unwrap().parse().unwrap(),
+            )
+        })
+        .collect();
+    // The figures cover the course, from the leader's departure (5 s for classic).
+    let course: Vec<f64> = d.iter().filter(|(t, _)| *t >= 5.0).map(|x| x.1).collect();
+    let max = course.iter().copied().fold(0.0, f64::max);
+    let mean = course.iter().sum::<f64>() / course.len() as f64;
+    assert!(
+        (max - row["max_distance_m"].as_f64().unwrap()).abs() < 1e-4,
+        "{max} vs {row}"
+    );
+    assert!(
+        (mean - row["mean_distance_m"].as_f64().unwrap()).abs() < 1e-4,
+        "{mean} vs {row}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
