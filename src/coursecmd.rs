@@ -176,8 +176,22 @@ impl Scenario {
     }
 }
 
-/// The classic controller's dead zone on the course.
-pub const CLASSIC_DEAD_ZONE: f64 = 0.02;
+/// The classic controller's dead zone on the course: the widest that passes both the plain
+/// course and `backward` (omni ears), the rule for a fair baseline. Sweep over seeds
+/// 1–5 (`earshot course --controller classic --dead-zone D --scenario S --seed N`):
+///
+/// | dead zone | plain: formation, reversals/min | backward: formation, lost |
+/// |---|---|---|
+/// | 0.0 | 1.00, 66–69 | 0.96, never |
+/// | 0.002 | 1.00, 61 | 0.82–0.91, lost 5/5 (beyond 6 m while turning round) |
+/// | 0.005 | 1.00, 67–68 | 0.00, lost 5/5 |
+/// | 0.01 | 1.00, 5–11 | 0.00, lost 5/5 |
+/// | 0.02 | 1.00, 0 | 0.00, lost 5/5 |
+/// | 0.04 | 1.00, 0 | 0.00, lost 5/5 |
+///
+/// Only a zero dead zone turns round on omni ears (any straight zone lets the follower
+/// drive off with the leader behind it, balanced), and it pays for it in reversals.
+pub const CLASSIC_DEAD_ZONE: f64 = 0.0;
 
 /// Pure pursuit on the truth: turn toward the leader's bearing outside ±5°, drive at the
 /// governor's top speed scaled by how far beyond the formation distance it is.
@@ -269,6 +283,8 @@ pub struct CourseOptions {
     pub seed: u64,
     /// A trained controller to start the learners from (no exploration).
     pub pretrained: Option<PathBuf>,
+    /// The classic controller's dead zone (|L − R|, normalized).
+    pub classic_dead_zone: f64,
 }
 
 /// Runs one controller round the course; its row and its ticks.
@@ -289,7 +305,9 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
     } else {
         5.0
     };
-    let (world_cfg, event_s) = opts.scenario.world(wait_s, opts.laps)?;
+    let (mut world_cfg, event_s) = opts.scenario.world(wait_s, opts.laps)?;
+    // The seed draws the ears' noise too, so seeds differ for every controller.
+    world_cfg.acoustics.seed = opts.seed;
     let sim = crate::runcmd::sim_setup_with(cfg, world_cfg, opts.seed, true).await?;
     let (world, mut rt) = (sim.world, sim.runtime);
     let kind = if who == Who::Memory {
@@ -299,7 +317,7 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
     };
     rt = match who {
         Who::Classic => rt.with_controller(Box::new(crate::control::Classic {
-            dead_zone: CLASSIC_DEAD_ZONE,
+            dead_zone: opts.classic_dead_zone,
         })),
         Who::Explore => rt.with_controller(Box::new(Explorer::new(1.05, opts.seed))),
         Who::Oracle => rt.with_controller(Box::new(Oracle::new(

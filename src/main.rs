@@ -252,6 +252,9 @@ enum Cmd {
         /// the plotted series (CSV) into this folder.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// The classic controller's dead zone, |left − right| in normalized levels.
+        #[arg(long, default_value_t = earshot::coursecmd::CLASSIC_DEAD_ZONE)]
+        dead_zone: f64,
     },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
@@ -442,6 +445,7 @@ fn main() -> ExitCode {
         config,
         scenario,
         plot,
+        dead_zone,
     } = &cli.command
     {
         let loaded = match config {
@@ -483,6 +487,7 @@ fn main() -> ExitCode {
             laps: *laps,
             seed: *seed,
             pretrained: pretrained.clone(),
+            classic_dead_zone: *dead_zone,
         };
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
