@@ -425,6 +425,17 @@ async fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// The config of `run` and `course`: the file given, else the embedded simulated default.
+fn load_run_config(path: Option<&std::path::Path>) -> Result<Config, ConfigError> {
+    match path {
+        Some(p) => Config::load(p),
+        None => Config::parse(
+            earshot::config::SIM_TOML,
+            std::path::Path::new("configs/sim.toml (embedded)"),
+        ),
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
@@ -448,14 +459,7 @@ fn main() -> ExitCode {
         dead_zone,
     } = &cli.command
     {
-        let loaded = match config {
-            Some(path) => Config::load(path),
-            None => Config::parse(
-                earshot::config::SIM_TOML,
-                std::path::Path::new("configs/sim.toml (embedded)"),
-            ),
-        };
-        let cfg = match loaded {
+        let cfg = match load_run_config(config.as_deref()) {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("earshot: {e}");
@@ -522,14 +526,7 @@ fn main() -> ExitCode {
         train_load,
     } = cli.command
     {
-        let loaded = match &config {
-            Some(path) => Config::load(path),
-            None => Config::parse(
-                earshot::config::SIM_TOML,
-                std::path::Path::new("configs/sim.toml (embedded)"),
-            ),
-        };
-        let mut cfg = match loaded {
+        let mut cfg = match load_run_config(config.as_deref()) {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("earshot: {e}");

@@ -205,14 +205,20 @@ fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
     let _ = std::fs::remove_file(&sock_path);
 }
 
-#[tokio::test(start_paused = true)]
-async fn stale_ears_stop_the_robot_within_300_ms_and_it_drives_on_after() {
-    let sim = earshot::runcmd::sim_setup(WorldConfig::default(), 4, true)
+/// The classic follower on the course, 20 s in and moving (virtual time).
+async fn following(seed: u64) -> (earshot_sim::World, earshot::runtime::Runtime) {
+    let sim = earshot::runcmd::sim_setup(WorldConfig::default(), seed, true)
         .await
         .unwrap();
     let (world, mut rt) = (sim.world, sim.runtime);
     rt.run_for(Duration::from_secs(20), |_| {}).await.unwrap();
     assert!(world.emulator().snapshot().linear_m_s > 0.1, "following");
+    (world, rt)
+}
+
+#[tokio::test(start_paused = true)]
+async fn stale_ears_stop_the_robot_within_300_ms_and_it_drives_on_after() {
+    let (world, mut rt) = following(4).await;
     let t_stall = tokio::time::Instant::now();
     world.set_ears_stalled(true);
     let mut stopped_at = None;
@@ -240,13 +246,8 @@ async fn stale_ears_stop_the_robot_within_300_ms_and_it_drives_on_after() {
 
 #[tokio::test(start_paused = true)]
 async fn a_link_drop_stops_the_robot_and_the_client_reconnects() {
-    let sim = earshot::runcmd::sim_setup(WorldConfig::default(), 5, true)
-        .await
-        .unwrap();
-    let (world, mut rt) = (sim.world, sim.runtime);
-    rt.run_for(Duration::from_secs(20), |_| {}).await.unwrap();
+    let (world, mut rt) = following(5).await;
     let before = world.emulator().snapshot();
-    assert!(before.linear_m_s > 0.1, "following");
     world.emulator().drop_connections();
     let mut min_speed = f64::INFINITY;
     let w = world.clone();
