@@ -118,6 +118,18 @@ pub struct RawWorld {
     pub leader_wait_s: Option<f64>,
     /// Seed of the world.
     pub seed: Option<u64>,
+    /// The left ear's gain error, dB (a mismatched microphone).
+    pub left_ear_gain_db: Option<f64>,
+    /// The right ear's gain error, dB.
+    pub right_ear_gain_db: Option<f64>,
+    /// The leader's tone, Hz.
+    pub tone_hz: Option<f64>,
+    /// The leader makes no sound.
+    pub leader_silent: Option<bool>,
+    /// The ears are wired the other way round.
+    pub swap_channels: Option<bool>,
+    /// The leader's source level, dB at 1 m.
+    pub source_level_db: Option<f64>,
 }
 
 /// The whole file as written.
@@ -217,6 +229,16 @@ pub struct SimWorldConfig {
     pub leader_wait_s: f64,
     /// World seed.
     pub seed: u64,
+    /// Ear gain errors (left, right), dB.
+    pub ear_gain_db: (f64, f64),
+    /// The leader's tone, Hz.
+    pub tone_hz: f64,
+    /// The leader makes no sound.
+    pub leader_silent: bool,
+    /// The ears are wired the other way round.
+    pub swap_channels: bool,
+    /// The leader's source level, dB at 1 m (None: the world's).
+    pub source_level_db: Option<f64>,
 }
 
 /// Where the base is.
@@ -616,6 +638,38 @@ impl Config {
             )?
             .unwrap_or(200.0),
             seed: w.seed.unwrap_or(1),
+            ear_gain_db: (
+                check(
+                    path,
+                    "world.left_ear_gain_db",
+                    w.left_ear_gain_db,
+                    -40.0,
+                    40.0,
+                    "dB",
+                )?
+                .unwrap_or(0.0),
+                check(
+                    path,
+                    "world.right_ear_gain_db",
+                    w.right_ear_gain_db,
+                    -40.0,
+                    40.0,
+                    "dB",
+                )?
+                .unwrap_or(0.0),
+            ),
+            tone_hz: check(path, "world.tone_hz", w.tone_hz, 100.0, 10_000.0, "Hz")?
+                .unwrap_or(2000.0),
+            leader_silent: w.leader_silent.unwrap_or(false),
+            swap_channels: w.swap_channels.unwrap_or(false),
+            source_level_db: check(
+                path,
+                "world.source_level_db",
+                w.source_level_db,
+                -120.0,
+                40.0,
+                "dB at 1 m",
+            )?,
         };
         Ok(Config {
             ears,

@@ -5,6 +5,7 @@
 //! simulated world). Only this crate knows files, the command line and systemd.
 
 pub mod basecmd;
+pub mod calibcmd;
 pub mod calibration;
 pub mod config;
 pub mod control;

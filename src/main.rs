@@ -256,6 +256,25 @@ enum Cmd {
         #[arg(long, default_value_t = earshot::coursecmd::CLASSIC_DEAD_ZONE)]
         dead_zone: f64,
     },
+    /// Calibrate the ears once per robot: noise floor, the leader's tone, gains and wiring
+    /// from a 360° turn in place, and the levels across the following band.
+    Calibrate {
+        /// Config file (default: the embedded configs/sim.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The profile to write (default: calibration/ROBOT.toml).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Do not wait for the operator between steps.
+        #[arg(long)]
+        yes: bool,
+        /// Print the result as one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Virtual time (the simulated robot only).
+        #[arg(long)]
+        fast: bool,
+    },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
         #[command(flatten)]
@@ -409,7 +428,7 @@ async fn run(cli: Cli) -> Result<()> {
             json,
             plot,
         } => earshot::learncmd::run_inspect(&controller, grid, json, plot.as_deref()),
-        Cmd::Run { .. } | Cmd::Course { .. } => {
+        Cmd::Run { .. } | Cmd::Course { .. } | Cmd::Calibrate { .. } => {
             unreachable!("handled before the runtime is built")
         }
         Cmd::Square {
@@ -447,6 +466,58 @@ fn main() -> ExitCode {
         .init();
     // `run --fast` is virtual time: a single-threaded runtime whose clock starts paused and
     // jumps to the next timer whenever every task waits, so a seeded run repeats exactly.
+    if let Cmd::Calibrate {
+        config,
+        out,
+        yes,
+        json,
+        fast,
+    } = &cli.command
+    {
+        let cfg = match load_run_config(config.as_deref()) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("earshot: {e}");
+                return ExitCode::from(2);
+            }
+        };
+        let out = out
+            .clone()
+            .unwrap_or_else(|| earshot::calibcmd::default_out(&cfg));
+        let mut b = tokio::runtime::Builder::new_current_thread();
+        b.enable_all();
+        if *fast {
+            b.start_paused(true);
+        }
+        return match b.build() {
+            Ok(rt) => {
+                match rt.block_on(earshot::calibcmd::calibrate(&cfg, &out, *yes, *json, *fast)) {
+                    Ok(r) => {
+                        if *json {
+                            println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                        } else {
+                            println!(
+                            "tone {:.0} Hz ({:.1} dB above the noise), band {:.0}..{:.0} Hz; noise floor L {:.1} R {:.1} dB; gain correction L {:+.2} R {:+.2} dB; channels {}; fit R² {:.3}; levels near {:.3} far {:.3}",
+                            r.peak_hz, r.snr_db, r.band_hz[0], r.band_hz[1], r.noise_floor_db[0], r.noise_floor_db[1],
+                            r.gain_db[0], r.gain_db[1], if r.swapped { "SWAPPED (corrected in the profile)" } else { "as wired" },
+                            r.fit_r2, r.range_levels[0], r.range_levels[1]
+                        );
+                            println!("profile: {}", r.out);
+                        }
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        eprintln!("earshot: {e:#}");
+                        ExitCode::from(1)
+                    }
+                }
+            }
+            Err(e) => {
+                eprintln!("earshot: cannot start the async runtime: {e}");
+                ExitCode::from(1)
+            }
+        };
+    }
     if let Cmd::Course {
         controller,
         laps,

@@ -197,6 +197,81 @@ fn loop_config(
     ))
 }
 
+/// The world's `[world]` knobs (ear gain errors, tone, a silent leader) on `world_cfg`.
+pub fn apply_world_knobs(cfg: &Config, mut world_cfg: WorldConfig) -> WorldConfig {
+    let w = &cfg.world;
+    if w.ear_gain_db != (0.0, 0.0) {
+        world_cfg.acoustics.ear_gain_db = w.ear_gain_db;
+    }
+    world_cfg.acoustics.tone_hz = w.tone_hz;
+    if let Some(db) = w.source_level_db {
+        world_cfg.acoustics.source_level_db = db;
+    }
+    if w.leader_silent {
+        world_cfg.acoustics.source_level_db = -300.0;
+    }
+    world_cfg
+}
+
+/// The simulated ears, wired as `[world] swap_channels` says.
+pub fn sim_pcm(cfg: &Config, world: &World) -> Box<dyn earshot_ears::PcmSource> {
+    if cfg.world.swap_channels {
+        Box::new(Swapped(Box::new(world.ears())))
+    } else {
+        Box::new(world.ears())
+    }
+}
+
+/// A stereo source with its channels crossed: the wiring fault calibration must find.
+pub struct Swapped(pub Box<dyn earshot_ears::PcmSource>);
+
+impl earshot_ears::PcmSource for Swapped {
+    fn sample_rate_hz(&self) -> u32 {
+        self.0.sample_rate_hz()
+    }
+
+    fn name(&self) -> String {
+        self.0.name()
+    }
+
+    fn pull(
+        &mut self,
+        max_frames: usize,
+        out: &mut Vec<f32>,
+    ) -> Result<usize, earshot_ears::EarsError> {
+        let start = out.len();
+        let n = self.0.pull(max_frames, out)?;
+        for pair in out[start..].chunks_exact_mut(2) {
+            pair.swap(0, 1);
+        }
+        Ok(n)
+    }
+}
+
+/// The normalizer and band from `[ears]` and the calibration profile it names (checked
+/// against `device` and the rate); `default_ref_db` when neither gives the 1.0 level.
+fn normalizer(cfg: &Config, device: &str, default_ref_db: f64) -> Result<(Normalizer, (f64, f64))> {
+    let mut norm = Normalizer {
+        ref_db: cfg.ears.ref_db.unwrap_or(default_ref_db),
+        span_db: cfg.ears.span_db,
+        gain_db: (0.0, 0.0),
+        swap: false,
+    };
+    let mut band = cfg.ears.band_hz;
+    if let Some(path) = &cfg.ears.calibration {
+        let cal = crate::calibration::Calibration::load_for(path, device, cfg.ears.sample_rate_hz)
+            .map_err(anyhow::Error::msg)?;
+        norm = Normalizer {
+            ref_db: cfg.ears.ref_db.unwrap_or(cal.ref_db),
+            span_db: cal.span_db,
+            gain_db: (cal.gain_db[0], cal.gain_db[1]),
+            swap: cal.swapped,
+        };
+        band = (cal.band_hz[0], cal.band_hz[1]);
+    }
+    Ok((norm, band))
+}
+
 /// The loop over its parts, driven by the classic controller until `Runtime::learn`
 /// replaces it.
 fn assemble(
@@ -230,7 +305,7 @@ pub async fn sim_setup_with(
         ),
     };
     let world = World::new(
-        world_cfg,
+        apply_world_knobs(cfg, world_cfg),
         profile::by_key(&key).context("emulator profile")?,
         seed,
     )?;
@@ -251,24 +326,21 @@ pub async fn sim_setup_with(
     };
     let ccfg: ClientConfig = cfg.base.client_config(endpoint);
     let client = Client::connect(ccfg).await?;
+    let pcm = sim_pcm(cfg, &world);
+    let (norm, band) = normalizer(
+        cfg,
+        &earshot_ears::PcmSource::name(&*pcm),
+        // The simulated ears' own scale: 1.0 at the on-axis level 0.5 m from the leader.
+        world.acoustics().source_level_db + 6.02,
+    )?;
     let ears = Ears::new(
-        Box::new(world.ears()),
+        pcm,
         BandConfig {
-            band_low_hz: cfg.ears.band_hz.0,
-            band_high_hz: cfg.ears.band_hz.1,
-            ..BandConfig::around(48_000, (cfg.ears.band_hz.0 + cfg.ears.band_hz.1) / 2.0)
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
         },
     )?;
-    // The simulated ears' calibration: 1.0 at the on-axis level 0.5 m from the leader.
-    let norm = Normalizer {
-        ref_db: cfg
-            .ears
-            .ref_db
-            .unwrap_or(world.acoustics().source_level_db + 6.02),
-        span_db: cfg.ears.span_db,
-        gain_db: (0.0, 0.0),
-        swap: false,
-    };
     let source_db = world.acoustics().source_level_db;
     let level_at = move |r: f64| {
         let db = source_db - 20.0 * r.log10() + 20.0 * 0.75f64.log10();
@@ -472,28 +544,7 @@ async fn hardware_setup(cfg: &Config) -> Result<(Runtime, Option<earshot_sim::Pt
         )
     })?;
     let pcm_name = earshot_ears::PcmSource::name(&capture);
-    let mut norm = Normalizer {
-        ref_db: cfg.ears.ref_db.unwrap_or(0.0),
-        span_db: cfg.ears.span_db,
-        gain_db: (0.0, 0.0),
-        swap: false,
-    };
-    let mut band = cfg.ears.band_hz;
-    if let Some(path) = &cfg.ears.calibration {
-        let cal = crate::calibration::Calibration::load_for(
-            path,
-            device.as_deref().unwrap_or("default"),
-            cfg.ears.sample_rate_hz,
-        )
-        .map_err(anyhow::Error::msg)?;
-        norm = Normalizer {
-            ref_db: cfg.ears.ref_db.unwrap_or(cal.ref_db),
-            span_db: cal.span_db,
-            gain_db: (cal.gain_db[0], cal.gain_db[1]),
-            swap: cal.swapped,
-        };
-        band = (cal.band_hz[0], cal.band_hz[1]);
-    }
+    let (norm, band) = normalizer(cfg, device.as_deref().unwrap_or("default"), 0.0)?;
     let ears = Ears::new(
         Box::new(capture),
         BandConfig {

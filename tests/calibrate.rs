@@ -1,0 +1,216 @@
+//! `earshot calibrate` against the simulated robot: a known imbalance is measured, crossed
+//! channels are found, the band follows the tone, a silent leader is refused, and a
+//! follower on calibrated imbalanced ears keeps formation as well as on perfect ears.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("earshot-cal-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// configs/sim.toml with `world` lines added to `[world]` and `ears` lines to `[ears]`.
+fn config(dir: &Path, name: &str, world: &str, ears: &str) -> PathBuf {
+    let sim = std::fs::read_to_string("configs/sim.toml").unwrap();
+    let text = sim
+        .replace("[world]\n", &format!("[world]\n{world}\n"))
+        .replace("[ears]\n", &format!("[ears]\n{ears}\n"));
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn calibrate(cfg: &Path, out: &Path) -> (bool, serde_json::Value, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(["calibrate", "--fast", "--yes", "--json", "--config"])
+        .arg(cfg)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    let v = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
+    (o.status.success(), v, err)
+}
+
+#[test]
+fn imbalance_swap_and_tone_are_measured_and_a_silent_leader_is_refused() {
+    let dir = tmp("cases");
+    let cfg = config(&dir, "imbalanced.toml", "left_ear_gain_db = -4.5", "");
+    let (ok, r, err) = calibrate(&cfg, &dir.join("imbalanced-cal.toml"));
+    assert!(ok, "{err}");
+    eprintln!("imbalanced: {r}");
+    for key in [
+        "noise_floor_db",
+        "band_hz",
+        "peak_hz",
+        "gain_db",
+        "swapped",
+        "fit_r2",
+    ] {
+        assert!(r.get(key).is_some(), "{key} missing in {r}");
+    }
+    let gain = r["gain_db"][0].as_f64().unwrap() - r["gain_db"][1].as_f64().unwrap();
+    assert!((gain - 4.5).abs() <= 0.5, "left raised by {gain:.2} dB");
+    assert_eq!(r["swapped"], false);
+    // The profile on disk says the same and the daemon accepts it.
+    let profile = std::fs::read_to_string(dir.join("imbalanced-cal.toml")).unwrap();
+    let cal: earshot::calibration::Calibration = toml::from_str(&profile).unwrap();
+    assert!((cal.gain_db[0] - r["gain_db"][0].as_f64().unwrap()).abs() < 1e-9);
+    assert!(earshot::calibration::Calibration::load_for(
+        &dir.join("imbalanced-cal.toml"),
+        "simulated world",
+        48_000
+    )
+    .is_ok());
+    let refused = earshot::calibration::Calibration::load_for(
+        &dir.join("imbalanced-cal.toml"),
+        "alsa:hw:1,0",
+        44_100,
+    )
+    .unwrap_err();
+    assert!(
+        refused.contains("recalibrate") && refused.contains("alsa:hw:1,0"),
+        "{refused}"
+    );
+
+    let cfg = config(&dir, "swapped.toml", "swap_channels = true", "");
+    let (ok, r, err) = calibrate(&cfg, &dir.join("swapped-cal.toml"));
+    assert!(ok, "{err}");
+    assert_eq!(r["swapped"], true, "{r}");
+
+    let cfg = config(&dir, "tone.toml", "tone_hz = 2300.0", "");
+    let (ok, r, err) = calibrate(&cfg, &dir.join("tone-cal.toml"));
+    assert!(ok, "{err}");
+    let peak = r["peak_hz"].as_f64().unwrap();
+    let (lo, hi) = (
+        r["band_hz"][0].as_f64().unwrap(),
+        r["band_hz"][1].as_f64().unwrap(),
+    );
+    assert!((peak - 2300.0).abs() < 10.0, "{r}");
+    assert!(
+        lo < 2300.0 && 2300.0 < hi && hi < 2500.0 && lo > 2100.0,
+        "{r}"
+    );
+
+    let cfg = config(&dir, "loud.toml", "source_level_db = 12.0", "");
+    let out = dir.join("loud-cal.toml");
+    let (ok, _, err) = calibrate(&cfg, &out);
+    assert!(!ok && err.contains("the input clips"), "{err}");
+    assert!(!out.exists());
+
+    let cfg = config(&dir, "silent.toml", "leader_silent = true", "");
+    let out = dir.join("silent-cal.toml");
+    let (ok, _, err) = calibrate(&cfg, &out);
+    assert!(!ok);
+    assert!(err.contains("no tone found"), "{err}");
+    assert!(!out.exists(), "no profile written");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn classic_course(cfg: &Path) -> serde_json::Value {
+    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args([
+            "course",
+            "--json",
+            "--controller",
+            "classic",
+            "--seed",
+            "2",
+            "--config",
+        ])
+        .arg(cfg)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn calibrated_imbalanced_ears_follow_as_well_as_perfect_ones() {
+    let dir = tmp("follow");
+    let imb = config(&dir, "imbalanced.toml", "left_ear_gain_db = -4.5", "");
+    let (ok, _, err) = calibrate(&imb, &dir.join("cal.toml"));
+    assert!(ok, "{err}");
+    let perfect = classic_course(&config(&dir, "perfect.toml", "", ""));
+    let raw = classic_course(&imb);
+    let calibrated = classic_course(&config(
+        &dir,
+        "calibrated.toml",
+        "left_ear_gain_db = -4.5",
+        &format!(
+            "calibration = {:?}",
+            dir.join("cal.toml").display().to_string()
+        ),
+    ));
+    eprintln!("perfect {perfect}\nimbalanced {raw}\ncalibrated {calibrated}");
+    for key in [
+        "formation_fraction",
+        "mean_distance_m",
+        "mean_abs_bearing_deg",
+    ] {
+        let (p, c) = (
+            perfect[key].as_f64().unwrap(),
+            calibrated[key].as_f64().unwrap(),
+        );
+        assert!(
+            (c - p).abs() <= 0.10 * p.abs().max(1e-9),
+            "{key}: {c} vs {p}"
+        );
+    }
+    // Uncalibrated, the same ears hold the leader well off the nose.
+    assert!(
+        raw["mean_abs_bearing_deg"].as_f64().unwrap()
+            > 2.0 * perfect["mean_abs_bearing_deg"].as_f64().unwrap(),
+        "{raw}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_missing_sound_card_fails_before_the_base_is_touched() {
+    let dir = tmp("nodev");
+    let sim = std::fs::read_to_string("configs/sim.toml").unwrap();
+    let text = sim
+        .replace(
+            "source = \"sim\"",
+            "source = \"cpal\"\ndevice = \"no-such-mic\"\nref_db = -20.0",
+        )
+        .replace(
+            "[run]\n",
+            "[run]\nfar_level = 0.5\nstop_level = 0.8\nobserver_band = [0.4, 0.9]\n",
+        );
+    let cfg = dir.join("nodev.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.join("cal.toml");
+    let (ok, _, err) = calibrate_real_time(&cfg, &out);
+    assert!(!ok);
+    assert!(
+        err.contains("no-such-mic") && err.contains("earshot devices"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("connected"),
+        "the base was never reached: {err}"
+    );
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn calibrate_real_time(cfg: &Path, out: &Path) -> (bool, (), String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(["calibrate", "--yes", "--config"])
+        .arg(cfg)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        (),
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    )
+}
