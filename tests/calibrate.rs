@@ -102,6 +102,10 @@ fn imbalance_swap_and_tone_are_measured_and_a_silent_leader_is_refused() {
     assert!(!ok && err.contains("the input clips"), "{err}");
     assert!(!out.exists());
 
+    let cfg = config(&dir, "weak.toml", "source_level_db = -55.0", "");
+    let (ok, _, err) = calibrate(&cfg, &dir.join("weak-cal.toml"));
+    assert!(!ok && err.contains("too weak"), "{err}");
+
     let cfg = config(&dir, "silent.toml", "leader_silent = true", "");
     let out = dir.join("silent-cal.toml");
     let (ok, _, err) = calibrate(&cfg, &out);
