@@ -255,6 +255,12 @@ async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
     });
     let p = earshot_base::profile::by_key("p3dx").context("p3dx")?;
     let world = earshot_sim::World::new(world_cfg, p, cfg.world.seed)?;
+    if cfg.world.estop_pressed {
+        world.emulator().set_conditions(earshot_sim::Conditions {
+            estop_button: true,
+            ..Default::default()
+        });
+    }
     let endpoint = if fast {
         earshot_base::Endpoint::Pipe {
             name: "simulated robot".into(),

@@ -130,6 +130,8 @@ pub struct RawWorld {
     pub swap_channels: Option<bool>,
     /// The leader's source level, dB at 1 m.
     pub source_level_db: Option<f64>,
+    /// The follower's E-stop is pressed (it cannot move).
+    pub estop_pressed: Option<bool>,
 }
 
 /// The whole file as written.
@@ -239,6 +241,8 @@ pub struct SimWorldConfig {
     pub swap_channels: bool,
     /// The leader's source level, dB at 1 m (None: the world's).
     pub source_level_db: Option<f64>,
+    /// The follower's E-stop is pressed.
+    pub estop_pressed: bool,
 }
 
 /// Where the base is.
@@ -670,6 +674,7 @@ impl Config {
                 40.0,
                 "dB at 1 m",
             )?,
+            estop_pressed: w.estop_pressed.unwrap_or(false),
         };
         Ok(Config {
             ears,

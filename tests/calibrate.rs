@@ -106,6 +106,10 @@ fn imbalance_swap_and_tone_are_measured_and_a_silent_leader_is_refused() {
     let (ok, _, err) = calibrate(&cfg, &dir.join("weak-cal.toml"));
     assert!(!ok && err.contains("too weak"), "{err}");
 
+    let cfg = config(&dir, "estop.toml", "estop_pressed = true", "");
+    let (ok, _, err) = calibrate(&cfg, &dir.join("estop-cal.toml"));
+    assert!(!ok && err.contains("the robot did not turn"), "{err}");
+
     let cfg = config(&dir, "silent.toml", "leader_silent = true", "");
     let out = dir.join("silent-cal.toml");
     let (ok, _, err) = calibrate(&cfg, &out);
