@@ -539,6 +539,36 @@ pub async fn calibrate(
     })
 }
 
+/// Prints the report: one JSON object, or a sentence and the profile's path.
+pub fn print(r: &Report, json: bool) {
+    if json {
+        println!("{}", serde_json::to_string(r).unwrap_or_default());
+        return;
+    }
+    println!(
+        "tone {:.0} Hz ({:.1} dB above the noise), band {:.0}..{:.0} Hz; noise floor L {:.1} R \
+         {:.1} dB; gain correction L {:+.2} R {:+.2} dB; channels {}; fit R² {:.3}; levels near \
+         {:.3} far {:.3}",
+        r.peak_hz,
+        r.snr_db,
+        r.band_hz[0],
+        r.band_hz[1],
+        r.noise_floor_db[0],
+        r.noise_floor_db[1],
+        r.gain_db[0],
+        r.gain_db[1],
+        if r.swapped {
+            "SWAPPED (corrected in the profile)"
+        } else {
+            "as wired"
+        },
+        r.fit_r2,
+        r.range_levels[0],
+        r.range_levels[1]
+    );
+    println!("profile: {}", r.out);
+}
+
 /// The default profile path for a config: `calibration/<robot>.toml`.
 pub fn default_out(cfg: &Config) -> PathBuf {
     PathBuf::from("calibration").join(format!(

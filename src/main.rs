@@ -444,6 +444,41 @@ async fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// Runs `f` to completion: in virtual time (a current-thread runtime whose clock starts
+/// paused and jumps to the next timer whenever every task waits, so a seeded run repeats
+/// exactly) when `virtual_time`, else in real time on one or two worker threads. Errors
+/// print once with their chain and exit 1.
+fn block_on(
+    virtual_time: bool,
+    two_workers: bool,
+    f: impl std::future::Future<Output = Result<()>>,
+) -> ExitCode {
+    let mut b = if two_workers {
+        let mut b = tokio::runtime::Builder::new_multi_thread();
+        b.worker_threads(2);
+        b
+    } else {
+        tokio::runtime::Builder::new_current_thread()
+    };
+    b.enable_all();
+    if virtual_time {
+        b.start_paused(true);
+    }
+    match b.build() {
+        Ok(rt) => match rt.block_on(f) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("earshot: {e:#}");
+                ExitCode::from(1)
+            }
+        },
+        Err(e) => {
+            eprintln!("earshot: cannot start the async runtime: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
 /// The config of `run` and `course`: the file given, else the embedded simulated default.
 fn load_run_config(path: Option<&std::path::Path>) -> Result<Config, ConfigError> {
     match path {
@@ -484,39 +519,12 @@ fn main() -> ExitCode {
         let out = out
             .clone()
             .unwrap_or_else(|| earshot::calibcmd::default_out(&cfg));
-        let mut b = tokio::runtime::Builder::new_current_thread();
-        b.enable_all();
-        if *fast {
-            b.start_paused(true);
-        }
-        return match b.build() {
-            Ok(rt) => {
-                match rt.block_on(earshot::calibcmd::calibrate(&cfg, &out, *yes, *json, *fast)) {
-                    Ok(r) => {
-                        if *json {
-                            println!("{}", serde_json::to_string(&r).unwrap_or_default());
-                        } else {
-                            println!(
-                            "tone {:.0} Hz ({:.1} dB above the noise), band {:.0}..{:.0} Hz; noise floor L {:.1} R {:.1} dB; gain correction L {:+.2} R {:+.2} dB; channels {}; fit R² {:.3}; levels near {:.3} far {:.3}",
-                            r.peak_hz, r.snr_db, r.band_hz[0], r.band_hz[1], r.noise_floor_db[0], r.noise_floor_db[1],
-                            r.gain_db[0], r.gain_db[1], if r.swapped { "SWAPPED (corrected in the profile)" } else { "as wired" },
-                            r.fit_r2, r.range_levels[0], r.range_levels[1]
-                        );
-                            println!("profile: {}", r.out);
-                        }
-                        ExitCode::SUCCESS
-                    }
-                    Err(e) => {
-                        eprintln!("earshot: {e:#}");
-                        ExitCode::from(1)
-                    }
-                }
-            }
-            Err(e) => {
-                eprintln!("earshot: cannot start the async runtime: {e}");
-                ExitCode::from(1)
-            }
-        };
+        let (yes, json, fast) = (*yes, *json, *fast);
+        return block_on(fast, false, async move {
+            let r = earshot::calibcmd::calibrate(&cfg, &out, yes, json, fast).await?;
+            earshot::calibcmd::print(&r, json);
+            Ok(())
+        });
     }
     if let Cmd::Course {
         controller,
@@ -564,23 +572,10 @@ fn main() -> ExitCode {
             pretrained: pretrained.clone(),
             classic_dead_zone: *dead_zone,
         };
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .start_paused(true)
-            .build();
-        return match rt {
-            Ok(rt) => match rt.block_on(earshot::coursecmd::run(&cfg, &opts, *json)) {
-                Ok(_) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("earshot: {e:#}");
-                    ExitCode::from(1)
-                }
-            },
-            Err(e) => {
-                eprintln!("earshot: cannot start the async runtime: {e}");
-                ExitCode::from(1)
-            }
-        };
+        let json = *json;
+        return block_on(true, false, async move {
+            earshot::coursecmd::run(&cfg, &opts, json).await.map(|_| ())
+        });
     }
     if let Cmd::Run {
         config,
@@ -629,30 +624,9 @@ fn main() -> ExitCode {
             blank,
             train_load,
         };
-        let mut b = if fast {
-            tokio::runtime::Builder::new_current_thread()
-        } else {
-            let mut b = tokio::runtime::Builder::new_multi_thread();
-            b.worker_threads(2);
-            b
-        };
-        b.enable_all();
-        if fast {
-            b.start_paused(true);
-        }
-        return match b.build() {
-            Ok(rt) => match rt.block_on(earshot::runcmd::run(&cfg, &opts)) {
-                Ok(_) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("earshot: {e:#}");
-                    ExitCode::from(1)
-                }
-            },
-            Err(e) => {
-                eprintln!("earshot: cannot start the async runtime: {e}");
-                ExitCode::from(1)
-            }
-        };
+        return block_on(fast, !fast, async move {
+            earshot::runcmd::run(&cfg, &opts).await.map(|_| ())
+        });
     }
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
