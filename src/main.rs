@@ -499,8 +499,6 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
-    // `run --fast` is virtual time: a single-threaded runtime whose clock starts paused and
-    // jumps to the next timer whenever every task waits, so a seeded run repeats exactly.
     if let Cmd::Calibrate {
         config,
         out,
