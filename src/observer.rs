@@ -35,7 +35,12 @@ impl Default for ObserverConfig {
             window_ticks: 100,
             band: (0.35, 0.75),
             balance_tolerance: 0.05,
-            threshold: 0.5,
+            // 0.4: at 0.5 a healthy follower dipped below it in a corner on one of twelve
+            // noise seeds (`earshot run --fast --json --blank --seed N`, N = 1–12: seed 6
+            // fired four times and retrained itself worse); at 0.4 none fired, and a wrong
+            // controller still fires within 10 s. (A 20 s window also silenced seed 6 but
+            // let a wrong controller stray 11.6 m before it fired.)
+            threshold: 0.4,
             hysteresis: 0.1,
             refractory_s: 60.0,
         }
@@ -136,6 +141,7 @@ mod tests {
     fn cfg() -> ObserverConfig {
         ObserverConfig {
             window_ticks: 10,
+            threshold: 0.5,
             refractory_s: 5.0,
             ..ObserverConfig::default()
         }

@@ -593,10 +593,12 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
     std::fs::create_dir_all(&dir)
         .with_context(|| format!("cannot create the run folder {}", dir.display()))?;
     let (world, runtime, _pty, robot_default) = if sim {
-        let world_cfg = WorldConfig {
+        let mut world_cfg = WorldConfig {
             leader_wait_s: cfg.world.leader_wait_s,
             ..WorldConfig::default()
         };
+        // The world's seed draws the ears' noise too, as in `course`.
+        world_cfg.acoustics.seed = opts.seed.unwrap_or(cfg.world.seed);
         let s = sim_setup_with(
             cfg,
             world_cfg,
