@@ -295,20 +295,7 @@ async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
 /// The robot's rig: its sound card (opened first: a missing device fails before the base is
 /// touched) and its base.
 async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
-    let host = earshot_ears::cpal::default_host();
-    let ccfg = earshot_ears::CaptureConfig {
-        device: device.clone(),
-        sample_rate_hz: Some(cfg.ears.sample_rate_hz),
-        left_channel: cfg.ears.channels.0,
-        right_channel: cfg.ears.channels.1,
-        ..earshot_ears::CaptureConfig::default()
-    };
-    let capture = earshot_ears::Capture::open(&host, &ccfg).with_context(|| {
-        format!(
-            "cannot open the ears (ears.device = {:?}); `earshot devices` lists the input devices",
-            device.as_deref().unwrap_or("default")
-        )
-    })?;
+    let capture = crate::runcmd::open_capture(cfg, device)?;
     let rate = earshot_ears::PcmSource::sample_rate_hz(&capture);
     let peak = std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0));
     let pcm = Box::new(PeakTap {
@@ -454,13 +441,12 @@ pub async fn calibrate(
         .zip(&pts_r)
         .map(|(l, r)| (l.0, l.1 - r.1))
         .collect();
-    let (d0, dc, ds, r2) = fit_harmonic(&diff);
+    let (_, dc, ds, r2) = fit_harmonic(&diff);
     // L − R ≈ d0 + dc·cos b + ds·sin b: the left ear should be louder with the leader on the
     // left (b = +90°), i.e. ds > 0; negative means the channels are crossed.
     let swapped = ds < 0.0;
     // After the gain correction L − R ≈ A·cos(b − φ): equal at b = φ ± 90°; the one nearer
     // the front is the ears' axis.
-    let _ = d0;
     let phi = ds.atan2(dc);
     let balance_heading = [
         phi + std::f64::consts::FRAC_PI_2,

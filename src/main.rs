@@ -479,8 +479,9 @@ fn block_on(
     }
 }
 
-/// The config of `run` and `course`: the file given, else the embedded simulated default.
-fn load_run_config(path: Option<&std::path::Path>) -> Result<Config, ConfigError> {
+/// The config of `run`, `course` and `calibrate`: the file given, else the embedded
+/// simulated default; a bad one is printed and becomes exit code 2.
+fn load_run_config(path: Option<&std::path::Path>) -> Result<Config, ExitCode> {
     match path {
         Some(p) => Config::load(p),
         None => Config::parse(
@@ -488,6 +489,10 @@ fn load_run_config(path: Option<&std::path::Path>) -> Result<Config, ConfigError
             std::path::Path::new("configs/sim.toml (embedded)"),
         ),
     }
+    .map_err(|e| {
+        eprintln!("earshot: {e}");
+        ExitCode::from(2)
+    })
 }
 
 fn main() -> ExitCode {
@@ -509,10 +514,7 @@ fn main() -> ExitCode {
     {
         let cfg = match load_run_config(config.as_deref()) {
             Ok(c) => c,
-            Err(e) => {
-                eprintln!("earshot: {e}");
-                return ExitCode::from(2);
-            }
+            Err(code) => return code,
         };
         let out = out
             .clone()
@@ -538,10 +540,7 @@ fn main() -> ExitCode {
     {
         let cfg = match load_run_config(config.as_deref()) {
             Ok(c) => c,
-            Err(e) => {
-                eprintln!("earshot: {e}");
-                return ExitCode::from(2);
-            }
+            Err(code) => return code,
         };
         let who = match earshot::coursecmd::Who::parse(controller) {
             Ok(w) => w,
@@ -592,10 +591,7 @@ fn main() -> ExitCode {
     {
         let mut cfg = match load_run_config(config.as_deref()) {
             Ok(c) => c,
-            Err(e) => {
-                eprintln!("earshot: {e}");
-                return ExitCode::from(2);
-            }
+            Err(code) => return code,
         };
         if let Some(w) = leader_wait_s {
             cfg.world.leader_wait_s = w;

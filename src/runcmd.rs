@@ -522,13 +522,8 @@ pub fn max_rss_mb() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
-/// The real robot's parts: a sound card and a serial/TCP base (or the emulator without a
-/// world, for a bench test of the ears).
-async fn hardware_setup(cfg: &Config) -> Result<(Runtime, Option<earshot_sim::PtyServer>, String)> {
-    let EarsSource::Cpal(device) = &cfg.ears.source else {
-        bail!("internal: hardware setup without a sound card");
-    };
-    // The ears first: a missing device or a wrong calibration fails before anything moves.
+/// Opens the sound card `[ears]` names (its rate and channels), or says how to find one.
+pub fn open_capture(cfg: &Config, device: &Option<String>) -> Result<Capture> {
     let host = earshot_ears::cpal::default_host();
     let ccfg = CaptureConfig {
         device: device.clone(),
@@ -537,13 +532,22 @@ async fn hardware_setup(cfg: &Config) -> Result<(Runtime, Option<earshot_sim::Pt
         right_channel: cfg.ears.channels.1,
         ..CaptureConfig::default()
     };
-    let capture = Capture::open(&host, &ccfg).with_context(|| {
+    Capture::open(&host, &ccfg).with_context(|| {
         format!(
             "cannot open the ears (ears.device = {:?}); `earshot devices` lists the input devices",
             device.as_deref().unwrap_or("default")
         )
-    })?;
-    let pcm_name = earshot_ears::PcmSource::name(&capture);
+    })
+}
+
+/// The real robot's parts: a sound card and a serial/TCP base (or the emulator without a
+/// world, for a bench test of the ears).
+async fn hardware_setup(cfg: &Config) -> Result<(Runtime, Option<earshot_sim::PtyServer>)> {
+    let EarsSource::Cpal(device) = &cfg.ears.source else {
+        bail!("internal: hardware setup without a sound card");
+    };
+    // The ears first: a missing device or a wrong calibration fails before anything moves.
+    let capture = open_capture(cfg, device)?;
     let (norm, band) = normalizer(cfg, device.as_deref().unwrap_or("default"), 0.0)?;
     let ears = Ears::new(
         Box::new(capture),
@@ -569,7 +573,7 @@ async fn hardware_setup(cfg: &Config) -> Result<(Runtime, Option<earshot_sim::Pt
         }
     };
     let client = Client::connect(cfg.base.client_config(endpoint)).await?;
-    Ok((assemble(lcfg, ocfg, ears, norm, client), pty, pcm_name))
+    Ok((assemble(lcfg, ocfg, ears, norm, client), pty))
 }
 
 /// Runs the daemon on `cfg`.
@@ -608,7 +612,7 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
         .await?;
         (Some(s.world), s.runtime, s.pty, "sim-p3dx".to_string())
     } else {
-        let (rt, pty, _) = hardware_setup(cfg).await?;
+        let (rt, pty) = hardware_setup(cfg).await?;
         let key = match &cfg.base.port {
             BasePort::Emulator(k) => k.clone(),
             BasePort::Link(_) => cfg.base.profile.clone().unwrap_or_else(|| "robot".into()),

@@ -321,8 +321,12 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
     ];
     for (name, text, code, needles) in cases {
         let p = write(&dir, name, &text);
+        // A sound card runs in real time (no --fast); its ears fail before the base.
+        let real_time = name == "device.toml";
         let o = earshot()
-            .args(["run", "--fast", "--duration", "5", "--config"])
+            .arg("run")
+            .args(if real_time { &[][..] } else { &["--fast"][..] })
+            .args(["--duration", "5", "--config"])
             .arg(&p)
             .arg("--out")
             .arg(dir.join("out"))
@@ -330,30 +334,15 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         eprintln!("{name}: {err}");
-        if name == "device.toml" {
-            // Not --fast: a sound card runs in real time; the ears fail before the base.
-            let o = earshot()
-                .args(["run", "--duration", "5", "--config"])
-                .arg(&p)
-                .arg("--out")
-                .arg(dir.join("out"))
-                .output()
-                .unwrap();
-            let err = String::from_utf8_lossy(&o.stderr);
-            eprintln!("{name} (real time): {err}");
-            assert_eq!(o.status.code(), Some(code), "{err}");
-            for n in &needles {
-                assert!(err.contains(n), "{name}: {n:?} missing in {err}");
-            }
+        assert_eq!(o.status.code(), Some(code), "{name}: {err}");
+        for n in &needles {
+            assert!(err.contains(n), "{name}: {n:?} missing in {err}");
+        }
+        if real_time {
             assert!(
                 !err.contains("connected"),
                 "the base was never reached: {err}"
             );
-            continue;
-        }
-        assert_eq!(o.status.code(), Some(code), "{name}: {err}");
-        for n in &needles {
-            assert!(err.contains(n), "{name}: {n:?} missing in {err}");
         }
         assert!(!dir.join("out").join("telemetry.csv").exists());
     }
