@@ -287,8 +287,18 @@ pub struct CourseOptions {
     pub classic_dead_zone: f64,
 }
 
-/// Runs one controller round the course; its row and its ticks.
-pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Row, Vec<Tick>)> {
+/// What one controller's run left behind besides its row.
+pub struct Trace {
+    /// Every tick's poses and action.
+    pub ticks: Vec<Tick>,
+    /// The controllers it trained, in order.
+    pub trained: Vec<crate::learn::train::ControllerFile>,
+    /// Its sensor/action memory (the latest `memory_ticks`).
+    pub memory: crate::learn::memory::Memory,
+}
+
+/// Runs one controller round the course; its row and what it left behind.
+pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Row, Trace)> {
     let wall = std::time::Instant::now();
     let pretrained = match &opts.pretrained {
         Some(p) if who.learns() => {
@@ -374,13 +384,21 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
         sim_s: start.elapsed().as_secs_f64(),
         wall_s: wall.elapsed().as_secs_f64(),
     };
+    let trace = Trace {
+        ticks,
+        trained: rt.trained.clone(),
+        memory: crate::learn::memory::Memory::from_samples(rt.memory().to_vec()),
+    };
     rt.shutdown().await.context("closing the simulated robot")?;
-    Ok((row, ticks))
+    Ok((row, trace))
 }
 
-/// Writes `<controller>-distance-heading.png`, `<controller>-trajectories.png` and the
-/// plotted series, `<controller>-series.csv`, into `dir`.
-fn write_series(dir: &std::path::Path, row: &Row, ticks: &[Tick]) -> Result<()> {
+/// Writes `<controller>-distance-heading.png`, `<controller>-trajectories.png`, the
+/// plotted series (`<controller>-series.csv`) and, for learners, every controller they
+/// trained (`<controller>-controller-N.json`) and their memory (`<controller>-memory.jsonl`)
+/// into `dir`.
+fn write_series(dir: &std::path::Path, row: &Row, trace: &Trace) -> Result<()> {
+    let ticks = &trace.ticks;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let rows: Vec<crate::plots::Row> = ticks
         .iter()
@@ -416,16 +434,29 @@ fn write_series(dir: &std::path::Path, row: &Row, ticks: &[Tick]) -> Result<()> 
     }
     let path = dir.join(format!("{prefix}series.csv"));
     crate::learn::memory::write_atomic(&path, csv.as_bytes())
-        .with_context(|| format!("cannot write {}", path.display()))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    for (i, c) in trace.trained.iter().enumerate() {
+        let path = dir.join(format!("{prefix}controller-{}.json", i + 1));
+        c.save(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if !trace.trained.is_empty() {
+        let path = dir.join(format!("{prefix}memory.jsonl"));
+        trace
+            .memory
+            .save(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// Runs every controller asked for; prints the table (or JSON lines) and returns the rows.
 pub async fn run(cfg: &Config, opts: &CourseOptions, json: bool) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for &who in &opts.who {
-        let (row, ticks) = run_one(cfg, who, opts).await?;
+        let (row, trace) = run_one(cfg, who, opts).await?;
         if let Some(dir) = &opts.plot_dir {
-            write_series(dir, &row, &ticks)?;
+            write_series(dir, &row, &trace)?;
         }
         if json {
             println!("{}", serde_json::to_string(&row)?);

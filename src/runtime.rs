@@ -25,6 +25,9 @@ pub struct LearningConfig {
     pub explore_min_ticks: usize,
     /// The explorer's f of (8.1).
     pub explore_f: f64,
+    /// The paper's explorer, or the robust one that picks afresh with the ears close
+    /// ([`Explorer::pick_when_close`]).
+    pub explore_rules: crate::learn::trainset::Rules,
     /// Training settings.
     pub train: TrainConfig,
     /// Seed of the explorer and the GA.
@@ -55,6 +58,7 @@ impl LearningConfig {
             kind,
             explore_min_ticks: 1800,
             explore_f: 1.05,
+            explore_rules: crate::learn::trainset::Rules::Robust,
             train: TrainConfig::default(),
             seed,
             retrain_on_alarm: true,
@@ -64,6 +68,16 @@ impl LearningConfig {
             start_from: None,
             library: None,
             conditions: Default::default(),
+        }
+    }
+}
+
+impl LearningConfig {
+    /// The explorer its rules ask for.
+    pub fn explorer(&self, seed: u64) -> Explorer {
+        match self.explore_rules {
+            crate::learn::trainset::Rules::Paper => Explorer::new(self.explore_f, seed),
+            crate::learn::trainset::Rules::Robust => Explorer::robust(self.explore_f, seed),
         }
     }
 }
@@ -99,6 +113,13 @@ pub enum LifeEvent {
         /// Loop time, s.
         t: f64,
         /// What is missing.
+        why: String,
+    },
+    /// A retrain validated worse than the network driving, which drives on.
+    Kept {
+        /// Loop time, s.
+        t: f64,
+        /// The two validation scores.
         why: String,
     },
     /// The observer fired.
@@ -340,7 +361,7 @@ impl Runtime {
             self.current_net = Some(c.network.clone());
             self.phase = Phase::Following;
         } else {
-            self.controller = Box::new(Explorer::new(cfg.explore_f, cfg.seed));
+            self.controller = Box::new(cfg.explorer(cfg.seed));
             self.phase = Phase::Exploring;
             self.explore_ticks = cfg.explore_min_ticks;
         }
@@ -475,6 +496,14 @@ impl Runtime {
                 self.phase = Phase::Following;
                 self.ticks_in_phase = 0;
             }
+            Err(e @ crate::learn::train::TrainError::NoBetter { .. }) => {
+                // The current network validates better: it drives on.
+                tracing::info!("t={t:.1} s: {e}");
+                self.events.push(LifeEvent::Kept {
+                    t,
+                    why: e.to_string(),
+                });
+            }
             Err(e) => {
                 self.events.push(LifeEvent::Insufficient {
                     t,
@@ -482,10 +511,8 @@ impl Runtime {
                 });
                 if self.phase == Phase::Following {
                     // The recent memory lacks an action: explore briefly, then try again.
-                    self.controller = Box::new(Explorer::new(
-                        cfg.explore_f,
-                        cfg.seed.wrapping_add(self.events.len() as u64),
-                    ));
+                    self.controller =
+                        Box::new(cfg.explorer(cfg.seed.wrapping_add(self.events.len() as u64)));
                     self.phase = Phase::Exploring;
                     self.ticks_in_phase = 0;
                     self.explore_ticks = cfg.retrain_explore_ticks;

@@ -148,15 +148,30 @@ impl Controller for Classic {
 pub struct Explorer {
     /// The closeness factor f of (8.1): straight when Little·f ≥ Big (e.g. 1.05).
     pub f: f64,
+    /// With the ears close (Little·f ≥ Big) but not both rising, pick at random instead
+    /// of keeping the action by (8.2). Standing beside a waiting leader (the governor
+    /// holds it), the paper's explorer turns in place and one ear always rises, so (8.2)
+    /// spins it through the leader's direction in a few ticks and it never goes straight
+    /// there: the memory then holds almost nothing of the one place a follower lives.
+    pub pick_when_close: bool,
     rng: ChaCha8Rng,
 }
 
 impl Explorer {
-    /// An explorer with factor `f`, seeded.
+    /// The paper's explorer with factor `f`, seeded.
     pub fn new(f: f64, seed: u64) -> Self {
         Self {
             f,
+            pick_when_close: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+
+    /// The robust variant: see [`Explorer::pick_when_close`].
+    pub fn robust(f: f64, seed: u64) -> Self {
+        Self {
+            pick_when_close: true,
+            ..Self::new(f, seed)
         }
     }
 }
@@ -175,7 +190,8 @@ impl Controller for Explorer {
                 return Action::Straight;
             }
             // (8.2) C_Nochange.
-            if left_up || right_up {
+            let close = little * self.f >= big;
+            if (left_up || right_up) && !(self.pick_when_close && close) {
                 return previous;
             }
         }
@@ -184,7 +200,11 @@ impl Controller for Explorer {
     }
 
     fn name(&self) -> String {
-        format!("explore(f={})", self.f)
+        if self.pick_when_close {
+            format!("explore-robust(f={})", self.f)
+        } else {
+            format!("explore(f={})", self.f)
+        }
     }
 
     fn history_len(&self) -> usize {

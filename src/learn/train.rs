@@ -26,6 +26,9 @@ pub struct TrainConfig {
     pub validation_share: f64,
     /// Fewest positive examples of each action the set must hold (assumption 3).
     pub min_per_action: usize,
+    /// Fewest ticks of memory to learn from: fewer hold a moment, not a strategy (a wrong
+    /// controller's first 10 s trained a network that fit them and drove off).
+    pub min_ticks: usize,
 }
 
 impl Default for TrainConfig {
@@ -40,6 +43,7 @@ impl Default for TrainConfig {
             // (8.1)); with 10 required, one of three seeds of tests/follow_sim.rs was still
             // exploring when the leader left, with 4 all three trained in time and followed.
             min_per_action: 4,
+            min_ticks: 300,
         }
     }
 }
@@ -117,6 +121,15 @@ pub enum TrainError {
         /// What is missing.
         missing: Vec<String>,
     },
+    /// A retrain's best network does worse on the held-out recent memory than the one
+    /// driving: it is not swapped in.
+    #[error("the retrained network scores {candidate:.3} on the held-out memory, the current one {incumbent:.3}: keeping the current one")]
+    NoBetter {
+        /// The candidate's validation fitness.
+        candidate: f64,
+        /// The current network's.
+        incumbent: f64,
+    },
     /// Bad settings.
     #[error("training settings: {0}")]
     Config(String),
@@ -140,7 +153,8 @@ pub struct Trained {
 }
 
 /// Trains a controller of `kind` from `memory`. `seed_net` (the current best) seeds the
-/// first restart's population. `progress` sees every generation of every restart.
+/// first restart's population, and the result must validate at least as well as it on
+/// the held-out memory. `progress` sees every generation of every restart.
 pub fn train(
     memory: &[Sample],
     kind: NetKind,
@@ -159,8 +173,20 @@ pub fn train(
     let split = ((memory.len() as f64) * (1.0 - cfg.validation_share)).round() as usize;
     let (fit_part, val_part) = memory.split_at(split.min(memory.len()));
     let set = training_set(fit_part, kind, &cfg.options);
-    set.sufficiency(cfg.min_per_action)
-        .map_err(|missing| TrainError::Insufficient { kind, missing })?;
+    let mut missing = set
+        .sufficiency(cfg.min_per_action)
+        .err()
+        .unwrap_or_default();
+    if memory.len() < cfg.min_ticks {
+        missing.push(format!(
+            "{} ticks of memory (have {})",
+            cfg.min_ticks,
+            memory.len()
+        ));
+    }
+    if !missing.is_empty() {
+        return Err(TrainError::Insufficient { kind, missing });
+    }
     let data = Dataset::new(&set.examples, kind.inputs());
     let val = (!val_part.is_empty()).then(|| {
         let v = training_set(val_part, kind, &cfg.options);
@@ -191,7 +217,19 @@ pub fn train(
         }
     }
     let train_ms = started.elapsed().as_secs_f64() * 1000.0;
-    let (_, kept_seed, out) = best.ok_or_else(|| TrainError::Config("no GA run".into()))?;
+    let (kept_score, kept_seed, out) =
+        best.ok_or_else(|| TrainError::Config("no GA run".into()))?;
+    if let (Some(v), Some(current)) = (val.as_ref().filter(|v| !v.is_empty()), seed_net) {
+        if current.inputs == kind.inputs() {
+            let incumbent = v.fitness(current);
+            if kept_score < incumbent {
+                return Err(TrainError::NoBetter {
+                    candidate: kept_score,
+                    incumbent,
+                });
+            }
+        }
+    }
     let accuracy = data.accuracy(&out.best);
     let validation_accuracy = val
         .as_ref()

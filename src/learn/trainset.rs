@@ -67,6 +67,17 @@ pub struct TrainOptions {
     /// Principal parts, robust: ticks ahead to look for the rising run that labels a
     /// dropping one.
     pub label_horizon: usize,
+    /// Robust reactive rules: the ears' balance judges a held turn where the energy cannot
+    /// (past balance to a larger opposite imbalance: negative; toward balance without
+    /// losing energy: positive).
+    #[serde(default)]
+    pub balance_rewards: bool,
+    /// Copies of every example with this added to all its inputs (clamped copies are
+    /// skipped). On the dB scale a change of range adds the same to both ears, so each
+    /// copy is the same bearing heard from nearer or farther: steering learned beside a
+    /// waiting leader then holds over the whole band the follower drives in.
+    #[serde(default)]
+    pub level_shifts: Vec<f64>,
 }
 
 impl TrainOptions {
@@ -84,6 +95,8 @@ impl TrainOptions {
             epsilon: 0.001,
             balance_tolerance: 0.0,
             label_horizon: 4,
+            balance_rewards: false,
+            level_shifts: Vec::new(),
         }
     }
 
@@ -113,6 +126,8 @@ impl TrainOptions {
             epsilon: 0.002,
             balance_tolerance: 0.02,
             label_horizon: 12,
+            balance_rewards: true,
+            level_shifts: vec![-0.3, -0.15, 0.1],
         }
     }
 }
@@ -145,12 +160,16 @@ pub struct Stats {
     pub ticks: usize,
     /// Examples in all.
     pub examples: usize,
-    /// Positive examples per action (left, straight, right), mirrored ones included.
+    /// Positive examples per action (left, straight, right), mirrored ones included,
+    /// level-shifted copies not.
     pub positives: [usize; 3],
     /// Negative examples per action.
     pub negatives: [usize; 3],
     /// Examples added by mirroring.
     pub mirrored: usize,
+    /// Examples added as level-shifted copies.
+    #[serde(default)]
+    pub shifted: usize,
     /// Ticks left out by the intensity filter.
     pub filtered_out: usize,
     /// Ticks left out as ambiguous (|ΔE| under the margin, or an action not held).
@@ -185,11 +204,11 @@ impl TrainingSet {
                 ));
             }
         }
-        if self.examples.len() < 3 * min_per_action {
+        let seen = self.examples.len() - self.stats.shifted;
+        if seen < 3 * min_per_action {
             missing.push(format!(
-                "{} examples in all (have {})",
-                3 * min_per_action,
-                self.examples.len()
+                "{} examples in all (have {seen})",
+                3 * min_per_action
             ));
         }
         if missing.is_empty() {
@@ -217,24 +236,47 @@ impl TrainingSet {
             self.examples.extend(mirrored);
             self.stats.mirrored = self.examples.len() - before;
         }
-        self.stats.positives = [0; 3];
-        self.stats.negatives = [0; 3];
-        for e in &self.examples {
-            if e.positive {
-                self.stats.positives[e.action.index()] += 1;
-            } else {
-                self.stats.negatives[e.action.index()] += 1;
+        // The statistics (and so the sufficiency check) count what the memory showed;
+        // level-shifted copies add no evidence.
+        let count = |examples: &[Example]| {
+            let (mut pos, mut neg) = ([0usize; 3], [0usize; 3]);
+            for e in examples {
+                if e.positive {
+                    pos[e.action.index()] += 1;
+                } else {
+                    neg[e.action.index()] += 1;
+                }
             }
+            (pos, neg)
+        };
+        (self.stats.positives, self.stats.negatives) = count(&self.examples);
+        if !opts.level_shifts.is_empty() {
+            let before = self.examples.len();
+            let mut shifted = Vec::new();
+            for &c in &opts.level_shifts {
+                let c = c as f32;
+                for e in &self.examples[..before] {
+                    let inputs: Vec<f32> = e.inputs.iter().map(|x| x + c).collect();
+                    if inputs.iter().all(|x| (0.0..=1.0).contains(x)) {
+                        shifted.push(Example {
+                            inputs,
+                            ..e.clone()
+                        });
+                    }
+                }
+            }
+            self.stats.shifted = shifted.len();
+            self.examples.extend(shifted);
         }
         if opts.balance {
             // Each action's positives weigh 1/3 of the positive total; negatives likewise.
-            let pos_total: usize = self.stats.positives.iter().sum();
-            let neg_total: usize = self.stats.negatives.iter().sum();
+            let (pos, neg) = count(&self.examples);
+            let (pos_total, neg_total): (usize, usize) = (pos.iter().sum(), neg.iter().sum());
             for e in &mut self.examples {
                 let (count, total) = if e.positive {
-                    (self.stats.positives[e.action.index()], pos_total)
+                    (pos[e.action.index()], pos_total)
                 } else {
-                    (self.stats.negatives[e.action.index()], neg_total)
+                    (neg[e.action.index()], neg_total)
                 };
                 if count > 0 {
                     e.weight *= total as f64 / (3.0 * count as f64);
@@ -292,7 +334,18 @@ pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                     && (next.energy() - s.energy()).abs() < opts.margin
                     && (s.left - s.right).abs() <= opts.balance_tolerance
                     && (next.left - next.right).abs() <= opts.balance_tolerance;
+                // Near the leader's direction E is at its peak and its change too small to
+                // say anything, so the ears' balance judges a held turn there: one that
+                // swings the ears past balance to a larger opposite imbalance overshot
+                // (negative); one that brings them toward balance without losing energy
+                // is right (positive).
+                let (d0, dk) = (s.left - s.right, memory[t + k].left - memory[t + k].right);
+                let judged = opts.balance_rewards && s.action != Action::Straight && held;
                 if holding {
+                    (true, true)
+                } else if judged && d0 * dk < 0.0 && dk.abs() > d0.abs() + opts.margin {
+                    (false, true)
+                } else if judged && dk.abs() + opts.margin <= d0.abs() && de > -opts.margin {
                     (true, true)
                 } else {
                     (de > 0.0, held && de.abs() >= opts.margin)
@@ -549,6 +602,7 @@ mod tests {
         ]);
         let mut o = TrainOptions::robust();
         o.mirror = false;
+        o.level_shifts.clear();
         o.horizon = 5;
         o.margin = 0.005;
         let set = reactive(&m, &o);
@@ -568,6 +622,59 @@ mod tests {
         );
         let signs: Vec<bool> = paper.examples.iter().map(|e| e.positive).collect();
         assert_eq!(signs, vec![true, false, true, false, true, false]);
+    }
+
+    #[test]
+    fn the_ears_balance_judges_a_held_turn_near_the_nose() {
+        // A left turn held 3 ticks from D = +0.02: to D = +0.005 it came toward balance
+        // (E flat), to D = −0.03 it swung past the leader.
+        let toward = mem(&[
+            (0.510, 0.490, L),
+            (0.505, 0.495, L),
+            (0.5025, 0.4975, L),
+            (0.5025, 0.4975, S),
+        ]);
+        let past = mem(&[
+            (0.510, 0.490, L),
+            (0.500, 0.500, L),
+            (0.490, 0.510, L),
+            (0.485, 0.515, S),
+        ]);
+        let mut o = TrainOptions::robust();
+        o.mirror = false;
+        o.level_shifts.clear();
+        o.horizon = 3;
+        o.margin = 0.004;
+        let first = |m: &[Sample], o: &TrainOptions| {
+            reactive(m, o)
+                .examples
+                .into_iter()
+                .find(|e| e.tick == 0)
+                .map(|e| (e.action, e.positive))
+        };
+        assert_eq!(first(&toward, &o), Some((L, true)));
+        assert_eq!(first(&past, &o), Some((L, false)));
+        // The energy alone cannot tell: both are ambiguous without the balance.
+        o.balance_rewards = false;
+        assert_eq!(first(&toward, &o), None);
+        assert_eq!(first(&past, &o), None);
+    }
+
+    #[test]
+    fn level_shifted_copies_stay_inside_the_scale() {
+        let m = mem(&[(0.2, 0.1, L), (0.3, 0.1, L), (0.95, 0.9, L), (0.97, 0.9, L)]);
+        let mut o = TrainOptions::paper();
+        o.mirror = false;
+        o.level_shifts = vec![-0.15, 0.1];
+        let set = reactive(&m, &o);
+        // t=0 (0.2, 0.1) and t=1 (0.3, 0.1): −0.15 would leave the scale, +0.1 fits;
+        // t=2 (0.95, 0.9): only −0.15 fits.
+        assert_eq!(set.stats.shifted, 3, "{:?}", set.stats);
+        let shifted: Vec<Vec<f32>> = set.examples[3..].iter().map(|e| e.inputs.clone()).collect();
+        assert!(shifted
+            .iter()
+            .any(|x| (x[0] - 0.8).abs() < 1e-6 && (x[1] - 0.75).abs() < 1e-6));
+        assert!(set.examples[3..].iter().all(|e| e.action == L));
     }
 
     #[test]
