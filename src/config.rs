@@ -108,6 +108,9 @@ pub struct RawRun {
     pub out_dir: Option<String>,
     /// The streamed memory file is rotated at this size, MB.
     pub memory_file_max_mb: Option<f64>,
+    /// A one-ear level step at least this large is an ear fault and is corrected, dB; 0
+    /// turns the watch off.
+    pub ear_step_db: Option<f64>,
 }
 
 /// The `[world]` table (simulated runs only).
@@ -222,6 +225,8 @@ pub struct RunConfig {
     pub out_dir: PathBuf,
     /// Memory file rotation size, bytes.
     pub memory_file_max_bytes: u64,
+    /// Smallest one-ear step taken as an ear fault, dB (0: off).
+    pub ear_step_db: f64,
 }
 
 /// The validated `[world]` settings.
@@ -629,6 +634,8 @@ impl Config {
             )?
             .unwrap_or(64.0)
                 * 1e6) as u64,
+            ear_step_db: check(path, "run.ear_step_db", r.ear_step_db, 0.0, 20.0, "dB")?
+                .unwrap_or(3.0),
         };
         let w = raw.world.unwrap_or_default();
         let world = SimWorldConfig {

@@ -262,6 +262,11 @@ pub struct Row {
     pub event_s: Option<f64>,
     /// From the event until back in formation (5 s unbroken), s; null if never.
     pub recovery_s: Option<f64>,
+    /// Share of ticks in formation from the event on (null on the plain course): being
+    /// back once is not staying back.
+    pub formation_after_event: Option<f64>,
+    /// Mean |bearing| of the leader off the nose from the event on, deg.
+    pub mean_abs_bearing_after_event_deg: Option<f64>,
     /// Simulated seconds.
     pub sim_s: f64,
     /// Wall seconds.
@@ -295,6 +300,8 @@ pub struct Trace {
     pub trained: Vec<crate::learn::train::ControllerFile>,
     /// Its sensor/action memory (the latest `memory_ticks`).
     pub memory: crate::learn::memory::Memory,
+    /// What its learning lifecycle did.
+    pub events: Vec<crate::runtime::LifeEvent>,
 }
 
 /// Runs one controller round the course; its row and what it left behind.
@@ -372,8 +379,11 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
     let c = Criteria::default();
     let mut fig = figures(&ticks, &c, wait_s);
     fig.explore_ticks = explore_ticks;
+    let after = event_s.map(|e| figures(&ticks, &c, e.max(wait_s)));
     let row = Row {
         recovery_s: event_s.and_then(|e| crate::metrics::recovery_s(&ticks, &c, e)),
+        formation_after_event: after.as_ref().map(|f| f.formation_fraction),
+        mean_abs_bearing_after_event_deg: after.as_ref().map(|f| f.mean_abs_bearing_deg),
         event_s,
         controller: who.name().into(),
         scenario: opts.scenario.name().into(),
@@ -388,6 +398,7 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
         ticks,
         trained: rt.trained.clone(),
         memory: crate::learn::memory::Memory::from_samples(rt.memory().to_vec()),
+        events: rt.events.clone(),
     };
     rt.shutdown().await.context("closing the simulated robot")?;
     Ok((row, trace))
@@ -395,8 +406,8 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
 
 /// Writes `<controller>-distance-heading.png`, `<controller>-trajectories.png`, the
 /// plotted series (`<controller>-series.csv`) and, for learners, every controller they
-/// trained (`<controller>-controller-N.json`) and their memory (`<controller>-memory.jsonl`)
-/// into `dir`.
+/// trained (`<controller>-controller-N.json`), their memory (`<controller>-memory.jsonl`) and
+/// what their learning did (`<controller>-events.jsonl`) into `dir`.
 fn write_series(dir: &std::path::Path, row: &Row, trace: &Trace) -> Result<()> {
     let ticks = &trace.ticks;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -438,6 +449,16 @@ fn write_series(dir: &std::path::Path, row: &Row, trace: &Trace) -> Result<()> {
     for (i, c) in trace.trained.iter().enumerate() {
         let path = dir.join(format!("{prefix}controller-{}.json", i + 1));
         c.save(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if !trace.events.is_empty() {
+        let mut text = String::new();
+        for e in &trace.events {
+            text.push_str(&serde_json::to_string(e)?);
+            text.push('\n');
+        }
+        let path = dir.join(format!("{prefix}events.jsonl"));
+        crate::learn::memory::write_atomic(&path, text.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if !trace.trained.is_empty() {
@@ -501,13 +522,15 @@ pub async fn run(cfg: &Config, opts: &CourseOptions, json: bool) -> Result<Vec<R
         }
         for r in rows.iter().filter(|r| r.event_s.is_some()) {
             println!(
-                "{}: {} at {:.0} s; back in formation {}",
+                "{}: {} at {:.0} s; back in formation {}; in formation {:.3} of the time after, leader {:.1}° off the nose",
                 r.controller,
                 r.scenario,
                 r.event_s.unwrap_or(0.0),
                 r.recovery_s
                     .map(|x| format!("after {x:.1} s"))
-                    .unwrap_or_else(|| "never".into())
+                    .unwrap_or_else(|| "never".into()),
+                r.formation_after_event.unwrap_or(0.0),
+                r.mean_abs_bearing_after_event_deg.unwrap_or(0.0),
             );
         }
     }

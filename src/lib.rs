@@ -11,6 +11,7 @@ pub mod config;
 pub mod control;
 pub mod coursecmd;
 pub mod earscmd;
+pub mod earwatch;
 pub mod learn;
 pub mod learncmd;
 pub mod library;

@@ -188,6 +188,7 @@ fn loop_config(
             ears_stale: cfg.ears.stale,
             memory_ticks: 20_000,
             link_hold: Duration::from_secs(2),
+            ear_watch: crate::earwatch::EarWatchConfig::from_db(r.ear_step_db, cfg.ears.span_db),
         },
         ObserverConfig {
             band,

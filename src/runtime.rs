@@ -115,6 +115,26 @@ pub enum LifeEvent {
         /// What is missing.
         why: String,
     },
+    /// One ear's level stepped alone: corrected as an ear fault.
+    EarStep {
+        /// Loop time, s.
+        t: f64,
+        /// Which ear.
+        ear: String,
+        /// The step, dB.
+        step_db: f64,
+        /// The corrections now applied (left, right), dB.
+        correction_db: (f64, f64),
+    },
+    /// The recent window did not suffice, so the job learned from the whole memory.
+    WholeMemory {
+        /// Loop time, s.
+        t: f64,
+        /// Ticks of memory it learned from.
+        ticks: usize,
+        /// What the window lacked.
+        why: String,
+    },
     /// A retrain validated worse than the network driving, which drives on.
     Kept {
         /// Loop time, s.
@@ -181,10 +201,14 @@ pub fn idle_priority() -> bool {
 
 type TrainResult = Result<crate::learn::train::Trained, crate::learn::train::TrainError>;
 
+/// What a job did: its result, and — when the recent window did not suffice and it learned
+/// from the whole memory instead — why, and how many ticks that was.
+type JobOut = (TrainResult, Option<(String, usize)>);
+
 /// A training job: on the worker thread, or already done in the tick that started it.
 enum Pending {
-    Worker(std::thread::JoinHandle<TrainResult>),
-    Ready(Box<TrainResult>),
+    Worker(std::thread::JoinHandle<JobOut>),
+    Ready(Box<JobOut>),
 }
 
 impl Pending {
@@ -250,6 +274,8 @@ pub struct LoopConfig {
     /// After the link comes back (a new session), hold the robot stopped this long so it
     /// comes to rest before driving on: a drop never lets it carry on blind.
     pub link_hold: Duration,
+    /// The online ear-balance watch (see [`crate::earwatch`]).
+    pub ear_watch: crate::earwatch::EarWatchConfig,
 }
 
 /// What one tick did, for telemetry and tests.
@@ -277,6 +303,7 @@ pub struct Runtime {
     client: Client,
     controller: Box<dyn Controller>,
     observer: Observer,
+    ear_watch: crate::earwatch::EarWatch,
     memory: Memory,
     history: Vec<Sense>,
     action: Action,
@@ -315,6 +342,7 @@ impl Runtime {
     ) -> Self {
         Self {
             memory: Memory::new(cfg.memory_ticks),
+            ear_watch: crate::earwatch::EarWatch::new(cfg.ear_watch),
             cfg,
             ears,
             normalizer,
@@ -392,10 +420,14 @@ impl Runtime {
         if self.pending.is_some() {
             return;
         }
-        let mut samples = self.memory.to_vec();
+        let all = self.memory.to_vec();
+        let mut samples = all.clone();
         if ticks > 0 && samples.len() > ticks {
             samples.drain(..samples.len() - ticks);
         }
+        // A window that lacks an action falls back on everything remembered before the
+        // robot explores again: exploring while the leader drives on loses it.
+        let whole = (all.len() > samples.len()).then_some(all);
         self.events.push(LifeEvent::TrainingStarted {
             t,
             ticks: samples.len(),
@@ -407,18 +439,21 @@ impl Runtime {
             if cfg.worker && !idle_priority() {
                 tracing::debug!("the training thread keeps its normal priority");
             }
-            let mut out = train(
-                &samples,
-                cfg.kind,
-                &cfg.train,
-                seed,
-                seed_net.as_ref(),
-                |_, _| {},
-            );
-            if let Ok(tr) = &mut out {
-                tr.controller.conditions = cfg.conditions.clone();
+            let run = |m: &[Sample]| {
+                let mut out = train(m, cfg.kind, &cfg.train, seed, seed_net.as_ref(), |_, _| {});
+                if let Ok(tr) = &mut out {
+                    tr.controller.conditions = cfg.conditions.clone();
+                }
+                out
+            };
+            let out = run(&samples);
+            match (&out, whole) {
+                (Err(e @ crate::learn::train::TrainError::Insufficient { .. }), Some(w)) => {
+                    let why = e.to_string();
+                    (run(&w), Some((why, w.len())))
+                }
+                _ => (out, None),
             }
-            out
         };
         if !cfg.worker {
             self.pending = Some(Pending::Ready(Box::new(job())));
@@ -446,7 +481,7 @@ impl Runtime {
         let Some(cfg) = self.learning.clone() else {
             return;
         };
-        let result = match p {
+        let (result, fallback) = match p {
             Pending::Ready(r) => *r,
             Pending::Worker(h) => match h.join() {
                 Ok(r) => r,
@@ -458,6 +493,10 @@ impl Runtime {
                 }
             },
         };
+        if let Some((why, ticks)) = fallback {
+            tracing::info!("t={t:.1} s: {why}; learning from the whole memory ({ticks} ticks)");
+            self.events.push(LifeEvent::WholeMemory { t, ticks, why });
+        }
         match result {
             Ok(trained) => {
                 let c = trained.controller;
@@ -497,12 +536,22 @@ impl Runtime {
                 self.ticks_in_phase = 0;
             }
             Err(e @ crate::learn::train::TrainError::NoBetter { .. }) => {
-                // The current network validates better: it drives on.
+                // The current network validates better: it drives on (and takes the wheel
+                // back if a brief exploration had it).
                 tracing::info!("t={t:.1} s: {e}");
                 self.events.push(LifeEvent::Kept {
                     t,
                     why: e.to_string(),
                 });
+                if let (Phase::Exploring, Some(net)) = (self.phase, self.current_net.clone()) {
+                    self.controller = Box::new(Neural::new(
+                        net,
+                        cfg.kind,
+                        format!("{:?}-{}", cfg.kind, self.trained.len()).to_lowercase(),
+                    ));
+                    self.phase = Phase::Following;
+                    self.ticks_in_phase = 0;
+                }
             }
             Err(e) => {
                 self.events.push(LifeEvent::Insufficient {
@@ -633,6 +682,25 @@ impl Runtime {
             }
             return Ok(self.held(t, !fresh));
         };
+        let (s, step) = self.ear_watch.observe(s);
+        if let Some(st) = step {
+            let span = self.normalizer.span_db;
+            let ear = if st.left { "left" } else { "right" };
+            tracing::warn!(
+                "t={t:.1} s: the {ear} ear's level stepped {:+.1} dB while the other held: \
+                 taken as an ear fault and corrected (now {:+.1} / {:+.1} dB); recalibrate \
+                 with `earshot calibrate` when the robot is next at rest",
+                st.step * span,
+                st.correction.0 * span,
+                st.correction.1 * span
+            );
+            self.events.push(LifeEvent::EarStep {
+                t,
+                ear: ear.into(),
+                step_db: st.step * span,
+                correction_db: (st.correction.0 * span, st.correction.1 * span),
+            });
+        }
         self.history.push(s);
         let keep = self.controller.history_len().max(8);
         if self.history.len() > keep {

@@ -154,6 +154,12 @@ pub struct Explorer {
     /// spins it through the leader's direction in a few ticks and it never goes straight
     /// there: the memory then holds almost nothing of the one place a follower lives.
     pub pick_when_close: bool,
+    /// Stand (no forward speed) while the intensity is below what it was
+    /// `stand_after_falling` ticks ago; 0 never. Beside a waiting leader a free explorer
+    /// drives off: with omni ears turning changes nothing, so (8.2) follows the noise and
+    /// the governor, seeing the leader fade, drives it on at full speed (40 m in 180 s).
+    pub stand_after_falling: usize,
+    falling: bool,
     rng: ChaCha8Rng,
 }
 
@@ -163,6 +169,8 @@ impl Explorer {
         Self {
             f,
             pick_when_close: false,
+            stand_after_falling: 0,
+            falling: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
         }
     }
@@ -171,6 +179,7 @@ impl Explorer {
     pub fn robust(f: f64, seed: u64) -> Self {
         Self {
             pick_when_close: true,
+            stand_after_falling: 5,
             ..Self::new(f, seed)
         }
     }
@@ -179,6 +188,9 @@ impl Explorer {
 impl Controller for Explorer {
     fn decide(&mut self, history: &[Sense], previous: Action) -> Action {
         let n = history.len();
+        let k = self.stand_after_falling;
+        self.falling =
+            k > 0 && n > k && history[n - 1].intensity() < history[n - 1 - k].intensity();
         if n >= 2 {
             let (now, before) = (history[n - 1], history[n - 2]);
             let left_up = now.left > before.left;
@@ -208,7 +220,15 @@ impl Controller for Explorer {
     }
 
     fn history_len(&self) -> usize {
-        2
+        2.max(self.stand_after_falling + 1)
+    }
+
+    fn speed_m_s(&mut self, governor: f64) -> f64 {
+        if self.falling {
+            0.0
+        } else {
+            governor
+        }
     }
 }
 

@@ -154,7 +154,7 @@ pub struct Trained {
 
 /// Trains a controller of `kind` from `memory`. `seed_net` (the current best) seeds the
 /// first restart's population, and the result must validate at least as well as it on
-/// the held-out memory. `progress` sees every generation of every restart.
+/// the held-out memory (when that holds enough examples to compare). `progress` sees every generation of every restart.
 pub fn train(
     memory: &[Sample],
     kind: NetKind,
@@ -188,8 +188,15 @@ pub fn train(
         return Err(TrainError::Insufficient { kind, missing });
     }
     let data = Dataset::new(&set.examples, kind.inputs());
+    // The held-out set is what happened, no more: mirrored copies would score a mirrored
+    // network exactly as its original, and shifted ones are not observations.
+    let val_options = TrainOptions {
+        mirror: false,
+        level_shifts: Vec::new(),
+        ..cfg.options.clone()
+    };
     let val = (!val_part.is_empty()).then(|| {
-        let v = training_set(val_part, kind, &cfg.options);
+        let v = training_set(val_part, kind, &val_options);
         Dataset::new(&v.examples, kind.inputs())
     });
     let hidden = cfg.hidden.unwrap_or(match kind {
@@ -219,7 +226,11 @@ pub fn train(
     let train_ms = started.elapsed().as_secs_f64() * 1000.0;
     let (kept_score, kept_seed, out) =
         best.ok_or_else(|| TrainError::Config("no GA run".into()))?;
-    if let (Some(v), Some(current)) = (val.as_ref().filter(|v| !v.is_empty()), seed_net) {
+    // Fewer held-out examples than this make the comparison noise (a wrong controller's
+    // 60 ticks of exploration scored it above a sound candidate).
+    const MIN_COMPARED: usize = 200;
+    let compared = val.as_ref().filter(|v| v.len() >= MIN_COMPARED);
+    if let (Some(v), Some(current)) = (compared, seed_net) {
         if current.inputs == kind.inputs() {
             let incumbent = v.fitness(current);
             if kept_score < incumbent {

@@ -67,9 +67,10 @@ pub struct TrainOptions {
     /// Principal parts, robust: ticks ahead to look for the rising run that labels a
     /// dropping one.
     pub label_horizon: usize,
-    /// Robust reactive rules: the ears' balance judges a held turn where the energy cannot
-    /// (past balance to a larger opposite imbalance: negative; toward balance without
-    /// losing energy: positive).
+    /// Robust reactive rules: the ears' balance judges where the energy cannot. A held
+    /// turn past balance to a larger opposite imbalance is negative, one toward balance
+    /// without losing energy positive; going straight off balance (beyond
+    /// `balance_tolerance`) is no evidence, however the energy rose.
     #[serde(default)]
     pub balance_rewards: bool,
     /// Copies of every example with this added to all its inputs (clamped copies are
@@ -347,6 +348,15 @@ pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                     (false, true)
                 } else if judged && dk.abs() + opts.margin <= d0.abs() && de > -opts.margin {
                     (true, true)
+                } else if opts.balance_rewards
+                    && s.action == Action::Straight
+                    && d0.abs() > opts.balance_tolerance
+                    && de > 0.0
+                {
+                    // Off balance, going straight only closed the range, which a turn toward
+                    // the louder ear does as well: no evidence for straight. (Counted, the
+                    // follower learned to hold the leader 15° off the nose.)
+                    (true, false)
                 } else {
                     (de > 0.0, held && de.abs() >= opts.margin)
                 }
