@@ -123,8 +123,15 @@ impl Scenario {
     }
 
     /// The world for this scenario with the leader waiting `wait_s` and driving `laps`,
-    /// and the time of its event (None for the plain course).
-    pub fn world(self, wait_s: f64, laps: u32) -> Result<(WorldConfig, Option<f64>)> {
+    /// and the time of its event (None for the plain course). `backward` puts the follower
+    /// in front of the leader at the start — or, for a robot that first learns beside the
+    /// waiting leader, at `placed_at_s`.
+    pub fn world(
+        self,
+        wait_s: f64,
+        laps: u32,
+        placed_at_s: Option<f64>,
+    ) -> Result<(WorldConfig, Option<f64>)> {
         let mut leader = LeaderPath::paper_course();
         if let LeaderPath::Course { laps: l, .. } = &mut leader {
             *l = laps;
@@ -144,13 +151,29 @@ impl Scenario {
             Scenario::Plain => None,
             Scenario::Backward => {
                 let p = earshot_sim::Leader::new(leader)?.pose();
-                cfg.follower_start = Some((
+                let (x, y, yaw_deg) = (
                     p.x_m + 1.5 * p.yaw_rad.cos(),
                     p.y_m + 1.5 * p.yaw_rad.sin(),
-                    p.yaw_rad,
-                ));
+                    p.yaw_rad.to_degrees(),
+                );
                 cfg.acoustics.directivity = earshot_sim::Directivity::Omni;
-                Some(0.0)
+                match placed_at_s {
+                    Some(t) => {
+                        cfg.schedule.push(earshot_sim::Scheduled {
+                            at_s: t,
+                            change: earshot_sim::Change::PlaceFollower {
+                                x_m: x,
+                                y_m: y,
+                                yaw_deg,
+                            },
+                        });
+                        Some(t)
+                    }
+                    None => {
+                        cfg.follower_start = Some((x, y, yaw_deg));
+                        Some(0.0)
+                    }
+                }
             }
             Scenario::EarFault => {
                 cfg.schedule.push(at(earshot_sim::Change::EarGainDb {
@@ -315,14 +338,20 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
     };
     // Learners explore around the waiting leader, as `run` does; the others start at once
     // (but for `backward`, where the leader waits a minute for them to turn round).
-    let wait_s = if who.learns() && pretrained.is_none() {
-        cfg.world.leader_wait_s
-    } else if opts.scenario == Scenario::Backward {
-        60.0
-    } else {
-        5.0
+    let learns_first = who.learns() && pretrained.is_none();
+    let backward = opts.scenario == Scenario::Backward;
+    // `backward` gives every follower a minute facing away before the leader drives; a
+    // learner explores first (with the same omni ears) and is then put there, so that what
+    // it learned meets the ambiguity, not wherever its exploration left it.
+    let explore_s = cfg.learning.explore_s;
+    let wait_s = match (learns_first, backward) {
+        (true, true) => explore_s + 60.0,
+        (true, false) => cfg.world.leader_wait_s,
+        (false, true) => 60.0,
+        (false, false) => 5.0,
     };
-    let (mut world_cfg, event_s) = opts.scenario.world(wait_s, opts.laps)?;
+    let placed_at = (learns_first && backward).then_some(explore_s + 0.5);
+    let (mut world_cfg, event_s) = opts.scenario.world(wait_s, opts.laps, placed_at)?;
     // The seed draws the ears' noise too, so seeds differ for every controller.
     world_cfg.acoustics.seed = opts.seed;
     let sim = crate::runcmd::sim_setup_with(cfg, world_cfg, opts.seed, true).await?;
@@ -461,7 +490,7 @@ fn write_series(dir: &std::path::Path, row: &Row, trace: &Trace) -> Result<()> {
         crate::learn::memory::write_atomic(&path, text.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
-    if !trace.trained.is_empty() {
+    if !trace.trained.is_empty() || !trace.events.is_empty() {
         let path = dir.join(format!("{prefix}memory.jsonl"));
         trace
             .memory

@@ -379,8 +379,9 @@ impl Runtime {
 
     /// Makes this a learning robot: from `start_from` it follows at once, else it explores
     /// first, then trains and follows.
-    pub fn learn(mut self, cfg: LearningConfig) -> Self {
+    pub fn learn(mut self, mut cfg: LearningConfig) -> Self {
         if let Some(c) = &cfg.start_from {
+            cfg.train.options.ear_span = cfg.train.options.ear_span.or(c.options.ear_span);
             self.controller = Box::new(Neural::new(
                 c.network.clone(),
                 cfg.kind,
@@ -414,7 +415,7 @@ impl Runtime {
 
     /// Starts a training job on the last `ticks` of memory (all of it when 0).
     fn start_training(&mut self, t: f64, ticks: usize, reason: &str) {
-        let Some(cfg) = self.learning.clone() else {
+        let Some(mut cfg) = self.learning.clone() else {
             return;
         };
         if self.pending.is_some() {
@@ -428,6 +429,11 @@ impl Runtime {
         // A window that lacks an action falls back on everything remembered before the
         // robot explores again: exploring while the leader drives on loses it.
         let whole = (all.len() > samples.len()).then_some(all);
+        if cfg.train.options.ear_span.is_none() {
+            // Until a controller is trained the ears' spread is measured on what is to be
+            // learned from; the first success fixes it for every later retrain.
+            cfg.train.options.ear_span = Some(crate::learn::trainset::ear_span(&samples));
+        }
         self.events.push(LifeEvent::TrainingStarted {
             t,
             ticks: samples.len(),
@@ -524,6 +530,9 @@ impl Runtime {
                             lib.dir().display()
                         ),
                     }
+                }
+                if let Some(l) = &mut self.learning {
+                    l.train.options.ear_span = l.train.options.ear_span.or(c.options.ear_span);
                 }
                 self.trained.push(c.clone());
                 self.current_net = Some(c.network.clone());

@@ -90,7 +90,7 @@ async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
         earshot::config::Config::parse(earshot::config::SIM_TOML, std::path::Path::new("sim.toml"))
             .unwrap();
     for sc in [Scenario::EarFault, Scenario::MotorBias, Scenario::ToneShift] {
-        let (world_cfg, event) = sc.world(5.0, 2).unwrap();
+        let (world_cfg, event) = sc.world(5.0, 2, None).unwrap();
         let event = event.unwrap();
         // Halfway through two laps of 36 m at 0.3 m/s (the rounded corners take a little off).
         let lap_s = 2.0 * (12.0 + 6.0) / 0.3;

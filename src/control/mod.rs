@@ -160,6 +160,10 @@ pub struct Explorer {
     /// the governor, seeing the leader fade, drives it on at full speed (40 m in 180 s).
     pub stand_after_falling: usize,
     falling: bool,
+    /// A random pick is held for 1 to `hold_ticks` ticks (uniformly); 1 re-picks every
+    /// tick, as the paper's explorer does.
+    pub hold_ticks: usize,
+    holding: usize,
     rng: ChaCha8Rng,
 }
 
@@ -171,6 +175,8 @@ impl Explorer {
             pick_when_close: false,
             stand_after_falling: 0,
             falling: false,
+            hold_ticks: 1,
+            holding: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
         }
     }
@@ -180,6 +186,9 @@ impl Explorer {
         Self {
             pick_when_close: true,
             stand_after_falling: 5,
+            // With omni ears every bearing is "close" and each tick a fresh pick: turns then
+            // never last the horizon that judges them, and no turn was ever learned.
+            hold_ticks: 8,
             ..Self::new(f, seed)
         }
     }
@@ -207,7 +216,15 @@ impl Controller for Explorer {
                 return previous;
             }
         }
-        // Neither: a random choice from {left, straight, right}.
+        // Neither: a random choice from {left, straight, right}, held a few ticks by the
+        // robust explorer so that its turns last long enough to be judged.
+        if self.holding > 0 {
+            self.holding -= 1;
+            return previous;
+        }
+        if self.hold_ticks > 1 {
+            self.holding = self.rng.gen_range(0..self.hold_ticks);
+        }
         Action::ALL[self.rng.gen_range(0..3)]
     }
 

@@ -6,7 +6,11 @@
 //! larger than per-tick signal, so one-tick comparisons are close to coin flips and strict
 //! principal parts starve). The robust variant compares energy over a horizon of k ticks
 //! with a margin, keeps only examples whose action was held over the horizon, uses
-//! negatives, and balances the classes.
+//! negatives, and balances the classes. Near the leader's direction, where the energy is
+//! at its peak and says nothing, the ears' balance judges instead (scaled to the ears'
+//! own spread); every example is also shown at other ranges (level-shifted copies); and
+//! the memory-based set carries the reactive verdicts in window form beside the principal
+//! parts. What each rule bought is measured in the course (README, "Learning robustly").
 
 use serde::{Deserialize, Serialize};
 
@@ -68,9 +72,9 @@ pub struct TrainOptions {
     /// dropping one.
     pub label_horizon: usize,
     /// Robust reactive rules: the ears' balance judges where the energy cannot. A held
-    /// turn past balance to a larger opposite imbalance is negative, one toward balance
-    /// without losing energy positive; going straight off balance (beyond
-    /// `balance_tolerance`) is no evidence, however the energy rose.
+    /// turn past balance to a larger opposite imbalance is negative, one toward the louder
+    /// ear that brings them toward balance without losing energy positive; going straight
+    /// off balance (beyond `balance_tolerance`) is no evidence, however the energy rose.
     #[serde(default)]
     pub balance_rewards: bool,
     /// Copies of every example with this added to all its inputs (clamped copies are
@@ -79,6 +83,15 @@ pub struct TrainOptions {
     /// waiting leader then holds over the whole band the follower drives in.
     #[serde(default)]
     pub level_shifts: Vec<f64>,
+    /// Robust principal parts: add the reactive rules' examples, each shown the 4-tick
+    /// window that ends at its tick.
+    #[serde(default)]
+    pub window_examples: bool,
+    /// The ears' spread ([`ear_span`]) the balance tolerance and margins scale to (robust
+    /// rules, see [`REFERENCE_EAR_SPAN`]); `None`: measured on the memory trained from. The
+    /// runtime fixes it from the first exploration, when the explorer has turned all round.
+    #[serde(default)]
+    pub ear_span: Option<f64>,
 }
 
 impl TrainOptions {
@@ -98,6 +111,8 @@ impl TrainOptions {
             label_horizon: 4,
             balance_rewards: false,
             level_shifts: Vec::new(),
+            window_examples: false,
+            ear_span: None,
         }
     }
 
@@ -129,6 +144,8 @@ impl TrainOptions {
             label_horizon: 12,
             balance_rewards: true,
             level_shifts: vec![-0.3, -0.15, 0.1],
+            window_examples: true,
+            ear_span: None,
         }
     }
 }
@@ -152,6 +169,9 @@ pub struct Categories {
     pub dropping_discarded: usize,
     /// Fluctuating runs (or runs with mixed actions): not used.
     pub fluctuating: usize,
+    /// Robust: reactive-rule examples shown their 4-tick window.
+    #[serde(default)]
+    pub windowed: usize,
 }
 
 /// Statistics of a training set.
@@ -289,6 +309,33 @@ impl TrainingSet {
     }
 }
 
+/// The spread of |ML − MR| the balance settings were chosen on: the 95th percentile over
+/// the simulated cardioid ears' exploration (`earshot course --plot`, seeds 1–10: 0.43–0.48).
+pub const REFERENCE_EAR_SPAN: f64 = 0.47;
+
+/// The ears' spread: the 95th percentile of |ML − MR| over `memory` (0 when empty).
+pub fn ear_span(memory: &[Sample]) -> f64 {
+    let mut d: Vec<f64> = memory.iter().map(|s| (s.left - s.right).abs()).collect();
+    if d.is_empty() {
+        return 0.0;
+    }
+    let k = ((d.len() - 1) as f64 * 0.95).round() as usize;
+    let (_, v, _) = d.select_nth_unstable_by(k, f64::total_cmp);
+    *v
+}
+
+/// How much smaller than the reference these ears' differences run: omni ears, whose
+/// difference comes from their spacing alone, spread about a twentieth as far as the
+/// cardioids, and a balance tolerance set for cardioids would call every bearing balanced.
+/// Never above 1: wider ears keep the settings as written.
+fn balance_scale(memory: &[Sample], opts: &TrainOptions) -> f64 {
+    if opts.rules == Rules::Paper {
+        return 1.0;
+    }
+    let span = opts.ear_span.unwrap_or_else(|| ear_span(memory));
+    (span / REFERENCE_EAR_SPAN).clamp(0.01, 1.0)
+}
+
 fn in_band(s: &Sample, band: (f64, f64)) -> bool {
     let i = s.intensity();
     i >= band.0 && i <= band.1
@@ -303,7 +350,20 @@ pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
         ticks: memory.len(),
         ..Stats::default()
     };
+    let examples = reactive_examples(memory, opts, &mut stats);
+    TrainingSet {
+        kind: NetKind::Reactive,
+        examples,
+        stats,
+    }
+    .finish(opts)
+}
+
+/// The examples of [`reactive`], before mirroring, shifting and balancing.
+fn reactive_examples(memory: &[Sample], opts: &TrainOptions, stats: &mut Stats) -> Vec<Example> {
     let mut examples = Vec::new();
+    let scale = balance_scale(memory, opts);
+    let (tol, bmargin) = (opts.balance_tolerance * scale, opts.margin * scale);
     let k = match opts.rules {
         Rules::Paper => 1,
         Rules::Robust => opts.horizon.max(1),
@@ -333,24 +393,31 @@ pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                 let next = &memory[t + 1];
                 let holding = s.action == Action::Straight
                     && (next.energy() - s.energy()).abs() < opts.margin
-                    && (s.left - s.right).abs() <= opts.balance_tolerance
-                    && (next.left - next.right).abs() <= opts.balance_tolerance;
+                    && (s.left - s.right).abs() <= tol
+                    && (next.left - next.right).abs() <= tol;
                 // Near the leader's direction E is at its peak and its change too small to
                 // say anything, so the ears' balance judges a held turn there: one that
                 // swings the ears past balance to a larger opposite imbalance overshot
-                // (negative); one that brings them toward balance without losing energy
-                // is right (positive).
+                // (negative); one toward the louder ear that brings them toward balance
+                // without losing energy is right (positive).
                 let (d0, dk) = (s.left - s.right, memory[t + k].left - memory[t + k].right);
                 let judged = opts.balance_rewards && s.action != Action::Straight && held;
                 if holding {
                     (true, true)
-                } else if judged && d0 * dk < 0.0 && dk.abs() > d0.abs() + opts.margin {
+                } else if judged && d0 * dk < 0.0 && dk.abs() > d0.abs() + bmargin {
                     (false, true)
-                } else if judged && dk.abs() + opts.margin <= d0.abs() && de > -opts.margin {
+                } else if judged
+                    && dk.abs() + bmargin <= d0.abs()
+                    && de > -opts.margin
+                    // Toward the louder ear, the leader's side: balancing the ears by turning
+                    // away from it puts the leader behind (with omni ears the two are
+                    // alike to the energy).
+                    && s.action.turn_sign() * d0 > 0.0
+                {
                     (true, true)
                 } else if opts.balance_rewards
                     && s.action == Action::Straight
-                    && d0.abs() > opts.balance_tolerance
+                    && d0.abs() > tol
                     && de > 0.0
                 {
                     // Off balance, going straight only closed the range, which a turn toward
@@ -377,12 +444,7 @@ pub fn reactive(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
             tick: t,
         });
     }
-    TrainingSet {
-        kind: NetKind::Reactive,
-        examples,
-        stats,
-    }
-    .finish(opts)
+    examples
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -455,14 +517,18 @@ fn window_inputs(m: &[Sample], end: usize) -> Vec<f32> {
 /// stable, dropping or fluctuating; rising and stable runs teach their own (consistent)
 /// action; a dropping run takes the action of an adjacent or overlapping rising run (the
 /// first correct action after the loss), or is not used; fluctuating runs are not used.
-/// Robust rules classify by a 5-tick slope, look `label_horizon` ticks ahead for the
-/// labelling rising run, and add each dropping run's own action as a negative.
+/// Robust rules classify by a 5-tick slope; count a stable run only going straight with the
+/// ears balanced (standing beside the leader every action is "stable"); look
+/// `label_horizon` ticks ahead for the labelling rising run, never taking the dropping
+/// run's own action as its label, and add that action as a negative; and, with
+/// `window_examples`, add the reactive rules' examples shown their windows.
 pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
     let mut stats = Stats {
         ticks: memory.len(),
         ..Stats::default()
     };
     let mut cats = Categories::default();
+    let tol = opts.balance_tolerance * balance_scale(memory, opts);
     // Both classifications read the tick before the run: runs end at tick 4 or later.
     let classes: Vec<(usize, Trend, Option<Action>)> = (4..memory.len())
         .map(|end| {
@@ -485,6 +551,15 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
             continue;
         }
         match (trend, action) {
+            (Trend::Stable, Some(a))
+                if opts.rules == Rules::Robust
+                    && !(a == Action::Straight
+                        && (memory[end].left - memory[end].right).abs() <= tol) =>
+            {
+                // Robust: stable holds the goal only going straight with balanced ears;
+                // standing beside the leader every action is stable.
+                cats.fluctuating += 1;
+            }
             (Trend::Rising, Some(a)) | (Trend::Stable, Some(a)) => {
                 if trend == Trend::Rising {
                     cats.rising += 1;
@@ -505,7 +580,9 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                     .iter()
                     .take_while(|(e, _, _)| *e <= end + look)
                     .find(|(_, t, a)| *t == Trend::Rising && a.is_some())
-                    .and_then(|(_, _, a)| *a);
+                    .and_then(|(_, _, a)| *a)
+                    // Robust: the action that lost the leader is not the one that finds it.
+                    .filter(|a| !(opts.rules == Rules::Robust && Some(*a) == own));
                 match label {
                     Some(a) => {
                         cats.dropping_labelled += 1;
@@ -530,6 +607,22 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                 }
             }
             _ => cats.fluctuating += 1,
+        }
+    }
+    if opts.rules == Rules::Robust && opts.window_examples {
+        // The reactive rules' verdict on each tick, shown the window that led to it: what
+        // a one-tick controller already knows, so the trend can add to it rather than
+        // replace it (a straight tick while the level falls is a negative the window can
+        // tell from the same ears ahead of a standing leader).
+        let mut scratch = Stats::default();
+        for e in reactive_examples(memory, opts, &mut scratch) {
+            if e.tick >= 3 {
+                cats.windowed += 1;
+                examples.push(Example {
+                    inputs: window_inputs(memory, e.tick),
+                    ..e
+                });
+            }
         }
     }
     stats.categories = Some(cats);

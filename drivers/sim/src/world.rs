@@ -49,6 +49,16 @@ pub enum Change {
         /// dB.
         db: f64,
     },
+    /// The follower is lifted and put down here, at rest (a scenario's start pose for a
+    /// robot that first learned elsewhere).
+    PlaceFollower {
+        /// x, m.
+        x_m: f64,
+        /// y, m.
+        y_m: f64,
+        /// Heading, deg.
+        yaw_deg: f64,
+    },
 }
 
 /// A change and when it happens, s of world time.
@@ -216,6 +226,13 @@ impl World {
                 c.wheel_gain = (left, right);
                 self.emulator.set_conditions(c);
             }
+            Change::PlaceFollower { x_m, y_m, yaw_deg } => self.emulator.with_robot(|r| {
+                r.set_truth(Pose2 {
+                    x_m,
+                    y_m,
+                    yaw_rad: yaw_deg.to_radians(),
+                })
+            }),
         }
         tracing::info!("world t={:.2} s: {:?}", sc.at_s, sc.change);
         s.applied.push(sc);
