@@ -153,6 +153,20 @@ async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
                     (step + 0.1).abs() < 0.03,
                     "left − right stepped by {step:.3}"
                 );
+                // And the ear watch took it for what it is: the left ear, about −6 dB.
+                let steps: Vec<_> = rt
+                    .events
+                    .iter()
+                    .filter_map(|e| match e {
+                        earshot::runtime::LifeEvent::EarStep {
+                            t, ear, step_db, ..
+                        } => Some((*t, ear.clone(), *step_db)),
+                        _ => None,
+                    })
+                    .collect();
+                assert_eq!(steps.len(), 1, "{steps:?}");
+                assert_eq!(steps[0].1, "left");
+                assert!((steps[0].2 + 6.0).abs() < 1.0, "{steps:?}");
             }
             Scenario::MotorBias => assert_eq!(after.1.wheel_gain, (0.9, 1.0)),
             Scenario::ToneShift => assert_eq!(after.0.tone_hz, 2150.0),
@@ -160,6 +174,40 @@ async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
         }
         rt.shutdown().await.unwrap();
     }
+}
+
+/// `backward` for a learner: it explores where it starts, then is put 1.5 m in front of the
+/// waiting leader, facing away, at the stated time.
+#[tokio::test(start_paused = true)]
+async fn backward_puts_the_follower_in_front_of_the_leader_facing_away() {
+    use earshot::coursecmd::Scenario;
+    use std::time::Duration;
+    let cfg =
+        earshot::config::Config::parse(earshot::config::SIM_TOML, std::path::Path::new("sim.toml"))
+            .unwrap();
+    let (world_cfg, event) = Scenario::Backward.world(30.0, 2, Some(5.0)).unwrap();
+    assert_eq!(event, Some(5.0));
+    assert_eq!(
+        world_cfg.acoustics.directivity,
+        earshot_sim::Directivity::Omni
+    );
+    let sim = earshot::runcmd::sim_setup_with(&cfg, world_cfg, 1, true)
+        .await
+        .unwrap();
+    let (world, mut rt) = (sim.world, sim.runtime);
+    rt.run_for(Duration::from_secs_f64(4.0 - world.clock_s()), |_| {})
+        .await
+        .unwrap();
+    let (l, f) = (world.leader_pose(), world.follower_pose());
+    // Before: behind the leader, in formation.
+    assert!(f.x_m < l.x_m, "{f:?} {l:?}");
+    rt.run_for(Duration::from_secs(2), |_| {}).await.unwrap();
+    let (l, f) = (world.leader_pose(), world.follower_pose());
+    let ahead = (f.x_m - l.x_m) * l.yaw_rad.cos() + (f.y_m - l.y_m) * l.yaw_rad.sin();
+    assert!((ahead - 1.5).abs() < 0.3, "{ahead} m ahead: {f:?} {l:?}");
+    // Facing the leader's way (away from it), give or take a second's turning.
+    assert!((f.yaw_rad - l.yaw_rad).cos() > 0.7, "{f:?} {l:?}");
+    rt.shutdown().await.unwrap();
 }
 
 #[test]

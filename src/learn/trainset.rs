@@ -116,19 +116,21 @@ impl TrainOptions {
         }
     }
 
-    /// The robust rules, the defaults. Chosen by `tests/rules_experiment.rs` (explorer
+    /// The robust rules, the defaults. Measured by `tests/rules_experiment.rs` (explorer
     /// memories of 3,000 ticks with 0.5 dB of ear noise per tick, five seeds, three GA seeds
     /// each; agreement = share of fresh ticks where the trained controller's action turns
     /// toward the source):
     ///
     /// | | paper | robust |
     /// |---|---|---|
-    /// | reactive positives that really turned toward the source | 0.477 | 0.624 |
-    /// | principal-parts examples | 70 | 1,436 |
-    /// | reactive controller agreement | 0.742 | 0.794 |
-    /// | memory-based controller agreement | 0.786 | 0.818 |
+    /// | reactive positives that really turned toward the source | 0.477 | 0.853 |
+    /// | memory-based examples | 70 | 3,680 |
+    /// | reactive controller agreement | 0.742 | 0.835 |
+    /// | memory-based controller agreement | 0.786 | 0.847 |
     ///
-    /// (The classic controller with a 0.02 dead zone scores 0.944 on the same ticks.)
+    /// (The classic controller with a 0.02 dead zone scores 0.944 on the same ticks.) What
+    /// each robust rule bought on the simulated course is in the README ("Learning
+    /// robustly").
     pub fn robust() -> Self {
         Self {
             rules: Rules::Robust,
