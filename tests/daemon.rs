@@ -609,3 +609,72 @@ async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
     );
     rt.shutdown().await.unwrap();
 }
+
+/// A retrain whose recent window holds no turns (a follower going straight at a standing
+/// leader) learns from the whole memory instead of exploring beside a leader that may be
+/// driving off; the leader's tone falling 20 dB makes the observer fire.
+#[test]
+fn a_retrain_short_of_turns_learns_from_the_whole_memory_not_by_exploring() {
+    use earshot::control::NetKind;
+    use earshot::runtime::{LearningConfig, LifeEvent, Phase};
+    use earshot_sim::LeaderPath;
+    let cfg =
+        earshot::config::Config::parse(earshot::config::SIM_TOML, Path::new("sim.toml")).unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let world_cfg = WorldConfig {
+            leader: LeaderPath::Stationary {
+                x_m: 0.0,
+                y_m: 0.0,
+                yaw_deg: 0.0,
+            },
+            follower_start: Some((-1.8, 0.0, 0.0)),
+            schedule: vec![earshot_sim::Scheduled {
+                at_s: 240.0,
+                change: earshot_sim::Change::SourceLevelDb {
+                    db: earshot_sim::AcousticConfig::default().source_level_db - 20.0,
+                },
+            }],
+            ..WorldConfig::default()
+        };
+        let sim = earshot::runcmd::sim_setup_with(&cfg, world_cfg, 3, true)
+            .await
+            .unwrap();
+        let mut rt = sim.runtime.learn(LearningConfig {
+            recent_ticks: 300,
+            ..LearningConfig::blank(NetKind::Reactive, 3)
+        });
+        rt.run_for(Duration::from_secs(300), |_| {}).await.unwrap();
+        let names: Vec<String> = rt
+            .events
+            .iter()
+            .map(|e| serde_json::to_string(e).unwrap())
+            .collect();
+        let first = rt
+            .events
+            .iter()
+            .position(|e| matches!(e, LifeEvent::Trained { .. }))
+            .expect("trained");
+        let after = &rt.events[first..];
+        assert!(
+            after.iter().any(|e| matches!(e, LifeEvent::Alarm { .. })),
+            "{names:?}"
+        );
+        assert!(
+            after
+                .iter()
+                .any(|e| matches!(e, LifeEvent::WholeMemory { ticks, .. } if *ticks > 1800)),
+            "{names:?}"
+        );
+        assert!(
+            !after.iter().any(|e| matches!(e, LifeEvent::Explore { .. })),
+            "{names:?}"
+        );
+        assert_eq!(rt.phase(), Phase::Following);
+        rt.shutdown().await.unwrap();
+    });
+}

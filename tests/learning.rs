@@ -1,5 +1,6 @@
 //! The learning core end to end: the GA learns the classic controller's map from examples
-//! that controller generates, for three seeds.
+//! that controller generates, for three seeds; a retrain that validates worse than the
+//! current network is refused.
 //!
 //! Measured on 2,000 examples and seeds 1–12: a single 200-generation run reaches 95 % on
 //! 7 seeds (the rest sit on a 0.94 plateau: the no-bias network's ratio boundaries, before
@@ -7,6 +8,8 @@
 //! fitness, as `train` does with `restarts`, on all 12 (lowest 0.951). Larger, heavy-tailed
 //! or log-scaled mutation, node-wise crossover, a 1/5 success rule and soft restarts on
 //! stagnation were tried on single runs and did no better.
+
+mod common;
 
 use earshot::control::{Action, Classic, Controller, NetKind, Neural, Sense};
 use earshot::learn::ga::{evolve, Dataset, GaConfig};
@@ -77,4 +80,64 @@ fn ga_learns_the_classic_map_to_95_percent_for_three_seeds() {
             out.fitness
         );
     }
+}
+
+/// A retrain must validate at least as well as the network driving: trained on a memory
+/// whose held-out recent part was heard with the ears swapped, the new network loses to
+/// one that knows the swapped ears, and is refused; without a current network it is taken.
+#[test]
+fn a_retrain_that_validates_worse_than_the_current_network_is_refused() {
+    use earshot::learn::memory::Sample;
+    use earshot::learn::train::{train, TrainConfig, TrainError};
+    use earshot::learn::trainset::TrainOptions;
+    let swap = |v: Vec<common::Tick>| -> Vec<Sample> {
+        v.into_iter()
+            .map(|t| Sample {
+                left: t.sample.right,
+                right: t.sample.left,
+                ..t.sample
+            })
+            .collect()
+    };
+    let normal: Vec<Sample> = common::explore(2400, 0.2, 7)
+        .into_iter()
+        .map(|t| t.sample)
+        .collect();
+    let swapped = swap(common::explore(3000, 0.2, 8));
+    let cfg = TrainConfig {
+        // Mirroring would make the two worlds one training set.
+        options: TrainOptions {
+            mirror: false,
+            ..TrainOptions::robust()
+        },
+        ..TrainConfig::default()
+    };
+    let knows_swapped = train(&swapped, NetKind::Reactive, &cfg, 1, None, |_, _| {})
+        .unwrap()
+        .controller
+        .network;
+    // The last 20 % (what is held out) heard with swapped ears.
+    let mut memory = normal;
+    memory.extend(swap(common::explore(600, 0.2, 9)));
+    match train(
+        &memory,
+        NetKind::Reactive,
+        &cfg,
+        2,
+        Some(&knows_swapped),
+        |_, _| {},
+    ) {
+        Err(TrainError::NoBetter {
+            candidate,
+            incumbent,
+        }) => {
+            eprintln!("candidate {candidate:.3}, incumbent {incumbent:.3}");
+            assert!(candidate < incumbent);
+        }
+        other => panic!(
+            "expected the current network kept, got {:?}",
+            other.map(|t| t.controller.validation_accuracy)
+        ),
+    }
+    assert!(train(&memory, NetKind::Reactive, &cfg, 2, None, |_, _| {}).is_ok());
 }

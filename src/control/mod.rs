@@ -394,6 +394,39 @@ mod tests {
     }
 
     #[test]
+    fn the_robust_explorer_picks_afresh_near_balance_holds_its_picks_and_stands_when_fading() {
+        // Close ears (0.80/0.79 < f = 1.05), the left rising: the paper keeps turning right
+        // by (8.2); the robust one picks at random instead, and holds each pick a while.
+        let h = [s(0.78, 0.79), s(0.80, 0.79)];
+        let mut paper = Explorer::new(1.05, 5);
+        assert!((0..50).all(|_| paper.decide(&h, Action::Right) == Action::Right));
+        let mut robust = Explorer::robust(1.05, 5);
+        let mut prev = Action::Right;
+        let mut picks = Vec::new();
+        for _ in 0..300 {
+            prev = robust.decide(&h, prev);
+            picks.push(prev);
+        }
+        for a in Action::ALL {
+            assert!(picks.contains(&a), "{a:?} never picked");
+        }
+        // Held: far fewer changes than fresh picks every tick (2/3 of ticks would change).
+        let changes = picks.windows(2).filter(|w| w[0] != w[1]).count();
+        assert!(changes < 100, "{changes} changes in 300 ticks");
+        // Fading (the level below what it was 5 ticks ago): no forward speed; else the
+        // governor's.
+        let fading: Vec<Sense> = (0..8).map(|k| s(0.8 - 0.01 * k as f64, 0.8)).collect();
+        robust.decide(&fading, Action::Straight);
+        assert_eq!(robust.speed_m_s(0.3), 0.0);
+        let rising: Vec<Sense> = (0..8).map(|k| s(0.7 + 0.01 * k as f64, 0.7)).collect();
+        robust.decide(&rising, Action::Straight);
+        assert_eq!(robust.speed_m_s(0.3), 0.3);
+        // The paper's explorer always drives at the governor's speed.
+        paper.decide(&fading, Action::Straight);
+        assert_eq!(paper.speed_m_s(0.3), 0.3);
+    }
+
+    #[test]
     fn explorer_otherwise_picks_at_random_and_is_seeded() {
         let run = |seed| {
             let mut e = Explorer::new(1.05, seed);

@@ -849,6 +849,106 @@ mod tests {
     }
 
     #[test]
+    fn the_balance_settings_scale_to_the_ears_spread() {
+        // Spread 0.047 (a tenth of the reference): a tolerance of 0.02 becomes 0.002.
+        let mut rows: Vec<(f64, f64, Action)> = (0..40)
+            .map(|k| (0.5 + 0.047 * (k % 2) as f64, 0.5, S))
+            .collect();
+        assert!((ear_span(&mem(&rows)) - 0.047).abs() < 1e-12);
+        // Straight and still with D = 0.005: holding the goal for cardioid-sized ears, off
+        // balance for these.
+        rows.extend([(0.505, 0.5, S); 8]);
+        let m = mem(&rows);
+        let mut o = TrainOptions::robust();
+        o.mirror = false;
+        o.level_shifts.clear();
+        let held = |o: &TrainOptions| {
+            reactive(&m, o)
+                .examples
+                .iter()
+                .any(|e| e.tick == 40 && e.positive && e.action == S)
+        };
+        o.ear_span = Some(REFERENCE_EAR_SPAN);
+        assert!(held(&o));
+        o.ear_span = None; // measured: 0.047
+        assert!(!held(&o));
+        // The paper's rules never scale.
+        assert_eq!(balance_scale(&m, &TrainOptions::paper()), 1.0);
+    }
+
+    #[test]
+    fn robust_principal_parts_hold_the_goal_only_straight_and_balanced() {
+        // Standing: the level stable for every action. Balanced and straight (ticks 0–9),
+        // turning left off balance (10–19).
+        let mut rows: Vec<(f64, f64, Action)> = (0..10).map(|_| (0.6, 0.6, S)).collect();
+        rows.extend((0..10).map(|_| (0.7, 0.5, L)));
+        let m = mem(&rows);
+        let mut o = TrainOptions::robust();
+        o.mirror = false;
+        o.level_shifts.clear();
+        o.window_examples = false;
+        o.ear_span = Some(REFERENCE_EAR_SPAN);
+        let set = principal_parts(&m, &o);
+        assert!(
+            set.examples.iter().all(|e| e.action == S),
+            "{:?}",
+            set.stats
+        );
+        assert!(set.stats.positives[S.index()] > 0);
+        // The paper's rules teach the left turns too.
+        let paper = principal_parts(
+            &m,
+            &TrainOptions {
+                mirror: false,
+                ..TrainOptions::paper()
+            },
+        );
+        assert!(paper.stats.positives[L.index()] > 0, "{:?}", paper.stats);
+    }
+
+    #[test]
+    fn a_dropping_run_is_never_labelled_with_its_own_action_and_windows_join_in() {
+        // Straight while the level falls, then straight while it rises: the paper labels the
+        // dropping run "straight"; robust rules keep it only as a negative for straight.
+        let i = [
+            0.60, 0.59, 0.58, 0.57, 0.56, 0.55, 0.54, 0.55, 0.56, 0.57, 0.58, 0.59, 0.60,
+        ];
+        let rows: Vec<(f64, f64, Action)> = i.iter().map(|&v| (v, v, S)).collect();
+        let m = mem(&rows);
+        let mut o = TrainOptions::robust();
+        o.mirror = false;
+        o.level_shifts.clear();
+        o.window_examples = false;
+        o.ear_span = Some(REFERENCE_EAR_SPAN);
+        let set = principal_parts(&m, &o);
+        let dropping = window_inputs(&m, 6);
+        let at: Vec<_> = set
+            .examples
+            .iter()
+            .filter(|e| e.inputs == dropping)
+            .collect();
+        assert!(!at.is_empty());
+        assert!(at.iter().all(|e| !e.positive && e.action == S), "{at:?}");
+        let paper = principal_parts(
+            &m,
+            &TrainOptions {
+                mirror: false,
+                ..TrainOptions::paper()
+            },
+        );
+        assert!(paper
+            .examples
+            .iter()
+            .any(|e| e.inputs == dropping && e.positive && e.action == S));
+        // With window examples the reactive verdicts join, shown their windows.
+        o.window_examples = true;
+        let with = principal_parts(&m, &o);
+        let c = with.stats.categories.unwrap();
+        assert!(c.windowed > 0, "{c:?}");
+        assert!(with.examples.iter().all(|e| e.inputs.len() == 8));
+    }
+
+    #[test]
     fn sufficiency_names_what_is_missing() {
         let m = mem(&[(0.4, 0.4, L), (0.5, 0.4, L), (0.6, 0.4, L)]);
         let mut o = TrainOptions::paper();
