@@ -84,6 +84,8 @@ pub struct RawLearning {
     pub robot: Option<String>,
     /// Seed of the explorer and the GA.
     pub seed: Option<u64>,
+    /// `robust` or `paper`: the explorer's and the training sets' rules.
+    pub rules: Option<String>,
 }
 
 /// The `[run]` table as written.
@@ -188,6 +190,8 @@ pub struct EarsConfig {
 pub struct LearnConfig {
     /// Network kind.
     pub kind: crate::control::NetKind,
+    /// The explorer's and the training sets' rules: robust, or the paper's as written.
+    pub rules: crate::learn::trainset::Rules,
     /// Least exploration, s.
     pub explore_s: f64,
     /// Retrain on alarm.
@@ -530,8 +534,20 @@ impl Config {
                 ))
             }
         };
+        let rules = match l.rules.as_deref() {
+            None | Some("robust") => crate::learn::trainset::Rules::Robust,
+            Some("paper") => crate::learn::trainset::Rules::Paper,
+            Some(other) => {
+                return Err(range(
+                    "learning.rules",
+                    format!("{other:?}"),
+                    "\"robust\" or \"paper\"",
+                ))
+            }
+        };
         let learning = LearnConfig {
             kind,
+            rules,
             explore_s: check(path, "learning.explore_s", l.explore_s, 1.0, 3600.0, "s")?
                 .unwrap_or(180.0),
             retrain: l.retrain.unwrap_or(true),
@@ -793,6 +809,28 @@ mod tests {
         assert_eq!(c.base.baud, Some(38400));
         assert_eq!(c.base.command_timeout, None);
         assert_eq!(parse("[base]\nbaud = 0").unwrap().base.baud, None);
+    }
+
+    #[test]
+    fn learning_rules_and_the_ear_watch() {
+        use crate::learn::trainset::Rules;
+        assert_eq!(parse("").unwrap().learning.rules, Rules::Robust);
+        let c = parse("[learning]\nrules = \"paper\"\n[run]\near_step_db = 0.0").unwrap();
+        assert_eq!(c.learning.rules, Rules::Paper);
+        assert_eq!(c.run.ear_step_db, 0.0);
+        assert_eq!(parse("").unwrap().run.ear_step_db, 3.0);
+        let msg = parse("[learning]\nrules = \"fancy\"")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("learning.rules") && msg.contains("paper"),
+            "{msg}"
+        );
+        let msg = parse("[run]\near_step_db = 40.0").unwrap_err().to_string();
+        assert!(
+            msg.contains("run.ear_step_db") && msg.contains("dB"),
+            "{msg}"
+        );
     }
 
     #[test]

@@ -372,7 +372,7 @@ pub async fn run_one(cfg: &Config, who: Who, opts: &CourseOptions) -> Result<(Ro
         ))),
         Who::Reactive | Who::Memory => {
             let ticks_per_s = 1.0 / cfg.run.tick.as_secs_f64();
-            let mut l = LearningConfig::blank(kind, opts.seed);
+            let mut l = LearningConfig::blank(kind, opts.seed).with_rules(cfg.learning.rules);
             l.explore_min_ticks = (cfg.learning.explore_s * ticks_per_s) as usize;
             l.recent_ticks = (cfg.learning.recent_s * ticks_per_s) as usize;
             l.retrain_explore_ticks = (cfg.learning.retrain_explore_s * ticks_per_s) as usize;

@@ -255,6 +255,10 @@ enum Cmd {
         /// The classic controller's dead zone, |left − right| in normalized levels.
         #[arg(long, default_value_t = earshot::coursecmd::CLASSIC_DEAD_ZONE)]
         dead_zone: f64,
+        /// The learners' rules: robust, or paper (the explorer and training sets as the
+        /// paper writes them); default: the config's `learning.rules`.
+        #[arg(long)]
+        rules: Option<String>,
     },
     /// Calibrate the ears once per robot: noise floor, the leader's tone, gains and wiring
     /// from a 360° turn in place, and the levels across the following band.
@@ -536,12 +540,22 @@ fn main() -> ExitCode {
         scenario,
         plot,
         dead_zone,
+        rules,
     } = &cli.command
     {
-        let cfg = match load_run_config(config.as_deref()) {
+        let mut cfg = match load_run_config(config.as_deref()) {
             Ok(c) => c,
             Err(code) => return code,
         };
+        match rules.as_deref() {
+            None => {}
+            Some("robust") => cfg.learning.rules = earshot::learn::trainset::Rules::Robust,
+            Some("paper") => cfg.learning.rules = earshot::learn::trainset::Rules::Paper,
+            Some(other) => {
+                eprintln!("earshot: --rules {other:?}: robust or paper");
+                return ExitCode::from(2);
+            }
+        }
         let who = match earshot::coursecmd::Who::parse(controller) {
             Ok(w) => w,
             Err(e) => {

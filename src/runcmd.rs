@@ -637,7 +637,7 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
     conditions.insert("robot".to_string(), robot.clone());
     conditions.insert("ears".to_string(), format!("{:?}", cfg.ears.source));
     conditions.insert("band_hz".to_string(), format!("{:?}", cfg.ears.band_hz));
-    let mut learning = LearningConfig::blank(kind, seed);
+    let mut learning = LearningConfig::blank(kind, seed).with_rules(cfg.learning.rules);
     learning.explore_min_ticks = (cfg.learning.explore_s * ticks_per_s) as usize;
     learning.retrain_on_alarm = cfg.learning.retrain;
     learning.recent_ticks = (cfg.learning.recent_s * ticks_per_s) as usize;

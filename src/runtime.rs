@@ -73,6 +73,16 @@ impl LearningConfig {
 }
 
 impl LearningConfig {
+    /// Explorer and training sets by `rules`: the robust ones, or the paper's as written.
+    pub fn with_rules(mut self, rules: crate::learn::trainset::Rules) -> Self {
+        self.explore_rules = rules;
+        self.train.options = match rules {
+            crate::learn::trainset::Rules::Paper => crate::learn::trainset::TrainOptions::paper(),
+            crate::learn::trainset::Rules::Robust => crate::learn::trainset::TrainOptions::robust(),
+        };
+        self
+    }
+
     /// The explorer its rules ask for.
     pub fn explorer(&self, seed: u64) -> Explorer {
         match self.explore_rules {

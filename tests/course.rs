@@ -78,6 +78,34 @@ fn unknown_controller_is_a_usage_error() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr)
         .contains("classic, reactive, memory, explore, oracle or all"));
+    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(["course", "--rules", "fancy"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("robust or paper"));
+}
+
+/// The paper's rules remain a mode: the learner explores with the paper's explorer and
+/// trains on the paper's sets, and the figures differ from the robust rules'.
+#[test]
+fn the_papers_rules_are_a_mode_of_the_course() {
+    let paper = course(&[
+        "--controller",
+        "reactive",
+        "--seed",
+        "2",
+        "--rules",
+        "paper",
+    ]);
+    let robust = course(&["--controller", "reactive", "--seed", "2"]);
+    assert_eq!(paper[0]["laps_completed"], 2);
+    // The paper's learner limit-cycles as classic does; the robust one holds a straight zone.
+    let (p, r) = (
+        paper[0]["turn_reversals_per_min"].as_f64().unwrap(),
+        robust[0]["turn_reversals_per_min"].as_f64().unwrap(),
+    );
+    assert!(p > 30.0 && r < 5.0, "paper {p}, robust {r}");
 }
 
 /// Each scenario's event happens when stated and changes the world by the stated amount:
