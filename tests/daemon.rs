@@ -275,6 +275,19 @@ async fn a_link_drop_stops_the_robot_and_the_client_reconnects() {
     rt.shutdown().await.unwrap();
 }
 
+/// A leader standing at the origin facing +x, the follower at (x m, y m, heading deg).
+fn standing_leader(follower: (f64, f64, f64)) -> WorldConfig {
+    WorldConfig {
+        leader: earshot_sim::LeaderPath::Stationary {
+            x_m: 0.0,
+            y_m: 0.0,
+            yaw_deg: 0.0,
+        },
+        follower_start: Some(follower),
+        ..WorldConfig::default()
+    }
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     let p = dir.join(name);
@@ -362,7 +375,6 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
 async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
     use earshot::control::NetKind;
     use earshot::runtime::{LearningConfig, LifeEvent, Phase};
-    use earshot_sim::LeaderPath;
     for seed in [1u64, 2, 3] {
         // A good controller first (a blank robot, exploring while the leader waits).
         let sim = earshot::runcmd::sim_setup(
@@ -387,15 +399,7 @@ async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
         for h in 0..net.hidden {
             net.weights.swap(base + h, base + 2 * net.hidden + h);
         }
-        let world_cfg = WorldConfig {
-            leader: LeaderPath::Stationary {
-                x_m: 0.0,
-                y_m: 0.0,
-                yaw_deg: 0.0,
-            },
-            follower_start: Some((-2.5, 1.5, 0.0)),
-            ..WorldConfig::default()
-        };
+        let world_cfg = standing_leader((-2.5, 1.5, 0.0));
         let sim = earshot::runcmd::sim_setup(world_cfg, seed + 100, true)
             .await
             .unwrap();
@@ -617,7 +621,6 @@ async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
 fn a_retrain_short_of_turns_learns_from_the_whole_memory_not_by_exploring() {
     use earshot::control::NetKind;
     use earshot::runtime::{LearningConfig, LifeEvent, Phase};
-    use earshot_sim::LeaderPath;
     let cfg =
         earshot::config::Config::parse(earshot::config::SIM_TOML, Path::new("sim.toml")).unwrap();
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -627,19 +630,13 @@ fn a_retrain_short_of_turns_learns_from_the_whole_memory_not_by_exploring() {
         .unwrap();
     rt.block_on(async {
         let world_cfg = WorldConfig {
-            leader: LeaderPath::Stationary {
-                x_m: 0.0,
-                y_m: 0.0,
-                yaw_deg: 0.0,
-            },
-            follower_start: Some((-1.8, 0.0, 0.0)),
             schedule: vec![earshot_sim::Scheduled {
                 at_s: 240.0,
                 change: earshot_sim::Change::SourceLevelDb {
                     db: earshot_sim::AcousticConfig::default().source_level_db - 20.0,
                 },
             }],
-            ..WorldConfig::default()
+            ..standing_leader((-1.8, 0.0, 0.0))
         };
         let sim = earshot::runcmd::sim_setup_with(&cfg, world_cfg, 3, true)
             .await

@@ -654,6 +654,17 @@ mod tests {
 
     use Action::{Left as L, Right as R, Straight as S};
 
+    /// Robust rules on exactly the ticks given: no mirrored or shifted copies, the balance
+    /// settings as written (the reference spread).
+    fn bare_robust() -> TrainOptions {
+        TrainOptions {
+            mirror: false,
+            level_shifts: Vec::new(),
+            ear_span: Some(REFERENCE_EAR_SPAN),
+            ..TrainOptions::robust()
+        }
+    }
+
     #[test]
     fn positives_and_negatives_by_8_4_and_8_5() {
         let m = mem(&[(0.4, 0.4, L), (0.5, 0.4, R), (0.45, 0.4, S), (0.45, 0.4, L)]);
@@ -705,9 +716,7 @@ mod tests {
             (0.510, 0.50, L),
             (0.508, 0.50, R),
         ]);
-        let mut o = TrainOptions::robust();
-        o.mirror = false;
-        o.level_shifts.clear();
+        let mut o = bare_robust();
         o.horizon = 5;
         o.margin = 0.005;
         let set = reactive(&m, &o);
@@ -745,9 +754,7 @@ mod tests {
             (0.490, 0.510, L),
             (0.485, 0.515, S),
         ]);
-        let mut o = TrainOptions::robust();
-        o.mirror = false;
-        o.level_shifts.clear();
+        let mut o = bare_robust();
         o.horizon = 3;
         o.margin = 0.004;
         let first = |m: &[Sample], o: &TrainOptions| {
@@ -859,9 +866,7 @@ mod tests {
         // balance for these.
         rows.extend([(0.505, 0.5, S); 8]);
         let m = mem(&rows);
-        let mut o = TrainOptions::robust();
-        o.mirror = false;
-        o.level_shifts.clear();
+        let mut o = bare_robust();
         let held = |o: &TrainOptions| {
             reactive(&m, o)
                 .examples
@@ -883,11 +888,8 @@ mod tests {
         let mut rows: Vec<(f64, f64, Action)> = (0..10).map(|_| (0.6, 0.6, S)).collect();
         rows.extend((0..10).map(|_| (0.7, 0.5, L)));
         let m = mem(&rows);
-        let mut o = TrainOptions::robust();
-        o.mirror = false;
-        o.level_shifts.clear();
+        let mut o = bare_robust();
         o.window_examples = false;
-        o.ear_span = Some(REFERENCE_EAR_SPAN);
         let set = principal_parts(&m, &o);
         assert!(
             set.examples.iter().all(|e| e.action == S),
@@ -915,11 +917,8 @@ mod tests {
         ];
         let rows: Vec<(f64, f64, Action)> = i.iter().map(|&v| (v, v, S)).collect();
         let m = mem(&rows);
-        let mut o = TrainOptions::robust();
-        o.mirror = false;
-        o.level_shifts.clear();
+        let mut o = bare_robust();
         o.window_examples = false;
-        o.ear_span = Some(REFERENCE_EAR_SPAN);
         let set = principal_parts(&m, &o);
         let dropping = window_inputs(&m, 6);
         let at: Vec<_> = set
