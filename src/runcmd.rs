@@ -343,8 +343,12 @@ pub async fn sim_setup_with(
         },
     )?;
     let source_db = world.acoustics().source_level_db;
+    // What the ears hear of a leader dead ahead at range r: the governor and the observer
+    // are set from it, so they must know the ears' own pattern (omni ears hear 2.5 dB more
+    // than cardioids aimed ±60°, and would otherwise stop 1.3 m short).
+    let front_db = 20.0 * world.acoustics().directivity.front_gain().log10();
     let level_at = move |r: f64| {
-        let db = source_db - 20.0 * r.log10() + 20.0 * 0.75f64.log10();
+        let db = source_db - 20.0 * r.log10() + front_db;
         ((db - norm.ref_db + norm.span_db) / norm.span_db).clamp(0.0, 1.0)
     };
     let (lcfg, ocfg) = loop_config(cfg, Some(&level_at))?;

@@ -26,6 +26,17 @@ pub enum Directivity {
     },
 }
 
+impl Directivity {
+    /// An ear's amplitude gain for a source dead ahead: what the ears hear of a leader in
+    /// formation, relative to the on-axis level.
+    pub fn front_gain(&self) -> f64 {
+        match *self {
+            Directivity::Omni => 1.0,
+            Directivity::Cardioid { aim_deg } => 0.5 * (1.0 + aim_deg.to_radians().cos()),
+        }
+    }
+}
+
 /// A second tone source fixed in the world.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
