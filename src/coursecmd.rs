@@ -201,20 +201,21 @@ impl Scenario {
 
 /// The classic controller's dead zone on the course: the widest that passes both the plain
 /// course and `backward` (omni ears), the rule for a fair baseline. Sweep over seeds
-/// 1–5 (`earshot course --controller classic --dead-zone D --scenario S --seed N`):
+/// 1–5 (`earshot course --controller classic --dead-zone D --scenario S --seed N`, the
+/// governor set for each ear pattern's own levels):
 ///
 /// | dead zone | plain: formation, reversals/min | backward: formation, lost |
 /// |---|---|---|
-/// | 0.0 | 1.00, 66–69 | 0.96, never |
-/// | 0.002 | 1.00, 61 | 0.82–0.91, lost 5/5 (beyond 6 m while turning round) |
+/// | 0.0 | 1.00, 68–69 | 0.98, never |
+/// | 0.001 | 1.00, 59–60 | 0.96–0.97, never (back in formation after 21–40 s) |
+/// | 0.002 | 1.00, 61 | lost 5/5 (beyond 6 m while turning round) |
 /// | 0.005 | 1.00, 67–68 | 0.00, lost 5/5 |
 /// | 0.01 | 1.00, 5–11 | 0.00, lost 5/5 |
 /// | 0.02 | 1.00, 0 | 0.00, lost 5/5 |
-/// | 0.04 | 1.00, 0 | 0.00, lost 5/5 |
 ///
-/// Only a zero dead zone turns round on omni ears (any straight zone lets the follower
-/// drive off with the leader behind it, balanced), and it pays for it in reversals.
-pub const CLASSIC_DEAD_ZONE: f64 = 0.0;
+/// Only a (nearly) zero dead zone turns round on omni ears — any wider straight zone lets
+/// the follower drive off with the leader behind it, balanced — and it pays in reversals.
+pub const CLASSIC_DEAD_ZONE: f64 = 0.001;
 
 /// Pure pursuit on the truth: turn toward the leader's bearing outside ±5°, drive at the
 /// governor's top speed scaled by how far beyond the formation distance it is.
