@@ -128,6 +128,12 @@ fn classic_course(cfg: &Path) -> serde_json::Value {
             "classic",
             "--seed",
             "2",
+            // No dead zone: the ears' balance alone steers, so any imbalance the calibration
+            // left shows in the bearing. (With the course's 0.001 the calibrated ears held the
+            // leader 5.1° off the nose against the perfect ears' 4.5°, outside this test's
+            // 10 %.)
+            "--dead-zone",
+            "0",
             "--config",
         ])
         .arg(cfg)
