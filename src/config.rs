@@ -535,15 +535,14 @@ impl Config {
             }
         };
         let rules = match l.rules.as_deref() {
-            None | Some("robust") => crate::learn::trainset::Rules::Robust,
-            Some("paper") => crate::learn::trainset::Rules::Paper,
-            Some(other) => {
-                return Err(range(
+            None => crate::learn::trainset::Rules::Robust,
+            Some(s) => crate::learn::trainset::Rules::parse(s).ok_or_else(|| {
+                range(
                     "learning.rules",
-                    format!("{other:?}"),
+                    format!("{s:?}"),
                     "\"robust\" or \"paper\"",
-                ))
-            }
+                )
+            })?,
         };
         let learning = LearnConfig {
             kind,

@@ -294,9 +294,8 @@ pub fn run_inspect(path: &Path, n: usize, json: bool, plot: Option<&Path>) -> Re
 
 /// The rules by name.
 pub fn parse_rules(s: &str) -> Result<Rules> {
-    match s {
-        "paper" => Ok(Rules::Paper),
-        "robust" => Ok(Rules::Robust),
-        other => bail!("--rules {other:?}: expected paper or robust"),
+    match Rules::parse(s) {
+        Some(r) => Ok(r),
+        None => bail!("--rules {s:?}: expected paper or robust"),
     }
 }

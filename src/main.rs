@@ -405,12 +405,8 @@ async fn run(cli: Cli) -> Result<()> {
                 earshot::control::NetKind::Reactive
             };
             let rules = earshot::learncmd::parse_rules(&rules)?;
-            use earshot::learn::trainset::{Rules, TrainOptions};
             let mut cfg = earshot::learn::train::TrainConfig {
-                options: match rules {
-                    Rules::Paper => TrainOptions::paper(),
-                    Rules::Robust => TrainOptions::robust(),
-                },
+                options: earshot::learn::trainset::TrainOptions::for_rules(rules),
                 restarts,
                 ..Default::default()
             };
@@ -547,13 +543,13 @@ fn main() -> ExitCode {
             Ok(c) => c,
             Err(code) => return code,
         };
-        match rules.as_deref() {
-            None => {}
-            Some("robust") => cfg.learning.rules = earshot::learn::trainset::Rules::Robust,
-            Some("paper") => cfg.learning.rules = earshot::learn::trainset::Rules::Paper,
-            Some(other) => {
-                eprintln!("earshot: --rules {other:?}: robust or paper");
-                return ExitCode::from(2);
+        if let Some(r) = rules {
+            match earshot::learn::trainset::Rules::parse(r) {
+                Some(r) => cfg.learning.rules = r,
+                None => {
+                    eprintln!("earshot: --rules {r:?}: robust or paper");
+                    return ExitCode::from(2);
+                }
             }
         }
         let who = match earshot::coursecmd::Who::parse(controller) {

@@ -76,10 +76,7 @@ impl LearningConfig {
     /// Explorer and training sets by `rules`: the robust ones, or the paper's as written.
     pub fn with_rules(mut self, rules: crate::learn::trainset::Rules) -> Self {
         self.explore_rules = rules;
-        self.train.options = match rules {
-            crate::learn::trainset::Rules::Paper => crate::learn::trainset::TrainOptions::paper(),
-            crate::learn::trainset::Rules::Robust => crate::learn::trainset::TrainOptions::robust(),
-        };
+        self.train.options = crate::learn::trainset::TrainOptions::for_rules(rules);
         self
     }
 
@@ -431,22 +428,23 @@ impl Runtime {
         if self.pending.is_some() {
             return;
         }
+        // One copy of the memory; the window is its tail. A window that lacks an action
+        // falls back on everything remembered before the robot explores again: exploring
+        // while the leader drives on loses it.
         let all = self.memory.to_vec();
-        let mut samples = all.clone();
-        if ticks > 0 && samples.len() > ticks {
-            samples.drain(..samples.len() - ticks);
-        }
-        // A window that lacks an action falls back on everything remembered before the
-        // robot explores again: exploring while the leader drives on loses it.
-        let whole = (all.len() > samples.len()).then_some(all);
+        let from = if ticks > 0 {
+            all.len().saturating_sub(ticks)
+        } else {
+            0
+        };
         if cfg.train.options.ear_span.is_none() {
             // Until a controller is trained the ears' spread is measured on what is to be
             // learned from; the first success fixes it for every later retrain.
-            cfg.train.options.ear_span = Some(crate::learn::trainset::ear_span(&samples));
+            cfg.train.options.ear_span = Some(crate::learn::trainset::ear_span(&all[from..]));
         }
         self.events.push(LifeEvent::TrainingStarted {
             t,
-            ticks: samples.len(),
+            ticks: all.len() - from,
             reason: reason.into(),
         });
         let seed = cfg.seed.wrapping_add(self.trained.len() as u64 * 1000);
@@ -462,11 +460,11 @@ impl Runtime {
                 }
                 out
             };
-            let out = run(&samples);
-            match (&out, whole) {
-                (Err(e @ crate::learn::train::TrainError::Insufficient { .. }), Some(w)) => {
+            let out = run(&all[from..]);
+            match &out {
+                Err(e @ crate::learn::train::TrainError::Insufficient { .. }) if from > 0 => {
                     let why = e.to_string();
-                    (run(&w), Some((why, w.len())))
+                    (run(&all), Some((why, all.len())))
                 }
                 _ => (out, None),
             }
@@ -484,6 +482,17 @@ impl Runtime {
             Ok(handle) => self.pending = Some(Pending::Worker(handle)),
             Err(e) => tracing::error!("cannot start the training thread: {e}"),
         }
+    }
+
+    /// Follows with `net`, named after the controllers trained so far.
+    fn follow_with(&mut self, net: crate::learn::ffnn::Ffnn, kind: NetKind) {
+        self.controller = Box::new(Neural::new(
+            net,
+            kind,
+            format!("{:?}-{}", kind, self.trained.len()).to_lowercase(),
+        ));
+        self.phase = Phase::Following;
+        self.ticks_in_phase = 0;
     }
 
     /// Swaps in a finished job's controller, at this tick boundary.
@@ -546,13 +555,7 @@ impl Runtime {
                 }
                 self.trained.push(c.clone());
                 self.current_net = Some(c.network.clone());
-                self.controller = Box::new(Neural::new(
-                    c.network,
-                    cfg.kind,
-                    format!("{:?}-{}", cfg.kind, self.trained.len()).to_lowercase(),
-                ));
-                self.phase = Phase::Following;
-                self.ticks_in_phase = 0;
+                self.follow_with(c.network, cfg.kind);
             }
             Err(e @ crate::learn::train::TrainError::NoBetter { .. }) => {
                 // The current network validates better: it drives on (and takes the wheel
@@ -563,13 +566,7 @@ impl Runtime {
                     why: e.to_string(),
                 });
                 if let (Phase::Exploring, Some(net)) = (self.phase, self.current_net.clone()) {
-                    self.controller = Box::new(Neural::new(
-                        net,
-                        cfg.kind,
-                        format!("{:?}-{}", cfg.kind, self.trained.len()).to_lowercase(),
-                    ));
-                    self.phase = Phase::Following;
-                    self.ticks_in_phase = 0;
+                    self.follow_with(net, cfg.kind);
                 }
             }
             Err(e) => {

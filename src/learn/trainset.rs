@@ -43,6 +43,17 @@ pub enum Rules {
     Robust,
 }
 
+impl Rules {
+    /// The rules by name: `paper` or `robust`.
+    pub fn parse(s: &str) -> Option<Rules> {
+        match s {
+            "paper" => Some(Rules::Paper),
+            "robust" => Some(Rules::Robust),
+            _ => None,
+        }
+    }
+}
+
 /// Options of the training-set builders.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -148,6 +159,16 @@ impl TrainOptions {
             level_shifts: vec![-0.3, -0.15, 0.1],
             window_examples: true,
             ear_span: None,
+        }
+    }
+}
+
+impl TrainOptions {
+    /// The options `rules` name: [`TrainOptions::paper`] or [`TrainOptions::robust`].
+    pub fn for_rules(rules: Rules) -> Self {
+        match rules {
+            Rules::Paper => Self::paper(),
+            Rules::Robust => Self::robust(),
         }
     }
 }
