@@ -165,6 +165,7 @@ impl Scenario {
                                 x_m: x,
                                 y_m: y,
                                 yaw_deg,
+                                hold_s: PLACED_HOLD_S,
                             },
                         });
                         Some(t)
@@ -198,6 +199,11 @@ impl Scenario {
         Ok((cfg, event))
     }
 }
+
+/// How long a learner put down facing away in `backward` is held still, s: longer than
+/// the memory-based network's window and the explorer's horizon, so that it starts from
+/// rest on what it hears there — not turning still, nor hearing the drop of being moved.
+pub const PLACED_HOLD_S: f64 = 1.0;
 
 /// The classic controller's dead zone on the course: the widest that passes both the plain
 /// course and `backward` (omni ears), the rule for a fair baseline. Sweep over seeds

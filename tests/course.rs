@@ -204,11 +204,11 @@ async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
     }
 }
 
-/// `backward` for a learner: it explores where it starts, then is put 1.5 m in front of the
-/// waiting leader, facing away, at the stated time.
+/// `backward` for a learner: it explores where it starts, then is set down 1.5 m in front of
+/// the waiting leader, facing away, at rest, at the stated time, and held there a moment.
 #[tokio::test(start_paused = true)]
 async fn backward_puts_the_follower_in_front_of_the_leader_facing_away() {
-    use earshot::coursecmd::Scenario;
+    use earshot::coursecmd::{Scenario, PLACED_HOLD_S};
     use std::time::Duration;
     let cfg =
         earshot::config::Config::parse(earshot::config::SIM_TOML, std::path::Path::new("sim.toml"))
@@ -229,7 +229,27 @@ async fn backward_puts_the_follower_in_front_of_the_leader_facing_away() {
     let (l, f) = (world.leader_pose(), world.follower_pose());
     // Before: behind the leader, in formation.
     assert!(f.x_m < l.x_m, "{f:?} {l:?}");
-    rt.run_for(Duration::from_secs(2), |_| {}).await.unwrap();
+    // Set down at rest and held for the hold: it does not move, whatever it decides.
+    rt.run_for(Duration::from_secs_f64(5.05 - world.clock_s()), |_| {})
+        .await
+        .unwrap();
+    let placed = world.follower_pose();
+    rt.run_for(
+        Duration::from_secs_f64(5.0 + PLACED_HOLD_S - 0.1 - world.clock_s()),
+        |_| {},
+    )
+    .await
+    .unwrap();
+    let held = world.follower_pose();
+    assert!(
+        (held.x_m - placed.x_m).abs() < 1e-9
+            && (held.y_m - placed.y_m).abs() < 1e-9
+            && (held.yaw_rad - placed.yaw_rad).abs() < 1e-9,
+        "moved while held: {placed:?} -> {held:?}"
+    );
+    rt.run_for(Duration::from_secs_f64(7.0 - world.clock_s()), |_| {})
+        .await
+        .unwrap();
     let (l, f) = (world.leader_pose(), world.follower_pose());
     let ahead = (f.x_m - l.x_m) * l.yaw_rad.cos() + (f.y_m - l.y_m) * l.yaw_rad.sin();
     assert!((ahead - 1.5).abs() < 0.3, "{ahead} m ahead: {f:?} {l:?}");

@@ -142,6 +142,8 @@ pub struct Robot {
     packets_received: u64,
     conditions: Conditions,
     wheel_speeds: (f64, f64),
+    /// Held still (wheels blocked, silently) until this time, s.
+    held_until_s: f64,
     log: VecDeque<Command>,
 }
 
@@ -176,6 +178,7 @@ impl Robot {
             packets_received: 0,
             conditions: Conditions::default(),
             wheel_speeds: (0.0, 0.0),
+            held_until_s: 0.0,
             log: VecDeque::new(),
         }
     }
@@ -198,6 +201,16 @@ impl Robot {
     /// Puts the robot at a world pose (teleport; odometry unchanged).
     pub fn set_truth(&mut self, pose: Pose2) {
         self.truth = pose;
+    }
+
+    /// Sets the robot down at a world pose, at rest, and holds its wheels for `hold_s`
+    /// whatever it is told: a start from standstill, as a hand would set it down, so that
+    /// neither the speed it had nor the ticks it heard before it was moved carry over.
+    pub fn set_down(&mut self, pose: Pose2, hold_s: f64) {
+        self.truth = pose;
+        self.v = 0.0;
+        self.w = 0.0;
+        self.held_until_s = self.now_s + hold_s.max(0.0);
     }
 
     /// The session state.
@@ -446,7 +459,7 @@ impl Robot {
         let w_goal = w_goal.clamp(-self.max_w, self.max_w);
         self.v = ramp(self.v, v_goal, self.accel, self.decel, dt);
         self.w = ramp(self.w, w_goal, self.rot_accel, self.rot_decel, dt);
-        if self.conditions.estop_button {
+        if self.conditions.estop_button || self.now_s < self.held_until_s {
             self.v = 0.0;
             self.w = 0.0;
         }
@@ -594,6 +607,31 @@ mod tests {
         r.advance_to(3.0);
         assert!((r.snapshot().truth.x_m - 0.30).abs() < 1e-3);
         assert_eq!(r.snapshot().linear_m_s, 0.0);
+    }
+
+    #[test]
+    fn set_down_at_rest_holds_the_wheels_then_lets_go() {
+        let mut r = open_robot();
+        r.handle(&Command::Vel(300).to_packet(), 0.0);
+        r.handle(&Command::RotVel(20).to_packet(), 0.0);
+        r.handle(&Command::Pulse.to_packet(), 1.0);
+        assert!(r.snapshot().linear_m_s > 0.29);
+        let there = Pose2 {
+            x_m: 2.0,
+            y_m: -1.0,
+            yaw_rad: 0.5,
+        };
+        r.set_down(there, 0.5);
+        assert_eq!(r.snapshot().linear_m_s, 0.0);
+        // Still told to drive and turn, but held: not a millimetre, not a degree.
+        r.handle(&Command::Pulse.to_packet(), 1.45);
+        let held = r.snapshot().truth;
+        assert!((held.x_m - 2.0).abs() < 1e-12 && (held.y_m + 1.0).abs() < 1e-12);
+        assert!((held.yaw_rad - 0.5).abs() < 1e-12);
+        // Let go: it accelerates from rest to the setpoint it was given.
+        r.handle(&Command::Pulse.to_packet(), 2.0);
+        let s = r.snapshot();
+        assert!(s.truth.x_m > 2.0 && s.linear_m_s > 0.1, "{s:?}");
     }
 
     #[test]

@@ -58,6 +58,10 @@ pub enum Change {
         y_m: f64,
         /// Heading, deg.
         yaw_deg: f64,
+        /// Held still this long after, s: it starts from rest there (see
+        /// [`crate::Robot::set_down`]).
+        #[serde(default)]
+        hold_s: f64,
     },
 }
 
@@ -226,12 +230,20 @@ impl World {
                 c.wheel_gain = (left, right);
                 self.emulator.set_conditions(c);
             }
-            Change::PlaceFollower { x_m, y_m, yaw_deg } => self.emulator.with_robot(|r| {
-                r.set_truth(Pose2 {
-                    x_m,
-                    y_m,
-                    yaw_rad: yaw_deg.to_radians(),
-                })
+            Change::PlaceFollower {
+                x_m,
+                y_m,
+                yaw_deg,
+                hold_s,
+            } => self.emulator.with_robot(|r| {
+                r.set_down(
+                    Pose2 {
+                        x_m,
+                        y_m,
+                        yaw_rad: yaw_deg.to_radians(),
+                    },
+                    hold_s,
+                )
             }),
         }
         tracing::info!("world t={:.2} s: {:?}", sc.at_s, sc.change);
