@@ -113,8 +113,10 @@ fn facing_away_with_omni_ears_the_robust_learners_find_formation_where_the_paper
          memory {paper}/5 (paper's rules)"
     );
     // The issue's first half; its second (more seeds than the reactive one) is not met:
-    // with its tolerance scaled to omni ears the reactive follower turns round on the sign
-    // of the ears' difference, as classic does (README, "The course, five seeds").
+    // set down at rest, the reactive follower drives off with the leader behind it, but its
+    // observer fires and a retrain turns it round, while the memory-based network has not
+    // learned the trend from an exploration that hardly moves (README, "The course, five
+    // seeds").
     assert!(memory >= 4, "memory {memory}/5");
     assert!(memory > paper, "robust {memory} vs paper {paper}");
 }
