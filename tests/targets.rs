@@ -88,11 +88,12 @@ fn after_an_ear_fault_or_a_slow_wheel_the_learners_are_back_within_a_minute() {
 }
 
 #[test]
-fn facing_away_with_omni_ears_the_robust_learners_find_formation_where_the_papers_lose_it() {
-    let reached = |who: &str, rules: &str| {
+fn facing_away_with_omni_ears_the_memory_based_follower_turns_round_where_the_others_drive_off() {
+    // (reached formation, and never lost on the way) per seed.
+    let runs = |who: &str, rules: &str| -> Vec<(bool, bool)> {
         SEEDS
             .iter()
-            .filter(|&&seed| {
+            .map(|&seed| {
                 let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
                     .args(["course", "--json", "--controller", who, "--rules", rules])
                     .args(["--scenario", "backward", "--seed", &seed.to_string()])
@@ -100,23 +101,42 @@ fn facing_away_with_omni_ears_the_robust_learners_find_formation_where_the_paper
                     .unwrap();
                 assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
                 let r: Value = serde_json::from_slice(&o.stdout).unwrap();
-                eprintln!("{rules}: {r}");
-                r["recovery_s"].as_f64().is_some()
+                eprintln!("{who} {rules}: {r}");
+                (r["recovery_s"].as_f64().is_some(), r["lost"] == false)
             })
-            .count()
+            .collect()
     };
-    let memory = reached("memory", "robust");
-    let reactive = reached("reactive", "robust");
-    let paper = reached("memory", "paper");
+    let reached = |v: &[(bool, bool)]| v.iter().filter(|r| r.0).count();
+    let cleanly = |v: &[(bool, bool)]| v.iter().filter(|r| r.0 && r.1).count();
+    let memory = runs("memory", "robust");
+    let reactive = runs("reactive", "robust");
+    let paper = runs("memory", "paper");
     eprintln!(
-        "backward: reached formation — memory {memory}/5, reactive {reactive}/5 (robust rules); \
-         memory {paper}/5 (paper's rules)"
+        "backward: reached formation (never lost) — memory {}/5 ({}), reactive {}/5 ({}); \
+         memory with the paper's rules {}/5 ({})",
+        reached(&memory),
+        cleanly(&memory),
+        reached(&reactive),
+        cleanly(&reactive),
+        reached(&paper),
+        cleanly(&paper)
     );
-    // The issue's first half; its second (more seeds than the reactive one) is not met:
-    // set down at rest, the reactive follower drives off with the leader behind it, but its
-    // observer fires and a retrain turns it round, while the memory-based network has not
-    // learned the trend from an exploration that hardly moves (README, "The course, five
-    // seeds").
-    assert!(memory >= 4, "memory {memory}/5");
-    assert!(memory > paper, "robust {memory} vs paper {paper}");
+    // The issue's target: at least 4 of 5, and more than the reactive follower (which can
+    // only drive off with the leader balanced behind it, and is turned round, if at all, by
+    // a retrain once it has lost the band).
+    assert!(reached(&memory) >= 4, "memory {memory:?}");
+    assert!(
+        reached(&memory) > reached(&reactive),
+        "{memory:?} vs {reactive:?}"
+    );
+    // And it does so by the trend, not by getting lost and relearning.
+    assert!(cleanly(&memory) >= 4, "memory {memory:?}");
+    assert!(
+        cleanly(&memory) > cleanly(&reactive),
+        "{memory:?} vs {reactive:?}"
+    );
+    assert!(
+        reached(&memory) > reached(&paper),
+        "robust {memory:?} vs paper {paper:?}"
+    );
 }

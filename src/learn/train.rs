@@ -37,7 +37,7 @@ impl Default for TrainConfig {
             options: TrainOptions::default(),
             ga: GaConfig::default(),
             hidden: None,
-            restarts: 1,
+            restarts: 3,
             validation_share: 0.2,
             // Straight positives are the rarest (the explorer goes straight only under
             // (8.1)); with 10 required, one of three seeds of tests/follow_sim.rs was still

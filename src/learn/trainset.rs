@@ -103,6 +103,15 @@ pub struct TrainOptions {
     /// runtime fixes it from the first exploration, when the explorer has turned all round.
     #[serde(default)]
     pub ear_span: Option<f64>,
+    /// Robust principal parts: every rising run driven straight is also shown reversed in
+    /// time, as a dropping run that teaches a turn toward the louder ear (mirroring adds
+    /// the other side). §8.5's forward/backward ambiguity: driving straight away from a
+    /// leader behind is heard as an approach played backwards (exactly so with omni ears,
+    /// whose levels carry no front/back cue), and the trend says turn. Beside a waiting
+    /// leader the explorer, which the governor holds at its stop, records approaches but
+    /// never drives away from it, so without this the set holds no such window.
+    #[serde(default)]
+    pub reversed_approaches: bool,
 }
 
 impl TrainOptions {
@@ -124,6 +133,7 @@ impl TrainOptions {
             level_shifts: Vec::new(),
             window_examples: false,
             ear_span: None,
+            reversed_approaches: false,
         }
     }
 
@@ -135,9 +145,9 @@ impl TrainOptions {
     /// | | paper | robust |
     /// |---|---|---|
     /// | reactive positives that really turned toward the source | 0.477 | 0.853 |
-    /// | memory-based examples | 70 | 3,680 |
-    /// | reactive controller agreement | 0.742 | 0.835 |
-    /// | memory-based controller agreement | 0.786 | 0.847 |
+    /// | memory-based examples | 70 | 5,710 |
+    /// | reactive controller agreement | 0.763 | 0.836 |
+    /// | memory-based controller agreement | 0.727 | 0.903 |
     ///
     /// (The classic controller with a 0.02 dead zone scores 0.944 on the same ticks.) What
     /// each robust rule bought on the simulated course is in the README ("Learning
@@ -152,13 +162,17 @@ impl TrainOptions {
             negatives: true,
             negative_weight: 0.5,
             balance: true,
-            epsilon: 0.002,
+            // 3σ of the 5-tick slope's noise (σ(ΔI) ≈ 0.0007 a tick, measured standing in
+            // the simulator): the approach from 1.5 m (0.0015 a tick) rises. At 0.002 it
+            // was "stable", and explorer memories held no rising or dropping run at all.
+            epsilon: 0.0005,
             balance_tolerance: 0.02,
             label_horizon: 12,
             balance_rewards: true,
             level_shifts: vec![-0.3, -0.15, 0.1],
             window_examples: true,
             ear_span: None,
+            reversed_approaches: true,
         }
     }
 }
@@ -195,6 +209,9 @@ pub struct Categories {
     /// Robust: reactive-rule examples shown their 4-tick window.
     #[serde(default)]
     pub windowed: usize,
+    /// Robust: rising straight runs added reversed in time, as dropping ones.
+    #[serde(default)]
+    pub reversed: usize,
 }
 
 /// Statistics of a training set.
@@ -632,6 +649,35 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
             _ => cats.fluctuating += 1,
         }
     }
+    if opts.rules == Rules::Robust && opts.reversed_approaches {
+        for &(end, trend, action) in &classes {
+            if trend != Trend::Rising
+                || action != Some(Action::Straight)
+                || !in_band(&memory[end], opts.intensity_band)
+            {
+                continue;
+            }
+            let inputs: Vec<f32> = memory[end - 3..=end]
+                .iter()
+                .rev()
+                .flat_map(|s| [s.left as f32, s.right as f32])
+                .collect();
+            // Toward the louder ear at the window's last tick (now the run's first).
+            let d = memory[end - 3].left - memory[end - 3].right;
+            cats.reversed += 1;
+            examples.push(Example {
+                inputs,
+                action: if d >= 0.0 {
+                    Action::Left
+                } else {
+                    Action::Right
+                },
+                positive: true,
+                weight: 1.0,
+                tick: end,
+            });
+        }
+    }
     if opts.rules == Rules::Robust && opts.window_examples {
         // The reactive rules' verdict on each tick, shown the window that led to it: what
         // a one-tick controller already knows, so the trend can add to it rather than
@@ -940,6 +986,7 @@ mod tests {
         let m = mem(&rows);
         let mut o = bare_robust();
         o.window_examples = false;
+        o.reversed_approaches = false;
         let set = principal_parts(&m, &o);
         let dropping = window_inputs(&m, 6);
         let at: Vec<_> = set
@@ -966,6 +1013,45 @@ mod tests {
         let c = with.stats.categories.unwrap();
         assert!(c.windowed > 0, "{c:?}");
         assert!(with.examples.iter().all(|e| e.inputs.len() == 8));
+    }
+
+    #[test]
+    fn an_approach_played_backwards_teaches_a_turn_toward_the_louder_ear() {
+        // Straight while the level rises 0.01 a tick, the left ear a little louder; then a
+        // turn in place. Each rising straight run also joins reversed in time: a falling
+        // window that teaches "left" (the louder ear), never "straight".
+        let mut rows: Vec<(f64, f64, Action)> = (0..10)
+            .map(|k| (0.505 + 0.01 * k as f64, 0.5 + 0.01 * k as f64, S))
+            .collect();
+        rows.extend((0..4).map(|_| (0.6, 0.6, R)));
+        let m = mem(&rows);
+        let mut o = bare_robust();
+        o.window_examples = false;
+        let set = principal_parts(&m, &o);
+        let c = set.stats.categories.unwrap();
+        assert!(c.reversed >= 4 && c.reversed <= c.rising, "{c:?}");
+        let backwards: Vec<f32> = window_inputs(&m, 8)
+            .chunks(2)
+            .rev()
+            .flatten()
+            .copied()
+            .collect();
+        let at: Vec<_> = set
+            .examples
+            .iter()
+            .filter(|e| e.inputs == backwards)
+            .collect();
+        assert_eq!(at.len(), 1, "{at:?}");
+        assert!(at[0].positive && at[0].action == L, "{:?}", at[0]);
+        // The falling windows' levels fall, oldest first.
+        assert!(backwards[0] > backwards[6]);
+        // Off (and in the paper's rules): no reversed windows.
+        o.reversed_approaches = false;
+        let off = principal_parts(&m, &o);
+        assert_eq!(off.stats.categories.unwrap().reversed, 0);
+        assert!(!off.examples.iter().any(|e| e.inputs == backwards));
+        let paper = principal_parts(&m, &TrainOptions::paper());
+        assert_eq!(paper.stats.categories.unwrap().reversed, 0);
     }
 
     #[test]
