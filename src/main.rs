@@ -157,8 +157,8 @@ enum Cmd {
         /// Do not mirror examples (for robots whose ears are not symmetric).
         #[arg(long)]
         no_mirror: bool,
-        /// GA restarts, keeping the one that validates best.
-        #[arg(long, default_value_t = 1)]
+        /// GA restarts, keeping the one that validates best (3, as the runtime trains).
+        #[arg(long, default_value_t = 3)]
         restarts: usize,
         /// Where to write the controller (JSON).
         #[arg(long)]
