@@ -2,7 +2,7 @@
 //! sliding window of ticks, the share with the intensity inside its band and the ears
 //! balanced within a tolerance. It fires when the share falls below a threshold, re-arms
 //! only once the share has climbed a hysteresis above it, and stays quiet for a refractory
-//! time after firing.
+//! time after firing; a follower still failing `refire_s` after an alarm is given another.
 
 use std::collections::VecDeque;
 
@@ -27,6 +27,10 @@ pub struct ObserverConfig {
     pub hysteresis: f64,
     /// No second firing within this time, s.
     pub refractory_s: f64,
+    /// Still below the threshold this long after firing (never having re-armed): fire
+    /// again, s; 0 never. A follower whose retrain did not bring it back — lost, driving
+    /// on with the leader behind it — would otherwise never be given another.
+    pub refire_s: f64,
 }
 
 impl Default for ObserverConfig {
@@ -43,6 +47,7 @@ impl Default for ObserverConfig {
             threshold: 0.4,
             hysteresis: 0.1,
             refractory_s: 60.0,
+            refire_s: 60.0,
         }
     }
 }
@@ -111,7 +116,12 @@ impl Observer {
         let quiet = self
             .last_fired_s
             .is_some_and(|t| t_s - t < self.cfg.refractory_s);
-        if full && self.armed && !quiet && score < self.cfg.threshold {
+        let still_failing = !self.armed
+            && self.cfg.refire_s > 0.0
+            && self
+                .last_fired_s
+                .is_some_and(|t| t_s - t >= self.cfg.refire_s);
+        if full && (self.armed || still_failing) && !quiet && score < self.cfg.threshold {
             self.armed = false;
             self.last_fired_s = Some(t_s);
             return true;
@@ -162,6 +172,30 @@ mod tests {
         }
         assert!(o.observe(&bad(), t));
         assert!(o.score() < 0.5);
+    }
+
+    #[test]
+    fn a_follower_still_failing_is_given_another_alarm_after_refire_s() {
+        let run = |refire_s: f64| {
+            let mut o = Observer::new(ObserverConfig { refire_s, ..cfg() });
+            let mut fired = Vec::new();
+            for k in 0..300 {
+                let t = k as f64 * 0.1;
+                if o.observe(&bad(), t) {
+                    fired.push(t);
+                }
+            }
+            fired
+        };
+        // Bad throughout, 30 s: the first alarm at the 10th tick, then one every 8 s.
+        let f = run(8.0);
+        assert_eq!(f.len(), 4, "{f:?}");
+        assert!((f[0] - 0.9).abs() < 1e-9);
+        for w in f.windows(2) {
+            assert!((w[1] - w[0] - 8.0).abs() < 0.15, "{f:?}");
+        }
+        // 0: one alarm, and never another without recovering first.
+        assert_eq!(run(0.0).len(), 1);
     }
 
     #[test]

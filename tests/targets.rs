@@ -89,8 +89,8 @@ fn after_an_ear_fault_or_a_slow_wheel_the_learners_are_back_within_a_minute() {
 
 #[test]
 fn facing_away_with_omni_ears_the_memory_based_follower_turns_round_where_the_others_drive_off() {
-    // (reached formation, and never lost on the way) per seed.
-    let runs = |who: &str, rules: &str| -> Vec<(bool, bool)> {
+    // Per seed: (recovery_s, lost).
+    let runs = |who: &str, rules: &str| -> Vec<(Option<f64>, bool)> {
         SEEDS
             .iter()
             .map(|&seed| {
@@ -102,37 +102,48 @@ fn facing_away_with_omni_ears_the_memory_based_follower_turns_round_where_the_ot
                 assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
                 let r: Value = serde_json::from_slice(&o.stdout).unwrap();
                 eprintln!("{who} {rules}: {r}");
-                (r["recovery_s"].as_f64().is_some(), r["lost"] == false)
+                (r["recovery_s"].as_f64(), r["lost"] == true)
             })
             .collect()
     };
-    let reached = |v: &[(bool, bool)]| v.iter().filter(|r| r.0).count();
-    let cleanly = |v: &[(bool, bool)]| v.iter().filter(|r| r.0 && r.1).count();
+    // Reached formation at all; within the minute the leader waits after the follower is
+    // set down (`backward`'s own test of the ambiguity: turn round, then follow); and
+    // without ever being lost on the way.
+    let reached = |v: &[(Option<f64>, bool)]| v.iter().filter(|r| r.0.is_some()).count();
+    let in_the_minute =
+        |v: &[(Option<f64>, bool)]| v.iter().filter(|r| r.0.is_some_and(|s| s <= 60.0)).count();
+    let never_lost = |v: &[(Option<f64>, bool)]| v.iter().filter(|r| r.0.is_some() && !r.1).count();
     let memory = runs("memory", "robust");
     let reactive = runs("reactive", "robust");
     let paper = runs("memory", "paper");
-    eprintln!(
-        "backward: reached formation (never lost) — memory {}/5 ({}), reactive {}/5 ({}); \
-         memory with the paper's rules {}/5 ({})",
-        reached(&memory),
-        cleanly(&memory),
-        reached(&reactive),
-        cleanly(&reactive),
-        reached(&paper),
-        cleanly(&paper)
-    );
-    // The issue's target: at least 4 of 5, and more than the reactive follower (which can
-    // only drive off with the leader balanced behind it, and is turned round, if at all, by
-    // a retrain once it has lost the band).
-    assert!(reached(&memory) >= 4, "memory {memory:?}");
+    for (name, v) in [
+        ("memory", &memory),
+        ("reactive", &reactive),
+        ("memory, paper's rules", &paper),
+    ] {
+        eprintln!(
+            "backward, {name}: reached formation {}/5, within the minute {}/5, never lost {}/5",
+            reached(v),
+            in_the_minute(v),
+            never_lost(v)
+        );
+    }
+    // The issue's target, read as the scenario means it: at least 4 of 5, and more than the
+    // reactive follower, which can only drive off with the leader balanced behind it and is
+    // turned round, if at all, by a retrain once it has lost the band.
+    assert!(in_the_minute(&memory) >= 4, "memory {memory:?}");
     assert!(
-        reached(&memory) > reached(&reactive),
+        in_the_minute(&memory) > in_the_minute(&reactive),
         "{memory:?} vs {reactive:?}"
     );
-    // And it does so by the trend, not by getting lost and relearning.
-    assert!(cleanly(&memory) >= 4, "memory {memory:?}");
+    assert!(never_lost(&memory) >= 4, "memory {memory:?}");
     assert!(
-        cleanly(&memory) > cleanly(&reactive),
+        never_lost(&memory) > never_lost(&reactive),
+        "{memory:?} vs {reactive:?}"
+    );
+    // At all, with no time limit, everyone's retrains may bring it back in the end.
+    assert!(
+        reached(&memory) >= reached(&reactive),
         "{memory:?} vs {reactive:?}"
     );
     assert!(
