@@ -113,6 +113,11 @@ pub struct RawRun {
     /// A one-ear level step at least this large is an ear fault and is corrected, dB; 0
     /// turns the watch off.
     pub ear_step_db: Option<f64>,
+    /// The leader is out of earshot, and the robot stands, while the louder ear stays this
+    /// far below the observer band's floor, dB; 0 never.
+    pub inaudible_below_band_db: Option<f64>,
+    /// ... for this long, ms.
+    pub inaudible_hold_ms: Option<u64>,
 }
 
 /// The `[world]` table (simulated runs only).
@@ -231,6 +236,10 @@ pub struct RunConfig {
     pub memory_file_max_bytes: u64,
     /// Smallest one-ear step taken as an ear fault, dB (0: off).
     pub ear_step_db: f64,
+    /// Out of earshot this far below the observer band's floor, dB (0: never).
+    pub inaudible_below_band_db: f64,
+    /// ... held this long.
+    pub inaudible_hold: Duration,
 }
 
 /// The validated `[world]` settings.
@@ -651,6 +660,24 @@ impl Config {
                 * 1e6) as u64,
             ear_step_db: check(path, "run.ear_step_db", r.ear_step_db, 0.0, 20.0, "dB")?
                 .unwrap_or(3.0),
+            inaudible_below_band_db: check(
+                path,
+                "run.inaudible_below_band_db",
+                r.inaudible_below_band_db,
+                0.0,
+                40.0,
+                "dB",
+            )?
+            .unwrap_or(20.0),
+            inaudible_hold: ms(check(
+                path,
+                "run.inaudible_hold_ms",
+                r.inaudible_hold_ms,
+                100,
+                60_000,
+                "ms",
+            )?)
+            .unwrap_or(Duration::from_secs(2)),
         };
         let w = raw.world.unwrap_or_default();
         let world = SimWorldConfig {
@@ -823,6 +850,19 @@ mod tests {
             .to_string();
         assert!(
             msg.contains("learning.rules") && msg.contains("paper"),
+            "{msg}"
+        );
+        let c = parse("[run]\ninaudible_below_band_db = 0.0\ninaudible_hold_ms = 500").unwrap();
+        assert_eq!(c.run.inaudible_below_band_db, 0.0);
+        assert_eq!(c.run.inaudible_hold, Duration::from_millis(500));
+        let d = parse("").unwrap();
+        assert_eq!(d.run.inaudible_below_band_db, 20.0);
+        assert_eq!(d.run.inaudible_hold, Duration::from_secs(2));
+        let msg = parse("[run]\ninaudible_hold_ms = 10")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("run.inaudible_hold_ms") && msg.contains("ms"),
             "{msg}"
         );
         let msg = parse("[run]\near_step_db = 40.0").unwrap_err().to_string();

@@ -12,6 +12,7 @@ pub mod control;
 pub mod coursecmd;
 pub mod earscmd;
 pub mod earwatch;
+pub mod hearing;
 pub mod learn;
 pub mod learncmd;
 pub mod library;

@@ -40,6 +40,8 @@ pub struct Summary {
     pub stale_stops: u64,
     /// Ticks held stopped while the link was down or just back.
     pub link_stops: u64,
+    /// Ticks stood with the leader out of earshot.
+    pub inaudible_stops: u64,
     /// Times the goal observer fired.
     pub alarms: usize,
     /// Started from this library controller.
@@ -189,6 +191,12 @@ fn loop_config(
             memory_ticks: 20_000,
             link_hold: Duration::from_secs(2),
             ear_watch: crate::earwatch::EarWatchConfig::from_db(r.ear_step_db, cfg.ears.span_db),
+            hearing: crate::hearing::HearingConfig::from_db(
+                band.0,
+                r.inaudible_below_band_db,
+                cfg.ears.span_db,
+                (r.inaudible_hold.as_secs_f64() / r.tick.as_secs_f64().max(1e-3)).round() as usize,
+            ),
         },
         ObserverConfig {
             band,
@@ -828,6 +836,7 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
             .fold(0.0, f64::max),
         stale_stops: rt.stale_stops,
         link_stops: rt.link_stops,
+        inaudible_stops: rt.inaudible_stops,
         alarms: rt.alarms,
         started_from: start_from.as_ref().map(|e| e.path.display().to_string()),
         laps: world.as_ref().map(|w| w.leader().laps_completed()),
@@ -893,7 +902,7 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
             _ => String::new(),
         };
         println!(
-            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; tick jitter p99 {:.2} ms",
+            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; tick jitter p99 {:.2} ms",
             summary.ticks,
             summary.sim_s,
             summary.wall_s,
@@ -902,6 +911,7 @@ pub async fn run(cfg: &Config, opts: &RunOptions) -> Result<Summary> {
             summary.controller,
             summary.alarms,
             summary.stale_stops,
+            summary.inaudible_stops,
             summary.tick_jitter_p99_ms
         );
         println!("run folder: {}", dir.display());

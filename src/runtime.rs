@@ -133,6 +133,16 @@ pub enum LifeEvent {
         /// The corrections now applied (left, right), dB.
         correction_db: (f64, f64),
     },
+    /// The leader went out of earshot: the robot stands (turning only) until it is heard.
+    Inaudible {
+        /// Loop time, s.
+        t: f64,
+    },
+    /// The leader is heard again: the robot drives on.
+    Heard {
+        /// Loop time, s.
+        t: f64,
+    },
     /// The recent window did not suffice, so the job learned from the whole memory.
     WholeMemory {
         /// Loop time, s.
@@ -283,6 +293,9 @@ pub struct LoopConfig {
     pub link_hold: Duration,
     /// The online ear-balance watch (see [`crate::earwatch`]).
     pub ear_watch: crate::earwatch::EarWatchConfig,
+    /// When the leader counts as out of earshot and the robot stands (see
+    /// [`crate::hearing`]).
+    pub hearing: crate::hearing::HearingConfig,
 }
 
 /// What one tick did, for telemetry and tests.
@@ -311,6 +324,7 @@ pub struct Runtime {
     controller: Box<dyn Controller>,
     observer: Observer,
     ear_watch: crate::earwatch::EarWatch,
+    hearing: crate::hearing::Hearing,
     memory: Memory,
     history: Vec<Sense>,
     action: Action,
@@ -320,6 +334,8 @@ pub struct Runtime {
     pub stale_stops: u64,
     /// Ticks the robot was held stopped because the link was down or had just come back.
     pub link_stops: u64,
+    /// Ticks the robot stood because the leader was out of earshot.
+    pub inaudible_stops: u64,
     sessions_seen: u32,
     hold_until: Option<Instant>,
     learning: Option<LearningConfig>,
@@ -350,6 +366,7 @@ impl Runtime {
         Self {
             memory: Memory::new(cfg.memory_ticks),
             ear_watch: crate::earwatch::EarWatch::new(cfg.ear_watch),
+            hearing: crate::hearing::Hearing::new(cfg.hearing),
             cfg,
             ears,
             normalizer,
@@ -362,6 +379,7 @@ impl Runtime {
             epoch: Instant::now(),
             stale_stops: 0,
             link_stops: 0,
+            inaudible_stops: 0,
             sessions_seen: 0,
             hold_until: None,
             learning: None,
@@ -726,10 +744,32 @@ impl Runtime {
         self.action = self.controller.decide(&self.history, self.action);
         // The louder ear, not the mean: cardioid ears turned away from a close leader hear
         // it quieter on average and would drive on into it.
-        let speed = self
-            .controller
-            .speed_m_s(self.cfg.governor.speed(s.left.max(s.right)))
-            .clamp(0.0, self.cfg.governor.max_speed_m_s);
+        let louder = s.left.max(s.right);
+        match self.hearing.observe(louder) {
+            Some(crate::hearing::Change::Lost) => {
+                let db =
+                    (louder - self.cfg.hearing.floor.unwrap_or(louder)) * self.normalizer.span_db;
+                tracing::warn!(
+                    "t={t:.1} s: the leader is out of earshot (the louder ear {db:+.1} dB from \
+                     the floor): standing, turning only, until it is heard again; check the \
+                     leader's tone and bring it back within range"
+                );
+                self.events.push(LifeEvent::Inaudible { t });
+            }
+            Some(crate::hearing::Change::Heard) => {
+                tracing::info!("t={t:.1} s: the leader is heard again: driving on");
+                self.events.push(LifeEvent::Heard { t });
+            }
+            None => {}
+        }
+        let speed = if self.hearing.lost() {
+            self.inaudible_stops += 1;
+            0.0
+        } else {
+            self.controller
+                .speed_m_s(self.cfg.governor.speed(louder))
+                .clamp(0.0, self.cfg.governor.max_speed_m_s)
+        };
         let turn = self.action.turn_sign() * self.cfg.turn_rate_deg_s.to_radians();
         self.client.set_velocity(speed, turn).await?;
         self.memory.push(Sample {

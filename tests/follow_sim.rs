@@ -142,3 +142,73 @@ fn run_fast_json_summary_repeats_for_a_seed() {
     assert!(!dir.join("telemetry.csv.partial").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The leader's tone falls 40 dB (its speaker blocked) while the classic follower drives
+/// behind it: within the hold the follower stands — no metre driven blind at the governor's
+/// full speed — and once the tone is back it drives on and closes up.
+#[tokio::test(start_paused = true)]
+async fn out_of_earshot_the_follower_stands_and_drives_on_when_it_hears_the_leader() {
+    use earshot::runtime::LifeEvent;
+    use earshot_sim::{Change, Scheduled};
+    let (quiet_at, back_at) = (30.0, 45.0);
+    let base_db = WorldConfig::default().acoustics.source_level_db;
+    let world_cfg = WorldConfig {
+        schedule: vec![
+            Scheduled {
+                at_s: quiet_at,
+                change: Change::SourceLevelDb { db: base_db - 40.0 },
+            },
+            Scheduled {
+                at_s: back_at,
+                change: Change::SourceLevelDb { db: base_db },
+            },
+        ],
+        ..WorldConfig::default()
+    };
+    let (world, mut rt) = setup(world_cfg, 1).await;
+    let w = world.clone();
+    // (t, follower x, y, leader–follower distance)
+    let mut track = Vec::new();
+    rt.run_for(Duration::from_secs(70), |r| {
+        let (l, f) = (w.leader_pose(), w.follower_pose());
+        track.push((r.t, f.x_m, f.y_m, (l.x_m - f.x_m).hypot(l.y_m - f.y_m)));
+    })
+    .await
+    .unwrap();
+    let lost = rt
+        .events
+        .iter()
+        .find_map(|e| match e {
+            LifeEvent::Inaudible { t } => Some(*t),
+            _ => None,
+        })
+        .expect("out of earshot");
+    let heard = rt
+        .events
+        .iter()
+        .find_map(|e| match e {
+            LifeEvent::Heard { t } => Some(*t),
+            _ => None,
+        })
+        .expect("heard again");
+    eprintln!("quiet at {quiet_at} s: stood at {lost:.1} s; back at {back_at} s: heard at {heard:.1} s; {} ticks stood", rt.inaudible_stops);
+    // Within the 2 s hold and a tick of the tone falling; heard within a tick of its return.
+    assert!(lost > quiet_at && lost <= quiet_at + 2.3, "stood at {lost}");
+    assert!(
+        heard >= back_at && heard <= back_at + 0.3,
+        "heard at {heard}"
+    );
+    // While it stood it did not move a centimetre (from 2 s after the stop: the profile
+    // decelerates from cruise in about 1.5 s), though the leader drove on.
+    let at = |t: f64| *track.iter().find(|p| p.0 >= t).unwrap();
+    let (a, b) = (at(lost + 2.0), at(heard - 0.1));
+    assert!(
+        (a.1 - b.1).hypot(a.2 - b.2) < 0.01,
+        "moved while standing: {a:?} -> {b:?}"
+    );
+    assert!(b.3 > a.3 + 1.5, "the leader drove on: {a:?} -> {b:?}");
+    // And once the leader is heard it closes up again.
+    let end = track.last().unwrap();
+    assert!(end.3 < b.3 - 1.0, "closed up: {b:?} -> {end:?}");
+    rt.shutdown().await.unwrap();
+}
