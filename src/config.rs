@@ -838,38 +838,19 @@ mod tests {
     }
 
     #[test]
-    fn learning_rules_and_the_ear_watch() {
+    fn learning_rules_the_ear_watch_and_out_of_earshot() {
         use crate::learn::trainset::Rules;
-        assert_eq!(parse("").unwrap().learning.rules, Rules::Robust);
+        let d = parse("").unwrap();
+        assert_eq!(d.learning.rules, Rules::Robust);
+        assert_eq!(d.run.ear_step_db, 3.0);
         let c = parse("[learning]\nrules = \"paper\"\n[run]\near_step_db = 0.0").unwrap();
         assert_eq!(c.learning.rules, Rules::Paper);
         assert_eq!(c.run.ear_step_db, 0.0);
-        assert_eq!(parse("").unwrap().run.ear_step_db, 3.0);
-        let msg = parse("[learning]\nrules = \"fancy\"")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            msg.contains("learning.rules") && msg.contains("paper"),
-            "{msg}"
-        );
         let c = parse("[run]\ninaudible_below_band_db = 0.0\ninaudible_hold_ms = 500").unwrap();
         assert_eq!(c.run.inaudible_below_band_db, 0.0);
         assert_eq!(c.run.inaudible_hold, Duration::from_millis(500));
-        let d = parse("").unwrap();
         assert_eq!(d.run.inaudible_below_band_db, 20.0);
         assert_eq!(d.run.inaudible_hold, Duration::from_secs(2));
-        let msg = parse("[run]\ninaudible_hold_ms = 10")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            msg.contains("run.inaudible_hold_ms") && msg.contains("ms"),
-            "{msg}"
-        );
-        let msg = parse("[run]\near_step_db = 40.0").unwrap_err().to_string();
-        assert!(
-            msg.contains("run.ear_step_db") && msg.contains("dB"),
-            "{msg}"
-        );
     }
 
     #[test]
@@ -900,6 +881,15 @@ mod tests {
             &["test.toml", "sip_stale_ms"],
         );
         check_err("[bsae]\n", &["bsae"]);
+        check_err(
+            "[learning]\nrules = \"fancy\"",
+            &["learning.rules", "paper"],
+        );
+        check_err("[run]\near_step_db = 40.0", &["run.ear_step_db", "dB"]);
+        check_err(
+            "[run]\ninaudible_hold_ms = 10",
+            &["run.inaudible_hold_ms", "ms"],
+        );
     }
 }
 

@@ -33,15 +33,6 @@ impl HearingConfig {
             margin: per_db,
         }
     }
-
-    /// Never out of earshot.
-    pub fn off() -> Self {
-        Self {
-            floor: None,
-            hold_ticks: 1,
-            margin: 0.0,
-        }
-    }
 }
 
 /// A change of state.
@@ -137,7 +128,5 @@ mod tests {
         let mut h = Hearing::new(HearingConfig::from_db(0.5, 0.0, 60.0, 3));
         assert!((0..100).all(|_| h.observe(0.0).is_none()));
         assert!(!h.lost());
-        let mut off = Hearing::new(HearingConfig::off());
-        assert!((0..100).all(|_| off.observe(0.0).is_none()));
     }
 }

@@ -175,22 +175,18 @@ async fn out_of_earshot_the_follower_stands_and_drives_on_when_it_hears_the_lead
     })
     .await
     .unwrap();
-    let lost = rt
-        .events
-        .iter()
-        .find_map(|e| match e {
-            LifeEvent::Inaudible { t } => Some(*t),
-            _ => None,
-        })
-        .expect("out of earshot");
-    let heard = rt
-        .events
-        .iter()
-        .find_map(|e| match e {
-            LifeEvent::Heard { t } => Some(*t),
-            _ => None,
-        })
-        .expect("heard again");
+    // The first out-of-earshot and heard-again events.
+    let first = |lost: bool| {
+        rt.events
+            .iter()
+            .find_map(|e| match e {
+                LifeEvent::Inaudible { t } if lost => Some(*t),
+                LifeEvent::Heard { t } if !lost => Some(*t),
+                _ => None,
+            })
+            .expect("out of earshot, then heard again")
+    };
+    let (lost, heard) = (first(true), first(false));
     eprintln!("quiet at {quiet_at} s: stood at {lost:.1} s; back at {back_at} s: heard at {heard:.1} s; {} ticks stood", rt.inaudible_stops);
     // Within the 2 s hold and a tick of the tone falling; heard within a tick of its return.
     assert!(lost > quiet_at && lost <= quiet_at + 2.3, "stood at {lost}");

@@ -9,9 +9,15 @@ use serde_json::Value;
 const SEEDS: [u64; 5] = [1, 2, 3, 4, 5];
 
 fn rows(controller: &str, scenario: &str, seed: u64) -> Vec<Value> {
+    rows_with(controller, scenario, seed, &[])
+}
+
+/// [`rows`] with more `course` arguments.
+fn rows_with(controller: &str, scenario: &str, seed: u64, extra: &[&str]) -> Vec<Value> {
     let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
         .args(["course", "--json", "--controller", controller])
         .args(["--scenario", scenario, "--seed", &seed.to_string()])
+        .args(extra)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -94,13 +100,7 @@ fn facing_away_with_omni_ears_the_memory_based_follower_turns_round_where_the_ot
         SEEDS
             .iter()
             .map(|&seed| {
-                let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
-                    .args(["course", "--json", "--controller", who, "--rules", rules])
-                    .args(["--scenario", "backward", "--seed", &seed.to_string()])
-                    .output()
-                    .unwrap();
-                assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-                let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+                let r = &rows_with(who, "backward", seed, &["--rules", rules])[0];
                 eprintln!("{who} {rules}: {r}");
                 (r["recovery_s"].as_f64(), r["lost"] == true)
             })
