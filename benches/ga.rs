@@ -2,9 +2,9 @@
 //! reactive 2-6-3 and memory-based 8-8-3, one core.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use earshot::control::Action;
-use earshot::learn::ga::{evolve, Dataset, GaConfig};
-use earshot::learn::trainset::Example;
+use earshot::core::control::Action;
+use earshot::core::learn::ga::{evolve, Dataset, GaConfig};
+use earshot::core::learn::trainset::Example;
 use rand::{Rng, SeedableRng};
 
 /// A learnable set like a follower's: ear pairs near balance at follower levels (earlier

@@ -58,20 +58,21 @@ fn imbalance_swap_and_tone_are_measured_and_a_silent_leader_is_refused() {
     assert_eq!(r["swapped"], false);
     // The profile on disk says the same and the daemon accepts it.
     let profile = std::fs::read_to_string(dir.join("imbalanced-cal.toml")).unwrap();
-    let cal: earshot::calibration::Calibration = toml::from_str(&profile).unwrap();
+    let cal: earshot::store::calibration::Calibration = toml::from_str(&profile).unwrap();
     assert!((cal.gain_db[0] - r["gain_db"][0].as_f64().unwrap()).abs() < 1e-9);
-    assert!(earshot::calibration::Calibration::load_for(
+    assert!(earshot::store::calibration::Calibration::load_for(
         &dir.join("imbalanced-cal.toml"),
         "simulated world",
         48_000
     )
     .is_ok());
-    let refused = earshot::calibration::Calibration::load_for(
+    let refused = earshot::store::calibration::Calibration::load_for(
         &dir.join("imbalanced-cal.toml"),
         "alsa:hw:1,0",
         44_100,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(
         refused.contains("recalibrate") && refused.contains("alsa:hw:1,0"),
         "{refused}"

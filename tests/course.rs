@@ -112,7 +112,7 @@ fn the_papers_rules_are_a_mode_of_the_course() {
 /// read from the world itself, and for the ear fault also from what the ears report.
 #[tokio::test(start_paused = true)]
 async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
-    use earshot::coursecmd::Scenario;
+    use earshot::commands::course::Scenario;
     use std::time::Duration;
     let cfg =
         earshot::config::Config::parse(earshot::config::SIM_TOML, std::path::Path::new("sim.toml"))
@@ -123,9 +123,14 @@ async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
         // Halfway through two laps of 36 m at 0.3 m/s (the rounded corners take a little off).
         let lap_s = 2.0 * (12.0 + 6.0) / 0.3;
         assert!((event - (5.0 + lap_s)).abs() < 5.0, "halfway: {event}");
-        let sim = earshot::runcmd::sim_setup_with(&cfg, world_cfg, 1, true)
-            .await
-            .unwrap();
+        let sim = earshot::daemon::rig::sim(
+            &earshot::config::Settings::resolve(cfg.clone()).unwrap(),
+            world_cfg,
+            1,
+            earshot::daemon::rig::Clock::Virtual,
+        )
+        .await
+        .unwrap();
         // The classic follower keeps the leader close (the ears well above their noise); the
         // step is read in the three ticks either side, before it has turned much.
         let (world, mut rt) = (sim.world, sim.runtime);
@@ -186,7 +191,7 @@ async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
                     .events
                     .iter()
                     .filter_map(|e| match e {
-                        earshot::runtime::LifeEvent::EarStep {
+                        earshot::core::lifecycle::LifeEvent::EarStep {
                             t, ear, step_db, ..
                         } => Some((*t, ear.clone(), *step_db)),
                         _ => None,
@@ -208,7 +213,7 @@ async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
 /// the waiting leader, facing away, at rest, at the stated time, and held there a moment.
 #[tokio::test(start_paused = true)]
 async fn backward_puts_the_follower_in_front_of_the_leader_facing_away() {
-    use earshot::coursecmd::{Scenario, PLACED_HOLD_S};
+    use earshot::commands::course::{Scenario, PLACED_HOLD_S};
     use std::time::Duration;
     let cfg =
         earshot::config::Config::parse(earshot::config::SIM_TOML, std::path::Path::new("sim.toml"))
@@ -219,9 +224,14 @@ async fn backward_puts_the_follower_in_front_of_the_leader_facing_away() {
         world_cfg.acoustics.directivity,
         earshot_sim::Directivity::Omni
     );
-    let sim = earshot::runcmd::sim_setup_with(&cfg, world_cfg, 1, true)
-        .await
-        .unwrap();
+    let sim = earshot::daemon::rig::sim(
+        &earshot::config::Settings::resolve(cfg.clone()).unwrap(),
+        world_cfg,
+        1,
+        earshot::daemon::rig::Clock::Virtual,
+    )
+    .await
+    .unwrap();
     let (world, mut rt) = (sim.world, sim.runtime);
     rt.run_for(Duration::from_secs_f64(4.0 - world.clock_s()), |_| {})
         .await

@@ -183,7 +183,7 @@ fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
     // The memory is complete: one parsable line per tick that heard the ears.
     let text = std::fs::read_to_string(&memory).unwrap();
     for (i, l) in text.lines().enumerate() {
-        serde_json::from_str::<earshot::learn::memory::Sample>(l)
+        serde_json::from_str::<earshot::core::learn::memory::Sample>(l)
             .unwrap_or_else(|e| panic!("line {}: {e}: {l}", i + 1));
     }
     let telemetry = std::fs::read_to_string(out.join("telemetry.csv")).unwrap();
@@ -206,8 +206,8 @@ fn sigterm_in_real_time_over_the_pty_stops_closes_and_keeps_the_memory() {
 }
 
 /// The classic follower on the course, 20 s in and moving (virtual time).
-async fn following(seed: u64) -> (earshot_sim::World, earshot::runtime::Runtime) {
-    let sim = earshot::runcmd::sim_setup(WorldConfig::default(), seed, true)
+async fn following(seed: u64) -> (earshot_sim::World, earshot::daemon::runtime::Runtime) {
+    let sim = earshot::daemon::rig::sim_setup(WorldConfig::default(), seed, true)
         .await
         .unwrap();
     let (world, mut rt) = (sim.world, sim.runtime);
@@ -373,11 +373,11 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
 /// experiment-findings.md's "exploration loses a moving leader"; the course issue works on it.)
 #[tokio::test(start_paused = true)]
 async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
-    use earshot::control::NetKind;
-    use earshot::runtime::{LearningConfig, LifeEvent, Phase};
+    use earshot::core::control::NetKind;
+    use earshot::core::lifecycle::{LearningConfig, LifeEvent, Phase};
     for seed in [1u64, 2, 3] {
         // A good controller first (a blank robot, exploring while the leader waits).
-        let sim = earshot::runcmd::sim_setup(
+        let sim = earshot::daemon::rig::sim_setup(
             WorldConfig {
                 leader_wait_s: 200.0,
                 ..WorldConfig::default()
@@ -392,7 +392,7 @@ async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
             .learn(LearningConfig::blank(NetKind::Reactive, seed));
         rt.run_for(Duration::from_secs(190), |_| {}).await.unwrap();
         assert_eq!(rt.phase(), Phase::Following);
-        let mut wrong = rt.trained[0].clone();
+        let mut wrong = rt.trained()[0].clone();
         rt.shutdown().await.unwrap();
         let net = &mut wrong.network;
         let base = net.inputs * net.hidden;
@@ -400,7 +400,7 @@ async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
             net.weights.swap(base + h, base + 2 * net.hidden + h);
         }
         let world_cfg = standing_leader((-2.5, 1.5, 0.0));
-        let sim = earshot::runcmd::sim_setup(world_cfg, seed + 100, true)
+        let sim = earshot::daemon::rig::sim_setup(world_cfg, seed + 100, true)
             .await
             .unwrap();
         let (world, rt) = (sim.world, sim.runtime);
@@ -517,7 +517,7 @@ fn the_memory_file_rotates_by_size_and_loses_no_tick() {
         let bytes = std::fs::metadata(f).unwrap().len();
         assert!(bytes <= 20_000, "{} is {bytes} bytes", f.display());
         for l in std::fs::read_to_string(f).unwrap().lines() {
-            let s: earshot::learn::memory::Sample = serde_json::from_str(l).unwrap();
+            let s: earshot::core::learn::memory::Sample = serde_json::from_str(l).unwrap();
             assert!(s.t > last_t, "in order across files");
             last_t = s.t;
             lines += 1;
@@ -531,9 +531,9 @@ fn the_memory_file_rotates_by_size_and_loses_no_tick() {
 /// the new controller is swapped in at a later tick than the one that started it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
-    use earshot::control::NetKind;
-    use earshot::runtime::{LearningConfig, LifeEvent, Phase};
-    let sim = earshot::runcmd::sim_setup(
+    use earshot::core::control::NetKind;
+    use earshot::core::lifecycle::{LearningConfig, LifeEvent, Phase};
+    let sim = earshot::daemon::rig::sim_setup(
         WorldConfig {
             leader_wait_s: 600.0,
             ..WorldConfig::default()
@@ -548,12 +548,11 @@ async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
     // the machine's timing, so no sufficiency is asked, and the GA is made long (3,000
     // generations, no early stop: a few hundred ms) so it surely outlasts a tick.
     let mut rt = rt.learn(LearningConfig {
-        explore_min_ticks: 30,
-        worker: true,
-        train: earshot::learn::train::TrainConfig {
+        explore_s: 3.0,
+        train: earshot::core::learn::train::TrainConfig {
             min_per_action: 0,
             validation_share: 0.0,
-            ga: earshot::learn::ga::GaConfig {
+            ga: earshot::core::learn::ga::GaConfig {
                 generations: 3000,
                 target_fitness: 2.0,
                 ..Default::default()
@@ -619,8 +618,8 @@ async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
 /// driving off; the leader's tone falling 20 dB makes the observer fire.
 #[test]
 fn a_retrain_short_of_turns_learns_from_the_whole_memory_not_by_exploring() {
-    use earshot::control::NetKind;
-    use earshot::runtime::{LearningConfig, LifeEvent, Phase};
+    use earshot::core::control::NetKind;
+    use earshot::core::lifecycle::{LearningConfig, LifeEvent, Phase};
     let cfg =
         earshot::config::Config::parse(earshot::config::SIM_TOML, Path::new("sim.toml")).unwrap();
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -638,11 +637,16 @@ fn a_retrain_short_of_turns_learns_from_the_whole_memory_not_by_exploring() {
             }],
             ..standing_leader((-1.8, 0.0, 0.0))
         };
-        let sim = earshot::runcmd::sim_setup_with(&cfg, world_cfg, 3, true)
-            .await
-            .unwrap();
+        let sim = earshot::daemon::rig::sim(
+            &earshot::config::Settings::resolve(cfg.clone()).unwrap(),
+            world_cfg,
+            3,
+            earshot::daemon::rig::Clock::Virtual,
+        )
+        .await
+        .unwrap();
         let mut rt = sim.runtime.learn(LearningConfig {
-            recent_ticks: 300,
+            recent_s: 30.0,
             ..LearningConfig::blank(NetKind::Reactive, 3)
         });
         rt.run_for(Duration::from_secs(300), |_| {}).await.unwrap();

@@ -4,11 +4,11 @@
 
 use std::time::Duration;
 
-use earshot::runtime::Runtime;
+use earshot::daemon::runtime::Runtime;
 use earshot_sim::{World, WorldConfig};
 
 async fn setup(world_cfg: WorldConfig, seed: u64) -> (World, Runtime) {
-    let sim = earshot::runcmd::sim_setup(world_cfg, seed, true)
+    let sim = earshot::daemon::rig::sim_setup(world_cfg, seed, true)
         .await
         .unwrap();
     (sim.world, sim.runtime)
@@ -55,8 +55,8 @@ async fn classic_follows_the_leader_round_two_laps_by_ear() {
 
 #[tokio::test(start_paused = true)]
 async fn blank_robot_explores_trains_and_follows() {
-    use earshot::control::NetKind;
-    use earshot::runtime::{LearningConfig, Phase};
+    use earshot::core::control::NetKind;
+    use earshot::core::lifecycle::{LearningConfig, Phase};
     for seed in [1u64, 2, 3] {
         let world_cfg = WorldConfig {
             leader_wait_s: 200.0,
@@ -148,7 +148,7 @@ fn run_fast_json_summary_repeats_for_a_seed() {
 /// full speed — and once the tone is back it drives on and closes up.
 #[tokio::test(start_paused = true)]
 async fn out_of_earshot_the_follower_stands_and_drives_on_when_it_hears_the_leader() {
-    use earshot::runtime::LifeEvent;
+    use earshot::core::lifecycle::LifeEvent;
     use earshot_sim::{Change, Scheduled};
     let (quiet_at, back_at) = (30.0, 45.0);
     let base_db = WorldConfig::default().acoustics.source_level_db;

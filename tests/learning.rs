@@ -11,9 +11,9 @@
 
 mod common;
 
-use earshot::control::{Action, Classic, Controller, NetKind, Neural, Sense};
-use earshot::learn::ga::{evolve, Dataset, GaConfig};
-use earshot::learn::trainset::Example;
+use earshot::core::control::{Action, Classic, Controller, NetKind, Neural, Sense};
+use earshot::core::learn::ga::{evolve, Dataset, GaConfig};
+use earshot::core::learn::trainset::Example;
 use rand::{Rng, SeedableRng};
 
 /// Ear pairs as a follower meets them: a level, and a small imbalance.
@@ -87,9 +87,9 @@ fn ga_learns_the_classic_map_to_95_percent_for_three_seeds() {
 /// one that knows the swapped ears, and is refused; without a current network it is taken.
 #[test]
 fn a_retrain_that_validates_worse_than_the_current_network_is_refused() {
-    use earshot::learn::memory::Sample;
-    use earshot::learn::train::{train, TrainConfig, TrainError};
-    use earshot::learn::trainset::TrainOptions;
+    use earshot::core::learn::memory::Sample;
+    use earshot::core::learn::train::{train, TrainConfig, TrainError};
+    use earshot::core::learn::trainset::TrainOptions;
     let swap = |v: Vec<common::Tick>| -> Vec<Sample> {
         v.into_iter()
             .map(|t| Sample {
@@ -114,7 +114,6 @@ fn a_retrain_that_validates_worse_than_the_current_network_is_refused() {
     };
     let knows_swapped = train(&swapped, NetKind::Reactive, &cfg, 1, None, |_, _| {})
         .unwrap()
-        .controller
         .network;
     // The last 20 % (what is held out) heard with swapped ears.
     let mut memory = normal;
@@ -136,7 +135,7 @@ fn a_retrain_that_validates_worse_than_the_current_network_is_refused() {
         }
         other => panic!(
             "expected the current network kept, got {:?}",
-            other.map(|t| t.controller.validation_accuracy)
+            other.map(|t| t.validation_accuracy)
         ),
     }
     assert!(train(&memory, NetKind::Reactive, &cfg, 2, None, |_, _| {}).is_ok());

@@ -7,14 +7,14 @@
 
 mod common;
 
-use earshot::control::{Action, Classic, Controller, NetKind, Neural};
-use earshot::learn::memory::Sample;
-use earshot::learn::train::{train, TrainConfig};
-use earshot::learn::trainset::{principal_parts, reactive, TrainOptions};
+use earshot::core::control::{Action, Classic, Controller, NetKind, Neural};
+use earshot::core::learn::memory::Sample;
+use earshot::core::learn::train::{train, TrainConfig};
+use earshot::core::learn::trainset::{principal_parts, reactive, TrainOptions};
 
 fn precision(
     ticks: &[common::Tick],
-    examples: &[earshot::learn::trainset::Example],
+    examples: &[earshot::core::learn::trainset::Example],
 ) -> (f64, usize) {
     let pos: Vec<_> = examples.iter().filter(|e| e.positive).collect();
     let good = pos
@@ -66,14 +66,11 @@ fn robust_rules_label_better_and_train_better_than_the_papers() {
             let mut memory_agreement = 0.0;
             for &g in &ga_seeds {
                 let trained = train(&samples, NetKind::Reactive, &cfg, g, None, |_, _| {}).unwrap();
-                let mut net = Neural::new(trained.controller.network, NetKind::Reactive, "x");
+                let mut net = Neural::new(trained.network, NetKind::Reactive, "x");
                 reactive_agreement += agreement(&mut net, &fresh) / ga_seeds.len() as f64;
                 memory_agreement += match train(&samples, NetKind::Memory, &cfg, g, None, |_, _| {})
                 {
-                    Ok(t) => agreement(
-                        &mut Neural::new(t.controller.network, NetKind::Memory, "m"),
-                        &fresh,
-                    ),
+                    Ok(t) => agreement(&mut Neural::new(t.network, NetKind::Memory, "m"), &fresh),
                     // Too few examples to train at all: the paper's principal parts starve.
                     Err(_) => f64::NAN,
                 } / ga_seeds.len() as f64;

@@ -4,7 +4,7 @@ mod common;
 
 use std::process::Command;
 
-use earshot::learn::memory::Memory;
+use earshot::core::learn::memory::Memory;
 
 fn earshot() -> Command {
     Command::new(env!("CARGO_BIN_EXE_earshot"))

@@ -6,8 +6,8 @@
 
 #![allow(dead_code)]
 
-use earshot::control::{Action, Controller, Explorer, Sense, SpeedGovernor};
-use earshot::learn::memory::Sample;
+use earshot::core::control::{Action, Controller, Explorer, Sense, SpeedGovernor};
+use earshot::core::learn::memory::Sample;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 

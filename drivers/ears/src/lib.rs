@@ -1,21 +1,27 @@
 //! earshot-ears: stereo capture (cpal) and per-ear band intensity (real FFT).
 //!
 //! - [`band`]: the sans-IO band meter — Hann window, real FFT, band power per ear, smoothing;
-//! - [`capture`]: the PCM seam ([`PcmSource`]) and its real side, a cpal input stream into a
+//! - [`source`]: the PCM seam ([`PcmSource`]), free of any audio backend;
+//! - `capture` (feature `cpal`, on by default): its real side, a cpal input stream into a
 //!   lock-free ring;
 //! - [`Ears`]: a source and a meter together, polled once per control tick.
 //!
 //! The crate knows nothing of robots.
 
 pub mod band;
+#[cfg(feature = "cpal")]
 pub mod capture;
 pub mod error;
+pub mod source;
 
 pub use band::{power_db, BandConfig, BandMeter, EarFrame};
-pub use capture::{list_input_devices, Capture, CaptureConfig, DeviceInfo, PcmSource};
+#[cfg(feature = "cpal")]
+pub use capture::{list_input_devices, Capture, CaptureConfig, DeviceInfo};
 /// The audio backend, re-exported so callers pick hosts without a direct dependency.
+#[cfg(feature = "cpal")]
 pub use cpal;
 pub use error::EarsError;
+pub use source::PcmSource;
 
 /// A PCM source feeding a band meter: whatever produced the samples, the same FFT path runs.
 pub struct Ears {

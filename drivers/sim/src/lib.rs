@@ -18,4 +18,4 @@ pub use acoustics::{AcousticConfig, Acoustics, Directivity, Distractor};
 pub use course::{Leader, LeaderPath};
 pub use emulator::{Emulator, Faults, LinkStats, PtyServer, TcpServer};
 pub use robot::{Conditions, Robot, RobotConfig, RobotSnapshot, Session};
-pub use world::{Change, Scheduled, SimEars, World, WorldConfig};
+pub use world::{Change, Scheduled, SimEars, World, WorldConfig, SIM_EARS_NAME};

@@ -303,10 +303,13 @@ impl World {
     pub fn ears(&self) -> SimEars {
         SimEars {
             world: self.clone(),
-            name: "simulated world".into(),
+            name: SIM_EARS_NAME.into(),
         }
     }
 }
+
+/// The simulated ears' device name, as a calibration profile made on them records it.
+pub const SIM_EARS_NAME: &str = "simulated world";
 
 /// The simulated side of the PCM seam: delivers the audio of the world up to now.
 pub struct SimEars {

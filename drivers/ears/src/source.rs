@@ -1,0 +1,17 @@
+//! The PCM seam: whatever produces the ears' sound (a sound card through cpal, the
+//! simulated world, a file) hands the band meter interleaved stereo blocks through this
+//! trait. It needs no audio backend, so the simulator builds without ALSA.
+
+use crate::error::EarsError;
+
+/// A source of interleaved stereo PCM blocks (L, R, L, R, … as f32 in [−1, 1]): the one seam
+/// between the band meter and whatever produces sound (cpal, the simulated world, a file).
+pub trait PcmSource: Send {
+    /// Sample rate, Hz.
+    fn sample_rate_hz(&self) -> u32;
+    /// A name for messages (device id, or "simulated world").
+    fn name(&self) -> String;
+    /// Appends to `out` up to `max_frames` frames that are available now; returns how many.
+    /// Never blocks.
+    fn pull(&mut self, max_frames: usize, out: &mut Vec<f32>) -> Result<usize, EarsError>;
+}

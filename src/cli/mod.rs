@@ -1,0 +1,295 @@
+//! The command line: clap's flags ([`Cli`]) and [`resolve`], which turns them and the
+//! config file into what a command runs with — every override through the same checks as
+//! the file, every cross-table and cross-flag mistake found before anything is opened.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+pub mod resolve;
+
+pub use resolve::{resolve, Resolved};
+
+#[derive(Parser)]
+#[command(
+    name = "earshot",
+    version,
+    about = "A robot that follows its leader by ear"
+)]
+pub struct Cli {
+    /// Log level filter (also RUST_LOG), e.g. info, debug, earshot_base=trace.
+    #[arg(long, global = true, default_value = "info")]
+    pub log: String,
+    #[command(subcommand)]
+    pub command: Cmd,
+}
+
+/// Where the base is, from a config file and/or flags (flags win).
+#[derive(clap::Args, Clone)]
+pub struct BaseArgs {
+    /// Serial device, tcp://HOST:PORT (MobileSim: tcp://localhost:8101), or emulator[:PROFILE].
+    #[arg(long)]
+    pub base: Option<String>,
+    /// Baud rate for a serial port; omit to try 9600, 38400, 19200, 115200, 57600.
+    #[arg(long)]
+    pub baud: Option<u32>,
+    /// Robot profile, instead of the one the robot's identity selects.
+    #[arg(long)]
+    pub profile: Option<String>,
+    /// A config file whose [base] table supplies the defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+pub enum Cmd {
+    /// Bring-up: connect, print identity, profile, battery, pose, SIP rate, then close.
+    Probe {
+        #[command(flatten)]
+        base: BaseArgs,
+        /// How long to listen to SIPs before reporting.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the P2OS robot emulator for any client (ARIA, ROS drivers, earshot).
+    Emulate {
+        /// Serve on a new pseudo-terminal (the default when --tcp is not given).
+        #[arg(long)]
+        pty: bool,
+        /// Also (or only) listen on this TCP address, e.g. 127.0.0.1:8101.
+        #[arg(long)]
+        tcp: Option<String>,
+        /// Robot model to emulate.
+        #[arg(long, default_value = "p3dx")]
+        profile: String,
+        /// Seed of the fault injector.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Drive open-loop at a speed and turn rate for some seconds, printing odometry, then stop.
+    Drive {
+        #[command(flatten)]
+        base: BaseArgs,
+        /// Forward speed, m/s (negative: backward).
+        #[arg(long, allow_negative_numbers = true)]
+        speed_m_s: f64,
+        /// Turn rate, deg/s, counter-clockwise positive.
+        #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
+        turn_deg_s: f64,
+        /// How long.
+        #[arg(long)]
+        seconds: f64,
+    },
+    /// Measure the link: sync time, command-to-SIP round trip, idle client CPU share.
+    Linkbench {
+        #[command(flatten)]
+        base: BaseArgs,
+        /// Connects to time.
+        #[arg(long, default_value_t = 10)]
+        connects: usize,
+        /// ENABLE round trips to time (nothing moves).
+        #[arg(long, default_value_t = 50)]
+        round_trips: usize,
+        /// Seconds of idle connection for the CPU share.
+        #[arg(long, default_value_t = 10.0)]
+        idle_seconds: f64,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List audio input devices (channels, rates, formats) and serial ports.
+    Devices {
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// A live meter of the two ears: band level per ear, balance and peak frequency.
+    Listen {
+        /// Audio input device (id such as alsa:hw:1,0, or its description); default: the default input.
+        #[arg(long, conflicts_with = "sim")]
+        device: Option<String>,
+        /// Listen to the simulated world instead of a device.
+        #[arg(long)]
+        sim: bool,
+        /// The band, Hz.
+        #[arg(long, default_value = "1800..2200")]
+        band: String,
+        /// Stop after this long (default: until Ctrl-C).
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Sample rate, Hz (default: the device's).
+        #[arg(long)]
+        rate: Option<u32>,
+        /// Sample format to open the device in (i16, i32, f32, ...; default: the device's).
+        #[arg(long)]
+        format: Option<String>,
+        /// Channel index of the left ear.
+        #[arg(long, default_value_t = 0)]
+        left_channel: u16,
+        /// Channel index of the right ear.
+        #[arg(long, default_value_t = 1)]
+        right_channel: u16,
+        /// One JSON object per update.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Train a controller offline from a memory file (JSON lines).
+    Train {
+        /// The memory file.
+        #[arg(long)]
+        memory: PathBuf,
+        /// Network kind: reactive or memory.
+        #[arg(long)]
+        kind: crate::core::action::NetKind,
+        /// Seed of the GA.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Generations.
+        #[arg(long, default_value_t = 200)]
+        generations: usize,
+        /// Population.
+        #[arg(long, default_value_t = 100)]
+        population: usize,
+        /// Training-set rules: robust (default) or paper.
+        #[arg(long, default_value = "robust")]
+        rules: crate::core::learn::trainset::Rules,
+        /// Do not mirror examples (for robots whose ears are not symmetric).
+        #[arg(long)]
+        no_mirror: bool,
+        /// GA restarts, keeping the one that validates best (3, as the runtime trains).
+        #[arg(long, default_value_t = 3)]
+        restarts: usize,
+        /// Where to write the controller (JSON).
+        #[arg(long)]
+        out: PathBuf,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show a controller: its shape, transfer functions and action over a (left, right) grid.
+    Inspect {
+        /// The controller file.
+        controller: PathBuf,
+        /// Grid size N (N×N over [0, 1]²).
+        #[arg(long, default_value_t = 11)]
+        grid: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Also write a PNG heat map.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+    /// The daemon: hear the leader, drive the base, learn to follow (default: the embedded
+    /// simulated world, configs/sim.toml).
+    Run {
+        /// Config file (default: the embedded configs/sim.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Seconds to run (default: the leader's wait plus two laps in simulation, else until
+        /// SIGINT/SIGTERM).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Virtual time (an in-memory link, paused clock): as fast as the CPU allows.
+        #[arg(long)]
+        fast: bool,
+        /// Seed of the world, the explorer and the GA (overrides the config's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Print the summary as one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Seconds the leader waits at the start while the robot explores (overrides
+        /// world.leader_wait_s).
+        #[arg(long)]
+        leader_wait_s: Option<f64>,
+        /// Least exploration before the first training, s (overrides learning.explore_s).
+        #[arg(long)]
+        explore_s: Option<f64>,
+        /// The run folder (default: run.out_dir/sim-seedN-TIME).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// The network the robot learns: reactive or memory (overrides learning.kind).
+        #[arg(long)]
+        kind: Option<crate::core::action::NetKind>,
+        /// The controller library folder (overrides learning.library).
+        #[arg(long)]
+        library: Option<PathBuf>,
+        /// Start blank even if the library holds a controller for this robot.
+        #[arg(long)]
+        blank: bool,
+        /// Keep a default-size training job running beside the loop (results discarded):
+        /// measures the tick jitter under a training load (`tick_jitter_p99_training_ms`).
+        #[arg(long)]
+        train_load: bool,
+    },
+    /// The paper's experiment (section 8.7) in virtual time: each controller follows the
+    /// leader round the two-lap course and is measured the same way.
+    Course {
+        /// classic, reactive, memory, explore, oracle, or all.
+        #[arg(long, default_value = "all")]
+        controller: String,
+        /// Laps of the leader.
+        #[arg(long, default_value_t = 2)]
+        laps: u32,
+        /// Seed of the world, the explorer and the GA.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Start the learning controllers from this trained controller (no exploration).
+        #[arg(long)]
+        pretrained: Option<PathBuf>,
+        /// One JSON object per controller, a line each.
+        #[arg(long)]
+        json: bool,
+        /// Config file (default: the embedded configs/sim.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// plain, backward, ear-fault, motor-bias or tone-shift.
+        #[arg(long, default_value = "plain")]
+        scenario: String,
+        /// Write each controller's PNGs (distance and heading over time, trajectories) and
+        /// the plotted series (CSV) into this folder.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// The classic controller's dead zone, |left − right| in normalized levels.
+        #[arg(long, default_value_t = crate::commands::course::CLASSIC_DEAD_ZONE)]
+        dead_zone: f64,
+        /// The learners' rules: robust, or paper (the explorer and training sets as the
+        /// paper writes them); default: the config's `learning.rules`.
+        #[arg(long)]
+        rules: Option<crate::core::learn::trainset::Rules>,
+    },
+    /// Calibrate the ears once per robot: noise floor, the leader's tone, gains and wiring
+    /// from a 360° turn in place, and the levels across the following band.
+    Calibrate {
+        /// Config file (default: the embedded configs/sim.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The profile to write (default: calibration/ROBOT.toml).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Do not wait for the operator between steps.
+        #[arg(long)]
+        yes: bool,
+        /// Print the result as one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Virtual time (the simulated robot only).
+        #[arg(long)]
+        fast: bool,
+    },
+    /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
+    Square {
+        #[command(flatten)]
+        base: BaseArgs,
+        /// Side of the square, m.
+        #[arg(long, default_value_t = 1.0)]
+        side_m: f64,
+        /// Cruise speed, m/s.
+        #[arg(long, default_value_t = 0.3)]
+        speed_m_s: f64,
+    },
+}

@@ -1,0 +1,551 @@
+//! Flags + config file → what a command runs with. A flag that overrides a config key is
+//! written into the raw config before validation, so it passes the same range checks as
+//! the same key in the file (and its error names the flag); flags that must agree with the
+//! config or with each other are checked here. Every error is a [`ConfigError`] (exit 2),
+//! and nothing has been opened when it is returned.
+
+use std::path::{Path, PathBuf};
+
+use super::{BaseArgs, Cmd};
+use crate::commands::course::{CourseOptions, Scenario, Who};
+use crate::commands::ears::ListenSource;
+use crate::commands::run::RunOptions;
+use crate::config::{
+    parse_port, BaseConfig, BasePort, Config, ConfigError, EarsSource, RawConfig, Settings,
+    SIM_TOML,
+};
+use crate::core::action::NetKind;
+use crate::core::learn::train::TrainConfig;
+use crate::core::learn::trainset::TrainOptions;
+
+/// A command with everything it needs, checked.
+pub enum Resolved {
+    /// `probe`.
+    Probe {
+        /// The base.
+        base: BaseConfig,
+        /// Listening time, s.
+        seconds: f64,
+        /// JSON output.
+        json: bool,
+    },
+    /// `emulate`.
+    Emulate {
+        /// Serve on a pty.
+        pty: bool,
+        /// Also on TCP.
+        tcp: Option<String>,
+        /// Robot model.
+        profile: String,
+        /// Fault seed.
+        seed: u64,
+    },
+    /// `drive`.
+    Drive {
+        /// The base.
+        base: BaseConfig,
+        /// Forward speed, m/s.
+        speed_m_s: f64,
+        /// Turn rate, deg/s.
+        turn_deg_s: f64,
+        /// How long, s.
+        seconds: f64,
+    },
+    /// `linkbench`.
+    Linkbench {
+        /// The base.
+        base: BaseConfig,
+        /// Connects to time.
+        connects: usize,
+        /// Round trips to time.
+        round_trips: usize,
+        /// Idle seconds.
+        idle_seconds: f64,
+        /// JSON output.
+        json: bool,
+    },
+    /// `devices`.
+    Devices {
+        /// JSON output.
+        json: bool,
+    },
+    /// `listen`.
+    Listen {
+        /// Device or the simulated world.
+        source: ListenSource,
+        /// Band, Hz.
+        band: (f64, f64),
+        /// Stop after, s.
+        seconds: Option<f64>,
+        /// JSON output.
+        json: bool,
+    },
+    /// `train`.
+    Train {
+        /// The memory file.
+        memory: PathBuf,
+        /// Network kind.
+        kind: NetKind,
+        /// GA seed.
+        seed: u64,
+        /// Where to write.
+        out: PathBuf,
+        /// JSON output.
+        json: bool,
+        /// Training settings.
+        cfg: TrainConfig,
+    },
+    /// `inspect`.
+    Inspect {
+        /// The controller file.
+        controller: PathBuf,
+        /// Grid size.
+        grid: usize,
+        /// JSON output.
+        json: bool,
+        /// PNG heat map.
+        plot: Option<PathBuf>,
+    },
+    /// `run`.
+    Run {
+        /// The settings.
+        settings: Settings,
+        /// The flags that are not config keys.
+        opts: RunOptions,
+    },
+    /// `course`.
+    Course {
+        /// The settings.
+        settings: Settings,
+        /// What to run.
+        opts: CourseOptions,
+        /// JSON lines.
+        json: bool,
+    },
+    /// `calibrate`.
+    Calibrate {
+        /// The settings.
+        settings: Settings,
+        /// The profile to write.
+        out: PathBuf,
+        /// No operator prompts.
+        yes: bool,
+        /// JSON output.
+        json: bool,
+        /// Virtual time.
+        fast: bool,
+    },
+    /// `square`.
+    Square {
+        /// The base.
+        base: BaseConfig,
+        /// Side, m.
+        side_m: f64,
+        /// Speed, m/s.
+        speed_m_s: f64,
+    },
+}
+
+/// A raw config and the flags written into it, by key.
+struct Overridden {
+    raw: RawConfig,
+    path: PathBuf,
+    flags: Vec<(&'static str, &'static str)>,
+}
+
+impl Overridden {
+    /// The file given, else the embedded simulated default.
+    fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
+        let (text, path) = match path {
+            Some(p) => (
+                std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                    path: p.to_path_buf(),
+                    source,
+                })?,
+                p.to_path_buf(),
+            ),
+            None => (
+                SIM_TOML.to_string(),
+                PathBuf::from("configs/sim.toml (embedded)"),
+            ),
+        };
+        Ok(Self {
+            raw: RawConfig::parse(&text, &path)?,
+            path,
+            flags: Vec::new(),
+        })
+    }
+
+    /// Records that `flag` set `key`, when it did.
+    fn set<T>(&mut self, flag: &'static str, key: &'static str, v: Option<T>) -> Option<T> {
+        if v.is_some() {
+            self.flags.push((key, flag));
+        }
+        v
+    }
+
+    /// Validates; a range error on a key a flag set names the flag.
+    fn validate(self) -> Result<Config, ConfigError> {
+        Config::validate(self.raw, &self.path).map_err(|e| match e {
+            ConfigError::Range {
+                key,
+                value,
+                allowed,
+                ..
+            } => match self.flags.iter().find(|(k, _)| *k == key) {
+                Some((key, flag)) => ConfigError::Flag {
+                    flag,
+                    key,
+                    value,
+                    allowed,
+                },
+                None => ConfigError::Range {
+                    path: self.path.clone(),
+                    key,
+                    value,
+                    allowed,
+                },
+            },
+            other => other,
+        })
+    }
+}
+
+fn usage(text: impl Into<String>) -> ConfigError {
+    ConfigError::Usage(text.into())
+}
+
+/// The base a base command talks to, from a config file and/or flags (flags win).
+fn base_config(args: &BaseArgs, need_port: bool) -> Result<BaseConfig, ConfigError> {
+    let mut cfg = match &args.config {
+        Some(path) => Config::load(path)?.base,
+        None => BaseConfig::default(),
+    };
+    match &args.base {
+        Some(text) => {
+            cfg.port = parse_port(text).map_err(|why| ConfigError::Flag {
+                flag: "--base",
+                key: "base.port",
+                value: format!("{text:?}"),
+                allowed: why,
+            })?;
+        }
+        None if need_port && args.config.is_none() => {
+            return Err(usage(
+                "no base given: pass --base /dev/ttyUSB0 (or tcp://HOST:PORT, or emulator), \
+                 or --config FILE with a [base] port",
+            ))
+        }
+        None => {}
+    }
+    if let Some(b) = args.baud {
+        cfg.baud = (b != 0).then_some(b);
+    }
+    if let Some(p) = &args.profile {
+        if earshot_base::profile::by_key(p).is_none() {
+            return Err(ConfigError::Flag {
+                flag: "--profile",
+                key: "base.profile",
+                value: format!("{p:?}"),
+                allowed: earshot_base::profile::keys(),
+            });
+        }
+        cfg.profile = Some(p.clone());
+    }
+    Ok(cfg)
+}
+
+fn positive(flag: &str, v: f64) -> Result<f64, ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(usage(format!(
+            "{flag} {v}: must be a positive number of seconds"
+        )))
+    }
+}
+
+/// Resolves a parsed command line.
+pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
+    Ok(match cmd {
+        Cmd::Probe {
+            base,
+            seconds,
+            json,
+        } => Resolved::Probe {
+            base: base_config(&base, true)?,
+            seconds: positive("--seconds", seconds)?,
+            json,
+        },
+        Cmd::Emulate {
+            pty,
+            tcp,
+            profile,
+            seed,
+        } => {
+            if earshot_base::profile::by_key(&profile).is_none() {
+                return Err(ConfigError::Flag {
+                    flag: "--profile",
+                    key: "base.profile",
+                    value: format!("{profile:?}"),
+                    allowed: earshot_base::profile::keys(),
+                });
+            }
+            Resolved::Emulate {
+                pty,
+                tcp,
+                profile,
+                seed,
+            }
+        }
+        Cmd::Drive {
+            base,
+            speed_m_s,
+            turn_deg_s,
+            seconds,
+        } => Resolved::Drive {
+            base: base_config(&base, true)?,
+            speed_m_s,
+            turn_deg_s,
+            seconds: positive("--seconds", seconds)?,
+        },
+        Cmd::Linkbench {
+            base,
+            connects,
+            round_trips,
+            idle_seconds,
+            json,
+        } => Resolved::Linkbench {
+            base: base_config(&base, true)?,
+            connects,
+            round_trips,
+            idle_seconds,
+            json,
+        },
+        Cmd::Devices { json } => Resolved::Devices { json },
+        Cmd::Listen {
+            device,
+            sim,
+            band,
+            seconds,
+            rate,
+            format,
+            left_channel,
+            right_channel,
+            json,
+        } => {
+            let band = crate::commands::ears::parse_band(&band)
+                .map_err(|e| usage(format!("--band: {e}")))?;
+            let source = if sim {
+                ListenSource::Sim
+            } else {
+                ListenSource::Device(earshot_ears::CaptureConfig {
+                    device,
+                    sample_rate_hz: rate,
+                    sample_format: format,
+                    left_channel,
+                    right_channel,
+                    ..Default::default()
+                })
+            };
+            if let Some(s) = seconds {
+                positive("--seconds", s)?;
+            }
+            Resolved::Listen {
+                source,
+                band,
+                seconds,
+                json,
+            }
+        }
+        Cmd::Train {
+            memory,
+            kind,
+            seed,
+            generations,
+            population,
+            rules,
+            no_mirror,
+            restarts,
+            out,
+            json,
+        } => {
+            let mut cfg = TrainConfig {
+                options: TrainOptions::for_rules(rules),
+                restarts,
+                ..Default::default()
+            };
+            cfg.options.mirror = !no_mirror;
+            cfg.ga.generations = generations;
+            cfg.ga.population = population;
+            cfg.ga
+                .validate()
+                .map_err(|e| usage(format!("--generations/--population: {e}")))?;
+            Resolved::Train {
+                memory,
+                kind,
+                seed,
+                out,
+                json,
+                cfg,
+            }
+        }
+        Cmd::Inspect {
+            controller,
+            grid,
+            json,
+            plot,
+        } => {
+            if !(2..=101).contains(&grid) {
+                return Err(usage(format!("--grid {grid}: allowed 2..=101")));
+            }
+            Resolved::Inspect {
+                controller,
+                grid,
+                json,
+                plot,
+            }
+        }
+        Cmd::Run {
+            config,
+            duration,
+            fast,
+            seed,
+            json,
+            leader_wait_s,
+            explore_s,
+            out,
+            kind,
+            library,
+            blank,
+            train_load,
+        } => {
+            let mut o = Overridden::load(config.as_deref())?;
+            let w = o.raw.world.get_or_insert_with(Default::default);
+            w.leader_wait_s = leader_wait_s.or(w.leader_wait_s);
+            if let Some(s) = seed {
+                w.seed = Some(s);
+            }
+            let l = o.raw.learning.get_or_insert_with(Default::default);
+            l.explore_s = explore_s.or(l.explore_s);
+            l.kind = kind.or(l.kind);
+            if let Some(lib) = &library {
+                l.library = Some(lib.display().to_string());
+            }
+            if let Some(s) = seed {
+                l.seed = Some(s);
+            }
+            o.set("--leader-wait-s", "world.leader_wait_s", leader_wait_s);
+            o.set("--explore-s", "learning.explore_s", explore_s);
+            let cfg = o.validate()?;
+            if fast && cfg.ears.source != EarsSource::Sim {
+                return Err(usage(
+                    "--fast runs in virtual time and needs the simulated world \
+                     (ears.source = \"sim\"); drop --fast to run on the robot",
+                ));
+            }
+            if let Some(d) = duration {
+                positive("--duration", d)?;
+            }
+            Resolved::Run {
+                settings: Settings::resolve(cfg)?,
+                opts: RunOptions {
+                    duration_s: duration,
+                    fast,
+                    json,
+                    out,
+                    blank,
+                    train_load,
+                },
+            }
+        }
+        Cmd::Course {
+            controller,
+            laps,
+            seed,
+            pretrained,
+            json,
+            config,
+            scenario,
+            plot,
+            dead_zone,
+            rules,
+        } => {
+            let mut o = Overridden::load(config.as_deref())?;
+            let l = o.raw.learning.get_or_insert_with(Default::default);
+            l.rules = rules.or(l.rules);
+            let cfg = o.validate()?;
+            if cfg.ears.source != EarsSource::Sim || !matches!(cfg.base.port, BasePort::Emulator(_))
+            {
+                return Err(usage(
+                    "course runs in the simulated world: its config needs ears.source = \"sim\" \
+                     and base.port = \"emulator…\"",
+                ));
+            }
+            let who = Who::parse(&controller).map_err(|e| usage(format!("--controller: {e}")))?;
+            if laps == 0 || laps > 20 {
+                return Err(usage(format!("--laps {laps}: allowed 1..=20")));
+            }
+            if !(0.0..=1.0).contains(&dead_zone) {
+                return Err(usage(format!(
+                    "--dead-zone {dead_zone}: allowed 0..=1 (normalized levels)"
+                )));
+            }
+            let scenario =
+                Scenario::parse(&scenario).map_err(|e| usage(format!("--scenario: {e}")))?;
+            Resolved::Course {
+                settings: Settings::resolve(cfg)?,
+                opts: CourseOptions {
+                    who,
+                    scenario,
+                    plot_dir: plot,
+                    laps,
+                    seed,
+                    pretrained,
+                    classic_dead_zone: dead_zone,
+                },
+                json,
+            }
+        }
+        Cmd::Calibrate {
+            config,
+            out,
+            yes,
+            json,
+            fast,
+        } => {
+            let cfg = Overridden::load(config.as_deref())?.validate()?;
+            match (&cfg.ears.source, fast) {
+                (EarsSource::Cpal(_), true) => return Err(usage(
+                    "--fast is virtual time, for the simulated robot only (ears.source = \"sim\")",
+                )),
+                (EarsSource::Sim, false) => {
+                    return Err(usage(
+                        "calibrating the simulated robot runs in virtual time: add --fast",
+                    ))
+                }
+                _ => {}
+            }
+            let out = out.unwrap_or_else(|| crate::commands::calibrate::default_out(&cfg));
+            // The profile being made must not be applied while it is measured.
+            let mut cfg = cfg;
+            cfg.ears.calibration = None;
+            Resolved::Calibrate {
+                settings: Settings::resolve(cfg)?,
+                out,
+                yes,
+                json,
+                fast,
+            }
+        }
+        Cmd::Square {
+            base,
+            side_m,
+            speed_m_s,
+        } => Resolved::Square {
+            base: base_config(&base, false)?,
+            side_m,
+            speed_m_s,
+        },
+    })
+}

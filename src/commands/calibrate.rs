@@ -1,0 +1,565 @@
+//! `earshot calibrate`: once per robot, measure the ears and write the profile the daemon
+//! applies — noise floor, the leader's tone and band, each ear's gain and the wiring (from a
+//! 360° turn in place), and the levels at the ends of the following band.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use earshot_base::Client;
+use earshot_ears::{power_db, BandConfig, Ears};
+use earshot_sim::{LeaderPath, WorldConfig};
+use serde::Serialize;
+
+use crate::config::{Config, EarsSource, Settings};
+use crate::core::hearing::Normalizer;
+use crate::daemon::event::{Event, Ticker};
+use crate::daemon::rig;
+use crate::store::calibration::Calibration;
+
+/// What the command prints with `--json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Each ear's band noise floor, dB.
+    pub noise_floor_db: [f64; 2],
+    /// Each ear's noise spread (standard deviation), dB.
+    pub noise_spread_db: [f64; 2],
+    /// The band set around the tone, Hz.
+    pub band_hz: [f64; 2],
+    /// The tone, Hz.
+    pub peak_hz: f64,
+    /// The tone's level above the noise floor, dB.
+    pub snr_db: f64,
+    /// Gain corrections that balance the ears, dB.
+    pub gain_db: [f64; 2],
+    /// The channels are wired the other way round.
+    pub swapped: bool,
+    /// Heading of equal levels relative to the start (the leader ahead), deg.
+    pub balance_heading_deg: f64,
+    /// R² of the balance fit.
+    pub fit_r2: f64,
+    /// Normalized levels at the near and far ends of the following band.
+    pub range_levels: [f64; 2],
+    /// The profile written.
+    pub out: String,
+}
+
+/// Where the ears and the base come from.
+struct Rig {
+    quiet: bool,
+    ears: Ears,
+    peak: std::sync::Arc<std::sync::atomic::AtomicU32>,
+    client: Client,
+    _world: Option<earshot_sim::World>,
+    _base_emulator: Option<(earshot_sim::Emulator, earshot_sim::PtyServer)>,
+    device: String,
+    rate: u32,
+    tick: Duration,
+}
+
+/// Passes samples through, keeping the largest |sample| seen: clipping makes every level
+/// and the balance fit wrong, so the calibration refuses it.
+struct PeakTap {
+    inner: Box<dyn earshot_ears::PcmSource>,
+    peak: std::sync::Arc<std::sync::atomic::AtomicU32>,
+}
+
+impl earshot_ears::PcmSource for PeakTap {
+    fn sample_rate_hz(&self) -> u32 {
+        self.inner.sample_rate_hz()
+    }
+
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+
+    fn pull(
+        &mut self,
+        max_frames: usize,
+        out: &mut Vec<f32>,
+    ) -> Result<usize, earshot_ears::EarsError> {
+        let start = out.len();
+        let n = self.inner.pull(max_frames, out)?;
+        let m = out[start..].iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        self.peak
+            .fetch_max(m.to_bits(), std::sync::atomic::Ordering::Relaxed);
+        Ok(n)
+    }
+}
+
+/// Turn rate of the balance step, rad/s.
+const TURN_RAD_S: f64 = 0.5;
+
+impl Rig {
+    /// Per-ear band power (mean square) over `secs`, from the spectrum, with the robot
+    /// commanded to (`v`, `w`) every tick; also the poses seen and the loudest sample.
+    async fn listen(
+        &mut self,
+        secs: f64,
+        band: (f64, f64),
+        v: f64,
+        w: f64,
+    ) -> Result<Vec<(f64, f64, f64)>> {
+        let mut out = Vec::new();
+        let mut ticker = Ticker::new(self.tick).until(Duration::from_secs_f64(secs));
+        let bar = self.bar((secs / self.tick.as_secs_f64()) as u64);
+        while let Event::Tick { .. } = ticker.next().await {
+            bar.inc(1);
+            self.client.set_velocity(v, w).await?;
+            let frames = self.ears.poll().context("the ears failed")?.len();
+            if frames == 0 {
+                continue;
+            }
+            let m = self.ears.meter();
+            let Some((l, r)) = m.spectrum() else { continue };
+            let bin = m.bin_hz(1);
+            let sum = |s: &[f32]| -> f64 {
+                s.iter()
+                    .enumerate()
+                    .filter(|(k, _)| {
+                        let f = *k as f64 * bin;
+                        f >= band.0 && f <= band.1
+                    })
+                    .map(|(_, p)| f64::from(*p))
+                    .sum()
+            };
+            let yaw = self.client.status().robot.pose.yaw_rad;
+            out.push((yaw, sum(l), sum(r)));
+        }
+        bar.finish_and_clear();
+        Ok(out)
+    }
+
+    /// A progress bar over `ticks` (hidden with --json, and when stderr is not a terminal).
+    fn bar(&self, ticks: u64) -> indicatif::ProgressBar {
+        if self.quiet {
+            return indicatif::ProgressBar::hidden();
+        }
+        let b = indicatif::ProgressBar::new(ticks);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("  [{bar:40}] {percent:>3}%")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    }
+
+    /// Fails if any sample so far reached full scale.
+    fn check_clipping(&self) -> Result<()> {
+        let peak = f32::from_bits(self.peak.load(std::sync::atomic::Ordering::Relaxed));
+        if peak >= 0.999 {
+            bail!(
+                "the input clips (peak {peak:.3} of full scale): lower the capture gain (e.g. in \
+                 alsamixer) or move the leader back, then calibrate again"
+            );
+        }
+        Ok(())
+    }
+
+    /// The summed spectrum of both ears over `secs`, for the tone search.
+    async fn spectrum(&mut self, secs: f64) -> Result<Vec<f32>> {
+        let mut acc: Vec<f32> = Vec::new();
+        let mut ticker = Ticker::new(self.tick).until(Duration::from_secs_f64(secs));
+        while let Event::Tick { .. } = ticker.next().await {
+            self.client.set_velocity(0.0, 0.0).await?;
+            if self.ears.poll().context("the ears failed")?.is_empty() {
+                continue;
+            }
+            if let Some((l, r)) = self.ears.meter().spectrum() {
+                if acc.is_empty() {
+                    acc = vec![0.0; l.len()];
+                }
+                for (a, (x, y)) in acc.iter_mut().zip(l.iter().zip(r)) {
+                    *a += x + y;
+                }
+            }
+        }
+        Ok(acc)
+    }
+}
+
+fn mean_db(xs: &[f64]) -> f64 {
+    power_db(xs.iter().sum::<f64>() / xs.len().max(1) as f64)
+}
+
+fn spread_db(xs: &[f64]) -> f64 {
+    let db: Vec<f64> = xs.iter().map(|x| power_db(*x)).collect();
+    let m = db.iter().sum::<f64>() / db.len().max(1) as f64;
+    (db.iter().map(|d| (d - m).powi(2)).sum::<f64>() / db.len().max(1) as f64).sqrt()
+}
+
+/// Least squares of y ≈ a + c·cos θ + s·sin θ; returns (a, c, s, R²).
+fn fit_harmonic(pts: &[(f64, f64)]) -> (f64, f64, f64, f64) {
+    // Normal equations M·x = b, solved by Cramer's rule (3×3).
+    let mut m = [[0.0f64; 3]; 3];
+    let mut b = [0.0f64; 3];
+    for &(th, y) in pts {
+        let x = [1.0, th.cos(), th.sin()];
+        for i in 0..3 {
+            b[i] += x[i] * y;
+            for j in 0..3 {
+                m[i][j] += x[i] * x[j];
+            }
+        }
+    }
+    let det = |a: &[[f64; 3]; 3]| {
+        a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+            - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+    };
+    let d = det(&m);
+    let mut sol = [0.0f64; 3];
+    if d.abs() > 1e-12 {
+        for (k, v) in sol.iter_mut().enumerate() {
+            let mut mk = m;
+            for i in 0..3 {
+                mk[i][k] = b[i];
+            }
+            *v = det(&mk) / d;
+        }
+    }
+    let mean = pts.iter().map(|p| p.1).sum::<f64>() / pts.len().max(1) as f64;
+    let (mut ss_res, mut ss_tot) = (0.0, 0.0);
+    for &(th, y) in pts {
+        let f = sol[0] + sol[1] * th.cos() + sol[2] * th.sin();
+        ss_res += (y - f).powi(2);
+        ss_tot += (y - mean).powi(2);
+    }
+    let r2 = if ss_tot > 0.0 {
+        1.0 - ss_res / ss_tot
+    } else {
+        0.0
+    };
+    (sol[0], sol[1], sol[2], r2)
+}
+
+/// The simulated rig: the leader standing 1.5 m ahead, the robot in place; in `[world]`
+/// the ears' faults. Silent for the first `quiet_s` (the operator's "keep the leader quiet").
+async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
+    let mut world_cfg = WorldConfig {
+        leader: LeaderPath::Stationary {
+            x_m: 1.5,
+            y_m: 0.0,
+            yaw_deg: 0.0,
+        },
+        follower_start: Some((0.0, 0.0, 0.0)),
+        ..WorldConfig::default()
+    };
+    world_cfg = rig::apply_world_knobs(cfg, world_cfg);
+    world_cfg.acoustics.seed = cfg.world.seed;
+    let level = world_cfg.acoustics.source_level_db;
+    world_cfg.acoustics.source_level_db = -300.0;
+    world_cfg.schedule.push(earshot_sim::Scheduled {
+        at_s: quiet_s,
+        change: earshot_sim::Change::SourceLevelDb { db: level },
+    });
+    let p = earshot_base::profile::by_key("p3dx").context("p3dx")?;
+    let world = earshot_sim::World::new(world_cfg, p, cfg.world.seed)?;
+    if cfg.world.estop_pressed {
+        world.emulator().set_conditions(earshot_sim::Conditions {
+            estop_button: true,
+            ..Default::default()
+        });
+    }
+    let endpoint = if fast {
+        earshot_base::Endpoint::Pipe {
+            name: "simulated robot".into(),
+            connect: world.emulator().pipe_connector(),
+        }
+    } else {
+        bail!("calibrating the simulated robot runs in virtual time: add --fast")
+    };
+    let client = Client::connect(cfg.base.client_config(endpoint)).await?;
+    let pcm = rig::sim_pcm(cfg, &world);
+    let device = earshot_ears::PcmSource::name(&*pcm);
+    let peak = std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0));
+    let pcm = Box::new(PeakTap {
+        inner: pcm,
+        peak: peak.clone(),
+    });
+    let mut ears = Ears::new(pcm, BandConfig::around(48_000, 2000.0))?;
+    ears.meter_mut().keep_spectrum(true);
+    Ok(Rig {
+        quiet: false,
+        ears,
+        peak,
+        client,
+        _world: Some(world),
+        _base_emulator: None,
+        device,
+        rate: 48_000,
+        tick: cfg.run.tick,
+    })
+}
+
+/// The robot's rig: its sound card (opened first: a missing device fails before the base is
+/// touched) and its base.
+async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
+    let capture = rig::open_capture(cfg, device)?;
+    let rate = earshot_ears::PcmSource::sample_rate_hz(&capture);
+    let peak = std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0));
+    let pcm = Box::new(PeakTap {
+        inner: Box::new(capture),
+        peak: peak.clone(),
+    });
+    let mut ears = Ears::new(pcm, BandConfig::around(rate, 2000.0))?;
+    ears.meter_mut().keep_spectrum(true);
+    let base = rig::connect_base(&cfg.base).await?;
+    Ok(Rig {
+        quiet: false,
+        ears,
+        peak,
+        client: base.client,
+        _world: None,
+        _base_emulator: base.emulator,
+        device: device.clone().unwrap_or_else(|| "default".into()),
+        rate,
+        tick: cfg.run.tick,
+    })
+}
+
+fn say(json: bool, text: &str) {
+    if !json {
+        eprintln!("{text}");
+    }
+}
+
+fn ask(yes: bool, text: &str) -> Result<()> {
+    if yes {
+        return Ok(());
+    }
+    eprintln!("{text} Press Enter when ready.");
+    let mut line = String::new();
+    std::io::stdin()
+        .read_line(&mut line)
+        .context("reading the operator's Enter")?;
+    Ok(())
+}
+
+/// Runs the calibration; writes the profile to `out`.
+pub async fn calibrate(
+    settings: &Settings,
+    out: &Path,
+    yes: bool,
+    json: bool,
+    fast: bool,
+) -> Result<Report> {
+    let cfg = &settings.config;
+    let quiet_s = 3.0;
+    // `resolve` has matched --fast to the ears (virtual time for the simulated robot only).
+    let mut rig = match &cfg.ears.source {
+        EarsSource::Sim => sim_rig(cfg, quiet_s, fast).await?,
+        EarsSource::Cpal(device) => hw_rig(cfg, device).await?,
+    };
+    rig.quiet = json;
+    ask(yes, "Step 1/4, noise floor: keep the leader silent.")?;
+    say(
+        json,
+        "step 1/4: measuring the noise floor (3 s, leader silent)",
+    );
+    let wide = (300.0, (f64::from(rig.rate) / 2.0 - 200.0).min(8000.0));
+    let noise = rig.listen(quiet_s - 0.2, wide, 0.0, 0.0).await?;
+    ask(
+        yes,
+        "Step 2/4, the tone: let the leader sound its tone, 1.5 m ahead of the robot.",
+    )?;
+    // Let the tone start (the simulated leader's schedule, the operator's hand) first.
+    rig.listen(0.4, wide, 0.0, 0.0).await?;
+    say(json, "step 2/4: finding the leader's tone (2 s)");
+    let spec = rig.spectrum(2.0).await?;
+    let bin = rig.ears.meter().bin_hz(1);
+    let peak = earshot_ears::band::peak_hz(&spec, bin, wide.0, wide.1)
+        .context("no spectrum from the ears")?;
+    let band = (peak * 0.95, peak * 1.05);
+    let noise_in_band: Vec<(f64, f64)> = {
+        // The noise floor in the band found (the wide-band figures are the noise's share).
+        let share = (band.1 - band.0) / (wide.1 - wide.0);
+        noise
+            .iter()
+            .map(|(_, l, r)| (l * share, r * share))
+            .collect()
+    };
+    let nl: Vec<f64> = noise_in_band.iter().map(|p| p.0).collect();
+    let nr: Vec<f64> = noise_in_band.iter().map(|p| p.1).collect();
+    let noise_floor = [mean_db(&nl), mean_db(&nr)];
+    let tone = rig.listen(1.0, band, 0.0, 0.0).await?;
+    let tl: Vec<f64> = tone.iter().map(|p| p.1).collect();
+    let tr: Vec<f64> = tone.iter().map(|p| p.2).collect();
+    let snr = (mean_db(&tl).max(mean_db(&tr))) - noise_floor[0].max(noise_floor[1]);
+    if snr < 6.0 {
+        bail!(
+            "no tone found: the strongest sound between {:.0} and {:.0} Hz ({peak:.0} Hz) is only \
+             {snr:.1} dB above the noise floor; is the leader sounding, within a few metres?",
+            wide.0,
+            wide.1
+        );
+    }
+    if snr < 15.0 {
+        bail!(
+            "the tone at {peak:.0} Hz is too weak: {snr:.1} dB above the noise floor (at least 15 dB \
+             needed); bring the leader closer or make it louder"
+        );
+    }
+    ask(
+        yes,
+        "Step 3/4, balance: the robot turns in place once; keep clear.",
+    )?;
+    say(json, "step 3/4: turning 360° in place, recording both ears");
+    let yaw0 = rig.client.status().robot.pose.yaw_rad;
+    let turn_s = 2.0 * std::f64::consts::PI / TURN_RAD_S + 1.0;
+    let turn = rig.listen(turn_s, band, 0.0, TURN_RAD_S).await?;
+    rig.listen(1.0, band, 0.0, 0.0).await?;
+    let turned = rig.client.status().robot.pose.yaw_rad - yaw0;
+    if turned.abs() < 1.75 * std::f64::consts::PI {
+        bail!(
+            "the robot did not turn: odometry changed by {:.0}° of the 360° asked; are the \
+             motors enabled and the E-stop released?",
+            turned.to_degrees()
+        );
+    }
+    // Bearing of the leader relative to the nose (it stood ahead at the start), over exactly
+    // one revolution, so every bearing counts once in the means.
+    let one_turn: Vec<&(f64, f64, f64)> = turn
+        .iter()
+        .filter(|(y, _, _)| (y - yaw0).abs() < 2.0 * std::f64::consts::PI)
+        .collect();
+    let pts_l: Vec<(f64, f64)> = one_turn
+        .iter()
+        .map(|(y, l, _)| (-(y - yaw0), power_db(*l)))
+        .collect();
+    let pts_r: Vec<(f64, f64)> = one_turn
+        .iter()
+        .map(|(y, _, r)| (-(y - yaw0), power_db(*r)))
+        .collect();
+    // Each ear's level over the revolution as the mean of its linear power: the cardioid
+    // nulls, near the noise floor, would bias a mean of dB values toward the quieter ear.
+    let al = mean_db(&one_turn.iter().map(|p| p.1).collect::<Vec<_>>());
+    let ar = mean_db(&one_turn.iter().map(|p| p.2).collect::<Vec<_>>());
+    let diff: Vec<(f64, f64)> = pts_l
+        .iter()
+        .zip(&pts_r)
+        .map(|(l, r)| (l.0, l.1 - r.1))
+        .collect();
+    let (_, dc, ds, r2) = fit_harmonic(&diff);
+    // L − R ≈ d0 + dc·cos b + ds·sin b: the left ear should be louder with the leader on the
+    // left (b = +90°), i.e. ds > 0; negative means the channels are crossed.
+    let swapped = ds < 0.0;
+    // After the gain correction L − R ≈ A·cos(b − φ): equal at b = φ ± 90°; the one nearer
+    // the front is the ears' axis.
+    let phi = ds.atan2(dc);
+    let balance_heading = [
+        phi + std::f64::consts::FRAC_PI_2,
+        phi - std::f64::consts::FRAC_PI_2,
+    ]
+    .iter()
+    .map(|b| earshot_base::state::wrap_pi(*b))
+    .min_by(|a, b| a.abs().total_cmp(&b.abs()))
+    .unwrap_or(0.0)
+    .to_degrees();
+    // The quieter ear is raised to the louder one, in the channels as the daemon will read
+    // them (crossed ones swapped back first).
+    let (el, er) = if swapped { (ar, al) } else { (al, ar) };
+    let gain = if er >= el {
+        [er - el, 0.0]
+    } else {
+        [0.0, el - er]
+    };
+    ask(yes, "Step 4/4, range: the robot backs away to the far end of the following band and comes back.")?;
+    say(json, "step 4/4: the levels at 1 m and 3 m");
+    // The leader is 1.5 m ahead: back off 1.5 m (to 3 m), listen, come forward 2 m (to 1 m).
+    let far = rig.listen(5.0, band, -0.3, 0.0).await?;
+    let far_tail: Vec<f64> = far.iter().rev().take(5).map(|p| p.1.max(p.2)).collect();
+    rig.listen(1.0, band, 0.0, 0.0).await?;
+    let near = rig.listen(6.667, band, 0.3, 0.0).await?;
+    let near_tail: Vec<f64> = near.iter().rev().take(5).map(|p| p.1.max(p.2)).collect();
+    rig.client.stop().await?;
+    rig.check_clipping()?;
+    let (far_db, near_db) = (mean_db(&far_tail), mean_db(&near_tail));
+    // 1.0 reads at the level 0.5 m away (6 dB above the near end at 1 m).
+    let ref_db = near_db + 6.02;
+    let span_db = settings.span_db;
+    let scale = Normalizer {
+        ref_db,
+        span_db,
+        gain_db: (0.0, 0.0),
+        swap: false,
+    };
+    let norm = |db: f64| scale.level(db);
+    let cal = Calibration {
+        device: rig.device.clone(),
+        sample_rate_hz: rig.rate,
+        channels: [cfg.ears.channels.0, cfg.ears.channels.1],
+        band_hz: [band.0, band.1],
+        peak_hz: peak,
+        noise_floor_db: noise_floor,
+        gain_db: gain,
+        swapped,
+        ref_db,
+        span_db,
+        range_levels: [norm(near_db), norm(far_db)],
+        created_unix_s: crate::store::unix_now(),
+        fit_r2: r2,
+    };
+    let text = format!(
+        "# Ear calibration by `earshot calibrate` for {} at {} Hz.\n{}",
+        cal.device,
+        cal.sample_rate_hz,
+        toml::to_string(&cal).context("encoding the profile")?
+    );
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    crate::store::write_atomic(out, text.as_bytes())
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    rig.client.close().await.ok();
+    Ok(Report {
+        noise_floor_db: noise_floor,
+        noise_spread_db: [spread_db(&nl), spread_db(&nr)],
+        band_hz: [band.0, band.1],
+        peak_hz: peak,
+        snr_db: snr,
+        gain_db: gain,
+        swapped,
+        balance_heading_deg: balance_heading,
+        fit_r2: r2,
+        range_levels: cal.range_levels,
+        out: out.display().to_string(),
+    })
+}
+
+/// Prints the report: one JSON object, or a sentence and the profile's path.
+pub fn print(r: &Report, json: bool) {
+    if json {
+        println!("{}", serde_json::to_string(r).unwrap_or_default());
+        return;
+    }
+    println!(
+        "tone {:.0} Hz ({:.1} dB above the noise), band {:.0}..{:.0} Hz; noise floor L {:.1} R \
+         {:.1} dB; gain correction L {:+.2} R {:+.2} dB; channels {}; fit R² {:.3}; levels near \
+         {:.3} far {:.3}",
+        r.peak_hz,
+        r.snr_db,
+        r.band_hz[0],
+        r.band_hz[1],
+        r.noise_floor_db[0],
+        r.noise_floor_db[1],
+        r.gain_db[0],
+        r.gain_db[1],
+        if r.swapped {
+            "SWAPPED (corrected in the profile)"
+        } else {
+            "as wired"
+        },
+        r.fit_r2,
+        r.range_levels[0],
+        r.range_levels[1]
+    );
+    println!("profile: {}", r.out);
+}
+
+/// The default profile path for a config: `calibration/<robot>.toml`.
+pub fn default_out(cfg: &Config) -> PathBuf {
+    PathBuf::from("calibration").join(format!(
+        "{}.toml",
+        cfg.learning.robot.clone().unwrap_or_else(|| "robot".into())
+    ))
+}

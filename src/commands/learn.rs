@@ -1,0 +1,294 @@
+//! The learning subcommands: `train` (a controller from a memory file, offline) and
+//! `inspect` (what a controller does over the (left, right) plane).
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+
+use crate::core::action::{Action, NetKind, Sense};
+use crate::core::control::{Controller, Neural};
+use crate::core::learn::memory::Memory;
+use crate::core::learn::train::{train, ControllerFile, TrainConfig};
+
+/// `earshot train --json`.
+#[derive(Debug, Serialize)]
+pub struct TrainReport {
+    /// reactive or memory.
+    pub kind: NetKind,
+    /// Training examples.
+    pub examples: usize,
+    /// Generations run.
+    pub generations: usize,
+    /// Best fitness.
+    pub fitness: f64,
+    /// Accuracy on the training set.
+    pub accuracy: f64,
+    /// Accuracy on the held-out memory.
+    pub validation_accuracy: Option<f64>,
+    /// The GA's own wall time, ms (set-up excluded).
+    pub train_ms: f64,
+    /// Memory lines skipped as corrupt.
+    pub skipped_lines: usize,
+    /// Where the controller was written.
+    pub out: String,
+}
+
+/// Options of `earshot train` beyond the config.
+pub struct TrainArgs<'a> {
+    /// The memory file.
+    pub memory: &'a Path,
+    /// Network kind.
+    pub kind: NetKind,
+    /// Seed.
+    pub seed: u64,
+    /// Output file.
+    pub out: &'a Path,
+    /// JSON report.
+    pub json: bool,
+}
+
+/// `earshot train`.
+pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> {
+    let loaded = Memory::load(args.memory)?;
+    for b in loaded.bad.iter().take(20) {
+        eprintln!(
+            "earshot: {}:{}: skipped: {}",
+            args.memory.display(),
+            b.line,
+            b.message
+        );
+    }
+    if loaded.bad.len() > 20 {
+        eprintln!("earshot: ... and {} more bad lines", loaded.bad.len() - 20);
+    }
+    let mut memory = loaded.memory;
+    if memory.is_empty() {
+        bail!(
+            "memory file {} holds no usable ticks (each line must be a JSON object with t, left, right, action)",
+            args.memory.display()
+        );
+    }
+    let samples = memory.samples().to_vec();
+    let preview = crate::core::learn::train::training_set(
+        &samples[..((samples.len() as f64) * (1.0 - cfg.validation_share)).round() as usize],
+        args.kind,
+        &cfg.options,
+    );
+    let s = &preview.stats;
+    if !args.json {
+        eprintln!(
+            "memory: {} ticks ({} bad lines skipped); {:?} rules, {:?} network",
+            samples.len(),
+            loaded.bad.len(),
+            cfg.options.rules,
+            args.kind
+        );
+        eprintln!(
+            "training set: {} examples; positives left/straight/right {}/{}/{}, negatives {}/{}/{}; {} mirrored, {} filtered, {} ambiguous",
+            s.examples,
+            s.positives[0],
+            s.positives[1],
+            s.positives[2],
+            s.negatives[0],
+            s.negatives[1],
+            s.negatives[2],
+            s.mirrored,
+            s.filtered_out,
+            s.ambiguous
+        );
+        if let Some(c) = &s.categories {
+            eprintln!(
+                "principal parts: rising {}, stable {}, dropping labelled {}, dropping discarded {}, fluctuating {}",
+                c.rising, c.stable, c.dropping_labelled, c.dropping_discarded, c.fluctuating
+            );
+        }
+    }
+    let bar = if args.json {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let total = (cfg.ga.generations * cfg.restarts.max(1)) as u64;
+        let b = indicatif::ProgressBar::new(total);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} generations  best fitness {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    };
+    let started = std::time::Instant::now();
+    let mut c = train(&samples, args.kind, cfg, args.seed, None, |r, p| {
+        bar.set_position((r * cfg.ga.generations + p.generation) as u64);
+        bar.set_message(format!("{:.4}", p.best));
+    })?;
+    let train_ms = started.elapsed().as_secs_f64() * 1000.0;
+    bar.finish_and_clear();
+    c.created_unix_s = crate::store::unix_now();
+    let c = &c;
+    c.save(args.out)?;
+    let report = TrainReport {
+        kind: c.kind,
+        examples: c.training.examples,
+        generations: c.generations,
+        fitness: c.fitness,
+        accuracy: c.accuracy,
+        validation_accuracy: c.validation_accuracy,
+        train_ms,
+        skipped_lines: loaded.bad.len(),
+        out: args.out.display().to_string(),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "trained a {:?} controller in {} generations ({:.0} ms): fitness {:.4}, accuracy {:.3}{}; written to {}",
+            c.kind,
+            c.generations,
+            train_ms,
+            c.fitness,
+            c.accuracy,
+            c.validation_accuracy
+                .map(|v| format!(", validation accuracy {v:.3}"))
+                .unwrap_or_default(),
+            args.out.display()
+        );
+    }
+    Ok(report)
+}
+
+/// One cell of `inspect`'s grid.
+#[derive(Debug, Serialize)]
+pub struct Cell {
+    /// Left ear level.
+    pub left: f64,
+    /// Right ear level.
+    pub right: f64,
+    /// The action.
+    pub action: Action,
+}
+
+/// `earshot inspect --json`.
+#[derive(Debug, Serialize)]
+pub struct InspectReport {
+    /// reactive or memory.
+    pub kind: NetKind,
+    /// Inputs, hidden nodes, outputs.
+    pub shape: [usize; 3],
+    /// Transfer function per hidden node.
+    pub transfer: Vec<crate::core::learn::ffnn::Transfer>,
+    /// Training fitness and accuracy.
+    pub fitness: f64,
+    /// Accuracy on the training set.
+    pub accuracy: f64,
+    /// The grid, row by row (left rising), N×N cells spanning [0, 1].
+    pub grid: Vec<Cell>,
+}
+
+/// The action at each (left, right) of an N×N grid over [0, 1]²; a memory-based network
+/// sees the ears hold those levels over its whole history.
+pub fn grid(c: &ControllerFile, n: usize) -> Vec<Cell> {
+    let mut net = Neural::new(c.network.clone(), c.kind, "inspect");
+    let n = n.max(2);
+    let mut cells = Vec::with_capacity(n * n);
+    for i in 0..n {
+        for j in 0..n {
+            let left = i as f64 / (n - 1) as f64;
+            let right = j as f64 / (n - 1) as f64;
+            let history = vec![Sense { left, right }; c.kind.window()];
+            cells.push(Cell {
+                left,
+                right,
+                action: net.decide(&history, Action::Straight),
+            });
+        }
+    }
+    cells
+}
+
+/// Writes the grid as a PNG heat map: left ear level up the image, right ear level across;
+/// blue = left, grey = straight, red = right. No text, so no fonts are needed.
+pub fn write_heatmap(cells: &[Cell], n: usize, path: &Path) -> Result<()> {
+    let px = (512 / n.max(1)).max(1);
+    let size = n * px;
+    let mut img = vec![0u8; size * size * 3];
+    for (k, c) in cells.iter().enumerate() {
+        let (i, j) = (k / n, k % n);
+        let rgb = match c.action {
+            Action::Left => [40, 90, 220],
+            Action::Straight => [200, 200, 200],
+            Action::Right => [220, 60, 50],
+        };
+        // Row i (left level) is drawn from the bottom up.
+        for y in 0..px {
+            for x in 0..px {
+                let row = size - 1 - (i * px + y);
+                let col = j * px + x;
+                let o = (row * size + col) * 3;
+                img[o..o + 3].copy_from_slice(&rgb);
+            }
+        }
+    }
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, size as u32, size as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().context("PNG header")?;
+        w.write_image_data(&img).context("PNG data")?;
+    }
+    crate::store::write_atomic(path, &bytes)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// `earshot inspect`.
+pub fn run_inspect(path: &Path, n: usize, json: bool, plot: Option<&Path>) -> Result<()> {
+    let c = ControllerFile::load(path)?;
+    let n = n.clamp(2, 256);
+    let cells = grid(&c, n);
+    if let Some(p) = plot {
+        write_heatmap(&cells, n, p)?;
+    }
+    let report = InspectReport {
+        kind: c.kind,
+        shape: [c.network.inputs, c.network.hidden, 3],
+        transfer: c.network.transfer.clone(),
+        fitness: c.fitness,
+        accuracy: c.accuracy,
+        grid: cells,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{:?} network {}-{}-3, transfer {:?}; trained to fitness {:.4}, accuracy {:.3} ({} examples, {:?} rules)",
+        c.kind,
+        c.network.inputs,
+        c.network.hidden,
+        c.network
+            .transfer
+            .iter()
+            .map(|t| t.code())
+            .collect::<Vec<_>>(),
+        c.fitness,
+        c.accuracy,
+        c.training.examples,
+        c.options.rules
+    );
+    println!("action over (left ↑, right →) in [0, 1]: L left, . straight, R right");
+    for i in (0..n).rev() {
+        let row: String = (0..n)
+            .map(|j| match report.grid[i * n + j].action {
+                Action::Left => 'L',
+                Action::Straight => '.',
+                Action::Right => 'R',
+            })
+            .collect();
+        println!("{:5.2} {row}", i as f64 / (n - 1) as f64);
+    }
+    if let Some(p) = plot {
+        println!("heat map written to {}", p.display());
+    }
+    Ok(())
+}

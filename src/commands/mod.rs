@@ -1,0 +1,136 @@
+//! The commands, side by side: each uses `daemon`, `store` and `core`, never another
+//! command. [`dispatch`] runs a resolved command on the runtime its clock needs.
+
+pub mod base;
+pub mod calibrate;
+pub mod course;
+pub mod ears;
+pub mod learn;
+pub mod run;
+
+use std::future::Future;
+
+use anyhow::{Context, Result};
+
+use crate::cli::Resolved;
+
+/// Runs `f` to completion: in virtual time (a current-thread runtime whose clock starts
+/// paused and jumps to the next timer whenever every task waits, so a seeded run repeats
+/// exactly) when `virtual_time`, else in real time on `workers` threads (0: the current
+/// thread).
+fn block_on<T>(
+    virtual_time: bool,
+    workers: usize,
+    f: impl Future<Output = Result<T>>,
+) -> Result<T> {
+    let mut b = if workers == 0 {
+        tokio::runtime::Builder::new_current_thread()
+    } else {
+        let mut b = tokio::runtime::Builder::new_multi_thread();
+        b.worker_threads(workers);
+        b
+    };
+    b.enable_all();
+    if virtual_time {
+        b.start_paused(true);
+    }
+    let rt = b.build().context("cannot start the async runtime")?;
+    rt.block_on(f)
+}
+
+/// Runs a resolved command.
+pub fn dispatch(cmd: Resolved) -> Result<()> {
+    match cmd {
+        Resolved::Probe {
+            base,
+            seconds,
+            json,
+        } => block_on(false, 2, base::probe(&base, seconds, json)).map(|_| ()),
+        Resolved::Emulate {
+            pty,
+            tcp,
+            profile,
+            seed,
+        } => block_on(false, 2, base::emulate(&profile, pty, tcp.as_deref(), seed)),
+        Resolved::Drive {
+            base,
+            speed_m_s,
+            turn_deg_s,
+            seconds,
+        } => block_on(false, 2, base::drive(&base, speed_m_s, turn_deg_s, seconds)),
+        Resolved::Linkbench {
+            base,
+            connects,
+            round_trips,
+            idle_seconds,
+            json,
+        } => block_on(
+            false,
+            2,
+            base::linkbench(&base, connects, round_trips, idle_seconds, json),
+        )
+        .map(|_| ()),
+        Resolved::Devices { json } => ears::devices(json),
+        Resolved::Listen {
+            source,
+            band,
+            seconds,
+            json,
+        } => block_on(false, 2, ears::listen(source, band, seconds, json)),
+        Resolved::Train {
+            memory,
+            kind,
+            seed,
+            out,
+            json,
+            cfg,
+        } => learn::run_train(
+            learn::TrainArgs {
+                memory: &memory,
+                kind,
+                seed,
+                out: &out,
+                json,
+            },
+            &cfg,
+        )
+        .map(|_| ()),
+        Resolved::Inspect {
+            controller,
+            grid,
+            json,
+            plot,
+        } => learn::run_inspect(&controller, grid, json, plot.as_deref()),
+        Resolved::Run { settings, opts } => {
+            let fast = opts.fast;
+            block_on(fast, if fast { 0 } else { 2 }, async move {
+                run::run(&settings, &opts).await.map(|_| ())
+            })
+        }
+        Resolved::Course {
+            settings,
+            opts,
+            json,
+        } => block_on(true, 0, async move {
+            course::run(&settings, &opts, json).await.map(|_| ())
+        }),
+        Resolved::Calibrate {
+            settings,
+            out,
+            yes,
+            json,
+            fast,
+        } => block_on(fast, 0, async move {
+            let r = calibrate::calibrate(&settings, &out, yes, json, fast).await?;
+            calibrate::print(&r, json);
+            Ok(())
+        }),
+        Resolved::Square {
+            base,
+            side_m,
+            speed_m_s,
+        } => {
+            block_on(false, 2, base::square(&base, side_m, speed_m_s)).context("square demo failed")
+        }
+    }
+}

@@ -1,0 +1,414 @@
+//! `earshot run`, the daemon: loads the config, opens the ears (the simulated world's
+//! microphones or a sound card through cpal) and the base (serial, TCP, or the emulator over
+//! a pseudo-terminal), and runs the tick loop with the learning lifecycle until the duration
+//! ends or SIGINT/SIGTERM; then STOP, CLOSE, and the run folder is completed.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use earshot_sim::WorldConfig;
+use serde::Serialize;
+
+use crate::config::{BasePort, EarsSource, Settings};
+use crate::core::lifecycle::{LifeEvent, Phase};
+use crate::daemon::event::Ticker;
+use crate::daemon::rig::{self, Clock};
+use crate::daemon::runtime::Flow;
+use crate::daemon::sinks::{max_rss_mb, Lateness, Notify, RotatingLog};
+use crate::daemon::trainer::spawn_train_load;
+use crate::store::library::Library;
+
+/// The summary printed at exit.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Controllers trained.
+    pub retrains: usize,
+    /// The controller driving at the end.
+    pub controller: String,
+    /// Lifecycle phase at the end.
+    pub state: String,
+    /// 99th percentile of tick lateness, ms (0 in virtual time).
+    pub tick_jitter_p99_ms: f64,
+    /// 99th percentile of tick lateness while a training job ran, ms (null if none ran).
+    pub tick_jitter_p99_training_ms: Option<f64>,
+    /// Longest training job, wall ms.
+    pub max_train_ms: f64,
+    /// Ticks held stopped for stale ears.
+    pub stale_stops: u64,
+    /// Ticks held stopped while the link was down or just back.
+    pub link_stops: u64,
+    /// Ticks stood with the leader out of earshot.
+    pub inaudible_stops: u64,
+    /// Times the goal observer fired.
+    pub alarms: usize,
+    /// Started from this library controller.
+    pub started_from: Option<String>,
+    /// Laps the leader completed (simulation only).
+    pub laps: Option<u32>,
+    /// Mean leader–follower distance, m (simulation only).
+    pub mean_distance_m: Option<f64>,
+    /// Largest leader–follower distance, m (simulation only).
+    pub max_distance_m: Option<f64>,
+    /// Loop seconds.
+    pub sim_s: f64,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+    /// Peak resident memory, MB (Linux).
+    pub max_rss_mb: Option<f64>,
+    /// The run folder.
+    pub run_dir: String,
+}
+
+/// What `earshot run` was asked for on the command line.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Loop seconds (default: the leader's wait plus two laps in simulation, else forever).
+    pub duration_s: Option<f64>,
+    /// Virtual time.
+    pub fast: bool,
+    /// JSON summary.
+    pub json: bool,
+    /// The run folder.
+    pub out: Option<PathBuf>,
+    /// Ignore the library: start blank.
+    pub blank: bool,
+    /// Keep a GA training job of the default size running beside the loop all the time
+    /// (its results discarded): measures the loop's jitter under a training load.
+    pub train_load: bool,
+}
+
+/// What the loop keeps of a run while it goes.
+struct Tally {
+    ticks: u64,
+    sum_distance: f64,
+    max_distance: f64,
+    late: Lateness,
+    late_training: Lateness,
+    training_before: bool,
+    plot_rows: Vec<crate::store::plots::Row>,
+    logged_events: usize,
+    last_phase: Phase,
+}
+
+/// The run folder: given, or a new one under `run.out_dir`.
+fn run_dir(settings: &Settings, opts: &RunOptions, sim: bool) -> PathBuf {
+    let cfg = &settings.config;
+    opts.out.clone().unwrap_or_else(|| {
+        cfg.run.out_dir.join(format!(
+            "{}-seed{}-{}",
+            if sim { "sim" } else { "robot" },
+            cfg.learning.seed,
+            crate::store::unix_now()
+        ))
+    })
+}
+
+/// Runs the daemon with `settings`.
+pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
+    let cfg = &settings.config;
+    let wall = std::time::Instant::now();
+    let seed = cfg.learning.seed;
+    let sim = cfg.ears.source == EarsSource::Sim;
+    let dir = run_dir(settings, opts, sim);
+    std::fs::create_dir_all(&dir)
+        .with_context(|| format!("cannot create the run folder {}", dir.display()))?;
+    let clock = if opts.fast {
+        Clock::Virtual
+    } else {
+        Clock::Real
+    };
+    let (world, runtime, _pty, robot_default) = if sim {
+        let mut world_cfg = WorldConfig {
+            leader_wait_s: cfg.world.leader_wait_s,
+            ..WorldConfig::default()
+        };
+        // The world's seed draws the ears' noise too, as in `course`.
+        world_cfg.acoustics.seed = cfg.world.seed;
+        let s = rig::sim(settings, world_cfg, cfg.world.seed, clock).await?;
+        (Some(s.world), s.runtime, s.pty, "sim-p3dx".to_string())
+    } else {
+        let (rt, pty) = rig::hardware(settings).await?;
+        let key = match &cfg.base.port {
+            BasePort::Emulator(k) => k.clone(),
+            BasePort::Link(_) => cfg.base.profile.clone().unwrap_or_else(|| "robot".into()),
+        };
+        (None, rt, pty, key)
+    };
+    let robot = cfg.learning.robot.clone().unwrap_or(robot_default);
+    let library = Library::new(&cfg.learning.library, &robot);
+    let kind = cfg.learning.kind;
+    let start_from = if cfg.learning.start_from_library && !opts.blank {
+        let (best, bad) = library.best(kind);
+        for b in bad {
+            tracing::warn!("library: skipped {b}");
+        }
+        best
+    } else {
+        None
+    };
+    let mut learning = settings.learning(kind, seed);
+    learning.start_from = start_from.as_ref().map(|e| e.controller.clone());
+    learning.conditions = settings.conditions(&robot);
+    let mut rt = runtime.learn(learning).store_in(library.clone());
+    if let Some(e) = &start_from {
+        rt.events.push(LifeEvent::StartedFrom {
+            t: 0.0,
+            path: e.path.display().to_string(),
+        });
+    }
+    let telemetry_tmp = dir.join("telemetry.csv.partial");
+    let mut telemetry = std::io::BufWriter::new(
+        std::fs::File::create(&telemetry_tmp)
+            .with_context(|| format!("cannot write {}", telemetry_tmp.display()))?,
+    );
+    writeln!(
+        telemetry,
+        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training"
+    )?;
+    let mut memory_log = RotatingLog::create(&dir, cfg.run.memory_file_max_bytes)?;
+    let duration = opts.duration_s.unwrap_or_else(|| match &world {
+        Some(w) => cfg.world.leader_wait_s + 2.0 * w.leader().lap_length_m() / 0.3 + 10.0,
+        None => f64::INFINITY,
+    });
+    let load_stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let load = opts
+        .train_load
+        .then(|| spawn_train_load(kind, seed, load_stop.clone()));
+    let mut notify = Notify::from_env();
+    notify.send("READY=1");
+    if !opts.json {
+        eprintln!(
+            "earshot run: {} ears, {} controller, run folder {}{}",
+            if sim { "simulated" } else { "sound-card" },
+            kind.name(),
+            dir.display(),
+            start_from
+                .as_ref()
+                .map(|e| format!(", starting from {}", e.path.display()))
+                .unwrap_or_default()
+        );
+    }
+    let events_path = dir.join("events.jsonl");
+    let mut events_file = std::io::BufWriter::new(
+        std::fs::File::create(&events_path)
+            .with_context(|| format!("cannot write {}", events_path.display()))?,
+    );
+    let mut tally = Tally {
+        ticks: 0,
+        sum_distance: 0.0,
+        max_distance: 0.0,
+        late: Lateness::new(),
+        late_training: Lateness::new(),
+        training_before: false,
+        plot_rows: Vec::new(),
+        logged_events: 0,
+        last_phase: rt.phase(),
+    };
+    let start = tokio::time::Instant::now();
+    let mut ticker = Ticker::new(cfg.run.tick).on_signal();
+    if duration.is_finite() {
+        ticker = ticker.until(Duration::from_secs_f64(duration));
+    }
+    let outcome = rt
+        .drive(&mut ticker, |rt, rec| {
+            if tally.training_before || load.is_some() {
+                tally.late_training.add(rec.late_ms);
+            }
+            tally.late.add(rec.late_ms);
+            notify.tick();
+            tally.ticks += 1;
+            if rec.sense.is_some() {
+                if let Some(m) = rt.memory().latest() {
+                    memory_log.append(&serde_json::to_string(&m)?)?;
+                }
+            }
+            let poses = world.as_ref().map(|w| (w.leader_pose(), w.follower_pose()));
+            let k = poses.map(|(l, f)| crate::core::metrics::Tick {
+                t: rec.t,
+                leader: (l.x_m, l.y_m, l.yaw_rad),
+                follower: (f.x_m, f.y_m, f.yaw_rad),
+                action: rec.action,
+            });
+            if let Some(k) = &k {
+                let d = k.distance_m();
+                tally.sum_distance += d;
+                tally.max_distance = tally.max_distance.max(d);
+                tally.plot_rows.push(crate::store::plots::Row::from(k));
+            }
+            let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or_default();
+            let (le, ri) = rec
+                .sense
+                .map(|s| (format!("{:.5}", s.left), format!("{:.5}", s.right)))
+                .unwrap_or_default();
+            let (lp, fp) = (poses.map(|p| p.0), poses.map(|p| p.1));
+            writeln!(
+                telemetry,
+                "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{}",
+                rec.t,
+                opt(lp.map(|p| p.x_m), 4),
+                opt(lp.map(|p| p.y_m), 4),
+                opt(lp.map(|p| p.yaw_rad), 5),
+                opt(fp.map(|p| p.x_m), 4),
+                opt(fp.map(|p| p.y_m), 4),
+                opt(fp.map(|p| p.yaw_rad), 5),
+                rec.action.name(),
+                rec.speed_m_s,
+                rt.controller_name(),
+                rec.observer,
+                opt(k.map(|k| k.distance_m()), 4),
+                opt(k.map(|k| k.heading_diff_deg()), 2),
+                u8::from(rt.training()),
+            )?;
+            for e in &rt.events[tally.logged_events..] {
+                writeln!(events_file, "{}", serde_json::to_string(e)?)?;
+                tracing::info!("event: {}", serde_json::to_string(e)?);
+            }
+            if rt.events.len() > tally.logged_events {
+                events_file.flush()?;
+            }
+            tally.logged_events = rt.events.len();
+            if rt.phase() != tally.last_phase && !opts.json {
+                eprintln!(
+                    "t {:6.1} s: {:?} → {:?} ({})",
+                    start.elapsed().as_secs_f64(),
+                    tally.last_phase,
+                    rt.phase(),
+                    rt.controller_name()
+                );
+                tally.last_phase = rt.phase();
+            }
+            tally.training_before = rt.training();
+            Ok(Flow::Go)
+        })
+        .await;
+    let failure = outcome.err();
+    notify.send("STOPPING=1");
+    load_stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    if let Some(h) = load {
+        let jobs = h.join().unwrap_or(0);
+        tracing::info!("training load: {jobs} jobs ran beside the loop");
+    }
+    // Stop first: whatever else fails below, the robot is standing.
+    let stopped = rt.client().stop().await;
+    rt.finish_training();
+    for e in &rt.events[tally.logged_events..] {
+        writeln!(events_file, "{}", serde_json::to_string(e)?)?;
+    }
+    events_file.flush()?;
+    events_file.get_ref().sync_all()?;
+    memory_log.finish()?;
+    let summary = Summary {
+        ticks: tally.ticks,
+        retrains: rt.trained().len(),
+        controller: rt.controller_name(),
+        state: format!("{:?}", rt.phase()).to_lowercase(),
+        tick_jitter_p99_ms: if opts.fast {
+            0.0
+        } else {
+            tally.late.p99().unwrap_or(0.0)
+        },
+        tick_jitter_p99_training_ms: if opts.fast {
+            None
+        } else {
+            tally.late_training.p99()
+        },
+        max_train_ms: rt
+            .events
+            .iter()
+            .filter_map(|e| match e {
+                LifeEvent::Trained { train_ms, .. } => Some(*train_ms),
+                _ => None,
+            })
+            .fold(0.0, f64::max),
+        stale_stops: rt.stale_stops,
+        link_stops: rt.link_stops,
+        inaudible_stops: rt.inaudible_stops,
+        alarms: rt.alarms(),
+        started_from: start_from.as_ref().map(|e| e.path.display().to_string()),
+        laps: world.as_ref().map(|w| w.leader().laps_completed()),
+        mean_distance_m: world
+            .as_ref()
+            .map(|_| tally.sum_distance / tally.ticks.max(1) as f64),
+        max_distance_m: world.as_ref().map(|_| tally.max_distance),
+        sim_s: start.elapsed().as_secs_f64(),
+        wall_s: wall.elapsed().as_secs_f64(),
+        max_rss_mb: max_rss_mb(),
+        run_dir: dir.display().to_string(),
+    };
+    for (i, c) in rt.trained().iter().enumerate() {
+        c.save(&dir.join(format!("controller-{}.json", i + 1)))?;
+    }
+    let file = telemetry.into_inner().map_err(|e| e.into_error())?;
+    file.sync_all()?;
+    std::fs::rename(&telemetry_tmp, dir.join("telemetry.csv"))?;
+    let closed = rt.shutdown().await;
+    if let Some(w) = &world {
+        // The CLOSE is on its way through the pseudo-terminal: let the emulator take it
+        // (a second at most) so its log ends with the session's end.
+        let until = std::time::Instant::now() + Duration::from_secs(1);
+        while w.emulator().snapshot().session == earshot_sim::Session::Open
+            && std::time::Instant::now() < until
+        {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        // What the robot heard last, for the operator and the tests: the emulator's view.
+        let log: String = w
+            .emulator()
+            .command_log()
+            .iter()
+            .rev()
+            .take(50)
+            .rev()
+            .map(|c| format!("{c:?}\n"))
+            .collect();
+        crate::store::write_atomic(&dir.join("robot-commands.txt"), log.as_bytes())?;
+    }
+    let plots = if tally.plot_rows.is_empty() {
+        Vec::new()
+    } else {
+        crate::store::plots::write_run_plots(&dir, &tally.plot_rows)?
+    };
+    crate::store::write_atomic(
+        &dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    if let Some(e) = failure {
+        return Err(e.context("the loop stopped; the robot was sent STOP"));
+    }
+    stopped.context("STOP at shutdown")?;
+    closed.context("CLOSE at shutdown")?;
+    if opts.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        let laps = summary
+            .laps
+            .map(|l| format!("; leader laps {l}"))
+            .unwrap_or_default();
+        let dist = match (summary.mean_distance_m, summary.max_distance_m) {
+            (Some(a), Some(b)) => format!(", distance mean {a:.2} m, max {b:.2} m"),
+            _ => String::new(),
+        };
+        println!(
+            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; tick jitter p99 {:.2} ms",
+            summary.ticks,
+            summary.sim_s,
+            summary.wall_s,
+            summary.retrains,
+            summary.state,
+            summary.controller,
+            summary.alarms,
+            summary.stale_stops,
+            summary.inaudible_stops,
+            summary.tick_jitter_p99_ms
+        );
+        println!("run folder: {}", dir.display());
+        for p in plots {
+            println!("plot: {}", p.display());
+        }
+    }
+    Ok(summary)
+}

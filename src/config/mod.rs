@@ -1,0 +1,14 @@
+//! Configuration, in three steps: the file as written ([`raw`]), validated per table and
+//! across tables ([`validate`]), and the run's [`Settings`] derived from it once (the
+//! calibration applied, the band and scale actually heard, the loop's parts).
+
+pub mod raw;
+pub mod settings;
+pub mod validate;
+
+pub use raw::RawConfig;
+pub use settings::Settings;
+pub use validate::{
+    parse_port, BaseConfig, BasePort, Config, ConfigError, EarsConfig, EarsSource, LearnConfig,
+    RunConfig, SimWorldConfig, SIM_TOML,
+};

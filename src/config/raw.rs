@@ -1,0 +1,168 @@
+//! The config file as written: a serde mirror with `deny_unknown_fields`, so a misspelt
+//! key is an error that names it. Every value is optional; [`super::Config::parse`]
+//! supplies defaults and checks ranges. CLI flags are written into this raw form before
+//! validation, so a flag and the same key in a file pass the same checks.
+
+use serde::Deserialize;
+
+/// The `[base]` table as written in the file.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawBase {
+    /// Serial device, `tcp://HOST:PORT`, or `emulator[:PROFILE]` for the built-in emulator.
+    pub port: Option<String>,
+    /// Baud rate; 0 or absent tries the common rates.
+    pub baud: Option<u32>,
+    /// Robot profile key; absent: chosen from the robot's identity.
+    pub profile: Option<String>,
+    /// earshot's own forward-speed cap, m/s (never above the profile's).
+    pub max_speed_m_s: Option<f64>,
+    /// earshot's own turn-rate cap, deg/s (never above the profile's).
+    pub max_turn_rate_deg_s: Option<f64>,
+    /// SIPs older than this stop the robot, ms.
+    pub sip_stale_ms: Option<u64>,
+    /// No bytes for this long is a lost link, ms.
+    pub link_timeout_ms: Option<u64>,
+    /// Host-side motion watchdog, ms; 0 disables it (the firmware watchdog remains).
+    pub command_timeout_ms: Option<u64>,
+    /// Reconnect after a lost link.
+    pub reconnect: Option<bool>,
+    /// Enable the motors after connecting.
+    pub enable_motors: Option<bool>,
+}
+
+/// The `[ears]` table as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEars {
+    /// `sim` (the simulated world's microphones) or `cpal` (a sound card).
+    pub source: Option<String>,
+    /// cpal input device name (`earshot devices` lists them); absent: the default device.
+    pub device: Option<String>,
+    /// Capture rate, Hz.
+    pub sample_rate_hz: Option<u32>,
+    /// Channel of the left ear (from 0).
+    pub left_channel: Option<u16>,
+    /// Channel of the right ear (from 0).
+    pub right_channel: Option<u16>,
+    /// Lower band edge, Hz.
+    pub band_low_hz: Option<f64>,
+    /// Upper band edge, Hz.
+    pub band_high_hz: Option<f64>,
+    /// Calibration profile (TOML from `earshot calibrate`), relative to this file.
+    pub calibration: Option<String>,
+    /// Band level that reads 1.0, dB (from the calibration when absent).
+    pub ref_db: Option<f64>,
+    /// dB below `ref_db` that reads 0.0.
+    pub span_db: Option<f64>,
+    /// No fresh frame for this long stops the robot, ms.
+    pub stale_ms: Option<u64>,
+}
+
+/// The `[learning]` table as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLearning {
+    /// `reactive` or `memory`.
+    pub kind: Option<crate::core::action::NetKind>,
+    /// Least exploration before the first training, s.
+    pub explore_s: Option<f64>,
+    /// Retrain when the goal observer fires.
+    pub retrain: Option<bool>,
+    /// A retrain learns from this many of the latest seconds.
+    pub recent_s: Option<f64>,
+    /// Exploration when the recent memory does not suffice, s.
+    pub retrain_explore_s: Option<f64>,
+    /// Controller library folder, relative to the working directory.
+    pub library: Option<String>,
+    /// Start from the library's best controller for this robot.
+    pub start_from_library: Option<bool>,
+    /// The robot's name in the library (default: the profile key).
+    pub robot: Option<String>,
+    /// Seed of the explorer and the GA.
+    pub seed: Option<u64>,
+    /// `robust` or `paper`: the explorer's and the training sets' rules.
+    pub rules: Option<crate::core::learn::trainset::Rules>,
+}
+
+/// The `[run]` table as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRun {
+    /// Tick period, ms.
+    pub tick_ms: Option<u64>,
+    /// Turn rate of a left/right action, deg/s.
+    pub turn_rate_deg_s: Option<f64>,
+    /// Forward speed far from the leader, m/s.
+    pub max_forward_m_s: Option<f64>,
+    /// Normalized level below which the governor drives at full speed.
+    pub far_level: Option<f64>,
+    /// Normalized level at which it stops.
+    pub stop_level: Option<f64>,
+    /// Observer band, normalized levels [low, high].
+    pub observer_band: Option<[f64; 2]>,
+    /// Observer balance tolerance |left − right|, normalized.
+    pub balance_tolerance: Option<f64>,
+    /// Run folders go under this folder.
+    pub out_dir: Option<String>,
+    /// The streamed memory file is rotated at this size, MB.
+    pub memory_file_max_mb: Option<f64>,
+    /// A one-ear level step at least this large is an ear fault and is corrected, dB; 0
+    /// turns the watch off.
+    pub ear_step_db: Option<f64>,
+    /// The leader is out of earshot, and the robot stands, while the louder ear stays this
+    /// far below the observer band's floor, dB; 0 never.
+    pub inaudible_below_band_db: Option<f64>,
+    /// ... for this long, ms.
+    pub inaudible_hold_ms: Option<u64>,
+}
+
+/// The `[world]` table (simulated runs only).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawWorld {
+    /// Seconds the leader waits at the start.
+    pub leader_wait_s: Option<f64>,
+    /// Seed of the world.
+    pub seed: Option<u64>,
+    /// The left ear's gain error, dB (a mismatched microphone).
+    pub left_ear_gain_db: Option<f64>,
+    /// The right ear's gain error, dB.
+    pub right_ear_gain_db: Option<f64>,
+    /// The leader's tone, Hz.
+    pub tone_hz: Option<f64>,
+    /// The leader makes no sound.
+    pub leader_silent: Option<bool>,
+    /// The ears are wired the other way round.
+    pub swap_channels: Option<bool>,
+    /// The leader's source level, dB at 1 m.
+    pub source_level_db: Option<f64>,
+    /// The follower's E-stop is pressed (it cannot move).
+    pub estop_pressed: Option<bool>,
+}
+
+/// The whole file as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawConfig {
+    /// The robot base.
+    pub base: Option<RawBase>,
+    /// The ears.
+    pub ears: Option<RawEars>,
+    /// The learning lifecycle.
+    pub learning: Option<RawLearning>,
+    /// The loop.
+    pub run: Option<RawRun>,
+    /// The simulated world.
+    pub world: Option<RawWorld>,
+}
+
+impl RawConfig {
+    /// Parses TOML text; `path` names it in messages.
+    pub fn parse(text: &str, path: &std::path::Path) -> Result<RawConfig, super::ConfigError> {
+        toml::from_str(text).map_err(|e| super::ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+}

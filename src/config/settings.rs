@@ -1,0 +1,105 @@
+//! The run's settings, derived from the validated config once: the calibration profile
+//! read and checked, the band and the dB scale the ears actually use (the calibration's
+//! when there is one, else the config's), and the learning lifecycle's settings. Every
+//! command and the rig take these; nothing re-derives them along the way.
+
+use std::collections::BTreeMap;
+
+use super::validate::{Config, ConfigError, EarsSource};
+use crate::core::action::NetKind;
+use crate::core::hearing::Normalizer;
+use crate::core::lifecycle::LearningConfig;
+use crate::store::calibration::Calibration;
+
+/// The settings of one run.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// The validated config.
+    pub config: Config,
+    /// The calibration profile `[ears] calibration` names, read and checked.
+    pub calibration: Option<Calibration>,
+    /// The band the ears listen to, Hz: the calibration's, else `[ears]`'s.
+    pub band_hz: (f64, f64),
+    /// dB below the 1.0 level that reads 0.0: the calibration's, else `[ears]`'s.
+    pub span_db: f64,
+}
+
+impl Settings {
+    /// Derives the settings of `config`, reading its calibration profile (checked against
+    /// the capture device and rate it names) before anything is opened.
+    pub fn resolve(config: Config) -> Result<Settings, ConfigError> {
+        let calibration = match &config.ears.calibration {
+            Some(path) => Some(
+                Calibration::load_for(path, &ears_device(&config), config.ears.sample_rate_hz)
+                    .map_err(ConfigError::Calibration)?,
+            ),
+            None => None,
+        };
+        let (band_hz, span_db) = match &calibration {
+            Some(c) => ((c.band_hz[0], c.band_hz[1]), c.span_db),
+            None => (config.ears.band_hz, config.ears.span_db),
+        };
+        Ok(Settings {
+            config,
+            calibration,
+            band_hz,
+            span_db,
+        })
+    }
+
+    /// The embedded `configs/sim.toml`, resolved.
+    pub fn embedded_sim() -> Settings {
+        let cfg = Config::parse(super::SIM_TOML, std::path::Path::new("configs/sim.toml"))
+            .expect("the embedded config is valid (tested)");
+        Settings::resolve(cfg).expect("the embedded config names no calibration")
+    }
+
+    /// The ears' normaliser: the calibration's gains, wiring and 1.0 level (`[ears]
+    /// ref_db` wins), else `default_ref_db` (the simulated ears' own scale).
+    pub fn normalizer(&self, default_ref_db: f64) -> Normalizer {
+        let ears = &self.config.ears;
+        match &self.calibration {
+            Some(c) => Normalizer {
+                ref_db: ears.ref_db.unwrap_or(c.ref_db),
+                span_db: self.span_db,
+                gain_db: (c.gain_db[0], c.gain_db[1]),
+                swap: c.swapped,
+            },
+            None => Normalizer {
+                ref_db: ears.ref_db.unwrap_or(default_ref_db),
+                span_db: self.span_db,
+                gain_db: (0.0, 0.0),
+                swap: false,
+            },
+        }
+    }
+
+    /// The learning lifecycle of a `kind` network seeded with `seed`, from `[learning]`.
+    pub fn learning(&self, kind: NetKind, seed: u64) -> LearningConfig {
+        let l = &self.config.learning;
+        let mut c = LearningConfig::blank(kind, seed).with_rules(l.rules);
+        c.explore_s = l.explore_s;
+        c.retrain_on_alarm = l.retrain;
+        c.recent_s = l.recent_s;
+        c.retrain_explore_s = l.retrain_explore_s;
+        c
+    }
+
+    /// What a trained controller records of the conditions it was trained in: the robot,
+    /// the ears, and the band actually heard.
+    pub fn conditions(&self, robot: &str) -> BTreeMap<String, String> {
+        BTreeMap::from([
+            ("robot".to_string(), robot.to_string()),
+            ("ears".to_string(), format!("{:?}", self.config.ears.source)),
+            ("band_hz".to_string(), format!("{:?}", self.band_hz)),
+        ])
+    }
+}
+
+/// The capture device a calibration profile must have been made on.
+pub fn ears_device(config: &Config) -> String {
+    match &config.ears.source {
+        EarsSource::Sim => earshot_sim::SIM_EARS_NAME.to_string(),
+        EarsSource::Cpal(d) => d.clone().unwrap_or_else(|| "default".into()),
+    }
+}

@@ -1,0 +1,775 @@
+//! The validated configuration: units and ranges checked per table, then across tables
+//! (what one table needs of another), before anything is opened. Errors name the file (or
+//! the flag), the key and the allowed range.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use earshot_base::{profile, ClientConfig, Endpoint};
+
+use super::raw::RawConfig;
+use crate::core::action::NetKind;
+use crate::core::learn::trainset::Rules;
+
+/// Where the ears listen.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EarsSource {
+    /// The simulated world's microphones (needs the emulator as the base).
+    Sim,
+    /// A sound card through cpal; `None` is the default input device.
+    Cpal(Option<String>),
+}
+
+/// The validated `[ears]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EarsConfig {
+    /// Where.
+    pub source: EarsSource,
+    /// Capture rate, Hz.
+    pub sample_rate_hz: u32,
+    /// Left and right channels.
+    pub channels: (u16, u16),
+    /// Band edges, Hz.
+    pub band_hz: (f64, f64),
+    /// Calibration profile, resolved against the config's folder.
+    pub calibration: Option<PathBuf>,
+    /// Level that reads 1.0, dB (else from the calibration, or the world in simulation).
+    pub ref_db: Option<f64>,
+    /// dB below it that reads 0.0.
+    pub span_db: f64,
+    /// Stale-ears limit.
+    pub stale: Duration,
+}
+
+/// The validated `[learning]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnConfig {
+    /// Network kind.
+    pub kind: NetKind,
+    /// The explorer's and the training sets' rules: robust, or the paper's as written.
+    pub rules: Rules,
+    /// Least exploration, s.
+    pub explore_s: f64,
+    /// Retrain on alarm.
+    pub retrain: bool,
+    /// Retrain window, s.
+    pub recent_s: f64,
+    /// Brief exploration, s.
+    pub retrain_explore_s: f64,
+    /// Library folder.
+    pub library: PathBuf,
+    /// Start from the library.
+    pub start_from_library: bool,
+    /// Robot name in the library.
+    pub robot: Option<String>,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// The validated `[run]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// Tick period.
+    pub tick: Duration,
+    /// Turn rate of an action, deg/s.
+    pub turn_rate_deg_s: f64,
+    /// Top forward speed, m/s.
+    pub max_forward_m_s: f64,
+    /// Governor levels (far, stop), normalized; absent in simulation: from the world.
+    pub governor_levels: Option<(f64, f64)>,
+    /// Observer band, normalized; absent in simulation: from the world.
+    pub observer_band: Option<(f64, f64)>,
+    /// Observer balance tolerance.
+    pub balance_tolerance: f64,
+    /// Run folders' parent.
+    pub out_dir: PathBuf,
+    /// Memory file rotation size, bytes.
+    pub memory_file_max_bytes: u64,
+    /// Smallest one-ear step taken as an ear fault, dB (0: off).
+    pub ear_step_db: f64,
+    /// Out of earshot this far below the observer band's floor, dB (0: never).
+    pub inaudible_below_band_db: f64,
+    /// ... held this long.
+    pub inaudible_hold: Duration,
+}
+
+/// The validated `[world]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimWorldConfig {
+    /// Leader's wait, s.
+    pub leader_wait_s: f64,
+    /// World seed.
+    pub seed: u64,
+    /// Ear gain errors (left, right), dB.
+    pub ear_gain_db: (f64, f64),
+    /// The leader's tone, Hz.
+    pub tone_hz: f64,
+    /// The leader makes no sound.
+    pub leader_silent: bool,
+    /// The ears are wired the other way round.
+    pub swap_channels: bool,
+    /// The leader's source level, dB at 1 m (None: the world's).
+    pub source_level_db: Option<f64>,
+    /// The follower's E-stop is pressed.
+    pub estop_pressed: bool,
+}
+
+/// Where the base is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BasePort {
+    /// A real link: serial device or TCP.
+    Link(String),
+    /// The built-in emulator of this profile, served on a pseudo-terminal so the real
+    /// serial path runs.
+    Emulator(String),
+}
+
+/// The validated `[base]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseConfig {
+    /// Where the base is.
+    pub port: BasePort,
+    /// Fixed baud, or autobaud.
+    pub baud: Option<u32>,
+    /// Forced profile key.
+    pub profile: Option<String>,
+    /// Forward-speed cap, m/s.
+    pub max_speed_m_s: Option<f64>,
+    /// Turn-rate cap, deg/s.
+    pub max_turn_rate_deg_s: Option<f64>,
+    /// SIP staleness limit.
+    pub sip_stale: Duration,
+    /// Link silence limit.
+    pub link_timeout: Duration,
+    /// Host-side motion watchdog.
+    pub command_timeout: Option<Duration>,
+    /// Reconnect after a lost link.
+    pub reconnect: bool,
+    /// Enable motors after connect.
+    pub enable_motors: bool,
+}
+
+impl Default for BaseConfig {
+    fn default() -> Self {
+        Self {
+            port: BasePort::Emulator("p3dx".into()),
+            baud: None,
+            profile: None,
+            max_speed_m_s: None,
+            max_turn_rate_deg_s: None,
+            sip_stale: Duration::from_millis(500),
+            link_timeout: Duration::from_millis(2000),
+            command_timeout: Some(Duration::from_millis(600)),
+            reconnect: true,
+            enable_motors: true,
+        }
+    }
+}
+
+/// The validated configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    /// The robot base.
+    pub base: BaseConfig,
+    /// The ears.
+    pub ears: EarsConfig,
+    /// The learning lifecycle.
+    pub learning: LearnConfig,
+    /// The loop.
+    pub run: RunConfig,
+    /// The simulated world.
+    pub world: SimWorldConfig,
+}
+
+impl Default for Config {
+    /// Every key at its default (an empty file).
+    fn default() -> Self {
+        Config::parse("", Path::new("<defaults>")).expect("the defaults are valid")
+    }
+}
+
+/// The embedded default, `configs/sim.toml`: the simulated world over the emulator.
+pub const SIM_TOML: &str = include_str!("../../configs/sim.toml");
+
+/// A configuration error: the file, the key, and what is allowed.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// TOML syntax or an unknown/mistyped key (serde's message names it and the line).
+    #[error("config file {path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value outside its range.
+    #[error("config file {path}: key `{key}` = {value} is out of range; allowed: {allowed}")]
+    Range {
+        /// The file.
+        path: PathBuf,
+        /// The dotted key.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// The allowed range or set.
+        allowed: String,
+    },
+    /// A flag's value outside its key's range: the same check as the file's.
+    #[error("{flag} (key `{key}`) = {value} is out of range; allowed: {allowed}")]
+    Flag {
+        /// The flag, as typed (`--explore-s`).
+        flag: &'static str,
+        /// The dotted key it overrides.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// The allowed range or set.
+        allowed: String,
+    },
+    /// Flags that do not fit the config or each other (`--fast` with a sound card).
+    #[error("{0}")]
+    Usage(String),
+    /// The calibration profile `[ears] calibration` names cannot be used.
+    #[error("[ears] calibration")]
+    Calibration(#[source] crate::store::StoreError),
+}
+
+fn check<T: PartialOrd + std::fmt::Display + Copy>(
+    path: &Path,
+    key: &'static str,
+    v: Option<T>,
+    lo: T,
+    hi: T,
+    unit: &str,
+) -> Result<Option<T>, ConfigError> {
+    match v {
+        Some(x) if !(x >= lo && x <= hi) => Err(ConfigError::Range {
+            path: path.to_path_buf(),
+            key,
+            value: x.to_string(),
+            allowed: format!("{lo}..={hi} {unit}"),
+        }),
+        v => Ok(v),
+    }
+}
+
+impl Config {
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates config text; `path` is used in messages.
+    pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        Self::validate(RawConfig::parse(text, path)?, path)
+    }
+
+    /// Validates a raw config: each table's ranges, then what the tables need of each
+    /// other, so a mismatch is found before any port or device is opened.
+    pub fn validate(raw: RawConfig, path: &Path) -> Result<Config, ConfigError> {
+        let b = raw.base.unwrap_or_default();
+        let d = BaseConfig::default();
+        let port = match b.port.as_deref() {
+            None => d.port,
+            Some(p) => parse_port(p).map_err(|why| ConfigError::Range {
+                path: path.to_path_buf(),
+                key: "base.port",
+                value: format!("{p:?}"),
+                allowed: why,
+            })?,
+        };
+        if let Some(key) = &b.profile {
+            if profile::by_key(key).is_none() {
+                return Err(ConfigError::Range {
+                    path: path.to_path_buf(),
+                    key: "base.profile",
+                    value: format!("{key:?}"),
+                    allowed: profile::keys(),
+                });
+            }
+        }
+        let baud = match check(path, "base.baud", b.baud, 0, 4_000_000, "baud")? {
+            Some(0) | None => None,
+            Some(n) if n < 300 => {
+                return Err(ConfigError::Range {
+                    path: path.to_path_buf(),
+                    key: "base.baud",
+                    value: n.to_string(),
+                    allowed: "0 (autobaud) or 300..=4000000 baud".into(),
+                })
+            }
+            b => b,
+        };
+        let ms = |v: Option<u64>| v.map(Duration::from_millis);
+        let range = |key: &'static str, value: String, allowed: &str| ConfigError::Range {
+            path: path.to_path_buf(),
+            key,
+            value,
+            allowed: allowed.into(),
+        };
+        let e = raw.ears.unwrap_or_default();
+        let source = match e.source.as_deref() {
+            None | Some("sim") => EarsSource::Sim,
+            Some("cpal") => EarsSource::Cpal(e.device.clone()),
+            Some(other) => {
+                return Err(range(
+                    "ears.source",
+                    format!("{other:?}"),
+                    "\"sim\" or \"cpal\"",
+                ))
+            }
+        };
+        let low = check(
+            path,
+            "ears.band_low_hz",
+            e.band_low_hz,
+            20.0,
+            20_000.0,
+            "Hz",
+        )?
+        .unwrap_or(1800.0);
+        let high = check(
+            path,
+            "ears.band_high_hz",
+            e.band_high_hz,
+            20.0,
+            20_000.0,
+            "Hz",
+        )?
+        .unwrap_or(2200.0);
+        if high <= low {
+            return Err(range(
+                "ears.band_high_hz",
+                high.to_string(),
+                &format!("above ears.band_low_hz = {low} Hz"),
+            ));
+        }
+        let rate = check(
+            path,
+            "ears.sample_rate_hz",
+            e.sample_rate_hz,
+            8000,
+            192_000,
+            "Hz",
+        )?
+        .unwrap_or(48_000);
+        if high >= f64::from(rate) / 2.0 {
+            return Err(range(
+                "ears.band_high_hz",
+                high.to_string(),
+                &format!("below half of ears.sample_rate_hz ({} Hz)", rate / 2),
+            ));
+        }
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let ears = EarsConfig {
+            source: source.clone(),
+            sample_rate_hz: rate,
+            channels: (
+                check(path, "ears.left_channel", e.left_channel, 0, 63, "")?.unwrap_or(0),
+                check(path, "ears.right_channel", e.right_channel, 0, 63, "")?.unwrap_or(1),
+            ),
+            band_hz: (low, high),
+            calibration: e
+                .calibration
+                .as_ref()
+                .filter(|c| !c.is_empty())
+                .map(|c| dir.join(c)),
+            ref_db: check(path, "ears.ref_db", e.ref_db, -200.0, 50.0, "dB")?,
+            span_db: check(path, "ears.span_db", e.span_db, 10.0, 150.0, "dB")?.unwrap_or(60.0),
+            stale: ms(check(path, "ears.stale_ms", e.stale_ms, 50, 2000, "ms")?)
+                .unwrap_or(Duration::from_millis(300)),
+        };
+        if matches!(source, EarsSource::Cpal(_))
+            && ears.ref_db.is_none()
+            && ears.calibration.is_none()
+        {
+            return Err(range(
+                "ears.calibration",
+                "absent".into(),
+                "a calibration profile (run `earshot calibrate`) or ears.ref_db for a sound card",
+            ));
+        }
+        let l = raw.learning.unwrap_or_default();
+        let kind = l.kind.unwrap_or(NetKind::Reactive);
+        let rules = l.rules.unwrap_or(Rules::Robust);
+        let learning = LearnConfig {
+            kind,
+            rules,
+            explore_s: check(path, "learning.explore_s", l.explore_s, 1.0, 3600.0, "s")?
+                .unwrap_or(180.0),
+            retrain: l.retrain.unwrap_or(true),
+            recent_s: check(path, "learning.recent_s", l.recent_s, 10.0, 3600.0, "s")?
+                .unwrap_or(120.0),
+            retrain_explore_s: check(
+                path,
+                "learning.retrain_explore_s",
+                l.retrain_explore_s,
+                0.0,
+                600.0,
+                "s",
+            )?
+            .unwrap_or(10.0),
+            library: PathBuf::from(l.library.unwrap_or_else(|| "library".into())),
+            start_from_library: l.start_from_library.unwrap_or(true),
+            robot: l.robot,
+            seed: l.seed.unwrap_or(1),
+        };
+        let r = raw.run.unwrap_or_default();
+        let unit =
+            |key: &'static str, v: Option<f64>| check(path, key, v, 0.0, 1.0, "(normalized level)");
+        let governor_levels = match (
+            unit("run.far_level", r.far_level)?,
+            unit("run.stop_level", r.stop_level)?,
+        ) {
+            (Some(f), Some(s)) if s > f => Some((f, s)),
+            (Some(f), Some(s)) => {
+                return Err(range(
+                    "run.stop_level",
+                    s.to_string(),
+                    &format!("above run.far_level = {f}"),
+                ))
+            }
+            (None, None) => None,
+            _ => {
+                return Err(range(
+                    "run.far_level",
+                    "one of two".into(),
+                    "both run.far_level and run.stop_level, or neither",
+                ))
+            }
+        };
+        let observer_band = match r.observer_band {
+            Some([a, b]) if (0.0..=1.0).contains(&a) && a < b && b <= 1.0 => Some((a, b)),
+            Some([a, b]) => {
+                return Err(range(
+                    "run.observer_band",
+                    format!("[{a}, {b}]"),
+                    "[low, high] with 0 <= low < high <= 1",
+                ))
+            }
+            None => None,
+        };
+        if !matches!(source, EarsSource::Sim)
+            && (governor_levels.is_none() || observer_band.is_none())
+        {
+            return Err(range("run.far_level", "absent".into(), "run.far_level, run.stop_level and run.observer_band for real ears (the calibration's range step gives them)"));
+        }
+        let run = RunConfig {
+            tick: ms(check(path, "run.tick_ms", r.tick_ms, 20, 1000, "ms")?)
+                .unwrap_or(Duration::from_millis(100)),
+            turn_rate_deg_s: check(
+                path,
+                "run.turn_rate_deg_s",
+                r.turn_rate_deg_s,
+                1.0,
+                180.0,
+                "deg/s",
+            )?
+            .unwrap_or(30.0),
+            max_forward_m_s: check(
+                path,
+                "run.max_forward_m_s",
+                r.max_forward_m_s,
+                0.0,
+                2.0,
+                "m/s",
+            )?
+            .unwrap_or(0.45),
+            governor_levels,
+            observer_band,
+            balance_tolerance: check(
+                path,
+                "run.balance_tolerance",
+                r.balance_tolerance,
+                0.0,
+                1.0,
+                "(normalized)",
+            )?
+            .unwrap_or(0.04),
+            out_dir: PathBuf::from(r.out_dir.unwrap_or_else(|| "runs".into())),
+            memory_file_max_bytes: (check(
+                path,
+                "run.memory_file_max_mb",
+                r.memory_file_max_mb,
+                0.01,
+                10_000.0,
+                "MB",
+            )?
+            .unwrap_or(64.0)
+                * 1e6) as u64,
+            ear_step_db: check(path, "run.ear_step_db", r.ear_step_db, 0.0, 20.0, "dB")?
+                .unwrap_or(3.0),
+            inaudible_below_band_db: check(
+                path,
+                "run.inaudible_below_band_db",
+                r.inaudible_below_band_db,
+                0.0,
+                40.0,
+                "dB",
+            )?
+            .unwrap_or(20.0),
+            inaudible_hold: ms(check(
+                path,
+                "run.inaudible_hold_ms",
+                r.inaudible_hold_ms,
+                100,
+                60_000,
+                "ms",
+            )?)
+            .unwrap_or(Duration::from_secs(2)),
+        };
+        let w = raw.world.unwrap_or_default();
+        let world = SimWorldConfig {
+            leader_wait_s: check(
+                path,
+                "world.leader_wait_s",
+                w.leader_wait_s,
+                0.0,
+                3600.0,
+                "s",
+            )?
+            .unwrap_or(200.0),
+            seed: w.seed.unwrap_or(1),
+            ear_gain_db: (
+                check(
+                    path,
+                    "world.left_ear_gain_db",
+                    w.left_ear_gain_db,
+                    -40.0,
+                    40.0,
+                    "dB",
+                )?
+                .unwrap_or(0.0),
+                check(
+                    path,
+                    "world.right_ear_gain_db",
+                    w.right_ear_gain_db,
+                    -40.0,
+                    40.0,
+                    "dB",
+                )?
+                .unwrap_or(0.0),
+            ),
+            tone_hz: check(path, "world.tone_hz", w.tone_hz, 100.0, 10_000.0, "Hz")?
+                .unwrap_or(2000.0),
+            leader_silent: w.leader_silent.unwrap_or(false),
+            swap_channels: w.swap_channels.unwrap_or(false),
+            source_level_db: check(
+                path,
+                "world.source_level_db",
+                w.source_level_db,
+                -120.0,
+                40.0,
+                "dB at 1 m",
+            )?,
+            estop_pressed: w.estop_pressed.unwrap_or(false),
+        };
+        if let (EarsSource::Sim, BasePort::Link(p)) = (&ears.source, &port) {
+            return Err(range(
+                "ears.source",
+                "\"sim\"".into(),
+                &format!(
+                    "\"cpal\" with base.port = {p:?} (a real robot), or base.port = \"emulator:p3dx\" \
+                     for the simulated world's ears"
+                ),
+            ));
+        }
+        Ok(Config {
+            ears,
+            learning,
+            run,
+            world,
+            base: BaseConfig {
+                port,
+                baud,
+                profile: b.profile,
+                max_speed_m_s: check(path, "base.max_speed_m_s", b.max_speed_m_s, 0.0, 3.0, "m/s")?,
+                max_turn_rate_deg_s: check(
+                    path,
+                    "base.max_turn_rate_deg_s",
+                    b.max_turn_rate_deg_s,
+                    0.0,
+                    720.0,
+                    "deg/s",
+                )?,
+                sip_stale: ms(check(
+                    path,
+                    "base.sip_stale_ms",
+                    b.sip_stale_ms,
+                    150,
+                    5000,
+                    "ms",
+                )?)
+                .unwrap_or(d.sip_stale),
+                link_timeout: ms(check(
+                    path,
+                    "base.link_timeout_ms",
+                    b.link_timeout_ms,
+                    300,
+                    60_000,
+                    "ms",
+                )?)
+                .unwrap_or(d.link_timeout),
+                command_timeout: match check(
+                    path,
+                    "base.command_timeout_ms",
+                    b.command_timeout_ms,
+                    0,
+                    10_000,
+                    "ms (0 = off)",
+                )? {
+                    Some(0) => None,
+                    Some(n) => Some(Duration::from_millis(n)),
+                    None => d.command_timeout,
+                },
+                reconnect: b.reconnect.unwrap_or(d.reconnect),
+                enable_motors: b.enable_motors.unwrap_or(d.enable_motors),
+            },
+        })
+    }
+}
+
+/// Parses a port: `emulator[:PROFILE]`, `tcp://HOST:PORT` or a serial device path.
+pub fn parse_port(text: &str) -> Result<BasePort, String> {
+    if let Some(rest) = text.strip_prefix("emulator") {
+        let key = rest
+            .strip_prefix(':')
+            .unwrap_or(if rest.is_empty() { "p3dx" } else { rest });
+        if !rest.is_empty() && !rest.starts_with(':') {
+            return Err("emulator, emulator:PROFILE, tcp://HOST:PORT or a device path".into());
+        }
+        return match profile::by_key(key) {
+            Some(_) => Ok(BasePort::Emulator(key.to_string())),
+            None => Err(format!(
+                "emulator:PROFILE with PROFILE one of {}",
+                profile::keys()
+            )),
+        };
+    }
+    Endpoint::parse(text, None)
+        .map(|_| BasePort::Link(text.to_string()))
+        .map_err(|e| e.to_string())
+}
+
+impl BaseConfig {
+    /// The client settings for `endpoint`.
+    pub fn client_config(&self, endpoint: Endpoint) -> ClientConfig {
+        let mut c = ClientConfig::new(endpoint);
+        c.profile = self.profile.clone();
+        c.max_speed_m_s = self.max_speed_m_s;
+        c.max_turn_rate_deg_s = self.max_turn_rate_deg_s;
+        c.sip_stale = self.sip_stale;
+        c.link_timeout = self.link_timeout;
+        c.command_timeout = self.command_timeout;
+        c.reconnect = self.reconnect;
+        c.enable_motors = self.enable_motors;
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Config, ConfigError> {
+        Config::parse(text, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn defaults_and_values() {
+        let c = parse("").unwrap();
+        assert_eq!(c.base.port, BasePort::Emulator("p3dx".into()));
+        let c = parse("[base]\nport = \"/dev/ttyUSB0\"\nbaud = 38400\nprofile = \"amigobot\"\ncommand_timeout_ms = 0\n").unwrap();
+        assert_eq!(c.base.port, BasePort::Link("/dev/ttyUSB0".into()));
+        assert_eq!(c.base.baud, Some(38400));
+        assert_eq!(c.base.command_timeout, None);
+        assert_eq!(parse("[base]\nbaud = 0").unwrap().base.baud, None);
+    }
+
+    #[test]
+    fn learning_rules_the_ear_watch_and_out_of_earshot() {
+        let d = parse("").unwrap();
+        assert_eq!(d.learning.rules, Rules::Robust);
+        assert_eq!(d.run.ear_step_db, 3.0);
+        let c = parse("[learning]\nrules = \"paper\"\n[run]\near_step_db = 0.0").unwrap();
+        assert_eq!(c.learning.rules, Rules::Paper);
+        assert_eq!(c.run.ear_step_db, 0.0);
+        let c = parse("[run]\ninaudible_below_band_db = 0.0\ninaudible_hold_ms = 500").unwrap();
+        assert_eq!(c.run.inaudible_below_band_db, 0.0);
+        assert_eq!(c.run.inaudible_hold, Duration::from_millis(500));
+        assert_eq!(d.run.inaudible_below_band_db, 20.0);
+        assert_eq!(d.run.inaudible_hold, Duration::from_secs(2));
+    }
+
+    #[test]
+    fn errors_name_file_key_and_range() {
+        let check_err = |text: &str, needles: &[&str]| {
+            let msg = parse(text).unwrap_err().to_string();
+            for n in needles {
+                assert!(msg.contains(n), "{msg:?} lacks {n:?}");
+            }
+        };
+        check_err("[base]\nspeed = 1", &["test.toml", "speed"]);
+        check_err(
+            "[base]\nmax_speed_m_s = 9.0",
+            &["base.max_speed_m_s", "0..=3 m/s"],
+        );
+        check_err("[base]\nprofile = \"roomba\"", &["base.profile", "p3dx"]);
+        check_err(
+            "[base]\nport = \"emulator:roomba\"",
+            &["base.port", "amigobot"],
+        );
+        check_err(
+            "[base]\nport = \"tcp://nohost\"",
+            &["base.port", "tcp://HOST:PORT"],
+        );
+        check_err("[base]\nbaud = 12", &["base.baud", "autobaud"]);
+        check_err(
+            "[base]\nsip_stale_ms = \"fast\"",
+            &["test.toml", "sip_stale_ms"],
+        );
+        check_err("[bsae]\n", &["bsae"]);
+        check_err(
+            "[learning]\nrules = \"fancy\"",
+            &["rules", "paper", "line 2"],
+        );
+        check_err("[run]\near_step_db = 40.0", &["run.ear_step_db", "dB"]);
+        check_err(
+            "[run]\ninaudible_hold_ms = 10",
+            &["run.inaudible_hold_ms", "ms"],
+        );
+    }
+}
+
+#[cfg(test)]
+mod shipped {
+    use super::*;
+
+    /// Every config the project ships parses and validates.
+    #[test]
+    fn shipped_configs_are_valid() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 3);
+    }
+}

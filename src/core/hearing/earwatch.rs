@@ -1,0 +1,261 @@
+//! Online ear-balance re-estimation: a step in one ear's level that the other ear does not
+//! share is a fault of that ear (a microphone knocked, covered or re-plugged, a gain
+//! changed), not the leader moving, and is corrected before any controller sees it.
+//!
+//! Why it is needed: a follower that balances its ears holds a leader heard 6 dB quieter
+//! on the left about 20–25° off its nose, and nothing it learns afterwards can tell — the
+//! goal observer sees balanced ears, and the balance-judged training labels teach the
+//! faulty balance (research/experiment-findings.md, finding 9: "re-estimate the ears'
+//! balance online"). Why a step is safe to attribute: between two ticks 0.2 s apart the
+//! leader moves the ears' difference by at most a few tenths of a dB (the turn rate, the
+//! leader's speed) and a range change moves both ears alike, so several dB in one ear with
+//! the other still is no motion. The step must also persist over the confirmation ticks,
+//! which a one-tick glitch does not.
+
+use std::collections::VecDeque;
+
+use crate::core::control::Sense;
+
+/// Settings, on the controllers' normalized scale.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EarWatchConfig {
+    /// Smallest one-ear step (over two ticks) taken as a fault; 0 disables the watch.
+    pub min_step: f64,
+    /// The other ear may move at most this much meanwhile.
+    pub max_other: f64,
+    /// Ticks the new level must hold before the correction is made.
+    pub confirm_ticks: usize,
+    /// Only while the ears were within this of balance before the step (the leader ahead,
+    /// far from the cardioid nulls where one ear alone can swing steeply).
+    pub max_imbalance: f64,
+}
+
+impl EarWatchConfig {
+    /// From a step in dB on a scale whose 1.0 spans `span_db`: the other ear may move a
+    /// quarter of that, three ticks confirm it, the leader must be within 0.1 of balance.
+    pub fn from_db(min_step_db: f64, span_db: f64) -> Self {
+        let step = if span_db > 0.0 {
+            min_step_db / span_db
+        } else {
+            0.0
+        };
+        Self {
+            min_step: step,
+            max_other: step / 4.0,
+            confirm_ticks: 3,
+            max_imbalance: 0.1,
+        }
+    }
+}
+
+/// A confirmed one-ear step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EarStep {
+    /// The ear: true for the left.
+    pub left: bool,
+    /// The step, normalized (negative: the ear went quieter).
+    pub step: f64,
+    /// The corrections now applied (left, right), normalized.
+    pub correction: (f64, f64),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    left: bool,
+    before: Sense,
+    ticks: usize,
+}
+
+/// The watch's state.
+#[derive(Debug, Clone)]
+pub struct EarWatch {
+    cfg: EarWatchConfig,
+    raw: VecDeque<Sense>,
+    correction: (f64, f64),
+    candidate: Option<Candidate>,
+}
+
+impl EarWatch {
+    /// A watch with no correction yet.
+    pub fn new(cfg: EarWatchConfig) -> Self {
+        Self {
+            cfg,
+            raw: VecDeque::with_capacity(8),
+            correction: (0.0, 0.0),
+            candidate: None,
+        }
+    }
+
+    /// The corrections applied (left, right), normalized.
+    pub fn correction(&self) -> (f64, f64) {
+        self.correction
+    }
+
+    fn corrected(&self, s: Sense) -> Sense {
+        Sense {
+            left: (s.left + self.correction.0).clamp(0.0, 1.0),
+            right: (s.right + self.correction.1).clamp(0.0, 1.0),
+        }
+    }
+
+    /// Takes one tick's raw ears; returns them corrected, and the step if one was
+    /// confirmed at this tick.
+    pub fn observe(&mut self, raw: Sense) -> (Sense, Option<EarStep>) {
+        if self.cfg.min_step <= 0.0 {
+            return (raw, None);
+        }
+        self.raw.push_back(raw);
+        if self.raw.len() > 8 {
+            self.raw.pop_front();
+        }
+        let mut found = None;
+        if let Some(mut c) = self.candidate.take() {
+            c.ticks += 1;
+            if c.ticks < self.cfg.confirm_ticks {
+                self.candidate = Some(c);
+            } else {
+                // The mean over the confirmation ticks against the level before the step.
+                let n = self.cfg.confirm_ticks.min(self.raw.len()).max(1);
+                let (mut l, mut r) = (0.0, 0.0);
+                for s in self.raw.iter().rev().take(n) {
+                    l += s.left / n as f64;
+                    r += s.right / n as f64;
+                }
+                let (dl, dr) = (l - c.before.left, r - c.before.right);
+                let (mine, other) = if c.left { (dl, dr) } else { (dr, dl) };
+                // Held (most of the step still there), and the other ear still (allowing
+                // for the controller turning a little meanwhile).
+                if mine.abs() >= 0.7 * self.cfg.min_step && other.abs() <= 2.0 * self.cfg.max_other
+                {
+                    if c.left {
+                        self.correction.0 -= mine;
+                    } else {
+                        self.correction.1 -= mine;
+                    }
+                    found = Some(EarStep {
+                        left: c.left,
+                        step: mine,
+                        correction: self.correction,
+                    });
+                }
+            }
+        } else if self.raw.len() >= 3 {
+            // Over two ticks: a step that falls inside a tick is split across two.
+            let before = self.raw[self.raw.len() - 3];
+            let (dl, dr) = (raw.left - before.left, raw.right - before.right);
+            let was = self.corrected(before);
+            let ahead = (was.left - was.right).abs() <= self.cfg.max_imbalance;
+            let one = |mine: f64, other: f64| {
+                mine.abs() >= self.cfg.min_step && other.abs() <= self.cfg.max_other
+            };
+            if ahead && (one(dl, dr) || one(dr, dl)) {
+                self.candidate = Some(Candidate {
+                    left: one(dl, dr),
+                    before,
+                    ticks: 0,
+                });
+            }
+        }
+        (self.corrected(raw), found)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s(left: f64, right: f64) -> Sense {
+        Sense { left, right }
+    }
+
+    fn cfg() -> EarWatchConfig {
+        EarWatchConfig::from_db(3.0, 60.0)
+    }
+
+    #[test]
+    fn a_one_ear_step_is_confirmed_and_corrected() {
+        let mut w = EarWatch::new(cfg());
+        for _ in 0..5 {
+            assert_eq!(w.observe(s(0.70, 0.70)).1, None);
+        }
+        // −6 dB on the left, split across two ticks as it falls inside one.
+        let mut steps = Vec::new();
+        let mut last = s(0.0, 0.0);
+        for x in [
+            s(0.66, 0.70),
+            s(0.60, 0.70),
+            s(0.60, 0.70),
+            s(0.60, 0.70),
+            s(0.60, 0.701),
+        ] {
+            let (c, st) = w.observe(x);
+            last = c;
+            steps.extend(st);
+        }
+        assert_eq!(steps.len(), 1, "{steps:?}");
+        assert!(steps[0].left);
+        assert!((steps[0].step + 0.1).abs() < 1e-3, "{steps:?}");
+        assert!((last.left - 0.70).abs() < 1e-3 && (last.right - 0.701).abs() < 1e-9);
+        // And it stays corrected.
+        assert!((w.observe(s(0.61, 0.71)).0.left - 0.71).abs() < 1e-3);
+    }
+
+    #[test]
+    fn motion_range_changes_and_glitches_are_not_faults() {
+        let mut w = EarWatch::new(cfg());
+        // A turn: the ears move apart by 0.009 a tick; the leader closing: both rise.
+        let mut x = s(0.70, 0.70);
+        for k in 0..40 {
+            x = if k < 20 {
+                s(x.left + 0.0045, x.right - 0.0045)
+            } else {
+                s(x.left + 0.02, x.right + 0.02)
+            };
+            assert_eq!(w.observe(x).1, None, "tick {k}");
+        }
+        // A one-tick dropout of the left ear comes back before it is confirmed.
+        let mut w = EarWatch::new(cfg());
+        let seq = [
+            s(0.7, 0.7),
+            s(0.7, 0.7),
+            s(0.7, 0.7),
+            s(0.55, 0.7),
+            s(0.7, 0.7),
+            s(0.7, 0.7),
+            s(0.7, 0.7),
+        ];
+        for x in seq {
+            assert_eq!(w.observe(x).1, None);
+        }
+        assert_eq!(w.correction(), (0.0, 0.0));
+    }
+
+    #[test]
+    fn off_balance_steps_and_a_disabled_watch_change_nothing() {
+        // The leader far off to the right: the left ear near its null may swing alone.
+        let mut w = EarWatch::new(cfg());
+        for x in [
+            s(0.3, 0.8),
+            s(0.3, 0.8),
+            s(0.3, 0.8),
+            s(0.2, 0.8),
+            s(0.2, 0.8),
+        ] {
+            w.observe(x);
+        }
+        for _ in 0..4 {
+            assert_eq!(w.observe(s(0.2, 0.8)).1, None);
+        }
+        assert_eq!(w.correction(), (0.0, 0.0));
+        let mut off = EarWatch::new(EarWatchConfig::from_db(0.0, 60.0));
+        for x in [
+            s(0.7, 0.7),
+            s(0.7, 0.7),
+            s(0.6, 0.7),
+            s(0.6, 0.7),
+            s(0.6, 0.7),
+        ] {
+            assert_eq!(off.observe(x), (x, None));
+        }
+    }
+}

@@ -1,0 +1,787 @@
+//! The Elite GA of §8.4, breeding [`Ffnn`] weights and transfer functions against a
+//! training set.
+//!
+//! Each generation keeps the best `top_percent` of the population unchanged (and does not
+//! evaluate them again), and fills the rest with children of two elite parents (uniform
+//! crossover of weights and transfer functions, then mutation). Fitness is agreement with
+//! the positive examples plus disagreement with the negative ones, each weighted, over the
+//! total weight: 1.0 is perfect.
+//!
+//! Speed comes from the layout: examples are stored input-major (one contiguous column per
+//! input), and a network is evaluated on sixteen examples at a time in fixed-size lanes the
+//! compiler vectorizes; on x86-64 with AVX-512 or AVX2 the same code is compiled for those
+//! units and picked at run time. Reactive networks (two inputs) get their own kernel and the
+//! polynomial sigmoid (see [`Ffnn::near`]); a child that cannot enter the elite stops being
+//! scored once that is certain. Measured (`cargo bench --bench ga`, mean over seeds 1–8,
+//! one core of this Xeon, two runs): reactive 2-6-3 18.8–21.7 ms, memory-based 8-8-3 42–50 ms. Evaluation
+//! is pure, so splitting the population over threads cannot change the result: a seed gives
+//! the same network on any number of cores.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use super::ffnn::{sigmoid, sigmoid_near, Ffnn, Transfer, OUTPUTS};
+use super::trainset::Example;
+
+/// Columns are padded to a multiple of this (padding examples weigh nothing).
+const LANES: usize = 16;
+/// Examples between two pruning checks.
+const PRUNE_EVERY: usize = 4 * LANES;
+
+/// A training set laid out for fast evaluation.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    inputs: usize,
+    n: usize,
+    /// Column per input, each padded to a multiple of [`LANES`].
+    cols: Vec<Vec<f32>>,
+    target: Vec<u8>,
+    /// The target as a float, for the branch-free comparison.
+    target_f: Vec<f32>,
+    /// Weight for agreeing (positives) — or for disagreeing (negatives) — with the target.
+    weight: Vec<f32>,
+    negative: Vec<f32>,
+    /// Weight of the examples from chunk c on, for pruning.
+    remaining: Vec<f32>,
+    total: f64,
+}
+
+impl Dataset {
+    /// Lays out `examples` (all with `inputs` inputs).
+    pub fn new(examples: &[Example], inputs: usize) -> Dataset {
+        let n = examples.len();
+        let padded = n.div_ceil(LANES) * LANES;
+        let mut cols = vec![vec![0.0f32; padded]; inputs];
+        let mut target = vec![0u8; padded];
+        let mut weight = vec![0.0f32; padded];
+        let mut negative = vec![0.0f32; padded];
+        for (j, e) in examples.iter().enumerate() {
+            for (i, col) in cols.iter_mut().enumerate() {
+                col[j] = e.inputs.get(i).copied().unwrap_or(0.0);
+            }
+            target[j] = e.action.index() as u8;
+            weight[j] = e.weight as f32;
+            negative[j] = if e.positive { 0.0 } else { 1.0 };
+        }
+        let total = examples.iter().map(|e| e.weight).sum();
+        let target_f = target.iter().map(|&t| f32::from(t)).collect();
+        let chunks = padded / LANES;
+        let mut remaining = vec![0.0f32; chunks + 1];
+        for c in (0..chunks).rev() {
+            remaining[c] =
+                remaining[c + 1] + weight[c * LANES..(c + 1) * LANES].iter().sum::<f32>();
+        }
+        Dataset {
+            inputs,
+            n,
+            cols,
+            target_f,
+            remaining,
+            target,
+            weight,
+            negative,
+            total,
+        }
+    }
+
+    /// Examples in the set.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether it is empty.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Network inputs per example.
+    pub fn inputs(&self) -> usize {
+        self.inputs
+    }
+
+    /// Fitness of `net` on this set, in [0, 1].
+    pub fn fitness(&self, net: &Ffnn) -> f64 {
+        if self.total <= 0.0 {
+            return 0.0;
+        }
+        f64::from(score(self, net, f32::NEG_INFINITY)) / self.total
+    }
+
+    /// The fitness if it exceeds `threshold`; otherwise some value at or below it (the
+    /// evaluation stops as soon as `threshold` is out of reach).
+    pub fn fitness_above(&self, net: &Ffnn, threshold: f64) -> f64 {
+        if self.total <= 0.0 {
+            return 0.0;
+        }
+        // A hair under the threshold, so f32 rounding can never prune a network that
+        // would have reached it.
+        let bound = (threshold * self.total * (1.0 - 1e-5)) as f32;
+        let s = score(self, net, bound);
+        // Either the exact score, or (pruned) an upper bound already below `bound`.
+        f64::from(s) / self.total
+    }
+
+    /// Share of positive examples whose action the network takes, and of negative examples
+    /// whose action it avoids (unweighted).
+    pub fn accuracy(&self, net: &Ffnn) -> f64 {
+        if self.n == 0 {
+            return 0.0;
+        }
+        let mut x = vec![0.0f32; self.inputs];
+        let mut right = 0usize;
+        for j in 0..self.n {
+            for (i, v) in x.iter_mut().enumerate() {
+                *v = self.cols[i][j];
+            }
+            let hit = net.decide(&x).index() as u8 == self.target[j];
+            if hit != (self.negative[j] > 0.0) {
+                right += 1;
+            }
+        }
+        right as f64 / self.n as f64
+    }
+}
+
+/// A hidden node's transfer function over a lane of examples; `near` as [`Ffnn::near`].
+#[inline(always)]
+fn apply_transfer(t: Transfer, acc: &mut [f32; LANES], near: bool) {
+    match t {
+        Transfer::Discrete => {
+            for a in acc.iter_mut() {
+                *a = if *a >= 0.0 { 1.0 } else { 0.0 };
+            }
+        }
+        Transfer::Linear => {}
+        Transfer::Sigmoid if near => {
+            for a in acc.iter_mut() {
+                *a = sigmoid_near(*a);
+            }
+        }
+        Transfer::Sigmoid => {
+            for a in acc.iter_mut() {
+                *a = sigmoid(*a);
+            }
+        }
+    }
+}
+
+/// Adds hidden node `h`'s activations, times its output weights, to the three outputs.
+#[inline(always)]
+fn add_node(
+    out: &mut [[f32; LANES]; OUTPUTS],
+    ho: &[f32],
+    hidden: usize,
+    h: usize,
+    acc: &[f32; LANES],
+) {
+    for (k, o) in out.iter_mut().enumerate() {
+        let w = ho[k * hidden + h];
+        for l in 0..LANES {
+            o[l] = w.mul_add(acc[l], o[l]);
+        }
+    }
+}
+
+/// Scores one lane of examples from the three outputs into the per-lane sums: argmax
+/// (first on ties, branch-free) against the target; a negative example scores when the
+/// network does something else.
+#[inline(always)]
+fn score_lanes(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS], lanes: &mut [f32; LANES]) {
+    let t: &[f32; LANES] = d.target_f[base..base + LANES].try_into().expect("lanes");
+    let w: &[f32; LANES] = d.weight[base..base + LANES].try_into().expect("lanes");
+    let neg: &[f32; LANES] = d.negative[base..base + LANES].try_into().expect("lanes");
+    for l in 0..LANES {
+        let (a, b, c) = (out[0][l], out[1][l], out[2][l]);
+        // (Plain comparisons: f32::max's NaN rules would keep this loop scalar.)
+        let ab = if b > a { 1.0 } else { 0.0 };
+        let m = if b > a { b } else { a };
+        let best = if c > m { 2.0 } else { ab };
+        let hit = if best == t[l] { 1.0 } else { 0.0 };
+        lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
+    }
+}
+
+/// Pruning: once even a perfect rest could not reach `bound`, the exact score no longer
+/// matters (the caller only needs to know it is below); returns that upper bound.
+#[inline(always)]
+fn pruned(d: &Dataset, base: usize, n: usize, bound: f32, lanes: &[f32; LANES]) -> Option<f32> {
+    if base % PRUNE_EVERY != 0 || base >= n {
+        return None;
+    }
+    let upper = lanes.iter().sum::<f32>() + d.remaining[base / LANES];
+    (upper < bound).then_some(upper)
+}
+
+/// The network on [`LANES`] examples at a time, everything in registers: for each hidden
+/// node the weighted sum of the input columns, its transfer function, and its share of the
+/// three outputs, then the argmax against the target, accumulated per lane so the sum runs
+/// in a fixed order (deterministic) and vectorizes.
+#[inline(always)]
+fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    let (ih, ho) = net.weights.split_at(net.inputs * net.hidden);
+    let inputs = net.inputs.min(d.inputs);
+    let mut lanes = [0.0f32; LANES];
+    let n = d.target.len();
+    let mut base = 0;
+    while base + LANES <= n {
+        let mut out = [[0.0f32; LANES]; OUTPUTS];
+        for h in 0..net.hidden {
+            let row = &ih[h * net.inputs..h * net.inputs + inputs];
+            let mut acc = [0.0f32; LANES];
+            for (i, &w) in row.iter().enumerate() {
+                let col: &[f32; LANES] = d.cols[i][base..base + LANES]
+                    .try_into()
+                    .expect("columns are padded to whole lanes");
+                for l in 0..LANES {
+                    acc[l] = w.mul_add(col[l], acc[l]);
+                }
+            }
+            apply_transfer(net.transfer[h], &mut acc, NEAR);
+            add_node(&mut out, ho, net.hidden, h, &acc);
+        }
+        score_lanes(d, base, &out, &mut lanes);
+        base += LANES;
+        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+            return upper;
+        }
+    }
+    lanes.iter().sum()
+}
+
+/// The same network on [`LANES`] examples at a time, for a shape known at compile time:
+/// all hidden pre-activations are built together input by input, so the multiply-adds of
+/// different nodes are independent (no latency chain), and everything stays in registers.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
+fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
+    d: &Dataset,
+    net: &Ffnn,
+    bound: f32,
+) -> f32 {
+    let (ih, ho) = net.weights.split_at(I * H);
+    let mut w_ih = [[0.0f32; I]; H];
+    for (h, row) in w_ih.iter_mut().enumerate() {
+        row.copy_from_slice(&ih[h * I..(h + 1) * I]);
+    }
+    let mut w_ho = [[0.0f32; H]; OUTPUTS];
+    for (k, row) in w_ho.iter_mut().enumerate() {
+        row.copy_from_slice(&ho[k * H..(k + 1) * H]);
+    }
+    let transfer: [Transfer; H] = std::array::from_fn(|h| net.transfer[h]);
+    let mut lanes = [0.0f32; LANES];
+    let n = d.target.len();
+    let mut base = 0;
+    while base + LANES <= n {
+        let mut acc = [[0.0f32; LANES]; H];
+        for i in 0..I {
+            let col: &[f32; LANES] = d.cols[i][base..base + LANES]
+                .try_into()
+                .expect("columns are padded to whole lanes");
+            for h in 0..H {
+                let w = w_ih[h][i];
+                for l in 0..LANES {
+                    acc[h][l] = w.mul_add(col[l], acc[h][l]);
+                }
+            }
+        }
+        for h in 0..H {
+            apply_transfer(transfer[h], &mut acc[h], NEAR);
+        }
+        let mut out = [[0.0f32; LANES]; OUTPUTS];
+        for h in 0..H {
+            for k in 0..OUTPUTS {
+                let w = w_ho[k][h];
+                for l in 0..LANES {
+                    out[k][l] = w.mul_add(acc[h][l], out[k][l]);
+                }
+            }
+        }
+        score_lanes(d, base, &out, &mut lanes);
+        base += LANES;
+        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+            return upper;
+        }
+    }
+    lanes.iter().sum()
+}
+
+/// The reactive shape (two inputs, any hidden count) on [`LANES`] examples at a time: both
+/// input lanes loaded once per lane, then node by node its pre-activation, transfer and
+/// share of the outputs, so only the three output lanes stay live (the all-nodes-at-once
+/// layout of [`score_fixed`] spills at this shape and measured twice as slow).
+#[inline(always)]
+fn score_pair<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    let (ih, ho) = net.weights.split_at(2 * net.hidden);
+    let mut lanes = [0.0f32; LANES];
+    let n = d.target.len();
+    let mut base = 0;
+    while base + LANES <= n {
+        let x0: &[f32; LANES] = d.cols[0][base..base + LANES]
+            .try_into()
+            .expect("columns are padded to whole lanes");
+        let x1: &[f32; LANES] = d.cols[1][base..base + LANES]
+            .try_into()
+            .expect("columns are padded to whole lanes");
+        let mut out = [[0.0f32; LANES]; OUTPUTS];
+        for (h, &t) in net.transfer.iter().enumerate() {
+            let (w0, w1) = (ih[2 * h], ih[2 * h + 1]);
+            let mut acc = [0.0f32; LANES];
+            for l in 0..LANES {
+                acc[l] = w1.mul_add(x1[l], w0.mul_add(x0[l], 0.0));
+            }
+            apply_transfer(t, &mut acc, NEAR);
+            add_node(&mut out, ho, net.hidden, h, &acc);
+        }
+        score_lanes(d, base, &out, &mut lanes);
+        base += LANES;
+        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+            return upper;
+        }
+    }
+    lanes.iter().sum()
+}
+
+/// Picks the compiled shape, or the general kernel, and the network's sigmoid.
+#[inline(always)]
+fn score_any(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    let near = net.near();
+    if net.inputs == 2 && d.inputs == 2 {
+        return if near {
+            score_pair::<true>(d, net, bound)
+        } else {
+            score_pair::<false>(d, net, bound)
+        };
+    }
+    if net.inputs == d.inputs {
+        match (net.inputs, net.hidden, near) {
+            (8, 8, false) => return score_fixed::<8, 8, false>(d, net, bound),
+            (8, 6, false) => return score_fixed::<8, 6, false>(d, net, bound),
+            _ => {}
+        }
+    }
+    if near {
+        score_generic::<true>(d, net, bound)
+    } else {
+        score_generic::<false>(d, net, bound)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+fn score_avx512(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    score_any(d, net, bound)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn score_avx2(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    score_any(d, net, bound)
+}
+
+/// The weighted score of `net` on `d`. Every path runs the same operations in the same
+/// order (fused multiply-adds are exactly rounded in hardware and in software alike, and
+/// the fixed-shape kernels sum in the general kernel's order), so the result does not
+/// depend on the CPU.
+fn score(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU was just checked for the features the function is compiled
+            // for; it is otherwise the safe generic code.
+            return unsafe { score_avx512(d, net, bound) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above, for AVX2 and FMA.
+            return unsafe { score_avx2(d, net, bound) };
+        }
+    }
+    score_any(d, net, bound)
+}
+
+/// GA settings. Defaults: population 100, top 20 %, 200 generations (§8.4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GaConfig {
+    /// Individuals per generation.
+    pub population: usize,
+    /// Share of the population kept as the elite, 0.10–0.33 (the paper's topPercent).
+    pub top_percent: f64,
+    /// Generations M.
+    pub generations: usize,
+    /// Stop early once the best fitness reaches this.
+    pub target_fitness: f64,
+    /// Probability that a child's weight is mutated.
+    pub mutation_rate: f64,
+    /// Standard deviation of a weight mutation.
+    pub mutation_sigma: f64,
+    /// Probability that a child's transfer function is redrawn.
+    pub transfer_mutation_rate: f64,
+    /// Threads for evaluation (1 = this thread only); results do not depend on it.
+    pub threads: usize,
+}
+
+impl Default for GaConfig {
+    fn default() -> Self {
+        Self {
+            population: 100,
+            top_percent: 0.20,
+            generations: 200,
+            target_fitness: 1.0,
+            mutation_rate: 0.10,
+            mutation_sigma: 0.10,
+            transfer_mutation_rate: 0.05,
+            threads: 1,
+        }
+    }
+}
+
+impl GaConfig {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.population < 4 {
+            return Err(format!("population {} must be at least 4", self.population));
+        }
+        if !(0.10..=0.33).contains(&self.top_percent) {
+            return Err(format!(
+                "top_percent {} must lie in 0.10..=0.33 (the paper's range)",
+                self.top_percent
+            ));
+        }
+        if self.generations == 0 {
+            return Err("generations must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// What a generation reports to the callback.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Generation just finished, from 1.
+    pub generation: usize,
+    /// Best fitness so far.
+    pub best: f64,
+    /// Mean fitness of the elite.
+    pub elite_mean: f64,
+}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The best network found.
+    pub best: Ffnn,
+    /// Its fitness.
+    pub fitness: f64,
+    /// Generations run.
+    pub generations: usize,
+    /// Best fitness after each generation.
+    pub history: Vec<f64>,
+}
+
+fn random_net(rng: &mut ChaCha8Rng, inputs: usize, hidden: usize) -> Ffnn {
+    let q = Ffnn::weight_count(inputs, hidden);
+    Ffnn {
+        inputs,
+        hidden,
+        weights: (0..q).map(|_| rng.gen_range(-1.0f32..=1.0)).collect(),
+        transfer: (0..hidden)
+            .map(|_| Transfer::from_code(rng.gen_range(0..3)))
+            .collect(),
+    }
+}
+
+/// Evaluates `pop[from..]` into `fit[from..]`, over `threads` threads.
+fn evaluate(
+    d: &Dataset,
+    pop: &[Ffnn],
+    fit: &mut [f64],
+    from: usize,
+    threads: usize,
+    threshold: f64,
+) {
+    let todo = &pop[from..];
+    let out = &mut fit[from..];
+    if threads <= 1 || todo.len() < 2 * threads {
+        for (net, f) in todo.iter().zip(out) {
+            *f = d.fitness_above(net, threshold);
+        }
+        return;
+    }
+    let per = todo.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        for (nets, fs) in todo.chunks(per).zip(out.chunks_mut(per)) {
+            s.spawn(move || {
+                for (net, f) in nets.iter().zip(fs) {
+                    *f = d.fitness_above(net, threshold);
+                }
+            });
+        }
+    });
+}
+
+/// Runs the Elite GA on `data` for a network with `hidden` nodes, seeded with `seed_net`
+/// when given (the current best, §8.5), deterministic for `seed`. `progress` is called after
+/// every generation.
+pub fn evolve(
+    data: &Dataset,
+    hidden: usize,
+    cfg: &GaConfig,
+    seed: u64,
+    seed_net: Option<&Ffnn>,
+    mut progress: impl FnMut(Progress),
+) -> Outcome {
+    let inputs = data.inputs();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let pop_n = cfg.population.max(4);
+    let elite_n = ((pop_n as f64 * cfg.top_percent).round() as usize).clamp(2, pop_n - 1);
+    let mut pop: Vec<Ffnn> = (0..pop_n)
+        .map(|_| random_net(&mut rng, inputs, hidden))
+        .collect();
+    if let Some(s) = seed_net.filter(|s| s.inputs == inputs && s.hidden == hidden) {
+        pop[0] = s.clone();
+    }
+    let mut fit = vec![0.0; pop_n];
+    evaluate(data, &pop, &mut fit, 0, cfg.threads, f64::NEG_INFINITY);
+    let normal =
+        Normal::new(0.0f32, cfg.mutation_sigma as f32).unwrap_or(Normal::new(0.0, 0.25).unwrap());
+    let mut history = Vec::with_capacity(cfg.generations);
+    let mut order: Vec<usize> = (0..pop_n).collect();
+    let mut generations = 0;
+    let mut next: Vec<Ffnn> = pop.clone();
+    let mut next_fit = vec![0.0; pop_n];
+    // ln(1 − p) for the geometric gaps between mutated genes: one draw per mutation
+    // instead of one per gene.
+    let gap = |rng: &mut ChaCha8Rng, p: f64| -> usize {
+        if p <= 0.0 {
+            return usize::MAX;
+        }
+        if p >= 1.0 {
+            return 0;
+        }
+        let u: f64 = rng.gen_range(f64::MIN_POSITIVE..1.0);
+        (u.ln() / (1.0 - p).ln()).floor().min(1e9) as usize
+    };
+    let q = Ffnn::weight_count(inputs, hidden);
+    let mut masks = vec![0u64; (q + hidden).div_ceil(64)];
+    for g in 1..=cfg.generations {
+        // Rank: best first; ties keep the older (lower index) individual first.
+        order.sort_by(|&a, &b| fit[b].total_cmp(&fit[a]).then(a.cmp(&b)));
+        for (slot, &i) in order[..elite_n].iter().enumerate() {
+            next[slot].weights.copy_from_slice(&pop[i].weights);
+            next[slot].transfer.copy_from_slice(&pop[i].transfer);
+            next_fit[slot] = fit[i];
+        }
+        for c in elite_n..pop_n {
+            let (elite, rest) = next.split_at_mut(elite_n);
+            let child = &mut rest[c - elite_n];
+            let a = &elite[rng.gen_range(0..elite_n)];
+            let b = &elite[rng.gen_range(0..elite_n)];
+            // Uniform crossover: one random bit per gene (weights, then transfer functions)
+            // picks the parent; the bits are drawn first so the copy loops stay branch-free.
+            for word in masks.iter_mut() {
+                *word = rng.gen();
+            }
+            let bit = |j: usize| (masks[j / 64] >> (j % 64)) & 1 == 1;
+            for (j, (w, (&wa, &wb))) in child
+                .weights
+                .iter_mut()
+                .zip(a.weights.iter().zip(&b.weights))
+                .enumerate()
+            {
+                *w = if bit(j) { wb } else { wa };
+            }
+            let q = child.weights.len();
+            for (h, (t, (&ta, &tb))) in child
+                .transfer
+                .iter_mut()
+                .zip(a.transfer.iter().zip(&b.transfer))
+                .enumerate()
+            {
+                *t = if bit(q + h) { tb } else { ta };
+            }
+            let mut j = gap(&mut rng, cfg.mutation_rate);
+            while j < child.weights.len() {
+                let w = &mut child.weights[j];
+                *w = (*w + normal.sample(&mut rng)).clamp(-1.0, 1.0);
+                j = j.saturating_add(1 + gap(&mut rng, cfg.mutation_rate));
+            }
+            let mut j = gap(&mut rng, cfg.transfer_mutation_rate);
+            while j < child.transfer.len() {
+                child.transfer[j] = Transfer::from_code(rng.gen_range(0..3));
+                j = j.saturating_add(1 + gap(&mut rng, cfg.transfer_mutation_rate));
+            }
+            next_fit[c] = 0.0;
+        }
+        // The elite keep their fitness; only the children are evaluated.
+        // A child that cannot beat the weakest elite never joins the next elite (ties go
+        // to the elite, which rank first), so its exact fitness is not needed.
+        let threshold = next_fit[..elite_n]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        evaluate(data, &next, &mut next_fit, elite_n, cfg.threads, threshold);
+        std::mem::swap(&mut pop, &mut next);
+        std::mem::swap(&mut fit, &mut next_fit);
+        let best = fit.iter().copied().fold(f64::MIN, f64::max);
+        let elite_mean = fit[..elite_n].iter().sum::<f64>() / elite_n as f64;
+        history.push(best);
+        generations = g;
+        progress(Progress {
+            generation: g,
+            best,
+            elite_mean,
+        });
+        if best >= cfg.target_fitness {
+            break;
+        }
+    }
+    let best_i = (0..pop_n)
+        .max_by(|&a, &b| fit[a].total_cmp(&fit[b]).then(b.cmp(&a)))
+        .unwrap_or(0);
+    Outcome {
+        best: pop[best_i].clone(),
+        fitness: fit[best_i],
+        generations,
+        history,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::control::Action;
+
+    fn ex(l: f32, r: f32, a: Action, positive: bool) -> Example {
+        Example {
+            inputs: vec![l, r],
+            action: a,
+            positive,
+            weight: 1.0,
+            tick: 0,
+        }
+    }
+
+    #[test]
+    fn vectorized_score_equals_the_plain_forward_pass() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let examples: Vec<Example> = (0..203)
+            .map(|i| {
+                ex(
+                    rng.gen_range(0.0..1.0),
+                    rng.gen_range(0.0..1.0),
+                    Action::from_index(i % 3),
+                    i % 4 != 0,
+                )
+            })
+            .collect();
+        let d = Dataset::new(&examples, 2);
+        for _ in 0..20 {
+            let net = random_net(&mut rng, 2, 6);
+            let mut plain = 0.0;
+            for e in &examples {
+                let hit = net.decide(&e.inputs) == e.action;
+                if hit == e.positive {
+                    plain += 1.0;
+                }
+            }
+            assert!((d.fitness(&net) - plain / examples.len() as f64).abs() < 1e-9);
+            assert!((d.accuracy(&net) - plain / examples.len() as f64).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn negatives_reward_a_different_action() {
+        let d = Dataset::new(&[ex(0.9, 0.1, Action::Right, false)], 2);
+        // Always-left network: outputs (1,0,0)·(L+R).
+        let left = Ffnn {
+            inputs: 2,
+            hidden: 1,
+            weights: vec![1.0, 1.0, 1.0, 0.0, 0.0],
+            transfer: vec![Transfer::Linear],
+        };
+        assert_eq!(d.fitness(&left), 1.0);
+        let right = Ffnn {
+            weights: vec![1.0, 1.0, 0.0, 0.0, 1.0],
+            ..left
+        };
+        assert_eq!(d.fitness(&right), 0.0);
+    }
+
+    #[test]
+    fn elitism_never_lets_the_best_fall_and_seed_repeats() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let examples: Vec<Example> = (0..300)
+            .map(|_| {
+                let (l, r) = (rng.gen_range(0.0..1.0f32), rng.gen_range(0.0..1.0f32));
+                let a = if l > r + 0.05 {
+                    Action::Left
+                } else if r > l + 0.05 {
+                    Action::Right
+                } else {
+                    Action::Straight
+                };
+                ex(l, r, a, true)
+            })
+            .collect();
+        let d = Dataset::new(&examples, 2);
+        let cfg = GaConfig {
+            generations: 60,
+            ..GaConfig::default()
+        };
+        let a = evolve(&d, 6, &cfg, 11, None, |_| {});
+        assert!(
+            a.history.windows(2).all(|w| w[1] >= w[0]),
+            "{:?}",
+            a.history
+        );
+        let b = evolve(&d, 6, &cfg, 11, None, |_| {});
+        assert_eq!(a.best, b.best);
+        let threaded = evolve(
+            &d,
+            6,
+            &GaConfig {
+                threads: 3,
+                ..cfg.clone()
+            },
+            11,
+            None,
+            |_| {},
+        );
+        assert_eq!(a.best, threaded.best, "threads do not change the result");
+        let other = evolve(&d, 6, &cfg, 12, None, |_| {});
+        assert_ne!(a.best, other.best);
+    }
+
+    #[test]
+    fn a_seed_network_is_kept_when_it_is_best() {
+        let examples = vec![
+            ex(0.9, 0.1, Action::Left, true),
+            ex(0.1, 0.9, Action::Right, true),
+        ];
+        let d = Dataset::new(&examples, 2);
+        let perfect = Ffnn {
+            inputs: 2,
+            hidden: 1,
+            weights: vec![1.0, -1.0, 1.0, 0.0, -1.0],
+            transfer: vec![Transfer::Linear],
+        };
+        let out = evolve(
+            &d,
+            1,
+            &GaConfig {
+                generations: 5,
+                ..GaConfig::default()
+            },
+            1,
+            Some(&perfect),
+            |_| {},
+        );
+        assert_eq!(out.fitness, 1.0);
+        assert_eq!(out.generations, 1, "stops at the target fitness");
+    }
+}

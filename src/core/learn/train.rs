@@ -1,0 +1,223 @@
+//! From a memory to a controller: build the training set, check it suffices, hold out the
+//! most recent share for validation, breed with the Elite GA (several restarts, keeping
+//! the one that validates best), and package the network with its provenance. Pure: no
+//! files and no clock (`store::controller` keeps the file, the trainer times the run).
+
+use serde::{Deserialize, Serialize};
+
+use super::ffnn::Ffnn;
+use super::ga::{evolve, Dataset, GaConfig, Progress};
+use super::memory::Sample;
+use super::trainset::{principal_parts, reactive, Stats, TrainOptions, TrainingSet};
+use crate::core::action::NetKind;
+
+/// Settings of a training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Training-set rules and options.
+    pub options: TrainOptions,
+    /// The GA.
+    pub ga: GaConfig,
+    /// Hidden nodes; `None`: [`NetKind::hidden`].
+    pub hidden: Option<usize>,
+    /// Independent GA runs; the one with the best validation fitness is kept.
+    pub restarts: usize,
+    /// Share of the memory (its most recent ticks) held out for validation; 0 for none.
+    pub validation_share: f64,
+    /// Fewest positive examples of each action the set must hold (assumption 3).
+    pub min_per_action: usize,
+    /// Fewest ticks of memory to learn from: fewer hold a moment, not a strategy (a wrong
+    /// controller's first 10 s trained a network that fit them and drove off).
+    pub min_ticks: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            options: TrainOptions::default(),
+            ga: GaConfig::default(),
+            hidden: None,
+            restarts: 3,
+            validation_share: 0.2,
+            // Straight positives are the rarest (the explorer goes straight only under
+            // (8.1)); with 10 required, one of three seeds of tests/follow_sim.rs was still
+            // exploring when the leader left, with 4 all three trained in time and followed.
+            min_per_action: 4,
+            min_ticks: 300,
+        }
+    }
+}
+
+/// A trained controller file: the network and where it came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerFile {
+    /// File format version.
+    pub format: u32,
+    /// Reactive or memory-based.
+    pub kind: NetKind,
+    /// Network inputs.
+    pub inputs: usize,
+    /// The network.
+    pub network: Ffnn,
+    /// The training set's statistics.
+    pub training: Stats,
+    /// The options it was built with.
+    pub options: TrainOptions,
+    /// Best fitness on the training set.
+    pub fitness: f64,
+    /// Unweighted accuracy on the training set.
+    pub accuracy: f64,
+    /// Accuracy on the held-out memory, if any was held out.
+    pub validation_accuracy: Option<f64>,
+    /// Generations run (of the kept restart).
+    pub generations: usize,
+    /// The seed of the kept restart.
+    pub seed: u64,
+    /// Creation time, seconds since the Unix epoch (0 until stamped by whoever keeps it).
+    pub created_unix_s: u64,
+    /// Free-form conditions it was trained in (robot, calibration, scenario).
+    #[serde(default)]
+    pub conditions: std::collections::BTreeMap<String, String>,
+}
+
+/// Why training could not start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrainError {
+    /// The memory does not hold enough to form a complete strategy (assumption 3).
+    #[error("the memory is not sufficient to train a {kind:?} controller: it needs {}", .missing.join("; "))]
+    Insufficient {
+        /// The kind asked for.
+        kind: NetKind,
+        /// What is missing.
+        missing: Vec<String>,
+    },
+    /// A retrain's best network does worse on the held-out recent memory than the one
+    /// driving: it is not swapped in.
+    #[error("the retrained network scores {candidate:.3} on the held-out memory, the current one {incumbent:.3}: keeping the current one")]
+    NoBetter {
+        /// The candidate's validation fitness.
+        candidate: f64,
+        /// The current network's.
+        incumbent: f64,
+    },
+    /// Bad settings.
+    #[error("training settings: {0}")]
+    Config(String),
+}
+
+/// The training set for `kind`.
+pub fn training_set(memory: &[Sample], kind: NetKind, opts: &TrainOptions) -> TrainingSet {
+    match kind {
+        NetKind::Reactive => reactive(memory, opts),
+        NetKind::Memory => principal_parts(memory, opts),
+    }
+}
+
+/// Trains a controller of `kind` from `memory`. `seed_net` (the current best) seeds the
+/// first restart's population, and the result must validate at least as well as it on
+/// the held-out memory (when that holds enough examples to compare). `progress` sees every generation of every restart.
+pub fn train(
+    memory: &[Sample],
+    kind: NetKind,
+    cfg: &TrainConfig,
+    seed: u64,
+    seed_net: Option<&Ffnn>,
+    mut progress: impl FnMut(usize, Progress),
+) -> Result<ControllerFile, TrainError> {
+    cfg.ga.validate().map_err(TrainError::Config)?;
+    if !(0.0..0.9).contains(&cfg.validation_share) {
+        return Err(TrainError::Config(format!(
+            "validation_share {} must lie in [0, 0.9)",
+            cfg.validation_share
+        )));
+    }
+    let split = ((memory.len() as f64) * (1.0 - cfg.validation_share)).round() as usize;
+    let (fit_part, val_part) = memory.split_at(split.min(memory.len()));
+    let set = training_set(fit_part, kind, &cfg.options);
+    let mut missing = set
+        .sufficiency(cfg.min_per_action)
+        .err()
+        .unwrap_or_default();
+    if memory.len() < cfg.min_ticks {
+        missing.push(format!(
+            "{} ticks of memory (have {})",
+            cfg.min_ticks,
+            memory.len()
+        ));
+    }
+    if !missing.is_empty() {
+        return Err(TrainError::Insufficient { kind, missing });
+    }
+    let data = Dataset::new(&set.examples, kind.inputs());
+    // The held-out set is what happened, no more: mirrored copies would score a mirrored
+    // network exactly as its original, and shifted ones are not observations.
+    let val_options = TrainOptions {
+        mirror: false,
+        level_shifts: Vec::new(),
+        ..cfg.options.clone()
+    };
+    let val = (!val_part.is_empty()).then(|| {
+        let v = training_set(val_part, kind, &val_options);
+        Dataset::new(&v.examples, kind.inputs())
+    });
+    let hidden = cfg.hidden.unwrap_or(kind.hidden());
+    let mut best: Option<(f64, u64, super::ga::Outcome)> = None;
+    for r in 0..cfg.restarts.max(1) {
+        let s = seed.wrapping_add(r as u64);
+        let out = evolve(
+            &data,
+            hidden,
+            &cfg.ga,
+            s,
+            if r == 0 { seed_net } else { None },
+            |p| progress(r, p),
+        );
+        let score = match &val {
+            Some(v) if !v.is_empty() => v.fitness(&out.best),
+            _ => out.fitness,
+        };
+        if best.as_ref().is_none_or(|(b, _, _)| score > *b) {
+            best = Some((score, s, out));
+        }
+    }
+    let (kept_score, kept_seed, out) =
+        best.ok_or_else(|| TrainError::Config("no GA run".into()))?;
+    // Fewer held-out examples than this make the comparison noise (a wrong controller's
+    // 60 ticks of exploration scored it above a sound candidate).
+    const MIN_COMPARED: usize = 200;
+    let compared = val.as_ref().filter(|v| v.len() >= MIN_COMPARED);
+    if let (Some(v), Some(current)) = (compared, seed_net) {
+        if current.inputs == kind.inputs() {
+            let incumbent = v.fitness(current);
+            if kept_score < incumbent {
+                return Err(TrainError::NoBetter {
+                    candidate: kept_score,
+                    incumbent,
+                });
+            }
+        }
+    }
+    let accuracy = data.accuracy(&out.best);
+    let validation_accuracy = val
+        .as_ref()
+        .filter(|v| !v.is_empty())
+        .map(|v| v.accuracy(&out.best));
+    Ok(ControllerFile {
+        format: 1,
+        kind,
+        inputs: kind.inputs(),
+        network: out.best,
+        training: set.stats,
+        options: cfg.options.clone(),
+        fitness: out.fitness,
+        accuracy,
+        validation_accuracy,
+        generations: out.generations,
+        seed: kept_seed,
+        // No clock here: whoever keeps the file stamps it (`store::unix_now`).
+        created_unix_s: 0,
+        conditions: Default::default(),
+    })
+}

@@ -1,0 +1,10 @@
+//! The daemon: the closed [`event::Event`] set and its ticker, the one loop driver
+//! ([`runtime::Runtime::drive`], for real and virtual time alike), the trainer that runs
+//! jobs on a worker or in the tick by policy, the rig that assembles the simulated world's
+//! or the robot's parts, and the sinks a run writes to.
+
+pub mod event;
+pub mod rig;
+pub mod runtime;
+pub mod sinks;
+pub mod trainer;

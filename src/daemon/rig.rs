@@ -1,0 +1,320 @@
+//! The rig: the loop's parts assembled from the settings, the simulated world's or the
+//! robot's. One place opens the emulator on a pseudo-terminal, one opens a sound card, one
+//! connects a base; `run`, `course`, `calibrate`, the base commands and the tests all
+//! assemble through here.
+
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use earshot_base::{profile, Client, Endpoint};
+use earshot_ears::{BandConfig, Capture, CaptureConfig, Ears, PcmSource};
+use earshot_sim::{Emulator, PtyServer, RobotConfig, World, WorldConfig};
+
+use super::runtime::{LoopConfig, Runtime};
+use super::trainer::Policy;
+use crate::config::{BaseConfig, BasePort, Config, EarsSource, Settings};
+use crate::core::control::SpeedGovernor;
+use crate::core::hearing::earwatch::EarWatchConfig;
+use crate::core::hearing::inaudible::HearingConfig;
+use crate::core::hearing::Normalizer;
+use crate::core::observer::{Observer, ObserverConfig};
+
+/// How long the loop remembers, s (20,000 ticks at 10 Hz).
+pub const MEMORY_S: f64 = 2000.0;
+
+/// Which clock the loop runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Clock {
+    /// tokio's paused clock: P2OS over an in-memory pipe, training inside the tick.
+    Virtual,
+    /// The wall clock: P2OS over a pseudo-terminal or the robot's port, training on a
+    /// worker thread.
+    Real,
+}
+
+impl Clock {
+    /// Where training jobs run on this clock.
+    pub fn policy(self) -> Policy {
+        match self {
+            Clock::Virtual => Policy::InTick,
+            Clock::Real => Policy::Worker,
+        }
+    }
+}
+
+/// The built-in emulator served on a new pseudo-terminal, and the endpoint that reaches
+/// it (the real serial path, at the robot's 9600 baud).
+pub fn emulator_on_pty(emulator: &Emulator) -> Result<(Endpoint, PtyServer)> {
+    let pty = emulator
+        .serve_pty()
+        .context("cannot create a pseudo-terminal for the emulated robot")?;
+    let endpoint = Endpoint::parse(&pty.path, Some(9600))?;
+    Ok((endpoint, pty))
+}
+
+/// A connected base, with the in-process emulator kept alive when that is the base.
+pub struct Base {
+    /// The client.
+    pub client: Client,
+    /// The emulator and its pty, when `port = "emulator…"`.
+    pub emulator: Option<(Emulator, PtyServer)>,
+}
+
+/// The endpoint `cfg` names, starting the built-in emulator on a pseudo-terminal when it
+/// is the base (so even then the real serial path runs).
+pub fn base_endpoint(cfg: &BaseConfig) -> Result<(Endpoint, Option<(Emulator, PtyServer)>)> {
+    match &cfg.port {
+        BasePort::Link(text) => Ok((Endpoint::parse(text, cfg.baud)?, None)),
+        BasePort::Emulator(key) => {
+            let p = profile::by_key(key).with_context(|| format!("unknown profile {key}"))?;
+            let emu = Emulator::new(RobotConfig::new(p), 0);
+            let (ep, pty) = emulator_on_pty(&emu)?;
+            Ok((ep, Some((emu, pty))))
+        }
+    }
+}
+
+/// Connects to the base `cfg` names.
+pub async fn connect_base(cfg: &BaseConfig) -> Result<Base> {
+    let (endpoint, emulator) = base_endpoint(cfg)?;
+    let client = Client::connect(cfg.client_config(endpoint)).await?;
+    Ok(Base { client, emulator })
+}
+
+/// Opens the sound card `[ears]` names (its rate and channels), or says how to find one.
+pub fn open_capture(cfg: &Config, device: &Option<String>) -> Result<Capture> {
+    let host = earshot_ears::cpal::default_host();
+    let ccfg = CaptureConfig {
+        device: device.clone(),
+        sample_rate_hz: Some(cfg.ears.sample_rate_hz),
+        left_channel: cfg.ears.channels.0,
+        right_channel: cfg.ears.channels.1,
+        ..CaptureConfig::default()
+    };
+    Capture::open(&host, &ccfg).with_context(|| {
+        format!(
+            "cannot open the ears (ears.device = {:?}); `earshot devices` lists the input devices",
+            device.as_deref().unwrap_or("default")
+        )
+    })
+}
+
+/// The world's `[world]` knobs (ear gain errors, tone, a silent leader) on `world_cfg`.
+pub fn apply_world_knobs(cfg: &Config, mut world_cfg: WorldConfig) -> WorldConfig {
+    let w = &cfg.world;
+    if w.ear_gain_db != (0.0, 0.0) {
+        world_cfg.acoustics.ear_gain_db = w.ear_gain_db;
+    }
+    world_cfg.acoustics.tone_hz = w.tone_hz;
+    if let Some(db) = w.source_level_db {
+        world_cfg.acoustics.source_level_db = db;
+    }
+    if w.leader_silent {
+        world_cfg.acoustics.source_level_db = -300.0;
+    }
+    world_cfg
+}
+
+/// The simulated ears, wired as `[world] swap_channels` says.
+pub fn sim_pcm(cfg: &Config, world: &World) -> Box<dyn PcmSource> {
+    if cfg.world.swap_channels {
+        Box::new(Swapped(Box::new(world.ears())))
+    } else {
+        Box::new(world.ears())
+    }
+}
+
+/// A stereo source with its channels crossed: the wiring fault calibration must find.
+pub struct Swapped(pub Box<dyn PcmSource>);
+
+impl PcmSource for Swapped {
+    fn sample_rate_hz(&self) -> u32 {
+        self.0.sample_rate_hz()
+    }
+
+    fn name(&self) -> String {
+        self.0.name()
+    }
+
+    fn pull(
+        &mut self,
+        max_frames: usize,
+        out: &mut Vec<f32>,
+    ) -> Result<usize, earshot_ears::EarsError> {
+        let start = out.len();
+        let n = self.0.pull(max_frames, out)?;
+        for pair in out[start..].chunks_exact_mut(2) {
+            pair.swap(0, 1);
+        }
+        Ok(n)
+    }
+}
+
+/// The loop's and the observer's settings; `level_at(r)` is the normalized level of a
+/// leader dead ahead at `r` m (the simulated ears'), where `[run]` leaves the levels out.
+pub fn loop_parts(
+    settings: &Settings,
+    level_at: Option<&dyn Fn(f64) -> f64>,
+) -> Result<(LoopConfig, ObserverConfig)> {
+    let cfg = &settings.config;
+    let r = &cfg.run;
+    let (far, stop) = match (r.governor_levels, level_at) {
+        (Some(g), _) => g,
+        (None, Some(at)) => (at(3.0), at(1.0)),
+        (None, None) => bail!("run.far_level and run.stop_level are needed for real ears"),
+    };
+    // In formation the leader is 1–3 m ahead and near the nose: the band spans the levels
+    // from 3.5 m to 0.9 m, and the balance tolerance the classic controller's own straight
+    // zone plus the ears' noise.
+    let band = match (r.observer_band, level_at) {
+        (Some(b), _) => b,
+        (None, Some(at)) => (at(3.5), at(0.9)),
+        (None, None) => bail!("run.observer_band is needed for real ears"),
+    };
+    let ticks = |d: Duration| crate::core::ticks(d.as_secs_f64(), r.tick);
+    Ok((
+        LoopConfig {
+            tick: r.tick,
+            turn_rate_deg_s: r.turn_rate_deg_s,
+            governor: SpeedGovernor {
+                max_speed_m_s: r.max_forward_m_s,
+                far,
+                stop,
+            },
+            ears_stale: cfg.ears.stale,
+            memory_ticks: crate::core::ticks(MEMORY_S, r.tick),
+            link_hold: Duration::from_secs(2),
+            ear_watch: EarWatchConfig::from_db(r.ear_step_db, settings.span_db),
+            hearing: HearingConfig::from_db(
+                band.0,
+                r.inaudible_below_band_db,
+                settings.span_db,
+                ticks(r.inaudible_hold),
+            ),
+        },
+        ObserverConfig {
+            band,
+            balance_tolerance: r.balance_tolerance,
+            ..ObserverConfig::default()
+        },
+    ))
+}
+
+/// The simulated world and a loop wired to it: the emulated robot over P2OS (an in-memory
+/// pipe on the virtual clock, else a pseudo-terminal), the mock ears through the FFT path,
+/// the governor and observer set to the simulated ears' scale, and the classic controller
+/// until [`Runtime::learn`] or [`Runtime::with_controller`] replaces it.
+pub struct SimRig {
+    /// The world.
+    pub world: World,
+    /// The loop.
+    pub runtime: Runtime,
+    /// Keeps the pseudo-terminal served in real time.
+    pub pty: Option<PtyServer>,
+    /// The settings it was built from.
+    pub settings: Settings,
+}
+
+/// [`sim`] with the embedded `configs/sim.toml`; `fast` is the virtual clock.
+pub async fn sim_setup(world_cfg: WorldConfig, seed: u64, fast: bool) -> Result<SimRig> {
+    let clock = if fast { Clock::Virtual } else { Clock::Real };
+    sim(&Settings::embedded_sim(), world_cfg, seed, clock).await
+}
+
+/// Builds a [`SimRig`] from the settings' `[ears]` band, `[run]` and `[base]` caps.
+pub async fn sim(
+    settings: &Settings,
+    world_cfg: WorldConfig,
+    seed: u64,
+    clock: Clock,
+) -> Result<SimRig> {
+    let cfg = &settings.config;
+    let BasePort::Emulator(key) = &cfg.base.port else {
+        // Validation refuses this pairing (exit 2); a caller that built its own config
+        // gets the same words.
+        bail!("ears.source = \"sim\" needs the simulated robot: base.port = \"emulator:p3dx\"");
+    };
+    let world = World::new(
+        apply_world_knobs(cfg, world_cfg),
+        profile::by_key(key).context("emulator profile")?,
+        seed,
+    )?;
+    let mut pty_server = None;
+    let endpoint = match clock {
+        Clock::Virtual => Endpoint::Pipe {
+            name: "simulated robot".into(),
+            connect: world.emulator().pipe_connector(),
+        },
+        Clock::Real => {
+            let (ep, pty) = emulator_on_pty(world.emulator())?;
+            pty_server = Some(pty);
+            ep
+        }
+    };
+    let client = Client::connect(cfg.base.client_config(endpoint)).await?;
+    // The simulated ears' own scale: 1.0 at the on-axis level 0.5 m from the leader.
+    let norm = settings.normalizer(world.acoustics().source_level_db + 6.02);
+    let band = settings.band_hz;
+    let ears = Ears::new(
+        sim_pcm(cfg, &world),
+        BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
+        },
+    )?;
+    let source_db = world.acoustics().source_level_db;
+    // What the ears hear of a leader dead ahead at range r: the governor and the observer
+    // are set from it, so they must know the ears' own pattern (omni ears hear 2.5 dB more
+    // than cardioids aimed ±60°, and would otherwise stop 1.3 m short).
+    let front_db = 20.0 * world.acoustics().directivity.front_gain().log10();
+    let level_at = move |r: f64| norm.level(source_db - 20.0 * r.log10() + front_db);
+    let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
+    let runtime = assemble(lcfg, ocfg, ears, norm, client, clock);
+    Ok(SimRig {
+        world,
+        runtime,
+        pty: pty_server,
+        settings: settings.clone(),
+    })
+}
+
+fn assemble(
+    lcfg: LoopConfig,
+    ocfg: ObserverConfig,
+    ears: Ears,
+    norm: Normalizer,
+    client: Client,
+    clock: Clock,
+) -> Runtime {
+    let observer = Observer::new(ocfg, lcfg.tick);
+    Runtime::new(lcfg, ears, norm, client, observer, clock.policy())
+}
+
+/// The real robot's parts: a sound card and a serial/TCP base (or the emulator without a
+/// world, for a bench test of the ears), in real time.
+pub async fn hardware(settings: &Settings) -> Result<(Runtime, Option<PtyServer>)> {
+    let cfg = &settings.config;
+    let EarsSource::Cpal(device) = &cfg.ears.source else {
+        bail!("internal: hardware setup without a sound card");
+    };
+    // The ears first: a missing device fails before anything moves.
+    let capture = open_capture(cfg, device)?;
+    let norm = settings.normalizer(0.0);
+    let band = settings.band_hz;
+    let ears = Ears::new(
+        Box::new(capture),
+        BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(cfg.ears.sample_rate_hz, (band.0 + band.1) / 2.0)
+        },
+    )?;
+    let (lcfg, ocfg) = loop_parts(settings, None)?;
+    let base = connect_base(&cfg.base).await?;
+    let pty = base.emulator.map(|(_, pty)| pty);
+    Ok((
+        assemble(lcfg, ocfg, ears, norm, base.client, Clock::Real),
+        pty,
+    ))
+}

@@ -1,0 +1,491 @@
+//! The loop's state and what each [`Event`] does to it: sense → decide → act → remember →
+//! observe on a tick, the link's hold, a finished job swapped in at the tick boundary. One
+//! runtime for real and virtual time (DESIGN.md "The loop", "Time"); the learning
+//! decisions are the pure [`Lifecycle`]'s, where jobs run is the [`Trainer`]'s policy.
+
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use earshot_base::client::{Link, Status};
+use earshot_base::Client;
+use earshot_ears::Ears;
+use tokio::time::Instant;
+
+use super::event::{Event, Stop, Ticker};
+use super::trainer::{Policy, Trainer};
+use crate::core::action::{Action, Sense};
+use crate::core::control::{Controller, SpeedGovernor};
+use crate::core::hearing::earwatch::{EarWatch, EarWatchConfig};
+use crate::core::hearing::inaudible::{Change, Hearing, HearingConfig};
+use crate::core::hearing::Normalizer;
+use crate::core::learn::memory::{Memory, Sample};
+use crate::core::learn::train::ControllerFile;
+use crate::core::lifecycle::{JobResult, LearningConfig, LifeEvent, Lifecycle, Phase};
+use crate::core::observer::Observer;
+use crate::store::library::Library;
+
+/// Loop settings, derived from the config once ([`crate::config::Settings`]).
+#[derive(Debug, Clone)]
+pub struct LoopConfig {
+    /// Tick period.
+    pub tick: Duration,
+    /// Turn rate of a Left/Right action, deg/s.
+    pub turn_rate_deg_s: f64,
+    /// Forward speed from intensity.
+    pub governor: SpeedGovernor,
+    /// Ears older than this stop the robot.
+    pub ears_stale: Duration,
+    /// Memory capacity, ticks.
+    pub memory_ticks: usize,
+    /// After the link comes back (a new session), hold the robot stopped this long so it
+    /// comes to rest before driving on: a drop never lets it carry on blind.
+    pub link_hold: Duration,
+    /// The online ear-balance watch (see [`crate::core::hearing::earwatch`]).
+    pub ear_watch: EarWatchConfig,
+    /// When the leader counts as out of earshot and the robot stands (see
+    /// [`crate::core::hearing::inaudible`]).
+    pub hearing: HearingConfig,
+}
+
+/// What one tick did, for telemetry and tests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    /// Loop time, s.
+    pub t: f64,
+    /// The ears, if fresh.
+    pub sense: Option<Sense>,
+    /// The action decided.
+    pub action: Action,
+    /// Forward speed commanded, m/s.
+    pub speed_m_s: f64,
+    /// Observer score after the tick.
+    pub observer: f64,
+    /// The robot was held stopped (stale ears, or the link down or just back).
+    pub stopped: bool,
+    /// How late the tick came, ms (0 in virtual time).
+    pub late_ms: f64,
+}
+
+/// What the caller of [`Runtime::drive`] wants after a tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Keep going.
+    Go,
+    /// End the run here.
+    Stop,
+}
+
+/// The loop's state.
+pub struct Runtime {
+    cfg: LoopConfig,
+    ears: Ears,
+    normalizer: Normalizer,
+    client: Client,
+    controller: Box<dyn Controller>,
+    observer: Observer,
+    ear_watch: EarWatch,
+    hearing: Hearing,
+    memory: Memory,
+    history: Vec<Sense>,
+    action: Action,
+    sense: Option<Sense>,
+    last_sense_at: Option<Instant>,
+    epoch: Instant,
+    /// Ticks the robot was held stopped because its ears went stale.
+    pub stale_stops: u64,
+    /// Ticks the robot was held stopped because the link was down or had just come back.
+    pub link_stops: u64,
+    /// Ticks the robot stood because the leader was out of earshot.
+    pub inaudible_stops: u64,
+    sessions_seen: u32,
+    hold_until: Option<Instant>,
+    lifecycle: Option<Lifecycle>,
+    trainer: Trainer,
+    library: Option<Library>,
+    /// What the loop and its lifecycle did, in order.
+    pub events: Vec<LifeEvent>,
+}
+
+impl Runtime {
+    /// A loop over these parts; jobs run as `policy` says.
+    pub fn new(
+        cfg: LoopConfig,
+        ears: Ears,
+        normalizer: Normalizer,
+        client: Client,
+        observer: Observer,
+        policy: Policy,
+    ) -> Self {
+        Self {
+            memory: Memory::new(cfg.memory_ticks),
+            ear_watch: EarWatch::new(cfg.ear_watch),
+            hearing: Hearing::new(cfg.hearing),
+            cfg,
+            ears,
+            normalizer,
+            client,
+            // Until `learn` or `with_controller` says otherwise: the Braitenberg baseline.
+            controller: Box::new(crate::core::control::Classic { dead_zone: 0.02 }),
+            observer,
+            history: Vec::new(),
+            action: Action::Straight,
+            sense: None,
+            last_sense_at: None,
+            epoch: Instant::now(),
+            stale_stops: 0,
+            link_stops: 0,
+            inaudible_stops: 0,
+            sessions_seen: 0,
+            hold_until: None,
+            lifecycle: None,
+            trainer: Trainer::new(policy),
+            library: None,
+            events: Vec::new(),
+        }
+    }
+
+    /// Drives with `controller` (no learning).
+    pub fn with_controller(mut self, controller: Box<dyn Controller>) -> Self {
+        self.controller = controller;
+        self.lifecycle = None;
+        self
+    }
+
+    /// Makes this a learning robot: from `cfg.start_from` it follows at once, else it
+    /// explores first, then trains and follows.
+    pub fn learn(mut self, cfg: LearningConfig) -> Self {
+        let (lifecycle, controller) = Lifecycle::new(cfg, self.cfg.tick);
+        self.controller = controller;
+        self.lifecycle = Some(lifecycle);
+        self
+    }
+
+    /// Stores every trained controller in `library`.
+    pub fn store_in(mut self, library: Library) -> Self {
+        self.library = Some(library);
+        self
+    }
+
+    /// Where training jobs run.
+    pub fn set_training_policy(&mut self, policy: Policy) {
+        self.trainer.set_policy(policy);
+    }
+
+    /// The loop's settings.
+    pub fn config(&self) -> &LoopConfig {
+        &self.cfg
+    }
+
+    /// The goal observer.
+    pub fn observer(&self) -> &Observer {
+        &self.observer
+    }
+
+    /// The learning lifecycle, for a learning robot.
+    pub fn lifecycle(&self) -> Option<&Lifecycle> {
+        self.lifecycle.as_ref()
+    }
+
+    /// The normaliser the ears go through.
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.normalizer
+    }
+
+    /// The lifecycle phase.
+    pub fn phase(&self) -> Phase {
+        self.lifecycle
+            .as_ref()
+            .map(Lifecycle::phase)
+            .unwrap_or(Phase::Fixed)
+    }
+
+    /// The controller's name.
+    pub fn controller_name(&self) -> String {
+        self.controller.name()
+    }
+
+    /// Whether a training job is in flight.
+    pub fn training(&self) -> bool {
+        self.trainer.busy()
+    }
+
+    /// Every controller trained so far, in order.
+    pub fn trained(&self) -> &[ControllerFile] {
+        self.lifecycle
+            .as_ref()
+            .map(|l| l.trained.as_slice())
+            .unwrap_or(&[])
+    }
+
+    /// Times the observer fired while a trained controller drove.
+    pub fn alarms(&self) -> usize {
+        self.lifecycle.as_ref().map(|l| l.alarms).unwrap_or(0)
+    }
+
+    /// The memory recorded so far.
+    pub fn memory(&self) -> &Memory {
+        &self.memory
+    }
+
+    /// The base client.
+    pub fn client(&self) -> &Client {
+        &self.client
+    }
+
+    fn now_s(&self) -> f64 {
+        (Instant::now() - self.epoch).as_secs_f64()
+    }
+
+    /// The record of a tick that decided nothing.
+    fn held(&self, t: f64, stopped: bool, late_ms: f64) -> TickRecord {
+        TickRecord {
+            t,
+            sense: None,
+            action: self.action,
+            speed_m_s: 0.0,
+            observer: self.observer.score(),
+            stopped,
+            late_ms,
+        }
+    }
+
+    /// Reacts to one event; a tick returns its record.
+    pub async fn handle(&mut self, event: Event) -> Result<Option<TickRecord>> {
+        match event {
+            Event::Ears(sense) => {
+                self.sense = sense;
+                if sense.is_some() {
+                    self.last_sense_at = Some(Instant::now());
+                }
+                Ok(None)
+            }
+            Event::Link(status) => {
+                self.on_link(status);
+                Ok(None)
+            }
+            Event::Tick { late_ms } => self.on_tick(late_ms).await.map(Some),
+            Event::Trained(done) => {
+                self.on_trained(*done);
+                Ok(None)
+            }
+            Event::Shutdown(_) => Ok(None),
+        }
+    }
+
+    fn on_link(&mut self, status: Status) {
+        if self.sessions_seen == 0 {
+            self.sessions_seen = status.sessions;
+        }
+        if status.link == Link::Reconnecting || status.sessions != self.sessions_seen {
+            self.sessions_seen = status.sessions;
+            self.hold_until = Some(Instant::now() + self.cfg.link_hold);
+        }
+    }
+
+    async fn on_tick(&mut self, late_ms: f64) -> Result<TickRecord> {
+        let now = Instant::now();
+        let t = (now - self.epoch).as_secs_f64();
+        // A tick may see frames produced up to one tick before it, so the ears count as
+        // stale one tick early: the stop comes within `ears_stale` of the last frame itself.
+        let limit = self.cfg.ears_stale.saturating_sub(self.cfg.tick);
+        let fresh = self.last_sense_at.is_some_and(|at| now - at < limit);
+        if self.hold_until.is_some_and(|h| now < h) {
+            // The link is down or just back: stop, and let the robot come to rest before
+            // the controller drives again. Nothing is remembered while it stands.
+            self.link_stops += 1;
+            self.client.set_velocity(0.0, 0.0).await?;
+            return Ok(self.held(t, true, late_ms));
+        }
+        let Some(s) = self.sense.take().filter(|_| fresh) else {
+            // No fresh ear reading: hold the robot until there is one.
+            if !fresh {
+                self.stale_stops += 1;
+                self.client.set_velocity(0.0, 0.0).await?;
+            }
+            return Ok(self.held(t, !fresh, late_ms));
+        };
+        let (s, step) = self.ear_watch.observe(s);
+        if let Some(st) = step {
+            let span = self.normalizer.span_db;
+            let ear = if st.left { "left" } else { "right" };
+            tracing::warn!(
+                "t={t:.1} s: the {ear} ear's level stepped {:+.1} dB while the other held: \
+                 taken as an ear fault and corrected (now {:+.1} / {:+.1} dB); recalibrate \
+                 with `earshot calibrate` when the robot is next at rest",
+                st.step * span,
+                st.correction.0 * span,
+                st.correction.1 * span
+            );
+            self.events.push(LifeEvent::EarStep {
+                t,
+                ear: ear.into(),
+                step_db: st.step * span,
+                correction_db: (st.correction.0 * span, st.correction.1 * span),
+            });
+        }
+        self.history.push(s);
+        let keep = self.controller.history_len().max(8);
+        if self.history.len() > keep {
+            let cut = self.history.len() - keep;
+            self.history.drain(..cut);
+        }
+        self.action = self.controller.decide(&self.history, self.action);
+        // The louder ear, not the mean: cardioid ears turned away from a close leader hear
+        // it quieter on average and would drive on into it.
+        let louder = s.left.max(s.right);
+        match self.hearing.observe(louder) {
+            Some(Change::Lost) => {
+                let db =
+                    (louder - self.cfg.hearing.floor.unwrap_or(louder)) / self.normalizer.per_db();
+                tracing::warn!(
+                    "t={t:.1} s: the leader is out of earshot (the louder ear {db:+.1} dB from \
+                     the floor): standing, turning only, until it is heard again; check the \
+                     leader's tone and bring it back within range"
+                );
+                self.events.push(LifeEvent::Inaudible { t });
+            }
+            Some(Change::Heard) => {
+                tracing::info!("t={t:.1} s: the leader is heard again: driving on");
+                self.events.push(LifeEvent::Heard { t });
+            }
+            None => {}
+        }
+        let speed = if self.hearing.lost() {
+            self.inaudible_stops += 1;
+            0.0
+        } else {
+            self.controller
+                .speed_m_s(self.cfg.governor.speed(louder))
+                .clamp(0.0, self.cfg.governor.max_speed_m_s)
+        };
+        let turn = self.action.turn_sign() * self.cfg.turn_rate_deg_s.to_radians();
+        self.client.set_velocity(speed, turn).await?;
+        self.memory.push(Sample {
+            t,
+            left: s.left,
+            right: s.right,
+            action: self.action,
+        });
+        let alarm = self.observer.observe(&s, t);
+        let score = self.observer.score();
+        if let Some(lc) = &mut self.lifecycle {
+            if let Some(job) = lc.on_tick(t, alarm, score, &mut self.events) {
+                let memory = self.memory.to_vec();
+                Lifecycle::started(t, &job, memory.len(), &mut self.events);
+                if !self.trainer.start(job, memory) {
+                    lc.not_started();
+                }
+            }
+        }
+        Ok(TickRecord {
+            t,
+            sense: Some(s),
+            action: self.action,
+            speed_m_s: speed,
+            observer: score,
+            stopped: false,
+            late_ms,
+        })
+    }
+
+    /// Swaps in a finished job's controller, at this tick boundary, and stores it.
+    fn on_trained(&mut self, done: JobResult) {
+        let t = self.now_s();
+        let Some(lc) = &mut self.lifecycle else {
+            return;
+        };
+        let from = self.events.len();
+        let swap = lc.on_trained(t, done, &mut self.events);
+        if let Some(c) = swap.controller {
+            self.controller = c;
+        }
+        if let (Some(c), Some(lib)) = (&swap.trained, &self.library) {
+            match lib.store(c) {
+                Ok(path) => self.events.push(LifeEvent::Stored {
+                    t,
+                    path: path.display().to_string(),
+                }),
+                Err(e) => tracing::error!("{:#}", anyhow::Error::from(e)),
+            }
+        }
+        for e in &self.events[from..] {
+            tracing::info!("t={t:.1} s: {}", describe(e));
+        }
+    }
+
+    /// One tick's worth of events, in their fixed order, through [`Runtime::handle`]:
+    /// the ears, the link, the tick, then a job that finished.
+    async fn step(&mut self, late_ms: f64) -> Result<TickRecord> {
+        let frames = self.ears.poll().context("the ears failed")?;
+        let sense = self.normalizer.sense(frames);
+        self.handle(Event::Ears(sense)).await?;
+        let status = self.client.status();
+        self.handle(Event::Link(status)).await?;
+        let rec = self
+            .handle(Event::Tick { late_ms })
+            .await?
+            .context("a tick returns its record")?;
+        if let Some(done) = self.trainer.poll() {
+            self.handle(Event::Trained(Box::new(done))).await?;
+        }
+        Ok(rec)
+    }
+
+    /// THE loop driver, for every command and test in real and virtual time alike: ticks
+    /// from `ticker` until it ends (its duration, a signal) or `each` says stop. `each`
+    /// sees the runtime and every tick's record.
+    pub async fn drive(
+        &mut self,
+        ticker: &mut Ticker,
+        mut each: impl FnMut(&Runtime, &TickRecord) -> Result<Flow>,
+    ) -> Result<Stop> {
+        loop {
+            match ticker.next().await {
+                Event::Tick { late_ms } => {
+                    let rec = self.step(late_ms).await?;
+                    if each(self, &rec)? == Flow::Stop {
+                        return Ok(Stop::Done);
+                    }
+                }
+                Event::Shutdown(why) => return Ok(why),
+                other => {
+                    self.handle(other).await?;
+                }
+            }
+        }
+    }
+
+    /// [`Runtime::drive`] for `duration`, calling `each` with every record.
+    pub async fn run_for(
+        &mut self,
+        duration: Duration,
+        mut each: impl FnMut(&TickRecord),
+    ) -> Result<()> {
+        let mut ticker = Ticker::new(self.cfg.tick).until(duration);
+        self.drive(&mut ticker, |_, r| {
+            each(r);
+            Ok(Flow::Go)
+        })
+        .await
+        .map(|_| ())
+    }
+
+    /// Waits for a training job in flight (at shutdown, so its controller is kept).
+    pub fn finish_training(&mut self) {
+        if let Some(done) = self.trainer.wait() {
+            self.on_trained(done);
+        }
+    }
+
+    /// Stops the robot and closes the link.
+    pub async fn shutdown(self) -> Result<()> {
+        self.client.stop().await?;
+        self.client.close().await?;
+        Ok(())
+    }
+}
+
+/// One line for the log.
+fn describe(e: &LifeEvent) -> String {
+    serde_json::to_string(e).unwrap_or_else(|_| format!("{e:?}"))
+}

@@ -1,8 +1,0 @@
-//! Learning from recent memory (§8.3–8.6): the memory, training sets, the network and the
-//! Elite GA that breeds it. No I/O except the memory file's own load/save.
-
-pub mod ffnn;
-pub mod ga;
-pub mod memory;
-pub mod train;
-pub mod trainset;

@@ -1,0 +1,80 @@
+//! The ears' calibration profile (`calibration/NAME.toml`, written by `earshot calibrate`):
+//! what the daemon applies to map band levels onto the controllers' [0, 1] scale.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::error::StoreError;
+
+const WHAT: &str = "calibration profile";
+
+/// A calibration profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    /// The capture device it was made on.
+    pub device: String,
+    /// Its sample rate, Hz.
+    pub sample_rate_hz: u32,
+    /// Left and right channel indices.
+    pub channels: [u16; 2],
+    /// The band, Hz.
+    pub band_hz: [f64; 2],
+    /// The leader's tone, Hz.
+    pub peak_hz: f64,
+    /// Each ear's noise floor in the band, dB.
+    pub noise_floor_db: [f64; 2],
+    /// Gain corrections that balance the ears, dB (added to each ear's level).
+    pub gain_db: [f64; 2],
+    /// The channels were wired the other way round (and are swapped back).
+    pub swapped: bool,
+    /// Band level that reads 1.0 (the near end of the following band), dB.
+    pub ref_db: f64,
+    /// dB below it that reads 0.0.
+    pub span_db: f64,
+    /// Normalized levels at the near and far ends of the following band.
+    pub range_levels: [f64; 2],
+    /// When, seconds since the Unix epoch.
+    pub created_unix_s: u64,
+    /// The balance fit's R².
+    pub fit_r2: f64,
+}
+
+impl Calibration {
+    /// Reads a profile, checking it was made for `device` at `rate_hz`.
+    pub fn load_for(path: &Path, device: &str, rate_hz: u32) -> Result<Calibration, StoreError> {
+        let hint = format!(
+            "; make it on the robot with `earshot calibrate --config FILE --out {}`",
+            path.display()
+        );
+        let text = std::fs::read_to_string(path).map_err(|source| StoreError::Read {
+            what: WHAT,
+            path: path.to_path_buf(),
+            hint: hint.clone(),
+            source,
+        })?;
+        let invalid = |message: String| StoreError::Invalid {
+            what: WHAT,
+            path: path.to_path_buf(),
+            message,
+            hint: hint.clone(),
+        };
+        let c: Calibration = toml::from_str(&text).map_err(|e| invalid(e.to_string()))?;
+        if c.device != device || c.sample_rate_hz != rate_hz {
+            return Err(StoreError::Invalid {
+                what: WHAT,
+                path: path.to_path_buf(),
+                message: format!(
+                    "made for device {:?} at {} Hz, not {:?} at {} Hz",
+                    c.device, c.sample_rate_hz, device, rate_hz
+                ),
+                hint: format!(
+                    "; recalibrate with `earshot calibrate --config FILE --out {}`",
+                    path.display()
+                ),
+            });
+        }
+        Ok(c)
+    }
+}
