@@ -1,8 +1,9 @@
 //! The Elite GA at the sizes: 200 generations × population 100 × 1,000 examples,
 //! reactive 2-6-3 and memory-based 8-8-3, one core.
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, Criterion};
 use earshot::core::control::Action;
+use earshot::core::learn::ffnn::{argmax, Ffnn, Transfer};
 use earshot::core::learn::ga::{evolve, Dataset, GaConfig};
 use earshot::core::learn::trainset::Example;
 use rand::{Rng, SeedableRng};
@@ -70,5 +71,81 @@ fn ga(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, ga);
-criterion_main!(benches);
+/// A population's evaluation, as the GA does it every generation: the tuned kernel
+/// ([`Dataset::fitness`]) beside a plain per-example forward pass ([`Ffnn::outputs`] and
+/// argmax for each example in turn), on the same 100 networks and 1,000 examples.
+fn plain_score(examples: &[Example], net: &Ffnn) -> f64 {
+    let mut s = 0.0;
+    for e in examples {
+        let hit = argmax(&net.outputs(&e.inputs)) == e.action.index();
+        if hit == e.positive {
+            s += e.weight;
+        }
+    }
+    s
+}
+
+fn population(inputs: usize, hidden: usize) -> Vec<Ffnn> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    (0..100)
+        .map(|_| Ffnn {
+            inputs,
+            hidden,
+            weights: (0..Ffnn::weight_count(inputs, hidden))
+                .map(|_| rng.gen_range(-1.0f32..=1.0))
+                .collect(),
+            transfer: (0..hidden)
+                .map(|_| Transfer::from_code(rng.gen_range(0..3)))
+                .collect(),
+        })
+        .collect()
+}
+
+fn kernels(c: &mut Criterion) {
+    let mut g = c.benchmark_group("kernel");
+    for (name, inputs, hidden) in [("reactive 2-6-3", 2, 6), ("memory 8-8-3", 8, 8)] {
+        let ex = examples(inputs, 1000);
+        let data = Dataset::new(&ex, inputs);
+        let pop = population(inputs, hidden);
+        g.bench_function(format!("{name}, tuned, 100 nets x 1000"), |b| {
+            b.iter(|| pop.iter().map(|n| data.fitness(n)).sum::<f64>())
+        });
+        g.bench_function(format!("{name}, plain, 100 nets x 1000"), |b| {
+            b.iter(|| pop.iter().map(|n| plain_score(&ex, n)).sum::<f64>())
+        });
+    }
+    g.finish();
+}
+
+/// The plain/tuned ratio of the same run, so a figure means something on any machine:
+/// the fastest of 20 rounds of each, interleaved.
+fn ratio_report() {
+    for (name, inputs, hidden) in [("reactive 2-6-3", 2, 6), ("memory 8-8-3", 8, 8)] {
+        let ex = examples(inputs, 1000);
+        let data = Dataset::new(&ex, inputs);
+        let pop = population(inputs, hidden);
+        let (mut tuned, mut plain) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..20 {
+            let t = std::time::Instant::now();
+            std::hint::black_box(pop.iter().map(|n| data.fitness(n)).sum::<f64>());
+            tuned = tuned.min(t.elapsed().as_secs_f64());
+            let t = std::time::Instant::now();
+            std::hint::black_box(pop.iter().map(|n| plain_score(&ex, n)).sum::<f64>());
+            plain = plain.min(t.elapsed().as_secs_f64());
+        }
+        println!(
+            "kernel ratio {name}: plain {:.3} ms, tuned {:.3} ms per population: tuned is {:.1}x the plain forward pass",
+            plain * 1e3,
+            tuned * 1e3,
+            plain / tuned
+        );
+    }
+}
+
+criterion_group!(benches, ga, kernels);
+
+fn main() {
+    benches();
+    ratio_report();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -149,8 +149,10 @@ fn config_mistakes_exit_2_naming_file_and_key() {
         err.contains("bad.toml") && err.contains("max_speed_mps"),
         "{err}"
     );
+    // An unknown profile on the command line is a usage mistake like one in a file: exit 2
+    // (it was 1, found only after the emulator had started).
     let (code, _, err) = run(&["probe", "--base", "emulator", "--profile", "roomba"]);
-    assert_eq!(code, 1, "{err}");
+    assert_eq!(code, 2, "{err}");
     assert!(err.contains("roomba") && err.contains("p3dx"), "{err}");
     let (code, _, err) = run(&["probe", "--config", dir.join("nope.toml").to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");

@@ -688,11 +688,26 @@ mod tests {
         Config::parse(text, Path::new("test.toml"))
     }
 
+    /// The `[ears]` and `[run]` a real robot's config needs.
+    const ROBOT: &str = "[ears]\nsource = \"cpal\"\nref_db = -20.0\n[run]\nfar_level = 0.3\nstop_level = 0.6\nobserver_band = [0.3, 0.7]\n";
+
+    #[test]
+    fn the_simulated_ears_need_the_simulated_robot() {
+        let msg = parse("[base]\nport = \"/dev/ttyUSB0\"")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("ears.source") && msg.contains("emulator:p3dx"),
+            "{msg}"
+        );
+        assert!(parse(&format!("{ROBOT}[base]\nport = \"tcp://localhost:8101\"")).is_ok());
+    }
+
     #[test]
     fn defaults_and_values() {
         let c = parse("").unwrap();
         assert_eq!(c.base.port, BasePort::Emulator("p3dx".into()));
-        let c = parse("[base]\nport = \"/dev/ttyUSB0\"\nbaud = 38400\nprofile = \"amigobot\"\ncommand_timeout_ms = 0\n").unwrap();
+        let c = parse(&format!("{ROBOT}[base]\nport = \"/dev/ttyUSB0\"\nbaud = 38400\nprofile = \"amigobot\"\ncommand_timeout_ms = 0\n")).unwrap();
         assert_eq!(c.base.port, BasePort::Link("/dev/ttyUSB0".into()));
         assert_eq!(c.base.baud, Some(38400));
         assert_eq!(c.base.command_timeout, None);

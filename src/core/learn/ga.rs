@@ -694,6 +694,85 @@ mod tests {
         }
     }
 
+    /// Every kernel — the 2-input pair, the fixed 8-8 and 8-6 shapes, the generic one (at
+    /// both sigmoids), and the dispatcher through the CPU's feature paths — against a plain
+    /// per-example forward pass ([`Ffnn::outputs`], argmax), on weighted positives and
+    /// negatives. Examples whose two best outputs lie within 1e-4 may round either way
+    /// (the kernels fuse multiply-adds); their weight is the only slack allowed.
+    #[test]
+    fn every_kernel_equals_a_plain_forward_pass() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for &(inputs, hidden) in &[(2, 6), (2, 3), (8, 8), (8, 6), (8, 5), (4, 3), (3, 7)] {
+            let examples: Vec<Example> = (0..301)
+                .map(|i| Example {
+                    inputs: (0..inputs).map(|_| rng.gen_range(0.0..1.0)).collect(),
+                    action: Action::from_index(i % 3),
+                    positive: i % 5 != 0,
+                    weight: [0.5, 1.0, 2.0][i % 3],
+                    tick: 0,
+                })
+                .collect();
+            let d = Dataset::new(&examples, inputs);
+            for _ in 0..25 {
+                let net = random_net(&mut rng, inputs, hidden);
+                let (mut plain, mut slack) = (0.0f64, 0.0f64);
+                for e in &examples {
+                    let o = net.outputs(&e.inputs);
+                    let best = crate::core::learn::ffnn::argmax(&o);
+                    let mut sorted = o;
+                    sorted.sort_by(f32::total_cmp);
+                    if sorted[2] - sorted[1] < 1e-4 {
+                        slack += e.weight;
+                    }
+                    if (best == e.action.index()) == e.positive {
+                        plain += e.weight;
+                    }
+                }
+                let near = net.near();
+                let mut kernels: Vec<(&str, f32)> = vec![
+                    ("dispatch", score(&d, &net, f32::NEG_INFINITY)),
+                    (
+                        "generic",
+                        if near {
+                            score_generic::<true>(&d, &net, f32::NEG_INFINITY)
+                        } else {
+                            score_generic::<false>(&d, &net, f32::NEG_INFINITY)
+                        },
+                    ),
+                ];
+                if inputs == 2 {
+                    kernels.push((
+                        "pair",
+                        if near {
+                            score_pair::<true>(&d, &net, f32::NEG_INFINITY)
+                        } else {
+                            score_pair::<false>(&d, &net, f32::NEG_INFINITY)
+                        },
+                    ));
+                }
+                if !near && (inputs, hidden) == (8, 8) {
+                    kernels.push((
+                        "fixed 8-8",
+                        score_fixed::<8, 8, false>(&d, &net, f32::NEG_INFINITY),
+                    ));
+                }
+                if !near && (inputs, hidden) == (8, 6) {
+                    kernels.push((
+                        "fixed 8-6",
+                        score_fixed::<8, 6, false>(&d, &net, f32::NEG_INFINITY),
+                    ));
+                }
+                for (name, got) in kernels {
+                    assert!(
+                        (f64::from(got) - plain).abs() <= slack + 1e-3,
+                        "{name} kernel, {inputs}-{hidden} (near {near}): {got} vs plain {plain} (slack {slack})"
+                    );
+                }
+                assert!((d.fitness(&net) * d.total - plain).abs() <= slack + 1e-3);
+            }
+        }
+    }
+
     #[test]
     fn negatives_reward_a_different_action() {
         let d = Dataset::new(&[ex(0.9, 0.1, Action::Right, false)], 2);

@@ -1,0 +1,155 @@
+//! Flags and configs resolved before anything opens: every flag that overrides a config
+//! key passes the key's own range check and exits 2 naming the flag, the key and the
+//! range, as the file does; every cross-table or cross-flag mistake exits 2 before a port
+//! or a device is touched (the ports and devices named here do not exist: opening them
+//! would fail with exit 1 and their name).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn earshot(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(args)
+        .env("RUST_LOG", "error")
+        .output()
+        .expect("earshot runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("earshot-resolve-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The `[ears]` and `[run]` of a real robot with a sound card that does not exist.
+const ROBOT: &str = "[ears]\nsource = \"cpal\"\ndevice = \"no-such-card\"\nref_db = -20.0\n\
+[run]\nfar_level = 0.3\nstop_level = 0.6\nobserver_band = [0.3, 0.7]\n";
+
+fn check(args: &[&str], needles: &[&str]) {
+    let (code, err) = earshot(args);
+    assert_eq!(code, 2, "{args:?}: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: {err:?} lacks {n:?}");
+    }
+    for opened in ["cannot open", "pseudo-terminal", "sync"] {
+        assert!(!err.contains(opened), "{args:?} opened something: {err}");
+    }
+}
+
+#[test]
+fn a_flag_out_of_range_exits_2_like_the_same_key_in_a_file() {
+    let d = dir();
+    // The file's own message for the same value, to compare.
+    let file = d.join("explore.toml");
+    std::fs::write(&file, "[learning]\nexplore_s = 0.01\n").unwrap();
+    check(
+        &["run", "--fast", "--config", file.to_str().unwrap()],
+        &["explore.toml", "learning.explore_s", "1..=3600 s"],
+    );
+    for (args, needles) in [
+        (
+            &["run", "--fast", "--explore-s=0.01"][..],
+            &["--explore-s", "learning.explore_s", "0.01", "1..=3600 s"][..],
+        ),
+        (
+            &["run", "--fast", "--leader-wait-s=-5"],
+            &["--leader-wait-s", "world.leader_wait_s", "0..=3600 s"],
+        ),
+        (
+            &["run", "--fast", "--leader-wait-s=1e9"],
+            &["--leader-wait-s", "world.leader_wait_s"],
+        ),
+        (&["run", "--fast", "--duration=0"], &["--duration"]),
+        (&["run", "--fast", "--duration=-3"], &["--duration"]),
+        (&["course", "--laps", "0"], &["--laps", "1..=20"]),
+        (&["course", "--laps", "21"], &["--laps", "1..=20"]),
+        (&["course", "--dead-zone=-0.1"], &["--dead-zone", "0..=1"]),
+        (
+            &["course", "--scenario", "sideways"],
+            &["--scenario", "backward"],
+        ),
+        (
+            &["course", "--controller", "magic"],
+            &["--controller", "oracle"],
+        ),
+        (
+            &["probe", "--base", "emulator", "--profile", "roomba"],
+            &["--profile", "p3dx"],
+        ),
+        (
+            &["probe", "--base", "emulator:roomba"],
+            &["--base", "base.port"],
+        ),
+        (
+            &["probe", "--base", "emulator", "--seconds", "0"],
+            &["--seconds"],
+        ),
+        (
+            &["emulate", "--profile", "roomba"],
+            &["--profile", "amigobot"],
+        ),
+        (&["listen", "--sim", "--band", "2200..1800"], &["--band"]),
+        (
+            &["inspect", "x.json", "--grid", "1"],
+            &["--grid", "2..=101"],
+        ),
+    ] {
+        check(args, needles);
+    }
+}
+
+#[test]
+fn cross_table_and_cross_flag_mistakes_exit_2_before_anything_opens() {
+    let d = dir();
+    let write = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    // The simulated ears with a real robot's port.
+    let sim_serial = write("sim-serial.toml", "[base]\nport = \"/dev/ttyNOPE\"\n");
+    check(
+        &["run", "--config", &sim_serial],
+        &[
+            "sim-serial.toml",
+            "ears.source",
+            "emulator:p3dx",
+            "/dev/ttyNOPE",
+        ],
+    );
+    // A sound card in virtual time.
+    let robot = write(
+        "robot.toml",
+        &format!("{ROBOT}[base]\nport = \"/dev/ttyNOPE\"\n"),
+    );
+    check(
+        &["run", "--fast", "--config", &robot],
+        &["--fast", "ears.source"],
+    );
+    check(&["calibrate", "--fast", "--config", &robot], &["--fast"]);
+    // The simulated robot calibrated in real time.
+    check(&["calibrate", "--yes"], &["--fast"]);
+    // The course on a real robot's config.
+    check(&["course", "--config", &robot], &["course", "simulated"]);
+    // A calibration profile that is not there: named, before the base or the card opens.
+    let uncal = write(
+        "uncalibrated.toml",
+        "[ears]\nsource = \"cpal\"\ndevice = \"no-such-card\"\ncalibration = \"nope-cal.toml\"\n\
+         [run]\nfar_level = 0.3\nstop_level = 0.6\nobserver_band = [0.3, 0.7]\n\
+         [base]\nport = \"/dev/ttyNOPE\"\n",
+    );
+    check(
+        &["run", "--config", &uncal],
+        &["nope-cal.toml", "earshot calibrate"],
+    );
+    // A corrupt one, likewise.
+    std::fs::write(d.join("nope-cal.toml"), "device = 3\n").unwrap();
+    check(
+        &["run", "--config", &uncal],
+        &["nope-cal.toml", "calibration profile"],
+    );
+}
