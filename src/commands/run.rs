@@ -210,8 +210,9 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     };
     let start = tokio::time::Instant::now();
     let mut ticker = Ticker::new(cfg.run.tick).on_signal();
-    if duration.is_finite() {
-        ticker = ticker.until(Duration::from_secs_f64(duration));
+    // A duration too long for a `Duration` (or infinite: a robot's daemon) has no end.
+    if let Ok(d) = Duration::try_from_secs_f64(duration) {
+        ticker = ticker.until(d);
     }
     let outcome = rt
         .drive(&mut ticker, |rt, rec| {
