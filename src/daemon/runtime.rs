@@ -166,11 +166,6 @@ impl Runtime {
         self
     }
 
-    /// Where training jobs run.
-    pub fn set_training_policy(&mut self, policy: Policy) {
-        self.trainer.set_policy(policy);
-    }
-
     /// The loop's settings.
     pub fn config(&self) -> &LoopConfig {
         &self.cfg
@@ -408,8 +403,9 @@ impl Runtime {
                 Err(e) => tracing::error!("{:#}", anyhow::Error::from(e)),
             }
         }
+        // `run` logs every event at info as it writes events.jsonl; this is for the rest.
         for e in &self.events[from..] {
-            tracing::info!("t={t:.1} s: {}", describe(e));
+            tracing::debug!("t={t:.1} s: {}", describe(e));
         }
     }
 

@@ -67,16 +67,6 @@ impl Trainer {
         }
     }
 
-    /// The policy.
-    pub fn policy(&self) -> Policy {
-        self.policy
-    }
-
-    /// Sets the policy (for jobs started from now on).
-    pub fn set_policy(&mut self, policy: Policy) {
-        self.policy = policy;
-    }
-
     /// Whether a job is in flight.
     pub fn busy(&self) -> bool {
         self.pending.is_some()
