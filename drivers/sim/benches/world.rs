@@ -1,9 +1,33 @@
-//! World synthesis of 48 kHz stereo: a moving leader heard by a moving follower, with noise.
-//! Throughput in frames per second: divide by 48 000 for the real-time factor.
+//! World synthesis of 48 kHz stereo: a moving leader heard by a moving follower, with noise,
+//! in the open (the phasor path) and in the rooms (image sources and the diffuse tail).
+//! Throughput in frames per second; each room case also prints its real-time factor.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use earshot_base::Pose2;
-use earshot_sim::{AcousticConfig, Acoustics};
+use earshot_sim::{AcousticConfig, Acoustics, RoomConfig, Signal};
+
+/// One second in 100 ms spans (a control tick's), both robots moving.
+fn second(a: &mut Acoustics, out: &mut Vec<f32>, block: usize) {
+    let frames = 48_000usize;
+    out.clear();
+    for k in 0..frames / block {
+        let t0 = k as f64 * block as f64 / 48_000.0;
+        let t1 = t0 + block as f64 / 48_000.0;
+        let pose = |t: f64, dx: f64| Pose2 {
+            x_m: 4.0 + dx + 0.3 * t,
+            y_m: 3.0 + 0.2 * (0.5 * t).sin(),
+            yaw_rad: 0.1 * (0.5 * t).cos(),
+        };
+        a.synthesize(
+            pose(t0, 1.5),
+            pose(t1, 1.5),
+            pose(t0, 0.0),
+            pose(t1, 0.0),
+            block,
+            out,
+        );
+    }
+}
 
 fn world(c: &mut Criterion) {
     let cfg = AcousticConfig::default();
@@ -13,6 +37,25 @@ fn world(c: &mut Criterion) {
     let mut out = Vec::with_capacity(2 * frames);
     let mut g = c.benchmark_group("world");
     g.throughput(Throughput::Elements(frames as u64));
+    for room in ["lab", "hall"] {
+        for signal in ["tone", "beacon"] {
+            let mut a = Acoustics::new(AcousticConfig {
+                room: RoomConfig::preset(room).unwrap(),
+                signal: Signal::named(signal, 2000.0).unwrap(),
+                ..AcousticConfig::default()
+            });
+            let name = format!("synthesize 48k stereo in the {room}, {signal}, 100 ms spans, 1 s");
+            g.bench_function(&name, |b| b.iter(|| second(&mut a, &mut out, 4800)));
+            let t = std::time::Instant::now();
+            for _ in 0..5 {
+                second(&mut a, &mut out, 4800);
+            }
+            println!(
+                "real-time factor, {room} {signal}: {:.0}x",
+                5.0 / t.elapsed().as_secs_f64()
+            );
+        }
+    }
     g.bench_function("synthesize 48k stereo, 10 ms spans, 1 s", |b| {
         b.iter(|| {
             out.clear();

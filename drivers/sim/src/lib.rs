@@ -5,17 +5,23 @@
 //! - [`emulator`]: that robot served over a pseudo-terminal, TCP or an in-memory pipe, with
 //!   fault injection; its pose is the ground truth the acoustic world shares;
 //! - [`course`]: the leader and its course (the paper's two-lap rectangle by default);
-//! - [`acoustics`]: the leader as a tone source heard by two ears, synthesized as PCM;
+//! - [`signal`]: what the leader's speaker plays (tone, band noise, chirped beacon);
+//! - [`room`]: a shoebox room — image sources and a diffuse tail at the room's RT60;
+//! - [`acoustics`]: the leader heard by two ears, in the open or in the room, as PCM;
 //! - [`world`]: all of it on one clock, and the mock ears that feed the real FFT path.
 
 pub mod acoustics;
 pub mod course;
 pub mod emulator;
 pub mod robot;
+pub mod room;
+pub mod signal;
 pub mod world;
 
 pub use acoustics::{AcousticConfig, Acoustics, Directivity, Distractor};
 pub use course::{Leader, LeaderPath};
 pub use emulator::{Emulator, Faults, LinkStats, PtyServer, TcpServer};
 pub use robot::{Conditions, Robot, RobotConfig, RobotSnapshot, Session};
+pub use room::{RoomConfig, Tail};
+pub use signal::{Signal, SignalGen};
 pub use world::{Change, Scheduled, SimEars, World, WorldConfig, SIM_EARS_NAME};

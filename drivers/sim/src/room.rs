@@ -1,0 +1,399 @@
+//! A shoebox room around the world: early reflections by the image-source method (Allen &
+//! Berkley, JASA 1979) up to a configurable order, and a diffuse late tail from a feedback
+//! delay network (Jot) that decays at the room's RT60 and is decorrelated between the ears.
+//!
+//! Walls absorb uniformly; their reflection coefficient comes from the RT60 by inverting
+//! Eyring's formula, T60 = 0.161·V / (−S·ln(1 − α)), which is the decay an image-source
+//! response actually has (each reflection keeps 1 − α of the energy, one reflection per mean
+//! free path 4V/S). The tail's energy is the diffuse field's that arrives after the images
+//! stop: the steady-state reverberant mean square is 16π/R times the direct sound's at 1 m
+//! (R = S·α/(1 − α), the room constant), and of an exponential decay the share after t is
+//! exp(−13.8·t/T60). The tail is not frequency dependent and does not move with the robot:
+//! the standing-wave pattern a tone makes as the robot drives comes from the images.
+
+use serde::{Deserialize, Serialize};
+
+/// The room's settings (world frame: the room spans `origin_m` to `origin_m + size_m` in
+/// x and y, the floor at z = 0).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoomConfig {
+    /// Length (x), width (y), height (z), m.
+    pub size_m: (f64, f64, f64),
+    /// The room's corner of least x and y, in the world frame, m.
+    pub origin_m: (f64, f64),
+    /// Reverberation time, s (−60 dB).
+    pub rt60_s: f64,
+    /// Highest image order (reflections per path) synthesized as discrete arrivals.
+    pub image_order: u32,
+    /// Whether the diffuse tail after the images is synthesized.
+    pub diffuse_tail: bool,
+    /// Height of the ears and of the leader's speaker, m.
+    pub height_m: f64,
+}
+
+/// The named rooms.
+pub const PRESETS: [&str; 3] = ["anechoic", "lab", "hall"];
+
+/// Allowed reverberation times, s.
+pub const RT60_RANGE_S: (f64, f64) = (0.1, 3.0);
+
+/// Allowed image orders.
+pub const MAX_IMAGE_ORDER: u32 = 6;
+
+impl RoomConfig {
+    /// A named room, its corner at `origin_m`; `anechoic` is no room (`None`).
+    pub fn preset(name: &str) -> Option<Option<RoomConfig>> {
+        let room = |size_m, rt60_s| RoomConfig {
+            size_m,
+            origin_m: (0.0, 0.0),
+            rt60_s,
+            image_order: 2,
+            diffuse_tail: true,
+            height_m: 0.4,
+        };
+        match name {
+            "anechoic" => Some(None),
+            "lab" => Some(Some(room((10.0, 7.0, 3.0), 0.4))),
+            "hall" => Some(Some(room((18.0, 12.0, 5.0), 0.9))),
+            _ => None,
+        }
+    }
+
+    /// Checks the settings; the message names the field, its value and the range.
+    pub fn validate(&self) -> Result<(), String> {
+        let (x, y, z) = self.size_m;
+        for (name, v, lo, hi) in [
+            ("size_m x", x, 2.0, 100.0),
+            ("size_m y", y, 2.0, 100.0),
+            ("size_m z", z, 2.0, 30.0),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(format!(
+                    "{name} = {v} m is out of range; allowed: {lo}..={hi} m"
+                ));
+            }
+        }
+        let (lo, hi) = RT60_RANGE_S;
+        if !(self.rt60_s.is_finite() && (lo..=hi).contains(&self.rt60_s)) {
+            return Err(format!(
+                "rt60_s = {} s is out of range; allowed: {lo}..={hi} s",
+                self.rt60_s
+            ));
+        }
+        // Eyring cannot give a T60 shorter than a fully absorbent room's.
+        if self.absorption() >= 0.99 {
+            return Err(format!(
+                "rt60_s = {} s is too short for a {x} × {y} × {z} m room (its walls would \
+                 absorb {:.0} %); allowed: at least {:.2} s",
+                self.rt60_s,
+                100.0 * self.absorption(),
+                0.161 * self.volume_m3() / (-self.surface_m2() * 0.01f64.ln())
+            ));
+        }
+        if self.image_order > MAX_IMAGE_ORDER {
+            return Err(format!(
+                "image_order = {} is out of range; allowed: 0..={MAX_IMAGE_ORDER}",
+                self.image_order
+            ));
+        }
+        if !(self.height_m.is_finite() && self.height_m > 0.0 && self.height_m < z) {
+            return Err(format!(
+                "height_m = {} m must be inside the room (0..{z} m)",
+                self.height_m
+            ));
+        }
+        if !(self.origin_m.0.is_finite() && self.origin_m.1.is_finite()) {
+            return Err("origin_m must be finite".into());
+        }
+        Ok(())
+    }
+
+    /// Volume, m³.
+    pub fn volume_m3(&self) -> f64 {
+        self.size_m.0 * self.size_m.1 * self.size_m.2
+    }
+
+    /// Wall, floor and ceiling area, m².
+    pub fn surface_m2(&self) -> f64 {
+        let (x, y, z) = self.size_m;
+        2.0 * (x * y + x * z + y * z)
+    }
+
+    /// The walls' energy absorption α from Eyring: α = 1 − exp(−0.161·V / (S·T60)).
+    pub fn absorption(&self) -> f64 {
+        1.0 - (-0.161 * self.volume_m3() / (self.surface_m2() * self.rt60_s)).exp()
+    }
+
+    /// The walls' pressure reflection coefficient β = √(1 − α).
+    pub fn reflection(&self) -> f64 {
+        (1.0 - self.absorption()).sqrt()
+    }
+
+    /// The room constant R = S·α / (1 − α), m².
+    pub fn room_constant_m2(&self) -> f64 {
+        let a = self.absorption();
+        self.surface_m2() * a / (1.0 - a)
+    }
+
+    /// Mean free path between reflections, 4V/S, m.
+    pub fn mean_free_path_m(&self) -> f64 {
+        4.0 * self.volume_m3() / self.surface_m2()
+    }
+
+    /// Whether a point (world frame, m) is at least `margin_m` inside the walls.
+    pub fn contains(&self, x_m: f64, y_m: f64, margin_m: f64) -> bool {
+        let (ox, oy) = self.origin_m;
+        x_m >= ox + margin_m
+            && x_m <= ox + self.size_m.0 - margin_m
+            && y_m >= oy + margin_m
+            && y_m <= oy + self.size_m.1 - margin_m
+    }
+
+    /// The room's extent in x and y, (min, max) each, world frame.
+    pub fn extent(&self) -> ((f64, f64), (f64, f64)) {
+        let (ox, oy) = self.origin_m;
+        ((ox, ox + self.size_m.0), (oy, oy + self.size_m.1))
+    }
+
+    /// Every image of a source at `src` (world frame, z included) up to the configured
+    /// order: its position and its reflection count. Along one axis of length L with the
+    /// source at s (from the wall at 0), image m sits at m·L + s for even m and
+    /// (m + 1)·L − s for odd m, after |m| reflections; an image's order is the sum over
+    /// the three axes (Allen & Berkley's lattice, enumerated by index).
+    pub fn images(&self, src: [f64; 3], out: &mut Vec<([f64; 3], u32)>) {
+        out.clear();
+        let n = self.image_order as i64;
+        let (ox, oy) = self.origin_m;
+        let rel = [src[0] - ox, src[1] - oy, src[2]];
+        let len = [self.size_m.0, self.size_m.1, self.size_m.2];
+        let axis = |m: i64, k: usize| -> f64 {
+            if m.rem_euclid(2) == 0 {
+                m as f64 * len[k] + rel[k]
+            } else {
+                (m + 1) as f64 * len[k] - rel[k]
+            }
+        };
+        for mx in -n..=n {
+            for my in -(n - mx.abs())..=(n - mx.abs()) {
+                let rest = n - mx.abs() - my.abs();
+                for mz in -rest..=rest {
+                    let order = (mx.abs() + my.abs() + mz.abs()) as u32;
+                    out.push(([axis(mx, 0) + ox, axis(my, 1) + oy, axis(mz, 2)], order));
+                }
+            }
+        }
+    }
+
+    /// When the tail takes over from the images, s after emission: one mean free path per
+    /// order beyond the last synthesized one.
+    pub fn tail_start_s(&self, speed_of_sound_m_s: f64) -> f64 {
+        f64::from(self.image_order + 1) * self.mean_free_path_m() / speed_of_sound_m_s
+    }
+
+    /// The tail's energy relative to the direct sound's at 1 m (omni): the diffuse field's
+    /// 16π/R, of which the share after [`Self::tail_start_s`].
+    pub fn tail_energy(&self, speed_of_sound_m_s: f64) -> f64 {
+        16.0 * std::f64::consts::PI / self.room_constant_m2()
+            * (-6.0 * std::f64::consts::LN_10 * self.tail_start_s(speed_of_sound_m_s) / self.rt60_s)
+                .exp()
+    }
+}
+
+/// Lines of the feedback delay network.
+const LINES: usize = 8;
+/// Their lengths at 48 kHz, samples (primes, 21–60 ms: dense echoes, no common period).
+const LINE_SAMPLES_48K: [usize; LINES] = [1031, 1327, 1523, 1801, 2053, 2339, 2579, 2861];
+
+/// The diffuse tail: an 8-line feedback delay network with a Hadamard feedback matrix, each
+/// line attenuated by 10^(−3·m/(fs·T60)) per pass so every mode decays 60 dB in T60; the
+/// ears listen through two orthogonal output vectors, so their tails are decorrelated.
+/// Output energy is normalized: the impulse response of each ear has unit energy.
+#[derive(Debug, Clone)]
+pub struct Tail {
+    lines: [Vec<f64>; LINES],
+    pos: [usize; LINES],
+    gain: [f64; LINES],
+    /// Output scale per ear (unit impulse-response energy).
+    norm: [f64; 2],
+}
+
+/// The Walsh–Hadamard transform of 8 values, scaled to be orthonormal.
+fn hadamard(v: &mut [f64; LINES]) {
+    let mut h = 1;
+    while h < LINES {
+        for i in (0..LINES).step_by(2 * h) {
+            for j in i..i + h {
+                let (a, b) = (v[j], v[j + h]);
+                v[j] = a + b;
+                v[j + h] = a - b;
+            }
+        }
+        h *= 2;
+    }
+    let s = 1.0 / (LINES as f64).sqrt();
+    for x in v.iter_mut() {
+        *x *= s;
+    }
+}
+
+/// Input and output sign patterns (rows of an 8×8 Hadamard matrix: orthogonal).
+const INPUT: [f64; LINES] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
+const OUT_LEFT: [f64; LINES] = [1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0];
+const OUT_RIGHT: [f64; LINES] = [1.0, 1.0, -1.0, -1.0, 1.0, 1.0, -1.0, -1.0];
+
+impl Tail {
+    /// A silent tail for a room of `rt60_s` at `sample_rate_hz`.
+    pub fn new(rt60_s: f64, sample_rate_hz: u32) -> Self {
+        let fs = f64::from(sample_rate_hz);
+        let lens = LINE_SAMPLES_48K.map(|m| ((m as f64 * fs / 48_000.0).round() as usize).max(2));
+        let gain = lens.map(|m| 10f64.powf(-3.0 * m as f64 / (fs * rt60_s)));
+        let mut t = Tail {
+            lines: lens.map(|m| vec![0.0; m]),
+            pos: [0; LINES],
+            gain,
+            norm: [1.0, 1.0],
+        };
+        // Measure the impulse response's energy per ear (to −80 dB) and normalize it.
+        let mut probe = t.clone();
+        let mut e = [0.0; 2];
+        let n = (rt60_s * fs * 4.0 / 3.0) as usize + 4 * lens[LINES - 1];
+        for i in 0..n {
+            let (l, r) = probe.run(if i == 0 { 1.0 } else { 0.0 });
+            e[0] += l * l;
+            e[1] += r * r;
+        }
+        t.norm = [1.0 / e[0].sqrt(), 1.0 / e[1].sqrt()];
+        t
+    }
+
+    /// One sample in (the source's signal), the two ears' tail samples out.
+    #[inline]
+    pub fn run(&mut self, x: f64) -> (f64, f64) {
+        let mut y = [0.0; LINES];
+        for (k, v) in y.iter_mut().enumerate() {
+            *v = self.lines[k][self.pos[k]] * self.gain[k];
+        }
+        let (mut l, mut r) = (0.0, 0.0);
+        for k in 0..LINES {
+            l += OUT_LEFT[k] * y[k];
+            r += OUT_RIGHT[k] * y[k];
+        }
+        hadamard(&mut y);
+        for k in 0..LINES {
+            self.lines[k][self.pos[k]] = y[k] + INPUT[k] * x;
+            self.pos[k] += 1;
+            if self.pos[k] == self.lines[k].len() {
+                self.pos[k] = 0;
+            }
+        }
+        (l * self.norm[0], r * self.norm[1])
+    }
+
+    /// Samples from input to first output (the shortest line).
+    pub fn latency_samples(&self) -> usize {
+        self.lines[0].len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lab() -> RoomConfig {
+        RoomConfig::preset("lab").unwrap().unwrap()
+    }
+
+    #[test]
+    fn eyring_inverted_gives_back_the_rt60() {
+        for name in ["lab", "hall"] {
+            let r = RoomConfig::preset(name).unwrap().unwrap();
+            let t = 0.161 * r.volume_m3() / (-r.surface_m2() * (1.0 - r.absorption()).ln());
+            assert!((t - r.rt60_s).abs() < 1e-12, "{name}: {t}");
+            assert!(r.validate().is_ok());
+        }
+    }
+
+    #[test]
+    fn image_count_is_the_octahedral_number() {
+        let mut v = Vec::new();
+        for (order, count) in [(0, 1), (1, 7), (2, 25), (3, 63)] {
+            let r = RoomConfig {
+                image_order: order,
+                ..lab()
+            };
+            r.images([2.0, 3.0, 0.4], &mut v);
+            assert_eq!(v.len(), count);
+        }
+    }
+
+    #[test]
+    fn first_order_images_mirror_each_wall() {
+        let r = RoomConfig {
+            image_order: 1,
+            origin_m: (-1.0, -2.0),
+            ..lab()
+        };
+        let mut v = Vec::new();
+        r.images([1.0, 1.0, 0.4], &mut v);
+        let mut firsts: Vec<[f64; 3]> = v.iter().filter(|i| i.1 == 1).map(|i| i.0).collect();
+        firsts.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        // Walls at x = −1 and 9, y = −2 and 5, z = 0 and 3.
+        let want = [
+            [-3.0, 1.0, 0.4],
+            [1.0, -5.0, 0.4],
+            [1.0, 1.0, -0.4],
+            [1.0, 1.0, 5.6],
+            [1.0, 9.0, 0.4],
+            [17.0, 1.0, 0.4],
+        ];
+        for (a, b) in firsts.iter().zip(want) {
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() < 1e-12, "{firsts:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_tails_ears_are_decorrelated_and_decay_at_the_rt60() {
+        let mut t = Tail::new(0.5, 48_000);
+        let n = 48_000;
+        let ir: Vec<(f64, f64)> = (0..n)
+            .map(|i| t.run(if i == 0 { 1.0 } else { 0.0 }))
+            .collect();
+        let el: f64 = ir.iter().map(|p| p.0 * p.0).sum();
+        let er: f64 = ir.iter().map(|p| p.1 * p.1).sum();
+        let c: f64 = ir.iter().map(|p| p.0 * p.1).sum();
+        assert!(
+            (el - 1.0).abs() < 0.01 && (er - 1.0).abs() < 0.01,
+            "{el} {er}"
+        );
+        assert!(c.abs() < 0.1, "correlation {c}");
+        // Energy in 100–200 ms against 300–400 ms: 200 ms at 120 dB/s is 24 dB.
+        let e = |a: usize, b: usize| ir[a..b].iter().map(|p| p.0 * p.0).sum::<f64>();
+        let drop = 10.0 * (e(4800, 9600) / e(14_400, 19_200)).log10();
+        assert!((drop - 24.0).abs() < 2.0, "{drop} dB");
+    }
+
+    #[test]
+    fn validation_names_the_field_and_range() {
+        let e = RoomConfig {
+            rt60_s: 9.0,
+            ..lab()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("rt60_s = 9") && e.contains("0.1..=3"), "{e}");
+        let e = RoomConfig {
+            size_m: (100.0, 100.0, 30.0),
+            rt60_s: 0.2,
+            height_m: 0.4,
+            ..lab()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("too short"), "{e}");
+        assert!(RoomConfig::preset("gym").is_none());
+        assert!(lab().contains(1.0, 1.0, 1.0) && !lab().contains(0.5, 3.0, 1.0));
+    }
+}

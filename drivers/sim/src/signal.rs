@@ -1,0 +1,376 @@
+//! The leader's signal: what its speaker plays, as a stream of samples of unit mean square
+//! (so `source_level_db` alone sets how loud it is). The same generator feeds the
+//! simulated room and `earshot beacon`'s sound card.
+
+use std::sync::Arc;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use realfft::num_complex::Complex;
+use realfft::{ComplexToReal, RealFftPlanner};
+use serde::{Deserialize, Serialize};
+
+/// What the leader's speaker plays.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Signal {
+    /// A steady sine at the acoustics' `tone_hz`: the paper's signal.
+    Tone,
+    /// Steady band-limited Gaussian noise, flat inside the band.
+    Noise {
+        /// Lower edge, Hz.
+        low_hz: f64,
+        /// Upper edge, Hz.
+        high_hz: f64,
+    },
+    /// A beacon: a linear up-chirp from `low_hz` to `high_hz` lasting `sweep_ms`, with
+    /// 1 ms raised-cosine ramps, once every `period_ms`. Its onsets are what the precedence
+    /// cues listen for: the direct sound arrives before any reflection.
+    Chirp {
+        /// Start frequency, Hz.
+        low_hz: f64,
+        /// End frequency, Hz.
+        high_hz: f64,
+        /// Sweep length, ms.
+        sweep_ms: f64,
+        /// Repetition period, ms.
+        period_ms: f64,
+    },
+    /// One unit sample at t = 0, then silence: for measuring a room's impulse response.
+    Impulse,
+}
+
+impl Signal {
+    /// The names `[leader] signal` and `--signal` accept.
+    pub const NAMES: [&'static str; 4] = ["tone", "noise", "wide-noise", "beacon"];
+
+    /// A named signal around the tone frequency `tone_hz`: `tone` (the paper's), `noise`
+    /// (±10 % band noise), `wide-noise` (1–4 kHz) and `beacon` (1–4 kHz chirps of 20 ms
+    /// every 100 ms).
+    pub fn named(name: &str, tone_hz: f64) -> Option<Signal> {
+        Some(match name {
+            "tone" => Signal::Tone,
+            "noise" => Signal::Noise {
+                low_hz: 0.9 * tone_hz,
+                high_hz: 1.1 * tone_hz,
+            },
+            "wide-noise" => Signal::Noise {
+                low_hz: 1000.0,
+                high_hz: 4000.0,
+            },
+            "beacon" => Signal::Chirp {
+                low_hz: 1000.0,
+                high_hz: 4000.0,
+                sweep_ms: 20.0,
+                period_ms: 100.0,
+            },
+            _ => return None,
+        })
+    }
+
+    /// The band the signal occupies, Hz (the tone's: ±10 %, as the ears' default band).
+    pub fn band_hz(&self, tone_hz: f64) -> (f64, f64) {
+        match *self {
+            Signal::Tone | Signal::Impulse => (0.9 * tone_hz, 1.1 * tone_hz),
+            Signal::Noise { low_hz, high_hz }
+            | Signal::Chirp {
+                low_hz, high_hz, ..
+            } => (low_hz, high_hz),
+        }
+    }
+
+    /// Checks the settings against the sample rate; the message names the bad field.
+    pub fn validate(&self, sample_rate_hz: u32) -> Result<(), String> {
+        let nyquist = f64::from(sample_rate_hz) / 2.0;
+        let band = |lo: f64, hi: f64| {
+            if lo.is_finite() && hi.is_finite() && 20.0 <= lo && lo < hi && hi < nyquist {
+                Ok(())
+            } else {
+                Err(format!(
+                    "band {lo}..{hi} Hz must satisfy 20 <= low < high < {nyquist} Hz (Nyquist)"
+                ))
+            }
+        };
+        match *self {
+            Signal::Tone | Signal::Impulse => Ok(()),
+            Signal::Noise { low_hz, high_hz } => band(low_hz, high_hz),
+            Signal::Chirp {
+                low_hz,
+                high_hz,
+                sweep_ms,
+                period_ms,
+            } => {
+                band(low_hz, high_hz)?;
+                if !(sweep_ms.is_finite() && (3.0..=period_ms).contains(&sweep_ms)) {
+                    return Err(format!(
+                        "sweep_ms = {sweep_ms} must be in 3..=period_ms ({period_ms})"
+                    ));
+                }
+                if !(period_ms.is_finite() && (10.0..=2000.0).contains(&period_ms)) {
+                    return Err(format!("period_ms = {period_ms} must be in 10..=2000"));
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Length of a noise frame, samples (overlap-added at half a frame).
+const NOISE_FRAME: usize = 4096;
+
+/// Band noise by overlap-add: each frame is a random spectrum (complex Gaussian in the band's
+/// bins, zero elsewhere) made real by an inverse FFT, windowed by a sine window; frames half
+/// a frame apart sum to stationary noise (the sine window's squares sum to one) whose
+/// spectrum is the band's, its edges blurred by the window's resolution (~12 Hz at 48 kHz).
+#[derive(Clone)]
+struct BandNoise {
+    ifft: Arc<dyn ComplexToReal<f64>>,
+    bins: (usize, usize),
+    window: Vec<f64>,
+    /// The previous frame's second half, windowed.
+    carry: Vec<f64>,
+    /// The hop being played, and the next sample's index in it.
+    hop: Vec<f64>,
+    at: usize,
+    scale: f64,
+    spectrum: Vec<Complex<f64>>,
+    frame: Vec<f64>,
+}
+
+impl BandNoise {
+    fn new(fs: f64, low_hz: f64, high_hz: f64) -> Self {
+        let n = NOISE_FRAME;
+        let ifft = RealFftPlanner::<f64>::new().plan_fft_inverse(n);
+        let bin = |hz: f64| ((hz * n as f64 / fs).round() as usize).clamp(1, n / 2 - 1);
+        let bins = (bin(low_hz), bin(high_hz).max(bin(low_hz)));
+        let k = (bins.1 - bins.0 + 1) as f64;
+        Self {
+            spectrum: ifft.make_input_vec(),
+            frame: ifft.make_output_vec(),
+            ifft,
+            bins,
+            window: (0..n)
+                .map(|i| (std::f64::consts::PI * i as f64 / n as f64).sin())
+                .collect(),
+            carry: vec![0.0; n / 2],
+            hop: vec![0.0; n / 2],
+            at: n / 2,
+            // Each bin's unit-variance real and imaginary parts give a sample variance of 4
+            // per bin after the (unnormalized) inverse: scale to unit mean square.
+            scale: 1.0 / (4.0 * k).sqrt(),
+        }
+    }
+
+    fn next(&mut self, rng: &mut ChaCha8Rng) -> f64 {
+        if self.at == self.hop.len() {
+            for c in self.spectrum.iter_mut() {
+                *c = Complex::new(0.0, 0.0);
+            }
+            for k in self.bins.0..=self.bins.1 {
+                let re: f64 = StandardNormal.sample(rng);
+                let im: f64 = StandardNormal.sample(rng);
+                self.spectrum[k] = Complex::new(re, im);
+            }
+            self.ifft
+                .process(&mut self.spectrum, &mut self.frame)
+                .expect("lengths from the plan");
+            let half = self.hop.len();
+            for i in 0..half {
+                self.hop[i] = self.carry[i] + self.frame[i] * self.window[i] * self.scale;
+                self.carry[i] = self.frame[half + i] * self.window[half + i] * self.scale;
+            }
+            self.at = 0;
+        }
+        let v = self.hop[self.at];
+        self.at += 1;
+        v
+    }
+}
+
+/// Plays a [`Signal`] sample by sample, deterministic for a seed.
+#[derive(Clone)]
+pub struct SignalGen {
+    signal: Signal,
+    fs: f64,
+    /// Samples produced so far.
+    n: u64,
+    /// Tone phase, rad.
+    phase: f64,
+    rng: ChaCha8Rng,
+    noise: Option<BandNoise>,
+    /// Scale that gives unit mean square (the chirp's duty).
+    scale: f64,
+}
+
+impl SignalGen {
+    /// A generator at sample 0.
+    pub fn new(signal: Signal, sample_rate_hz: u32, seed: u64) -> Self {
+        let fs = f64::from(sample_rate_hz);
+        let mut noise = None;
+        let mut scale = 1.0;
+        match signal {
+            Signal::Noise { low_hz, high_hz } => noise = Some(BandNoise::new(fs, low_hz, high_hz)),
+            Signal::Chirp { .. } => {
+                let period = Self::chirp_period(&signal, fs);
+                let ms: f64 = (0..period)
+                    .map(|i| Self::chirp_at(&signal, fs, i as u64).powi(2))
+                    .sum::<f64>()
+                    / period as f64;
+                scale = 1.0 / ms.sqrt();
+            }
+            Signal::Tone | Signal::Impulse => {}
+        }
+        Self {
+            signal,
+            fs,
+            n: 0,
+            phase: 0.0,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5167_4e41_4c00_0000),
+            noise,
+            scale,
+        }
+    }
+
+    /// The signal played.
+    pub fn signal(&self) -> Signal {
+        self.signal
+    }
+
+    fn chirp_period(signal: &Signal, fs: f64) -> usize {
+        match *signal {
+            Signal::Chirp { period_ms, .. } => ((period_ms * 1e-3 * fs).round() as usize).max(1),
+            _ => 1,
+        }
+    }
+
+    /// The unscaled chirp at sample `n`.
+    fn chirp_at(signal: &Signal, fs: f64, n: u64) -> f64 {
+        let Signal::Chirp {
+            low_hz,
+            high_hz,
+            sweep_ms,
+            ..
+        } = *signal
+        else {
+            return 0.0;
+        };
+        let period = Self::chirp_period(signal, fs) as u64;
+        let t = (n % period) as f64 / fs;
+        let len = sweep_ms * 1e-3;
+        if t >= len {
+            return 0.0;
+        }
+        let ramp = 1e-3f64.min(len / 2.0);
+        let env = if t < ramp {
+            0.5 * (1.0 - (std::f64::consts::PI * t / ramp).cos())
+        } else if t > len - ramp {
+            0.5 * (1.0 - (std::f64::consts::PI * (len - t) / ramp).cos())
+        } else {
+            1.0
+        };
+        let phase = std::f64::consts::TAU * (low_hz * t + (high_hz - low_hz) * t * t / (2.0 * len));
+        env * phase.sin()
+    }
+
+    /// The next sample; a tone plays at `tone_hz` now (phase-continuous when it changes).
+    pub fn next(&mut self, tone_hz: f64) -> f64 {
+        let n = self.n;
+        self.n += 1;
+        match self.signal {
+            Signal::Tone => {
+                let v = std::f64::consts::SQRT_2 * self.phase.sin();
+                self.phase = (self.phase + std::f64::consts::TAU * tone_hz / self.fs)
+                    .rem_euclid(std::f64::consts::TAU);
+                v
+            }
+            Signal::Noise { .. } => match &mut self.noise {
+                Some(noise) => noise.next(&mut self.rng),
+                None => 0.0,
+            },
+            Signal::Chirp { .. } => Self::chirp_at(&self.signal, self.fs, n) * self.scale,
+            Signal::Impulse => {
+                if n == 0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mean_square(signal: Signal, n: usize) -> f64 {
+        let mut g = SignalGen::new(signal, 48_000, 3);
+        (0..n).map(|_| g.next(2000.0).powi(2)).sum::<f64>() / n as f64
+    }
+
+    #[test]
+    fn every_signal_but_the_impulse_has_unit_mean_square() {
+        for name in Signal::NAMES {
+            let s = Signal::named(name, 2000.0).unwrap();
+            let ms = mean_square(s, 96_000);
+            assert!((ms - 1.0).abs() < 0.05, "{name}: {ms}");
+        }
+    }
+
+    #[test]
+    fn band_noise_stays_in_its_band() {
+        // A naive DFT of 1 s: the power inside 1.8–2.2 kHz against the whole.
+        let s = Signal::named("noise", 2000.0).unwrap();
+        let mut g = SignalGen::new(s, 8000, 1);
+        let x: Vec<f64> = (0..8000).map(|_| g.next(2000.0)).collect();
+        let mut inside = 0.0;
+        let mut total = 0.0;
+        for k in 1..4000 {
+            let w = std::f64::consts::TAU * k as f64 / 8000.0;
+            let (re, im) = x.iter().enumerate().fold((0.0, 0.0), |(re, im), (n, v)| {
+                (re + v * (w * n as f64).cos(), im - v * (w * n as f64).sin())
+            });
+            let p = re * re + im * im;
+            total += p;
+            if (1800..=2200).contains(&k) {
+                inside += p;
+            }
+        }
+        assert!(inside / total > 0.97, "{}", inside / total);
+    }
+
+    #[test]
+    fn the_beacon_is_silent_between_chirps_and_repeats() {
+        let s = Signal::named("beacon", 2000.0).unwrap();
+        let mut g = SignalGen::new(s, 48_000, 1);
+        let x: Vec<f64> = (0..9600).map(|_| g.next(2000.0)).collect();
+        // 20 ms on, 80 ms off, period 4800 samples.
+        assert!(x[960..4800].iter().all(|v| *v == 0.0));
+        assert!(x[100..900].iter().any(|v| v.abs() > 1.0));
+        assert_eq!(&x[..4800], &x[4800..]);
+    }
+
+    #[test]
+    fn names_and_validation() {
+        assert!(Signal::named("sine", 2000.0).is_none());
+        assert!(Signal::Noise {
+            low_hz: 3000.0,
+            high_hz: 1000.0
+        }
+        .validate(48_000)
+        .is_err());
+        assert!(Signal::named("beacon", 2000.0)
+            .unwrap()
+            .validate(48_000)
+            .is_ok());
+        assert!(Signal::Chirp {
+            low_hz: 1000.0,
+            high_hz: 4000.0,
+            sweep_ms: 200.0,
+            period_ms: 100.0
+        }
+        .validate(48_000)
+        .is_err());
+    }
+}
