@@ -69,6 +69,8 @@ pub enum Resolved {
         /// JSON output.
         json: bool,
     },
+    /// `room`.
+    Room(crate::commands::room::RoomOptions),
     /// `listen`.
     Listen {
         /// Device or the simulated world.
@@ -323,6 +325,35 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             json,
         },
         Cmd::Devices { json } => Resolved::Devices { json },
+        Cmd::Room {
+            config,
+            room,
+            room_size,
+            rt60,
+            robot,
+            distance,
+            bearings,
+            signal,
+            seconds,
+            image_order,
+            seed,
+            json,
+            plot,
+        } => Resolved::Room(resolve_room(RoomFlags {
+            config,
+            room,
+            room_size,
+            rt60,
+            robot,
+            distance,
+            bearings,
+            signal,
+            seconds,
+            image_order,
+            seed,
+            json,
+            plot,
+        })?),
         Cmd::Listen {
             device,
             sim,
@@ -547,5 +578,124 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             side_m,
             speed_m_s,
         },
+    })
+}
+
+/// `earshot room`'s flags, as parsed.
+struct RoomFlags {
+    config: Option<PathBuf>,
+    room: Option<String>,
+    room_size: Option<String>,
+    rt60: Option<f64>,
+    robot: Option<String>,
+    distance: f64,
+    bearings: String,
+    signal: String,
+    seconds: f64,
+    image_order: Option<u32>,
+    seed: u64,
+    json: bool,
+    plot: Option<PathBuf>,
+}
+
+/// Everything `earshot room` needs, checked: an unknown preset or signal, a room out of
+/// range, a robot or leader outside the walls exit 2 before anything is synthesized.
+fn resolve_room(f: RoomFlags) -> Result<crate::commands::room::RoomOptions, ConfigError> {
+    use crate::commands::room as cmd;
+    use earshot_sim::RoomConfig;
+    let o = Overridden::load(f.config.as_deref())?;
+    let cfg = o.validate()?;
+    let world = crate::daemon::rig::apply_world_knobs(&cfg, earshot_sim::WorldConfig::default());
+    let mut acoustics = world.acoustics;
+    acoustics.seed = f.seed;
+    let (mut room, room_name) = match (&f.room, &f.room_size, f.rt60) {
+        (_, Some(size), Some(rt60)) => {
+            let (x, y, z) = cmd::parse_triple(size, "X,Y,Z in metres")
+                .map_err(|e| usage(format!("--room-size: {e}")))?;
+            let base = RoomConfig::preset("lab")
+                .flatten()
+                .expect("lab is a preset");
+            (
+                Some(RoomConfig {
+                    size_m: (x, y, z),
+                    rt60_s: rt60,
+                    height_m: base.height_m.min(z / 2.0),
+                    ..base
+                }),
+                format!("{x}×{y}×{z} m, RT60 {rt60} s"),
+            )
+        }
+        (name, _, _) => {
+            let name = name.clone().unwrap_or_else(|| "lab".into());
+            let room = RoomConfig::preset(&name).ok_or_else(|| {
+                usage(format!(
+                    "--room {name}: not a room; allowed: {}",
+                    earshot_sim::room::PRESETS.join(", ")
+                ))
+            })?;
+            (room, name)
+        }
+    };
+    if let Some(order) = f.image_order {
+        match room.as_mut() {
+            Some(r) => r.image_order = order,
+            None => return Err(usage("--image-order needs a room (not anechoic)")),
+        }
+    }
+    if let Some(r) = &room {
+        r.validate().map_err(|e| usage(format!("the room: {e}")))?;
+    }
+    acoustics.room = room;
+    acoustics.signal = cmd::signal_named(&f.signal, acoustics.tone_hz)
+        .map_err(|e| usage(format!("--signal: {e}")))?;
+    acoustics
+        .signal
+        .validate(acoustics.sample_rate_hz)
+        .map_err(|e| usage(format!("--signal {}: {e}", f.signal)))?;
+    let robot = match (&f.robot, &room) {
+        (Some(text), _) => {
+            let (x, y, h) = cmd::parse_triple(text, "X,Y,HEADING_DEG")
+                .map_err(|e| usage(format!("--robot: {e}")))?;
+            earshot_base::Pose2 {
+                x_m: x,
+                y_m: y,
+                yaw_rad: h.to_radians(),
+            }
+        }
+        (None, Some(r)) => {
+            let ((x0, x1), (y0, y1)) = r.extent();
+            earshot_base::Pose2 {
+                x_m: (x0 + x1) / 2.0,
+                y_m: (y0 + y1) / 2.0,
+                yaw_rad: 0.0,
+            }
+        }
+        (None, None) => earshot_base::Pose2::default(),
+    };
+    if !(f.distance.is_finite() && (0.3..=50.0).contains(&f.distance)) {
+        return Err(usage(format!(
+            "--distance {}: out of range; allowed: 0.3..=50 m",
+            f.distance
+        )));
+    }
+    if !(f.seconds.is_finite() && (0.1..=600.0).contains(&f.seconds)) {
+        return Err(usage(format!(
+            "--seconds {}: out of range; allowed: 0.1..=600 s",
+            f.seconds
+        )));
+    }
+    let bearings_deg =
+        cmd::parse_bearings(&f.bearings).map_err(|e| usage(format!("--bearings: {e}")))?;
+    cmd::check_placement(room.as_ref(), &robot, f.distance, &bearings_deg).map_err(usage)?;
+    Ok(cmd::RoomOptions {
+        acoustics,
+        room_name,
+        signal_name: f.signal,
+        robot,
+        distance_m: f.distance,
+        bearings_deg,
+        seconds: f.seconds,
+        json: f.json,
+        plot: f.plot,
     })
 }

@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod course;
 pub mod ears;
 pub mod learn;
+pub mod room;
 pub mod run;
 
 use std::future::Future;
@@ -71,6 +72,7 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
         )
         .map(|_| ()),
         Resolved::Devices { json } => ears::devices(json),
+        Resolved::Room(opts) => room::room(&opts),
         Resolved::Listen {
             source,
             band,

@@ -1,6 +1,8 @@
 //! earshot-ears: stereo capture (cpal) and per-ear band intensity (real FFT).
 //!
 //! - [`band`]: the sans-IO band meter — Hann window, real FFT, band power per ear, smoothing;
+//! - [`cues`]: direction cues that survive a room — GCC-PHAT time differences and the
+//!   precedence effect's onset cues of a pulsed beacon;
 //! - [`source`]: the PCM seam ([`PcmSource`]), free of any audio backend;
 //! - `capture` (feature `cpal`, on by default): its real side, a cpal input stream into a
 //!   lock-free ring;
@@ -11,6 +13,7 @@
 pub mod band;
 #[cfg(feature = "cpal")]
 pub mod capture;
+pub mod cues;
 pub mod error;
 pub mod source;
 
@@ -20,6 +23,7 @@ pub use capture::{list_input_devices, Capture, CaptureConfig, DeviceInfo};
 /// The audio backend, re-exported so callers pick hosts without a direct dependency.
 #[cfg(feature = "cpal")]
 pub use cpal;
+pub use cues::{GccPhat, Itd, Onset, OnsetConfig, OnsetCues};
 pub use error::EarsError;
 pub use source::PcmSource;
 

@@ -24,9 +24,22 @@ pub enum Signal {
         /// Upper edge, Hz.
         high_hz: f64,
     },
-    /// A beacon: a linear up-chirp from `low_hz` to `high_hz` lasting `sweep_ms`, with
-    /// 1 ms raised-cosine ramps, once every `period_ms`. Its onsets are what the precedence
-    /// cues listen for: the direct sound arrives before any reflection.
+    /// A beacon: bursts of band noise (flat in the band from their first millisecond, so
+    /// every onset carries the whole band) lasting `burst_ms`, with 1 ms raised-cosine
+    /// ramps, once every `period_ms`. Its onsets are what the precedence cues listen for:
+    /// the direct sound arrives before any reflection.
+    Burst {
+        /// Lower edge, Hz.
+        low_hz: f64,
+        /// Upper edge, Hz.
+        high_hz: f64,
+        /// Burst length, ms.
+        burst_ms: f64,
+        /// Repetition period, ms.
+        period_ms: f64,
+    },
+    /// A linear up-chirp from `low_hz` to `high_hz` lasting `sweep_ms`, with
+    /// 1 ms raised-cosine ramps, once every `period_ms`.
     Chirp {
         /// Start frequency, Hz.
         low_hz: f64,
@@ -43,11 +56,11 @@ pub enum Signal {
 
 impl Signal {
     /// The names `[leader] signal` and `--signal` accept.
-    pub const NAMES: [&'static str; 4] = ["tone", "noise", "wide-noise", "beacon"];
+    pub const NAMES: [&'static str; 5] = ["tone", "noise", "wide-noise", "chirp", "beacon"];
 
     /// A named signal around the tone frequency `tone_hz`: `tone` (the paper's), `noise`
-    /// (±10 % band noise), `wide-noise` (1–4 kHz) and `beacon` (1–4 kHz chirps of 20 ms
-    /// every 100 ms).
+    /// (±10 % band noise), `wide-noise` (1–4 kHz), `chirp` (1–4 kHz sweeps of 20 ms every
+    /// 100 ms) and `beacon` (1–4 kHz noise bursts of 20 ms every 100 ms).
     pub fn named(name: &str, tone_hz: f64) -> Option<Signal> {
         Some(match name {
             "tone" => Signal::Tone,
@@ -59,10 +72,16 @@ impl Signal {
                 low_hz: 1000.0,
                 high_hz: 4000.0,
             },
-            "beacon" => Signal::Chirp {
+            "chirp" => Signal::Chirp {
                 low_hz: 1000.0,
                 high_hz: 4000.0,
                 sweep_ms: 20.0,
+                period_ms: 100.0,
+            },
+            "beacon" => Signal::Burst {
+                low_hz: 1000.0,
+                high_hz: 4000.0,
+                burst_ms: 20.0,
                 period_ms: 100.0,
             },
             _ => return None,
@@ -75,6 +94,9 @@ impl Signal {
             Signal::Tone | Signal::Impulse => (0.9 * tone_hz, 1.1 * tone_hz),
             Signal::Noise { low_hz, high_hz }
             | Signal::Chirp {
+                low_hz, high_hz, ..
+            }
+            | Signal::Burst {
                 low_hz, high_hz, ..
             } => (low_hz, high_hz),
         }
@@ -100,11 +122,17 @@ impl Signal {
                 high_hz,
                 sweep_ms,
                 period_ms,
+            }
+            | Signal::Burst {
+                low_hz,
+                high_hz,
+                burst_ms: sweep_ms,
+                period_ms,
             } => {
                 band(low_hz, high_hz)?;
                 if !(sweep_ms.is_finite() && (3.0..=period_ms).contains(&sweep_ms)) {
                     return Err(format!(
-                        "sweep_ms = {sweep_ms} must be in 3..=period_ms ({period_ms})"
+                        "its length ({sweep_ms} ms) must be in 3..=period_ms ({period_ms})"
                     ));
                 }
                 if !(period_ms.is_finite() && (10.0..=2000.0).contains(&period_ms)) {
@@ -139,13 +167,15 @@ struct BandNoise {
 }
 
 impl BandNoise {
-    fn new(fs: f64, low_hz: f64, high_hz: f64) -> Self {
+    /// A generator already in its steady state (one frame overlap-added before the first
+    /// sample, so the start is not a fade-in).
+    fn new(fs: f64, low_hz: f64, high_hz: f64, rng: &mut ChaCha8Rng) -> Self {
         let n = NOISE_FRAME;
         let ifft = RealFftPlanner::<f64>::new().plan_fft_inverse(n);
         let bin = |hz: f64| ((hz * n as f64 / fs).round() as usize).clamp(1, n / 2 - 1);
         let bins = (bin(low_hz), bin(high_hz).max(bin(low_hz)));
         let k = (bins.1 - bins.0 + 1) as f64;
-        Self {
+        let mut noise = Self {
             spectrum: ifft.make_input_vec(),
             frame: ifft.make_output_vec(),
             ifft,
@@ -159,7 +189,11 @@ impl BandNoise {
             // Each bin's unit-variance real and imaginary parts give a sample variance of 4
             // per bin after the (unnormalized) inverse: scale to unit mean square.
             scale: 1.0 / (4.0 * k).sqrt(),
+        };
+        for _ in 0..n / 2 {
+            let _ = noise.next(rng);
         }
+        noise
     }
 
     fn next(&mut self, rng: &mut ChaCha8Rng) -> f64 {
@@ -207,12 +241,27 @@ impl SignalGen {
     /// A generator at sample 0.
     pub fn new(signal: Signal, sample_rate_hz: u32, seed: u64) -> Self {
         let fs = f64::from(sample_rate_hz);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5167_4e41_4c00_0000);
         let mut noise = None;
         let mut scale = 1.0;
         match signal {
-            Signal::Noise { low_hz, high_hz } => noise = Some(BandNoise::new(fs, low_hz, high_hz)),
+            Signal::Noise { low_hz, high_hz } => {
+                noise = Some(BandNoise::new(fs, low_hz, high_hz, &mut rng))
+            }
+            Signal::Burst {
+                low_hz, high_hz, ..
+            } => {
+                noise = Some(BandNoise::new(fs, low_hz, high_hz, &mut rng));
+                // The noise has unit mean square; the gate's mean square is its duty.
+                let period = Self::period(&signal, fs);
+                let duty: f64 = (0..period)
+                    .map(|i| Self::gate(&signal, fs, i as u64).powi(2))
+                    .sum::<f64>()
+                    / period as f64;
+                scale = 1.0 / duty.sqrt();
+            }
             Signal::Chirp { .. } => {
-                let period = Self::chirp_period(&signal, fs);
+                let period = Self::period(&signal, fs);
                 let ms: f64 = (0..period)
                     .map(|i| Self::chirp_at(&signal, fs, i as u64).powi(2))
                     .sum::<f64>()
@@ -226,7 +275,7 @@ impl SignalGen {
             fs,
             n: 0,
             phase: 0.0,
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5167_4e41_4c00_0000),
+            rng,
             noise,
             scale,
         }
@@ -237,11 +286,37 @@ impl SignalGen {
         self.signal
     }
 
-    fn chirp_period(signal: &Signal, fs: f64) -> usize {
+    fn period(signal: &Signal, fs: f64) -> usize {
         match *signal {
-            Signal::Chirp { period_ms, .. } => ((period_ms * 1e-3 * fs).round() as usize).max(1),
+            Signal::Chirp { period_ms, .. } | Signal::Burst { period_ms, .. } => {
+                ((period_ms * 1e-3 * fs).round() as usize).max(1)
+            }
             _ => 1,
         }
+    }
+
+    /// A raised-cosine gate of `len` s with 1 ms ramps, at `t` s into it.
+    fn ramp(t: f64, len: f64) -> f64 {
+        if t >= len || t < 0.0 {
+            return 0.0;
+        }
+        let ramp = 1e-3f64.min(len / 2.0);
+        if t < ramp {
+            0.5 * (1.0 - (std::f64::consts::PI * t / ramp).cos())
+        } else if t > len - ramp {
+            0.5 * (1.0 - (std::f64::consts::PI * (len - t) / ramp).cos())
+        } else {
+            1.0
+        }
+    }
+
+    /// The burst's gate at sample `n`.
+    fn gate(signal: &Signal, fs: f64, n: u64) -> f64 {
+        let Signal::Burst { burst_ms, .. } = *signal else {
+            return 0.0;
+        };
+        let period = Self::period(signal, fs) as u64;
+        Self::ramp((n % period) as f64 / fs, burst_ms * 1e-3)
     }
 
     /// The unscaled chirp at sample `n`.
@@ -255,20 +330,13 @@ impl SignalGen {
         else {
             return 0.0;
         };
-        let period = Self::chirp_period(signal, fs) as u64;
+        let period = Self::period(signal, fs) as u64;
         let t = (n % period) as f64 / fs;
         let len = sweep_ms * 1e-3;
-        if t >= len {
+        let env = Self::ramp(t, len);
+        if env == 0.0 {
             return 0.0;
         }
-        let ramp = 1e-3f64.min(len / 2.0);
-        let env = if t < ramp {
-            0.5 * (1.0 - (std::f64::consts::PI * t / ramp).cos())
-        } else if t > len - ramp {
-            0.5 * (1.0 - (std::f64::consts::PI * (len - t) / ramp).cos())
-        } else {
-            1.0
-        };
         let phase = std::f64::consts::TAU * (low_hz * t + (high_hz - low_hz) * t * t / (2.0 * len));
         env * phase.sin()
     }
@@ -289,6 +357,14 @@ impl SignalGen {
                 None => 0.0,
             },
             Signal::Chirp { .. } => Self::chirp_at(&self.signal, self.fs, n) * self.scale,
+            Signal::Burst { .. } => {
+                // The noise runs on between bursts, so every burst is fresh noise.
+                let v = match &mut self.noise {
+                    Some(noise) => noise.next(&mut self.rng),
+                    None => 0.0,
+                };
+                v * Self::gate(&self.signal, self.fs, n) * self.scale
+            }
             Signal::Impulse => {
                 if n == 0 {
                     1.0
@@ -341,14 +417,28 @@ mod tests {
     }
 
     #[test]
-    fn the_beacon_is_silent_between_chirps_and_repeats() {
-        let s = Signal::named("beacon", 2000.0).unwrap();
+    fn the_chirp_is_silent_between_sweeps_and_repeats() {
+        let s = Signal::named("chirp", 2000.0).unwrap();
         let mut g = SignalGen::new(s, 48_000, 1);
         let x: Vec<f64> = (0..9600).map(|_| g.next(2000.0)).collect();
         // 20 ms on, 80 ms off, period 4800 samples.
         assert!(x[960..4800].iter().all(|v| *v == 0.0));
         assert!(x[100..900].iter().any(|v| v.abs() > 1.0));
         assert_eq!(&x[..4800], &x[4800..]);
+    }
+
+    #[test]
+    fn the_beacon_bursts_and_is_silent_between() {
+        let s = Signal::named("beacon", 2000.0).unwrap();
+        let mut g = SignalGen::new(s, 48_000, 1);
+        let x: Vec<f64> = (0..9600).map(|_| g.next(2000.0)).collect();
+        assert!(x[960..4800].iter().all(|v| *v == 0.0));
+        let ms = |r: std::ops::Range<usize>| {
+            x[r.clone()].iter().map(|v| v * v).sum::<f64>() / r.len() as f64
+        };
+        // 20 % duty at unit mean square: 5 inside a burst.
+        assert!((ms(48..912) - 5.0).abs() < 1.0, "{}", ms(48..912));
+        assert_ne!(&x[..960], &x[4800..5760], "fresh noise every burst");
     }
 
     #[test]

@@ -1,0 +1,479 @@
+//! `earshot room`: what the robot hears in a room. The robot stands at a pose; the leader's
+//! speaker stands at each bearing in turn at a distance; the world is synthesized (image
+//! sources, diffuse tail) and heard through the real FFT path — the band meter, the
+//! sub-band balance, GCC-PHAT and the onset cues — tick by tick.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use earshot_base::Pose2;
+use earshot_ears::{BandConfig, BandMeter, EarFrame, GccPhat, Onset, OnsetConfig, OnsetCues};
+use earshot_sim::{AcousticConfig, Acoustics, RoomConfig, Signal};
+use serde::Serialize;
+
+/// The control tick the cues are judged on, s.
+pub const TICK_S: f64 = 0.1;
+
+/// Sub-bands the balance is taken in before the median combines them.
+pub const SUB_BANDS: usize = 6;
+
+/// Nearest a robot or the leader may stand to a wall, m.
+pub const WALL_MARGIN_M: f64 = 0.25;
+
+/// What `earshot room` measures.
+#[derive(Debug, Clone)]
+pub struct RoomOptions {
+    /// The acoustics (ears, tone, level, noise, seed) with the room and signal set.
+    pub acoustics: AcousticConfig,
+    /// The room's name (a preset's, or "custom").
+    pub room_name: String,
+    /// The leader's signal's name.
+    pub signal_name: String,
+    /// Where the robot stands.
+    pub robot: Pose2,
+    /// The leader's distance, m.
+    pub distance_m: f64,
+    /// The leader's bearings, deg (positive: to the robot's left).
+    pub bearings_deg: Vec<f64>,
+    /// Listening time per bearing, s.
+    pub seconds: f64,
+    /// One JSON object per bearing.
+    pub json: bool,
+    /// A map of the wrong-side cue over the room.
+    pub plot: Option<PathBuf>,
+}
+
+/// Every cue the hearing computes, for one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickCues {
+    /// Band level per ear (mean of the tick's frames), dB.
+    pub left_db: f64,
+    /// Right ear, dB.
+    pub right_db: f64,
+    /// left − right, dB: the paper's cue.
+    pub balance_db: f64,
+    /// The median over sub-bands of each sub-band's balance, dB.
+    pub subband_balance_db: f64,
+    /// GCC-PHAT over the whole tick, s (positive: the left ear earlier).
+    pub itd_s: Option<f64>,
+    /// The level difference after the latest onset heard (held between onsets), dB.
+    pub onset_balance_db: Option<f64>,
+    /// The time difference after the latest onset heard (held), s.
+    pub onset_itd_s: Option<f64>,
+    /// Onsets heard in this tick.
+    pub onsets: usize,
+}
+
+/// The leader's position at `bearing_deg` and `distance_m` from the robot.
+pub fn leader_at(robot: &Pose2, bearing_deg: f64, distance_m: f64) -> (f64, f64) {
+    let a = robot.yaw_rad + bearing_deg.to_radians();
+    (
+        robot.x_m + distance_m * a.cos(),
+        robot.y_m + distance_m * a.sin(),
+    )
+}
+
+/// The cues of `seconds` of the leader standing at `leader`, heard by the robot at
+/// `robot`, tick by tick.
+pub fn hear(
+    acoustics: &AcousticConfig,
+    robot: Pose2,
+    leader: (f64, f64),
+    seconds: f64,
+) -> Result<Vec<TickCues>> {
+    let fs = acoustics.sample_rate_hz;
+    let band = acoustics.signal.band_hz(acoustics.tone_hz);
+    let mut meter = BandMeter::new(BandConfig {
+        band_low_hz: band.0,
+        band_high_hz: band.1,
+        ..BandConfig::around(fs, acoustics.tone_hz)
+    })
+    .context("the band meter")?;
+    meter.keep_spectrum(true);
+    let hop = meter.config().hop;
+    let tick = (TICK_S * f64::from(fs)).round() as usize;
+    let max_itd = 1.1 * acoustics.ear_spacing_m / acoustics.speed_of_sound_m_s;
+    let mut gcc = GccPhat::new(tick, fs, band, max_itd).context("GCC-PHAT")?;
+    let mut onsets = OnsetCues::new(OnsetConfig {
+        max_itd_s: max_itd,
+        ..OnsetConfig::beacon(fs, band, acoustics.ear_spacing_m)
+    })
+    .context("the onset cues")?;
+    let sub = sub_bands(&meter, band);
+    let mut world = Acoustics::new(acoustics.clone());
+    let lp = Pose2 {
+        x_m: leader.0,
+        y_m: leader.1,
+        yaw_rad: 0.0,
+    };
+    let ticks = (seconds / TICK_S).round().max(1.0) as usize;
+    let mut out = Vec::with_capacity(ticks);
+    let (mut held_ild, mut held_itd) = (None, None);
+    let mut pcm = Vec::with_capacity(2 * tick);
+    let mut frames: Vec<EarFrame> = Vec::new();
+    let mut found: Vec<Onset> = Vec::new();
+    for _ in 0..ticks {
+        pcm.clear();
+        world.synthesize(lp, lp, robot, robot, tick, &mut pcm);
+        let mut levels = (0.0, 0.0, 0usize);
+        let mut subs = Vec::new();
+        for chunk in pcm.chunks(2 * hop) {
+            frames.clear();
+            meter.process(chunk, &mut frames);
+            for f in &frames {
+                levels = (levels.0 + f.left, levels.1 + f.right, levels.2 + 1);
+                if let Some((l, r)) = meter.spectrum() {
+                    subs.push(median(sub.iter().map(|&(a, b)| {
+                        let pl: f64 = l[a..b].iter().map(|&v| f64::from(v)).sum();
+                        let pr: f64 = r[a..b].iter().map(|&v| f64::from(v)).sum();
+                        earshot_ears::power_db(pl) - earshot_ears::power_db(pr)
+                    })));
+                }
+            }
+        }
+        let (left, right): (Vec<f32>, Vec<f32>) = pcm.chunks_exact(2).map(|f| (f[0], f[1])).unzip();
+        let itd = gcc.itd(&left, &right).map(|i| i.itd_s);
+        found.clear();
+        onsets.process(&pcm, &mut found);
+        if let Some(last) = found.last() {
+            held_ild = Some(last.ild_db);
+            held_itd = last.itd.map(|i| i.itd_s).or(held_itd);
+        }
+        let n = levels.2.max(1) as f64;
+        let (l_db, r_db) = (
+            earshot_ears::power_db(levels.0 / n),
+            earshot_ears::power_db(levels.1 / n),
+        );
+        out.push(TickCues {
+            left_db: l_db,
+            right_db: r_db,
+            balance_db: l_db - r_db,
+            subband_balance_db: if subs.is_empty() {
+                l_db - r_db
+            } else {
+                median(subs.into_iter())
+            },
+            itd_s: itd,
+            onset_balance_db: held_ild,
+            onset_itd_s: held_itd,
+            onsets: found.len(),
+        });
+    }
+    Ok(out)
+}
+
+/// The meter's bins of `band` cut into [`SUB_BANDS`] equal ranges (half-open, in bins).
+fn sub_bands(meter: &BandMeter, band: (f64, f64)) -> Vec<(usize, usize)> {
+    let df = meter.bin_hz(1);
+    let lo = (band.0 / df).ceil() as usize;
+    let hi = ((band.1 / df).floor() as usize).max(lo + 1);
+    let k = SUB_BANDS.min(hi - lo).max(1);
+    (0..k)
+        .map(|i| (lo + (hi - lo) * i / k, lo + (hi - lo) * (i + 1) / k))
+        .filter(|(a, b)| b > a)
+        .collect()
+}
+
+/// The median of finite values (NaN-free input assumed; 0 for none).
+fn median(it: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = it.filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    }
+}
+
+/// One bearing's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct BearingRow {
+    /// The room.
+    pub room: String,
+    /// The leader's signal.
+    pub signal: String,
+    /// Robot pose: x, y (m), heading (deg).
+    pub robot: (f64, f64, f64),
+    /// Leader bearing, deg (positive: left).
+    pub bearing_deg: f64,
+    /// Leader distance, m.
+    pub distance_m: f64,
+    /// Median left band level, dB.
+    pub left_db: f64,
+    /// Median right band level, dB.
+    pub right_db: f64,
+    /// Median balance (left − right), dB.
+    pub balance_db: f64,
+    /// Median sub-band balance, dB.
+    pub subband_balance_db: f64,
+    /// Median whole-tick GCC-PHAT ITD, ms.
+    pub itd_ms: Option<f64>,
+    /// Median onset balance, dB.
+    pub onset_balance_db: Option<f64>,
+    /// Median onset ITD, ms.
+    pub onset_itd_ms: Option<f64>,
+    /// Onsets heard per tick.
+    pub onsets_per_tick: f64,
+    /// Share of ticks whose default cue — the band balance the controllers hear — points
+    /// to the leader's side; null at 0°.
+    pub right_sign_share: Option<f64>,
+    /// The same share for each cue.
+    pub balance_sign_share: Option<f64>,
+    /// Sub-band balance.
+    pub subband_sign_share: Option<f64>,
+    /// Whole-tick ITD.
+    pub itd_sign_share: Option<f64>,
+    /// Onset balance.
+    pub onset_balance_sign_share: Option<f64>,
+    /// Onset ITD.
+    pub onset_itd_sign_share: Option<f64>,
+    /// Ticks heard.
+    pub ticks: usize,
+}
+
+/// The share of `values` on the side of `bearing_deg` (`None` counts as wrong); `None` at 0°.
+fn share(bearing_deg: f64, values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    if bearing_deg.abs() < 1e-9 {
+        return None;
+    }
+    let (mut right, mut n) = (0usize, 0usize);
+    for v in values {
+        n += 1;
+        if v.is_some_and(|v| v.signum() == bearing_deg.signum() && v != 0.0) {
+            right += 1;
+        }
+    }
+    Some(right as f64 / n.max(1) as f64)
+}
+
+/// Figures of one bearing from its ticks.
+pub fn summarize(opts: &RoomOptions, bearing_deg: f64, ticks: &[TickCues]) -> BearingRow {
+    let med = |f: &dyn Fn(&TickCues) -> Option<f64>| {
+        let v: Vec<f64> = ticks.iter().filter_map(f).collect();
+        (!v.is_empty()).then(|| median(v.into_iter()))
+    };
+    let balance_share = share(bearing_deg, ticks.iter().map(|t| Some(t.balance_db)));
+    BearingRow {
+        room: opts.room_name.clone(),
+        signal: opts.signal_name.clone(),
+        robot: (
+            opts.robot.x_m,
+            opts.robot.y_m,
+            opts.robot.yaw_rad.to_degrees(),
+        ),
+        bearing_deg,
+        distance_m: opts.distance_m,
+        left_db: med(&|t| Some(t.left_db)).unwrap_or(f64::NAN),
+        right_db: med(&|t| Some(t.right_db)).unwrap_or(f64::NAN),
+        balance_db: med(&|t| Some(t.balance_db)).unwrap_or(f64::NAN),
+        subband_balance_db: med(&|t| Some(t.subband_balance_db)).unwrap_or(f64::NAN),
+        itd_ms: med(&|t| t.itd_s).map(|s| s * 1e3),
+        onset_balance_db: med(&|t| t.onset_balance_db),
+        onset_itd_ms: med(&|t| t.onset_itd_s).map(|s| s * 1e3),
+        onsets_per_tick: ticks.iter().map(|t| t.onsets).sum::<usize>() as f64
+            / ticks.len().max(1) as f64,
+        right_sign_share: balance_share,
+        balance_sign_share: balance_share,
+        subband_sign_share: share(
+            bearing_deg,
+            ticks.iter().map(|t| Some(t.subband_balance_db)),
+        ),
+        itd_sign_share: share(bearing_deg, ticks.iter().map(|t| t.itd_s)),
+        onset_balance_sign_share: share(bearing_deg, ticks.iter().map(|t| t.onset_balance_db)),
+        onset_itd_sign_share: share(bearing_deg, ticks.iter().map(|t| t.onset_itd_s)),
+        ticks: ticks.len(),
+    }
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "—".into(), |v| format!("{v:.digits$}"))
+}
+
+/// Runs `earshot room`.
+pub fn room(opts: &RoomOptions) -> Result<()> {
+    if !opts.json {
+        let r = &opts.robot;
+        println!(
+            "room {} · signal {} · robot at ({:.2}, {:.2}) m heading {:.0}° · leader {:.2} m away · {} s per bearing",
+            opts.room_name,
+            opts.signal_name,
+            r.x_m,
+            r.y_m,
+            r.yaw_rad.to_degrees(),
+            opts.distance_m,
+            opts.seconds
+        );
+        println!(
+            "{:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} | right-sign share: {:>5} {:>5} {:>5} {:>5} {:>5}",
+            "bearing", "left dB", "right dB", "bal dB", "sub dB", "itd ms", "on dB", "on ms",
+            "bal", "sub", "itd", "on dB", "on ms"
+        );
+    }
+    for &b in &opts.bearings_deg {
+        let leader = leader_at(&opts.robot, b, opts.distance_m);
+        let ticks = hear(&opts.acoustics, opts.robot, leader, opts.seconds)?;
+        let row = summarize(opts, b, &ticks);
+        if opts.json {
+            println!("{}", serde_json::to_string(&row)?);
+        } else {
+            println!(
+                "{:>8.1} {:>8.1} {:>8.1} {:>8.2} {:>8.2} {:>8} {:>8} {:>8} | {:>23} {:>5} {:>5} {:>5} {:>5}",
+                b,
+                row.left_db,
+                row.right_db,
+                row.balance_db,
+                row.subband_balance_db,
+                fmt_opt(row.itd_ms, 3),
+                fmt_opt(row.onset_balance_db, 2),
+                fmt_opt(row.onset_itd_ms, 3),
+                fmt_opt(row.balance_sign_share, 2),
+                fmt_opt(row.subband_sign_share, 2),
+                fmt_opt(row.itd_sign_share, 2),
+                fmt_opt(row.onset_balance_sign_share, 2),
+                fmt_opt(row.onset_itd_sign_share, 2),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Checks that the robot and every leader position stand inside the room; the message
+/// names the one that does not.
+pub fn check_placement(
+    room: Option<&RoomConfig>,
+    robot: &Pose2,
+    distance_m: f64,
+    bearings_deg: &[f64],
+) -> Result<(), String> {
+    let Some(room) = room else {
+        return Ok(());
+    };
+    let ((x0, x1), (y0, y1)) = room.extent();
+    let inside = |x: f64, y: f64| room.contains(x, y, WALL_MARGIN_M);
+    if !inside(robot.x_m, robot.y_m) {
+        return Err(format!(
+            "--robot ({}, {}) is outside the room (x {x0}..{x1} m, y {y0}..{y1} m, at least \
+             {WALL_MARGIN_M} m from the walls)",
+            robot.x_m, robot.y_m
+        ));
+    }
+    for &b in bearings_deg {
+        let (x, y) = leader_at(robot, b, distance_m);
+        if !inside(x, y) {
+            return Err(format!(
+                "the leader at bearing {b}° and --distance {distance_m} m stands at ({x:.2}, \
+                 {y:.2}), outside the room (x {x0}..{x1} m, y {y0}..{y1} m, at least \
+                 {WALL_MARGIN_M} m from the walls); move --robot or shorten --distance"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Parses `FROM:TO:STEP` (deg) into bearings.
+pub fn parse_bearings(text: &str) -> Result<Vec<f64>, String> {
+    let parts: Vec<&str> = text.split(':').collect();
+    let bad = || format!("`{text}` is not FROM:TO:STEP in degrees (e.g. -90:90:15)");
+    if parts.len() != 3 {
+        return Err(bad());
+    }
+    let v: Vec<f64> = parts
+        .iter()
+        .map(|p| p.trim().parse::<f64>().map_err(|_| bad()))
+        .collect::<Result<_, _>>()?;
+    let (from, to, step) = (v[0], v[1], v[2]);
+    if !(from.is_finite() && to.is_finite() && step.is_finite() && step > 0.0 && from <= to) {
+        return Err(format!("{}; STEP must be > 0 and FROM <= TO", bad()));
+    }
+    if !(-180.0..=180.0).contains(&from) || !(-180.0..=180.0).contains(&to) {
+        return Err(format!("bearings {from}..{to} must lie in -180..=180 deg"));
+    }
+    let n = ((to - from) / step + 1e-9).floor() as usize;
+    if n > 360 {
+        return Err(format!("{n} bearings are too many; allowed: at most 361"));
+    }
+    Ok((0..=n).map(|i| from + step * i as f64).collect())
+}
+
+/// Parses `A,B,C` into three numbers.
+pub fn parse_triple(text: &str, what: &str) -> Result<(f64, f64, f64), String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("`{text}` is not {what}"))?;
+    match v[..] {
+        [a, b, c] if a.is_finite() && b.is_finite() && c.is_finite() => Ok((a, b, c)),
+        _ => Err(format!("`{text}` is not {what}")),
+    }
+}
+
+/// The signal named `name` around `tone_hz`, or the message listing the names.
+pub fn signal_named(name: &str, tone_hz: f64) -> Result<Signal, String> {
+    Signal::named(name, tone_hz).ok_or_else(|| {
+        format!(
+            "`{name}` is not a signal; allowed: {}",
+            Signal::NAMES.join(", ")
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bearings_parse_and_refuse() {
+        assert_eq!(
+            parse_bearings("-90:90:45").unwrap(),
+            vec![-90.0, -45.0, 0.0, 45.0, 90.0]
+        );
+        assert!(parse_bearings("0:90").is_err());
+        assert!(parse_bearings("0:90:0").is_err());
+        assert!(parse_bearings("90:0:15").is_err());
+    }
+
+    #[test]
+    fn the_open_world_points_every_cue_the_right_way() {
+        let acoustics = AcousticConfig {
+            signal: Signal::named("beacon", 2000.0).unwrap(),
+            ..AcousticConfig::default()
+        };
+        let robot = Pose2::default();
+        for b in [-60.0, -15.0, 30.0, 90.0] {
+            let ticks = hear(&acoustics, robot, leader_at(&robot, b, 2.0), 1.0).unwrap();
+            let opts = RoomOptions {
+                acoustics: acoustics.clone(),
+                room_name: "anechoic".into(),
+                signal_name: "beacon".into(),
+                robot,
+                distance_m: 2.0,
+                bearings_deg: vec![b],
+                seconds: 1.0,
+                json: true,
+                plot: None,
+            };
+            let row = summarize(&opts, b, &ticks);
+            // Onset cues start with the first onset; the first tick may precede it.
+            for (name, s) in [
+                ("balance", row.balance_sign_share),
+                ("sub-band", row.subband_sign_share),
+                ("itd", row.itd_sign_share),
+            ] {
+                assert_eq!(s, Some(1.0), "{name} at {b}°: {row:?}");
+            }
+            assert!(row.onset_itd_sign_share.unwrap() >= 0.9, "{row:?}");
+            // ITD against the far-field closed form d·sin(θ)/c.
+            let want = 0.3 * b.to_radians().sin() / 343.0 * 1e3;
+            let got = row.itd_ms.unwrap();
+            assert!(
+                (got - want).abs() < 0.05,
+                "{b}°: ITD {got} ms, d·sinθ/c {want} ms"
+            );
+        }
+    }
+}
