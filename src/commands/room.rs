@@ -116,18 +116,19 @@ pub fn hear(
         pcm.clear();
         world.synthesize(lp, lp, robot, robot, tick, &mut pcm);
         let mut levels = (0.0, 0.0, 0usize);
-        let mut subs = Vec::new();
+        // Each sub-band's power summed over the tick's frames, then balanced: a median of
+        // per-frame balances would be ruled by the silent frames between a beacon's bursts.
+        let mut subs = vec![(0.0f64, 0.0f64); sub.len()];
         for chunk in pcm.chunks(2 * hop) {
             frames.clear();
             meter.process(chunk, &mut frames);
             for f in &frames {
                 levels = (levels.0 + f.left, levels.1 + f.right, levels.2 + 1);
                 if let Some((l, r)) = meter.spectrum() {
-                    subs.push(median(sub.iter().map(|&(a, b)| {
-                        let pl: f64 = l[a..b].iter().map(|&v| f64::from(v)).sum();
-                        let pr: f64 = r[a..b].iter().map(|&v| f64::from(v)).sum();
-                        earshot_ears::power_db(pl) - earshot_ears::power_db(pr)
-                    })));
+                    for (acc, &(a, b)) in subs.iter_mut().zip(&sub) {
+                        acc.0 += l[a..b].iter().map(|&v| f64::from(v)).sum::<f64>();
+                        acc.1 += r[a..b].iter().map(|&v| f64::from(v)).sum::<f64>();
+                    }
                 }
             }
         }
@@ -148,10 +149,13 @@ pub fn hear(
             left_db: l_db,
             right_db: r_db,
             balance_db: l_db - r_db,
-            subband_balance_db: if subs.is_empty() {
+            subband_balance_db: if levels.2 == 0 {
                 l_db - r_db
             } else {
-                median(subs.into_iter())
+                median(
+                    subs.iter()
+                        .map(|&(l, r)| earshot_ears::power_db(l) - earshot_ears::power_db(r)),
+                )
             },
             itd_s: itd,
             onset_balance_db: held_ild,

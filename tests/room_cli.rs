@@ -1,0 +1,130 @@
+//! `earshot room`: what the robot hears in a room, through the binary. In the open every
+//! cue points the leader's way and the time difference is the far-field d·sin θ / c; in the
+//! lab the steady tone's balance points the wrong way at some bearings while the default
+//! beacon's does not; bad rooms, signals and placements exit 2 with the value and range.
+
+use std::process::Command;
+
+fn earshot(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(args)
+        .env("RUST_LOG", "error")
+        .output()
+        .expect("earshot runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn rows(args: &[&str]) -> Vec<serde_json::Value> {
+    let (code, out, err) = earshot(args);
+    assert_eq!(code, 0, "{args:?}: {err}");
+    out.lines()
+        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
+        .collect()
+}
+
+fn f(v: &serde_json::Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} missing in {v}"))
+}
+
+#[test]
+fn in_the_open_every_cue_points_the_leaders_way() {
+    let r = rows(&[
+        "room",
+        "--room",
+        "anechoic",
+        "--distance",
+        "2",
+        "--bearings",
+        "-90:90:30",
+        "--seconds",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(r.len(), 7);
+    let mut last = f64::NEG_INFINITY;
+    for row in &r {
+        let b = f(row, "bearing_deg");
+        for key in ["bearing_deg", "distance_m", "left_db", "right_db", "balance_db"] {
+            assert!(row[key].is_number(), "{key} in {row}");
+        }
+        if b == 0.0 {
+            assert!(row["right_sign_share"].is_null(), "{row}");
+            assert!(f(row, "balance_db").abs() < 0.1, "{row}");
+        } else {
+            assert_eq!(f(row, "right_sign_share"), 1.0, "{row}");
+            assert_eq!(f(row, "itd_sign_share"), 1.0, "{row}");
+            let want = 0.3 * b.to_radians().sin() / 343.0 * 1e3;
+            assert!((f(row, "itd_ms") - want).abs() < 0.05, "{row}");
+        }
+        // The balance rises with the bearing to the left.
+        assert!(f(row, "balance_db") > last, "{r:?}");
+        last = f(row, "balance_db");
+    }
+    // Mirror bearings mirror the balance.
+    assert!((f(&r[0], "balance_db") + f(&r[6], "balance_db")).abs() < 0.5);
+}
+
+#[test]
+fn in_the_lab_the_tone_misleads_and_the_beacon_does_not() {
+    let args = |signal: &'static str| {
+        vec![
+            "room",
+            "--room",
+            "lab",
+            "--robot=3.7,3.4,10",
+            "--distance",
+            "3",
+            "--bearings",
+            "-90:90:15",
+            "--signal",
+            signal,
+            "--seconds",
+            "1",
+            "--json",
+        ]
+    };
+    let tone = rows(&args("tone"));
+    let wrong = tone
+        .iter()
+        .filter(|r| f(r, "bearing_deg") != 0.0 && f(r, "right_sign_share") < 0.5)
+        .count();
+    assert!(wrong >= 1, "the tone's balance was right everywhere: {tone:?}");
+    for r in rows(&args("beacon")).iter().filter(|r| f(r, "bearing_deg") != 0.0) {
+        assert!(f(r, "right_sign_share") >= 0.95, "{r}");
+        // A room adds reverberant energy: the far ear hears more than in the open.
+        assert!(f(r, "balance_db").abs() < 20.0, "{r}");
+    }
+}
+
+#[test]
+fn bad_rooms_signals_and_placements_exit_2_naming_the_value() {
+    for (args, needle) in [
+        (vec!["--room", "gym"], "allowed: anechoic, lab, hall"),
+        (
+            vec!["--room-size", "10,7,3", "--rt60", "9"],
+            "rt60_s = 9 s is out of range",
+        ),
+        (
+            vec!["--room-size", "1,7,3", "--rt60", "0.5"],
+            "size_m x = 1 m is out of range",
+        ),
+        (vec!["--signal", "whistle"], "allowed: tone, noise"),
+        (vec!["--robot=20,3,0"], "outside the room"),
+        (vec!["--distance", "6"], "outside the room"),
+        (vec!["--bearings", "0:90"], "FROM:TO:STEP"),
+        (vec!["--room", "anechoic", "--image-order", "2"], "needs a room"),
+        (vec!["--room", "lab", "--image-order", "9"], "image_order = 9"),
+    ] {
+        let mut full = vec!["room"];
+        full.extend(args.iter().copied());
+        let (code, _, err) = earshot(&full);
+        assert_eq!(code, 2, "{full:?}: {err}");
+        assert!(err.contains(needle), "{full:?}: {err}");
+    }
+}
