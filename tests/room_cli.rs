@@ -50,7 +50,13 @@ fn in_the_open_every_cue_points_the_leaders_way() {
     let mut last = f64::NEG_INFINITY;
     for row in &r {
         let b = f(row, "bearing_deg");
-        for key in ["bearing_deg", "distance_m", "left_db", "right_db", "balance_db"] {
+        for key in [
+            "bearing_deg",
+            "distance_m",
+            "left_db",
+            "right_db",
+            "balance_db",
+        ] {
             assert!(row[key].is_number(), "{key} in {row}");
         }
         if b == 0.0 {
@@ -94,8 +100,14 @@ fn in_the_lab_the_tone_misleads_and_the_beacon_does_not() {
         .iter()
         .filter(|r| f(r, "bearing_deg") != 0.0 && f(r, "right_sign_share") < 0.5)
         .count();
-    assert!(wrong >= 1, "the tone's balance was right everywhere: {tone:?}");
-    for r in rows(&args("beacon")).iter().filter(|r| f(r, "bearing_deg") != 0.0) {
+    assert!(
+        wrong >= 1,
+        "the tone's balance was right everywhere: {tone:?}"
+    );
+    for r in rows(&args("beacon"))
+        .iter()
+        .filter(|r| f(r, "bearing_deg") != 0.0)
+    {
         assert!(f(r, "right_sign_share") >= 0.95, "{r}");
         // A room adds reverberant energy: the far ear hears more than in the open.
         assert!(f(r, "balance_db").abs() < 20.0, "{r}");
@@ -118,8 +130,14 @@ fn bad_rooms_signals_and_placements_exit_2_naming_the_value() {
         (vec!["--robot=20,3,0"], "outside the room"),
         (vec!["--distance", "6"], "outside the room"),
         (vec!["--bearings", "0:90"], "FROM:TO:STEP"),
-        (vec!["--room", "anechoic", "--image-order", "2"], "needs a room"),
-        (vec!["--room", "lab", "--image-order", "9"], "image_order = 9"),
+        (
+            vec!["--room", "anechoic", "--image-order", "2"],
+            "needs a room",
+        ),
+        (
+            vec!["--room", "lab", "--image-order", "9"],
+            "image_order = 9",
+        ),
     ] {
         let mut full = vec!["room"];
         full.extend(args.iter().copied());
@@ -127,4 +145,40 @@ fn bad_rooms_signals_and_placements_exit_2_naming_the_value() {
         assert_eq!(code, 2, "{full:?}: {err}");
         assert!(err.contains(needle), "{full:?}: {err}");
     }
+}
+
+#[test]
+fn the_map_is_a_png_of_the_room_and_counts_the_wrong_side() {
+    let path = std::env::temp_dir().join(format!("earshot-room-map-{}.png", std::process::id()));
+    let p = path.to_str().unwrap();
+    let (code, _, err) = earshot(&[
+        "room",
+        "--room",
+        "lab",
+        "--signal",
+        "tone",
+        "--bearings",
+        "0:0:1",
+        "--seconds",
+        "0.1",
+        "--plot",
+        p,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let bytes = std::fs::read(&path).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    // "map written to … (N of M leader positions heard on the wrong side)": the steady
+    // tone in the lab is heard on the wrong side in a good share of the room.
+    let (n, m) = err
+        .split_once('(')
+        .and_then(|(_, r)| r.split_once(" of "))
+        .and_then(|(n, r)| {
+            Some((
+                n.parse::<f64>().ok()?,
+                r.split(' ').next()?.parse::<f64>().ok()?,
+            ))
+        })
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(m > 300.0 && n / m > 0.1 && n / m < 0.6, "{err}");
+    std::fs::remove_file(&path).ok();
 }

@@ -317,6 +317,9 @@ pub fn room(opts: &RoomOptions) -> Result<()> {
             "bal", "sub", "itd", "on dB", "on ms"
         );
     }
+    if let Some(path) = &opts.plot {
+        write_map(opts, path)?;
+    }
     for &b in &opts.bearings_deg {
         let leader = leader_at(&opts.robot, b, opts.distance_m);
         let ticks = hear(&opts.acoustics, opts.robot, leader, opts.seconds)?;
@@ -342,6 +345,77 @@ pub fn room(opts: &RoomOptions) -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// Seconds heard per map cell.
+const MAP_SECONDS: f64 = 1.0;
+
+/// The map: a leader at the centre of every cell of a grid over the room (≥ 0.25 m from
+/// the walls and ≥ 0.5 m from the robot), heard for [`MAP_SECONDS`].
+fn write_map(opts: &RoomOptions, path: &std::path::Path) -> Result<()> {
+    let extent = match &opts.acoustics.room {
+        Some(r) => r.extent(),
+        None => {
+            let (x, y) = (opts.robot.x_m, opts.robot.y_m);
+            ((x - 5.0, x + 5.0), (y - 4.0, y + 4.0))
+        }
+    };
+    let ((x0, x1), (y0, y1)) = extent;
+    let cell = ((x1 - x0).max(y1 - y0) / 30.0).max(0.1);
+    let mut cells = Vec::new();
+    let mut y = y0 + WALL_MARGIN_M + cell / 2.0;
+    while y <= y1 - WALL_MARGIN_M {
+        let mut x = x0 + WALL_MARGIN_M + cell / 2.0;
+        while x <= x1 - WALL_MARGIN_M {
+            let (dx, dy) = (x - opts.robot.x_m, y - opts.robot.y_m);
+            if dx.hypot(dy) >= 0.5 {
+                let bearing =
+                    earshot_base::state::wrap_pi(dy.atan2(dx) - opts.robot.yaw_rad).to_degrees();
+                let ticks = hear(&opts.acoustics, opts.robot, (x, y), MAP_SECONDS)?;
+                // Within 5° of the nose or the tail there is no side to point to.
+                let sided = bearing.abs() > 5.0 && bearing.abs() < 175.0;
+                cells.push(crate::store::plots::MapCell {
+                    x_m: x,
+                    y_m: y,
+                    share: if sided {
+                        share(bearing, ticks.iter().map(|t| Some(t.balance_db)))
+                    } else {
+                        None
+                    },
+                });
+            }
+            x += cell;
+        }
+        y += cell;
+    }
+    let title = format!(
+        "{} / {}: where the balance points to the leader's side (green) or the wrong side (red)",
+        opts.room_name, opts.signal_name
+    );
+    crate::store::plots::write_room_map(
+        path,
+        &title,
+        extent,
+        cell,
+        (
+            opts.robot.x_m,
+            opts.robot.y_m,
+            opts.robot.yaw_rad.to_degrees(),
+        ),
+        &cells,
+    )?;
+    let wrong = cells
+        .iter()
+        .filter(|c| c.share.is_some_and(|s| s < 0.5))
+        .count();
+    let sided = cells.iter().filter(|c| c.share.is_some()).count();
+    eprintln!(
+        "map written to {} ({} of {} leader positions heard on the wrong side)",
+        path.display(),
+        wrong,
+        sided
+    );
     Ok(())
 }
 

@@ -444,3 +444,75 @@ pub fn write_plots(dir: &Path, prefix: &str, title: &str, rows: &[Row]) -> Resul
     c.png(&p2)?;
     Ok(vec![p1, p2])
 }
+
+/// One cell of a room map: a leader standing at its centre, and the share of ticks its
+/// cue pointed the right way (`None`: dead ahead or behind, no side to point to).
+#[derive(Debug, Clone, Copy)]
+pub struct MapCell {
+    /// Centre, m (world frame).
+    pub x_m: f64,
+    /// Centre, m.
+    pub y_m: f64,
+    /// Right-side share, 0…1.
+    pub share: Option<f64>,
+}
+
+/// Writes a map of the room seen from above (x right, y up, REP-103): each cell coloured by
+/// where a leader standing there is heard — green on the right side, red on the wrong
+/// side, grey with no side — and the robot as a black arrow.
+pub fn write_room_map(
+    path: &Path,
+    title: &str,
+    extent: ((f64, f64), (f64, f64)),
+    cell_m: f64,
+    robot: (f64, f64, f64),
+    cells: &[MapCell],
+) -> Result<()> {
+    let ((x0, x1), (y0, y1)) = extent;
+    let scale = (760.0 / (x1 - x0)).min(520.0 / (y1 - y0));
+    let (w, h) = ((x1 - x0) * scale, (y1 - y0) * scale);
+    let mut c = Canvas::new((w + 110.0) as usize, (h + 90.0) as usize);
+    let p = Panel {
+        x0: 60.0,
+        y0: 30.0,
+        w,
+        h,
+        xr: (x0, x1),
+        yr: (y0, y1),
+    };
+    for cell in cells {
+        let col: Rgb = match cell.share {
+            None => GREY,
+            Some(s) => {
+                let s = s.clamp(0.0, 1.0);
+                [
+                    (220.0 * (1.0 - s) + 40.0 * s) as u8,
+                    (50.0 * (1.0 - s) + 170.0 * s) as u8,
+                    (40.0 * (1.0 - s) + 60.0 * s) as u8,
+                ]
+            }
+        };
+        let (a, b) = (
+            p.map(cell.x_m - cell_m / 2.0, cell.y_m + cell_m / 2.0),
+            p.map(cell.x_m + cell_m / 2.0, cell.y_m - cell_m / 2.0),
+        );
+        for y in a.1.round() as i64..b.1.round() as i64 {
+            for x in a.0.round() as i64..b.0.round() as i64 {
+                c.set(x, y, col);
+            }
+        }
+    }
+    p.axes(&mut c, title, "x m", "y m");
+    let (rx, ry, yaw) = (robot.0, robot.1, robot.2.to_radians());
+    let len = 0.6;
+    let tip = (rx + len * yaw.cos(), ry + len * yaw.sin());
+    c.line(p.map(rx, ry), p.map(tip.0, tip.1), BLACK, true);
+    for side in [2.6f64, -2.6] {
+        let b = (
+            tip.0 + 0.25 * (yaw + side).cos(),
+            tip.1 + 0.25 * (yaw + side).sin(),
+        );
+        c.line(p.map(tip.0, tip.1), p.map(b.0, b.1), BLACK, true);
+    }
+    c.png(path)
+}
