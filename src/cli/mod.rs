@@ -107,47 +107,7 @@ pub enum Cmd {
         json: bool,
     },
     /// What the robot hears in a room: every cue, per leader bearing, through the FFT path.
-    Room {
-        /// Config file whose `[world]` sets the ears and the leader (default: the embedded sim).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Room preset: anechoic, lab, hall.
-        #[arg(long, conflicts_with_all = ["room_size", "rt60"])]
-        room: Option<String>,
-        /// A custom room's size X,Y,Z, m (with --rt60).
-        #[arg(long, requires = "rt60")]
-        room_size: Option<String>,
-        /// A custom room's reverberation time, s.
-        #[arg(long, requires = "room_size", allow_negative_numbers = true)]
-        rt60: Option<f64>,
-        /// The robot's pose X,Y,HEADING_DEG in the room (default: the room's centre, heading +x).
-        #[arg(long, allow_hyphen_values = true)]
-        robot: Option<String>,
-        /// The leader's distance, m.
-        #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
-        distance: f64,
-        /// Leader bearings FROM:TO:STEP, deg (positive: to the robot's left).
-        #[arg(long, default_value = "-90:90:15", allow_hyphen_values = true)]
-        bearings: String,
-        /// The leader's signal: tone, noise, wide-noise, chirp, beacon.
-        #[arg(long, default_value = "beacon")]
-        signal: String,
-        /// Listening time per bearing, s.
-        #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
-        seconds: f64,
-        /// Image-source order (default: the preset's).
-        #[arg(long)]
-        image_order: Option<u32>,
-        /// World seed (the ambient noise and the beacon's noise).
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// One JSON object per bearing.
-        #[arg(long)]
-        json: bool,
-        /// A map over the room, seen from above, of where a leader is heard on the wrong side.
-        #[arg(long)]
-        plot: Option<PathBuf>,
-    },
+    Room(RoomArgs),
     /// A live meter of the two ears: band level per ear, balance and peak frequency.
     Listen {
         /// Audio input device (id such as alsa:hw:1,0, or its description); default: the default input.
@@ -334,4 +294,48 @@ pub enum Cmd {
         #[arg(long, default_value_t = 0.3)]
         speed_m_s: f64,
     },
+}
+
+/// `earshot room`'s flags.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RoomArgs {
+    /// Config file whose `[world]` sets the ears and the leader (default: the embedded sim).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Room preset: anechoic, lab, hall.
+    #[arg(long, conflicts_with_all = ["room_size", "rt60"])]
+    pub room: Option<String>,
+    /// A custom room's size X,Y,Z, m (with --rt60).
+    #[arg(long, requires = "rt60")]
+    pub room_size: Option<String>,
+    /// A custom room's reverberation time, s.
+    #[arg(long, requires = "room_size", allow_negative_numbers = true)]
+    pub rt60: Option<f64>,
+    /// The robot's pose X,Y,HEADING_DEG in the room (default: the room's centre, heading +x).
+    #[arg(long, allow_hyphen_values = true)]
+    pub robot: Option<String>,
+    /// The leader's distance, m.
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+    pub distance: f64,
+    /// Leader bearings FROM:TO:STEP, deg (positive: to the robot's left).
+    #[arg(long, default_value = "-90:90:15", allow_hyphen_values = true)]
+    pub bearings: String,
+    /// The leader's signal: tone, noise, wide-noise, chirp, beacon.
+    #[arg(long, default_value = "beacon")]
+    pub signal: String,
+    /// Listening time per bearing, s.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    pub seconds: f64,
+    /// Image-source order (default: the preset's).
+    #[arg(long)]
+    pub image_order: Option<u32>,
+    /// World seed (the ambient noise and the beacon's noise).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// One JSON object per bearing.
+    #[arg(long)]
+    pub json: bool,
+    /// A map over the room, seen from above, of where a leader is heard on the wrong side.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
 }

@@ -325,35 +325,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             json,
         },
         Cmd::Devices { json } => Resolved::Devices { json },
-        Cmd::Room {
-            config,
-            room,
-            room_size,
-            rt60,
-            robot,
-            distance,
-            bearings,
-            signal,
-            seconds,
-            image_order,
-            seed,
-            json,
-            plot,
-        } => Resolved::Room(resolve_room(RoomFlags {
-            config,
-            room,
-            room_size,
-            rt60,
-            robot,
-            distance,
-            bearings,
-            signal,
-            seconds,
-            image_order,
-            seed,
-            json,
-            plot,
-        })?),
+        Cmd::Room(args) => Resolved::Room(resolve_room(args)?),
         Cmd::Listen {
             device,
             sim,
@@ -581,26 +553,9 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
     })
 }
 
-/// `earshot room`'s flags, as parsed.
-struct RoomFlags {
-    config: Option<PathBuf>,
-    room: Option<String>,
-    room_size: Option<String>,
-    rt60: Option<f64>,
-    robot: Option<String>,
-    distance: f64,
-    bearings: String,
-    signal: String,
-    seconds: f64,
-    image_order: Option<u32>,
-    seed: u64,
-    json: bool,
-    plot: Option<PathBuf>,
-}
-
 /// Everything `earshot room` needs, checked: an unknown preset or signal, a room out of
 /// range, a robot or leader outside the walls exit 2 before anything is synthesized.
-fn resolve_room(f: RoomFlags) -> Result<crate::commands::room::RoomOptions, ConfigError> {
+fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions, ConfigError> {
     use crate::commands::room as cmd;
     use earshot_sim::RoomConfig;
     let o = Overridden::load(f.config.as_deref())?;

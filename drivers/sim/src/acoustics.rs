@@ -21,7 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::room::{RoomConfig, Tail};
+use crate::room::{Image, RoomConfig, Tail};
 use crate::signal::{Signal, SignalGen};
 
 /// How each ear's sensitivity depends on direction.
@@ -140,6 +140,15 @@ const MAX_DELAY_ERROR: f64 = 0.02;
 /// Longest sub-block, samples (a still scene).
 const MAX_SUB_BLOCK: usize = 256;
 
+/// The diffuse tail and how it is fed.
+struct TailState {
+    tail: Tail,
+    /// Samples the tail hears the signal late (its start less the FDN's own latency).
+    pre: usize,
+    /// Its amplitude relative to the direct sound at 1 m.
+    amp: f64,
+}
+
 /// The ring path's state: the leader's signal as played, the tail, scratch.
 struct Propagation {
     /// What it was built for: rebuilt when the room, signal or rate changes.
@@ -149,8 +158,9 @@ struct Propagation {
     /// the output's precision, and twice the lanes).
     hist: Vec<f32>,
     reach: usize,
-    tail: Option<(Tail, usize, f64)>,
-    images: Vec<([f64; 3], u32)>,
+    tail: Option<TailState>,
+    /// The leader's images at the piece's start and end.
+    images: (Vec<Image>, Vec<Image>),
     arrivals: [Vec<(f64, f64)>; 2],
     ends: [Vec<(f64, f64)>; 2],
     acc: [Vec<f32>; 2],
@@ -176,9 +186,13 @@ impl Propagation {
             let t = Tail::new(r.rt60_s, cfg.sample_rate_hz);
             let start = (r.tail_start_s(c) * fs).round() as usize;
             let pre = start.saturating_sub(t.latency_samples()).max(1);
-            (t, pre, r.tail_energy(c).sqrt())
+            TailState {
+                tail: t,
+                pre,
+                amp: r.tail_energy(c).sqrt(),
+            }
         });
-        let pre = tail.as_ref().map_or(0, |t| t.1);
+        let pre = tail.as_ref().map_or(0, |t| t.pre);
         let reach = ((reach_m / c * fs).ceil() as usize).max(pre) + 8;
         let mut p = Self {
             built_for: (cfg.room, cfg.signal, cfg.sample_rate_hz),
@@ -187,7 +201,7 @@ impl Propagation {
             hist: vec![0.0; reach + CHUNK],
             reach,
             tail,
-            images: Vec::new(),
+            images: (Vec::new(), Vec::new()),
             arrivals: [Vec::new(), Vec::new()],
             ends: [Vec::new(), Vec::new()],
             acc: [Vec::new(), Vec::new()],
@@ -219,10 +233,10 @@ impl Propagation {
         for i in 0..n {
             self.hist[r + i] = self.gen.next(tone_hz) as f32;
         }
-        if let Some((tail, pre, _)) = &mut self.tail {
+        if let Some(t) = &mut self.tail {
             let [acc_l, acc_r] = &mut self.acc;
             for i in 0..n {
-                let (l, rt) = tail.run(f64::from(self.hist[r + i - *pre]));
+                let (l, rt) = t.tail.run(f64::from(self.hist[r + i - t.pre]));
                 if let Some((gl, gr)) = gains {
                     acc_l[i] += (gl * l) as f32;
                     acc_r[i] += (gr * rt) as f32;
@@ -338,41 +352,39 @@ impl Acoustics {
         self.prop.as_ref().map_or(0, |p| p.beyond)
     }
 
-    /// Each arrival at one ear: (delay s, amplitude per unit source amplitude at 1 m), for
-    /// the leader at `src` (x, y) and the follower at `pose`: the direct sound and every
-    /// image, in the image enumeration's order.
-    pub fn arrivals(&self, ear: usize, pose: &Pose2, src: (f64, f64), out: &mut Vec<(f64, f64)>) {
-        let mut images = Vec::new();
-        self.arrivals_into(ear, pose, src, &mut images, out);
-        let c = self.cfg.speed_of_sound_m_s;
-        for a in out.iter_mut() {
-            a.0 /= c;
-        }
+    /// Ear `ear`'s gain (0 left, 1 right), linear amplitude.
+    fn ear_gain(&self, ear: usize) -> f64 {
+        10f64.powf(
+            if ear == 0 {
+                self.cfg.ear_gain_db.0
+            } else {
+                self.cfg.ear_gain_db.1
+            } / 20.0,
+        )
     }
 
-    /// As [`Self::arrivals`] but with distances in m (not delays).
-    fn arrivals_into(
-        &self,
-        ear: usize,
-        pose: &Pose2,
-        src: (f64, f64),
-        images: &mut Vec<([f64; 3], u32)>,
-        out: &mut Vec<(f64, f64)>,
-    ) {
-        out.clear();
-        let (l, r) = ears(pose, self.cfg.ear_spacing_m);
-        let pos = if ear == 0 { l } else { r };
-        let (h, beta) = match &self.cfg.room {
-            Some(room) => {
-                room.images([src.0, src.1, room.height_m], images);
-                (room.height_m, room.reflection())
-            }
+    /// The leader's image sources for the leader at `src` (x, y): every image the room has,
+    /// or in the open the leader itself at the ears' height (z 0).
+    fn images_of(&self, src: (f64, f64), images: &mut Vec<Image>) {
+        match &self.cfg.room {
+            Some(room) => room.images([src.0, src.1, room.height_m], images),
             None => {
                 images.clear();
                 images.push(([src.0, src.1, 0.0], 0));
-                (0.0, 1.0)
             }
-        };
+        }
+    }
+
+    /// Each arrival of `images` at one ear of the follower at `pose`: (distance m,
+    /// amplitude per unit source amplitude at 1 m), in the images' order.
+    fn arrivals(&self, ear: usize, pose: &Pose2, images: &[Image], out: &mut Vec<(f64, f64)>) {
+        out.clear();
+        let (l, r) = ears(pose, self.cfg.ear_spacing_m);
+        let pos = if ear == 0 { l } else { r };
+        let (h, beta) = self
+            .cfg
+            .room
+            .map_or((0.0, 1.0), |r| (r.height_m, r.reflection()));
         let aim = match self.cfg.directivity {
             Directivity::Omni => None,
             Directivity::Cardioid { aim_deg } => {
@@ -380,14 +392,8 @@ impl Acoustics {
                 Some(a.sin_cos())
             }
         };
-        let ear_gain = 10f64.powf(
-            if ear == 0 {
-                self.cfg.ear_gain_db.0
-            } else {
-                self.cfg.ear_gain_db.1
-            } / 20.0,
-        );
-        for (img, order) in images.iter() {
+        let ear_gain = self.ear_gain(ear);
+        for (img, order) in images {
             let d = [img[0] - pos.0, img[1] - pos.1, img[2] - h];
             let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let g = match aim {
@@ -430,27 +436,17 @@ impl Acoustics {
             Directivity::Omni => 1.0,
             Directivity::Cardioid { .. } => 1.0 / 3.0,
         };
-        let tail_amp = p.tail.as_ref().map_or(0.0, |t| t.2);
-        let g = |db: f64| src_amp * tail_amp * dir.sqrt() * 10f64.powf(db / 20.0);
-        let (gl, gr) = (g(self.cfg.ear_gain_db.0), g(self.cfg.ear_gain_db.1));
-        p.play(frames, self.cfg.tone_hz, Some((gl, gr)));
+        let tail_amp = p.tail.as_ref().map_or(0.0, |t| t.amp);
+        let g = |ear| src_amp * tail_amp * dir.sqrt() * self.ear_gain(ear);
+        p.play(frames, self.cfg.tone_hz, Some((g(0), g(1))));
+        // The images move with the leader only: found once per end, heard by both ears.
+        self.images_of((leader0.x_m, leader0.y_m), &mut p.images.0);
+        self.images_of((leader1.x_m, leader1.y_m), &mut p.images.1);
         for ear in 0..2 {
             let mut starts = std::mem::take(&mut p.arrivals[ear]);
             let mut ends = std::mem::take(&mut p.ends[ear]);
-            self.arrivals_into(
-                ear,
-                &follower0,
-                (leader0.x_m, leader0.y_m),
-                &mut p.images,
-                &mut starts,
-            );
-            self.arrivals_into(
-                ear,
-                &follower1,
-                (leader1.x_m, leader1.y_m),
-                &mut p.images,
-                &mut ends,
-            );
+            self.arrivals(ear, &follower0, &p.images.0, &mut starts);
+            self.arrivals(ear, &follower1, &p.images.1, &mut ends);
             let limit = (p.reach - 4) as f64;
             for (&(d0, a0), &(d1, a1)) in starts.iter().zip(&ends) {
                 let (t0, t1) = (d0 / c * fs, d1 / c * fs);
@@ -497,14 +493,7 @@ impl Acoustics {
             .max(MIN_RANGE_M);
         let ms = 10f64.powf(src.level_db / 10.0) / (d * d);
         let g = self.gain(ear, pose, pos, (src.x, src.y));
-        let ear_gain = 10f64.powf(
-            if ear == 0 {
-                self.cfg.ear_gain_db.0
-            } else {
-                self.cfg.ear_gain_db.1
-            } / 20.0,
-        );
-        ((2.0 * ms).sqrt() * g * ear_gain, d)
+        ((2.0 * ms).sqrt() * g * self.ear_gain(ear), d)
     }
 
     /// Appends `frames` stereo frames (L, R) to `out`, for the span that starts now: the

@@ -32,6 +32,9 @@ pub struct RoomConfig {
     pub height_m: f64,
 }
 
+/// An image source: its position (world frame, m) and its reflection count.
+pub type Image = ([f64; 3], u32);
+
 /// The named rooms.
 pub const PRESETS: [&str; 3] = ["anechoic", "lab", "hall"];
 
@@ -161,7 +164,7 @@ impl RoomConfig {
     /// source at s (from the wall at 0), image m sits at m·L + s for even m and
     /// (m + 1)·L − s for odd m, after |m| reflections; an image's order is the sum over
     /// the three axes (Allen & Berkley's lattice, enumerated by index).
-    pub fn images(&self, src: [f64; 3], out: &mut Vec<([f64; 3], u32)>) {
+    pub fn images(&self, src: [f64; 3], out: &mut Vec<Image>) {
         out.clear();
         let n = self.image_order as i64;
         let (ox, oy) = self.origin_m;
