@@ -118,7 +118,7 @@ async fn scenario_events_change_the_world_at_their_time_by_their_amount() {
         earshot::config::Config::parse(earshot::config::SIM_TOML, std::path::Path::new("sim.toml"))
             .unwrap();
     for sc in [Scenario::EarFault, Scenario::MotorBias, Scenario::ToneShift] {
-        let (world_cfg, event) = sc.world(5.0, 2, None).unwrap();
+        let (world_cfg, event, _) = sc.world(5.0, 2, None, None).unwrap();
         let event = event.unwrap();
         // Halfway through two laps of 36 m at 0.3 m/s (the rounded corners take a little off).
         let lap_s = 2.0 * (12.0 + 6.0) / 0.3;
@@ -218,7 +218,7 @@ async fn backward_puts_the_follower_in_front_of_the_leader_facing_away() {
     let cfg =
         earshot::config::Config::parse(earshot::config::SIM_TOML, std::path::Path::new("sim.toml"))
             .unwrap();
-    let (world_cfg, event) = Scenario::Backward.world(30.0, 2, Some(5.0)).unwrap();
+    let (world_cfg, event, _) = Scenario::Backward.world(30.0, 2, Some(5.0), None).unwrap();
     assert_eq!(event, Some(5.0));
     assert_eq!(
         world_cfg.acoustics.directivity,

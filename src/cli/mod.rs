@@ -263,6 +263,13 @@ pub enum Cmd {
         /// paper writes them); default: the config's `learning.rules`.
         #[arg(long)]
         rules: Option<crate::core::learn::trainset::Rules>,
+        /// The room around the course: anechoic (the open world), lab or hall.
+        #[arg(long, default_value = "anechoic")]
+        room: String,
+        /// The leader's signal (default: tone in the open, wide-noise in a room); the ears
+        /// listen in its band.
+        #[arg(long)]
+        signal: Option<String>,
     },
     /// Calibrate the ears once per robot: noise floor, the leader's tone, gains and wiring
     /// from a 360° turn in place, and the levels across the following band.

@@ -19,6 +19,8 @@ use crate::core::learn::train::TrainConfig;
 use crate::core::learn::trainset::TrainOptions;
 
 /// A command with everything it needs, checked.
+// Built once per process and moved once: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum Resolved {
     /// `probe`.
     Probe {
@@ -473,10 +475,19 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             plot,
             dead_zone,
             rules,
+            room,
+            signal,
         } => {
             let mut o = Overridden::load(config.as_deref())?;
             let l = o.raw.learning.get_or_insert_with(Default::default);
             l.rules = rules.or(l.rules);
+            let (room, signal) = room_and_signal(&mut o, &room, signal.as_deref())?;
+            if scenario == "tone-shift" && signal.0 != earshot_sim::Signal::Tone {
+                return Err(usage(format!(
+                    "--scenario tone-shift shifts the leader's tone: it needs --signal tone                      (the signal is {})",
+                    signal.1
+                )));
+            }
             let cfg = o.validate()?;
             if cfg.ears.source != EarsSource::Sim || !matches!(cfg.base.port, BasePort::Emulator(_))
             {
@@ -506,6 +517,8 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                     seed,
                     pretrained,
                     classic_dead_zone: dead_zone,
+                    room,
+                    signal,
                 },
                 json,
             }
@@ -551,6 +564,52 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             speed_m_s,
         },
     })
+}
+
+/// A course's room (a preset) and the leader's signal (default: tone in the open,
+/// wide-noise in a room); the ears are set to listen in the signal's band, through the
+/// config's own checks.
+#[allow(clippy::type_complexity)]
+fn room_and_signal(
+    o: &mut Overridden,
+    room: &str,
+    signal: Option<&str>,
+) -> Result<
+    (
+        (Option<earshot_sim::RoomConfig>, String),
+        (earshot_sim::Signal, String),
+    ),
+    ConfigError,
+> {
+    let placed = earshot_sim::RoomConfig::preset(room).ok_or_else(|| {
+        usage(format!(
+            "--room {room}: not a room; allowed: {}",
+            earshot_sim::room::PRESETS.join(", ")
+        ))
+    })?;
+    let name = signal
+        .unwrap_or(if placed.is_some() {
+            "wide-noise"
+        } else {
+            "tone"
+        })
+        .to_string();
+    let tone_hz = o
+        .raw
+        .world
+        .as_ref()
+        .and_then(|w| w.tone_hz)
+        .unwrap_or(earshot_sim::AcousticConfig::default().tone_hz);
+    let sig = crate::commands::room::signal_named(&name, tone_hz)
+        .map_err(|e| usage(format!("--signal: {e}")))?;
+    if sig != earshot_sim::Signal::Tone {
+        let (lo, hi) = sig.band_hz(tone_hz);
+        let lo = o.set("--signal", "ears.band_low_hz", Some(lo));
+        let hi = o.set("--signal", "ears.band_high_hz", Some(hi));
+        let e = o.raw.ears.get_or_insert_with(Default::default);
+        (e.band_low_hz, e.band_high_hz) = (lo, hi);
+    }
+    Ok(((placed, room.to_string()), (sig, name)))
 }
 
 /// Everything `earshot room` needs, checked: an unknown preset or signal, a room out of

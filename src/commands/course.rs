@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use earshot_sim::{LeaderPath, World, WorldConfig};
+use earshot_sim::{LeaderPath, RoomConfig, Signal, World, WorldConfig};
 
 use serde::Serialize;
 
@@ -126,18 +126,32 @@ impl Scenario {
     }
 
     /// The world for this scenario with the leader waiting `wait_s` and driving `laps`,
-    /// and the time of its event (None for the plain course). `backward` puts the follower
-    /// in front of the leader at the start — or, for a robot that first learns beside the
-    /// waiting leader, at `placed_at_s`.
+    /// the time of its event (None for the plain course) and the course's scale. `backward`
+    /// puts the follower in front of the leader at the start — or, for a robot that first
+    /// learns beside the waiting leader, at `placed_at_s`. In a `room` the course is
+    /// placed with [`COURSE_WALL_MARGIN_M`] to the walls, scaled down if it must be.
     pub fn world(
         self,
         wait_s: f64,
         laps: u32,
         placed_at_s: Option<f64>,
-    ) -> Result<(WorldConfig, Option<f64>)> {
+        room: Option<&RoomConfig>,
+    ) -> Result<(WorldConfig, Option<f64>, f64)> {
         let mut leader = LeaderPath::paper_course();
         if let LeaderPath::Course { laps: l, .. } = &mut leader {
             *l = laps;
+        }
+        let mut placed = None;
+        let mut scale = 1.0;
+        if let Some(room) = room {
+            let (r, path, k) = room
+                .place_course(
+                    &leader,
+                    WorldConfig::default().formation_distance_m,
+                    COURSE_WALL_MARGIN_M,
+                )
+                .map_err(anyhow::Error::msg)?;
+            (placed, leader, scale) = (Some(r), path, k);
         }
         let lap_s = earshot_sim::Leader::new(leader.clone())?.lap_length_m() / 0.3;
         let halfway = wait_s + laps as f64 * lap_s / 2.0;
@@ -146,6 +160,7 @@ impl Scenario {
             leader_wait_s: wait_s,
             ..WorldConfig::default()
         };
+        cfg.acoustics.room = placed;
         let at = |change| earshot_sim::Scheduled {
             at_s: halfway,
             change,
@@ -199,9 +214,12 @@ impl Scenario {
                 Some(halfway)
             }
         };
-        Ok((cfg, event))
+        Ok((cfg, event, scale))
     }
 }
+
+/// Nearest the course and the follower's start come to a wall, m.
+pub const COURSE_WALL_MARGIN_M: f64 = 1.0;
 
 /// How long a learner put down facing away in `backward` is held still, s: longer than
 /// the memory-based network's window and the explorer's horizon, so that it starts from
@@ -282,6 +300,14 @@ pub struct Row {
     pub controller: String,
     /// Scenario.
     pub scenario: String,
+    /// The room (`anechoic`: the open world).
+    pub room: String,
+    /// The leader's signal.
+    pub signal: String,
+    /// The course's scale to fit the room (1: the paper's 12 × 6 m).
+    pub course_scale: f64,
+    /// Ticks the follower spent pushing against a wall (its wheels stalled).
+    pub wall_ticks: usize,
     /// Seed.
     pub seed: u64,
     /// Laps the leader completed.
@@ -323,6 +349,10 @@ pub struct CourseOptions {
     pub pretrained: Option<PathBuf>,
     /// The classic controller's dead zone (|L − R|, normalized).
     pub classic_dead_zone: f64,
+    /// The room around the course (`None`: the open world), and its name.
+    pub room: (Option<RoomConfig>, String),
+    /// The leader's signal, and its name.
+    pub signal: (Signal, String),
 }
 
 /// What one controller's run left behind besides its row.
@@ -360,9 +390,12 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         (false, false) => 5.0,
     };
     let placed_at = (learns_first && backward).then_some(explore_s + 0.5);
-    let (mut world_cfg, event_s) = opts.scenario.world(wait_s, opts.laps, placed_at)?;
+    let (mut world_cfg, event_s, scale) =
+        opts.scenario
+            .world(wait_s, opts.laps, placed_at, opts.room.0.as_ref())?;
     // The seed draws the ears' noise too, so seeds differ for every controller.
     world_cfg.acoustics.seed = opts.seed;
+    world_cfg.acoustics.signal = opts.signal.0;
     let sim = rig::sim(settings, world_cfg, opts.seed, Clock::Virtual).await?;
     let (world, mut rt) = (sim.world, sim.runtime);
     let kind = if who == Who::Memory {
@@ -389,6 +422,7 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
     let duration = std::time::Duration::from_secs_f64(wait_s + course_s + 15.0);
     let mut ticks = Vec::new();
     let mut explore_ticks = 0usize;
+    let mut wall_ticks = 0usize;
     let start = tokio::time::Instant::now();
     let mut ticker = Ticker::new(cfg.run.tick).until(duration);
     rt.drive(&mut ticker, |rt, rec| {
@@ -396,6 +430,9 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
             explore_ticks += 1;
         }
         let (l, f) = (world.leader_pose(), world.follower_pose());
+        if world.emulator().snapshot().against_wall {
+            wall_ticks += 1;
+        }
         ticks.push(Tick {
             t: rec.t,
             leader: (l.x_m, l.y_m, l.yaw_rad),
@@ -420,6 +457,10 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         event_s,
         controller: who.name().into(),
         scenario: opts.scenario.name().into(),
+        room: opts.room.1.clone(),
+        signal: opts.signal.1.clone(),
+        course_scale: scale,
+        wall_ticks,
         seed: opts.seed,
         laps_completed: world.leader().laps_completed(),
         figures: fig,

@@ -263,12 +263,12 @@ pub async fn sim(
             ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
         },
     )?;
-    let source_db = world.acoustics().source_level_db;
     // What the ears hear of a leader dead ahead at range r: the governor and the observer
     // are set from it, so they must know the ears' own pattern (omni ears hear 2.5 dB more
-    // than cardioids aimed ±60°, and would otherwise stop 1.3 m short).
-    let front_db = 20.0 * world.acoustics().directivity.front_gain().log10();
-    let level_at = move |r: f64| norm.level(source_db - 20.0 * r.log10() + front_db);
+    // than cardioids aimed ±60°, and would otherwise stop 1.3 m short) and the room's
+    // reverberant field.
+    let acoustics = world.acoustics();
+    let level_at = move |r: f64| norm.level(acoustics.level_ahead_db(r));
     let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
     let runtime = assemble(lcfg, ocfg, ears, norm, client, clock);
     Ok(SimRig {

@@ -903,7 +903,11 @@ impl Actor {
             };
         }
         loop {
+            // Biased: what the robot said is taken before what the loop asks, in a fixed
+            // order, so that a SIP and a command due at the same instant (the virtual
+            // clock's every tick) are handled the same way on every run of a seed.
             tokio::select! {
+                biased;
                 read = io.read(&mut buf) => {
                     let n = match read {
                         Ok(0) => return End::Lost("the link closed (end of file)".into()),

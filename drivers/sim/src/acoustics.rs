@@ -39,6 +39,15 @@ pub enum Directivity {
 }
 
 impl Directivity {
+    /// An ear's mean power gain over all directions: what it hears of a diffuse field
+    /// (the cardioid's ∫ ¼(1 + cos θ)² dΩ / 4π = 1/3).
+    pub fn diffuse_power(&self) -> f64 {
+        match *self {
+            Directivity::Omni => 1.0,
+            Directivity::Cardioid { .. } => 1.0 / 3.0,
+        }
+    }
+
     /// An ear's amplitude gain for a source dead ahead: what the ears hear of a leader in
     /// formation, relative to the on-axis level.
     pub fn front_gain(&self) -> f64 {
@@ -113,6 +122,26 @@ impl Default for AcousticConfig {
 }
 
 impl AcousticConfig {
+    /// The band level (mean square, dB) an ear hears of a leader dead ahead at `r_m`: in
+    /// the open the direct sound, 1/r²; in a room the direct sound plus the reverberant
+    /// field, the same everywhere, 16π/R of the direct sound at 1 m heard through the
+    /// ear's diffuse-field gain (Hopkins–Stryker). The governor and the observer are set
+    /// from it.
+    pub fn level_ahead_db(&self, r_m: f64) -> f64 {
+        let front = self.directivity.front_gain();
+        match &self.room {
+            None => self.source_level_db - 20.0 * r_m.log10() + 20.0 * front.log10(),
+            Some(room) => {
+                let reverberant = 16.0 * std::f64::consts::PI / room.room_constant_m2();
+                self.source_level_db
+                    + 10.0
+                        * ((front * front) / (r_m * r_m)
+                            + reverberant * self.directivity.diffuse_power())
+                        .log10()
+            }
+        }
+    }
+
     /// Whether the exact phasor path synthesizes this world (no room, the steady tone).
     pub fn is_phasor(&self) -> bool {
         self.room.is_none() && self.signal == Signal::Tone
@@ -432,10 +461,7 @@ impl Acoustics {
         // Play this piece into the history (and through the tail, which every arrival
         // direction shares: the directivity's mean power over the sphere, 1/3 for a
         // cardioid, and the ear's gain apply).
-        let dir: f64 = match self.cfg.directivity {
-            Directivity::Omni => 1.0,
-            Directivity::Cardioid { .. } => 1.0 / 3.0,
-        };
+        let dir = self.cfg.directivity.diffuse_power();
         let tail_amp = p.tail.as_ref().map_or(0.0, |t| t.amp);
         let g = |ear| src_amp * tail_amp * dir.sqrt() * self.ear_gain(ear);
         p.play(frames, self.cfg.tone_hz, Some((g(0), g(1))));

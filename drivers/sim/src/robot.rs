@@ -29,7 +29,14 @@ pub struct RobotConfig {
     pub signed_heading: bool,
     /// Where the robot stands in the world at start (its odometry starts at zero).
     pub start: Pose2,
+    /// The walls of the room it drives in, ((x min, x max), (y min, y max)) m, if any: it
+    /// cannot drive its centre nearer to one than [`BODY_RADIUS_M`]; pushing against one
+    /// stalls both wheels (the SIP says so) and presses the front or rear bumpers.
+    pub walls: Option<((f64, f64), (f64, f64))>,
 }
+
+/// The robot's footprint as a circle, m (a Pioneer 3-DX is 0.455 × 0.381 m).
+pub const BODY_RADIUS_M: f64 = 0.26;
 
 impl RobotConfig {
     /// Firmware defaults for `profile`.
@@ -41,6 +48,7 @@ impl RobotConfig {
             battery_v: 12.8,
             signed_heading: false,
             start: Pose2::default(),
+            walls: None,
         }
     }
 }
@@ -80,6 +88,8 @@ pub struct RobotSnapshot {
     pub sessions_opened: u32,
     /// Packets received with a good checksum.
     pub packets_received: u64,
+    /// Pushing against a wall now (its wheels stalled).
+    pub against_wall: bool,
 }
 
 /// Fault and condition knobs a test or scenario may turn at any time.
@@ -142,6 +152,11 @@ pub struct Robot {
     packets_received: u64,
     conditions: Conditions,
     wheel_speeds: (f64, f64),
+    /// Pushing against a wall this step: 1 forward, −1 backing (stalls and bumpers
+    /// reported in the SIP), 0 not.
+    against_wall: i8,
+    /// Steps spent pushing against a wall.
+    wall_steps: u64,
     /// Held still (wheels blocked, silently) until this time, s.
     held_until_s: f64,
     log: VecDeque<Command>,
@@ -178,6 +193,8 @@ impl Robot {
             packets_received: 0,
             conditions: Conditions::default(),
             wheel_speeds: (0.0, 0.0),
+            against_wall: 0,
+            wall_steps: 0,
             held_until_s: 0.0,
             log: VecDeque::new(),
         }
@@ -191,6 +208,11 @@ impl Robot {
     /// Current conditions.
     pub fn conditions(&self) -> Conditions {
         self.conditions
+    }
+
+    /// Integration steps spent pushing against a wall so far.
+    pub fn wall_steps(&self) -> u64 {
+        self.wall_steps
     }
 
     /// Changes conditions (faults) from now on.
@@ -240,6 +262,7 @@ impl Robot {
             watchdog_tripped: self.watchdog_tripped,
             sessions_opened: self.sessions_opened,
             packets_received: self.packets_received,
+            against_wall: self.against_wall != 0,
         }
     }
 
@@ -478,9 +501,35 @@ impl Robot {
         if self.conditions.stalled.1 {
             r = 0.0;
         }
-        self.wheel_speeds = (l, r);
-        let v_m = (l + r) / 2000.0;
+        let mut v_m = (l + r) / 2000.0;
         let w = (r - l) / (2.0 * half_track_mm);
+        // A wall stops the translation (the wheels stall against it; turning in place is
+        // free): the ground truth and the encoders both stay put.
+        self.against_wall = 0;
+        if let Some(((x0, x1), (y0, y1))) = self.cfg.walls {
+            let mid = self.truth.yaw_rad + w * dt / 2.0;
+            let (nx, ny) = (
+                self.truth.x_m + v_m * mid.cos() * dt,
+                self.truth.y_m + v_m * mid.sin() * dt,
+            );
+            let rad = BODY_RADIUS_M;
+            let out = |x: f64, y: f64| {
+                (x0 + rad - x).max(0.0)
+                    + (x - x1 + rad).max(0.0)
+                    + (y0 + rad - y).max(0.0)
+                    + (y - y1 + rad).max(0.0)
+            };
+            if v_m != 0.0 && out(nx, ny) > out(self.truth.x_m, self.truth.y_m) {
+                // The wheels do not turn: the actual speed is zero, whatever the setpoint.
+                self.against_wall = if v_m > 0.0 { 1 } else { -1 };
+                v_m = 0.0;
+                self.v = 0.0;
+                l = -w * half_track_mm;
+                r = w * half_track_mm;
+                self.wall_steps += 1;
+            }
+        }
+        self.wheel_speeds = (l, r);
         for pose in [&mut self.truth, &mut self.odom] {
             // Midpoint integration: exact for constant v, w over a step to second order.
             let mid = pose.yaw_rad + w * dt / 2.0;
@@ -503,9 +552,17 @@ impl Robot {
         }
         let vel = |mm_s: f64| (mm_s / p.vel_conv_mm_s).round().clamp(-32767.0, 32767.0) as i16;
         let c = &self.conditions;
-        let stall_and_bumpers = u16::from(c.stalled.0)
-            | (u16::from(c.stalled.1) << 8)
-            | (u16::from(c.front_bumpers & 0x7F) << 9);
+        let wall = self.against_wall != 0;
+        let front = if self.against_wall > 0 {
+            0x7F
+        } else {
+            c.front_bumpers & 0x7F
+        };
+        let rear: u16 = if self.against_wall < 0 { 0x7F } else { 0 };
+        let stall_and_bumpers = u16::from(c.stalled.0 || wall)
+            | (rear << 1)
+            | (u16::from(c.stalled.1 || wall) << 8)
+            | (u16::from(front) << 9);
         let mut flags = 0;
         if self.motors_enabled {
             flags |= FLAG_MOTORS_ENABLED;
@@ -607,6 +664,39 @@ mod tests {
         r.advance_to(3.0);
         assert!((r.snapshot().truth.x_m - 0.30).abs() < 1e-3);
         assert_eq!(r.snapshot().linear_m_s, 0.0);
+    }
+
+    #[test]
+    fn a_wall_stops_the_robot_stalls_its_wheels_and_lets_it_turn_away() {
+        let mut cfg = RobotConfig::new(profile::by_key("p3dx").unwrap());
+        cfg.walls = Some(((-5.0, 1.0), (-5.0, 5.0)));
+        let mut r = Robot::new(cfg);
+        for n in 0..3 {
+            r.handle(&Packet::new(n, vec![]), 0.0);
+        }
+        r.handle(&Command::Open.to_packet(), 0.0);
+        r.handle(&Command::Enable(true).to_packet(), 0.0);
+        r.handle(&Command::Vel(300).to_packet(), 0.0);
+        for k in 1..=8 {
+            r.handle(&Command::Pulse.to_packet(), k as f64);
+        }
+        // Driving +x at 0.3 m/s from 0: stopped with its centre a body radius short of x = 1.
+        let s = r.snapshot();
+        assert!(
+            (s.truth.x_m - (1.0 - BODY_RADIUS_M)).abs() < 0.01,
+            "{:?}",
+            s.truth
+        );
+        assert_eq!(s.truth, s.odometry, "the encoders stall with the wheels");
+        let sip = r.sip();
+        assert_eq!(sip.stall_and_bumpers & 0x101, 0x101, "both wheels stalled");
+        assert_ne!(sip.stall_and_bumpers >> 9, 0, "front bumpers pressed");
+        assert!(r.wall_steps() > 0);
+        // Backing off is free.
+        r.handle(&Command::Vel(-200).to_packet(), 8.0);
+        r.handle(&Command::Pulse.to_packet(), 10.0);
+        assert!(r.snapshot().truth.x_m < 1.0 - BODY_RADIUS_M - 0.2);
+        assert_eq!(r.sip().stall_and_bumpers, 0);
     }
 
     #[test]

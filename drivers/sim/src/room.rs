@@ -13,6 +13,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::course::LeaderPath;
+
 /// The room's settings (world frame: the room spans `origin_m` to `origin_m + size_m` in
 /// x and y, the floor at z = 0).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -186,6 +188,83 @@ impl RoomConfig {
                 }
             }
         }
+    }
+
+    /// The room placed around a leader's course: the course scaled about its start (never
+    /// enlarged) until it and a follower starting `behind_m` behind its start fit at least
+    /// `margin_m` inside the walls, then centred. Returns the placed room, the course and
+    /// the scale; a room that would need the course shrunk below a quarter is refused.
+    pub fn place_course(
+        &self,
+        path: &LeaderPath,
+        behind_m: f64,
+        margin_m: f64,
+    ) -> Result<(RoomConfig, LeaderPath, f64), String> {
+        let LeaderPath::Course {
+            waypoints,
+            speed_m_s,
+            turn_rate_deg_s,
+            laps,
+        } = path
+        else {
+            return Err("only a course (waypoints) can be placed in a room".into());
+        };
+        let (x0, y0) = waypoints[0];
+        let heading = {
+            let (x1, y1) = waypoints[1 % waypoints.len()];
+            (y1 - y0).atan2(x1 - x0)
+        };
+        let fit = |k: f64| {
+            let mut pts: Vec<(f64, f64)> = waypoints
+                .iter()
+                .map(|&(x, y)| (x0 + k * (x - x0), y0 + k * (y - y0)))
+                .collect();
+            pts.push((x0 - behind_m * heading.cos(), y0 - behind_m * heading.sin()));
+            let (lo_x, hi_x, lo_y, hi_y) = pts.iter().fold(
+                (
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                ),
+                |a, p| (a.0.min(p.0), a.1.max(p.0), a.2.min(p.1), a.3.max(p.1)),
+            );
+            let fits = hi_x - lo_x <= self.size_m.0 - 2.0 * margin_m
+                && hi_y - lo_y <= self.size_m.1 - 2.0 * margin_m;
+            fits.then_some(((lo_x + hi_x) / 2.0, (lo_y + hi_y) / 2.0))
+        };
+        // Scale down in steps of 1 % until it fits.
+        let mut k = 1.0f64;
+        let centre = loop {
+            if let Some(c) = fit(k) {
+                break c;
+            }
+            k -= 0.01;
+            if k < 0.25 {
+                return Err(format!(
+                    "the room ({} × {} m) is too small for the course: it would have to                      shrink below a quarter to keep {margin_m} m to the walls",
+                    self.size_m.0, self.size_m.1
+                ));
+            }
+        };
+        let k = (k * 100.0).round() / 100.0;
+        let placed = RoomConfig {
+            origin_m: (
+                centre.0 - self.size_m.0 / 2.0,
+                centre.1 - self.size_m.1 / 2.0,
+            ),
+            ..*self
+        };
+        let course = LeaderPath::Course {
+            waypoints: waypoints
+                .iter()
+                .map(|&(x, y)| (x0 + k * (x - x0), y0 + k * (y - y0)))
+                .collect(),
+            speed_m_s: *speed_m_s,
+            turn_rate_deg_s: *turn_rate_deg_s,
+            laps: *laps,
+        };
+        Ok((placed, course, k))
     }
 
     /// When the tail takes over from the images, s after emission: one mean free path per
@@ -376,6 +455,34 @@ mod tests {
         let e = |a: usize, b: usize| ir[a..b].iter().map(|p| p.0 * p.0).sum::<f64>();
         let drop = 10.0 * (e(4800, 9600) / e(14_400, 19_200)).log10();
         assert!((drop - 24.0).abs() < 2.0, "{drop} dB");
+    }
+
+    #[test]
+    fn the_course_is_placed_with_a_metre_to_the_walls() {
+        let course = LeaderPath::paper_course();
+        // The hall holds the paper's 12 × 6 m course as it is; the lab a scaled one.
+        let hall = RoomConfig::preset("hall").unwrap().unwrap();
+        let (room, path, k) = hall.place_course(&course, 1.5, 1.0).unwrap();
+        assert_eq!(k, 1.0);
+        assert_eq!(path, course);
+        let (room_l, path_l, kl) = lab().place_course(&course, 1.5, 1.0).unwrap();
+        assert!(kl < 1.0 && kl > 0.5, "{kl}");
+        for (room, path) in [(room, path), (room_l, path_l)] {
+            let LeaderPath::Course { waypoints, .. } = path else {
+                unreachable!()
+            };
+            for (x, y) in waypoints.into_iter().chain([(-1.5, 0.0)]) {
+                assert!(room.contains(x, y, 1.0 - 1e-9), "{x},{y} in {room:?}");
+            }
+        }
+        let tiny = RoomConfig {
+            size_m: (3.0, 3.0, 3.0),
+            ..lab()
+        };
+        assert!(tiny
+            .place_course(&course, 1.5, 1.0)
+            .unwrap_err()
+            .contains("too small"));
     }
 
     #[test]

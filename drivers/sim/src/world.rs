@@ -147,6 +147,8 @@ impl World {
         };
         let mut robot = RobotConfig::new(profile);
         robot.start = start;
+        // In a room the walls stop the robot: it cannot drive out of what it hears.
+        robot.walls = cfg.acoustics.room.map(|r| r.extent());
         let emulator = Emulator::new(robot, seed);
         let mut schedule = cfg.schedule.clone();
         schedule.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
