@@ -27,6 +27,9 @@ pub trait Controller: Send {
     fn speed_m_s(&mut self, governor: f64) -> f64 {
         governor
     }
+    /// Called before [`Controller::decide`] on a tick at which the base reports its wheels
+    /// stalled or a bumper pressed (a wall): the last command did not move it.
+    fn blocked(&mut self) {}
 }
 
 /// The paper's baseline (Braitenberg): turn toward the louder ear outside a dead zone.
@@ -78,8 +81,16 @@ pub struct Explorer {
     /// tick, as the paper's explorer does.
     pub hold_ticks: usize,
     holding: usize,
+    /// Blocked by a wall: the next pick is a turn, held [`WALL_TURN_TICKS`].
+    turn_away: bool,
+    /// Ticks left of a turn away from a wall, and which.
+    wall_turn: (usize, Action),
     rng: ChaCha8Rng,
 }
+
+/// Ticks a blocked explorer holds its turn away from the wall (3 s at the paper's 30 °/s:
+/// 90°, enough to drive along the wall instead of into it).
+pub const WALL_TURN_TICKS: usize = 30;
 
 impl Explorer {
     /// The paper's explorer with factor `f`, seeded.
@@ -91,6 +102,8 @@ impl Explorer {
             falling: false,
             hold_ticks: 1,
             holding: 0,
+            turn_away: false,
+            wall_turn: (0, Action::Straight),
             rng: ChaCha8Rng::seed_from_u64(seed),
         }
     }
@@ -110,6 +123,14 @@ impl Explorer {
 
 impl Controller for Explorer {
     fn decide(&mut self, history: &[Sense], previous: Action) -> Action {
+        if std::mem::take(&mut self.turn_away) {
+            let side = [Action::Left, Action::Right][self.rng.gen_range(0..2)];
+            self.wall_turn = (WALL_TURN_TICKS, side);
+        }
+        if self.wall_turn.0 > 0 {
+            self.wall_turn.0 -= 1;
+            return self.wall_turn.1;
+        }
         let n = history.len();
         let k = self.stand_after_falling;
         self.falling =
@@ -152,6 +173,13 @@ impl Controller for Explorer {
 
     fn history_len(&self) -> usize {
         2.max(self.stand_after_falling + 1)
+    }
+
+    fn blocked(&mut self) {
+        // Pushing into a wall teaches nothing: turn away, once per contact.
+        if self.wall_turn.0 == 0 {
+            self.turn_away = true;
+        }
     }
 
     fn speed_m_s(&mut self, governor: f64) -> f64 {

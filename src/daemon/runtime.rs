@@ -97,6 +97,10 @@ pub struct Runtime {
     pub link_stops: u64,
     /// Ticks the robot stood because the leader was out of earshot.
     pub inaudible_stops: u64,
+    /// Ticks the base reported its wheels stalled or a bumper pressed (a wall).
+    pub blocked_ticks: u64,
+    /// The latest SIP said so.
+    blocked: bool,
     sessions_seen: u32,
     hold_until: Option<Instant>,
     lifecycle: Option<Lifecycle>,
@@ -135,6 +139,8 @@ impl Runtime {
             stale_stops: 0,
             link_stops: 0,
             inaudible_stops: 0,
+            blocked_ticks: 0,
+            blocked: false,
             sessions_seen: 0,
             hold_until: None,
             lifecycle: None,
@@ -268,6 +274,7 @@ impl Runtime {
     }
 
     fn on_link(&mut self, status: Status) {
+        self.blocked = status.robot.blocked();
         if self.sessions_seen == 0 {
             self.sessions_seen = status.sessions;
         }
@@ -323,6 +330,12 @@ impl Runtime {
         if self.history.len() > keep {
             let cut = self.history.len() - keep;
             self.history.drain(..cut);
+        }
+        if self.blocked {
+            // What it last commanded did not happen: the controller is told (the explorer
+            // turns away), the count is kept.
+            self.blocked_ticks += 1;
+            self.controller.blocked();
         }
         self.action = self.controller.decide(&self.history, self.action);
         // The louder ear, not the mean: cardioid ears turned away from a close leader hear
