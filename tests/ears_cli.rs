@@ -32,11 +32,28 @@ fn listen_sim_json_reports_levels_balance_and_the_tone() {
     // About ten updates a second (the first waits for a full window).
     assert!((11..=16).contains(&u.len()), "{} updates", u.len());
     for v in &u {
-        for key in ["t", "left_db", "right_db", "balance_db", "peak_hz"] {
+        for key in [
+            "t",
+            "left_db",
+            "right_db",
+            "balance_db",
+            "subband_balance_db",
+            "itd_ms",
+            "onset_balance_db",
+            "onset_itd_ms",
+            "onsets",
+            "peak_hz",
+            "overruns",
+        ] {
             assert!(v.get(key).is_some(), "{key} missing: {v}");
         }
-        // The follower starts 1.5 m straight behind the leader: balanced ears.
+        // The follower starts 1.5 m straight behind the leader: balanced ears, no time
+        // difference, no onset in a steady tone, nothing lost. (A tone's sub-bands but one
+        // hold only noise: their median balance is noise's, not asserted.)
         assert!(v["balance_db"].as_f64().unwrap().abs() < 0.5, "{v}");
+        assert!(v["itd_ms"].as_f64().unwrap().abs() < 0.05, "{v}");
+        assert_eq!(v["onsets"], 0, "{v}");
+        assert_eq!(v["overruns"], 0, "{v}");
         let peak = v["peak_hz"].as_f64().unwrap();
         assert!((peak - 2000.0).abs() < 5.0, "{peak}");
     }
@@ -104,9 +121,17 @@ fn listen_to_an_alsa_device_from_a_config_file() {
     );
     let u = updates(&out.stdout);
     assert!(!u.is_empty());
+    let mut lost = 0;
     for v in &u {
         let b = v["balance_db"].as_f64().unwrap();
         assert!((b - 6.0).abs() < 0.2, "{v}");
+        // The capture's count of lost frames is reported and only grows: a file-fed PCM
+        // delivers faster than real time, so its ring does overflow.
+        let o = v["overruns"]
+            .as_u64()
+            .unwrap_or_else(|| panic!("overruns in {v}"));
+        assert!(o >= lost, "{v}");
+        lost = o;
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }

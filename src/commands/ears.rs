@@ -5,9 +5,7 @@ use std::io::{IsTerminal, Write};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use earshot_ears::{
-    band::peak_hz, list_input_devices, BandConfig, Capture, CaptureConfig, Ears, PcmSource,
-};
+use earshot_ears::{band::peak_hz, list_input_devices, Capture, CaptureConfig, PcmSource};
 use earshot_sim::{World, WorldConfig};
 use serde::Serialize;
 use tokio::time::Instant;
@@ -107,10 +105,22 @@ pub struct ListenUpdate {
     pub right_db: f64,
     /// Left minus right, dB.
     pub balance_db: f64,
+    /// The median of the sub-bands' balances, dB.
+    pub subband_balance_db: f64,
+    /// Interaural time difference by GCC-PHAT over the update, ms (positive: left first).
+    pub itd_ms: Option<f64>,
+    /// Level difference after the latest onset (a beacon's burst), dB.
+    pub onset_balance_db: Option<f64>,
+    /// Time difference after the latest onset, ms.
+    pub onset_itd_ms: Option<f64>,
+    /// Onsets heard in this update.
+    pub onsets: usize,
     /// Strongest frequency in the search range, Hz.
     pub peak_hz: Option<f64>,
     /// Frames averaged into this update.
     pub frames: usize,
+    /// Frames the capture has lost so far (it fell behind).
+    pub overruns: u64,
 }
 
 fn bar(db: f64, floor: f64) -> String {
@@ -140,15 +150,16 @@ pub async fn listen(
             (Box::new(world.ears()), Some(world))
         }
     };
+    let mut pcm = pcm;
     let rate = pcm.sample_rate_hz();
     let name = pcm.name();
-    let cfg = BandConfig {
-        band_low_hz: band.0,
-        band_high_hz: band.1,
-        ..BandConfig::around(rate, (band.0 + band.1) / 2.0)
-    };
-    let mut ears = Ears::new(pcm, cfg)?;
-    ears.meter_mut().keep_spectrum(true);
+    // Every cue the controllers could use, over each update's samples (~100 ms).
+    let mut cues = crate::core::hearing::cues::CueMeter::new(
+        rate,
+        band,
+        crate::core::hearing::cues::EAR_SPACING_M,
+        rate as usize / 10,
+    )?;
     let search = (100.0, (f64::from(rate) / 2.0).min(10_000.0));
     if !json {
         eprintln!(
@@ -165,6 +176,7 @@ pub async fn listen(
     tokio::pin!(interrupt);
     let mut last_audio = Instant::now();
     let mut out = std::io::stdout();
+    let mut block = Vec::with_capacity(2 * rate as usize);
     loop {
         tokio::select! {
             _ = tick.tick() => {}
@@ -173,8 +185,16 @@ pub async fn listen(
         if end.is_some_and(|e| Instant::now() >= e) {
             break;
         }
-        let frames = ears.poll()?;
-        if frames.is_empty() {
+        // What the source has now, at most a second of it.
+        block.clear();
+        while block.len() < 2 * rate as usize {
+            let want = rate as usize - block.len() / 2;
+            if pcm.pull(want.min(8192), &mut block)? == 0 {
+                break;
+            }
+        }
+        let c = cues.tick(&block);
+        if c.frames == 0 {
             let quiet = last_audio.elapsed();
             if quiet > Duration::from_secs(1) && !json {
                 eprintln!("no audio from {name} for {:.1} s", quiet.as_secs_f64());
@@ -183,35 +203,46 @@ pub async fn listen(
             continue;
         }
         last_audio = Instant::now();
-        let n = frames.len();
-        let l = frames.iter().map(|f| f.left).sum::<f64>() / n as f64;
-        let r = frames.iter().map(|f| f.right).sum::<f64>() / n as f64;
-        let peak = ears.meter().spectrum().and_then(|(sl, sr)| {
+        let peak = cues.meter().spectrum().and_then(|(sl, sr)| {
             let sum: Vec<f32> = sl.iter().zip(sr).map(|(a, b)| a + b).collect();
-            peak_hz(&sum, ears.meter().bin_hz(1), search.0, search.1)
+            peak_hz(&sum, cues.meter().bin_hz(1), search.0, search.1)
         });
         let u = ListenUpdate {
             t: t0.elapsed().as_secs_f64(),
-            left_db: earshot_ears::power_db(l),
-            right_db: earshot_ears::power_db(r),
-            balance_db: earshot_ears::power_db(l) - earshot_ears::power_db(r),
+            left_db: c.left_db,
+            right_db: c.right_db,
+            balance_db: c.balance_db,
+            subband_balance_db: c.subband_balance_db,
+            itd_ms: c.itd_s.map(|s| s * 1e3),
+            onset_balance_db: c.onset_balance_db,
+            onset_itd_ms: c.onset_itd_s.map(|s| s * 1e3),
+            onsets: c.onsets,
             peak_hz: peak,
-            frames: n,
+            frames: c.frames,
+            overruns: pcm.overruns(),
         };
         if json {
             writeln!(out, "{}", serde_json::to_string(&u)?)?;
         } else {
+            let opt = |v: Option<f64>, unit: &str| {
+                v.map_or_else(|| format!("    - {unit}"), |v| format!("{v:+5.2} {unit}"))
+            };
             let line = format!(
-                "t {:6.1} s  L {:6.1} dB {}  R {:6.1} dB {}  bal {:+5.1} dB  peak {}",
+                "t {:6.1} s  L {:6.1} dB {}  R {:6.1} dB {}  bal {:+5.1} dB  sub {:+5.1} dB  itd {}  onset {} {}  peak {}  overruns {}",
                 u.t,
                 u.left_db,
                 bar(u.left_db, -90.0),
                 u.right_db,
                 bar(u.right_db, -90.0),
                 u.balance_db,
+                u.subband_balance_db,
+                opt(u.itd_ms, "ms"),
+                opt(u.onset_balance_db, "dB"),
+                opt(u.onset_itd_ms, "ms"),
                 u.peak_hz
                     .map(|p| format!("{p:7.1} Hz"))
-                    .unwrap_or_else(|| "      - Hz".into())
+                    .unwrap_or_else(|| "      - Hz".into()),
+                u.overruns
             );
             if tty {
                 write!(out, "\r{line}")?;

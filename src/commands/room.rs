@@ -5,17 +5,15 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use earshot_base::Pose2;
-use earshot_ears::{BandConfig, BandMeter, EarFrame, GccPhat, Onset, OnsetConfig, OnsetCues};
 use earshot_sim::{AcousticConfig, Acoustics, RoomConfig, Signal};
+
+pub use crate::core::hearing::cues::{median, CueMeter, TickCues};
 use serde::Serialize;
 
 /// The control tick the cues are judged on, s.
 pub const TICK_S: f64 = 0.1;
-
-/// Sub-bands the balance is taken in before the median combines them.
-pub const SUB_BANDS: usize = 6;
 
 /// Nearest a robot or the leader may stand to a wall, m.
 pub const WALL_MARGIN_M: f64 = 0.25;
@@ -43,27 +41,6 @@ pub struct RoomOptions {
     pub plot: Option<PathBuf>,
 }
 
-/// Every cue the hearing computes, for one tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TickCues {
-    /// Band level per ear (mean of the tick's frames), dB.
-    pub left_db: f64,
-    /// Right ear, dB.
-    pub right_db: f64,
-    /// left − right, dB: the paper's cue.
-    pub balance_db: f64,
-    /// The median over sub-bands of each sub-band's balance, dB.
-    pub subband_balance_db: f64,
-    /// GCC-PHAT over the whole tick, s (positive: the left ear earlier).
-    pub itd_s: Option<f64>,
-    /// The level difference after the latest onset heard (held between onsets), dB.
-    pub onset_balance_db: Option<f64>,
-    /// The time difference after the latest onset heard (held), s.
-    pub onset_itd_s: Option<f64>,
-    /// Onsets heard in this tick.
-    pub onsets: usize,
-}
-
 /// The leader's position at `bearing_deg` and `distance_m` from the robot.
 pub fn leader_at(robot: &Pose2, bearing_deg: f64, distance_m: f64) -> (f64, f64) {
     let a = robot.yaw_rad + bearing_deg.to_radians();
@@ -83,23 +60,8 @@ pub fn hear(
 ) -> Result<Vec<TickCues>> {
     let fs = acoustics.sample_rate_hz;
     let band = acoustics.signal.band_hz(acoustics.tone_hz);
-    let mut meter = BandMeter::new(BandConfig {
-        band_low_hz: band.0,
-        band_high_hz: band.1,
-        ..BandConfig::around(fs, acoustics.tone_hz)
-    })
-    .context("the band meter")?;
-    meter.keep_spectrum(true);
-    let hop = meter.config().hop;
     let tick = (TICK_S * f64::from(fs)).round() as usize;
-    let max_itd = 1.1 * acoustics.ear_spacing_m / acoustics.speed_of_sound_m_s;
-    let mut gcc = GccPhat::new(tick, fs, band, max_itd).context("GCC-PHAT")?;
-    let mut onsets = OnsetCues::new(OnsetConfig {
-        max_itd_s: max_itd,
-        ..OnsetConfig::beacon(fs, band, acoustics.ear_spacing_m)
-    })
-    .context("the onset cues")?;
-    let sub = sub_bands(&meter, band);
+    let mut cues = CueMeter::new(fs, band, acoustics.ear_spacing_m, tick)?;
     let mut world = Acoustics::new(acoustics.clone());
     let lp = Pose2 {
         x_m: leader.0,
@@ -107,90 +69,14 @@ pub fn hear(
         yaw_rad: 0.0,
     };
     let ticks = (seconds / TICK_S).round().max(1.0) as usize;
-    let mut out = Vec::with_capacity(ticks);
-    let (mut held_ild, mut held_itd) = (None, None);
     let mut pcm = Vec::with_capacity(2 * tick);
-    let mut frames: Vec<EarFrame> = Vec::new();
-    let mut found: Vec<Onset> = Vec::new();
+    let mut out = Vec::with_capacity(ticks);
     for _ in 0..ticks {
         pcm.clear();
         world.synthesize(lp, lp, robot, robot, tick, &mut pcm);
-        let mut levels = (0.0, 0.0, 0usize);
-        // Each sub-band's power summed over the tick's frames, then balanced: a median of
-        // per-frame balances would be ruled by the silent frames between a beacon's bursts.
-        let mut subs = vec![(0.0f64, 0.0f64); sub.len()];
-        for chunk in pcm.chunks(2 * hop) {
-            frames.clear();
-            meter.process(chunk, &mut frames);
-            for f in &frames {
-                levels = (levels.0 + f.left, levels.1 + f.right, levels.2 + 1);
-                if let Some((l, r)) = meter.spectrum() {
-                    for (acc, &(a, b)) in subs.iter_mut().zip(&sub) {
-                        acc.0 += l[a..b].iter().map(|&v| f64::from(v)).sum::<f64>();
-                        acc.1 += r[a..b].iter().map(|&v| f64::from(v)).sum::<f64>();
-                    }
-                }
-            }
-        }
-        let (left, right): (Vec<f32>, Vec<f32>) = pcm.chunks_exact(2).map(|f| (f[0], f[1])).unzip();
-        let itd = gcc.itd(&left, &right).map(|i| i.itd_s);
-        found.clear();
-        onsets.process(&pcm, &mut found);
-        if let Some(last) = found.last() {
-            held_ild = Some(last.ild_db);
-            held_itd = last.itd.map(|i| i.itd_s).or(held_itd);
-        }
-        let n = levels.2.max(1) as f64;
-        let (l_db, r_db) = (
-            earshot_ears::power_db(levels.0 / n),
-            earshot_ears::power_db(levels.1 / n),
-        );
-        out.push(TickCues {
-            left_db: l_db,
-            right_db: r_db,
-            balance_db: l_db - r_db,
-            subband_balance_db: if levels.2 == 0 {
-                l_db - r_db
-            } else {
-                median(
-                    subs.iter()
-                        .map(|&(l, r)| earshot_ears::power_db(l) - earshot_ears::power_db(r)),
-                )
-            },
-            itd_s: itd,
-            onset_balance_db: held_ild,
-            onset_itd_s: held_itd,
-            onsets: found.len(),
-        });
+        out.push(cues.tick(&pcm));
     }
     Ok(out)
-}
-
-/// The meter's bins of `band` cut into [`SUB_BANDS`] equal ranges (half-open, in bins).
-fn sub_bands(meter: &BandMeter, band: (f64, f64)) -> Vec<(usize, usize)> {
-    let df = meter.bin_hz(1);
-    let lo = (band.0 / df).ceil() as usize;
-    let hi = ((band.1 / df).floor() as usize).max(lo + 1);
-    let k = SUB_BANDS.min(hi - lo).max(1);
-    (0..k)
-        .map(|i| (lo + (hi - lo) * i / k, lo + (hi - lo) * (i + 1) / k))
-        .filter(|(a, b)| b > a)
-        .collect()
-}
-
-/// The median of finite values (NaN-free input assumed; 0 for none).
-fn median(it: impl Iterator<Item = f64>) -> f64 {
-    let mut v: Vec<f64> = it.filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
 }
 
 /// One bearing's figures.

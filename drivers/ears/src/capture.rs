@@ -358,6 +358,10 @@ impl PcmSource for Capture {
         self.rate
     }
 
+    fn overruns(&self) -> u64 {
+        Capture::overruns(self)
+    }
+
     fn name(&self) -> String {
         self.device.clone()
     }

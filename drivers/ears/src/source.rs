@@ -14,4 +14,9 @@ pub trait PcmSource: Send {
     /// Appends to `out` up to `max_frames` frames that are available now; returns how many.
     /// Never blocks.
     fn pull(&mut self, max_frames: usize, out: &mut Vec<f32>) -> Result<usize, EarsError>;
+    /// Frames lost so far because the reader fell behind (a sound card's overruns); a
+    /// source that cannot lose any says 0.
+    fn overruns(&self) -> u64 {
+        0
+    }
 }
