@@ -328,7 +328,7 @@ pub struct RoomArgs {
     #[arg(long, default_value = "-90:90:15", allow_hyphen_values = true)]
     pub bearings: String,
     /// The leader's signal: tone, noise, wide-noise, chirp, beacon.
-    #[arg(long, default_value = "beacon")]
+    #[arg(long, default_value = "wide-noise")]
     pub signal: String,
     /// Listening time per bearing, s.
     #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]

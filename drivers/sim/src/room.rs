@@ -301,6 +301,7 @@ pub struct Tail {
 }
 
 /// The Walsh–Hadamard transform of 8 values, scaled to be orthonormal.
+#[inline]
 fn hadamard(v: &mut [f64; LINES]) {
     let mut h = 1;
     while h < LINES {
