@@ -93,7 +93,10 @@ fn a_seed_repeats_exactly_even_against_a_wall() {
 fn unknown_rooms_signals_and_a_toneless_tone_shift_exit_2() {
     for (args, needle) in [
         (vec!["--room", "gym"], "allowed: anechoic, lab, hall"),
-        (vec!["--room", "lab", "--signal", "whistle"], "not a signal"),
+        (
+            vec!["--room", "lab", "--signal", "whistle"],
+            "--signal (key `leader.signal`)",
+        ),
         (
             vec!["--room", "lab", "--scenario", "tone-shift"],
             "needs --signal tone",
@@ -103,4 +106,43 @@ fn unknown_rooms_signals_and_a_toneless_tone_shift_exit_2() {
         assert_eq!(code, 2, "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: {err}");
     }
+}
+
+/// A config file's `[world.room]` and `[leader]`, and their mistakes (exit 2, the key named).
+#[test]
+fn the_room_and_the_signal_come_from_the_config_file_too() {
+    let dir = std::env::temp_dir().join(format!("earshot-room-cfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let hall = file("hall.toml", "[world.room]\npreset = \"hall\"\n");
+    let (code, rows, err) = course(&["--config", &hall, "--controller", "oracle"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(rows[0]["room"], "hall");
+    assert_eq!(rows[0]["signal"], "wide-noise");
+    for (text, needle) in [
+        ("[world.room]\npreset = \"gym\"\n", "`world.room.preset`"),
+        (
+            "[world.room]\nsize_m = [10.0, 7.0, 3.0]\nrt60_s = 7.0\n",
+            "rt60_s = 7 s is out of range",
+        ),
+        (
+            "[world.room]\nsize_m = [6.0, 5.0, 3.0]\nrt60_s = 0.5\n",
+            "too small for the course",
+        ),
+        (
+            "[world.room]\nrt60_s = 0.5\n",
+            "`preset` alone, or `size_m` and `rt60_s`",
+        ),
+        ("[leader]\nsignal = \"whistle\"\n", "`leader.signal`"),
+    ] {
+        let f = file("bad.toml", text);
+        let (code, _, err) = course(&["--config", &f, "--controller", "oracle"]);
+        assert_eq!(code, 2, "{text}: {err}");
+        assert!(err.contains(needle), "{text}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

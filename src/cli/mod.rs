@@ -263,11 +263,12 @@ pub enum Cmd {
         /// paper writes them); default: the config's `learning.rules`.
         #[arg(long)]
         rules: Option<crate::core::learn::trainset::Rules>,
-        /// The room around the course: anechoic (the open world), lab or hall.
-        #[arg(long, default_value = "anechoic")]
-        room: String,
-        /// The leader's signal (default: tone in the open, wide-noise in a room); the ears
-        /// listen in its band.
+        /// The room around the course: anechoic (the open world), lab or hall (default:
+        /// the config's `[world.room]`, else anechoic).
+        #[arg(long)]
+        room: Option<String>,
+        /// The leader's signal (default: the config's `[leader] signal`, else tone in the
+        /// open, wide-noise in a room); the ears listen in its band.
         #[arg(long)]
         signal: Option<String>,
     },
@@ -309,7 +310,7 @@ pub struct RoomArgs {
     /// Config file whose `[world]` sets the ears and the leader (default: the embedded sim).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Room preset: anechoic, lab, hall.
+    /// Room preset: anechoic, lab, hall (default: the config's `[world.room]`, else lab).
     #[arg(long, conflicts_with_all = ["room_size", "rt60"])]
     pub room: Option<String>,
     /// A custom room's size X,Y,Z, m (with --rt60).
@@ -327,9 +328,10 @@ pub struct RoomArgs {
     /// Leader bearings FROM:TO:STEP, deg (positive: to the robot's left).
     #[arg(long, default_value = "-90:90:15", allow_hyphen_values = true)]
     pub bearings: String,
-    /// The leader's signal: tone, noise, wide-noise, chirp, beacon.
-    #[arg(long, default_value = "wide-noise")]
-    pub signal: String,
+    /// The leader's signal: tone, noise, wide-noise, chirp, beacon (default: the config's
+    /// `[leader] signal`, else wide-noise).
+    #[arg(long)]
+    pub signal: Option<String>,
     /// Listening time per bearing, s.
     #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     pub seconds: f64,

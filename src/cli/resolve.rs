@@ -481,13 +481,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             let mut o = Overridden::load(config.as_deref())?;
             let l = o.raw.learning.get_or_insert_with(Default::default);
             l.rules = rules.or(l.rules);
-            let (room, signal) = room_and_signal(&mut o, &room, signal.as_deref())?;
-            if scenario == "tone-shift" && signal.0 != earshot_sim::Signal::Tone {
-                return Err(usage(format!(
-                    "--scenario tone-shift shifts the leader's tone: it needs --signal tone                      (the signal is {})",
-                    signal.1
-                )));
-            }
+            room_and_signal(&mut o, room, signal);
             let cfg = o.validate()?;
             if cfg.ears.source != EarsSource::Sim || !matches!(cfg.base.port, BasePort::Emulator(_))
             {
@@ -507,6 +501,13 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             }
             let scenario =
                 Scenario::parse(&scenario).map_err(|e| usage(format!("--scenario: {e}")))?;
+            if scenario == Scenario::ToneShift && cfg.leader.signal != earshot_sim::Signal::Tone {
+                return Err(usage(format!(
+                    "--scenario tone-shift shifts the leader's tone: it needs --signal tone \
+                     (the signal is {})",
+                    cfg.leader.signal_name
+                )));
+            }
             Resolved::Course {
                 settings: Settings::resolve(cfg)?,
                 opts: CourseOptions {
@@ -517,8 +518,6 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                     seed,
                     pretrained,
                     classic_dead_zone: dead_zone,
-                    room,
-                    signal,
                 },
                 json,
             }
@@ -566,50 +565,25 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
     })
 }
 
-/// A course's room (a preset) and the leader's signal (default: tone in the open,
-/// wide-noise in a room); the ears are set to listen in the signal's band, through the
-/// config's own checks.
-#[allow(clippy::type_complexity)]
-fn room_and_signal(
-    o: &mut Overridden,
-    room: &str,
-    signal: Option<&str>,
-) -> Result<
-    (
-        (Option<earshot_sim::RoomConfig>, String),
-        (earshot_sim::Signal, String),
-    ),
-    ConfigError,
-> {
-    let placed = earshot_sim::RoomConfig::preset(room).ok_or_else(|| {
-        usage(format!(
-            "--room {room}: not a room; allowed: {}",
-            earshot_sim::room::PRESETS.join(", ")
-        ))
-    })?;
-    let name = signal
-        .unwrap_or(if placed.is_some() {
-            "wide-noise"
-        } else {
-            "tone"
-        })
-        .to_string();
-    let tone_hz = o
-        .raw
-        .world
-        .as_ref()
-        .and_then(|w| w.tone_hz)
-        .unwrap_or(earshot_sim::AcousticConfig::default().tone_hz);
-    let sig = crate::commands::room::signal_named(&name, tone_hz)
-        .map_err(|e| usage(format!("--signal: {e}")))?;
-    if sig != earshot_sim::Signal::Tone {
-        let (lo, hi) = sig.band_hz(tone_hz);
-        let lo = o.set("--signal", "ears.band_low_hz", Some(lo));
-        let hi = o.set("--signal", "ears.band_high_hz", Some(hi));
-        let e = o.raw.ears.get_or_insert_with(Default::default);
-        (e.band_low_hz, e.band_high_hz) = (lo, hi);
+/// `--room` and `--signal` written into the raw config as `world.room.preset` and
+/// `leader.signal`, so they pass the file's checks (exit 2 naming the flag); either one
+/// lets the ears' band follow the signal (the validation's default for it).
+fn room_and_signal(o: &mut Overridden, room: Option<String>, signal: Option<String>) {
+    if room.is_none() && signal.is_none() {
+        return;
     }
-    Ok(((placed, room.to_string()), (sig, name)))
+    if let Some(preset) = o.set("--room", "world.room.preset", room) {
+        let w = o.raw.world.get_or_insert_with(Default::default);
+        w.room = Some(crate::config::RawRoom {
+            preset: Some(preset),
+            ..Default::default()
+        });
+    }
+    if let Some(name) = o.set("--signal", "leader.signal", signal) {
+        o.raw.leader.get_or_insert_with(Default::default).signal = Some(name);
+    }
+    let e = o.raw.ears.get_or_insert_with(Default::default);
+    (e.band_low_hz, e.band_high_hz) = (None, None);
 }
 
 /// Everything `earshot room` needs, checked: an unknown preset or signal, a room out of
@@ -618,6 +592,7 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
     use crate::commands::room as cmd;
     use earshot_sim::RoomConfig;
     let o = Overridden::load(f.config.as_deref())?;
+    let file_signal = o.raw.leader.as_ref().and_then(|l| l.signal.clone());
     let cfg = o.validate()?;
     let world = crate::daemon::rig::apply_world_knobs(&cfg, earshot_sim::WorldConfig::default());
     let mut acoustics = world.acoustics;
@@ -639,6 +614,7 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
                 format!("{x}×{y}×{z} m, RT60 {rt60} s"),
             )
         }
+        (None, _, _) if cfg.world.room.is_some() => (cfg.world.room, cfg.world.room_name.clone()),
         (name, _, _) => {
             let name = name.clone().unwrap_or_else(|| "lab".into());
             let room = RoomConfig::preset(&name).ok_or_else(|| {
@@ -660,12 +636,18 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
         r.validate().map_err(|e| usage(format!("the room: {e}")))?;
     }
     acoustics.room = room;
-    acoustics.signal = cmd::signal_named(&f.signal, acoustics.tone_hz)
+    // The flag, else the file's `[leader] signal`, else the room-proof wide band.
+    let signal_name = f
+        .signal
+        .clone()
+        .or(file_signal)
+        .unwrap_or_else(|| "wide-noise".into());
+    acoustics.signal = cmd::signal_named(&signal_name, acoustics.tone_hz)
         .map_err(|e| usage(format!("--signal: {e}")))?;
     acoustics
         .signal
         .validate(acoustics.sample_rate_hz)
-        .map_err(|e| usage(format!("--signal {}: {e}", f.signal)))?;
+        .map_err(|e| usage(format!("--signal {signal_name}: {e}")))?;
     let robot = match (&f.robot, &room) {
         (Some(text), _) => {
             let (x, y, h) = cmd::parse_triple(text, "X,Y,HEADING_DEG")
@@ -704,7 +686,7 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
     Ok(cmd::RoomOptions {
         acoustics,
         room_name,
-        signal_name: f.signal,
+        signal_name,
         robot,
         distance_m: f.distance,
         bearings_deg,

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use earshot_sim::{LeaderPath, RoomConfig, Signal, World, WorldConfig};
+use earshot_sim::{LeaderPath, RoomConfig, World, WorldConfig};
 
 use serde::Serialize;
 
@@ -218,8 +218,7 @@ impl Scenario {
     }
 }
 
-/// Nearest the course and the follower's start come to a wall, m.
-pub const COURSE_WALL_MARGIN_M: f64 = 1.0;
+pub use earshot_sim::room::COURSE_WALL_MARGIN_M;
 
 /// How long a learner put down facing away in `backward` is held still, s: longer than
 /// the memory-based network's window and the explorer's horizon, so that it starts from
@@ -349,10 +348,6 @@ pub struct CourseOptions {
     pub pretrained: Option<PathBuf>,
     /// The classic controller's dead zone (|L − R|, normalized).
     pub classic_dead_zone: f64,
-    /// The room around the course (`None`: the open world), and its name.
-    pub room: (Option<RoomConfig>, String),
-    /// The leader's signal, and its name.
-    pub signal: (Signal, String),
 }
 
 /// What one controller's run left behind besides its row.
@@ -392,10 +387,9 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
     let placed_at = (learns_first && backward).then_some(explore_s + 0.5);
     let (mut world_cfg, event_s, scale) =
         opts.scenario
-            .world(wait_s, opts.laps, placed_at, opts.room.0.as_ref())?;
+            .world(wait_s, opts.laps, placed_at, cfg.world.room.as_ref())?;
     // The seed draws the ears' noise too, so seeds differ for every controller.
     world_cfg.acoustics.seed = opts.seed;
-    world_cfg.acoustics.signal = opts.signal.0;
     let sim = rig::sim(settings, world_cfg, opts.seed, Clock::Virtual).await?;
     let (world, mut rt) = (sim.world, sim.runtime);
     let kind = if who == Who::Memory {
@@ -457,8 +451,8 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         event_s,
         controller: who.name().into(),
         scenario: opts.scenario.name().into(),
-        room: opts.room.1.clone(),
-        signal: opts.signal.1.clone(),
+        room: cfg.world.room_name.clone(),
+        signal: cfg.leader.signal_name.clone(),
         course_scale: scale,
         wall_ticks,
         seed: opts.seed,

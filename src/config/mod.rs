@@ -6,7 +6,7 @@ pub mod raw;
 pub mod settings;
 pub mod validate;
 
-pub use raw::RawConfig;
+pub use raw::{RawConfig, RawLeader, RawRoom};
 pub use settings::Settings;
 pub use validate::{
     parse_port, BaseConfig, BasePort, Config, ConfigError, EarsConfig, EarsSource, LearnConfig,

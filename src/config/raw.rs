@@ -139,6 +139,31 @@ pub struct RawWorld {
     pub source_level_db: Option<f64>,
     /// The follower's E-stop is pressed (it cannot move).
     pub estop_pressed: Option<bool>,
+    /// The room around the world (absent: the open, anechoic world).
+    pub room: Option<RawRoom>,
+}
+
+/// The `[world.room]` table: a preset, or a size and a reverberation time.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRoom {
+    /// `anechoic`, `lab` or `hall`.
+    pub preset: Option<String>,
+    /// Length, width, height, m (a custom room, with `rt60_s`).
+    pub size_m: Option<(f64, f64, f64)>,
+    /// Reverberation time, s.
+    pub rt60_s: Option<f64>,
+    /// Image-source order (default: the preset's, 2).
+    pub image_order: Option<u32>,
+}
+
+/// The `[leader]` table: what the leader plays (the simulated leader, and `earshot beacon`).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLeader {
+    /// `tone`, `noise`, `wide-noise`, `chirp` or `beacon` (default: tone in the open,
+    /// wide-noise in a room).
+    pub signal: Option<String>,
 }
 
 /// The whole file as written.
@@ -155,6 +180,8 @@ pub struct RawConfig {
     pub run: Option<RawRun>,
     /// The simulated world.
     pub world: Option<RawWorld>,
+    /// The leader.
+    pub leader: Option<RawLeader>,
 }
 
 impl RawConfig {

@@ -112,6 +112,20 @@ pub struct SimWorldConfig {
     pub source_level_db: Option<f64>,
     /// The follower's E-stop is pressed.
     pub estop_pressed: bool,
+    /// The room (`None`: the open world); its corner at the origin until a course is
+    /// placed in it.
+    pub room: Option<earshot_sim::RoomConfig>,
+    /// The room's name (a preset's, `custom`, or `anechoic`).
+    pub room_name: String,
+}
+
+/// The validated `[leader]` settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LeaderConfig {
+    /// What it plays.
+    pub signal: earshot_sim::Signal,
+    /// Its name, as `leader.signal` spells it.
+    pub signal_name: String,
 }
 
 /// Where the base is.
@@ -179,6 +193,8 @@ pub struct Config {
     pub run: RunConfig,
     /// The simulated world.
     pub world: SimWorldConfig,
+    /// The leader.
+    pub leader: LeaderConfig,
 }
 
 impl Default for Config {
@@ -320,6 +336,78 @@ impl Config {
             value,
             allowed: allowed.into(),
         };
+        // The room and the leader's signal first: the signal sets the ears' default band.
+        let (room, room_name) = match raw.world.as_ref().and_then(|w| w.room.as_ref()) {
+            None => (None, "anechoic".to_string()),
+            Some(r) => {
+                let (room, name) = match (&r.preset, r.size_m, r.rt60_s) {
+                    (Some(p), None, None) => (
+                        earshot_sim::RoomConfig::preset(p).ok_or_else(|| {
+                            range(
+                                "world.room.preset",
+                                format!("{p:?}"),
+                                &earshot_sim::room::PRESETS.join(", "),
+                            )
+                        })?,
+                        p.clone(),
+                    ),
+                    (None, Some(size_m), Some(rt60_s)) => (
+                        Some(earshot_sim::RoomConfig {
+                            size_m,
+                            rt60_s,
+                            ..earshot_sim::RoomConfig::preset("lab")
+                                .flatten()
+                                .expect("lab is a preset")
+                        }),
+                        "custom".to_string(),
+                    ),
+                    _ => {
+                        return Err(range(
+                            "world.room",
+                            "that table".into(),
+                            "either `preset` alone, or `size_m` and `rt60_s` together",
+                        ))
+                    }
+                };
+                let room = match (room, r.image_order) {
+                    (Some(room), Some(k)) => Some(earshot_sim::RoomConfig {
+                        image_order: k,
+                        ..room
+                    }),
+                    (room, _) => room,
+                };
+                if let Some(room) = &room {
+                    room.validate()
+                        .map_err(|m| range("world.room", "that room".into(), &m))?;
+                    // The simulated leader drives the paper's course: it must fit.
+                    room.place_course(
+                        &earshot_sim::LeaderPath::paper_course(),
+                        1.5,
+                        earshot_sim::room::COURSE_WALL_MARGIN_M,
+                    )
+                    .map_err(|m| range("world.room", "that room".into(), &m))?;
+                }
+                (room, name)
+            }
+        };
+        let tone_hz = raw.world.as_ref().and_then(|w| w.tone_hz).unwrap_or(2000.0);
+        let signal_name = raw
+            .leader
+            .as_ref()
+            .and_then(|l| l.signal.clone())
+            .unwrap_or_else(|| if room.is_some() { "wide-noise" } else { "tone" }.into());
+        let signal = earshot_sim::Signal::named(&signal_name, tone_hz).ok_or_else(|| {
+            range(
+                "leader.signal",
+                format!("{signal_name:?}"),
+                &earshot_sim::Signal::NAMES.join(", "),
+            )
+        })?;
+        // Heard in its own band unless `[ears]` says otherwise (the tone: ±10 %, 1800–2200).
+        let band_default = match signal {
+            earshot_sim::Signal::Tone => (1800.0, 2200.0),
+            s => s.band_hz(tone_hz),
+        };
         let e = raw.ears.unwrap_or_default();
         let source = match e.source.as_deref() {
             None | Some("sim") => EarsSource::Sim,
@@ -340,7 +428,7 @@ impl Config {
             20_000.0,
             "Hz",
         )?
-        .unwrap_or(1800.0);
+        .unwrap_or(band_default.0);
         let high = check(
             path,
             "ears.band_high_hz",
@@ -349,7 +437,7 @@ impl Config {
             20_000.0,
             "Hz",
         )?
-        .unwrap_or(2200.0);
+        .unwrap_or(band_default.1);
         if high <= low {
             return Err(range(
                 "ears.band_high_hz",
@@ -576,6 +664,8 @@ impl Config {
                 "dB at 1 m",
             )?,
             estop_pressed: w.estop_pressed.unwrap_or(false),
+            room,
+            room_name,
         };
         if let (EarsSource::Sim, BasePort::Link(p)) = (&ears.source, &port) {
             return Err(range(
@@ -588,6 +678,10 @@ impl Config {
             ));
         }
         Ok(Config {
+            leader: LeaderConfig {
+                signal,
+                signal_name,
+            },
             ears,
             learning,
             run,

@@ -102,6 +102,19 @@ pub fn open_capture(cfg: &Config, device: &Option<String>) -> Result<Capture> {
 /// The world's `[world]` knobs (ear gain errors, tone, a silent leader) on `world_cfg`.
 pub fn apply_world_knobs(cfg: &Config, mut world_cfg: WorldConfig) -> WorldConfig {
     let w = &cfg.world;
+    world_cfg.acoustics.signal = cfg.leader.signal;
+    // A room not yet placed (the course places its own): around the leader's course,
+    // which validation has checked fits.
+    if let (Some(room), None) = (&w.room, &world_cfg.acoustics.room) {
+        if let Ok((placed, path, _)) = room.place_course(
+            &world_cfg.leader,
+            world_cfg.formation_distance_m,
+            earshot_sim::room::COURSE_WALL_MARGIN_M,
+        ) {
+            world_cfg.acoustics.room = Some(placed);
+            world_cfg.leader = path;
+        }
+    }
     if w.ear_gain_db != (0.0, 0.0) {
         world_cfg.acoustics.ear_gain_db = w.ear_gain_db;
     }

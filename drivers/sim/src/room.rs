@@ -40,6 +40,9 @@ pub type Image = ([f64; 3], u32);
 /// The named rooms.
 pub const PRESETS: [&str; 3] = ["anechoic", "lab", "hall"];
 
+/// Nearest a leader's course and the follower's start come to a wall when placed, m.
+pub const COURSE_WALL_MARGIN_M: f64 = 1.0;
+
 /// Allowed reverberation times, s.
 pub const RT60_RANGE_S: (f64, f64) = (0.1, 3.0);
 
