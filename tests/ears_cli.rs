@@ -167,3 +167,110 @@ fn a_band_above_nyquist_is_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("24000") && err.contains("20000"), "{err}");
 }
+
+/// The power share of `x` (samples at `fs`) between `lo` and `hi` Hz, and the strongest
+/// frequency, by a naive DFT.
+fn spectrum_share(x: &[f64], fs: f64, lo: f64, hi: f64) -> (f64, f64) {
+    let n = x.len();
+    let (mut inside, mut total, mut peak) = (0.0, 0.0, (0.0, 0.0));
+    for k in 1..n / 2 {
+        let w = std::f64::consts::TAU * k as f64 / n as f64;
+        let (re, im) = x.iter().enumerate().fold((0.0, 0.0), |(re, im), (i, v)| {
+            (re + v * (w * i as f64).cos(), im - v * (w * i as f64).sin())
+        });
+        let p = re * re + im * im;
+        let hz = k as f64 * fs / n as f64;
+        total += p;
+        if (lo..=hi).contains(&hz) {
+            inside += p;
+        }
+        if p > peak.0 {
+            peak = (p, hz);
+        }
+    }
+    (inside / total, peak.1)
+}
+
+#[test]
+fn the_beacon_plays_the_signal_at_its_rate_level_and_spectrum() {
+    let dir = std::env::temp_dir().join(format!("earshot-beacon-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("out.raw");
+    let conf = format!(
+        "pcm.beacon_raw {{ type file slave.pcm \"null\" file \"{}\" format \"raw\" }}\n\
+         pcm.beacon_spk {{ type plug slave {{ pcm \"beacon_raw\" format S16_LE rate 48000 channels 2 }} \
+         hint {{ show on description \"earshot beacon test\" }} }}\n",
+        out.display()
+    );
+    std::fs::write(dir.join("spk.conf"), conf).unwrap();
+    let alsa = format!(
+        "/usr/share/alsa/alsa.conf:{}",
+        dir.join("spk.conf").display()
+    );
+    let play = |signal: &str, level: &str| -> (serde_json::Value, Vec<f64>, Vec<f64>) {
+        let _ = std::fs::remove_file(&out);
+        let o = earshot()
+            .args(["beacon", "--device", "beacon_spk", "--signal", signal])
+            .args(["--level-db", level, "--seconds", "0.5", "--json"])
+            .env("ALSA_CONFIG_PATH", &alsa)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let bytes = std::fs::read(&out).unwrap();
+        let s: Vec<f64> = bytes
+            .chunks_exact(2)
+            .map(|b| f64::from(i16::from_le_bytes([b[0], b[1]])) / 32768.0)
+            .collect();
+        let l = s.iter().step_by(2).copied().collect();
+        let r = s.iter().skip(1).step_by(2).copied().collect();
+        (report, l, r)
+    };
+    let ms_db = |x: &[f64]| 10.0 * (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).log10();
+    // The tone: 24,000 frames at 48 kHz, at −20 dB on both channels, at 2 kHz (so at the
+    // rate asked for), then silence.
+    let (report, l, r) = play("tone", "-20");
+    assert_eq!(report["frames"], 24_000, "{report}");
+    assert_eq!(report["sample_rate_hz"], 48_000, "{report}");
+    assert_eq!(report["clipped"], 0, "{report}");
+    assert!(l.len() >= 24_000, "{} frames in the file", l.len());
+    for ch in [&l, &r] {
+        assert!(
+            (ms_db(&ch[..24_000]) + 20.0).abs() < 0.1,
+            "{}",
+            ms_db(&ch[..24_000])
+        );
+        assert!(ch[24_000..].iter().all(|v| *v == 0.0), "silence after");
+    }
+    let (_, peak) = spectrum_share(&l[..4800], 48_000.0, 1990.0, 2010.0);
+    assert!((peak - 2000.0).abs() < 10.1, "{peak} Hz");
+    // The room-proof band noise: its power inside 1–4 kHz, at the level asked for.
+    let (_, l, _) = play("wide-noise", "-26");
+    assert!(
+        (ms_db(&l[..24_000]) + 26.0).abs() < 0.5,
+        "{}",
+        ms_db(&l[..24_000])
+    );
+    let (share, _) = spectrum_share(&l[4800..9600], 48_000.0, 1000.0, 4000.0);
+    assert!(share > 0.97, "{share} of the power in 1–4 kHz");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_bad_beacon_exits_2_and_a_missing_speaker_1_naming_it() {
+    for (args, code, needle) in [
+        (vec!["--level-db", "0"], 2, "allowed: -60..=-6"),
+        (vec!["--signal", "whistle"], 2, "allowed: tone, noise"),
+        (vec!["--seconds=-1"], 2, "--seconds"),
+        (
+            vec!["--device", "no-such-speaker", "--seconds", "0.1"],
+            1,
+            "no-such-speaker",
+        ),
+    ] {
+        let o = earshot().arg("beacon").args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(code), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}

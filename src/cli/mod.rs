@@ -108,6 +108,36 @@ pub enum Cmd {
     },
     /// What the robot hears in a room: every cue, per leader bearing, through the FFT path.
     Room(RoomArgs),
+    /// Play the leader's signal through a sound card (the leader's side).
+    Beacon {
+        /// Config file whose `[leader] signal` and `[world] tone_hz` are the defaults.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output device (id such as alsa:hw:1,0, or its description); default: the default output.
+        #[arg(long)]
+        device: Option<String>,
+        /// tone, noise, wide-noise, chirp or beacon (default: the config's, else wide-noise).
+        #[arg(long)]
+        signal: Option<String>,
+        /// Mean-square level, dB re full scale.
+        #[arg(long, default_value_t = -20.0, allow_negative_numbers = true)]
+        level_db: f64,
+        /// Stop after this long (default: until Ctrl-C).
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Sample rate, Hz (default: the device's).
+        #[arg(long)]
+        rate: Option<u32>,
+        /// Sample format (i16, f32, ...; default: the device's).
+        #[arg(long)]
+        format: Option<String>,
+        /// Seed of the noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// One JSON object at the end.
+        #[arg(long)]
+        json: bool,
+    },
     /// A live meter of the two ears: band level per ear, balance and peak frequency.
     Listen {
         /// Audio input device (id such as alsa:hw:1,0, or its description); default: the default input.

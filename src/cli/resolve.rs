@@ -73,6 +73,8 @@ pub enum Resolved {
     },
     /// `room`.
     Room(crate::commands::room::RoomOptions),
+    /// `beacon`.
+    Beacon(crate::commands::beacon::BeaconOptions),
     /// `listen`.
     Listen {
         /// Device or the simulated world.
@@ -328,6 +330,52 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
         },
         Cmd::Devices { json } => Resolved::Devices { json },
         Cmd::Room(args) => Resolved::Room(resolve_room(args)?),
+        Cmd::Beacon {
+            config,
+            device,
+            signal,
+            level_db,
+            seconds,
+            rate,
+            format,
+            seed,
+            json,
+        } => {
+            let o = Overridden::load(config.as_deref())?;
+            let file_signal = o.raw.leader.as_ref().and_then(|l| l.signal.clone());
+            let cfg = o.validate()?;
+            let name = signal
+                .or(file_signal)
+                .unwrap_or_else(|| "wide-noise".into());
+            let sig = crate::commands::room::signal_named(&name, cfg.world.tone_hz)
+                .map_err(|e| usage(format!("--signal: {e}")))?;
+            let (lo, hi) = crate::commands::beacon::LEVEL_RANGE_DB;
+            if !(level_db.is_finite() && (lo..=hi).contains(&level_db)) {
+                return Err(usage(format!(
+                    "--level-db {level_db}: out of range; allowed: {lo}..={hi} dB re full scale"
+                )));
+            }
+            if let Some(s) = seconds {
+                positive("--seconds", s)?;
+            }
+            if let Some(r) = rate {
+                sig.validate(r)
+                    .map_err(|e| usage(format!("--signal {name} at --rate {r}: {e}")))?;
+            }
+            Resolved::Beacon(crate::commands::beacon::BeaconOptions {
+                playback: earshot_ears::PlaybackConfig {
+                    device,
+                    sample_rate_hz: rate,
+                    sample_format: format,
+                },
+                signal: (sig, name),
+                tone_hz: cfg.world.tone_hz,
+                level_db,
+                seconds,
+                seed,
+                json,
+            })
+        }
         Cmd::Listen {
             device,
             sim,

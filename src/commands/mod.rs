@@ -2,6 +2,7 @@
 //! command. [`dispatch`] runs a resolved command on the runtime its clock needs.
 
 pub mod base;
+pub mod beacon;
 pub mod calibrate;
 pub mod course;
 pub mod ears;
@@ -73,6 +74,7 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
         .map(|_| ()),
         Resolved::Devices { json } => ears::devices(json),
         Resolved::Room(opts) => room::room(&opts),
+        Resolved::Beacon(opts) => block_on(false, 0, beacon::beacon(&opts)),
         Resolved::Listen {
             source,
             band,

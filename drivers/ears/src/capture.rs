@@ -143,7 +143,7 @@ fn find_device(host: &cpal::Host, name: Option<&str>) -> Result<cpal::Device, Ea
     })
 }
 
-fn parse_format(s: &str) -> Option<SampleFormat> {
+pub(crate) fn parse_format(s: &str) -> Option<SampleFormat> {
     use SampleFormat::*;
     Some(match s.to_ascii_lowercase().as_str() {
         "i8" => I8,
@@ -178,7 +178,7 @@ pub struct Capture {
 
 /// Picks the narrowest configuration with the channels, rate and format asked for, or says
 /// which of the three the device lacks.
-fn choose_config(
+pub(crate) fn choose_config(
     configs: &[cpal::SupportedStreamConfigRange],
     id: &str,
     wanted_ch: u16,

@@ -6,6 +6,8 @@
 //! - [`source`]: the PCM seam ([`PcmSource`]), free of any audio backend;
 //! - `capture` (feature `cpal`, on by default): its real side, a cpal input stream into a
 //!   lock-free ring;
+//! - `playback` (feature `cpal`): a cpal output stream fed by a signal generator (the
+//!   leader's beacon);
 //! - [`Ears`]: a source and a meter together, polled once per control tick.
 //!
 //! The crate knows nothing of robots.
@@ -15,6 +17,8 @@ pub mod band;
 pub mod capture;
 pub mod cues;
 pub mod error;
+#[cfg(feature = "cpal")]
+pub mod playback;
 pub mod source;
 
 pub use band::{power_db, BandConfig, BandMeter, EarFrame};
@@ -25,6 +29,8 @@ pub use capture::{list_input_devices, Capture, CaptureConfig, DeviceInfo};
 pub use cpal;
 pub use cues::{GccPhat, Itd, Onset, OnsetConfig, OnsetCues};
 pub use error::EarsError;
+#[cfg(feature = "cpal")]
+pub use playback::{list_output_devices, Playback, PlaybackConfig};
 pub use source::PcmSource;
 
 /// A PCM source feeding a band meter: whatever produced the samples, the same FFT path runs.
