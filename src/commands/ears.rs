@@ -33,6 +33,8 @@ pub fn parse_band(text: &str) -> Result<(f64, f64)> {
 struct DevicesReport {
     audio_host: String,
     audio_inputs: Vec<earshot_ears::DeviceInfo>,
+    /// Output devices (for `earshot beacon`), as `id (description)`.
+    audio_outputs: Vec<String>,
     serial_ports: Vec<String>,
 }
 
@@ -42,6 +44,7 @@ pub fn devices(json: bool) -> Result<()> {
     let report = DevicesReport {
         audio_host: host.id().name().to_string(),
         audio_inputs: list_input_devices(&host),
+        audio_outputs: earshot_ears::list_output_devices(&host),
         serial_ports: earshot_base::transport::list_serial_ports(),
     };
     if json {
@@ -75,6 +78,13 @@ pub fn devices(json: bool) -> Result<()> {
             rates.join(", "),
             d.formats.join(" ")
         );
+    }
+    println!("audio outputs (earshot beacon):");
+    if report.audio_outputs.is_empty() {
+        println!("  none found");
+    }
+    for d in &report.audio_outputs {
+        println!("  {d}");
     }
     println!("serial ports:");
     if report.serial_ports.is_empty() {
