@@ -679,3 +679,70 @@ fn a_retrain_short_of_turns_learns_from_the_whole_memory_not_by_exploring() {
         rt.shutdown().await.unwrap();
     });
 }
+
+/// Issue 15.1: two runs of one seed in the same second each get their own folder, and a
+/// run told to write into an existing folder refuses instead of wiping it.
+#[test]
+fn a_run_never_reuses_a_run_folder() {
+    let root = std::env::temp_dir().join(format!("earshot-runs-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let cfg = root.join("runs.toml");
+    let text = earshot::config::SIM_TOML.replace(
+        "out_dir = \"runs\"",
+        &format!("out_dir = {:?}", root.join("runs")),
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let run = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_earshot"))
+            .args([
+                "run",
+                "--fast",
+                "--json",
+                "--blank",
+                "--seed",
+                "7",
+                "--duration",
+                "3",
+            ])
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--library")
+            .arg(root.join("lib"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let lines = |d: &str| {
+        std::fs::read_to_string(std::path::Path::new(d).join("memory.jsonl"))
+            .unwrap()
+            .lines()
+            .count() as u64
+    };
+    let runs: Vec<(String, u64)> = (0..2)
+        .map(|_| {
+            let o = run(&[]);
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            (
+                v["run_dir"].as_str().unwrap().to_string(),
+                v["ticks"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_ne!(runs[0].0, runs[1].0, "two runs, two folders");
+    for (d, ticks) in &runs {
+        assert_eq!(lines(d), *ticks, "{d}: every tick's line, none wiped");
+    }
+    let dirs: Vec<String> = runs.iter().map(|r| r.0.clone()).collect();
+    let o = run(&["--out", &dirs[0]]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("never reuses a folder"), "{err}");
+    assert_eq!(
+        lines(&dirs[0]),
+        runs[0].1,
+        "the first run's record is intact"
+    );
+    std::fs::remove_dir_all(&root).ok();
+}

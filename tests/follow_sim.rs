@@ -95,13 +95,16 @@ async fn blank_robot_explores_trains_and_follows() {
 
 #[test]
 fn run_fast_json_summary_repeats_for_a_seed() {
-    let dir = std::env::temp_dir().join(format!("earshot-run-{}", std::process::id()));
-    let run = || {
+    let root = std::env::temp_dir().join(format!("earshot-run-{}", std::process::id()));
+    std::fs::create_dir_all(&root).unwrap();
+    // Each run its own folder: a run never reuses one.
+    let dir = root.join("a");
+    let run = |out_dir: &std::path::Path| {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_earshot"))
             .args(["run", "--fast", "--json", "--seed", "2", "--blank", "--out"])
-            .arg(&dir)
+            .arg(out_dir)
             .arg("--library")
-            .arg(dir.join("library"))
+            .arg(root.join("library"))
             .output()
             .unwrap();
         assert!(
@@ -111,11 +114,12 @@ fn run_fast_json_summary_repeats_for_a_seed() {
         );
         let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         v.as_object_mut().unwrap().remove("wall_s");
+        v.as_object_mut().unwrap().remove("run_dir");
         v.as_object_mut().unwrap().remove("max_rss_mb");
         v.as_object_mut().unwrap().remove("max_train_ms"); // wall time
         v
     };
-    let a = run();
+    let a = run(&dir);
     for key in [
         "ticks",
         "retrains",
@@ -130,7 +134,7 @@ fn run_fast_json_summary_repeats_for_a_seed() {
     assert_eq!(a["laps"], 2);
     assert!(a["retrains"].as_u64().unwrap() >= 1);
     assert!(a["max_distance_m"].as_f64().unwrap() < 4.0, "{a}");
-    assert_eq!(a, run(), "the same seed gives the same run");
+    assert_eq!(a, run(&root.join("b")), "the same seed gives the same run");
     // The run folder holds the whole memory and telemetry, one line a tick.
     let ticks = a["ticks"].as_u64().unwrap() as usize;
     let memory = std::fs::read_to_string(dir.join("memory.jsonl")).unwrap();
@@ -140,7 +144,7 @@ fn run_fast_json_summary_repeats_for_a_seed() {
     assert!(telemetry.starts_with("t_s,leader_x_m"));
     assert!(dir.join("controller-1.json").exists() && dir.join("summary.json").exists());
     assert!(!dir.join("telemetry.csv.partial").exists());
-    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&root).unwrap();
 }
 
 /// The leader's tone falls 40 dB (its speaker blocked) while the classic follower drives

@@ -94,17 +94,54 @@ struct Tally {
     last_phase: Phase,
 }
 
-/// The run folder: given, or a new one under `run.out_dir`.
-fn run_dir(settings: &Settings, opts: &RunOptions, sim: bool) -> PathBuf {
+/// The run folder, created here and now, exclusively: `--out`'s (which must not exist), or
+/// a new one under `run.out_dir` — `-2`, `-3`, … appended when a run of the same seed
+/// started in the same second. A run never writes into another run's folder (a restart
+/// under systemd would otherwise wipe the failed run's record).
+fn create_run_dir(settings: &Settings, opts: &RunOptions, sim: bool) -> Result<PathBuf> {
     let cfg = &settings.config;
-    opts.out.clone().unwrap_or_else(|| {
-        cfg.run.out_dir.join(format!(
-            "{}-seed{}-{}",
-            if sim { "sim" } else { "robot" },
-            cfg.learning.seed,
-            crate::store::unix_now()
-        ))
-    })
+    if let Some(dir) = &opts.out {
+        if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("cannot create {}", parent.display()))?;
+        }
+        std::fs::create_dir(dir).with_context(|| {
+            format!(
+                "cannot create the run folder {} (a run never reuses a folder: name a new one)",
+                dir.display()
+            )
+        })?;
+        return Ok(dir.clone());
+    }
+    std::fs::create_dir_all(&cfg.run.out_dir)
+        .with_context(|| format!("cannot create {}", cfg.run.out_dir.display()))?;
+    let base = format!(
+        "{}-seed{}-{}",
+        if sim { "sim" } else { "robot" },
+        cfg.learning.seed,
+        crate::store::unix_now()
+    );
+    for k in 1..1000 {
+        let name = if k == 1 {
+            base.clone()
+        } else {
+            format!("{base}-{k}")
+        };
+        let dir = cfg.run.out_dir.join(name);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => {
+                return Err(e)
+                    .with_context(|| format!("cannot create the run folder {}", dir.display()))
+            }
+        }
+    }
+    anyhow::bail!(
+        "cannot create a run folder under {}: 999 runs of seed {} started this second",
+        cfg.run.out_dir.display(),
+        cfg.learning.seed
+    )
 }
 
 /// Runs the daemon with `settings`.
@@ -113,9 +150,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let wall = std::time::Instant::now();
     let seed = cfg.learning.seed;
     let sim = cfg.ears.source == EarsSource::Sim;
-    let dir = run_dir(settings, opts, sim);
-    std::fs::create_dir_all(&dir)
-        .with_context(|| format!("cannot create the run folder {}", dir.display()))?;
+    let dir = create_run_dir(settings, opts, sim)?;
     let clock = if opts.fast {
         Clock::Virtual
     } else {
@@ -161,10 +196,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         });
     }
     let telemetry_tmp = dir.join("telemetry.csv.partial");
-    let mut telemetry = std::io::BufWriter::new(
-        std::fs::File::create(&telemetry_tmp)
-            .with_context(|| format!("cannot write {}", telemetry_tmp.display()))?,
-    );
+    let mut telemetry = std::io::BufWriter::new(crate::daemon::sinks::create_new(&telemetry_tmp)?);
     writeln!(
         telemetry,
         "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training"
@@ -193,10 +225,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         );
     }
     let events_path = dir.join("events.jsonl");
-    let mut events_file = std::io::BufWriter::new(
-        std::fs::File::create(&events_path)
-            .with_context(|| format!("cannot write {}", events_path.display()))?,
-    );
+    let mut events_file = std::io::BufWriter::new(crate::daemon::sinks::create_new(&events_path)?);
     let mut tally = Tally {
         ticks: 0,
         sum_distance: 0.0,

@@ -77,12 +77,20 @@ pub struct RotatingLog {
     rotations: usize,
 }
 
+/// A new file; never truncates one that exists (a run's record is never overwritten).
+pub fn create_new(path: &Path) -> Result<std::fs::File> {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(path)
+        .with_context(|| format!("cannot create {} (it must not exist yet)", path.display()))
+}
+
 impl RotatingLog {
     /// `memory.jsonl` in `dir`, rotated at `max_bytes`.
     pub fn create(dir: &Path, max_bytes: u64) -> Result<Self> {
         let path = dir.join("memory.jsonl");
-        let file = std::fs::File::create(&path)
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        let file = create_new(&path)?;
         Ok(Self {
             dir: dir.to_path_buf(),
             max_bytes,
@@ -101,10 +109,7 @@ impl RotatingLog {
             let to = self.dir.join(format!("memory.{}.jsonl", self.rotations));
             std::fs::rename(&from, &to)
                 .with_context(|| format!("cannot rotate {} to {}", from.display(), to.display()))?;
-            self.file = std::io::BufWriter::new(
-                std::fs::File::create(&from)
-                    .with_context(|| format!("cannot write {}", from.display()))?,
-            );
+            self.file = std::io::BufWriter::new(create_new(&from)?);
             self.bytes = 0;
         }
         writeln!(self.file, "{line}")?;
