@@ -5,7 +5,7 @@ use std::path::Path;
 
 use super::atomic::write_atomic;
 use super::error::StoreError;
-use crate::core::learn::train::ControllerFile;
+use crate::core::learn::train::{ControllerFile, CONTROLLER_FORMAT};
 
 const WHAT: &str = "controller";
 
@@ -25,6 +25,13 @@ impl ControllerFile {
             hint: "; train one with `earshot train` or take one from the library".into(),
         };
         let c: ControllerFile = serde_json::from_str(&text).map_err(|e| invalid(e.to_string()))?;
+        if c.format != CONTROLLER_FORMAT {
+            // A file from another version of earshot may mean something else by its fields.
+            return Err(invalid(format!(
+                "format {} is not the format this build reads ({CONTROLLER_FORMAT})",
+                c.format
+            )));
+        }
         c.network.validate().map_err(invalid)?;
         if c.network.inputs != c.kind.inputs() {
             return Err(invalid(format!(
@@ -47,5 +54,43 @@ impl ControllerFile {
         let text =
             serde_json::to_string_pretty(self).map_err(|e| write(std::io::Error::other(e)))?;
         write_atomic(path, text.as_bytes()).map_err(write)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::action::NetKind;
+    use crate::core::learn::ffnn::Ffnn;
+
+    /// Issue 15.9: a controller file of an unknown format version is refused, naming the
+    /// version this build reads.
+    #[test]
+    fn an_unknown_format_version_is_refused() {
+        let dir = std::env::temp_dir().join(format!("earshot-ctl-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("c.json");
+        let kind = NetKind::Reactive;
+        let c = ControllerFile {
+            format: CONTROLLER_FORMAT,
+            kind,
+            inputs: kind.inputs(),
+            network: Ffnn::zeros(kind.inputs(), kind.hidden()),
+            training: Default::default(),
+            options: Default::default(),
+            fitness: 0.0,
+            accuracy: 0.0,
+            validation_accuracy: None,
+            generations: 0,
+            seed: 0,
+            created_unix_s: 0,
+            conditions: Default::default(),
+        };
+        c.save(&path).unwrap();
+        assert_eq!(ControllerFile::load(&path).unwrap(), c);
+        ControllerFile { format: 99, ..c }.save(&path).unwrap();
+        let e = ControllerFile::load(&path).unwrap_err().to_string();
+        assert!(e.contains("format 99") && e.contains("(1)"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

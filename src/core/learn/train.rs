@@ -49,6 +49,9 @@ impl Default for TrainConfig {
     }
 }
 
+/// The controller-file format this build writes and reads.
+pub const CONTROLLER_FORMAT: u32 = 1;
+
 /// A trained controller file: the network and where it came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -205,7 +208,7 @@ pub fn train(
         .filter(|v| !v.is_empty())
         .map(|v| v.accuracy(&out.best));
     Ok(ControllerFile {
-        format: 1,
+        format: CONTROLLER_FORMAT,
         kind,
         inputs: kind.inputs(),
         network: out.best,
