@@ -153,3 +153,60 @@ fn cross_table_and_cross_flag_mistakes_exit_2_before_anything_opens() {
         &["nope-cal.toml", "calibration profile"],
     );
 }
+
+/// Issue 15.7: usage mistakes exit 2 everywhere, with a message that says what to give.
+#[test]
+fn usage_mistakes_exit_2_everywhere() {
+    std::fs::write(dir().join("latin1.toml"), b"\xff\xfe[base]\n").unwrap();
+    let latin1 = dir().join("latin1.toml");
+    let latin1 = latin1.to_str().unwrap();
+    for (args, needles) in [
+        (vec!["probe"], vec!["no base given", "--base"]),
+        (
+            vec!["probe", "--base", "emulator:foobot"],
+            vec!["PROFILE one of"],
+        ),
+        (
+            vec!["probe", "--base", "tcp://127.0.0.1"],
+            vec!["tcp://HOST:PORT", "e.g."],
+        ),
+        (vec!["emulate", "--tcp", "8101"], vec!["HOST:PORT"]),
+        (
+            vec![
+                "drive",
+                "--base",
+                "emulator",
+                "--speed-m-s",
+                "NaN",
+                "--seconds",
+                "1",
+            ],
+            vec!["--speed-m-s NaN"],
+        ),
+        (
+            vec![
+                "train",
+                "--memory",
+                "/dev/null",
+                "--kind",
+                "reactive",
+                "--generations",
+                "0",
+                "--out",
+                "/tmp/x.json",
+            ],
+            vec!["generations must be at least 1"],
+        ),
+        (
+            vec!["inspect", "/nonexistent.json", "--grid", "0"],
+            vec!["--grid 0"],
+        ),
+        (
+            vec!["run", "--config", "/nonexistent.toml"],
+            vec!["No such file"],
+        ),
+        (vec!["run", "--config", latin1], vec!["valid UTF-8"]),
+    ] {
+        check(&args, &needles);
+    }
+}

@@ -297,6 +297,14 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                     allowed: earshot_base::profile::keys(),
                 });
             }
+            if let Some(addr) = &tcp {
+                if addr.parse::<std::net::SocketAddr>().is_err() {
+                    return Err(usage(format!(
+                        "--tcp {addr}: not an address to listen on; give HOST:PORT, e.g. \
+                         127.0.0.1:8101"
+                    )));
+                }
+            }
             Resolved::Emulate {
                 pty,
                 tcp,
@@ -309,12 +317,19 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             speed_m_s,
             turn_deg_s,
             seconds,
-        } => Resolved::Drive {
-            base: base_config(&base, true)?,
-            speed_m_s,
-            turn_deg_s,
-            seconds: positive("--seconds", seconds)?,
-        },
+        } => {
+            for (flag, v) in [("--speed-m-s", speed_m_s), ("--turn-deg-s", turn_deg_s)] {
+                if !v.is_finite() {
+                    return Err(usage(format!("{flag} {v}: must be a finite number")));
+                }
+            }
+            Resolved::Drive {
+                base: base_config(&base, true)?,
+                speed_m_s,
+                turn_deg_s,
+                seconds: positive("--seconds", seconds)?,
+            }
+        }
         Cmd::Linkbench {
             base,
             connects,

@@ -755,7 +755,14 @@ pub fn parse_port(text: &str) -> Result<BasePort, String> {
     }
     Endpoint::parse(text, None)
         .map(|_| BasePort::Link(text.to_string()))
-        .map_err(|e| e.to_string())
+        .map_err(|e| match e {
+            // The endpoint's own words say what is wrong with it; the allowed forms follow.
+            earshot_base::BaseError::BadEndpoint { why, .. } => format!(
+                "a serial device (/dev/ttyUSB0), tcp://HOST:PORT (e.g. tcp://localhost:8101) \
+                 or emulator[:PROFILE] ({why})"
+            ),
+            other => other.to_string(),
+        })
 }
 
 impl BaseConfig {
