@@ -210,3 +210,56 @@ fn usage_mistakes_exit_2_everywhere() {
         check(&args, &needles);
     }
 }
+
+/// Issue 15.4: every calibration value is range-checked like a config key, and a profile
+/// for another device or rate is refused — exit 2, naming the file and the key, before the
+/// base or the card opens.
+#[test]
+fn calibration_values_are_checked_before_anything_opens() {
+    let d = dir();
+    let good = include_str!("../calibration/sim.toml").replace("simulated world", "no-such-card");
+    let cfg = d.join("cal-robot.toml");
+    std::fs::write(
+        &cfg,
+        "[ears]\nsource = \"cpal\"\ndevice = \"no-such-card\"\ncalibration = \"cal.toml\"\n\
+         [run]\nfar_level = 0.3\nstop_level = 0.6\nobserver_band = [0.3, 0.7]\n\
+         [base]\nport = \"/dev/ttyNOPE\"\n",
+    )
+    .unwrap();
+    let cfg = cfg.to_str().unwrap().to_string();
+    for (edit, needles) in [
+        (
+            (
+                "gain_db = [0.002893069047772201, 0.0]",
+                "gain_db = [nan, 0.0]",
+            ),
+            vec!["cal.toml", "`gain_db`", "-40..=40"],
+        ),
+        (
+            ("span_db = 60.0", "span_db = -5.0"),
+            vec!["`span_db`", "10..=150"],
+        ),
+        (
+            ("channels = [0, 1]", "channels = [1, 1]"),
+            vec!["`channels`"],
+        ),
+        (
+            (
+                "range_levels = [0.8996666666666667",
+                "range_levels = [1.8996666666666667",
+            ),
+            vec!["`range_levels`"],
+        ),
+        (
+            ("sample_rate_hz = 48000", "sample_rate_hz = 44100"),
+            vec!["44100 Hz", "recalibrate"],
+        ),
+        (
+            ("no-such-card", "another-card"),
+            vec!["another-card", "recalibrate"],
+        ),
+    ] {
+        std::fs::write(d.join("cal.toml"), good.replace(edit.0, edit.1)).unwrap();
+        check(&["run", "--config", &cfg], &needles);
+    }
+}

@@ -41,7 +41,53 @@ pub struct Calibration {
     pub fit_r2: f64,
 }
 
+/// `v` within `lo..=hi` (and a number), or the message naming `key`.
+fn within(key: &str, v: &[f64], lo: f64, hi: f64, unit: &str) -> Result<(), String> {
+    if v.iter().all(|x| x.is_finite() && (lo..=hi).contains(x)) {
+        Ok(())
+    } else {
+        Err(format!(
+            "key `{key}` = {v:?} is out of range; allowed: {lo}..={hi}{unit}{}",
+            if v.len() > 1 { " each" } else { "" }
+        ))
+    }
+}
+
 impl Calibration {
+    /// Checks every value as a config key is checked (the same ranges as `[ears]`'s): a
+    /// NaN gain would write `null` into every memory line, a negative span pin both ears
+    /// at 1.0.
+    pub fn check(&self) -> Result<(), String> {
+        let nyquist = f64::from(self.sample_rate_hz) / 2.0;
+        if !(8000..=192_000).contains(&self.sample_rate_hz) {
+            return Err(format!(
+                "key `sample_rate_hz` = {} is out of range; allowed: 8000..=192000 Hz",
+                self.sample_rate_hz
+            ));
+        }
+        within("band_hz", &self.band_hz, 20.0, nyquist, " Hz")?;
+        if self.band_hz[0] >= self.band_hz[1] {
+            return Err(format!(
+                "key `band_hz` = {:?}: the low edge must be below the high one",
+                self.band_hz
+            ));
+        }
+        within("peak_hz", &[self.peak_hz], 20.0, nyquist, " Hz")?;
+        within("noise_floor_db", &self.noise_floor_db, -200.0, 0.0, " dB")?;
+        within("gain_db", &self.gain_db, -40.0, 40.0, " dB")?;
+        within("ref_db", &[self.ref_db], -200.0, 50.0, " dB")?;
+        within("span_db", &[self.span_db], 10.0, 150.0, " dB")?;
+        within("range_levels", &self.range_levels, 0.0, 1.0, "")?;
+        within("fit_r2", &[self.fit_r2], -1.0, 1.0, "")?;
+        if self.channels[0] == self.channels[1] {
+            return Err(format!(
+                "key `channels` = {:?}: the two ears need two channels",
+                self.channels
+            ));
+        }
+        Ok(())
+    }
+
     /// Reads a profile, checking it was made for `device` at `rate_hz`.
     pub fn load_for(path: &Path, device: &str, rate_hz: u32) -> Result<Calibration, StoreError> {
         let hint = format!(
@@ -61,6 +107,7 @@ impl Calibration {
             hint: hint.clone(),
         };
         let c: Calibration = toml::from_str(&text).map_err(|e| invalid(e.to_string()))?;
+        c.check().map_err(invalid)?;
         if c.device != device || c.sample_rate_hz != rate_hz {
             return Err(StoreError::Invalid {
                 what: WHAT,
