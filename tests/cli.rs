@@ -210,3 +210,59 @@ fn sigint_during_drive_stops_and_exits_cleanly() {
         "{rest:?}"
     );
 }
+
+/// Issue 15.5: a probe or a drive whose link dies under it fails (exit 1) and says so. The
+/// emulator is killed once the command reports it connected; nothing waits on a clock.
+#[test]
+fn probe_and_drive_fail_when_the_link_dies_under_them() {
+    for cmd in [
+        vec!["probe", "--seconds", "20", "--json"],
+        vec!["drive", "--speed-m-s", "0.2", "--seconds", "20"],
+    ] {
+        let mut emu = earshot()
+            .args(["emulate", "--pty"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut first = String::new();
+        BufReader::new(emu.stdout.take().unwrap())
+            .read_line(&mut first)
+            .unwrap();
+        let path = first.trim().to_string();
+        let mut c = earshot()
+            .args(&cmd)
+            .args(["--base", &path])
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut err = BufReader::new(c.stderr.take().unwrap());
+        let mut seen = String::new();
+        loop {
+            let mut line = String::new();
+            assert!(
+                err.read_line(&mut line).unwrap() > 0,
+                "{cmd:?} ended early: {seen}"
+            );
+            seen.push_str(&line);
+            if line.contains("connected to") {
+                break;
+            }
+        }
+        emu.kill().unwrap();
+        emu.wait().unwrap();
+        let mut rest = String::new();
+        std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+        let status = c.wait().unwrap();
+        let mut out = String::new();
+        std::io::Read::read_to_string(&mut c.stdout.take().unwrap(), &mut out).unwrap();
+        assert_eq!(status.code(), Some(1), "{cmd:?}: {rest}");
+        assert!(rest.contains("was lost"), "{cmd:?}: {rest}");
+        if cmd[0] == "probe" {
+            let v = json(&out);
+            assert!(v["link_lost_at_s"].as_f64().unwrap() < 20.0, "{v}");
+        }
+    }
+}

@@ -5,6 +5,7 @@ use std::io::Write;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+use earshot_base::client::Link;
 use earshot_base::command::Command;
 use earshot_base::{profile, Client, RobotState};
 use earshot_sim::{Emulator, PtyServer, RobotConfig, TcpServer};
@@ -20,6 +21,8 @@ use crate::daemon::rig::{connect_base as connect, emulator_on_pty};
 pub struct ProbeReport {
     /// The port or address.
     pub port: String,
+    /// When the link was lost during the probe, s after connecting (the probe then fails).
+    pub link_lost_at_s: Option<f64>,
     /// SYNC2 name.
     pub name: String,
     /// SYNC2 class.
@@ -68,16 +71,23 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
     let client = base.client;
     let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
     let mut watch = client.watch();
+    let (t0, sips0) = (Instant::now(), client.status().robot.sips);
     // One signal listener for the whole wait, so a signal between iterations is not lost.
     let interrupt = shutdown_signal();
     tokio::pin!(interrupt);
+    let mut lost_at = None;
     while Instant::now() < end {
         tokio::select! {
             _ = tokio::time::sleep_until(end) => break,
             _ = &mut interrupt => break,
-            r = watch.changed() => if r.is_err() { break },
+            r = watch.changed() => if r.is_err() { lost_at.get_or_insert(t0.elapsed()); break },
+        }
+        if matches!(client.status().link, Link::Reconnecting | Link::Closed) {
+            lost_at.get_or_insert(t0.elapsed());
+            break;
         }
     }
+    let window = t0.elapsed().as_secs_f64();
     let status = client.status();
     let info = client.info().clone();
     let r = &status.robot;
@@ -91,7 +101,9 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
         sync_ms: info.sync_time.as_secs_f64() * 1000.0,
         battery_v: r.battery_v,
         sips: r.sips,
-        sip_hz: r.sip_hz,
+        // SIPs over the probe's own window, so a link that died shows it.
+        sip_hz: (r.sips - sips0) as f64 / window.max(1e-9),
+        link_lost_at_s: lost_at.map(|d| d.as_secs_f64()),
         checksum_errors: r.checksum_errors,
         garbage_bytes: status.garbage_bytes,
         x_m: r.pose.x_m,
@@ -103,7 +115,7 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
         max_speed_m_s: info.profile.max_speed_m_s,
         max_turn_rate_deg_s: info.profile.max_turn_rate_deg_s,
     };
-    client.close().await?;
+    let _ = client.close().await;
     if json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
@@ -137,6 +149,13 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
         println!(
             "limits      {:.2} m/s, {:.0} deg/s",
             report.max_speed_m_s, report.max_turn_rate_deg_s
+        );
+    }
+    if let Some(t) = report.link_lost_at_s {
+        bail!(
+            "the link to {} was lost {t:.1} s into the probe: check the cable, the port and \
+             the robot's power (the figures above stop there)",
+            report.port
         );
     }
     Ok(report)
@@ -214,6 +233,19 @@ pub async fn drive(cfg: &BaseConfig, speed_m_s: f64, turn_deg_s: f64, seconds: f
     }
     let base = connect(cfg).await?;
     let mut client = base.client;
+    let caps = client.info().profile.clone();
+    if speed_m_s.abs() > caps.max_speed_m_s {
+        tracing::warn!(
+            "--speed-m-s {speed_m_s} is above the cap of {} m/s: driving at the cap",
+            caps.max_speed_m_s
+        );
+    }
+    if turn_deg_s.abs() > caps.max_turn_rate_deg_s {
+        tracing::warn!(
+            "--turn-deg-s {turn_deg_s} is above the cap of {} deg/s: turning at the cap",
+            caps.max_turn_rate_deg_s
+        );
+    }
     let t0 = Instant::now();
     let end = t0 + Duration::from_secs_f64(seconds);
     let mut tick = tokio::time::interval(Duration::from_millis(100));
@@ -225,6 +257,16 @@ pub async fn drive(cfg: &BaseConfig, speed_m_s: f64, turn_deg_s: f64, seconds: f
         tokio::select! {
             _ = tick.tick() => {}
             _ = &mut interrupt => { interrupted = true; break; }
+        }
+        if matches!(client.status().link, Link::Reconnecting | Link::Closed) {
+            // No odometry to print, and no command reaches the robot: its own watchdog
+            // stops it. Say so and fail.
+            bail!(
+                "the link to {} was lost {:.1} s into the drive: the robot's watchdog stops \
+                 it; check the cable, the port and the robot's power",
+                client.port(),
+                t0.elapsed().as_secs_f64()
+            );
         }
         client
             .set_velocity(speed_m_s, turn_deg_s.to_radians())
