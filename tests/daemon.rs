@@ -238,6 +238,14 @@ async fn stale_ears_stop_the_robot_within_300_ms_and_it_drives_on_after() {
         "{snap:?}"
     );
     assert!(rt.stale_stops > 0);
+    // Issue 15.8: the stop is an event, not only a counter.
+    assert!(
+        rt.events
+            .iter()
+            .any(|e| matches!(e, earshot::core::lifecycle::LifeEvent::EarsStale { .. })),
+        "{:?}",
+        rt.events
+    );
     world.set_ears_stalled(false);
     rt.run_for(Duration::from_secs(3), |_| {}).await.unwrap();
     assert!(world.emulator().snapshot().linear_m_s > 0.1, "drives on");
@@ -266,6 +274,20 @@ async fn a_link_drop_stops_the_robot_and_the_client_reconnects() {
     assert!(
         after.sessions_opened > before.sessions_opened,
         "reconnected"
+    );
+    // Issue 15.8: the loss and the return are events.
+    let states: Vec<String> = rt
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            earshot::core::lifecycle::LifeEvent::Link { state, .. } => Some(state.clone()),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        states.iter().any(|s| s == "reconnecting")
+            && states.last().map(String::as_str) == Some("up"),
+        "{states:?}"
     );
     rt.run_for(Duration::from_secs(3), |_| {}).await.unwrap();
     assert!(
@@ -744,5 +766,54 @@ fn a_run_never_reuses_a_run_folder() {
         runs[0].1,
         "the first run's record is intact"
     );
+    std::fs::remove_dir_all(&root).ok();
+}
+
+/// Issue 15.8: a blank run ended by a signal leaves its lifecycle in events.jsonl: the phase
+/// it entered and why it ended.
+#[test]
+fn a_run_ended_by_a_signal_records_its_phase_and_the_reason() {
+    use std::io::BufRead;
+    let root = tmp("signal-events");
+    let out = root.join("run");
+    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(["run", "--blank", "--duration", "60", "--out"])
+        .arg(&out)
+        .arg("--library")
+        .arg(root.join("lib"))
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the loop to have ticked (its first phase event is logged), then SIGINT.
+    let mut err = std::io::BufReader::new(c.stderr.take().unwrap());
+    let mut seen = String::new();
+    loop {
+        let mut line = String::new();
+        assert!(err.read_line(&mut line).unwrap() > 0, "ended early: {seen}");
+        seen.push_str(&line);
+        if line.contains("\"event\":\"phase\"") {
+            break;
+        }
+    }
+    assert!(Command::new("kill")
+        .args(["-INT", &c.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    assert!(c.wait().unwrap().success(), "{rest}");
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = events
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines[0]["event"], "phase", "{events}");
+    assert_eq!(lines[0]["to"], "exploring", "{events}");
+    let last = lines.last().unwrap();
+    assert_eq!(last["event"], "shutdown", "{events}");
+    assert_eq!(last["reason"], "signal", "{events}");
     std::fs::remove_dir_all(&root).ok();
 }

@@ -315,6 +315,13 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             Ok(Flow::Go)
         })
         .await;
+    // Why the loop ended is the record's last event.
+    let reason = match &outcome {
+        Ok(crate::daemon::event::Stop::Elapsed) => "duration".to_string(),
+        Ok(crate::daemon::event::Stop::Signal) => "signal".to_string(),
+        Ok(crate::daemon::event::Stop::Done) => "done".to_string(),
+        Err(e) => format!("failure: {e:#}"),
+    };
     let failure = outcome.err();
     notify.send("STOPPING=1");
     load_stop.store(true, std::sync::atomic::Ordering::SeqCst);
@@ -325,6 +332,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     // Stop first: whatever else fails below, the robot is standing.
     let stopped = rt.client().stop().await;
     rt.finish_training();
+    let end_t = rt.now_s();
+    rt.events.push(LifeEvent::Shutdown { t: end_t, reason });
     for e in &rt.events[tally.logged_events..] {
         writeln!(events_file, "{}", serde_json::to_string(e)?)?;
     }

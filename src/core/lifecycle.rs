@@ -86,7 +86,8 @@ impl LearningConfig {
 }
 
 /// Where the lifecycle is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Driving with a given controller, no learning.
     Fixed,
@@ -94,6 +95,17 @@ pub enum Phase {
     Exploring,
     /// Following with a trained network.
     Following,
+}
+
+impl Phase {
+    /// Its name in events: `fixed`, `exploring`, `following`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Fixed => "fixed",
+            Phase::Exploring => "exploring",
+            Phase::Following => "following",
+        }
+    }
 }
 
 /// Something the lifecycle (or the loop around it) did.
@@ -154,6 +166,43 @@ pub enum LifeEvent {
         t: f64,
         /// The two validation scores.
         why: String,
+    },
+    /// The loop entered a phase (the first tick's is from `start`).
+    Phase {
+        /// Loop time, s.
+        t: f64,
+        /// The phase left (`start` at the first tick).
+        from: String,
+        /// The phase entered.
+        to: String,
+        /// The controller driving now.
+        controller: String,
+    },
+    /// The base link changed state (`stale`, `reconnecting`, `up`, `closed`).
+    Link {
+        /// Loop time, s.
+        t: f64,
+        /// The state now.
+        state: String,
+    },
+    /// The base client stopped the robot on its own (stale SIPs, timeout, stall, bumper).
+    SafetyStop {
+        /// Loop time, s.
+        t: f64,
+        /// Safety stops so far.
+        count: u64,
+    },
+    /// No fresh ear frame: the robot is held standing until one comes.
+    EarsStale {
+        /// Loop time, s.
+        t: f64,
+    },
+    /// The loop ended.
+    Shutdown {
+        /// Loop time, s.
+        t: f64,
+        /// `duration`, `signal`, `done` (the caller's condition) or `failure: …`.
+        reason: String,
     },
     /// The observer fired.
     Alarm {

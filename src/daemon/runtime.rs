@@ -101,6 +101,8 @@ pub struct Runtime {
     pub blocked_ticks: u64,
     /// The latest SIP said so.
     blocked: bool,
+    /// What the events last said: the phase, the link, the client's safety stops, ears stale.
+    seen: (Option<Phase>, Option<Link>, u64, bool),
     sessions_seen: u32,
     hold_until: Option<Instant>,
     lifecycle: Option<Lifecycle>,
@@ -141,6 +143,7 @@ impl Runtime {
             inaudible_stops: 0,
             blocked_ticks: 0,
             blocked: false,
+            seen: (None, None, 0, false),
             sessions_seen: 0,
             hold_until: None,
             lifecycle: None,
@@ -233,7 +236,8 @@ impl Runtime {
         &self.client
     }
 
-    fn now_s(&self) -> f64 {
+    /// Loop time, s since the runtime started.
+    pub fn now_s(&self) -> f64 {
         (Instant::now() - self.epoch).as_secs_f64()
     }
 
@@ -275,6 +279,24 @@ impl Runtime {
 
     fn on_link(&mut self, status: Status) {
         self.blocked = status.robot.blocked();
+        let t = self.now_s();
+        // Every link change and safety stop is an event, beside the counters.
+        if self.seen.1.is_some_and(|l| l != status.link)
+            || (self.seen.1.is_none() && status.link != Link::Up)
+        {
+            self.events.push(LifeEvent::Link {
+                t,
+                state: format!("{:?}", status.link).to_lowercase(),
+            });
+        }
+        self.seen.1 = Some(status.link);
+        if status.safety_stops > self.seen.2 {
+            self.seen.2 = status.safety_stops;
+            self.events.push(LifeEvent::SafetyStop {
+                t,
+                count: status.safety_stops,
+            });
+        }
         if self.sessions_seen == 0 {
             self.sessions_seen = status.sessions;
         }
@@ -298,6 +320,10 @@ impl Runtime {
             self.client.set_velocity(0.0, 0.0).await?;
             return Ok(self.held(t, true, late_ms));
         }
+        if fresh != !self.seen.3 && !fresh {
+            self.events.push(LifeEvent::EarsStale { t });
+        }
+        self.seen.3 = !fresh;
         let Some(s) = self.sense.take().filter(|_| fresh) else {
             // No fresh ear reading: hold the robot until there is one.
             if !fresh {
@@ -436,6 +462,16 @@ impl Runtime {
             .context("a tick returns its record")?;
         if let Some(done) = self.trainer.poll() {
             self.handle(Event::Trained(Box::new(done))).await?;
+        }
+        let phase = self.phase();
+        if self.seen.0 != Some(phase) {
+            self.events.push(LifeEvent::Phase {
+                t: rec.t,
+                from: self.seen.0.map_or("start", Phase::name).to_string(),
+                to: phase.name().to_string(),
+                controller: self.controller.name(),
+            });
+            self.seen.0 = Some(phase);
         }
         Ok(rec)
     }
