@@ -320,7 +320,7 @@ impl Runtime {
             self.client.set_velocity(0.0, 0.0).await?;
             return Ok(self.held(t, true, late_ms));
         }
-        if fresh != !self.seen.3 && !fresh {
+        if !fresh && !self.seen.3 {
             self.events.push(LifeEvent::EarsStale { t });
         }
         self.seen.3 = !fresh;
