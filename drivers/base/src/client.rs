@@ -1001,7 +1001,12 @@ impl Actor {
                             try_send!(self.safety_stop(io, &mut sent, &why).await);
                         }
                     }
-                    if now - sent.last_write >= self.cfg.keepalive {
+                    // The keep-alive proves the caller alive: while the robot moves, only a
+                    // fresh motion command from the caller lets the client PULSE for it. A
+                    // hung control loop then starves the firmware watchdog (with
+                    // `command_timeout` off) instead of driving on at its last speed.
+                    let caller_alive = !sent.moving || now - sent.last_motion < self.cfg.keepalive;
+                    if now - sent.last_write >= self.cfg.keepalive && caller_alive {
                         try_send!(self.send(io, &mut sent, &Command::Pulse).await);
                     }
                 }

@@ -361,6 +361,43 @@ mod virtual_time {
         Client::connect(ClientConfig::new(ep)).await.unwrap()
     }
 
+    /// Issue 15.2: a control loop that hangs while the robot moves stops it within the
+    /// documented time in every configuration — the client's own command timeout, or with
+    /// it off (0) the firmware watchdog, which the client's keep-alive no longer feeds on
+    /// the hung loop's behalf.
+    #[tokio::test(start_paused = true)]
+    async fn a_hung_loop_stops_the_robot_in_every_configuration() {
+        // The documented time (the client's 600 ms, or the firmware's 2 s watchdog), plus
+        // the 1 s the p3dx takes to brake from 0.3 m/s, plus a tick.
+        for (timeout, limit) in [
+            (Some(Duration::from_millis(600)), Duration::from_millis(1800)),
+            (None, Duration::from_millis(3200)),
+        ] {
+            let emu = p3dx();
+            let ep = Endpoint::Pipe {
+                name: "emulator".into(),
+                connect: emu.pipe_connector(),
+            };
+            let mut cfg = ClientConfig::new(ep);
+            cfg.command_timeout = timeout;
+            let client = Client::connect(cfg).await.unwrap();
+            for _ in 0..10 {
+                client.set_velocity(0.3, 0.0).await.unwrap();
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            assert!(emu.snapshot().linear_m_s > 0.1);
+            // The loop hangs: no more commands.
+            let hung = Instant::now();
+            assert!(
+                until(Duration::from_secs(10), || emu.snapshot().linear_m_s == 0.0).await,
+                "{timeout:?}: still moving 10 s after the loop hung"
+            );
+            let took = hung.elapsed();
+            assert!(took <= limit, "{timeout:?}: stopped after {took:?}");
+            drop(client);
+        }
+    }
+
     #[tokio::test(start_paused = true)]
     async fn odometry_is_continuous_across_the_15_bit_rollover() {
         let emu = p3dx();
