@@ -199,8 +199,18 @@ pub async fn listen(
         block.clear();
         while block.len() < 2 * rate as usize {
             let want = rate as usize - block.len() / 2;
+            let before = block.len();
             if pcm.pull(want.min(8192), &mut block)? == 0 {
                 break;
+            }
+            // Frames were lost: keep only what came after the last gap, and start afresh.
+            let mut last = None;
+            while let Some(at) = pcm.take_gap() {
+                last = Some(at);
+            }
+            if let Some(at) = last {
+                block.drain(..(before + 2 * at).min(block.len()));
+                cues.restart()?;
             }
         }
         let c = cues.tick(&block);

@@ -59,6 +59,8 @@ pub struct Summary {
     pub wall_s: f64,
     /// Peak resident memory, MB (Linux).
     pub max_rss_mb: Option<f64>,
+    /// Frames the capture lost (its overruns; 0 in simulation).
+    pub overruns: u64,
     /// The run folder.
     pub run_dir: String,
 }
@@ -92,6 +94,8 @@ struct Tally {
     plot_rows: Vec<crate::store::plots::Row>,
     logged_events: usize,
     last_phase: Phase,
+    /// Capture frames lost, as last warned about.
+    overruns: u64,
 }
 
 /// The run folder, created here and now, exclusively: `--out`'s (which must not exist), or
@@ -199,7 +203,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let mut telemetry = std::io::BufWriter::new(crate::daemon::sinks::create_new(&telemetry_tmp)?);
     writeln!(
         telemetry,
-        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training"
+        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns"
     )?;
     let mut memory_log = RotatingLog::create(&dir, cfg.run.memory_file_max_bytes)?;
     let duration = opts.duration_s.unwrap_or_else(|| match &world {
@@ -236,6 +240,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         plot_rows: Vec::new(),
         logged_events: 0,
         last_phase: rt.phase(),
+        overruns: 0,
     };
     let start = tokio::time::Instant::now();
     let mut ticker = Ticker::new(cfg.run.tick).on_signal();
@@ -277,7 +282,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             let (lp, fp) = (poses.map(|p| p.0), poses.map(|p| p.1));
             writeln!(
                 telemetry,
-                "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{}",
+                "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{}",
                 rec.t,
                 opt(lp.map(|p| p.x_m), 4),
                 opt(lp.map(|p| p.y_m), 4),
@@ -292,7 +297,19 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 opt(k.map(|k| k.distance_m()), 4),
                 opt(k.map(|k| k.heading_diff_deg()), 2),
                 u8::from(rt.training()),
+                rt.ear_losses().0,
             )?;
+            let (lost, gaps) = rt.ear_losses();
+            if lost > tally.overruns {
+                tracing::warn!(
+                    "t={:.1} s: the capture lost {} frames ({} so far, {gaps} gaps): the loop \
+                     fell behind the sound card; the meter restarted after the gap",
+                    rec.t,
+                    lost - tally.overruns,
+                    lost
+                );
+                tally.overruns = lost;
+            }
             for e in &rt.events[tally.logged_events..] {
                 writeln!(events_file, "{}", serde_json::to_string(e)?)?;
                 tracing::info!("event: {}", serde_json::to_string(e)?);
@@ -376,6 +393,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         sim_s: start.elapsed().as_secs_f64(),
         wall_s: wall.elapsed().as_secs_f64(),
         max_rss_mb: max_rss_mb(),
+        overruns: rt.ear_losses().0,
         run_dir: dir.display().to_string(),
     };
     for (i, c) in rt.trained().iter().enumerate() {

@@ -203,6 +203,12 @@ impl Runtime {
             .unwrap_or(Phase::Fixed)
     }
 
+    /// Frames the ears' source lost so far (a sound card's overruns), and the gaps the
+    /// meter restarted at (no frame joins audio across one).
+    pub fn ear_losses(&self) -> (u64, u64) {
+        (self.ears.overruns(), self.ears.gaps())
+    }
+
     /// The controller's name.
     pub fn controller_name(&self) -> String {
         self.controller.name()

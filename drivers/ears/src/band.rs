@@ -187,6 +187,13 @@ impl BandMeter {
         &self.cfg
     }
 
+    /// Forgets the samples gathered toward the next frame (after a gap in the stream: no
+    /// frame may join audio from either side of it); the next frame comes a full window
+    /// after the gap.
+    pub fn restart(&mut self) {
+        self.len = 0;
+    }
+
     /// Keep each frame's full power spectrum for [`BandMeter::spectrum`] (costs a little).
     pub fn keep_spectrum(&mut self, on: bool) {
         self.keep_spectrum = on;

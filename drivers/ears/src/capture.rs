@@ -166,7 +166,12 @@ pub(crate) fn parse_format(s: &str) -> Option<SampleFormat> {
 pub struct Capture {
     _stream: cpal::Stream,
     consumer: rtrb::Consumer<f32>,
-    overruns: Arc<AtomicU64>,
+    stats: Arc<RingStats>,
+    /// Where the gaps lie (frames written before each), oldest first.
+    gaps: rtrb::Consumer<u64>,
+    /// Frames read so far, and where the last pull began.
+    read: u64,
+    pulled_from: u64,
     failure: Arc<Mutex<Option<String>>>,
     rate: u32,
     device: String,
@@ -225,16 +230,41 @@ struct Pick {
     channels: usize,
 }
 
+/// What the capture callback tells the reader besides the samples.
+#[derive(Default)]
+struct RingStats {
+    /// Frames dropped because the ring was full.
+    overruns: AtomicU64,
+    /// Frames written into the ring so far.
+    written: AtomicU64,
+    /// Gaps the gap queue had no room for (each still counted in `overruns`).
+    gaps_unmarked: AtomicU64,
+}
+
 /// Copies the picked channels of an interleaved block into the ring as f32.
-fn copy_block<T>(data: &[T], pick: &Pick, producer: &mut rtrb::Producer<f32>, overruns: &AtomicU64)
-where
+/// Each gap is queued as the count of frames written before it, so the reader can restart
+/// its analysis exactly there.
+fn copy_block<T>(
+    data: &[T],
+    pick: &Pick,
+    producer: &mut rtrb::Producer<f32>,
+    gaps: &mut rtrb::Producer<u64>,
+    stats: &RingStats,
+) where
     T: SizedSample,
     f32: FromSample<T>,
 {
     let frames = data.len() / pick.channels;
     let fits = (producer.slots() / 2).min(frames);
+    let written = stats.written.fetch_add(fits as u64, Ordering::Relaxed) + fits as u64;
     if fits < frames {
-        overruns.fetch_add((frames - fits) as u64, Ordering::Relaxed);
+        stats
+            .overruns
+            .fetch_add((frames - fits) as u64, Ordering::Relaxed);
+        // A gap right after the last one (the ring still full) is the same gap.
+        if gaps.push(written).is_err() {
+            stats.gaps_unmarked.fetch_add(1, Ordering::Relaxed);
+        }
     }
     if let Ok(chunk) = producer.write_chunk_uninit(fits * 2) {
         let samples = data.chunks_exact(pick.channels).take(fits).flat_map(|f| {
@@ -247,9 +277,63 @@ where
     }
 }
 
+/// How long opening a device may take before it is given up, s (a driver once hung for
+/// 60 s on open, silently).
+pub const OPEN_TIMEOUT_S: f64 = 10.0;
+
+/// Runs `f` on a thread of its own and waits at most `limit` for it; past that, the error
+/// names `device` (the thread is left to finish or hang on its own).
+pub fn bounded<T: Send + 'static>(
+    device: &str,
+    limit: std::time::Duration,
+    f: impl FnOnce() -> Result<T, EarsError> + Send + 'static,
+) -> Result<T, EarsError> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name("earshot-open".into())
+        .spawn(move || {
+            let _ = tx.send(f());
+        })
+        .map_err(|e| EarsError::Backend {
+            device: device.to_string(),
+            message: format!("cannot start the thread that opens it: {e}"),
+        })?;
+    rx.recv_timeout(limit).unwrap_or_else(|_| {
+        Err(EarsError::Backend {
+            device: device.to_string(),
+            message: format!(
+                "opening it did not finish within {:.0} s: another program may hold it, or its \
+                 driver hangs; check `earshot devices` and try again",
+                limit.as_secs_f64()
+            ),
+        })
+    })
+}
+
 impl Capture {
-    /// Opens and starts the stream `cfg` describes on `host`.
+    /// Opens and starts the stream `cfg` describes on `host`, within [`OPEN_TIMEOUT_S`].
     pub fn open(host: &cpal::Host, cfg: &CaptureConfig) -> Result<Capture, EarsError> {
+        let host_id = host.id();
+        let cfg2 = cfg.clone();
+        let name = cfg
+            .device
+            .clone()
+            .unwrap_or_else(|| "the default input".into());
+        bounded(
+            &name,
+            std::time::Duration::from_secs_f64(OPEN_TIMEOUT_S),
+            move || {
+                let host = cpal::host_from_id(host_id).map_err(|e| EarsError::Backend {
+                    device: "the audio host".into(),
+                    message: e.to_string(),
+                })?;
+                Capture::open_now(&host, &cfg2)
+            },
+        )
+    }
+
+    /// Opens and starts the stream now, however long that takes.
+    fn open_now(host: &cpal::Host, cfg: &CaptureConfig) -> Result<Capture, EarsError> {
         let device = find_device(host, cfg.device.as_deref())?;
         let id = device_id(&device);
         let backend = |e: cpal::Error| EarsError::Backend {
@@ -288,19 +372,20 @@ impl Capture {
         };
         let capacity = ((cfg.ring_seconds.max(0.1) * f64::from(rate)) as usize * 2).max(4096);
         let (mut producer, consumer) = rtrb::RingBuffer::new(capacity);
-        let overruns = Arc::new(AtomicU64::new(0));
+        let stats = Arc::new(RingStats::default());
+        let (mut gap_tx, gap_rx) = rtrb::RingBuffer::new(256);
         let failure = Arc::new(Mutex::new(None));
         let pick = Pick {
             left: usize::from(cfg.left_channel),
             right: usize::from(cfg.right_channel),
             channels: usize::from(channels),
         };
-        let cb_overruns = overruns.clone();
+        let cb_stats = stats.clone();
         let data_cb = move |data: &cpal::Data, _: &cpal::InputCallbackInfo| {
             macro_rules! copy {
                 ($t:ty) => {
                     if let Some(s) = data.as_slice::<$t>() {
-                        copy_block(s, &pick, &mut producer, &cb_overruns)
+                        copy_block(s, &pick, &mut producer, &mut gap_tx, &cb_stats)
                     }
                 };
             }
@@ -338,7 +423,10 @@ impl Capture {
         Ok(Capture {
             _stream: stream,
             consumer,
-            overruns,
+            stats,
+            gaps: gap_rx,
+            read: 0,
+            pulled_from: 0,
             failure,
             rate,
             device: id,
@@ -349,7 +437,7 @@ impl Capture {
 
     /// Frames dropped because the ring was full (the reader fell behind).
     pub fn overruns(&self) -> u64 {
-        self.overruns.load(Ordering::Relaxed)
+        self.stats.overruns.load(Ordering::Relaxed)
     }
 }
 
@@ -360,6 +448,17 @@ impl PcmSource for Capture {
 
     fn overruns(&self) -> u64 {
         Capture::overruns(self)
+    }
+
+    fn take_gap(&mut self) -> Option<usize> {
+        // Gaps up to what the last pull read, oldest first; later ones wait their pull.
+        match self.gaps.peek() {
+            Ok(&g) if g <= self.read => {
+                let _ = self.gaps.pop();
+                Some(g.saturating_sub(self.pulled_from) as usize)
+            }
+            _ => None,
+        }
     }
 
     fn name(&self) -> String {
@@ -382,6 +481,8 @@ impl PcmSource for Capture {
         let (got, _) = self.consumer.pop_partial_slice(&mut out[start..]);
         let got = got.len();
         out.truncate(start + got);
+        self.pulled_from = self.read;
+        self.read += (got / 2) as u64;
         Ok(got / 2)
     }
 }
@@ -389,6 +490,22 @@ impl PcmSource for Capture {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_open_that_hangs_is_given_up_naming_the_device() {
+        // The closure blocks on a channel nobody sends on: it never returns by itself.
+        let (_keep, rx) = std::sync::mpsc::channel::<()>();
+        let r: Result<(), _> = bounded("hw:9,0", std::time::Duration::from_millis(50), move || {
+            let _ = rx.recv();
+            Ok(())
+        });
+        let e = r.unwrap_err().to_string();
+        assert!(e.contains("hw:9,0") && e.contains("did not finish"), "{e}");
+        assert_eq!(
+            bounded("hw:0,0", std::time::Duration::from_secs(5), || Ok(7)).unwrap(),
+            7
+        );
+    }
     use cpal::{SupportedBufferSize, SupportedStreamConfigRange};
 
     fn range(ch: u16, lo: u32, hi: u32, f: SampleFormat) -> SupportedStreamConfigRange {
@@ -444,10 +561,17 @@ mod tests {
             channels: 2,
         };
         let (mut p, mut c) = rtrb::RingBuffer::new(16);
-        let over = AtomicU64::new(0);
-        copy_block(&[0i16, i16::MAX, 0, i16::MIN], &pick, &mut p, &over);
-        copy_block(&[0.0f32, 1.0, 0.0, -1.0], &pick, &mut p, &over);
-        copy_block(&[128u8, 255, 128, 0], &pick, &mut p, &over);
+        let over = RingStats::default();
+        let (mut gaps, mut gap_rx) = rtrb::RingBuffer::<u64>::new(8);
+        copy_block(
+            &[0i16, i16::MAX, 0, i16::MIN],
+            &pick,
+            &mut p,
+            &mut gaps,
+            &over,
+        );
+        copy_block(&[0.0f32, 1.0, 0.0, -1.0], &pick, &mut p, &mut gaps, &over);
+        copy_block(&[128u8, 255, 128, 0], &pick, &mut p, &mut gaps, &over);
         let mut v = Vec::new();
         while let Ok(x) = c.pop() {
             v.push(x);
@@ -464,7 +588,12 @@ mod tests {
             );
         }
         // A full ring counts the frames it could not take.
-        copy_block(&[0.5f32; 40], &pick, &mut p, &over);
-        assert_eq!(over.load(Ordering::Relaxed), 20 - 8);
+        copy_block(&[0.5f32; 40], &pick, &mut p, &mut gaps, &over);
+        assert_eq!(over.overruns.load(Ordering::Relaxed), 20 - 8);
+        // And marks where the gap lies: after the frames it did write.
+        assert_eq!(
+            gap_rx.pop().ok(),
+            Some(over.written.load(Ordering::Relaxed))
+        );
     }
 }

@@ -39,6 +39,7 @@ pub struct Ears {
     meter: BandMeter,
     block: Vec<f32>,
     frames: Vec<EarFrame>,
+    gaps: u64,
 }
 
 impl Ears {
@@ -57,6 +58,7 @@ impl Ears {
             meter: BandMeter::new(band)?,
             block: Vec::with_capacity(1 << 15),
             frames: Vec::new(),
+            gaps: 0,
         })
     }
 
@@ -68,6 +70,16 @@ impl Ears {
     /// Mutable meter (to keep spectra).
     pub fn meter_mut(&mut self) -> &mut BandMeter {
         &mut self.meter
+    }
+
+    /// Frames the source lost (its overruns).
+    pub fn overruns(&self) -> u64 {
+        self.source.overruns()
+    }
+
+    /// Gaps in the stream the meter restarted at.
+    pub fn gaps(&self) -> u64 {
+        self.gaps
     }
 
     /// The source's name.
@@ -91,8 +103,97 @@ impl Ears {
                 break;
             }
             taken += n;
-            self.meter.process(&self.block, &mut self.frames);
+            // Frames were lost at each gap: the window restarts there, so no frame spans one.
+            let mut from = 0;
+            while let Some(at) = self.source.take_gap() {
+                let at = (2 * at).clamp(from, self.block.len());
+                self.meter.process(&self.block[from..at], &mut self.frames);
+                self.meter.restart();
+                self.gaps += 1;
+                from = at;
+            }
+            self.meter.process(&self.block[from..], &mut self.frames);
         }
         Ok(&self.frames)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 2 kHz tone at 48 kHz that loses `lost` frames after frame `gap` (as an overrun
+    /// does), saying so through `take_gap` when `tell` is set.
+    struct Gappy {
+        next: u64,
+        gap: u64,
+        lost: u64,
+        tell: bool,
+        told: Option<usize>,
+        end: u64,
+    }
+
+    impl PcmSource for Gappy {
+        fn sample_rate_hz(&self) -> u32 {
+            48_000
+        }
+        fn name(&self) -> String {
+            "gappy".into()
+        }
+        fn pull(&mut self, max_frames: usize, out: &mut Vec<f32>) -> Result<usize, EarsError> {
+            let mut n = 0;
+            while n < max_frames && self.next < self.end {
+                if self.next == self.gap {
+                    self.next += self.lost;
+                    if self.tell {
+                        self.told = Some(n);
+                    }
+                }
+                let x = 0.5 * (std::f64::consts::TAU * 2000.0 * self.next as f64 / 48_000.0).sin();
+                out.extend_from_slice(&[x as f32, x as f32]);
+                self.next += 1;
+                n += 1;
+            }
+            Ok(n)
+        }
+        fn take_gap(&mut self) -> Option<usize> {
+            self.told.take()
+        }
+    }
+
+    fn worst_db(tell: bool) -> (f64, u64) {
+        // 300 frames lost — 12.5 of the tone's 24-sample periods, so the two sides are half
+        // a period apart — at the middle of a window (frames every 1024 samples, 2048 long).
+        let src = Gappy {
+            next: 0,
+            gap: 21 * 1024,
+            lost: 300,
+            tell,
+            told: None,
+            end: 48_000,
+        };
+        let mut ears = Ears::new(Box::new(src), BandConfig::around(48_000, 2000.0)).unwrap();
+        let frames = ears.poll().unwrap().to_vec();
+        // A sine of peak 0.5: mean square 0.125, −9.03 dB.
+        let want = power_db(0.125);
+        let worst = frames
+            .iter()
+            .map(|f| (f.left_db - want).abs())
+            .fold(0.0, f64::max);
+        (worst, ears.gaps())
+    }
+
+    /// Issue 15.3: a frame is never built across a gap the source reports; without the
+    /// report one such frame reads the tone low.
+    #[test]
+    fn no_frame_spans_a_reported_gap() {
+        let (told, gaps) = worst_db(true);
+        assert!(
+            told < 0.01,
+            "worst frame {told} dB off with the gap reported"
+        );
+        assert_eq!(gaps, 1);
+        let (silent, _) = worst_db(false);
+        assert!(silent > 0.2, "a spliced frame is only {silent} dB off");
     }
 }

@@ -19,4 +19,10 @@ pub trait PcmSource: Send {
     fn overruns(&self) -> u64 {
         0
     }
+    /// Whether frames were lost inside (or just before) what the last `pull` returned: the
+    /// offset, in frames of that pull, after which the gap lies. Analysis must not join
+    /// audio across it. A source that cannot lose any says `None`.
+    fn take_gap(&mut self) -> Option<usize> {
+        None
+    }
 }

@@ -122,3 +122,58 @@ fn unknown_device_lists_the_available_ones() {
         "{msg}"
     );
 }
+
+/// Issue 15.3: the file PCM delivers faster than real time, so the capture's ring overruns;
+/// on the real capture path every overrun is reported as a gap and the meter restarts at
+/// it, no frame reading the tone off. (ALSA's periods here are whole periods of the tone, so
+/// a splice would not show in the level; `Ears`' own test shows that it does otherwise.)
+#[test]
+fn overruns_are_gaps_no_frame_spans() {
+    setup();
+    let host = cpal::default_host();
+    let cap = Capture::open(&host, &capture_cfg("earshot_mic")).expect("open the ALSA PCM");
+    let cfg = BandConfig {
+        band_low_hz: 1800.0,
+        band_high_hz: 2200.0,
+        ..BandConfig::around(RATE, 2000.0)
+    };
+    let mut ears = earshot_ears::Ears::new(Box::new(cap), cfg).unwrap();
+    let mut frames = Vec::new();
+    let end = Instant::now() + Duration::from_secs(10);
+    // Read until the reader has come past a gap (it lies where the ring was full).
+    while (ears.gaps() == 0 || frames.len() < 200) && Instant::now() < end {
+        let got = ears.poll().unwrap().to_vec();
+        if got.is_empty() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        frames.extend(got);
+    }
+    assert!(
+        ears.overruns() > 0,
+        "the file outran the reader: overruns expected"
+    );
+    assert!(
+        ears.gaps() > 0,
+        "{} overruns, no gap reported",
+        ears.overruns()
+    );
+    // The tone plays to the file's end, then silence: judge the frames before the two
+    // windows that span the end (those join tone and silence, not two sides of a gap).
+    let end = frames
+        .iter()
+        .position(|f| f.left_db < -100.0)
+        .unwrap_or(frames.len());
+    let judged = &frames[..end.saturating_sub(2)];
+    assert!(
+        judged.len() > 50,
+        "{} frames before the file's end",
+        judged.len()
+    );
+    for f in judged {
+        assert!(
+            (f.left_db + 9.03).abs() < 0.1,
+            "a frame read {:.2} dB",
+            f.left_db
+        );
+    }
+}

@@ -370,7 +370,10 @@ mod virtual_time {
         // The documented time (the client's 600 ms, or the firmware's 2 s watchdog), plus
         // the 1 s the p3dx takes to brake from 0.3 m/s, plus a tick.
         for (timeout, limit) in [
-            (Some(Duration::from_millis(600)), Duration::from_millis(1800)),
+            (
+                Some(Duration::from_millis(600)),
+                Duration::from_millis(1800),
+            ),
             (None, Duration::from_millis(3200)),
         ] {
             let emu = p3dx();

@@ -43,6 +43,7 @@ pub struct CueMeter {
     meter: BandMeter,
     gcc: GccPhat,
     onsets: OnsetCues,
+    onset_cfg: OnsetConfig,
     sub: Vec<(usize, usize)>,
     held: (Option<f64>, Option<f64>),
     frames: Vec<EarFrame>,
@@ -71,7 +72,8 @@ impl CueMeter {
         Ok(Self {
             gcc: GccPhat::new(tick_frames, sample_rate_hz, band_hz, onset.max_itd_s)
                 .context("GCC-PHAT")?,
-            onsets: OnsetCues::new(onset).context("the onset cues")?,
+            onsets: OnsetCues::new(onset.clone()).context("the onset cues")?,
+            onset_cfg: onset,
             sub: sub_bands(&meter, band_hz),
             meter,
             held: (None, None),
@@ -80,6 +82,14 @@ impl CueMeter {
             left: Vec::new(),
             right: Vec::new(),
         })
+    }
+
+    /// Forgets the samples gathered toward the next frame and the onset detector's
+    /// history: after a gap in the stream, no cue joins audio across it.
+    pub fn restart(&mut self) -> Result<()> {
+        self.meter.restart();
+        self.onsets = OnsetCues::new(self.onset_cfg.clone()).context("the onset cues")?;
+        Ok(())
     }
 
     /// The band meter (its settings, the last frame's spectrum).
