@@ -266,3 +266,34 @@ fn probe_and_drive_fail_when_the_link_dies_under_them() {
         }
     }
 }
+
+/// Issue 15 (also): a bring-up tool shows what it was told — the emulator logs every
+/// command it receives at `--log debug`.
+#[test]
+fn the_emulator_logs_what_it_receives_at_debug() {
+    let mut emu = earshot()
+        .args(["emulate", "--pty", "--log", "debug"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(emu.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    let (code, _, err) = run(&["probe", "--base", first.trim(), "--seconds", "0.3"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(Command::new("kill")
+        .args(["-INT", &emu.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let mut log = String::new();
+    std::io::Read::read_to_string(&mut emu.stderr.take().unwrap(), &mut log).unwrap();
+    emu.wait().unwrap();
+    assert!(log.contains("received Config"), "{log}");
+    assert!(
+        log.contains("received Pulse") || log.contains("received Close"),
+        "{log}"
+    );
+}

@@ -61,6 +61,14 @@ fn train_then_inspect_a_reactive_controller() {
     }
     assert_eq!(r["kind"], "reactive");
     assert!(r["examples"].as_u64().unwrap() > 500, "{r}");
+    // Why a validation accuracy is there or not is in the report: the held-out ticks and
+    // the examples they gave (issue 15).
+    assert!(r["validation_ticks"].as_u64().unwrap() > 0, "{r}");
+    assert_eq!(
+        r["validation_accuracy"].is_null(),
+        r["validation_examples"] == 0,
+        "{r}"
+    );
     let png = dir.join("map.png");
     let inspect = earshot()
         .args([

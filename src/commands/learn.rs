@@ -26,6 +26,10 @@ pub struct TrainReport {
     pub accuracy: f64,
     /// Accuracy on the held-out memory.
     pub validation_accuracy: Option<f64>,
+    /// Held-out ticks and the examples they gave (why a validation accuracy is null).
+    pub validation_ticks: usize,
+    /// Examples from the held-out ticks.
+    pub validation_examples: usize,
     /// The GA's own wall time, ms (set-up excluded).
     pub train_ms: f64,
     /// Memory lines skipped as corrupt.
@@ -134,6 +138,8 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
         fitness: c.fitness,
         accuracy: c.accuracy,
         validation_accuracy: c.validation_accuracy,
+        validation_ticks: c.validation_ticks,
+        validation_examples: c.validation_examples,
         train_ms,
         skipped_lines: loaded.bad.len(),
         out: args.out.display().to_string(),
@@ -148,9 +154,13 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
             train_ms,
             c.fitness,
             c.accuracy,
-            c.validation_accuracy
-                .map(|v| format!(", validation accuracy {v:.3}"))
-                .unwrap_or_default(),
+            match c.validation_accuracy {
+                Some(v) => format!(", validation accuracy {v:.3}"),
+                None => format!(
+                    ", no validation accuracy: the {} held-out ticks gave {} examples under these rules",
+                    c.validation_ticks, c.validation_examples
+                ),
+            },
             args.out.display()
         );
     }

@@ -81,6 +81,8 @@ mod tests {
             fitness: 0.0,
             accuracy: 0.0,
             validation_accuracy: None,
+            validation_examples: 0,
+            validation_ticks: 0,
             generations: 0,
             seed: 0,
             created_unix_s: 0,

@@ -302,6 +302,8 @@ impl Robot {
             },
             Session::Open => {
                 let cmd = Command::from_packet(packet);
+                // A bring-up tool shows what it was told (`--log debug`).
+                tracing::debug!("emulator t={:.2} s received {cmd:?}", now_s);
                 if self.log.len() == LOG_LEN {
                     self.log.pop_front();
                 }

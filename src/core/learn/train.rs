@@ -74,6 +74,13 @@ pub struct ControllerFile {
     pub accuracy: f64,
     /// Accuracy on the held-out memory, if any was held out.
     pub validation_accuracy: Option<f64>,
+    /// Examples the held-out memory gave (0: nothing to validate on — a following memory's
+    /// last fifth can hold no example the rules accept, hence no validation accuracy).
+    #[serde(default)]
+    pub validation_examples: usize,
+    /// Ticks of memory held out for validation.
+    #[serde(default)]
+    pub validation_ticks: usize,
     /// Generations run (of the kept restart).
     pub generations: usize,
     /// The seed of the kept restart.
@@ -203,6 +210,7 @@ pub fn train(
         }
     }
     let accuracy = data.accuracy(&out.best);
+    let validation_examples = val.as_ref().map_or(0, |v| v.len());
     let validation_accuracy = val
         .as_ref()
         .filter(|v| !v.is_empty())
@@ -217,6 +225,8 @@ pub fn train(
         fitness: out.fitness,
         accuracy,
         validation_accuracy,
+        validation_examples,
+        validation_ticks: val_part.len(),
         generations: out.generations,
         seed: kept_seed,
         // No clock here: whoever keeps the file stamps it (`store::unix_now`).
