@@ -96,7 +96,14 @@ struct Tally {
     last_phase: Phase,
     /// Capture frames lost, as last warned about.
     overruns: u64,
+    /// Ticks seen by the plot series, and its stride (see [`PLOT_ROWS_MAX`]).
+    plot_ticks: u64,
+    plot_stride: u64,
 }
+
+/// Rows the run's plots keep: beyond, every other row is dropped and the stride doubles,
+/// so a daemon running for days keeps a bounded series (about 1 MB), not every tick.
+const PLOT_ROWS_MAX: usize = 20_000;
 
 /// The run folder, created here and now, exclusively: `--out`'s (which must not exist), or
 /// a new one under `run.out_dir` — `-2`, `-3`, … appended when a run of the same seed
@@ -199,13 +206,17 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             path: e.path.display().to_string(),
         });
     }
-    let telemetry_tmp = dir.join("telemetry.csv.partial");
-    let mut telemetry = std::io::BufWriter::new(crate::daemon::sinks::create_new(&telemetry_tmp)?);
-    writeln!(
-        telemetry,
-        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns"
+    let mut telemetry = RotatingLog::telemetry(
+        &dir,
+        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns",
+        cfg.run.telemetry_file_max_bytes,
+        cfg.run.rotated_files_keep,
     )?;
-    let mut memory_log = RotatingLog::create(&dir, cfg.run.memory_file_max_bytes)?;
+    let mut memory_log = RotatingLog::memory(
+        &dir,
+        cfg.run.memory_file_max_bytes,
+        cfg.run.rotated_files_keep,
+    )?;
     let duration = opts.duration_s.unwrap_or_else(|| match &world {
         Some(w) => cfg.world.leader_wait_s + 2.0 * w.leader().lap_length_m() / 0.3 + 10.0,
         None => f64::INFINITY,
@@ -241,6 +252,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         logged_events: 0,
         last_phase: rt.phase(),
         overruns: 0,
+        plot_ticks: 0,
+        plot_stride: 1,
     };
     let start = tokio::time::Instant::now();
     let mut ticker = Ticker::new(cfg.run.tick).on_signal();
@@ -272,7 +285,15 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 let d = k.distance_m();
                 tally.sum_distance += d;
                 tally.max_distance = tally.max_distance.max(d);
-                tally.plot_rows.push(crate::store::plots::Row::from(k));
+                if tally.plot_ticks % tally.plot_stride == 0 {
+                    tally.plot_rows.push(crate::store::plots::Row::from(k));
+                    if tally.plot_rows.len() >= PLOT_ROWS_MAX {
+                        let kept = std::mem::take(&mut tally.plot_rows);
+                        tally.plot_rows = kept.into_iter().step_by(2).collect();
+                        tally.plot_stride *= 2;
+                    }
+                }
+                tally.plot_ticks += 1;
             }
             let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or_default();
             let (le, ri) = rec
@@ -280,8 +301,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 .map(|s| (format!("{:.5}", s.left), format!("{:.5}", s.right)))
                 .unwrap_or_default();
             let (lp, fp) = (poses.map(|p| p.0), poses.map(|p| p.1));
-            writeln!(
-                telemetry,
+            telemetry.append(&format!(
                 "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{}",
                 rec.t,
                 opt(lp.map(|p| p.x_m), 4),
@@ -298,7 +318,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 opt(k.map(|k| k.heading_diff_deg()), 2),
                 u8::from(rt.training()),
                 rt.ear_losses().0,
-            )?;
+            ))?;
             let (lost, gaps) = rt.ear_losses();
             if lost > tally.overruns {
                 tracing::warn!(
@@ -399,9 +419,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     for (i, c) in rt.trained().iter().enumerate() {
         c.save(&dir.join(format!("controller-{}.json", i + 1)))?;
     }
-    let file = telemetry.into_inner().map_err(|e| e.into_error())?;
-    file.sync_all()?;
-    std::fs::rename(&telemetry_tmp, dir.join("telemetry.csv"))?;
+    telemetry.finish()?;
     let closed = rt.shutdown().await;
     if let Some(w) = &world {
         // The CLOSE is on its way through the pseudo-terminal: let the emulator take it

@@ -85,6 +85,10 @@ pub struct RunConfig {
     pub out_dir: PathBuf,
     /// Memory file rotation size, bytes.
     pub memory_file_max_bytes: u64,
+    /// Telemetry file rotation size, bytes.
+    pub telemetry_file_max_bytes: u64,
+    /// Rotated files of each stream kept per run.
+    pub rotated_files_keep: u32,
     /// Smallest one-ear step taken as an ear fault, dB (0: off).
     pub ear_step_db: f64,
     /// Out of earshot this far below the observer band's floor, dB (0: never).
@@ -598,6 +602,25 @@ impl Config {
             )?
             .unwrap_or(64.0)
                 * 1e6) as u64,
+            telemetry_file_max_bytes: (check(
+                path,
+                "run.telemetry_file_max_mb",
+                r.telemetry_file_max_mb,
+                0.01,
+                10_000.0,
+                "MB",
+            )?
+            .unwrap_or(64.0)
+                * 1e6) as u64,
+            rotated_files_keep: check(
+                path,
+                "run.rotated_files_keep",
+                r.rotated_files_keep,
+                1,
+                100_000,
+                "files",
+            )?
+            .unwrap_or(16),
             ear_step_db: check(path, "run.ear_step_db", r.ear_step_db, 0.0, 20.0, "dB")?
                 .unwrap_or(3.0),
             inaudible_below_band_db: check(

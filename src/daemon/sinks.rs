@@ -67,11 +67,18 @@ impl Notify {
     }
 }
 
-/// Appends JSON lines to `memory.jsonl`, rotating it to `memory.N.jsonl` at a size, so a
-/// long run's memory grows on disk without bound in no single file.
+/// Appends lines to a run folder's stream (`memory.jsonl`, `telemetry.csv`), rotating it
+/// to `STEM.N.EXT` at a size and keeping the newest `keep` rotated files, so a long run's
+/// record is bounded on disk and in no single file. A stream written under a partial name
+/// (telemetry: `telemetry.csv.partial`) gets its final name when finished.
 pub struct RotatingLog {
     dir: PathBuf,
+    stem: &'static str,
+    ext: &'static str,
+    live: PathBuf,
+    header: Option<String>,
     max_bytes: u64,
+    keep: u32,
     file: std::io::BufWriter<std::fs::File>,
     bytes: u64,
     rotations: usize,
@@ -87,30 +94,85 @@ pub fn create_new(path: &Path) -> Result<std::fs::File> {
 }
 
 impl RotatingLog {
-    /// `memory.jsonl` in `dir`, rotated at `max_bytes`.
-    pub fn create(dir: &Path, max_bytes: u64) -> Result<Self> {
-        let path = dir.join("memory.jsonl");
-        let file = create_new(&path)?;
-        Ok(Self {
-            dir: dir.to_path_buf(),
+    /// `memory.jsonl` in `dir`, rotated at `max_bytes`, `keep` rotated files kept.
+    pub fn memory(dir: &Path, max_bytes: u64, keep: u32) -> Result<Self> {
+        Self::create(dir, ("memory", "jsonl"), None, false, max_bytes, keep)
+    }
+
+    /// `telemetry.csv` in `dir` (written as `telemetry.csv.partial` until finished), each
+    /// file starting with `header`.
+    pub fn telemetry(dir: &Path, header: &str, max_bytes: u64, keep: u32) -> Result<Self> {
+        Self::create(
+            dir,
+            ("telemetry", "csv"),
+            Some(header.to_string()),
+            true,
             max_bytes,
-            file: std::io::BufWriter::new(file),
+            keep,
+        )
+    }
+
+    fn create(
+        dir: &Path,
+        (stem, ext): (&'static str, &'static str),
+        header: Option<String>,
+        partial: bool,
+        max_bytes: u64,
+        keep: u32,
+    ) -> Result<Self> {
+        let live = if partial {
+            dir.join(format!("{stem}.{ext}.partial"))
+        } else {
+            dir.join(format!("{stem}.{ext}"))
+        };
+        let mut log = Self {
+            file: std::io::BufWriter::new(create_new(&live)?),
+            dir: dir.to_path_buf(),
+            stem,
+            ext,
+            live,
+            header,
+            max_bytes,
+            keep,
             bytes: 0,
             rotations: 0,
-        })
+        };
+        log.write_header()?;
+        Ok(log)
+    }
+
+    fn write_header(&mut self) -> Result<()> {
+        if let Some(h) = &self.header {
+            writeln!(self.file, "{h}")?;
+            self.bytes = h.len() as u64 + 1;
+        }
+        Ok(())
     }
 
     /// Appends one line, flushed at once.
     pub fn append(&mut self, line: &str) -> Result<()> {
-        if self.bytes + line.len() as u64 + 1 > self.max_bytes && self.bytes > 0 {
+        let empty = self.bytes == self.header.as_ref().map_or(0, |h| h.len() as u64 + 1);
+        if self.bytes + line.len() as u64 + 1 > self.max_bytes && !empty {
             self.file.flush()?;
             self.rotations += 1;
-            let from = self.dir.join("memory.jsonl");
-            let to = self.dir.join(format!("memory.{}.jsonl", self.rotations));
-            std::fs::rename(&from, &to)
-                .with_context(|| format!("cannot rotate {} to {}", from.display(), to.display()))?;
-            self.file = std::io::BufWriter::new(create_new(&from)?);
+            let to = self
+                .dir
+                .join(format!("{}.{}.{}", self.stem, self.rotations, self.ext));
+            std::fs::rename(&self.live, &to).with_context(|| {
+                format!("cannot rotate {} to {}", self.live.display(), to.display())
+            })?;
+            // Only the newest `keep` rotated files stay.
+            if let Some(old) = self.rotations.checked_sub(self.keep as usize + 1) {
+                let gone = self
+                    .dir
+                    .join(format!("{}.{}.{}", self.stem, old + 1, self.ext));
+                if let Err(e) = std::fs::remove_file(&gone) {
+                    tracing::warn!("cannot prune {}: {e}", gone.display());
+                }
+            }
+            self.file = std::io::BufWriter::new(create_new(&self.live)?);
             self.bytes = 0;
+            self.write_header()?;
         }
         writeln!(self.file, "{line}")?;
         // Flushed every tick: a crash or power cut loses at most the tick in flight.
@@ -119,10 +181,20 @@ impl RotatingLog {
         Ok(())
     }
 
-    /// Flushes and syncs.
+    /// Flushes, syncs, and gives a partial stream its final name.
     pub fn finish(mut self) -> Result<()> {
         self.file.flush()?;
         self.file.get_ref().sync_all()?;
+        let done = self.dir.join(format!("{}.{}", self.stem, self.ext));
+        if self.live != done {
+            std::fs::rename(&self.live, &done).with_context(|| {
+                format!(
+                    "cannot rename {} to {}",
+                    self.live.display(),
+                    done.display()
+                )
+            })?;
+        }
         Ok(())
     }
 }
