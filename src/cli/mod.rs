@@ -194,6 +194,10 @@ pub enum Cmd {
         /// GA restarts, keeping the one that validates best (3, as the runtime trains).
         #[arg(long, default_value_t = 3)]
         restarts: usize,
+        /// Train on at most N ticks of the memory (the daemon's own span, 2000 s at 10 Hz, by
+        /// default): a longer one is sampled as 10 stretches spread over it; 0: all of it.
+        #[arg(long, default_value_t = 20_000)]
+        max_ticks: usize,
         /// Where to write the controller (JSON).
         #[arg(long)]
         out: PathBuf,

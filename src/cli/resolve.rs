@@ -98,6 +98,8 @@ pub enum Resolved {
         out: PathBuf,
         /// JSON output.
         json: bool,
+        /// Train on the latest this many ticks (0: all).
+        max_ticks: usize,
         /// Training settings.
         cfg: TrainConfig,
     },
@@ -435,6 +437,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             rules,
             no_mirror,
             restarts,
+            max_ticks,
             out,
             json,
         } => {
@@ -455,6 +458,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 seed,
                 out,
                 json,
+                max_ticks,
                 cfg,
             }
         }

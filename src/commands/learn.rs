@@ -1,7 +1,10 @@
 //! The learning subcommands: `train` (a controller from a memory file, offline) and
 //! `inspect` (what a controller does over the (left, right) plane).
 
+use std::io::IsTerminal;
 use std::path::Path;
+
+use crate::core::learn::memory::Sample;
 
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
@@ -26,6 +29,10 @@ pub struct TrainReport {
     pub accuracy: f64,
     /// Accuracy on the held-out memory.
     pub validation_accuracy: Option<f64>,
+    /// Ticks the memory file held, and those trained on (at most `--max-ticks`).
+    pub ticks_in_file: usize,
+    /// Ticks trained on.
+    pub ticks_used: usize,
     /// Held-out ticks and the examples they gave (why a validation accuracy is null).
     pub validation_ticks: usize,
     /// Examples from the held-out ticks.
@@ -42,6 +49,8 @@ pub struct TrainReport {
 pub struct TrainArgs<'a> {
     /// The memory file.
     pub memory: &'a Path,
+    /// Train on at most this many ticks (0: all), sampled by [`bounded_sample`].
+    pub max_ticks: usize,
     /// Network kind.
     pub kind: NetKind,
     /// Seed.
@@ -50,6 +59,28 @@ pub struct TrainArgs<'a> {
     pub out: &'a Path,
     /// JSON report.
     pub json: bool,
+}
+
+/// Contiguous stretches a long memory is sampled in.
+pub const STRETCHES: usize = 10;
+
+/// At most `max` ticks of `all` (0: all of it): a longer memory is sampled as
+/// [`STRETCHES`] contiguous stretches spread evenly from its start to its end, so training
+/// takes bounded time and still sees every part of the robot's history (exploration,
+/// following, faults) with the tick-to-tick sequences its rules read. Only the few ticks
+/// of a horizon at each joint mix two stretches.
+pub fn bounded_sample(all: &[Sample], max: usize) -> Vec<Sample> {
+    if max == 0 || all.len() <= max {
+        return all.to_vec();
+    }
+    let len = (max / STRETCHES).max(1);
+    let room = all.len() - len;
+    (0..STRETCHES)
+        .flat_map(|k| {
+            let start = room * k / (STRETCHES - 1).max(1);
+            all[start..start + len].iter().copied()
+        })
+        .collect()
 }
 
 /// `earshot train`.
@@ -73,7 +104,19 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
             args.memory.display()
         );
     }
-    let samples = memory.samples().to_vec();
+    let all = memory.samples();
+    let samples = bounded_sample(all, args.max_ticks);
+    if samples.len() < all.len() && !args.json {
+        eprintln!(
+            "memory: training on {} of its {} ticks, {} stretches of {} spread evenly over it \
+             (--max-ticks; 0 for all)",
+            samples.len(),
+            all.len(),
+            STRETCHES,
+            samples.len() / STRETCHES
+        );
+    }
+    let all_len = all.len();
     let preview = crate::core::learn::train::training_set(
         &samples[..((samples.len() as f64) * (1.0 - cfg.validation_share)).round() as usize],
         args.kind,
@@ -122,9 +165,23 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
         b
     };
     let started = std::time::Instant::now();
+    // Off a terminal (a log, a pipe) the bar does not draw: a line every tenth instead.
+    let lines = !args.json && !std::io::stderr().is_terminal();
+    let tenth = (cfg.ga.generations / 10).max(1);
     let mut c = train(&samples, args.kind, cfg, args.seed, None, |r, p| {
         bar.set_position((r * cfg.ga.generations + p.generation) as u64);
         bar.set_message(format!("{:.4}", p.best));
+        if lines && p.generation % tenth == 0 {
+            eprintln!(
+                "training: restart {}/{}, generation {}/{}, best fitness {:.4}, {:.1} s",
+                r + 1,
+                cfg.restarts.max(1),
+                p.generation,
+                cfg.ga.generations,
+                p.best,
+                started.elapsed().as_secs_f64()
+            );
+        }
     })?;
     let train_ms = started.elapsed().as_secs_f64() * 1000.0;
     bar.finish_and_clear();
@@ -140,6 +197,8 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
         validation_accuracy: c.validation_accuracy,
         validation_ticks: c.validation_ticks,
         validation_examples: c.validation_examples,
+        ticks_in_file: all_len,
+        ticks_used: samples.len(),
         train_ms,
         skipped_lines: loaded.bad.len(),
         out: args.out.display().to_string(),
@@ -301,4 +360,39 @@ pub fn run_inspect(path: &Path, n: usize, json: bool, plot: Option<&Path>) -> Re
         println!("heat map written to {}", p.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::action::Action;
+
+    fn memory(n: usize) -> Vec<Sample> {
+        (0..n)
+            .map(|i| Sample {
+                t: i as f64 * 0.1,
+                left: 0.5,
+                right: 0.5,
+                action: Action::Straight,
+            })
+            .collect()
+    }
+
+    /// Issue 15.10: a long memory is trained on a bounded sample that spans it, in
+    /// contiguous stretches; a short one whole.
+    #[test]
+    fn a_long_memory_is_sampled_in_stretches_that_span_it() {
+        let all = memory(200_000);
+        let s = bounded_sample(&all, 20_000);
+        assert_eq!(s.len(), 20_000);
+        assert_eq!(s[0].t, all[0].t, "from its start");
+        assert_eq!(s.last().unwrap().t, all.last().unwrap().t, "to its end");
+        let joints = s
+            .windows(2)
+            .filter(|w| (w[1].t - w[0].t - 0.1).abs() > 1e-6)
+            .count();
+        assert_eq!(joints, STRETCHES - 1, "contiguous stretches");
+        assert_eq!(bounded_sample(&all[..15_000], 20_000).len(), 15_000);
+        assert_eq!(bounded_sample(&all, 0).len(), 200_000);
+    }
 }

@@ -87,10 +87,12 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             seed,
             out,
             json,
+            max_ticks,
             cfg,
         } => learn::run_train(
             learn::TrainArgs {
                 memory: &memory,
+                max_ticks,
                 kind,
                 seed,
                 out: &out,
