@@ -91,18 +91,14 @@ struct Tally {
     late: Lateness,
     late_training: Lateness,
     training_before: bool,
-    plot_rows: Vec<crate::store::plots::Row>,
+    plot_rows: crate::store::plots::Series,
     logged_events: usize,
     last_phase: Phase,
     /// Capture frames lost, as last warned about.
     overruns: u64,
-    /// Ticks seen by the plot series, and its stride (see [`PLOT_ROWS_MAX`]).
-    plot_ticks: u64,
-    plot_stride: u64,
 }
 
-/// Rows the run's plots keep: beyond, every other row is dropped and the stride doubles,
-/// so a daemon running for days keeps a bounded series (about 1 MB), not every tick.
+/// Rows the run's plots keep at most (the series thins itself beyond: `plots::Series`).
 const PLOT_ROWS_MAX: usize = 20_000;
 
 /// The run folder, created here and now, exclusively: `--out`'s (which must not exist), or
@@ -248,12 +244,10 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         late: Lateness::new(),
         late_training: Lateness::new(),
         training_before: false,
-        plot_rows: Vec::new(),
+        plot_rows: crate::store::plots::Series::new(PLOT_ROWS_MAX),
         logged_events: 0,
         last_phase: rt.phase(),
         overruns: 0,
-        plot_ticks: 0,
-        plot_stride: 1,
     };
     let start = tokio::time::Instant::now();
     let mut ticker = Ticker::new(cfg.run.tick).on_signal();
@@ -285,15 +279,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 let d = k.distance_m();
                 tally.sum_distance += d;
                 tally.max_distance = tally.max_distance.max(d);
-                if tally.plot_ticks % tally.plot_stride == 0 {
-                    tally.plot_rows.push(crate::store::plots::Row::from(k));
-                    if tally.plot_rows.len() >= PLOT_ROWS_MAX {
-                        let kept = std::mem::take(&mut tally.plot_rows);
-                        tally.plot_rows = kept.into_iter().step_by(2).collect();
-                        tally.plot_stride *= 2;
-                    }
-                }
-                tally.plot_ticks += 1;
+                tally.plot_rows.push(crate::store::plots::Row::from(k));
             }
             let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or_default();
             let (le, ri) = rec
@@ -442,10 +428,10 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             .collect();
         crate::store::write_atomic(&dir.join("robot-commands.txt"), log.as_bytes())?;
     }
-    let plots = if tally.plot_rows.is_empty() {
+    let plots = if tally.plot_rows.rows().is_empty() {
         Vec::new()
     } else {
-        crate::store::plots::write_run_plots(&dir, &tally.plot_rows)?
+        crate::store::plots::write_run_plots(&dir, tally.plot_rows.rows())?
     };
     crate::store::write_atomic(
         &dir.join("summary.json"),

@@ -20,6 +20,47 @@ pub struct Row {
     pub follower: (f64, f64),
 }
 
+/// A run's plotted series, bounded: past `max` rows every other row is dropped and the
+/// stride doubles, so a daemon running for days keeps about `max` rows (1 MB at 20,000),
+/// evenly spread over the whole run, not every tick.
+#[derive(Debug, Clone)]
+pub struct Series {
+    rows: Vec<Row>,
+    max: usize,
+    stride: u64,
+    seen: u64,
+}
+
+impl Series {
+    /// An empty series of at most `max` rows (at least 2).
+    pub fn new(max: usize) -> Self {
+        Self {
+            rows: Vec::new(),
+            max: max.max(2),
+            stride: 1,
+            seen: 0,
+        }
+    }
+
+    /// Offers one tick's row; kept if it falls on the stride.
+    pub fn push(&mut self, row: Row) {
+        if self.seen % self.stride == 0 {
+            self.rows.push(row);
+            if self.rows.len() >= self.max {
+                let kept = std::mem::take(&mut self.rows);
+                self.rows = kept.into_iter().step_by(2).collect();
+                self.stride *= 2;
+            }
+        }
+        self.seen += 1;
+    }
+
+    /// The rows kept, oldest first.
+    pub fn rows(&self) -> &[Row] {
+        &self.rows
+    }
+}
+
 impl From<&crate::core::metrics::Tick> for Row {
     fn from(k: &crate::core::metrics::Tick) -> Row {
         Row {
@@ -515,4 +556,43 @@ pub fn write_room_map(
         c.line(p.map(tip.0, tip.1), p.map(b.0, b.1), BLACK, true);
     }
     c.png(path)
+}
+
+#[cfg(test)]
+mod series_tests {
+    use super::*;
+
+    /// Issue 15.6: a week of ticks keeps a bounded series that still spans the whole run,
+    /// evenly (it grew 56 bytes a tick).
+    #[test]
+    fn a_long_run_keeps_a_bounded_even_series() {
+        let mut s = Series::new(20_000);
+        let row = |t: f64| Row {
+            t,
+            distance_m: 0.0,
+            heading_diff_deg: 0.0,
+            leader: (0.0, 0.0),
+            follower: (0.0, 0.0),
+        };
+        let n = 6_048_000u64; // a week at 10 Hz
+        for i in 0..n {
+            s.push(row(i as f64 * 0.1));
+        }
+        let r = s.rows();
+        assert!(r.len() < 20_000 && r.len() >= 10_000, "{}", r.len());
+        assert_eq!(r[0].t, 0.0);
+        assert!(r.last().unwrap().t > (n as f64 * 0.1) * 0.99, "to the end");
+        let step = r[1].t - r[0].t;
+        assert!(
+            r.windows(2)
+                .all(|w| ((w[1].t - w[0].t) - step).abs() < 1e-3),
+            "evenly"
+        );
+        // A short run keeps every tick.
+        let mut short = Series::new(20_000);
+        for i in 0..4436 {
+            short.push(row(f64::from(i)));
+        }
+        assert_eq!(short.rows().len(), 4436);
+    }
 }
