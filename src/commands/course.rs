@@ -129,7 +129,7 @@ impl Scenario {
     /// the time of its event (None for the plain course) and the course's scale. `backward`
     /// puts the follower in front of the leader at the start — or, for a robot that first
     /// learns beside the waiting leader, at `placed_at_s`. In a `room` the course is
-    /// placed with [`COURSE_WALL_MARGIN_M`] to the walls, scaled down if it must be.
+    /// placed with `room::COURSE_WALL_MARGIN_M` to the walls, scaled down if it must be.
     pub fn world(
         self,
         wait_s: f64,
@@ -148,7 +148,7 @@ impl Scenario {
                 .place_course(
                     &leader,
                     WorldConfig::default().formation_distance_m,
-                    COURSE_WALL_MARGIN_M,
+                    earshot_sim::room::COURSE_WALL_MARGIN_M,
                 )
                 .map_err(anyhow::Error::msg)?;
             (placed, leader, scale) = (Some(r), path, k);
@@ -217,8 +217,6 @@ impl Scenario {
         Ok((cfg, event, scale))
     }
 }
-
-pub use earshot_sim::room::COURSE_WALL_MARGIN_M;
 
 /// How long a learner put down facing away in `backward` is held still, s: longer than
 /// the memory-based network's window and the explorer's horizon, so that it starts from

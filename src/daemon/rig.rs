@@ -106,13 +106,29 @@ pub fn apply_world_knobs(cfg: &Config, mut world_cfg: WorldConfig) -> WorldConfi
     // A room not yet placed (the course places its own): around the leader's course,
     // which validation has checked fits.
     if let (Some(room), None) = (&w.room, &world_cfg.acoustics.room) {
-        if let Ok((placed, path, _)) = room.place_course(
+        match room.place_course(
             &world_cfg.leader,
             world_cfg.formation_distance_m,
             earshot_sim::room::COURSE_WALL_MARGIN_M,
         ) {
-            world_cfg.acoustics.room = Some(placed);
-            world_cfg.leader = path;
+            Ok((placed, path, _)) => {
+                world_cfg.acoustics.room = Some(placed);
+                world_cfg.leader = path;
+            }
+            // A leader that stands or follows a script: the room centred on its start.
+            Err(_) => {
+                let start = earshot_sim::Leader::new(world_cfg.leader.clone())
+                    .map(|l| l.pose())
+                    .unwrap_or_default();
+                world_cfg.acoustics.room = Some(earshot_sim::RoomConfig {
+                    origin_m: (
+                        start.x_m - room.size_m.0 / 2.0,
+                        start.y_m - room.size_m.1 / 2.0,
+                    ),
+                    ..*room
+                });
+                tracing::info!("[world.room] centred on the leader's start");
+            }
         }
     }
     if w.ear_gain_db != (0.0, 0.0) {
