@@ -23,10 +23,7 @@ fn senses(n: usize, seed: u64) -> Vec<Sense> {
         .map(|_| {
             let i: f64 = rng.gen_range(0.2..0.8);
             let d: f64 = rng.gen_range(-0.12..0.12);
-            Sense {
-                left: (i + d / 2.0).clamp(0.0, 1.0),
-                right: (i - d / 2.0).clamp(0.0, 1.0),
-            }
+            Sense::new((i + d / 2.0).clamp(0.0, 1.0), (i - d / 2.0).clamp(0.0, 1.0))
         })
         .collect()
 }

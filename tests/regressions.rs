@@ -36,6 +36,7 @@ fn a_straight_approach_rises_at_the_robust_epsilon() {
                 left: i,
                 right: i,
                 action: Action::Straight,
+                cues: Default::default(),
             }
         })
         .collect();

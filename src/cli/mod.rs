@@ -305,6 +305,10 @@ pub enum Cmd {
         /// open, wide-noise in a room); the ears listen in its band.
         #[arg(long)]
         signal: Option<String>,
+        /// Direction cues the controllers take beside ML, MR, comma-separated: subband,
+        /// itd, onset (default: the config's `[ears] cues`, else none).
+        #[arg(long, value_delimiter = ',')]
+        cues: Option<Vec<crate::core::action::Cue>>,
     },
     /// Calibrate the ears once per robot: noise floor, the leader's tone, gains and wiring
     /// from a 360° turn in place, and the levels across the following band.

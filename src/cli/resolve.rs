@@ -544,11 +544,15 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             rules,
             room,
             signal,
+            cues,
         } => {
             let mut o = Overridden::load(config.as_deref())?;
             let l = o.raw.learning.get_or_insert_with(Default::default);
             l.rules = rules.or(l.rules);
             room_and_signal(&mut o, room, signal);
+            if let Some(c) = o.set("--cues", "ears.cues", cues) {
+                o.raw.ears.get_or_insert_with(Default::default).cues = Some(c);
+            }
             let cfg = o.validate()?;
             if cfg.ears.source != EarsSource::Sim || !matches!(cfg.base.port, BasePort::Emulator(_))
             {

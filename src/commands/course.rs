@@ -301,6 +301,8 @@ pub struct Row {
     pub room: String,
     /// The leader's signal.
     pub signal: String,
+    /// The direction cues the controllers took beside ML, MR (`[ears] cues`).
+    pub cues: Vec<crate::core::action::Cue>,
     /// The course's scale to fit the room (1: the paper's 12 × 6 m).
     pub course_scale: f64,
     /// Ticks the follower spent pushing against a wall (its wheels stalled).
@@ -451,6 +453,7 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         scenario: opts.scenario.name().into(),
         room: cfg.world.room_name.clone(),
         signal: cfg.leader.signal_name.clone(),
+        cues: cfg.ears.cues.clone(),
         course_scale: scale,
         wall_ticks,
         seed: opts.seed,

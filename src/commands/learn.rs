@@ -9,7 +9,7 @@ use crate::core::learn::memory::Sample;
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
-use crate::core::action::{Action, NetKind, Sense};
+use crate::core::action::{Action, Cue, Cues, NetKind, Sense};
 use crate::core::control::{Controller, Neural};
 use crate::core::learn::memory::Memory;
 use crate::core::learn::train::{train, ControllerFile, TrainConfig};
@@ -244,6 +244,8 @@ pub struct InspectReport {
     pub kind: NetKind,
     /// Inputs, hidden nodes, outputs.
     pub shape: [usize; 3],
+    /// The direction cues each tick's inputs carry after ML, MR (none: the paper's).
+    pub cues: Vec<Cue>,
     /// Transfer function per hidden node.
     pub transfer: Vec<crate::core::learn::ffnn::Transfer>,
     /// Training fitness and accuracy.
@@ -255,7 +257,8 @@ pub struct InspectReport {
 }
 
 /// The action at each (left, right) of an N×N grid over [0, 1]²; a memory-based network
-/// sees the ears hold those levels over its whole history.
+/// sees the ears hold those levels over its whole history, and a network with cues sees
+/// each cue agree with the levels' balance.
 pub fn grid(c: &ControllerFile, n: usize) -> Vec<Cell> {
     let mut net = Neural::new(c.network.clone(), c.kind, "inspect");
     let n = n.max(2);
@@ -264,7 +267,14 @@ pub fn grid(c: &ControllerFile, n: usize) -> Vec<Cell> {
         for j in 0..n {
             let left = i as f64 / (n - 1) as f64;
             let right = j as f64 / (n - 1) as f64;
-            let history = vec![Sense { left, right }; c.kind.window()];
+            // The cues read what the levels' balance says (2c − 1 = ML − MR): the map
+            // shows the policy where the cues agree with the levels.
+            let cue = (0.5 + (left - right) / 2.0).clamp(0.0, 1.0) as f32;
+            let sense = Sense {
+                cues: Cues::new(&vec![cue; c.options.cues.len()]),
+                ..Sense::new(left, right)
+            };
+            let history = vec![sense; c.kind.window()];
             cells.push(Cell {
                 left,
                 right,
@@ -321,6 +331,7 @@ pub fn run_inspect(path: &Path, n: usize, json: bool, plot: Option<&Path>) -> Re
     let report = InspectReport {
         kind: c.kind,
         shape: [c.network.inputs, c.network.hidden, 3],
+        cues: c.options.cues.clone(),
         transfer: c.network.transfer.clone(),
         fitness: c.fitness,
         accuracy: c.accuracy,
@@ -345,6 +356,15 @@ pub fn run_inspect(path: &Path, n: usize, json: bool, plot: Option<&Path>) -> Re
         c.training.examples,
         c.options.rules
     );
+    if c.options.cues.is_empty() {
+        println!("inputs per tick: ML, MR");
+    } else {
+        let names: Vec<&str> = c.options.cues.iter().map(|c| c.name()).collect();
+        println!(
+            "inputs per tick: ML, MR, {} (the map shows the cues agreeing with the levels' balance)",
+            names.join(", ")
+        );
+    }
     println!("action over (left ↑, right →) in [0, 1]: L left, . straight, R right");
     for i in (0..n).rev() {
         let row: String = (0..n)
@@ -374,6 +394,7 @@ mod tests {
                 left: 0.5,
                 right: 0.5,
                 action: Action::Straight,
+                cues: Default::default(),
             })
             .collect()
     }

@@ -184,7 +184,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let library = Library::new(&cfg.learning.library, &robot);
     let kind = cfg.learning.kind;
     let start_from = if cfg.learning.start_from_library && !opts.blank {
-        let (best, bad) = library.best(kind);
+        let (best, bad) = library.best(kind, &cfg.ears.cues);
         for b in bad {
             tracing::warn!("library: skipped {b}");
         }

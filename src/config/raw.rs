@@ -57,6 +57,8 @@ pub struct RawEars {
     pub span_db: Option<f64>,
     /// No fresh frame for this long stops the robot, ms.
     pub stale_ms: Option<u64>,
+    /// Direction cues the controllers take beside ML, MR: `subband`, `itd`, `onset`.
+    pub cues: Option<Vec<crate::core::action::Cue>>,
 }
 
 /// The `[learning]` table as written.

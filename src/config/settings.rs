@@ -82,6 +82,7 @@ impl Settings {
         c.retrain_on_alarm = l.retrain;
         c.recent_s = l.recent_s;
         c.retrain_explore_s = l.retrain_explore_s;
+        c.train.options.cues = self.config.ears.cues.clone();
         c
     }
 

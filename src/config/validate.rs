@@ -8,7 +8,7 @@ use std::time::Duration;
 use earshot_base::{profile, ClientConfig, Endpoint};
 
 use super::raw::RawConfig;
-use crate::core::action::NetKind;
+use crate::core::action::{Cue, NetKind};
 use crate::core::learn::trainset::Rules;
 
 /// Where the ears listen.
@@ -39,6 +39,8 @@ pub struct EarsConfig {
     pub span_db: f64,
     /// Stale-ears limit.
     pub stale: Duration,
+    /// Direction cues the controllers take beside ML, MR, in order (none: the paper's).
+    pub cues: Vec<Cue>,
 }
 
 /// The validated `[learning]` settings.
@@ -483,7 +485,20 @@ impl Config {
             span_db: check(path, "ears.span_db", e.span_db, 10.0, 150.0, "dB")?.unwrap_or(60.0),
             stale: ms(check(path, "ears.stale_ms", e.stale_ms, 50, 2000, "ms")?)
                 .unwrap_or(Duration::from_millis(300)),
+            cues: e.cues.clone().unwrap_or_default(),
         };
+        for (i, c) in ears.cues.iter().enumerate() {
+            if ears.cues[..i].contains(c) {
+                return Err(range(
+                    "ears.cues",
+                    format!(
+                        "{:?}",
+                        ears.cues.iter().map(|c| c.name()).collect::<Vec<_>>()
+                    ),
+                    "each cue once: subband, itd, onset",
+                ));
+            }
+        }
         if matches!(source, EarsSource::Cpal(_))
             && ears.ref_db.is_none()
             && ears.calibration.is_none()
@@ -497,6 +512,17 @@ impl Config {
         let l = raw.learning.unwrap_or_default();
         let kind = l.kind.unwrap_or(NetKind::Reactive);
         let rules = l.rules.unwrap_or(Rules::Robust);
+        if rules == Rules::Paper && !ears.cues.is_empty() {
+            return Err(range(
+                "ears.cues",
+                format!(
+                    "{:?}",
+                    ears.cues.iter().map(|c| c.name()).collect::<Vec<_>>()
+                ),
+                "none with learning.rules = \"paper\" (the paper's networks take ML, MR alone): \
+                 remove ears.cues or set learning.rules = \"robust\"",
+            ));
+        }
         let learning = LearnConfig {
             kind,
             rules,

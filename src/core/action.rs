@@ -62,16 +62,135 @@ impl Action {
     }
 }
 
-/// What the ears said at one tick, normalized to [0, 1] (ML, MR of the paper).
+/// A direction cue the hearing can give the controllers beside the paper's ML, MR
+/// (`[ears] cues`). Each is carried on [0, 1]: 0.5 balanced, above it the leader to the left.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Cue {
+    /// The median over sub-bands of each sub-band's balance, 0.5 + dB/(2·span).
+    Subband,
+    /// The interaural time difference by GCC-PHAT over the tick, 0.5 + ITD/(2·max ITD).
+    Itd,
+    /// The level difference in the first milliseconds after a pulse's onset (the
+    /// precedence effect; a pulsed beacon only), 0.5 + dB/(2·span).
+    Onset,
+}
+
+impl Cue {
+    /// Every cue, in the order the names list them.
+    pub const ALL: [Cue; 3] = [Cue::Subband, Cue::Itd, Cue::Onset];
+
+    /// Its name, as in config files and controller files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Cue::Subband => "subband",
+            Cue::Itd => "itd",
+            Cue::Onset => "onset",
+        }
+    }
+}
+
+impl std::str::FromStr for Cue {
+    type Err = String;
+
+    /// The cue by name, as flags give it.
+    fn from_str(s: &str) -> Result<Cue, String> {
+        Cue::ALL
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| format!("unknown cue {s:?}: subband, itd or onset"))
+    }
+}
+
+/// Most direction cues a tick carries beside ML, MR (each cue once).
+pub const MAX_CUES: usize = Cue::ALL.len();
+
+/// A tick's direction cues beyond ML, MR, in the configured order (none: the paper's
+/// inputs). Fixed-size so a [`Sense`] stays `Copy` in the loop's history.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Cues {
+    n: u8,
+    v: [f32; MAX_CUES],
+}
+
+impl Cues {
+    /// These values (at most [`MAX_CUES`]; more are dropped).
+    pub fn new(values: &[f32]) -> Cues {
+        let mut c = Cues::default();
+        for &x in values.iter().take(MAX_CUES) {
+            c.v[c.n as usize] = x;
+            c.n += 1;
+        }
+        c
+    }
+
+    /// The values, in order.
+    pub fn values(&self) -> &[f32] {
+        &self.v[..self.n as usize]
+    }
+
+    /// How many.
+    pub fn len(&self) -> usize {
+        self.n as usize
+    }
+
+    /// None: the paper's inputs.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The mirror image (ears swapped): every cue's side flips about 0.5.
+    pub fn mirrored(&self) -> Cues {
+        let mut c = *self;
+        for x in &mut c.v[..c.n as usize] {
+            *x = 1.0 - *x;
+        }
+        c
+    }
+}
+
+impl Serialize for Cues {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.values().serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Cues {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Cues, D::Error> {
+        let v = Vec::<f32>::deserialize(d)?;
+        if v.len() > MAX_CUES {
+            return Err(serde::de::Error::custom(format!(
+                "{} cues, at most {MAX_CUES}",
+                v.len()
+            )));
+        }
+        Ok(Cues::new(&v))
+    }
+}
+
+/// What the ears said at one tick, normalized to [0, 1] (ML, MR of the paper), and the
+/// direction cues the hearing adds when configured.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Sense {
     /// Left ear.
     pub left: f64,
     /// Right ear.
     pub right: f64,
+    /// Direction cues beyond the levels (`[ears] cues`; none by default).
+    #[serde(default, skip_serializing_if = "Cues::is_empty")]
+    pub cues: Cues,
 }
 
 impl Sense {
+    /// The paper's two levels, no further cues.
+    pub fn new(left: f64, right: f64) -> Sense {
+        Sense {
+            left,
+            right,
+            cues: Cues::default(),
+        }
+    }
+
     /// Intensity I = (ML + MR)/2 (§8.6).
     pub fn intensity(&self) -> f64 {
         (self.left + self.right) / 2.0
@@ -82,12 +201,76 @@ impl Sense {
         self.left + self.right
     }
 
-    /// Ears swapped.
+    /// Ears swapped, cues flipped.
     pub fn mirrored(&self) -> Sense {
         Sense {
             left: self.right,
             right: self.left,
+            cues: self.cues.mirrored(),
         }
+    }
+
+    /// The direction the ears give, in ML − MR's units: the first cue's (2c − 1, which for
+    /// the balance cues is their dB over the span, as ML − MR is) when there is one, else
+    /// ML − MR.
+    pub fn direction(&self) -> f64 {
+        match self.cues.values().first() {
+            Some(&c) => 2.0 * f64::from(c) - 1.0,
+            None => self.left - self.right,
+        }
+    }
+
+    /// Appends this tick's network inputs: ML, MR, then the cues.
+    pub fn push_features(&self, out: &mut Vec<f32>) {
+        out.push(self.left as f32);
+        out.push(self.right as f32);
+        out.extend_from_slice(self.cues.values());
+    }
+}
+
+/// The layout of a network's inputs: per tick ML, MR and then `cues` cue values, ticks
+/// oldest first. Mirroring and level shifts act on these positions alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Values per tick: 2 + cues.
+    pub width: usize,
+}
+
+impl Layout {
+    /// ML, MR and `cues` cues a tick.
+    pub fn with_cues(cues: usize) -> Layout {
+        Layout { width: 2 + cues }
+    }
+
+    /// The mirror image of `inputs`: ears swapped and cues flipped, tick by tick.
+    pub fn mirrored(&self, inputs: &[f32]) -> Vec<f32> {
+        inputs
+            .chunks(self.width)
+            .flat_map(|t| {
+                let (levels, cues) = t.split_at(2.min(t.len()));
+                levels
+                    .iter()
+                    .rev()
+                    .copied()
+                    .chain(cues.iter().map(|c| 1.0 - c))
+                    .collect::<Vec<f32>>()
+            })
+            .collect()
+    }
+
+    /// `inputs` with `c` added to the levels (ML, MR) only: a range change moves both
+    /// ears' levels and leaves a balance as it is. None when a level leaves [0, 1].
+    pub fn shifted(&self, inputs: &[f32], c: f32) -> Option<Vec<f32>> {
+        let mut out = inputs.to_vec();
+        for t in out.chunks_mut(self.width) {
+            for x in t.iter_mut().take(2) {
+                *x += c;
+                if !(0.0..=1.0).contains(x) {
+                    return None;
+                }
+            }
+        }
+        Some(out)
     }
 }
 
@@ -110,9 +293,14 @@ impl NetKind {
         }
     }
 
-    /// Network inputs.
+    /// Network inputs with the paper's ML, MR alone.
     pub fn inputs(self) -> usize {
-        2 * self.window()
+        self.inputs_with(0)
+    }
+
+    /// Network inputs with `cues` cues a tick beside ML, MR.
+    pub fn inputs_with(self, cues: usize) -> usize {
+        (2 + cues) * self.window()
     }
 
     /// Hidden nodes of its network: 6 reactive, 8 memory-based (the one place that says).
@@ -131,10 +319,12 @@ impl NetKind {
         }
     }
 
-    /// The network inputs for a history (oldest first); a short history repeats its
-    /// oldest tick, as if the ears had held it.
+    /// The network inputs for a history (oldest first), `out.len() / window` values a
+    /// tick (ML, MR, then as many cues as fit; a tick short of cues reads them balanced);
+    /// a short history repeats its oldest tick, as if the ears had held it.
     pub fn inputs_from(self, history: &[Sense], out: &mut [f32]) {
         let w = self.window();
+        let width = out.len() / w;
         for k in 0..w {
             // k = 0 is the oldest of the window.
             let back = w - 1 - k;
@@ -146,8 +336,12 @@ impl NetKind {
                     .saturating_sub(1 + back)
                     .min(history.len() - 1)]
             };
-            out[2 * k] = s.left as f32;
-            out[2 * k + 1] = s.right as f32;
+            let tick = &mut out[width * k..width * (k + 1)];
+            tick[0] = s.left as f32;
+            tick[1] = s.right as f32;
+            for (j, x) in tick[2..].iter_mut().enumerate() {
+                *x = s.cues.values().get(j).copied().unwrap_or(0.5);
+            }
         }
     }
 }

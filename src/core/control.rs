@@ -32,7 +32,8 @@ pub trait Controller: Send {
     fn blocked(&mut self) {}
 }
 
-/// The paper's baseline (Braitenberg): turn toward the louder ear outside a dead zone.
+/// The paper's baseline (Braitenberg): turn toward the louder ear outside a dead zone
+/// (toward the side the first direction cue gives, when the hearing gives cues).
 #[derive(Debug, Clone)]
 pub struct Classic {
     /// |ML − MR| at or below which it goes straight.
@@ -44,7 +45,9 @@ impl Controller for Classic {
         let Some(s) = history.last() else {
             return Action::Straight;
         };
-        let d = s.left - s.right;
+        // The same direction the learners are shown: the first configured cue, else the
+        // levels' balance.
+        let d = s.direction();
         if d > self.dead_zone {
             Action::Left
         } else if -d > self.dead_zone {
@@ -207,7 +210,7 @@ impl Neural {
     /// Wraps a network.
     pub fn new(net: Ffnn, kind: NetKind, id: impl Into<String>) -> Self {
         Self {
-            buf: vec![0.0; kind.inputs()],
+            buf: vec![0.0; net.inputs],
             net,
             kind,
             id: id.into(),
@@ -259,7 +262,7 @@ mod tests {
     use super::*;
 
     fn s(left: f64, right: f64) -> Sense {
-        Sense { left, right }
+        Sense::new(left, right)
     }
 
     #[test]

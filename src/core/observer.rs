@@ -143,17 +143,11 @@ mod tests {
     const TICK: std::time::Duration = std::time::Duration::from_millis(100);
 
     fn good() -> Sense {
-        Sense {
-            left: 0.5,
-            right: 0.52,
-        }
+        Sense::new(0.5, 0.52)
     }
 
     fn bad() -> Sense {
-        Sense {
-            left: 0.2,
-            right: 0.5,
-        }
+        Sense::new(0.2, 0.5)
     }
 
     fn cfg() -> ObserverConfig {

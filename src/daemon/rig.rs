@@ -299,7 +299,8 @@ pub async fn sim(
     let acoustics = world.acoustics();
     let level_at = move |r: f64| norm.level(acoustics.level_ahead_db(r));
     let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
-    let runtime = assemble(lcfg, ocfg, ears, norm, client, clock);
+    let runtime = assemble(lcfg, ocfg, ears, norm, client, clock)
+        .hear_cues(&cfg.ears.cues, settings.band_hz)?;
     Ok(SimRig {
         world,
         runtime,
@@ -343,7 +344,8 @@ pub async fn hardware(settings: &Settings) -> Result<(Runtime, Option<PtyServer>
     let base = connect_base(&cfg.base).await?;
     let pty = base.emulator.map(|(_, pty)| pty);
     Ok((
-        assemble(lcfg, ocfg, ears, norm, base.client, Clock::Real),
+        assemble(lcfg, ocfg, ears, norm, base.client, Clock::Real)
+            .hear_cues(&cfg.ears.cues, settings.band_hz)?,
         pty,
     ))
 }

@@ -13,8 +13,9 @@ use tokio::time::Instant;
 
 use super::event::{Event, Stop, Ticker};
 use super::trainer::{Policy, Trainer};
-use crate::core::action::{Action, Sense};
+use crate::core::action::{Action, Cue, Sense};
 use crate::core::control::{Controller, SpeedGovernor};
+use crate::core::hearing::cues::{CueMeter, EAR_SPACING_M};
 use crate::core::hearing::earwatch::{EarWatch, EarWatchConfig};
 use crate::core::hearing::inaudible::{Change, Hearing, HearingConfig};
 use crate::core::hearing::Normalizer;
@@ -80,6 +81,8 @@ pub struct Runtime {
     cfg: LoopConfig,
     ears: Ears,
     normalizer: Normalizer,
+    /// The cue meters and the cues they give, when `[ears] cues` asks for any.
+    cue_tap: Option<(CueMeter, Vec<Cue>)>,
     client: Client,
     controller: Box<dyn Controller>,
     observer: Observer,
@@ -129,6 +132,7 @@ impl Runtime {
             cfg,
             ears,
             normalizer,
+            cue_tap: None,
             client,
             // Until `learn` or `with_controller` says otherwise: the Braitenberg baseline.
             controller: Box::new(crate::core::control::Classic { dead_zone: 0.02 }),
@@ -151,6 +155,24 @@ impl Runtime {
             library: None,
             events: Vec::new(),
         }
+    }
+
+    /// Hears `cues` beside the band levels every tick, in `band_hz`, and gives them to the
+    /// controllers and the memory (none: the paper's ML, MR alone, as before).
+    pub fn hear_cues(mut self, cues: &[Cue], band_hz: (f64, f64)) -> Result<Self> {
+        if cues.is_empty() {
+            self.cue_tap = None;
+            self.ears.keep_pcm(false);
+            return Ok(self);
+        }
+        let rate = self.ears.meter().config().sample_rate_hz;
+        let tick_frames = (f64::from(rate) * self.cfg.tick.as_secs_f64()).round() as usize;
+        let meter = CueMeter::new(rate, band_hz, EAR_SPACING_M, tick_frames.max(64))
+            .context("the cue meters")?
+            .only(cues);
+        self.ears.keep_pcm(true);
+        self.cue_tap = Some((meter, cues.to_vec()));
+        Ok(self)
     }
 
     /// Drives with `controller` (no learning).
@@ -405,6 +427,7 @@ impl Runtime {
             left: s.left,
             right: s.right,
             action: self.action,
+            cues: s.cues,
         });
         let alarm = self.observer.observe(&s, t);
         let score = self.observer.score();
@@ -458,7 +481,16 @@ impl Runtime {
     /// the ears, the link, the tick, then a job that finished.
     async fn step(&mut self, late_ms: f64) -> Result<TickRecord> {
         let frames = self.ears.poll().context("the ears failed")?;
-        let sense = self.normalizer.sense(frames);
+        let mut sense = self.normalizer.sense(frames);
+        if let Some((meter, wanted)) = &mut self.cue_tap {
+            if self.ears.pcm_gapped() {
+                meter.restart()?;
+            }
+            let tick = meter.tick(self.ears.pcm());
+            if let Some(s) = &mut sense {
+                s.cues = self.normalizer.cues(&tick, wanted);
+            }
+        }
         self.handle(Event::Ears(sense)).await?;
         let status = self.client.status();
         self.handle(Event::Link(status)).await?;

@@ -33,13 +33,22 @@ impl ControllerFile {
             )));
         }
         c.network.validate().map_err(invalid)?;
-        if c.network.inputs != c.kind.inputs() {
+        if c.network.inputs != c.expected_inputs() || c.inputs != c.network.inputs {
             return Err(invalid(format!(
-                "a {} network needs {} inputs, this one has {}",
+                "a {} network with {} cue(s) needs {} inputs, this one has {}",
                 c.kind.name(),
-                c.kind.inputs(),
+                c.options.cues.len(),
+                c.expected_inputs(),
                 c.network.inputs
             )));
+        }
+        if !c.options.cues.is_empty()
+            && c.options.rules == crate::core::learn::trainset::Rules::Paper
+        {
+            return Err(invalid(
+                "it takes cues beside ML, MR under the paper's rules, which take ML, MR alone"
+                    .into(),
+            ));
         }
         Ok(c)
     }

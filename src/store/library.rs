@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use super::error::StoreError;
-use crate::core::action::NetKind;
+use crate::core::action::{Cue, NetKind};
 use crate::core::learn::train::ControllerFile;
 
 /// One robot's shelf of controllers.
@@ -68,9 +68,10 @@ impl Library {
         }
     }
 
-    /// Every readable controller of `kind`, and a line for each file that could not be
-    /// read (named, so the operator can remove it; it never stops a run).
-    pub fn list(&self, kind: NetKind) -> (Vec<Entry>, Vec<String>) {
+    /// Every readable controller of `kind` that takes `cues` beside ML, MR, and a line for
+    /// each file that could not be read or takes other cues (named, so the operator can
+    /// remove it; it never stops a run).
+    pub fn list(&self, kind: NetKind, cues: &[Cue]) -> (Vec<Entry>, Vec<String>) {
         let mut found = Vec::new();
         let mut bad = Vec::new();
         let Ok(dir) = std::fs::read_dir(&self.dir) else {
@@ -83,6 +84,12 @@ impl Library {
         paths.sort();
         for path in paths {
             match ControllerFile::load(&path) {
+                Ok(c) if c.kind == kind && c.options.cues != cues => bad.push(format!(
+                    "{} takes the cues {:?}, the ears give {:?} ([ears] cues)",
+                    path.display(),
+                    c.options.cues.iter().map(|c| c.name()).collect::<Vec<_>>(),
+                    cues.iter().map(|c| c.name()).collect::<Vec<_>>()
+                )),
                 Ok(c) if c.kind == kind => found.push(Entry {
                     path,
                     controller: c,
@@ -96,8 +103,8 @@ impl Library {
 
     /// The best controller of `kind`: the highest held-out accuracy (training accuracy when
     /// none was held out), the newest on a tie.
-    pub fn best(&self, kind: NetKind) -> (Option<Entry>, Vec<String>) {
-        let (found, bad) = self.list(kind);
+    pub fn best(&self, kind: NetKind, cues: &[Cue]) -> (Option<Entry>, Vec<String>) {
+        let (found, bad) = self.list(kind, cues);
         let score = |e: &Entry| {
             e.controller
                 .validation_accuracy

@@ -45,6 +45,7 @@ mod tests {
             left: 0.5,
             right: 0.25,
             action: Action::Left,
+            cues: Default::default(),
         };
         m.push(s(1.0));
         m.save(&path).unwrap();

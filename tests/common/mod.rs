@@ -47,10 +47,10 @@ pub fn explore(ticks: usize, noise_db: f64, seed: u64) -> Vec<Tick> {
         let range = (dx * dx + dy * dy).sqrt().max(0.2);
         let bearing = earshot_base::state::wrap_pi(dy.atan2(dx) - th);
         let aim = 60f64.to_radians();
-        let s = Sense {
-            left: (ear(range, bearing - aim) + noise.sample(&mut rng)).clamp(0.0, 1.0),
-            right: (ear(range, bearing + aim) + noise.sample(&mut rng)).clamp(0.0, 1.0),
-        };
+        let s = Sense::new(
+            (ear(range, bearing - aim) + noise.sample(&mut rng)).clamp(0.0, 1.0),
+            (ear(range, bearing + aim) + noise.sample(&mut rng)).clamp(0.0, 1.0),
+        );
         history.push(s);
         if history.len() > 8 {
             history.remove(0);
@@ -62,6 +62,7 @@ pub fn explore(ticks: usize, noise_db: f64, seed: u64) -> Vec<Tick> {
                 left: s.left,
                 right: s.right,
                 action,
+                cues: Default::default(),
             },
             bearing,
             range,

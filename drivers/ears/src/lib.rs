@@ -40,6 +40,9 @@ pub struct Ears {
     block: Vec<f32>,
     frames: Vec<EarFrame>,
     gaps: u64,
+    /// Keep each poll's samples for cues that need the waveform (`None`: not kept).
+    pcm: Option<Vec<f32>>,
+    pcm_gapped: bool,
 }
 
 impl Ears {
@@ -59,6 +62,8 @@ impl Ears {
             block: Vec::with_capacity(1 << 15),
             frames: Vec::new(),
             gaps: 0,
+            pcm: None,
+            pcm_gapped: false,
         })
     }
 
@@ -70,6 +75,23 @@ impl Ears {
     /// Mutable meter (to keep spectra).
     pub fn meter_mut(&mut self) -> &mut BandMeter {
         &mut self.meter
+    }
+
+    /// Keeps every poll's samples (interleaved stereo) for [`Ears::pcm`]: the cues beside
+    /// the band levels (time differences, onsets) need the waveform itself.
+    pub fn keep_pcm(&mut self, on: bool) {
+        self.pcm = on.then(Vec::new);
+    }
+
+    /// The last poll's samples after its latest gap (empty unless [`Ears::keep_pcm`]).
+    pub fn pcm(&self) -> &[f32] {
+        self.pcm.as_deref().unwrap_or(&[])
+    }
+
+    /// The last poll's stream had a gap: whatever follows [`Ears::pcm`] must not join
+    /// audio across it (the samples before the gap were dropped).
+    pub fn pcm_gapped(&self) -> bool {
+        self.pcm_gapped
     }
 
     /// Frames the source lost (its overruns).
@@ -92,6 +114,10 @@ impl Ears {
     /// frames produced (possibly none).
     pub fn poll(&mut self) -> Result<&[EarFrame], EarsError> {
         self.frames.clear();
+        self.pcm_gapped = false;
+        if let Some(p) = &mut self.pcm {
+            p.clear();
+        }
         let budget = self.source.sample_rate_hz() as usize;
         let mut taken = 0;
         while taken < budget {
@@ -111,8 +137,15 @@ impl Ears {
                 self.meter.restart();
                 self.gaps += 1;
                 from = at;
+                if let Some(p) = &mut self.pcm {
+                    p.clear();
+                    self.pcm_gapped = true;
+                }
             }
             self.meter.process(&self.block[from..], &mut self.frames);
+            if let Some(p) = &mut self.pcm {
+                p.extend_from_slice(&self.block[from..]);
+            }
         }
         Ok(&self.frames)
     }
@@ -195,5 +228,33 @@ mod tests {
         assert_eq!(gaps, 1);
         let (silent, _) = worst_db(false);
         assert!(silent > 0.2, "a spliced frame is only {silent} dB off");
+    }
+
+    /// Kept samples are the poll's after its latest gap, so a waveform cue never joins
+    /// audio across one; without a gap they are all the poll took.
+    #[test]
+    fn kept_pcm_starts_after_the_latest_gap() {
+        let src = |tell| Gappy {
+            next: 0,
+            gap: 1000,
+            lost: 300,
+            tell,
+            told: None,
+            end: 5000,
+        };
+        let mut ears = Ears::new(Box::new(src(true)), BandConfig::around(48_000, 2000.0)).unwrap();
+        assert!(!ears.poll().unwrap().is_empty());
+        assert!(ears.pcm().is_empty(), "not kept unless asked");
+        let mut ears = Ears::new(Box::new(src(true)), BandConfig::around(48_000, 2000.0)).unwrap();
+        ears.keep_pcm(true);
+        ears.poll().unwrap();
+        assert!(ears.pcm_gapped());
+        // 5000 source frames, 300 lost at frame 1000: 4700 pulled, 1000 before the gap.
+        assert_eq!(ears.pcm().len(), 2 * 3700);
+        let mut ears = Ears::new(Box::new(src(false)), BandConfig::around(48_000, 2000.0)).unwrap();
+        ears.keep_pcm(true);
+        ears.poll().unwrap();
+        assert!(!ears.pcm_gapped());
+        assert_eq!(ears.pcm().len(), 2 * 4700);
     }
 }

@@ -4,6 +4,8 @@
 //! `earshot room` and `earshot listen` both hear through it.
 
 use anyhow::{Context, Result};
+
+use crate::core::action::Cue;
 use earshot_ears::{
     power_db, BandConfig, BandMeter, EarFrame, GccPhat, Onset, OnsetConfig, OnsetCues,
 };
@@ -50,6 +52,9 @@ pub struct CueMeter {
     found: Vec<Onset>,
     left: Vec<f32>,
     right: Vec<f32>,
+    /// Skip the time difference and the onsets (a loop that does not use them).
+    itd: bool,
+    onset: bool,
 }
 
 impl CueMeter {
@@ -81,7 +86,18 @@ impl CueMeter {
             found: Vec::new(),
             left: Vec::new(),
             right: Vec::new(),
+            itd: true,
+            onset: true,
         })
+    }
+
+    /// Computes only what `cues` needs beside the levels and the sub-band balance (the
+    /// time difference and the onset cues cost an FFT a tick each): those not asked for
+    /// read `None`.
+    pub fn only(mut self, cues: &[Cue]) -> Self {
+        self.itd = cues.contains(&Cue::Itd);
+        self.onset = cues.contains(&Cue::Onset);
+        self
     }
 
     /// Forgets the samples gathered toward the next frame and the onset detector's
@@ -117,15 +133,21 @@ impl CueMeter {
                 }
             }
         }
-        self.left.clear();
-        self.right.clear();
-        for f in pcm.chunks_exact(2) {
-            self.left.push(f[0]);
-            self.right.push(f[1]);
-        }
-        let itd = self.gcc.itd(&self.left, &self.right).map(|i| i.itd_s);
+        let itd = if self.itd {
+            self.left.clear();
+            self.right.clear();
+            for f in pcm.chunks_exact(2) {
+                self.left.push(f[0]);
+                self.right.push(f[1]);
+            }
+            self.gcc.itd(&self.left, &self.right).map(|i| i.itd_s)
+        } else {
+            None
+        };
         self.found.clear();
-        self.onsets.process(pcm, &mut self.found);
+        if self.onset {
+            self.onsets.process(pcm, &mut self.found);
+        }
         if let Some(last) = self.found.last() {
             self.held = (Some(last.ild_db), last.itd.map(|i| i.itd_s).or(self.held.1));
         }

@@ -92,9 +92,12 @@ impl EarWatch {
     }
 
     fn corrected(&self, s: Sense) -> Sense {
+        // The watch corrects the levels' gains; the cues are left as heard (a gain error
+        // shifts them too, but they are the controllers' and are not watched).
         Sense {
             left: (s.left + self.correction.0).clamp(0.0, 1.0),
             right: (s.right + self.correction.1).clamp(0.0, 1.0),
+            cues: s.cues,
         }
     }
 
@@ -165,7 +168,7 @@ mod tests {
     use super::*;
 
     fn s(left: f64, right: f64) -> Sense {
-        Sense { left, right }
+        Sense::new(left, right)
     }
 
     fn cfg() -> EarWatchConfig {

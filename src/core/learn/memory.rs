@@ -5,7 +5,7 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use crate::core::action::{Action, Sense};
+use crate::core::action::{Action, Cues, Sense};
 
 /// One tick of memory. Files may carry other keys; they are ignored on load.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -18,6 +18,10 @@ pub struct Sample {
     pub right: f64,
     /// The action taken at this tick.
     pub action: Action,
+    /// The direction cues the hearing gave beside ML, MR (`[ears] cues`; none by
+    /// default, and then not written).
+    #[serde(default, skip_serializing_if = "Cues::is_empty")]
+    pub cues: Cues,
 }
 
 impl Sample {
@@ -26,6 +30,7 @@ impl Sample {
         Sense {
             left: self.left,
             right: self.right,
+            cues: self.cues,
         }
     }
 
@@ -177,6 +182,7 @@ mod tests {
             left: 0.5,
             right: 0.25,
             action: a,
+            cues: Cues::default(),
         }
     }
 

@@ -92,6 +92,13 @@ pub struct ControllerFile {
     pub conditions: std::collections::BTreeMap<String, String>,
 }
 
+impl ControllerFile {
+    /// The inputs its network takes: the kind's window of ML, MR and its cues.
+    pub fn expected_inputs(&self) -> usize {
+        self.kind.inputs_with(self.options.cues.len())
+    }
+}
+
 /// Why training could not start.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrainError {
@@ -160,7 +167,8 @@ pub fn train(
     if !missing.is_empty() {
         return Err(TrainError::Insufficient { kind, missing });
     }
-    let data = Dataset::new(&set.examples, kind.inputs());
+    let inputs = kind.inputs_with(cfg.options.cues.len());
+    let data = Dataset::new(&set.examples, inputs);
     // The held-out set is what happened, no more: mirrored copies would score a mirrored
     // network exactly as its original, and shifted ones are not observations.
     let val_options = TrainOptions {
@@ -170,7 +178,7 @@ pub fn train(
     };
     let val = (!val_part.is_empty()).then(|| {
         let v = training_set(val_part, kind, &val_options);
-        Dataset::new(&v.examples, kind.inputs())
+        Dataset::new(&v.examples, inputs)
     });
     let hidden = cfg.hidden.unwrap_or(kind.hidden());
     let mut best: Option<(f64, u64, super::ga::Outcome)> = None;
@@ -199,7 +207,7 @@ pub fn train(
     const MIN_COMPARED: usize = 200;
     let compared = val.as_ref().filter(|v| v.len() >= MIN_COMPARED);
     if let (Some(v), Some(current)) = (compared, seed_net) {
-        if current.inputs == kind.inputs() {
+        if current.inputs == inputs {
             let incumbent = v.fitness(current);
             if kept_score < incumbent {
                 return Err(TrainError::NoBetter {
@@ -218,7 +226,7 @@ pub fn train(
     Ok(ControllerFile {
         format: CONTROLLER_FORMAT,
         kind,
-        inputs: kind.inputs(),
+        inputs,
         network: out.best,
         training: set.stats,
         options: cfg.options.clone(),

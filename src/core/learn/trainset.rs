@@ -15,7 +15,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::memory::Sample;
-use crate::core::action::{Action, NetKind};
+use crate::core::action::{Action, Cue, Layout, NetKind};
 
 /// One training example.
 #[derive(Debug, Clone, PartialEq)]
@@ -114,6 +114,11 @@ pub struct TrainOptions {
     /// never drives away from it, so without this the set holds no such window.
     #[serde(default)]
     pub reversed_approaches: bool,
+    /// The direction cues each tick's inputs carry after ML, MR (`[ears] cues`; robust
+    /// rules only). Labels still come from the levels: the rules judge what an action did
+    /// to the energy and the balance; the cues are what the network is shown.
+    #[serde(default)]
+    pub cues: Vec<Cue>,
 }
 
 impl TrainOptions {
@@ -136,6 +141,7 @@ impl TrainOptions {
             window_examples: false,
             ear_span: None,
             reversed_approaches: false,
+            cues: Vec::new(),
         }
     }
 
@@ -175,6 +181,7 @@ impl TrainOptions {
             window_examples: true,
             ear_span: None,
             reversed_approaches: true,
+            cues: Vec::new(),
         }
     }
 }
@@ -282,6 +289,7 @@ impl TrainingSet {
     }
 
     fn finish(mut self, opts: &TrainOptions) -> Self {
+        let layout = Layout::with_cues(opts.cues.len());
         if opts.mirror {
             let before = self.examples.len();
             let mirrored: Vec<Example> = self
@@ -289,7 +297,7 @@ impl TrainingSet {
                 .iter()
                 // The paper mirrors positives; negatives mirror just as well.
                 .map(|e| Example {
-                    inputs: e.inputs.chunks(2).flat_map(|p| [p[1], p[0]]).collect(),
+                    inputs: layout.mirrored(&e.inputs),
                     action: e.action.mirrored(),
                     positive: e.positive,
                     weight: e.weight,
@@ -319,8 +327,7 @@ impl TrainingSet {
             for &c in &opts.level_shifts {
                 let c = c as f32;
                 for e in &self.examples[..before] {
-                    let inputs: Vec<f32> = e.inputs.iter().map(|x| x + c).collect();
-                    if inputs.iter().all(|x| (0.0..=1.0).contains(x)) {
+                    if let Some(inputs) = layout.shifted(&e.inputs, c) {
                         shifted.push(Example {
                             inputs,
                             ..e.clone()
@@ -478,8 +485,10 @@ fn reactive_examples(memory: &[Sample], opts: &TrainOptions, stats: &mut Stats) 
         if !positive && !opts.negatives {
             continue;
         }
+        let mut inputs = Vec::with_capacity(2 + opts.cues.len());
+        tick_inputs(s, opts.cues.len(), &mut inputs);
         examples.push(Example {
-            inputs: vec![s.left as f32, s.right as f32],
+            inputs,
             action: s.action,
             positive,
             weight: if positive { 1.0 } else { opts.negative_weight },
@@ -548,11 +557,20 @@ fn classify_robust(m: &[Sample], end: usize, eps: f64) -> (Trend, Option<Action>
     (trend, Some(action))
 }
 
-fn window_inputs(m: &[Sample], end: usize) -> Vec<f32> {
-    m[end - 3..=end]
-        .iter()
-        .flat_map(|s| [s.left as f32, s.right as f32])
-        .collect()
+/// One tick's inputs: ML, MR and `cues` cue values (a tick recorded with fewer reads the
+/// missing ones balanced, 0.5).
+fn tick_inputs(s: &Sample, cues: usize, out: &mut Vec<f32>) {
+    out.push(s.left as f32);
+    out.push(s.right as f32);
+    out.extend((0..cues).map(|j| s.cues.values().get(j).copied().unwrap_or(0.5)));
+}
+
+fn window_inputs(m: &[Sample], end: usize, cues: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(4 * (2 + cues));
+    for s in &m[end - 3..=end] {
+        tick_inputs(s, cues, &mut out);
+    }
+    out
 }
 
 /// The memory-based set of principal parts (§8.6). Runs of 4 consecutive SA are rising,
@@ -570,6 +588,7 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
         ..Stats::default()
     };
     let mut cats = Categories::default();
+    let ncues = opts.cues.len();
     let tol = opts.balance_tolerance * balance_scale(memory, opts);
     // Both classifications read the tick before the run: runs end at tick 4 or later.
     let classes: Vec<(usize, Trend, Option<Action>)> = (4..memory.len())
@@ -609,7 +628,7 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                     cats.stable += 1;
                 }
                 examples.push(Example {
-                    inputs: window_inputs(memory, end),
+                    inputs: window_inputs(memory, end, ncues),
                     action: a,
                     positive: true,
                     weight: 1.0,
@@ -629,7 +648,7 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                     Some(a) => {
                         cats.dropping_labelled += 1;
                         examples.push(Example {
-                            inputs: window_inputs(memory, end),
+                            inputs: window_inputs(memory, end, ncues),
                             action: a,
                             positive: true,
                             weight: 1.0,
@@ -640,7 +659,7 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
                 }
                 if let (Some(a), true, Rules::Robust) = (own, opts.negatives, opts.rules) {
                     examples.push(Example {
-                        inputs: window_inputs(memory, end),
+                        inputs: window_inputs(memory, end, ncues),
                         action: a,
                         positive: false,
                         weight: opts.negative_weight,
@@ -659,11 +678,10 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
             {
                 continue;
             }
-            let inputs: Vec<f32> = memory[end - 3..=end]
-                .iter()
-                .rev()
-                .flat_map(|s| [s.left as f32, s.right as f32])
-                .collect();
+            let mut inputs = Vec::with_capacity(4 * (2 + ncues));
+            for s in memory[end - 3..=end].iter().rev() {
+                tick_inputs(s, ncues, &mut inputs);
+            }
             // Toward the louder ear at the window's last tick (now the run's first).
             let d = memory[end - 3].left - memory[end - 3].right;
             cats.reversed += 1;
@@ -690,7 +708,7 @@ pub fn principal_parts(memory: &[Sample], opts: &TrainOptions) -> TrainingSet {
             if e.tick >= 3 {
                 cats.windowed += 1;
                 examples.push(Example {
-                    inputs: window_inputs(memory, e.tick),
+                    inputs: window_inputs(memory, e.tick, ncues),
                     ..e
                 });
             }
@@ -717,6 +735,7 @@ mod tests {
                 left,
                 right,
                 action,
+                cues: Default::default(),
             })
             .collect()
     }
@@ -910,7 +929,7 @@ mod tests {
         assert!(c.fluctuating >= 1, "{c:?}");
         // The dropping run of right turns (ending at tick 12) is taught as left: the action
         // of the rising run that follows it.
-        let dropping = window_inputs(&m, 12);
+        let dropping = window_inputs(&m, 12, 0);
         let e = set
             .examples
             .iter()
@@ -920,7 +939,7 @@ mod tests {
         // No example teaches right: the right turns only ever lost the leader.
         assert_eq!(set.stats.positives[R.index()], 0);
         // The last dropping run is not used.
-        let last = window_inputs(&m, 25);
+        let last = window_inputs(&m, 25, 0);
         assert!(!set.examples.iter().any(|e| e.inputs == last));
     }
 
@@ -990,7 +1009,7 @@ mod tests {
         o.window_examples = false;
         o.reversed_approaches = false;
         let set = principal_parts(&m, &o);
-        let dropping = window_inputs(&m, 6);
+        let dropping = window_inputs(&m, 6, 0);
         let at: Vec<_> = set
             .examples
             .iter()
@@ -1032,7 +1051,7 @@ mod tests {
         let set = principal_parts(&m, &o);
         let c = set.stats.categories.unwrap();
         assert!(c.reversed >= 4 && c.reversed <= c.rising, "{c:?}");
-        let backwards: Vec<f32> = window_inputs(&m, 8)
+        let backwards: Vec<f32> = window_inputs(&m, 8, 0)
             .chunks(2)
             .rev()
             .flatten()
