@@ -485,7 +485,17 @@ impl Config {
             span_db: check(path, "ears.span_db", e.span_db, 10.0, 150.0, "dB")?.unwrap_or(60.0),
             stale: ms(check(path, "ears.stale_ms", e.stale_ms, 50, 2000, "ms")?)
                 .unwrap_or(Duration::from_millis(300)),
-            cues: e.cues.clone().unwrap_or_default(),
+            // A signal with a band to split gets the sub-band balance beside ML, MR (what
+            // kept the learners in formation in the rooms, README "Following in a room");
+            // the paper's tone, and the paper's rules, keep the paper's inputs.
+            cues: e.cues.clone().unwrap_or_else(|| {
+                let paper = raw.learning.as_ref().and_then(|l| l.rules) == Some(Rules::Paper);
+                if signal == earshot_sim::Signal::Tone || paper {
+                    Vec::new()
+                } else {
+                    vec![Cue::Subband]
+                }
+            }),
         };
         for (i, c) in ears.cues.iter().enumerate() {
             if ears.cues[..i].contains(c) {
@@ -877,6 +887,36 @@ mod tests {
         assert_eq!(c.run.inaudible_hold, Duration::from_millis(500));
         assert_eq!(d.run.inaudible_below_band_db, 20.0);
         assert_eq!(d.run.inaudible_hold, Duration::from_secs(2));
+    }
+
+    /// `[ears] cues`: the paper's inputs with the tone (the default signal), the sub-band
+    /// balance with a band-filling signal, as written otherwise; each cue once; none under
+    /// the paper's rules; an unknown name is refused with the names.
+    #[test]
+    fn the_cues_follow_the_signal_unless_written() {
+        assert!(parse("").unwrap().ears.cues.is_empty());
+        let wide = parse("[leader]\nsignal = \"wide-noise\"").unwrap();
+        assert_eq!(wide.ears.cues, vec![Cue::Subband]);
+        let paper = parse("[leader]\nsignal = \"beacon\"\n[learning]\nrules = \"paper\"").unwrap();
+        assert!(paper.ears.cues.is_empty());
+        let none = parse("[leader]\nsignal = \"beacon\"\n[ears]\ncues = []").unwrap();
+        assert!(none.ears.cues.is_empty());
+        let two = parse("[leader]\nsignal = \"beacon\"\n[ears]\ncues = [\"onset\", \"subband\"]")
+            .unwrap();
+        assert_eq!(two.ears.cues, vec![Cue::Onset, Cue::Subband]);
+        let err = |text: &str| parse(text).unwrap_err().to_string();
+        let e = err("[ears]\ncues = [\"itd\", \"itd\"]");
+        assert!(
+            e.contains("ears.cues") && e.contains("each cue once"),
+            "{e}"
+        );
+        let e = err("[ears]\ncues = [\"subband\"]\n[learning]\nrules = \"paper\"");
+        assert!(
+            e.contains("ears.cues") && e.contains("remove ears.cues"),
+            "{e}"
+        );
+        let e = err("[ears]\ncues = [\"ild\"]");
+        assert!(e.contains("ild") && e.contains("subband"), "{e}");
     }
 
     #[test]

@@ -358,3 +358,69 @@ impl std::str::FromStr for NetKind {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The network reads ML, MR and the cues tick by tick, oldest first; a tick short of
+    /// cues reads them balanced. The direction is the first cue's (2c − 1), else ML − MR.
+    #[test]
+    fn inputs_carry_each_ticks_cues_and_the_direction_is_the_first_cues() {
+        let a = Sense {
+            cues: Cues::new(&[0.75]),
+            ..Sense::new(0.2, 0.4)
+        };
+        let b = Sense::new(0.6, 0.1);
+        let mut out = [0f32; 12];
+        NetKind::Memory.inputs_from(&[a, b], &mut out);
+        assert_eq!(
+            out,
+            [0.2, 0.4, 0.75, 0.2, 0.4, 0.75, 0.2, 0.4, 0.75, 0.6, 0.1, 0.5]
+        );
+        assert_eq!(NetKind::Memory.inputs_with(1), 12);
+        assert!((a.direction() - 0.5).abs() < 1e-12);
+        assert!((b.direction() - 0.5).abs() < 1e-12);
+        assert_eq!(a.mirrored().cues.values(), &[0.25]);
+    }
+
+    /// Cues are written as a list, absent when there are none (memory files of the
+    /// paper's inputs are as before), and more than there are cues is refused.
+    #[test]
+    fn cues_serialize_as_a_list_and_only_when_present() {
+        let s = Sense::new(0.5, 0.25);
+        assert_eq!(
+            serde_json::to_string(&s).unwrap(),
+            r#"{"left":0.5,"right":0.25}"#
+        );
+        let c = Sense {
+            cues: Cues::new(&[0.5, 0.75]),
+            ..s
+        };
+        let text = serde_json::to_string(&c).unwrap();
+        assert_eq!(text, r#"{"left":0.5,"right":0.25,"cues":[0.5,0.75]}"#);
+        assert_eq!(serde_json::from_str::<Sense>(&text).unwrap(), c);
+        let four = r#"{"left":0.5,"right":0.25,"cues":[0.5,0.5,0.5,0.5]}"#;
+        let e = serde_json::from_str::<Sense>(four).unwrap_err().to_string();
+        assert!(e.contains("at most 3"), "{e}");
+        assert_eq!("onset".parse::<Cue>(), Ok(Cue::Onset));
+        assert!("ild"
+            .parse::<Cue>()
+            .unwrap_err()
+            .contains("subband, itd or onset"));
+    }
+
+    /// Mirroring a window swaps each tick's levels and flips its cues; shifting moves
+    /// levels only and refuses to leave [0, 1].
+    #[test]
+    fn a_layout_mirrors_and_shifts_tick_by_tick() {
+        let l = Layout::with_cues(1);
+        assert_eq!(
+            l.mirrored(&[0.1, 0.2, 0.75, 0.3, 0.4, 0.5]),
+            vec![0.2, 0.1, 0.25, 0.4, 0.3, 0.5]
+        );
+        let shifted = l.shifted(&[0.1, 0.2, 0.75], 0.5).unwrap();
+        assert!((shifted[0] - 0.6).abs() < 1e-6 && (shifted[2] - 0.75).abs() < 1e-6);
+        assert_eq!(l.shifted(&[0.1, 0.6, 0.75], 0.5), None);
+    }
+}

@@ -163,6 +163,7 @@ impl Runtime {
         if cues.is_empty() {
             self.cue_tap = None;
             self.ears.keep_pcm(false);
+            self.ear_watch.set_cues(&[]);
             return Ok(self);
         }
         let rate = self.ears.meter().config().sample_rate_hz;
@@ -171,6 +172,7 @@ impl Runtime {
             .context("the cue meters")?
             .only(cues);
         self.ears.keep_pcm(true);
+        self.ear_watch.set_cues(cues);
         self.cue_tap = Some((meter, cues.to_vec()));
         Ok(self)
     }

@@ -99,9 +99,44 @@ mod tests {
         };
         c.save(&path).unwrap();
         assert_eq!(ControllerFile::load(&path).unwrap(), c);
-        ControllerFile { format: 99, ..c }.save(&path).unwrap();
+        ControllerFile {
+            format: 99,
+            ..c.clone()
+        }
+        .save(&path)
+        .unwrap();
         let e = ControllerFile::load(&path).unwrap_err().to_string();
         assert!(e.contains("format 99") && e.contains("(1)"), "{e}");
+        // A network with a cue takes 3 inputs a tick: it loads with its cue recorded, and
+        // is refused without it (or under the paper's rules).
+        let mut options = crate::core::learn::trainset::TrainOptions::robust();
+        options.cues = vec![crate::core::action::Cue::Subband];
+        let cued = ControllerFile {
+            inputs: 3,
+            network: Ffnn::zeros(3, kind.hidden()),
+            options,
+            ..c.clone()
+        };
+        cued.save(&path).unwrap();
+        assert_eq!(ControllerFile::load(&path).unwrap(), cued);
+        ControllerFile {
+            options: Default::default(),
+            ..cued.clone()
+        }
+        .save(&path)
+        .unwrap();
+        let e = ControllerFile::load(&path).unwrap_err().to_string();
+        assert!(e.contains("0 cue(s) needs 2 inputs, this one has 3"), "{e}");
+        let mut paper = crate::core::learn::trainset::TrainOptions::paper();
+        paper.cues = cued.options.cues.clone();
+        ControllerFile {
+            options: paper,
+            ..cued
+        }
+        .save(&path)
+        .unwrap();
+        let e = ControllerFile::load(&path).unwrap_err().to_string();
+        assert!(e.contains("paper's rules"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

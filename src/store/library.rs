@@ -123,3 +123,53 @@ impl Library {
         (best, bad)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::learn::ffnn::Ffnn;
+    use crate::core::learn::train::CONTROLLER_FORMAT;
+    use crate::core::learn::trainset::TrainOptions;
+
+    fn controller(cues: Vec<Cue>, accuracy: f64) -> ControllerFile {
+        let kind = NetKind::Reactive;
+        let inputs = kind.inputs_with(cues.len());
+        ControllerFile {
+            format: CONTROLLER_FORMAT,
+            kind,
+            inputs,
+            network: Ffnn::zeros(inputs, kind.hidden()),
+            training: Default::default(),
+            options: TrainOptions {
+                cues,
+                ..TrainOptions::robust()
+            },
+            fitness: 0.0,
+            accuracy,
+            validation_accuracy: None,
+            validation_examples: 0,
+            validation_ticks: 0,
+            generations: 0,
+            seed: 0,
+            created_unix_s: 0,
+            conditions: Default::default(),
+        }
+    }
+
+    /// A run starts only from a controller that takes the cues its ears give: a better
+    /// one trained on other cues is passed over, and named.
+    #[test]
+    fn the_best_controller_takes_the_ears_cues() {
+        let root = std::env::temp_dir().join(format!("earshot-lib-{}", std::process::id()));
+        let lib = Library::new(&root, "r1");
+        lib.store(&controller(Vec::new(), 0.9)).unwrap();
+        let cued = lib.store(&controller(vec![Cue::Subband], 0.7)).unwrap();
+        let (best, bad) = lib.best(NetKind::Reactive, &[Cue::Subband]);
+        assert_eq!(best.unwrap().path, cued);
+        assert_eq!(bad.len(), 1, "{bad:?}");
+        assert!(bad[0].contains("takes the cues []"), "{bad:?}");
+        let (best, _) = lib.best(NetKind::Reactive, &[]);
+        assert_eq!(best.unwrap().controller.accuracy, 0.9);
+        std::fs::remove_dir_all(&root).ok();
+    }
+}

@@ -14,6 +14,7 @@
 
 use std::collections::VecDeque;
 
+use crate::core::action::{Cue, Cues};
 use crate::core::control::Sense;
 
 /// Settings, on the controllers' normalized scale.
@@ -73,6 +74,9 @@ pub struct EarWatch {
     raw: VecDeque<Sense>,
     correction: (f64, f64),
     candidate: Option<Candidate>,
+    /// Which of the tick's cues are level differences (a gain fault shifts them as it
+    /// shifts ML − MR); the time difference is not.
+    level_cues: Vec<bool>,
 }
 
 impl EarWatch {
@@ -83,7 +87,14 @@ impl EarWatch {
             raw: VecDeque::with_capacity(8),
             correction: (0.0, 0.0),
             candidate: None,
+            level_cues: Vec::new(),
         }
+    }
+
+    /// The cues the ticks carry, in order: the level differences among them are corrected
+    /// with the levels.
+    pub fn set_cues(&mut self, cues: &[Cue]) {
+        self.level_cues = cues.iter().map(|c| *c != Cue::Itd).collect();
     }
 
     /// The corrections applied (left, right), normalized.
@@ -92,12 +103,26 @@ impl EarWatch {
     }
 
     fn corrected(&self, s: Sense) -> Sense {
-        // The watch corrects the levels' gains; the cues are left as heard (a gain error
-        // shifts them too, but they are the controllers' and are not watched).
+        // A level-difference cue c = 0.5 + dB/(2·span) moves by half of what the gain
+        // fault moved ML − MR; the time difference is deaf to gains.
+        let shift = ((self.correction.0 - self.correction.1) / 2.0) as f32;
+        let values: Vec<f32> = s
+            .cues
+            .values()
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| {
+                if self.level_cues.get(i).copied().unwrap_or(false) {
+                    (c + shift).clamp(0.0, 1.0)
+                } else {
+                    c
+                }
+            })
+            .collect();
         Sense {
             left: (s.left + self.correction.0).clamp(0.0, 1.0),
             right: (s.right + self.correction.1).clamp(0.0, 1.0),
-            cues: s.cues,
+            cues: Cues::new(&values),
         }
     }
 
@@ -201,6 +226,37 @@ mod tests {
         assert!((last.left - 0.70).abs() < 1e-3 && (last.right - 0.701).abs() < 1e-9);
         // And it stays corrected.
         assert!((w.observe(s(0.61, 0.71)).0.left - 0.71).abs() < 1e-3);
+    }
+
+    /// A gain fault shifts every level difference as it shifts ML − MR: the corrected
+    /// balance cue moves by half the level correction (2c − 1 is in ML − MR's units),
+    /// the time difference not at all.
+    #[test]
+    fn a_correction_moves_the_level_cues_with_the_levels() {
+        let mut w = EarWatch::new(cfg());
+        w.set_cues(&[Cue::Subband, Cue::Itd]);
+        let with = |l: f64, r: f64, c: f32| Sense {
+            cues: Cues::new(&[c, 0.6]),
+            ..s(l, r)
+        };
+        for _ in 0..5 {
+            w.observe(with(0.70, 0.70, 0.5));
+        }
+        // The left ear 6 dB down: ML − MR and the sub-band balance both fall.
+        let mut last = with(0.0, 0.0, 0.0);
+        for _ in 0..5 {
+            last = w.observe(with(0.60, 0.70, 0.45)).0;
+        }
+        assert!((last.left - 0.70).abs() < 1e-3, "{last:?}");
+        let c = last.cues.values();
+        assert!(
+            (c[0] - 0.5).abs() < 1e-3,
+            "the balance cue corrected: {c:?}"
+        );
+        assert!(
+            (c[1] - 0.6).abs() < 1e-6,
+            "the time difference untouched: {c:?}"
+        );
     }
 
     #[test]

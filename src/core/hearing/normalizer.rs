@@ -77,3 +77,56 @@ impl Normalizer {
         1.0 / self.span_db
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tick(subband_db: f64, onset_db: Option<f64>, itd_s: Option<f64>) -> TickCues {
+        TickCues {
+            left_db: -20.0,
+            right_db: -20.0,
+            balance_db: 0.0,
+            subband_balance_db: subband_db,
+            itd_s,
+            onset_balance_db: onset_db,
+            onset_itd_s: None,
+            onsets: 0,
+            frames: 4,
+        }
+    }
+
+    /// A balance maps as 0.5 + dB/(2·span) after the calibration's gains; swapped wiring
+    /// flips every cue; the time difference spans its physical ±0.3/343 s; a cue not heard
+    /// reads balanced.
+    #[test]
+    fn cues_go_through_the_wiring_and_gains_onto_their_scale() {
+        let mut n = Normalizer {
+            ref_db: 0.0,
+            span_db: 40.0,
+            gain_db: (0.0, 0.0),
+            swap: false,
+        };
+        let all = [Cue::Subband, Cue::Onset, Cue::Itd];
+        let max_itd = 0.3 / 343.0;
+        let c = n.cues(&tick(8.0, Some(-4.0), Some(max_itd / 2.0)), &all);
+        let want = [0.6, 0.45, 0.75];
+        for (got, want) in c.values().iter().zip(want) {
+            assert!((f64::from(*got) - want).abs() < 1e-6, "{c:?}");
+        }
+        // 2c − 1 is the balance over the span, as ML − MR is.
+        assert!((2.0 * f64::from(c.values()[0]) - 1.0 - 8.0 / 40.0).abs() < 1e-6);
+        n.gain_db = (2.0, -2.0);
+        assert!((f64::from(n.cues(&tick(8.0, None, None), &all).values()[0]) - 0.65).abs() < 1e-6);
+        n.gain_db = (0.0, 0.0);
+        n.swap = true;
+        let s = n.cues(&tick(8.0, None, Some(max_itd / 2.0)), &all);
+        let want = [0.4, 0.5, 0.25];
+        for (got, want) in s.values().iter().zip(want) {
+            assert!((f64::from(*got) - want).abs() < 1e-6, "{s:?}");
+        }
+        // Out of scale: clamped; only the asked-for cues, in their order.
+        let far = n.cues(&tick(-500.0, None, None), &[Cue::Subband]);
+        assert_eq!(far.values(), &[1.0]);
+    }
+}

@@ -740,6 +740,7 @@ mod tests {
             .collect()
     }
 
+    use crate::core::action::Cue;
     use Action::{Left as L, Right as R, Straight as S};
 
     /// Robust rules on exactly the ticks given: no mirrored or shifted copies, the balance
@@ -780,6 +781,39 @@ mod tests {
         assert_eq!(set.examples[1].inputs, vec![0.3, 0.6]);
         assert_eq!(set.examples[1].action, R);
         assert_eq!(set.stats.positives, [1, 0, 1]);
+    }
+
+    /// With cues each tick's inputs are ML, MR and the cues; a mirrored copy swaps the
+    /// levels and flips each cue about 0.5; a level-shifted copy moves the levels only
+    /// (the range changed, the side did not); windows carry every tick's cues.
+    #[test]
+    fn cues_ride_with_their_tick_mirrored_and_shifted_as_directions() {
+        let mut m = mem(&[(0.6, 0.3, L), (0.7, 0.3, L)]);
+        m[0].cues = crate::core::action::Cues::new(&[0.8]);
+        m[1].cues = crate::core::action::Cues::new(&[0.9]);
+        let mut o = TrainOptions::paper();
+        o.cues = vec![Cue::Subband];
+        o.level_shifts = vec![0.1];
+        let set = reactive(&m, &o);
+        let inputs: Vec<Vec<f32>> = set.examples.iter().map(|e| e.inputs.clone()).collect();
+        let near = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6);
+        assert_eq!(inputs.len(), 4, "{inputs:?}");
+        assert!(near(&inputs[0], &[0.6, 0.3, 0.8]), "{inputs:?}");
+        assert!(near(&inputs[1], &[0.3, 0.6, 0.2]), "mirrored: {inputs:?}");
+        assert!(near(&inputs[2], &[0.7, 0.4, 0.8]), "shifted: {inputs:?}");
+        assert!(
+            near(&inputs[3], &[0.4, 0.7, 0.2]),
+            "shifted mirror: {inputs:?}"
+        );
+        // A tick recorded without cues reads them balanced; windows are tick by tick.
+        let mut w = mem(&[(0.1, 0.2, L), (0.3, 0.4, L), (0.5, 0.6, L), (0.7, 0.8, L)]);
+        w[3].cues = crate::core::action::Cues::new(&[0.9, 0.1]);
+        let got = window_inputs(&w, 3, 2);
+        let want = [
+            0.1, 0.2, 0.5, 0.5, 0.3, 0.4, 0.5, 0.5, 0.5, 0.6, 0.5, 0.5, 0.7, 0.8, 0.9, 0.1,
+        ];
+        assert!(near(&got, &want), "{got:?}");
+        assert_eq!(got.len(), want.len());
     }
 
     #[test]
