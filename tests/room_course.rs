@@ -146,3 +146,89 @@ fn the_room_and_the_signal_come_from_the_config_file_too() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Spins in place: every bearing passes the ears.
+struct Spin;
+
+impl earshot::core::control::Controller for Spin {
+    fn decide(
+        &mut self,
+        _history: &[earshot::core::control::Sense],
+        _previous: earshot::core::control::Action,
+    ) -> earshot::core::control::Action {
+        earshot::core::control::Action::Left
+    }
+    fn name(&self) -> String {
+        "spin".into()
+    }
+    fn speed_m_s(&mut self, _governor: f64) -> f64 {
+        0.0
+    }
+}
+
+/// Issue 14: the cue the controllers are given in a room points to the leader's true side
+/// — judged by the world's geometry, not by the hearing — through the whole loop (room
+/// synthesis, the FFT path, the cue meter, the normaliser, the memory): a robot spinning in
+/// place 1.5 m from a waiting leader in the lab hears the sub-band balance on the leader's
+/// side on ≥ 98 % of its ticks with the leader 15–90° off its nose, and records it in the
+/// memory beside ML, MR.
+#[tokio::test(start_paused = true)]
+async fn in_the_lab_the_controllers_cue_points_to_the_leaders_true_side() {
+    use earshot::config::{Config, Settings};
+    use earshot::core::metrics::Tick;
+    use std::time::Duration;
+    let text = format!(
+        "{}\n[world.room]\npreset = \"lab\"\n[leader]\nsignal = \"wide-noise\"\n",
+        earshot::config::SIM_TOML
+    );
+    let cfg = Config::parse(&text, std::path::Path::new("lab.toml")).unwrap();
+    assert_eq!(cfg.ears.cues, vec![earshot::core::action::Cue::Subband]);
+    let settings = Settings::resolve(cfg).unwrap();
+    let sim = earshot::daemon::rig::sim(
+        &settings,
+        earshot_sim::WorldConfig {
+            leader_wait_s: 100.0,
+            ..Default::default()
+        },
+        3,
+        earshot::daemon::rig::Clock::Virtual,
+    )
+    .await
+    .unwrap();
+    let (world, rt) = (sim.world, sim.runtime);
+    let mut rt = rt.with_controller(Box::new(Spin));
+    let (mut right, mut judged) = (0usize, 0usize);
+    // 24 s at 30 °/s: two turns.
+    rt.run_for(Duration::from_secs(24), |rec| {
+        let (l, f) = (world.leader_pose(), world.follower_pose());
+        let k = Tick {
+            t: rec.t,
+            leader: (l.x_m, l.y_m, l.yaw_rad),
+            follower: (f.x_m, f.y_m, f.yaw_rad),
+            action: rec.action,
+        };
+        let b = k.bearing_deg();
+        let Some(s) = rec.sense else { return };
+        assert_eq!(s.cues.len(), 1, "{s:?}");
+        if (15.0..=90.0).contains(&b.abs()) {
+            judged += 1;
+            let c = f64::from(s.cues.values()[0]);
+            if (c > 0.5) == (b > 0.0) {
+                right += 1;
+            }
+        }
+    })
+    .await
+    .unwrap();
+    let share = right as f64 / judged as f64;
+    eprintln!("{right}/{judged} ticks on the leader's side");
+    assert!(judged > 80, "{judged} ticks judged");
+    assert!(share >= 0.98, "{right}/{judged} ticks on the leader's side");
+    let memory = rt.memory().to_vec();
+    assert!(memory.len() > 200);
+    assert!(
+        memory.iter().all(|m| m.cues.len() == 1),
+        "the memory keeps the cue"
+    );
+    rt.shutdown().await.unwrap();
+}

@@ -153,11 +153,10 @@ fn facing_away_with_omni_ears_the_memory_based_follower_turns_round_where_the_ot
 }
 
 /// Issue 14: the learners follow in a room on what they learned there, from the
-/// room-proof signal (wide-noise, heard in 1–4 kHz), where the steady tone loses them.
-/// As measured (README, Rooms): never lost in the lab, the lab with an ear fault and the
-/// hall; memory-based formation ≥ 0.9 on every seed; reactive ≥ 0.9 on four seeds of five
-/// in the lab (0.82 on seed 1: its first network held the leader 25–50° off the nose until
-/// a retrain) and on all five in the hall.
+/// room-proof signal (wide-noise, heard in 1–4 kHz) and the cue that survives it (the
+/// sub-band balance beside ML, MR, the default for that signal), where the steady tone
+/// loses them. As measured (README, "Following in a room"): never lost and formation ≥ 0.9
+/// on every seed in the lab, the lab with an ear fault and the hall.
 #[test]
 fn in_a_room_the_learners_follow_and_the_tone_loses_them() {
     for (room, scenario) in [("lab", "plain"), ("lab", "ear-fault"), ("hall", "plain")] {
@@ -169,16 +168,10 @@ fn in_a_room_the_learners_follow_and_the_tone_loses_them() {
             let form: Vec<f64> = v.iter().map(|r| f(r, "formation_fraction")).collect();
             eprintln!("{room} {scenario} {who}: formation {form:?}");
             for r in &v {
+                assert_eq!(r["cues"], serde_json::json!(["subband"]), "{r}");
                 assert_eq!(r["lost"], false, "{room} {scenario} {who}: {r}");
-                assert!(f(r, "formation_fraction") >= 0.8, "{room} {scenario}: {r}");
+                assert!(f(r, "formation_fraction") >= 0.9, "{room} {scenario}: {r}");
             }
-            let good = form.iter().filter(|&&x| x >= 0.9).count();
-            let need = if who == "memory" || room == "hall" {
-                5
-            } else {
-                4
-            };
-            assert!(good >= need, "{room} {scenario} {who}: {form:?}");
         }
     }
     // The baseline: the paper's steady tone in the lab loses the reactive learner.

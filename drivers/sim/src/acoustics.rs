@@ -475,7 +475,10 @@ impl Acoustics {
             self.arrivals(ear, &follower1, &p.images.1, &mut ends);
             let limit = (p.reach - 4) as f64;
             for (&(d0, a0), &(d1, a1)) in starts.iter().zip(&ends) {
-                let (t0, t1) = (d0 / c * fs, d1 / c * fs);
+                // A source nearer an ear than MIN_RANGE_M is heard from there, in time as
+                // in level (the robots pass through each other in the world): a delay under
+                // the FIR's two samples of look-ahead would read past the history.
+                let (t0, t1) = (d0.max(MIN_RANGE_M) / c * fs, d1.max(MIN_RANGE_M) / c * fs);
                 if t0.max(t1) > limit {
                     p.beyond += frames as u64;
                     continue;
@@ -1009,5 +1012,31 @@ mod tests {
             .map(|(x, y)| (x - y).abs())
             .fold(0.0f32, f32::max);
         assert!(worst < 2e-3, "{worst}");
+    }
+
+    /// The robots pass through each other in the world: a leader that walks through the
+    /// follower's ear (and one that stands on it) is heard from MIN_RANGE_M, with finite
+    /// samples, and never reads past the history (a course with the beacon in the lab once
+    /// panicked here).
+    #[test]
+    fn a_leader_through_the_ear_is_heard_from_its_minimum_range() {
+        let cfg = AcousticConfig {
+            signal: Signal::named("beacon", 2000.0).unwrap(),
+            room: Some(lab()),
+            ..AcousticConfig::default()
+        };
+        let f = at(3.0, 3.0, 0.0);
+        // The left ear is at (3.0, 3.15); the speaker's height is the ears'.
+        let (a, b) = (at(2.9, 3.15, 0.0), at(3.1, 3.15, 0.0));
+        let mut ac = Acoustics::new(cfg.clone());
+        let mut v = Vec::new();
+        ac.synthesize(a, b, f, f, 4800, &mut v);
+        let on = at(3.0, 3.15, 0.0);
+        ac.synthesize(on, on, f, f, 4800, &mut v);
+        assert_eq!(v.len(), 2 * 9600);
+        assert!(v.iter().all(|x| x.is_finite()));
+        let ms = |x: &[f32]| x.iter().map(|&s| f64::from(s) * f64::from(s)).sum::<f64>();
+        let (l, r): (Vec<f32>, Vec<f32>) = v[9600..].chunks(2).map(|p| (p[0], p[1])).unzip();
+        assert!(ms(&l) > ms(&r), "the ear it stands on hears it louder");
     }
 }

@@ -358,6 +358,9 @@ fn score_any(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
         match (net.inputs, net.hidden, near) {
             (8, 8, false) => return score_fixed::<8, 8, false>(d, net, bound),
             (8, 6, false) => return score_fixed::<8, 6, false>(d, net, bound),
+            // With the sub-band cue beside ML, MR (`[ears] cues`, a room's default).
+            (12, 8, false) => return score_fixed::<12, 8, false>(d, net, bound),
+            (3, 6, false) => return score_fixed::<3, 6, false>(d, net, bound),
             _ => {}
         }
     }
@@ -702,7 +705,17 @@ mod tests {
     #[test]
     fn every_kernel_equals_a_plain_forward_pass() {
         let mut rng = ChaCha8Rng::seed_from_u64(21);
-        for &(inputs, hidden) in &[(2, 6), (2, 3), (8, 8), (8, 6), (8, 5), (4, 3), (3, 7)] {
+        for &(inputs, hidden) in &[
+            (2, 6),
+            (2, 3),
+            (8, 8),
+            (8, 6),
+            (8, 5),
+            (4, 3),
+            (3, 7),
+            (3, 6),
+            (12, 8),
+        ] {
             let examples: Vec<Example> = (0..301)
                 .map(|i| Example {
                     inputs: (0..inputs).map(|_| rng.gen_range(0.0..1.0)).collect(),
@@ -760,6 +773,18 @@ mod tests {
                     kernels.push((
                         "fixed 8-6",
                         score_fixed::<8, 6, false>(&d, &net, f32::NEG_INFINITY),
+                    ));
+                }
+                if !near && (inputs, hidden) == (12, 8) {
+                    kernels.push((
+                        "fixed 12-8",
+                        score_fixed::<12, 8, false>(&d, &net, f32::NEG_INFINITY),
+                    ));
+                }
+                if !near && (inputs, hidden) == (3, 6) {
+                    kernels.push((
+                        "fixed 3-6",
+                        score_fixed::<3, 6, false>(&d, &net, f32::NEG_INFINITY),
                     ));
                 }
                 for (name, got) in kernels {
