@@ -177,3 +177,85 @@ fn an_insufficient_memory_says_what_is_missing() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Issue 14: a memory recorded with cues trains a network that takes them, once `--cues`
+/// names them (the file holds values, not names); a count that does not match, an unknown
+/// cue, or cues under the paper's rules are refused.
+#[test]
+fn a_memory_with_cues_trains_a_network_that_takes_them() {
+    use earshot::core::action::Cues;
+    let dir = tmp("cues");
+    let ticks = common::explore(3000, 0.5, 4);
+    // The cue the levels' balance implies (2c − 1 = ML − MR): a consistent sub-band balance.
+    let memory = Memory::from_samples(
+        ticks
+            .iter()
+            .map(|t| {
+                let mut s = t.sample;
+                s.cues = Cues::new(&[(0.5 + (s.left - s.right) / 2.0) as f32]);
+                s
+            })
+            .collect(),
+    );
+    let mem_path = dir.join("memory.jsonl");
+    memory.save(&mem_path).unwrap();
+    let out = dir.join("ctl.json");
+    let train = |extra: &[&str]| {
+        earshot()
+            .args(["train", "--memory", mem_path.to_str().unwrap()])
+            .args([
+                "--kind",
+                "reactive",
+                "--generations",
+                "40",
+                "--restarts",
+                "1",
+            ])
+            .args(["--out", out.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let unnamed = train(&[]);
+    assert_eq!(unnamed.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&unnamed.stderr);
+    assert!(
+        e.contains("carries 1 cue(s)") && e.contains("--cues"),
+        "{e}"
+    );
+    let two = train(&["--cues", "subband,itd"]);
+    assert_eq!(two.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&two.stderr).contains("names 2 cue(s)"));
+    for (flags, code) in [
+        (&["--cues", "ild"][..], "ild"),
+        (&["--cues", "subband", "--rules", "paper"][..], "paper"),
+        (&["--cues", "itd,itd"][..], "each cue once"),
+    ] {
+        let o = train(flags);
+        assert_eq!(o.status.code(), Some(2), "{flags:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(code),
+            "{flags:?}"
+        );
+    }
+    let shape = |flags: &[&str]| {
+        let o = train(flags);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let i = earshot()
+            .args(["inspect", out.to_str().unwrap(), "--json"])
+            .output()
+            .unwrap();
+        assert!(i.status.success());
+        let r: serde_json::Value = serde_json::from_slice(&i.stdout).unwrap();
+        (r["shape"].clone(), r["cues"].clone())
+    };
+    assert_eq!(
+        shape(&["--cues", "subband"]),
+        (serde_json::json!([3, 6, 3]), serde_json::json!(["subband"]))
+    );
+    assert_eq!(
+        shape(&["--cues", "none"]),
+        (serde_json::json!([2, 6, 3]), serde_json::json!([]))
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -198,6 +198,11 @@ pub enum Cmd {
         /// default): a longer one is sampled as 10 stretches spread over it; 0: all of it.
         #[arg(long, default_value_t = 20_000)]
         max_ticks: usize,
+        /// The cues the memory's ticks carry beside ML, MR, as the run's `[ears] cues`
+        /// named them (comma-separated: subband, itd, onset), or `none` to train on ML, MR
+        /// alone; required for a memory that carries cues.
+        #[arg(long)]
+        cues: Option<String>,
         /// Where to write the controller (JSON).
         #[arg(long)]
         out: PathBuf,

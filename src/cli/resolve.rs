@@ -88,6 +88,8 @@ pub enum Resolved {
     },
     /// `train`.
     Train {
+        /// `--cues` was given (else a memory carrying cues is refused: they need names).
+        cues_given: bool,
         /// The memory file.
         memory: PathBuf,
         /// Network kind.
@@ -438,6 +440,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             no_mirror,
             restarts,
             max_ticks,
+            cues,
             out,
             json,
         } => {
@@ -446,6 +449,30 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 restarts,
                 ..Default::default()
             };
+            let cues_given = cues.is_some();
+            cfg.options.cues = match cues.as_deref() {
+                None | Some("none") => Vec::new(),
+                Some(list) => list
+                    .split(',')
+                    .map(|c| c.trim().parse())
+                    .collect::<Result<Vec<crate::core::action::Cue>, String>>()
+                    .map_err(|e| usage(format!("--cues: {e}, or none")))?,
+            };
+            if cfg
+                .options
+                .cues
+                .iter()
+                .enumerate()
+                .any(|(i, c)| cfg.options.cues[..i].contains(c))
+            {
+                return Err(usage("--cues: each cue once"));
+            }
+            if rules == crate::core::learn::trainset::Rules::Paper && !cfg.options.cues.is_empty() {
+                return Err(usage(
+                    "--cues with --rules paper: the paper's networks take ML, MR alone \
+                     (--cues none, or --rules robust)",
+                ));
+            }
             cfg.options.mirror = !no_mirror;
             cfg.ga.generations = generations;
             cfg.ga.population = population;
@@ -453,6 +480,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 .validate()
                 .map_err(|e| usage(format!("--generations/--population: {e}")))?;
             Resolved::Train {
+                cues_given,
                 memory,
                 kind,
                 seed,

@@ -59,6 +59,8 @@ pub struct TrainArgs<'a> {
     pub out: &'a Path,
     /// JSON report.
     pub json: bool,
+    /// `--cues` named the memory's cues (`cfg.options.cues`; none: ML, MR alone).
+    pub cues_given: bool,
 }
 
 /// Contiguous stretches a long memory is sampled in.
@@ -105,6 +107,24 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
         );
     }
     let all = memory.samples();
+    // The file holds the cues' values, not their names: the run's `[ears] cues` said
+    // which they are, and a network must be trained on the cues it will be given.
+    let carried = all.iter().map(|s| s.cues.len()).max().unwrap_or(0);
+    let named = cfg.options.cues.len();
+    if carried > 0 && !args.cues_given {
+        bail!(
+            "memory file {} carries {carried} cue(s) a tick beside ML, MR: name them as the \
+             run's [ears] cues did (e.g. --cues subband), or train on ML, MR alone with --cues none",
+            args.memory.display()
+        );
+    }
+    if named > 0 && named != carried {
+        bail!(
+            "--cues names {named} cue(s) but memory file {} carries {carried} a tick: give the \
+             run's [ears] cues, or --cues none",
+            args.memory.display()
+        );
+    }
     let samples = bounded_sample(all, args.max_ticks);
     if samples.len() < all.len() && !args.json {
         eprintln!(

@@ -82,6 +82,7 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             json,
         } => block_on(false, 2, ears::listen(source, band, seconds, json)),
         Resolved::Train {
+            cues_given,
             memory,
             kind,
             seed,
@@ -97,6 +98,7 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
                 seed,
                 out: &out,
                 json,
+                cues_given,
             },
             &cfg,
         )
