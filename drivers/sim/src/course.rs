@@ -127,6 +127,9 @@ pub enum CourseError {
         /// Turning radius, m.
         radius_m: f64,
     },
+    /// A world that cannot be built around a real robot.
+    #[error("{0}")]
+    NotForARealRobot(String),
 }
 
 /// The leader: where it is on its path at any time.

@@ -24,4 +24,7 @@ pub use emulator::{Emulator, Faults, LinkStats, PtyServer, TcpServer};
 pub use robot::{Conditions, Robot, RobotConfig, RobotSnapshot, Session};
 pub use room::{RoomConfig, Tail};
 pub use signal::{Signal, SignalGen};
-pub use world::{Change, Scheduled, SimEars, World, WorldConfig, SIM_EARS_NAME};
+pub use world::{
+    compose, relative, Change, Scheduled, SimEars, VirtualEars, VirtualWorld, World, WorldConfig,
+    SIM_EARS_NAME, VIRTUAL_EARS_NAME,
+};

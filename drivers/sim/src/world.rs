@@ -116,6 +116,75 @@ struct State {
     applied: Vec<Scheduled>,
 }
 
+impl State {
+    /// `frames` frames from the current world time, the follower gliding from where it was
+    /// last heard to `follower_now`, the leader waiting then driving; a scheduled change is
+    /// handed to `apply` at its exact sample.
+    fn synthesize(
+        &mut self,
+        follower_now: Pose2,
+        frames: usize,
+        out: &mut Vec<f32>,
+        apply: &mut dyn FnMut(&mut State, Scheduled),
+    ) {
+        let fs = f64::from(self.acoustics.config().sample_rate_hz);
+        let mut left = frames;
+        let f0 = self.last_follower;
+        let total = frames.max(1) as f64;
+        let lerp = |k: f64| Pose2 {
+            x_m: f0.x_m + (follower_now.x_m - f0.x_m) * k,
+            y_m: f0.y_m + (follower_now.y_m - f0.y_m) * k,
+            yaw_rad: f0.yaw_rad + (follower_now.yaw_rad - f0.yaw_rad) * k,
+        };
+        while left > 0 {
+            let t = self.acoustics.time_s();
+            let mut n = left;
+            if let Some(next) = self.pending.front().copied() {
+                let due = ((next.at_s - t) * fs).ceil().max(0.0) as usize;
+                if due == 0 {
+                    self.pending.pop_front();
+                    apply(self, next);
+                    continue;
+                }
+                n = n.min(due);
+            }
+            let done = (frames - left) as f64;
+            let fa = lerp(done / total);
+            let fb = lerp((done + n as f64) / total);
+            let la = self.leader.pose();
+            let dt = n as f64 / fs;
+            // The leader waits at its start, then drives.
+            let drive = (t + dt - self.wait_s).max(0.0) - (t - self.wait_s).max(0.0);
+            self.leader.advance(drive);
+            let lb = self.leader.pose();
+            self.acoustics.synthesize(la, lb, fa, fb, n, out);
+            left -= n;
+        }
+        self.last_leader = self.leader.pose();
+        self.last_follower = follower_now;
+    }
+}
+
+/// The follower's start pose for `cfg`: as given, else `formation_distance_m` behind the
+/// leader's start, facing its way.
+fn follower_start(cfg: &WorldConfig, leader: &Leader) -> Pose2 {
+    match cfg.follower_start {
+        Some((x, y, yaw)) => Pose2 {
+            x_m: x,
+            y_m: y,
+            yaw_rad: yaw.to_radians(),
+        },
+        None => {
+            let p = leader.pose();
+            Pose2 {
+                x_m: p.x_m - cfg.formation_distance_m * p.yaw_rad.cos(),
+                y_m: p.y_m - cfg.formation_distance_m * p.yaw_rad.sin(),
+                yaw_rad: p.yaw_rad,
+            }
+        }
+    }
+}
+
 /// The world, shared by the mock ears, the experiment and the tests.
 #[derive(Clone)]
 pub struct World {
@@ -130,21 +199,7 @@ impl World {
     /// starting the clock now.
     pub fn new(cfg: WorldConfig, profile: Profile, seed: u64) -> Result<World, CourseError> {
         let leader = Leader::new(cfg.leader.clone())?;
-        let start = match cfg.follower_start {
-            Some((x, y, yaw)) => Pose2 {
-                x_m: x,
-                y_m: y,
-                yaw_rad: yaw.to_radians(),
-            },
-            None => {
-                let p = leader.pose();
-                Pose2 {
-                    x_m: p.x_m - cfg.formation_distance_m * p.yaw_rad.cos(),
-                    y_m: p.y_m - cfg.formation_distance_m * p.yaw_rad.sin(),
-                    yaw_rad: p.yaw_rad,
-                }
-            }
-        };
+        let start = follower_start(&cfg, &leader);
         let mut robot = RobotConfig::new(profile);
         robot.start = start;
         // In a room the walls stop the robot: it cannot drive out of what it hears.
@@ -257,41 +312,9 @@ impl World {
     pub fn synthesize(&self, frames: usize, out: &mut Vec<f32>) {
         let follower_now = self.emulator.snapshot().truth;
         let mut s = self.lock();
-        let fs = f64::from(s.acoustics.config().sample_rate_hz);
-        let mut left = frames;
-        let f0 = s.last_follower;
-        let total = frames.max(1) as f64;
-        let lerp = |k: f64| Pose2 {
-            x_m: f0.x_m + (follower_now.x_m - f0.x_m) * k,
-            y_m: f0.y_m + (follower_now.y_m - f0.y_m) * k,
-            yaw_rad: f0.yaw_rad + (follower_now.yaw_rad - f0.yaw_rad) * k,
-        };
-        while left > 0 {
-            let t = s.acoustics.time_s();
-            let mut n = left;
-            if let Some(next) = s.pending.front().copied() {
-                let due = ((next.at_s - t) * fs).ceil().max(0.0) as usize;
-                if due == 0 {
-                    s.pending.pop_front();
-                    self.apply_locked(&mut s, next);
-                    continue;
-                }
-                n = n.min(due);
-            }
-            let done = (frames - left) as f64;
-            let fa = lerp(done / total);
-            let fb = lerp((done + n as f64) / total);
-            let la = s.leader.pose();
-            let dt = n as f64 / fs;
-            // The leader waits at its start, then drives.
-            let drive = (t + dt - s.wait_s).max(0.0) - (t - s.wait_s).max(0.0);
-            s.leader.advance(drive);
-            let lb = s.leader.pose();
-            s.acoustics.synthesize(la, lb, fa, fb, n, out);
-            left -= n;
-        }
-        s.last_leader = s.leader.pose();
-        s.last_follower = follower_now;
+        s.synthesize(follower_now, frames, out, &mut |s, sc| {
+            self.apply_locked(s, sc)
+        });
     }
 
     /// A stalled sound card: while set, the ears deliver nothing (the world's audio goes on
@@ -307,6 +330,207 @@ impl World {
             world: self.clone(),
             name: SIM_EARS_NAME.into(),
         }
+    }
+}
+
+/// `a ⊕ b`: pose `b`, given in the frame of pose `a`, in `a`'s parent frame.
+pub fn compose(a: Pose2, b: Pose2) -> Pose2 {
+    let (s, c) = a.yaw_rad.sin_cos();
+    Pose2 {
+        x_m: a.x_m + c * b.x_m - s * b.y_m,
+        y_m: a.y_m + s * b.x_m + c * b.y_m,
+        yaw_rad: a.yaw_rad + b.yaw_rad,
+    }
+}
+
+/// `a⁻¹ ⊕ b`: pose `b` in the frame of pose `a` (both in one frame).
+pub fn relative(a: Pose2, b: Pose2) -> Pose2 {
+    let (s, c) = a.yaw_rad.sin_cos();
+    let (dx, dy) = (b.x_m - a.x_m, b.y_m - a.y_m);
+    Pose2 {
+        x_m: c * dx + s * dy,
+        y_m: -s * dx + c * dy,
+        yaw_rad: b.yaw_rad - a.yaw_rad,
+    }
+}
+
+struct Odometry {
+    /// The follower's start in the world (the course's frame).
+    start: Pose2,
+    /// The odometry of the first pose fed: the robot stood at `start` then.
+    first: Option<Pose2>,
+    /// The latest pose fed, in the world.
+    now: Pose2,
+    /// Poses fed.
+    fed: u64,
+}
+
+/// A virtual leader for a real base: the leader, its signal and the room as the simulated
+/// world has them, heard at the follower pose the base's own odometry gives
+/// ([`VirtualWorld::set_odometry`], from each SIP), on tokio's clock. Nothing here knows the
+/// robot's true pose: odometry drift carries the virtual leader off, as it would a real
+/// robot's idea of where its leader is. The world frame is the course's; the robot's
+/// odometry at the first SIP is anchored to the follower's start pose.
+#[derive(Clone)]
+pub struct VirtualWorld {
+    state: Arc<Mutex<State>>,
+    odom: Arc<Mutex<Odometry>>,
+    epoch: Instant,
+}
+
+impl VirtualWorld {
+    /// The leader on `cfg`'s path and the follower's start (robot changes in the schedule
+    /// are not for a real base, and are refused), starting the clock now.
+    pub fn new(cfg: WorldConfig) -> Result<VirtualWorld, CourseError> {
+        if let Some(sc) = cfg.schedule.iter().find(|sc| {
+            matches!(
+                sc.change,
+                Change::WheelGain { .. } | Change::PlaceFollower { .. }
+            )
+        }) {
+            return Err(CourseError::NotForARealRobot(format!(
+                "a virtual leader's world cannot change a real robot ({:?} at {} s)",
+                sc.change, sc.at_s
+            )));
+        }
+        let leader = Leader::new(cfg.leader.clone())?;
+        let start = follower_start(&cfg, &leader);
+        let mut schedule = cfg.schedule.clone();
+        schedule.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        let state = State {
+            last_leader: leader.pose(),
+            leader,
+            acoustics: Acoustics::new(cfg.acoustics.clone()),
+            wait_s: cfg.leader_wait_s.max(0.0),
+            last_follower: start,
+            pending: schedule.into(),
+            applied: Vec::new(),
+        };
+        Ok(VirtualWorld {
+            state: Arc::new(Mutex::new(state)),
+            odom: Arc::new(Mutex::new(Odometry {
+                start,
+                first: None,
+                now: start,
+                fed: 0,
+            })),
+            epoch: Instant::now(),
+        })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn odometry(&self) -> MutexGuard<'_, Odometry> {
+        self.odom.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The base's odometric pose now (its `odom` frame): the first one fed anchors the
+    /// odometry to the follower's start; each later one moves the follower the world hears.
+    pub fn set_odometry(&self, odom: Pose2) {
+        let mut o = self.odometry();
+        let first = *o.first.get_or_insert(odom);
+        o.now = compose(o.start, relative(first, odom));
+        o.fed += 1;
+    }
+
+    /// Odometric poses fed so far.
+    pub fn odometry_fed(&self) -> u64 {
+        self.odometry().fed
+    }
+
+    /// The follower where its odometry puts it, in the world frame.
+    pub fn follower_pose(&self) -> Pose2 {
+        self.odometry().now
+    }
+
+    /// A world-frame pose in the robot's `odom` frame (the frame its SIPs report), once
+    /// the first odometry anchored it.
+    pub fn to_odom(&self, world: Pose2) -> Option<Pose2> {
+        let o = self.odometry();
+        o.first
+            .map(|first| compose(first, relative(o.start, world)))
+    }
+
+    /// The leader's pose at the current world time, world frame.
+    pub fn leader_pose(&self) -> Pose2 {
+        self.lock().leader.pose()
+    }
+
+    /// A copy of the leader (laps, speed, distance).
+    pub fn leader(&self) -> Leader {
+        self.lock().leader.clone()
+    }
+
+    /// Seconds of world time synthesized so far.
+    pub fn time_s(&self) -> f64 {
+        self.lock().acoustics.time_s()
+    }
+
+    /// Seconds on the world's clock (tokio's, since the world was built).
+    pub fn clock_s(&self) -> f64 {
+        self.epoch.elapsed().as_secs_f64()
+    }
+
+    /// The acoustic settings in force now.
+    pub fn acoustics(&self) -> AcousticConfig {
+        self.lock().acoustics.config().clone()
+    }
+
+    /// Synthesizes `frames` frames from the current world time at the odometric follower.
+    pub fn synthesize(&self, frames: usize, out: &mut Vec<f32>) {
+        let follower_now = self.follower_pose();
+        let mut s = self.lock();
+        s.synthesize(follower_now, frames, out, &mut |s, sc| {
+            let a = s.acoustics.config_mut();
+            match sc.change {
+                Change::EarGainDb { left_db, right_db } => a.ear_gain_db = (left_db, right_db),
+                Change::ToneHz { hz } => a.tone_hz = hz,
+                Change::SourceLevelDb { db } => a.source_level_db = db,
+                Change::LeaderSpeed { m_s } => s.leader.set_speed(m_s),
+                // Refused by `new`.
+                Change::WheelGain { .. } | Change::PlaceFollower { .. } => {}
+            }
+            tracing::info!("virtual world t={:.2} s: {:?}", sc.at_s, sc.change);
+            s.applied.push(sc);
+        });
+    }
+
+    /// The ears fed by this world.
+    pub fn ears(&self) -> VirtualEars {
+        VirtualEars {
+            world: self.clone(),
+        }
+    }
+}
+
+/// The ears' device name of a virtual leader's world.
+pub const VIRTUAL_EARS_NAME: &str = "virtual leader";
+
+/// The PCM of a [`VirtualWorld`] up to now on tokio's clock.
+pub struct VirtualEars {
+    world: VirtualWorld,
+}
+
+impl PcmSource for VirtualEars {
+    fn sample_rate_hz(&self) -> u32 {
+        self.world.lock().acoustics.config().sample_rate_hz
+    }
+
+    fn name(&self) -> String {
+        VIRTUAL_EARS_NAME.into()
+    }
+
+    fn pull(&mut self, max_frames: usize, out: &mut Vec<f32>) -> Result<usize, EarsError> {
+        let fs = f64::from(self.sample_rate_hz());
+        let due_total = (self.world.clock_s() * fs).floor() as u64;
+        let done = (self.world.time_s() * fs).round() as u64;
+        let n = (due_total.saturating_sub(done) as usize).min(max_frames);
+        if n > 0 {
+            self.world.synthesize(n, out);
+        }
+        Ok(n)
     }
 }
 
@@ -456,5 +680,113 @@ mod tests {
             "{}",
             w.leader_pose().x_m - x0
         );
+    }
+
+    fn pose(x_m: f64, y_m: f64, yaw_deg: f64) -> Pose2 {
+        Pose2 {
+            x_m,
+            y_m,
+            yaw_rad: yaw_deg.to_radians(),
+        }
+    }
+
+    fn near(a: Pose2, b: Pose2) -> bool {
+        (a.x_m - b.x_m).abs() < 1e-9
+            && (a.y_m - b.y_m).abs() < 1e-9
+            && (a.yaw_rad - b.yaw_rad).abs() < 1e-9
+    }
+
+    /// `relative` undoes `compose`, and a pose composed with its own relative is itself.
+    #[test]
+    fn compose_and_relative_are_inverse() {
+        let a = pose(1.0, -2.0, 73.0);
+        for b in [
+            pose(0.0, 0.0, 0.0),
+            pose(3.0, 1.0, -20.0),
+            pose(-1.5, 0.2, 400.0),
+        ] {
+            assert!(near(relative(a, compose(a, b)), b));
+            assert!(near(compose(a, relative(a, b)), b));
+        }
+        // A metre ahead of a robot facing +y is +y.
+        assert!(near(
+            compose(pose(0.0, 0.0, 90.0), pose(1.0, 0.0, 0.0)),
+            pose(0.0, 1.0, 90.0)
+        ));
+    }
+
+    /// The first odometry fed is the follower's start, whatever frame the base counts in;
+    /// motion in that frame moves the follower the same way in the world; `to_odom` maps a
+    /// world pose back into the base's frame.
+    #[tokio::test(start_paused = true)]
+    async fn odometry_anchors_at_the_start_and_moves_the_follower() {
+        let w = VirtualWorld::new(WorldConfig::default()).unwrap();
+        let start = w.follower_pose();
+        // 1.5 m behind the leader's start (the course's first corner is rounded).
+        let l0 = w.leader_pose();
+        assert!(near(start, pose(l0.x_m - 1.5, l0.y_m, 0.0)), "{start:?}");
+        // A base whose odometry reads (5, 5) facing −y at the start.
+        let odom0 = pose(5.0, 5.0, -90.0);
+        w.set_odometry(odom0);
+        assert!(near(w.follower_pose(), start));
+        // A metre forward and a quarter turn left, in the base's frame.
+        w.set_odometry(compose(odom0, pose(1.0, 0.0, 90.0)));
+        let moved = pose(start.x_m + 1.0, start.y_m, 90.0);
+        assert!(near(w.follower_pose(), moved), "{:?}", w.follower_pose());
+        // The leader, 1.5 m ahead of the start, in the base's frame: 1.5 m along −y from
+        // (5, 5).
+        let l = w.to_odom(l0).unwrap();
+        assert!(near(l, pose(5.0, 3.5, -90.0)), "{l:?}");
+        assert_eq!(w.odometry_fed(), 2);
+    }
+
+    /// What the virtual world's ears hear is the acoustics at the odometric pose: the same
+    /// samples as the acoustics synthesized directly at that pose.
+    #[tokio::test(start_paused = true)]
+    async fn the_virtual_ears_hear_the_acoustics_at_the_odometric_pose() {
+        let cfg = WorldConfig {
+            leader_wait_s: 100.0,
+            ..WorldConfig::default()
+        };
+        let w = VirtualWorld::new(cfg.clone()).unwrap();
+        let odom0 = pose(2.0, -1.0, 30.0);
+        w.set_odometry(odom0);
+        // Turned 40° left in place: the world follower too.
+        let turned = compose(odom0, pose(0.0, 0.0, 40.0));
+        w.set_odometry(turned);
+        let mut got = Vec::new();
+        w.synthesize(4800, &mut got);
+        w.synthesize(4800, &mut got);
+        let l = w.leader_pose();
+        let f0 = pose(l.x_m - 1.5, l.y_m, 0.0);
+        let f = pose(f0.x_m, f0.y_m, 40.0);
+        let mut want = Vec::new();
+        let mut a = Acoustics::new(cfg.acoustics.clone());
+        a.synthesize(l, l, f0, f, 4800, &mut want);
+        a.synthesize(l, l, f, f, 4800, &mut want);
+        assert_eq!(got, want);
+        let mut ears = w.ears();
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+        let mut more = Vec::new();
+        // 0.3 s on the clock, 0.2 s already synthesized: 0.1 s due.
+        assert_eq!(ears.pull(48_000, &mut more).unwrap(), 4800);
+        assert_eq!(ears.name(), VIRTUAL_EARS_NAME);
+    }
+
+    /// A real robot cannot be lifted or have its wheels changed by a scenario.
+    #[test]
+    fn a_virtual_world_refuses_robot_changes() {
+        let cfg = WorldConfig {
+            schedule: vec![Scheduled {
+                at_s: 5.0,
+                change: Change::WheelGain {
+                    left: 0.9,
+                    right: 1.0,
+                },
+            }],
+            ..WorldConfig::default()
+        };
+        let e = VirtualWorld::new(cfg).err().unwrap().to_string();
+        assert!(e.contains("real robot"), "{e}");
     }
 }
