@@ -172,7 +172,10 @@ impl Emulator {
         let mut decoder = Decoder::new();
         let mut buf = [0u8; 1024];
         let mut last_rx = Instant::now();
+        // Packets received but not yet in effect (a configured command latency), in order.
+        let mut delayed: std::collections::VecDeque<(Instant, Packet)> = Default::default();
         loop {
+            let next_due = delayed.front().map(|(due, _)| *due);
             tokio::select! {
                 read = rd.read(&mut buf) => {
                     let n = read?;
@@ -189,9 +192,28 @@ impl Emulator {
                         let now = self.now_s();
                         let mut s = self.lock();
                         s.stats.received += 1;
-                        replies.extend(s.robot.handle(&p, now));
+                        let (lo, hi) = s.robot.config().dynamics.command_latency_s;
+                        if hi > 0.0 {
+                            let lat = if hi > lo { s.rng.gen_range(lo..hi) } else { lo };
+                            let due = (Instant::now() + Duration::from_secs_f64(lat))
+                                .max(delayed.back().map_or(last_rx, |(d, _)| *d));
+                            delayed.push_back((due, p));
+                        } else {
+                            replies.extend(s.robot.handle(&p, now));
+                        }
                     }
                     self.lock().stats.rx_garbage = decoder.stats().garbage_bytes;
+                    for p in replies {
+                        self.send(&mut wr, &p).await?;
+                    }
+                }
+                _ = tokio::time::sleep_until(next_due.unwrap_or_else(Instant::now)), if next_due.is_some() => {
+                    let mut replies = Vec::new();
+                    while delayed.front().is_some_and(|(due, _)| *due <= Instant::now()) {
+                        let Some((_, p)) = delayed.pop_front() else { break };
+                        let now = self.now_s();
+                        replies.extend(self.lock().robot.handle(&p, now));
+                    }
                     for p in replies {
                         self.send(&mut wr, &p).await?;
                     }
@@ -427,6 +449,46 @@ mod tests {
         assert!(log.contains(&Command::SetAccel(-300)));
         assert!(log.contains(&Command::SetRotAccel(-100)));
         assert!(emu.snapshot().motors_enabled);
+    }
+
+    /// A configured command latency delays each packet's effect by 100–200 ms, in order:
+    /// the sync replies come back no sooner, and a VEL moves the robot only then.
+    #[tokio::test(start_paused = true)]
+    async fn a_command_latency_delays_every_packets_effect() {
+        let emu = Emulator::with_profile(profile::by_key("p3dx").unwrap());
+        emu.with_robot(|r| {
+            r.set_dynamics(crate::robot::Dynamics {
+                command_latency_s: (0.1, 0.2),
+                ..Default::default()
+            })
+        });
+        let mut io = (emu.pipe_connector())().await.unwrap();
+        let t0 = Instant::now();
+        io.write_all(&Packet::new(0, vec![]).encode())
+            .await
+            .unwrap();
+        let mut buf = [0u8; 64];
+        let n = io.read(&mut buf).await.unwrap();
+        let waited = t0.elapsed();
+        assert!(n > 0);
+        assert!(
+            waited >= Duration::from_millis(100) && waited <= Duration::from_millis(200),
+            "{waited:?}"
+        );
+        for n in 1..3u8 {
+            io.write_all(&Packet::new(n, vec![]).encode())
+                .await
+                .unwrap();
+        }
+        io.write_all(&Command::Open.encode()).await.unwrap();
+        io.write_all(&Command::Enable(true).encode()).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert!(emu.snapshot().motors_enabled, "in effect after the latency");
+        io.write_all(&Command::Vel(300).encode()).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(95)).await;
+        assert_eq!(emu.snapshot().linear_m_s, 0.0, "not yet");
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        assert!(emu.snapshot().linear_m_s > 0.0, "moving by now");
     }
 
     #[tokio::test(start_paused = true)]

@@ -33,6 +33,32 @@ pub struct RobotConfig {
     /// cannot drive its centre nearer to one than [`BODY_RADIUS_M`]; pushing against one
     /// stalls both wheels (the SIP says so) and presses the front or rear bumpers.
     pub walls: Option<((f64, f64), (f64, f64))>,
+    /// Harder dynamics than the firmware's, for bring-up against the emulator.
+    pub dynamics: Dynamics,
+}
+
+/// What a real base does that a model robot need not: acceleration a heavier robot or a
+/// weaker motor cannot exceed whatever SETA/SETRA say, and a delay between a command's
+/// arrival and its effect (USB-serial buffering, a busy microcontroller).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dynamics {
+    /// Translational acceleration and deceleration at most, m/s² (None: the commands').
+    pub accel_cap_m_s2: Option<f64>,
+    /// Rotational acceleration and deceleration at most, deg/s² (None: the commands').
+    pub rot_accel_cap_deg_s2: Option<f64>,
+    /// Each packet received takes effect after a delay drawn uniformly from this range, s
+    /// (in order: never before the one received before it).
+    pub command_latency_s: (f64, f64),
+}
+
+impl Default for Dynamics {
+    fn default() -> Self {
+        Self {
+            accel_cap_m_s2: None,
+            rot_accel_cap_deg_s2: None,
+            command_latency_s: (0.0, 0.0),
+        }
+    }
 }
 
 /// The robot's footprint as a circle, m (a Pioneer 3-DX is 0.455 × 0.381 m).
@@ -49,6 +75,7 @@ impl RobotConfig {
             signed_heading: false,
             start: Pose2::default(),
             walls: None,
+            dynamics: Dynamics::default(),
         }
     }
 }
@@ -198,6 +225,17 @@ impl Robot {
             held_until_s: 0.0,
             log: VecDeque::new(),
         }
+    }
+
+    /// Sets the SIP period, s (read when a link is served).
+    pub fn set_sip_cycle_s(&mut self, s: f64) {
+        self.cfg.sip_cycle_s = s;
+    }
+
+    /// Sets harder dynamics (caps apply from the next step; the latency to packets
+    /// received from now on).
+    pub fn set_dynamics(&mut self, d: Dynamics) {
+        self.cfg.dynamics = d;
     }
 
     /// The configuration.
@@ -482,8 +520,18 @@ impl Robot {
         };
         let v_goal = v_goal.clamp(-self.max_v, self.max_v);
         let w_goal = w_goal.clamp(-self.max_w, self.max_w);
-        self.v = ramp(self.v, v_goal, self.accel, self.decel, dt);
-        self.w = ramp(self.w, w_goal, self.rot_accel, self.rot_decel, dt);
+        let d = self.cfg.dynamics;
+        let cap = |x: f64, c: Option<f64>, unit: f64| c.map_or(x, |c| x.min(c * unit));
+        let (acc, dec) = (
+            cap(self.accel, d.accel_cap_m_s2, 1000.0),
+            cap(self.decel, d.accel_cap_m_s2, 1000.0),
+        );
+        let (racc, rdec) = (
+            cap(self.rot_accel, d.rot_accel_cap_deg_s2, 1.0),
+            cap(self.rot_decel, d.rot_accel_cap_deg_s2, 1.0),
+        );
+        self.v = ramp(self.v, v_goal, acc, dec, dt);
+        self.w = ramp(self.w, w_goal, racc, rdec, dt);
         if self.conditions.estop_button || self.now_s < self.held_until_s {
             self.v = 0.0;
             self.w = 0.0;
@@ -666,6 +714,36 @@ mod tests {
         r.advance_to(3.0);
         assert!((r.snapshot().truth.x_m - 0.30).abs() < 1e-3);
         assert_eq!(r.snapshot().linear_m_s, 0.0);
+    }
+
+    /// An acceleration cap holds whatever SETA says: 0.1 m/s² takes 3 s to 0.3 m/s.
+    #[test]
+    fn an_acceleration_cap_holds_against_the_commands() {
+        let mut r = open_robot();
+        r.set_dynamics(Dynamics {
+            accel_cap_m_s2: Some(0.1),
+            rot_accel_cap_deg_s2: Some(20.0),
+            ..Default::default()
+        });
+        r.handle(&Command::SetAccel(2000).to_packet(), 0.0);
+        r.handle(&Command::Vel(300).to_packet(), 0.0);
+        r.handle(&Command::Pulse.to_packet(), 1.0);
+        assert!(
+            (r.snapshot().linear_m_s - 0.1).abs() < 1e-6,
+            "{:?}",
+            r.snapshot()
+        );
+        r.handle(&Command::Pulse.to_packet(), 3.0);
+        assert!((r.snapshot().linear_m_s - 0.3).abs() < 1e-6);
+        // ½·0.1·3² = 0.45 m.
+        assert!(
+            (r.snapshot().truth.x_m - 0.45).abs() < 2e-3,
+            "{:?}",
+            r.snapshot()
+        );
+        r.handle(&Command::RotVel(60).to_packet(), 3.0);
+        r.handle(&Command::Pulse.to_packet(), 4.0);
+        assert!((r.snapshot().angular_rad_s.to_degrees() - 20.0).abs() < 1e-6);
     }
 
     #[test]
