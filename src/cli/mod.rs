@@ -266,6 +266,10 @@ pub enum Cmd {
         /// measures the tick jitter under a training load (`tick_jitter_p99_training_ms`).
         #[arg(long)]
         train_load: bool,
+        /// Start a virtual leader on a real robot without asking (`ears.source =
+        /// "virtual"`: the robot will drive).
+        #[arg(long)]
+        yes: bool,
     },
     /// The paper's experiment (section 8.7) in virtual time: each controller follows the
     /// leader round the two-lap course and is measured the same way.

@@ -519,6 +519,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             library,
             blank,
             train_load,
+            yes,
         } => {
             let mut o = Overridden::load(config.as_deref())?;
             let w = o.raw.world.get_or_insert_with(Default::default);
@@ -538,11 +539,29 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             o.set("--leader-wait-s", "world.leader_wait_s", leader_wait_s);
             o.set("--explore-s", "learning.explore_s", explore_s);
             let cfg = o.validate()?;
-            if fast && cfg.ears.source != EarsSource::Sim {
-                return Err(usage(
-                    "--fast runs in virtual time and needs the simulated world \
-                     (ears.source = \"sim\"); drop --fast to run on the robot",
-                ));
+            match (&cfg.ears.source, &cfg.base.port) {
+                (EarsSource::Cpal(_), _) if fast => {
+                    return Err(usage(
+                        "--fast runs in virtual time and needs the simulated world \
+                         (ears.source = \"sim\"); drop --fast to run on the robot",
+                    ))
+                }
+                (EarsSource::Virtual, BasePort::Link(p))
+                    if !yes && !std::io::IsTerminal::is_terminal(&std::io::stdin()) =>
+                {
+                    return Err(usage(format!(
+                        "a virtual leader drives the robot on {p}, and there is no terminal to \
+                         ask on: pass --yes once the space around it is clear"
+                    )))
+                }
+                (EarsSource::Virtual, BasePort::Link(p)) if fast => {
+                    return Err(usage(format!(
+                        "--fast with a virtual leader on a real base ({p}): the robot moves in \
+                         real time, and a virtual clock would run the leader away from it; \
+                         drop --fast (virtual time is for base.port = \"emulator…\")"
+                    )))
+                }
+                _ => {}
             }
             if let Some(d) = duration {
                 positive("--duration", d)?;
@@ -556,6 +575,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                     out,
                     blank,
                     train_load,
+                    yes,
                 },
             }
         }
@@ -636,6 +656,12 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 (EarsSource::Sim, false) => {
                     return Err(usage(
                         "calibrating the simulated robot runs in virtual time: add --fast",
+                    ))
+                }
+                (EarsSource::Virtual, _) => {
+                    return Err(usage(
+                        "ears.source = \"virtual\" needs no calibration: a virtual leader's \
+                         ears hear the simulated world on its own scale",
                     ))
                 }
                 _ => {}

@@ -67,7 +67,7 @@ pub struct ProbeReport {
 pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeReport> {
     let mut cfg = cfg.clone();
     cfg.enable_motors = false;
-    let base = connect(&cfg).await?;
+    let base = connect(&cfg, &Default::default()).await?;
     let client = base.client;
     let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
     let mut watch = client.watch();
@@ -231,7 +231,7 @@ pub async fn drive(cfg: &BaseConfig, speed_m_s: f64, turn_deg_s: f64, seconds: f
     if !(speed_m_s.is_finite() && turn_deg_s.is_finite() && seconds.is_finite() && seconds >= 0.0) {
         bail!("--speed-m-s, --turn-deg-s and --seconds must be finite numbers, --seconds ≥ 0");
     }
-    let base = connect(cfg).await?;
+    let base = connect(cfg, &Default::default()).await?;
     let mut client = base.client;
     let caps = client.info().profile.clone();
     if speed_m_s.abs() > caps.max_speed_m_s {
@@ -293,7 +293,7 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
     if !(side_m > 0.0 && side_m <= 20.0 && speed_m_s > 0.0 && speed_m_s <= 1.0) {
         bail!("--side-m must be in (0, 20] m and --speed-m-s in (0, 1] m/s");
     }
-    let base = connect(cfg).await?;
+    let base = connect(cfg, &Default::default()).await?;
     let mut client = base.client;
     let info = client.info().clone();
     println!(
@@ -446,12 +446,12 @@ pub async fn linkbench(
     let mut syncs = Vec::new();
     let mut echoes = Vec::new();
     for _ in 0..connects.max(1) {
-        let base = connect(&cfg).await?;
+        let base = connect(&cfg, &Default::default()).await?;
         syncs.push(base.client.info().sync_time.as_secs_f64() * 1000.0);
         echoes.push(base.client.info().echo_time.as_secs_f64() * 1000.0);
         base.client.close().await?;
     }
-    let base = connect(&cfg).await?;
+    let base = connect(&cfg, &Default::default()).await?;
     let mut client = base.client;
     let port = client.port().to_string();
     let mut rtts = Vec::new();

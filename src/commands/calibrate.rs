@@ -303,7 +303,7 @@ async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
     });
     let mut ears = Ears::new(pcm, BandConfig::around(rate, 2000.0))?;
     ears.meter_mut().keep_spectrum(true);
-    let base = rig::connect_base(&cfg.base).await?;
+    let base = rig::connect_base(&cfg.base, &cfg.emulator).await?;
     Ok(Rig {
         quiet: false,
         ears,
@@ -349,6 +349,10 @@ pub async fn calibrate(
     let mut rig = match &cfg.ears.source {
         EarsSource::Sim => sim_rig(cfg, quiet_s, fast).await?,
         EarsSource::Cpal(device) => hw_rig(cfg, device).await?,
+        // Refused by `resolve` (exit 2), named again for a caller that built its own.
+        EarsSource::Virtual => anyhow::bail!(
+            "a virtual leader's ears need no calibration: their scale is the simulated world's"
+        ),
     };
     rig.quiet = json;
     ask(yes, "Step 1/4, noise floor: keep the leader silent.")?;

@@ -53,6 +53,16 @@ pub struct Summary {
     pub mean_distance_m: Option<f64>,
     /// Largest leader–follower distance, m (simulation only).
     pub max_distance_m: Option<f64>,
+    /// Share of the ticks following with a trained network once the leader drove that were
+    /// in formation (1–3 m, ±30°; the course's criteria), where there is a leader to know.
+    pub formation_following: Option<f64>,
+    /// Ticks those figures cover.
+    pub following_ticks: u64,
+    /// The leader was ever farther than the course's lost distance (6 m).
+    pub lost: Option<bool>,
+    /// How far the odometry carried from the truth by the end, m, where the base reports
+    /// a true pose (the emulator).
+    pub odometry_drift_m: Option<f64>,
     /// Loop seconds.
     pub sim_s: f64,
     /// Wall-clock seconds.
@@ -81,6 +91,8 @@ pub struct RunOptions {
     /// Keep a GA training job of the default size running beside the loop all the time
     /// (its results discarded): measures the loop's jitter under a training load.
     pub train_load: bool,
+    /// Start a virtual leader on a real robot without asking.
+    pub yes: bool,
 }
 
 /// What the loop keeps of a run while it goes.
@@ -96,6 +108,129 @@ struct Tally {
     last_phase: Phase,
     /// Capture frames lost, as last warned about.
     overruns: u64,
+    /// Ticks following once the leader drove, and those in formation.
+    following: (u64, u64),
+}
+
+/// What the run knows of the world beyond the robot's own sensors.
+enum Scene {
+    /// The simulated world (its emulated robot, the leader, the ears).
+    Sim(earshot_sim::World),
+    /// A virtual leader heard at the base's odometry; the built-in emulator when it is
+    /// the base (its true pose).
+    Virtual(earshot_sim::VirtualWorld, Option<earshot_sim::Emulator>),
+    /// A robot and a sound card: nothing beyond them.
+    Robot,
+}
+
+impl Scene {
+    /// The leader and the follower, in the frame the figures and plots use: the world's
+    /// in simulation; for a virtual leader the base's `odom` frame, the follower where the
+    /// acoustic world hears it (its odometry).
+    fn poses(&self) -> Option<(earshot_base::Pose2, earshot_base::Pose2)> {
+        match self {
+            Scene::Sim(w) => Some((w.leader_pose(), w.follower_pose())),
+            Scene::Virtual(w, _) => {
+                Some((w.to_odom(w.leader_pose())?, w.to_odom(w.follower_pose())?))
+            }
+            Scene::Robot => None,
+        }
+    }
+
+    /// The robot's true pose, where the base reports one (the emulator's), in the frame
+    /// its odometry started in: so odometry minus truth is the drift.
+    fn truth(&self) -> Option<earshot_base::Pose2> {
+        let e = self.emulator()?;
+        let start = e.with_robot(|r| r.config().start);
+        Some(earshot_sim::relative(start, e.snapshot().truth))
+    }
+
+    /// The leader, when there is one to know.
+    fn leader(&self) -> Option<earshot_sim::Leader> {
+        match self {
+            Scene::Sim(w) => Some(w.leader()),
+            Scene::Virtual(w, _) => Some(w.leader()),
+            Scene::Robot => None,
+        }
+    }
+
+    /// The built-in emulator, when it is the base.
+    fn emulator(&self) -> Option<&earshot_sim::Emulator> {
+        match self {
+            Scene::Sim(w) => Some(w.emulator()),
+            Scene::Virtual(_, e) => e.as_ref(),
+            Scene::Robot => None,
+        }
+    }
+}
+
+/// Says where the virtual leader starts and what space its course needs, before anything
+/// is opened; on a real robot asks for a "yes" unless `--yes` gave it.
+fn announce_virtual_leader(settings: &Settings, opts: &RunOptions) -> Result<()> {
+    let cfg = &settings.config;
+    let w = world_config(settings);
+    let leader = earshot_sim::Leader::new(w.leader.clone())?;
+    let start = match w.follower_start {
+        Some((x, y, yaw)) => earshot_base::Pose2 {
+            x_m: x,
+            y_m: y,
+            yaw_rad: yaw.to_radians(),
+        },
+        None => {
+            let p = leader.pose();
+            earshot_base::Pose2 {
+                x_m: p.x_m - w.formation_distance_m * p.yaw_rad.cos(),
+                y_m: p.y_m - w.formation_distance_m * p.yaw_rad.sin(),
+                yaw_rad: p.yaw_rad,
+            }
+        }
+    };
+    let rel = earshot_sim::relative(start, leader.pose());
+    let (nx, ny) = crate::config::space_needed(&w.leader);
+    eprintln!(
+        "virtual leader: starts {:.2} m ahead and {:.2} m to the {} of the robot, facing {:+.0}° \
+         from its heading; waits {:.0} s, then drives for {:.0} s; the course needs \
+         {nx:.2} × {ny:.2} m of free space (x along the robot's heading){}",
+        rel.x_m,
+        rel.y_m.abs(),
+        if rel.y_m >= 0.0 { "left" } else { "right" },
+        rel.yaw_rad.to_degrees(),
+        cfg.world.leader_wait_s,
+        leader.course_time_s(),
+        cfg.leader
+            .space_m
+            .map(|(x, y)| format!(", {x} × {y} m are configured"))
+            .unwrap_or_default()
+    );
+    if matches!(cfg.base.port, BasePort::Link(_)) && !opts.yes {
+        eprint!("the robot will drive on its own: is the space clear? type yes to start: ");
+        let mut answer = String::new();
+        std::io::stdin()
+            .read_line(&mut answer)
+            .context("reading the confirmation")?;
+        if answer.trim() != "yes" {
+            anyhow::bail!("not confirmed: nothing was opened (pass --yes to skip the question)");
+        }
+    }
+    Ok(())
+}
+
+/// The world a run builds from `[world]` and `[leader]`: a configured course is in the
+/// robot's start frame (the robot at the origin facing +x), else the paper's course with
+/// the robot 1.5 m behind its start.
+pub fn world_config(settings: &Settings) -> WorldConfig {
+    let cfg = &settings.config;
+    let mut w = WorldConfig {
+        leader_wait_s: cfg.world.leader_wait_s,
+        ..WorldConfig::default()
+    };
+    if let Some(p) = &cfg.leader.path {
+        w.leader = p.clone();
+        w.follower_start = Some((0.0, 0.0, 0.0));
+    }
+    // The world's seed draws the ears' noise too, as in `course`.
+    w.acoustics.seed = cfg.world.seed;
+    w
 }
 
 /// Rows the run's plots keep at most (the series thins itself beyond: `plots::Series`).
@@ -157,28 +292,42 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let wall = std::time::Instant::now();
     let seed = cfg.learning.seed;
     let sim = cfg.ears.source == EarsSource::Sim;
+    if cfg.ears.source == EarsSource::Virtual {
+        announce_virtual_leader(settings, opts)?;
+    }
     let dir = create_run_dir(settings, opts, sim)?;
     let clock = if opts.fast {
         Clock::Virtual
     } else {
         Clock::Real
     };
-    let (world, runtime, _pty, robot_default) = if sim {
-        let mut world_cfg = WorldConfig {
-            leader_wait_s: cfg.world.leader_wait_s,
-            ..WorldConfig::default()
-        };
-        // The world's seed draws the ears' noise too, as in `course`.
-        world_cfg.acoustics.seed = cfg.world.seed;
-        let s = rig::sim(settings, world_cfg, cfg.world.seed, clock).await?;
-        (Some(s.world), s.runtime, s.pty, "sim-p3dx".to_string())
-    } else {
-        let (rt, pty) = rig::hardware(settings).await?;
-        let key = match &cfg.base.port {
-            BasePort::Emulator(k) => k.clone(),
-            BasePort::Link(_) => cfg.base.profile.clone().unwrap_or_else(|| "robot".into()),
-        };
-        (None, rt, pty, key)
+    let base_key = || match &cfg.base.port {
+        BasePort::Emulator(k) => k.clone(),
+        BasePort::Link(_) => cfg.base.profile.clone().unwrap_or_else(|| "robot".into()),
+    };
+    let (world, runtime, _pty, robot_default) = match cfg.ears.source {
+        EarsSource::Sim => {
+            let s = rig::sim(settings, world_config(settings), cfg.world.seed, clock).await?;
+            (
+                Scene::Sim(s.world),
+                s.runtime,
+                s.pty,
+                "sim-p3dx".to_string(),
+            )
+        }
+        EarsSource::Virtual => {
+            let v = rig::virtual_leader(settings, world_config(settings), clock).await?;
+            (
+                Scene::Virtual(v.world, v.emulator),
+                v.runtime,
+                v.pty,
+                base_key(),
+            )
+        }
+        EarsSource::Cpal(_) => {
+            let (rt, pty) = rig::hardware(settings).await?;
+            (Scene::Robot, rt, pty, base_key())
+        }
     };
     let robot = cfg.learning.robot.clone().unwrap_or(robot_default);
     let library = Library::new(&cfg.learning.library, &robot);
@@ -204,7 +353,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     }
     let mut telemetry = RotatingLog::telemetry(
         &dir,
-        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns",
+        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns,odom_x_m,odom_y_m,odom_yaw_rad,sips,true_x_m,true_y_m,true_yaw_rad",
         cfg.run.telemetry_file_max_bytes,
         cfg.run.rotated_files_keep,
     )?;
@@ -213,8 +362,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         cfg.run.memory_file_max_bytes,
         cfg.run.rotated_files_keep,
     )?;
-    let duration = opts.duration_s.unwrap_or_else(|| match &world {
-        Some(w) => cfg.world.leader_wait_s + 2.0 * w.leader().lap_length_m() / 0.3 + 10.0,
+    let duration = opts.duration_s.unwrap_or_else(|| match world.leader() {
+        Some(l) => cfg.world.leader_wait_s + l.course_time_s() + 10.0,
         None => f64::INFINITY,
     });
     let load_stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -226,7 +375,11 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     if !opts.json {
         eprintln!(
             "earshot run: {} ears, {} controller, run folder {}{}",
-            if sim { "simulated" } else { "sound-card" },
+            match cfg.ears.source {
+                EarsSource::Sim => "simulated",
+                EarsSource::Virtual => "virtual-leader",
+                EarsSource::Cpal(_) => "sound-card",
+            },
             kind.name(),
             dir.display(),
             start_from
@@ -248,7 +401,9 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         logged_events: 0,
         last_phase: rt.phase(),
         overruns: 0,
+        following: (0, 0),
     };
+    let criteria = crate::core::metrics::Criteria::default();
     let start = tokio::time::Instant::now();
     let mut ticker = Ticker::new(cfg.run.tick).on_signal();
     // A duration too long for a `Duration` (or infinite: a robot's daemon) has no end.
@@ -268,7 +423,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                     memory_log.append(&serde_json::to_string(&m)?)?;
                 }
             }
-            let poses = world.as_ref().map(|w| (w.leader_pose(), w.follower_pose()));
+            let poses = world.poses();
             let k = poses.map(|(l, f)| crate::core::metrics::Tick {
                 t: rec.t,
                 leader: (l.x_m, l.y_m, l.yaw_rad),
@@ -280,6 +435,10 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 tally.sum_distance += d;
                 tally.max_distance = tally.max_distance.max(d);
                 tally.plot_rows.push(crate::store::plots::Row::from(k));
+                if rt.phase() == Phase::Following && rec.t > cfg.world.leader_wait_s {
+                    tally.following.0 += 1;
+                    tally.following.1 += u64::from(criteria.in_formation(k));
+                }
             }
             let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or_default();
             let (le, ri) = rec
@@ -287,8 +446,10 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 .map(|s| (format!("{:.5}", s.left), format!("{:.5}", s.right)))
                 .unwrap_or_default();
             let (lp, fp) = (poses.map(|p| p.0), poses.map(|p| p.1));
+            let robot = rt.client().status().robot;
+            let truth = world.truth();
             telemetry.append(&format!(
-                "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{}",
+                "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{},{:.4},{:.4},{:.5},{},{},{},{}",
                 rec.t,
                 opt(lp.map(|p| p.x_m), 4),
                 opt(lp.map(|p| p.y_m), 4),
@@ -304,6 +465,13 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 opt(k.map(|k| k.heading_diff_deg()), 2),
                 u8::from(rt.training()),
                 rt.ear_losses().0,
+                robot.pose.x_m,
+                robot.pose.y_m,
+                robot.pose.yaw_rad,
+                robot.sips,
+                opt(truth.map(|p| p.x_m), 4),
+                opt(truth.map(|p| p.y_m), 4),
+                opt(truth.map(|p| p.yaw_rad), 5),
             ))?;
             let (lost, gaps) = rt.ear_losses();
             if lost > tally.overruns {
@@ -391,11 +559,19 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         inaudible_stops: rt.inaudible_stops,
         alarms: rt.alarms(),
         started_from: start_from.as_ref().map(|e| e.path.display().to_string()),
-        laps: world.as_ref().map(|w| w.leader().laps_completed()),
+        laps: world.leader().map(|l| l.laps_completed()),
         mean_distance_m: world
-            .as_ref()
+            .leader()
             .map(|_| tally.sum_distance / tally.ticks.max(1) as f64),
-        max_distance_m: world.as_ref().map(|_| tally.max_distance),
+        max_distance_m: world.leader().map(|_| tally.max_distance),
+        formation_following: (tally.following.0 > 0)
+            .then(|| tally.following.1 as f64 / tally.following.0 as f64),
+        following_ticks: tally.following.0,
+        lost: world.leader().map(|_| tally.max_distance > criteria.lost_m),
+        odometry_drift_m: world.truth().map(|t| {
+            let o = rt.client().status().robot.pose;
+            (t.x_m - o.x_m).hypot(t.y_m - o.y_m)
+        }),
         sim_s: start.elapsed().as_secs_f64(),
         wall_s: wall.elapsed().as_secs_f64(),
         max_rss_mb: max_rss_mb(),
@@ -407,18 +583,17 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     }
     telemetry.finish()?;
     let closed = rt.shutdown().await;
-    if let Some(w) = &world {
+    if let Some(emu) = world.emulator() {
         // The CLOSE is on its way through the pseudo-terminal: let the emulator take it
         // (a second at most) so its log ends with the session's end.
         let until = std::time::Instant::now() + Duration::from_secs(1);
-        while w.emulator().snapshot().session == earshot_sim::Session::Open
+        while emu.snapshot().session == earshot_sim::Session::Open
             && std::time::Instant::now() < until
         {
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
         // What the robot heard last, for the operator and the tests: the emulator's view.
-        let log: String = w
-            .emulator()
+        let log: String = emu
             .command_log()
             .iter()
             .rev()

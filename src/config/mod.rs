@@ -9,6 +9,6 @@ pub mod validate;
 pub use raw::{RawConfig, RawLeader, RawRoom};
 pub use settings::Settings;
 pub use validate::{
-    parse_port, BaseConfig, BasePort, Config, ConfigError, EarsConfig, EarsSource, LearnConfig,
-    RunConfig, SimWorldConfig, SIM_TOML,
+    parse_port, space_needed, BaseConfig, BasePort, Config, ConfigError, EarsConfig, EarsSource,
+    EmulatorConfig, LearnConfig, RunConfig, SimWorldConfig, SIM_TOML,
 };

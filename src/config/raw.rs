@@ -170,6 +170,36 @@ pub struct RawLeader {
     /// `tone`, `noise`, `wide-noise`, `chirp` or `beacon` (default: tone in the open,
     /// wide-noise in a room).
     pub signal: Option<String>,
+    /// Its course's corners, m, in the frame the robot starts in: the robot at the
+    /// origin facing +x, the leader starting `formation` ahead (default: the paper's).
+    pub waypoints_m: Option<Vec<[f64; 2]>>,
+    /// Its cruise speed, m/s.
+    pub speed_m_s: Option<f64>,
+    /// Its turn rate in the corners, deg/s.
+    pub turn_rate_deg_s: Option<f64>,
+    /// Laps it drives, then stands.
+    pub laps: Option<u32>,
+    /// Stand where it starts instead of driving a course.
+    pub stand: Option<bool>,
+    /// The free space around the robot's start, m (x along its heading, y across): a
+    /// course that does not fit is refused.
+    pub space_m: Option<[f64; 2]>,
+}
+
+/// The `[emulator]` table: harder dynamics for the built-in emulator (bring-up tests).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEmulator {
+    /// Translational acceleration cap, m/s².
+    pub accel_cap_m_s2: Option<f64>,
+    /// Rotational acceleration cap, deg/s².
+    pub rot_accel_cap_deg_s2: Option<f64>,
+    /// Command latency range [low, high], ms.
+    pub command_latency_ms: Option<[f64; 2]>,
+    /// Wheel speed multipliers [left, right] (a wheel bias).
+    pub wheel_gain: Option<[f64; 2]>,
+    /// SIP period, ms.
+    pub sip_ms: Option<u64>,
 }
 
 /// The whole file as written.
@@ -188,6 +218,8 @@ pub struct RawConfig {
     pub world: Option<RawWorld>,
     /// The leader.
     pub leader: Option<RawLeader>,
+    /// The built-in emulator's dynamics.
+    pub emulator: Option<RawEmulator>,
 }
 
 impl RawConfig {

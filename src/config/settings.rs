@@ -102,5 +102,6 @@ pub fn ears_device(config: &Config) -> String {
     match &config.ears.source {
         EarsSource::Sim => earshot_sim::SIM_EARS_NAME.to_string(),
         EarsSource::Cpal(d) => d.clone().unwrap_or_else(|| "default".into()),
+        EarsSource::Virtual => earshot_sim::VIRTUAL_EARS_NAME.to_string(),
     }
 }

@@ -18,6 +18,9 @@ pub enum EarsSource {
     Sim,
     /// A sound card through cpal; `None` is the default input device.
     Cpal(Option<String>),
+    /// The simulated world heard at the pose the base's odometry gives: a virtual leader
+    /// for a real base (hardware in the loop).
+    Virtual,
 }
 
 /// The validated `[ears]` settings.
@@ -132,6 +135,45 @@ pub struct LeaderConfig {
     pub signal: earshot_sim::Signal,
     /// Its name, as `leader.signal` spells it.
     pub signal_name: String,
+    /// Its path, when `[leader]` gives one (else the paper's course), in the robot's
+    /// start frame.
+    pub path: Option<earshot_sim::LeaderPath>,
+    /// The free space around the robot's start, m.
+    pub space_m: Option<(f64, f64)>,
+}
+
+/// The validated `[emulator]` table: the built-in emulator's harder dynamics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EmulatorConfig {
+    /// Caps, latency.
+    pub dynamics: earshot_sim::robot::Dynamics,
+    /// Wheel speed multipliers (left, right).
+    pub wheel_gain: (f64, f64),
+    /// SIP period, s.
+    pub sip_s: f64,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            dynamics: Default::default(),
+            wheel_gain: (1.0, 1.0),
+            sip_s: 0.1,
+        }
+    }
+}
+
+impl EmulatorConfig {
+    /// Applies these dynamics to an emulator (before it serves a link).
+    pub fn apply(&self, emu: &earshot_sim::Emulator) {
+        emu.with_robot(|r| {
+            r.set_dynamics(self.dynamics);
+            r.set_sip_cycle_s(self.sip_s);
+        });
+        let mut c = emu.with_robot(|r| r.conditions());
+        c.wheel_gain = self.wheel_gain;
+        emu.set_conditions(c);
+    }
 }
 
 /// Where the base is.
@@ -201,6 +243,8 @@ pub struct Config {
     pub world: SimWorldConfig,
     /// The leader.
     pub leader: LeaderConfig,
+    /// The built-in emulator's dynamics.
+    pub emulator: EmulatorConfig,
 }
 
 impl Default for Config {
@@ -263,6 +307,95 @@ pub enum ConfigError {
     /// The calibration profile `[ears] calibration` names cannot be used.
     #[error("[ears] calibration")]
     Calibration(#[source] crate::store::StoreError),
+}
+
+/// The free space a virtual leader's course needs, m (x along the robot's start heading,
+/// y across): its corners (or where it stands), the robot's start at the origin (or, for
+/// the paper's course, 1.5 m behind its start), and the robot's footprint on every side.
+pub fn space_needed(path: &earshot_sim::LeaderPath) -> (f64, f64) {
+    let mut pts: Vec<(f64, f64)> = match path {
+        earshot_sim::LeaderPath::Course { waypoints, .. } => waypoints.clone(),
+        earshot_sim::LeaderPath::Stationary { x_m, y_m, .. } => vec![(*x_m, *y_m)],
+        earshot_sim::LeaderPath::Script { start, .. } => vec![(start.0, start.1)],
+    };
+    if *path == earshot_sim::LeaderPath::paper_course() {
+        pts.push((-1.5, 0.0));
+    } else {
+        pts.push((0.0, 0.0));
+    }
+    let (lo_x, hi_x, lo_y, hi_y) = pts.iter().fold(
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
+        |a, p| (a.0.min(p.0), a.1.max(p.0), a.2.min(p.1), a.3.max(p.1)),
+    );
+    let body = 2.0 * earshot_sim::robot::BODY_RADIUS_M;
+    (hi_x - lo_x + body, hi_y - lo_y + body)
+}
+
+/// The leader's path `[leader]` gives (None: the paper's course), checked.
+fn leader_path(
+    l: &crate::config::raw::RawLeader,
+    path: &Path,
+) -> Result<Option<earshot_sim::LeaderPath>, ConfigError> {
+    let range = |key: &'static str, value: String, allowed: &str| ConfigError::Range {
+        path: path.to_path_buf(),
+        key,
+        value,
+        allowed: allowed.into(),
+    };
+    let speed = check(path, "leader.speed_m_s", l.speed_m_s, 0.05, 2.0, "m/s")?;
+    let turn = check(
+        path,
+        "leader.turn_rate_deg_s",
+        l.turn_rate_deg_s,
+        5.0,
+        180.0,
+        "deg/s",
+    )?;
+    let laps = check(path, "leader.laps", l.laps, 1, 100, "")?;
+    if l.stand == Some(true) {
+        if l.waypoints_m.is_some() {
+            return Err(range(
+                "leader.stand",
+                "true".into(),
+                "false with leader.waypoints_m (a leader stands or drives its course)",
+            ));
+        }
+        // 1.5 m ahead of the robot, facing its way.
+        return Ok(Some(earshot_sim::LeaderPath::Stationary {
+            x_m: 1.5,
+            y_m: 0.0,
+            yaw_deg: 0.0,
+        }));
+    }
+    let Some(w) = &l.waypoints_m else {
+        if speed.is_some() || turn.is_some() || laps.is_some() {
+            return Err(range(
+                "leader.waypoints_m",
+                "absent".into(),
+                "the course's corners, m, when leader.speed_m_s, turn_rate_deg_s or laps are given",
+            ));
+        }
+        return Ok(None);
+    };
+    let p = earshot_sim::LeaderPath::Course {
+        waypoints: w.iter().map(|p| (p[0], p[1])).collect(),
+        speed_m_s: speed.unwrap_or(0.3),
+        turn_rate_deg_s: turn.unwrap_or(30.0),
+        laps: laps.unwrap_or(2),
+    };
+    earshot_sim::Leader::new(p.clone()).map_err(|e| {
+        range(
+            "leader.waypoints_m",
+            format!("{w:?}"),
+            &format!("a course the leader can drive: {e}"),
+        )
+    })?;
+    Ok(Some(p))
 }
 
 fn check<T: PartialOrd + std::fmt::Display + Copy>(
@@ -418,11 +551,12 @@ impl Config {
         let source = match e.source.as_deref() {
             None | Some("sim") => EarsSource::Sim,
             Some("cpal") => EarsSource::Cpal(e.device.clone()),
+            Some("virtual") => EarsSource::Virtual,
             Some(other) => {
                 return Err(range(
                     "ears.source",
                     format!("{other:?}"),
-                    "\"sim\" or \"cpal\"",
+                    "\"sim\", \"cpal\" or \"virtual\"",
                 ))
             }
         };
@@ -590,7 +724,7 @@ impl Config {
             }
             None => None,
         };
-        if !matches!(source, EarsSource::Sim)
+        if matches!(source, EarsSource::Cpal(_))
             && (governor_levels.is_none() || observer_band.is_none())
         {
             return Err(range("run.far_level", "absent".into(), "run.far_level, run.stop_level and run.observer_band for real ears (the calibration's range step gives them)"));
@@ -736,10 +870,112 @@ impl Config {
                 ),
             ));
         }
+        let lr = raw.leader.clone().unwrap_or_default();
+        let leader_path = leader_path(&lr, path)?;
+        let space_m = match lr.space_m {
+            Some([x, y]) if x > 0.5 && y > 0.5 && x <= 1000.0 && y <= 1000.0 => Some((x, y)),
+            Some([x, y]) => {
+                return Err(range(
+                    "leader.space_m",
+                    format!("[{x}, {y}]"),
+                    "[x, y] in metres, each 0.5–1000",
+                ))
+            }
+            None => None,
+        };
+        if ears.source == EarsSource::Virtual {
+            let p = leader_path
+                .clone()
+                .unwrap_or_else(earshot_sim::LeaderPath::paper_course);
+            let (need_x, need_y) = space_needed(&p);
+            match space_m {
+                Some((x, y)) if need_x > x || need_y > y => {
+                    return Err(range(
+                        "leader.space_m",
+                        format!("[{x}, {y}]"),
+                        &format!(
+                            "at least [{need_x:.2}, {need_y:.2}] m for this course (its corners, \
+                             the robot's start and the robot's footprint): shrink \
+                             leader.waypoints_m or give the robot more room"
+                        ),
+                    ))
+                }
+                None if matches!(port, BasePort::Link(_)) => {
+                    return Err(range(
+                        "leader.space_m",
+                        "absent".into(),
+                        &format!(
+                            "the free space around the robot, [x, y] m, for a virtual leader on \
+                             a real robot (this course needs [{need_x:.2}, {need_y:.2}])"
+                        ),
+                    ))
+                }
+                _ => {}
+            }
+        }
+        let em = raw.emulator.clone().unwrap_or_default();
+        if raw.emulator.is_some() && !matches!(port, BasePort::Emulator(_)) {
+            return Err(range(
+                "emulator",
+                "a table".into(),
+                "only with base.port = \"emulator…\" (it sets the built-in emulator's dynamics)",
+            ));
+        }
+        let latency = match em.command_latency_ms {
+            Some([lo, hi]) if (0.0..=2000.0).contains(&lo) && lo <= hi && hi <= 2000.0 => {
+                (lo / 1e3, hi / 1e3)
+            }
+            Some([lo, hi]) => {
+                return Err(range(
+                    "emulator.command_latency_ms",
+                    format!("[{lo}, {hi}]"),
+                    "[low, high] with 0 <= low <= high <= 2000 ms",
+                ))
+            }
+            None => (0.0, 0.0),
+        };
+        let wheel_gain = match em.wheel_gain {
+            Some([l, r]) if (0.5..=1.5).contains(&l) && (0.5..=1.5).contains(&r) => (l, r),
+            Some([l, r]) => {
+                return Err(range(
+                    "emulator.wheel_gain",
+                    format!("[{l}, {r}]"),
+                    "[left, right], each 0.5–1.5",
+                ))
+            }
+            None => (1.0, 1.0),
+        };
+        let emulator = EmulatorConfig {
+            dynamics: earshot_sim::robot::Dynamics {
+                accel_cap_m_s2: check(
+                    path,
+                    "emulator.accel_cap_m_s2",
+                    em.accel_cap_m_s2,
+                    0.02,
+                    10.0,
+                    "m/s²",
+                )?,
+                rot_accel_cap_deg_s2: check(
+                    path,
+                    "emulator.rot_accel_cap_deg_s2",
+                    em.rot_accel_cap_deg_s2,
+                    5.0,
+                    2000.0,
+                    "deg/s²",
+                )?,
+                command_latency_s: latency,
+            },
+            wheel_gain,
+            sip_s: check(path, "emulator.sip_ms", em.sip_ms, 20, 1000, "ms")?.unwrap_or(100) as f64
+                / 1e3,
+        };
         Ok(Config {
+            emulator,
             leader: LeaderConfig {
                 signal,
                 signal_name,
+                path: leader_path,
+                space_m,
             },
             ears,
             learning,

@@ -12,7 +12,7 @@ use earshot_sim::{Emulator, PtyServer, RobotConfig, World, WorldConfig};
 
 use super::runtime::{LoopConfig, Runtime};
 use super::trainer::Policy;
-use crate::config::{BaseConfig, BasePort, Config, EarsSource, Settings};
+use crate::config::{BaseConfig, BasePort, Config, EarsSource, EmulatorConfig, Settings};
 use crate::core::control::SpeedGovernor;
 use crate::core::hearing::earwatch::EarWatchConfig;
 use crate::core::hearing::inaudible::HearingConfig;
@@ -62,12 +62,16 @@ pub struct Base {
 
 /// The endpoint `cfg` names, starting the built-in emulator on a pseudo-terminal when it
 /// is the base (so even then the real serial path runs).
-pub fn base_endpoint(cfg: &BaseConfig) -> Result<(Endpoint, Option<(Emulator, PtyServer)>)> {
+pub fn base_endpoint(
+    cfg: &BaseConfig,
+    dynamics: &EmulatorConfig,
+) -> Result<(Endpoint, Option<(Emulator, PtyServer)>)> {
     match &cfg.port {
         BasePort::Link(text) => Ok((Endpoint::parse(text, cfg.baud)?, None)),
         BasePort::Emulator(key) => {
             let p = profile::by_key(key).with_context(|| format!("unknown profile {key}"))?;
             let emu = Emulator::new(RobotConfig::new(p), 0);
+            dynamics.apply(&emu);
             let (ep, pty) = emulator_on_pty(&emu)?;
             Ok((ep, Some((emu, pty))))
         }
@@ -75,8 +79,8 @@ pub fn base_endpoint(cfg: &BaseConfig) -> Result<(Endpoint, Option<(Emulator, Pt
 }
 
 /// Connects to the base `cfg` names.
-pub async fn connect_base(cfg: &BaseConfig) -> Result<Base> {
-    let (endpoint, emulator) = base_endpoint(cfg)?;
+pub async fn connect_base(cfg: &BaseConfig, dynamics: &EmulatorConfig) -> Result<Base> {
+    let (endpoint, emulator) = base_endpoint(cfg, dynamics)?;
     let client = Client::connect(cfg.client_config(endpoint)).await?;
     Ok(Base { client, emulator })
 }
@@ -268,6 +272,7 @@ pub async fn sim(
         profile::by_key(key).context("emulator profile")?,
         seed,
     )?;
+    cfg.emulator.apply(world.emulator());
     let mut pty_server = None;
     let endpoint = match clock {
         Clock::Virtual => Endpoint::Pipe {
@@ -309,6 +314,79 @@ pub async fn sim(
     })
 }
 
+/// A virtual leader for whatever base `[base]` names: the simulated world (its leader,
+/// signal and room) heard through the real FFT path at the pose the base's odometry gives,
+/// fed to the world every tick from the latest SIP. The built-in emulator runs on a
+/// pseudo-terminal in real time and over an in-memory pipe in virtual time.
+pub struct VirtualRig {
+    /// The virtual leader's world.
+    pub world: earshot_sim::VirtualWorld,
+    /// The loop.
+    pub runtime: Runtime,
+    /// The built-in emulator, when it is the base (its true pose, for the telemetry).
+    pub emulator: Option<Emulator>,
+    /// Keeps the pseudo-terminal served.
+    pub pty: Option<PtyServer>,
+}
+
+/// Builds a [`VirtualRig`] from the settings; `world_cfg` holds the leader's path and the
+/// follower's start in the robot's start frame.
+pub async fn virtual_leader(
+    settings: &Settings,
+    world_cfg: WorldConfig,
+    clock: Clock,
+) -> Result<VirtualRig> {
+    let cfg = &settings.config;
+    let world = earshot_sim::VirtualWorld::new(apply_world_knobs(cfg, world_cfg))?;
+    let (client, emulator, pty) = match (&cfg.base.port, clock) {
+        (BasePort::Emulator(key), Clock::Virtual) => {
+            let p = profile::by_key(key).with_context(|| format!("unknown profile {key}"))?;
+            let emu = Emulator::new(RobotConfig::new(p), cfg.world.seed);
+            cfg.emulator.apply(&emu);
+            let endpoint = Endpoint::Pipe {
+                name: "emulated robot".into(),
+                connect: emu.pipe_connector(),
+            };
+            let client = Client::connect(cfg.base.client_config(endpoint)).await?;
+            (client, Some(emu), None)
+        }
+        (BasePort::Link(_), Clock::Virtual) => {
+            bail!("a virtual leader on a real base runs in real time (drop --fast)")
+        }
+        (_, Clock::Real) => {
+            let base = connect_base(&cfg.base, &cfg.emulator).await?;
+            let (emu, pty) = base
+                .emulator
+                .map_or((None, None), |(e, p)| (Some(e), Some(p)));
+            (base.client, emu, pty)
+        }
+    };
+    // The simulated ears' own scale, as in the simulated world.
+    let norm = settings.normalizer(world.acoustics().source_level_db + 6.02);
+    let band = settings.band_hz;
+    let ears = Ears::new(
+        Box::new(world.ears()),
+        BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
+        },
+    )?;
+    let acoustics = world.acoustics();
+    let level_at = move |r: f64| norm.level(acoustics.level_ahead_db(r));
+    let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
+    let feed = world.clone();
+    let runtime = assemble(lcfg, ocfg, ears, norm, client, clock)
+        .hear_cues(&cfg.ears.cues, settings.band_hz)?
+        .feed_odometry(Box::new(move |pose| feed.set_odometry(pose)));
+    Ok(VirtualRig {
+        world,
+        runtime,
+        emulator,
+        pty,
+    })
+}
+
 fn assemble(
     lcfg: LoopConfig,
     ocfg: ObserverConfig,
@@ -341,7 +419,7 @@ pub async fn hardware(settings: &Settings) -> Result<(Runtime, Option<PtyServer>
         },
     )?;
     let (lcfg, ocfg) = loop_parts(settings, None)?;
-    let base = connect_base(&cfg.base).await?;
+    let base = connect_base(&cfg.base, &cfg.emulator).await?;
     let pty = base.emulator.map(|(_, pty)| pty);
     Ok((
         assemble(lcfg, ocfg, ears, norm, base.client, Clock::Real)

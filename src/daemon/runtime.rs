@@ -81,6 +81,11 @@ pub struct Runtime {
     cfg: LoopConfig,
     ears: Ears,
     normalizer: Normalizer,
+    /// Told the base's odometric pose from the latest SIP before the ears are heard (a
+    /// virtual leader's world hears the follower there).
+    odometry_sink: Option<Box<dyn FnMut(earshot_base::Pose2) + Send>>,
+    /// SIPs the sink has been told of.
+    odometry_sips: u64,
     /// The cue meters and the cues they give, when `[ears] cues` asks for any.
     cue_tap: Option<(CueMeter, Vec<Cue>)>,
     client: Client,
@@ -133,6 +138,8 @@ impl Runtime {
             ears,
             normalizer,
             cue_tap: None,
+            odometry_sink: None,
+            odometry_sips: 0,
             client,
             // Until `learn` or `with_controller` says otherwise: the Braitenberg baseline.
             controller: Box::new(crate::core::control::Classic { dead_zone: 0.02 }),
@@ -175,6 +182,13 @@ impl Runtime {
         self.ear_watch.set_cues(cues);
         self.cue_tap = Some((meter, cues.to_vec()));
         Ok(self)
+    }
+
+    /// Tells `sink` the base's odometric pose from each new SIP, before the ears are
+    /// heard at that tick.
+    pub fn feed_odometry(mut self, sink: Box<dyn FnMut(earshot_base::Pose2) + Send>) -> Self {
+        self.odometry_sink = Some(sink);
+        self
     }
 
     /// Drives with `controller` (no learning).
@@ -482,6 +496,13 @@ impl Runtime {
     /// One tick's worth of events, in their fixed order, through [`Runtime::handle`]:
     /// the ears, the link, the tick, then a job that finished.
     async fn step(&mut self, late_ms: f64) -> Result<TickRecord> {
+        if let Some(sink) = &mut self.odometry_sink {
+            let robot = self.client.status().robot;
+            if robot.sips > self.odometry_sips {
+                self.odometry_sips = robot.sips;
+                sink(robot.pose);
+            }
+        }
         let frames = self.ears.poll().context("the ears failed")?;
         let mut sense = self.normalizer.sense(frames);
         if let Some((meter, wanted)) = &mut self.cue_tap {

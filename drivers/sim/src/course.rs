@@ -292,6 +292,18 @@ impl Leader {
         self.lap_len
     }
 
+    /// How long its whole path takes at its cruise speed, s: all laps of a course, all
+    /// segments of a script, nothing for a leader that stands.
+    pub fn course_time_s(&self) -> f64 {
+        match &self.path {
+            LeaderPath::Course {
+                laps, speed_m_s, ..
+            } => f64::from(*laps) * self.lap_len / speed_m_s,
+            LeaderPath::Stationary { .. } => 0.0,
+            LeaderPath::Script { segments, .. } => segments.iter().map(|s| s.0).sum(),
+        }
+    }
+
     /// The leader's pose now (world frame, continuous heading).
     pub fn pose(&self) -> Pose2 {
         self.pose
