@@ -110,6 +110,7 @@ async fn over_tcp_a_blank_robot_explores_trains_and_follows_the_virtual_leader()
         accel_cap_m_s2: Some(0.3),
         rot_accel_cap_deg_s2: Some(60.0),
         command_latency_s: (0.1, 0.2),
+        ..Default::default()
     };
     let emu = earshot_sim::Emulator::new(rc, 5);
     let mut c = emu.with_robot(|r| r.conditions());
@@ -179,5 +180,24 @@ fn a_virtual_leader_refuses_fast_on_a_real_base_a_course_too_big_and_no_terminal
     let o = run(&dir, &unbounded, &["--yes"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("the free space around the robot"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A base whose SIPs carry no odometry would leave the virtual follower standing where it
+/// started while the robot drives: the run stops within seconds of motion commands, names
+/// the cause, and exits 1 (found at run time: the base had to be asked).
+#[test]
+fn a_base_that_reports_no_odometry_stops_the_run() {
+    let dir = tmp("frozen");
+    let text = std::fs::read_to_string(config()).unwrap() + "odometry = false\n";
+    let cfg = dir.join("frozen.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let o = run(&dir, &cfg, &["--fast", "--duration", "60"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("reports no odometry") && e.contains("5 s"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

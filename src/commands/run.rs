@@ -12,6 +12,7 @@ use earshot_sim::WorldConfig;
 use serde::Serialize;
 
 use crate::config::{BasePort, EarsSource, Settings};
+use crate::core::action::Action;
 use crate::core::lifecycle::{LifeEvent, Phase};
 use crate::daemon::event::Ticker;
 use crate::daemon::rig::{self, Clock};
@@ -110,7 +111,14 @@ struct Tally {
     overruns: u64,
     /// Ticks following once the leader drove, and those in formation.
     following: (u64, u64),
+    /// A virtual leader's guard: the first odometry seen, and the ticks commanded to move
+    /// since with the odometry never leaving it.
+    still_odometry: Option<(earshot_base::Pose2, u64)>,
 }
+
+/// Ticks of motion commands with the odometry frozen after which a virtual leader's run
+/// stops: the base reports no odometry, and the world would hear the follower stand still.
+const FROZEN_ODOMETRY_TICKS: u64 = 50;
 
 /// What the run knows of the world beyond the robot's own sensors.
 enum Scene {
@@ -402,6 +410,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         last_phase: rt.phase(),
         overruns: 0,
         following: (0, 0),
+        still_odometry: None,
     };
     let criteria = crate::core::metrics::Criteria::default();
     let start = tokio::time::Instant::now();
@@ -447,6 +456,24 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 .unwrap_or_default();
             let (lp, fp) = (poses.map(|p| p.0), poses.map(|p| p.1));
             let robot = rt.client().status().robot;
+            if matches!(world, Scene::Virtual(..)) && robot.sips > 0 {
+                let (first, n) = tally.still_odometry.get_or_insert((robot.pose, 0));
+                if robot.pose != *first {
+                    *n = u64::MAX;
+                } else if *n != u64::MAX && (rec.speed_m_s > 0.02 || rec.action != Action::Straight)
+                {
+                    *n += 1;
+                    if *n >= FROZEN_ODOMETRY_TICKS {
+                        anyhow::bail!(
+                            "the base reports no odometry: its SIPs' pose has not moved in {:.0} s \
+                             of motion commands, and a virtual leader is heard at the odometry; \
+                             check the wheels and encoders (`earshot probe`, `earshot drive`) or \
+                             use ears.source = \"sim\"",
+                            *n as f64 * cfg.run.tick.as_secs_f64()
+                        );
+                    }
+                }
+            }
             let truth = world.truth();
             telemetry.append(&format!(
                 "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{},{:.4},{:.4},{:.5},{},{},{},{}",

@@ -181,6 +181,8 @@ pub struct RawLeader {
     pub laps: Option<u32>,
     /// Stand where it starts instead of driving a course.
     pub stand: Option<bool>,
+    /// Or drive timed segments from 1.5 m ahead of the robot: [[seconds, m/s, deg/s], …].
+    pub script: Option<Vec<[f64; 3]>>,
     /// The free space around the robot's start, m (x along its heading, y across): a
     /// course that does not fit is refused.
     pub space_m: Option<[f64; 2]>,
@@ -200,6 +202,8 @@ pub struct RawEmulator {
     pub wheel_gain: Option<[f64; 2]>,
     /// SIP period, ms.
     pub sip_ms: Option<u64>,
+    /// The SIPs report odometry (false: their pose stays at zero).
+    pub odometry: Option<bool>,
 }
 
 /// The whole file as written.

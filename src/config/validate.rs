@@ -316,7 +316,20 @@ pub fn space_needed(path: &earshot_sim::LeaderPath) -> (f64, f64) {
     let mut pts: Vec<(f64, f64)> = match path {
         earshot_sim::LeaderPath::Course { waypoints, .. } => waypoints.clone(),
         earshot_sim::LeaderPath::Stationary { x_m, y_m, .. } => vec![(*x_m, *y_m)],
-        earshot_sim::LeaderPath::Script { start, .. } => vec![(start.0, start.1)],
+        // Where the script takes it, driven in tenths of a second.
+        earshot_sim::LeaderPath::Script { start, .. } => {
+            let mut v = vec![(start.0, start.1)];
+            if let Ok(mut l) = earshot_sim::Leader::new(path.clone()) {
+                for _ in 0..200_000 {
+                    if l.finished() {
+                        break;
+                    }
+                    l.advance(0.1);
+                    v.push((l.pose().x_m, l.pose().y_m));
+                }
+            }
+            v
+        }
     };
     if *path == earshot_sim::LeaderPath::paper_course() {
         pts.push((-1.5, 0.0));
@@ -357,6 +370,34 @@ fn leader_path(
         "deg/s",
     )?;
     let laps = check(path, "leader.laps", l.laps, 1, 100, "")?;
+    if let Some(segments) = &l.script {
+        if l.waypoints_m.is_some() || l.stand == Some(true) {
+            return Err(range(
+                "leader.script",
+                format!("{segments:?}"),
+                "one of leader.waypoints_m, leader.script or leader.stand",
+            ));
+        }
+        let ok = !segments.is_empty()
+            && segments.iter().all(|&[d, v, w]| {
+                (0.0..=3600.0).contains(&d)
+                    && d > 0.0
+                    && (0.0..=2.0).contains(&v)
+                    && w.abs() <= 180.0
+            });
+        if !ok {
+            return Err(range(
+                "leader.script",
+                format!("{segments:?}"),
+                "[[seconds, m/s, deg/s], …]: 0 < seconds <= 3600, 0 <= m/s <= 2, |deg/s| <= 180",
+            ));
+        }
+        // From 1.5 m ahead of the robot, facing its way.
+        return Ok(Some(earshot_sim::LeaderPath::Script {
+            start: (1.5, 0.0, 0.0),
+            segments: segments.iter().map(|&[d, v, w]| (d, v, w)).collect(),
+        }));
+    }
     if l.stand == Some(true) {
         if l.waypoints_m.is_some() {
             return Err(range(
@@ -964,6 +1005,7 @@ impl Config {
                     "deg/s²",
                 )?,
                 command_latency_s: latency,
+                no_odometry: em.odometry == Some(false),
             },
             wheel_gain,
             sip_s: check(path, "emulator.sip_ms", em.sip_ms, 20, 1000, "ms")?.unwrap_or(100) as f64
@@ -1123,6 +1165,68 @@ mod tests {
         assert_eq!(c.run.inaudible_hold, Duration::from_millis(500));
         assert_eq!(d.run.inaudible_below_band_db, 20.0);
         assert_eq!(d.run.inaudible_hold, Duration::from_secs(2));
+    }
+
+    /// `[leader]` paths (in the robot's start frame) and `[emulator]` dynamics, each value
+    /// checked; a virtual leader's course must fit `space_m`.
+    #[test]
+    fn the_leaders_path_and_the_emulators_dynamics() {
+        let c = parse(
+            "[leader]\nwaypoints_m = [[1.5, 0.0], [4.5, 0.0], [4.5, -2.5], [1.5, -2.5]]\n\
+             speed_m_s = 0.2\nlaps = 1\n[emulator]\ncommand_latency_ms = [100.0, 200.0]\n\
+             wheel_gain = [1.0, 0.97]\naccel_cap_m_s2 = 0.3\nsip_ms = 50",
+        )
+        .unwrap();
+        let Some(earshot_sim::LeaderPath::Course {
+            laps, speed_m_s, ..
+        }) = c.leader.path
+        else {
+            panic!("{:?}", c.leader.path)
+        };
+        assert_eq!((laps, speed_m_s), (1, 0.2));
+        assert_eq!(c.emulator.dynamics.command_latency_s, (0.1, 0.2));
+        assert_eq!(c.emulator.dynamics.accel_cap_m_s2, Some(0.3));
+        assert_eq!(c.emulator.wheel_gain, (1.0, 0.97));
+        assert!((c.emulator.sip_s - 0.05).abs() < 1e-12);
+        let s = parse("[leader]\nscript = [[10.0, 0.2, 0.0], [5.0, 0.2, -20.0]]").unwrap();
+        assert!(matches!(
+            s.leader.path,
+            Some(earshot_sim::LeaderPath::Script { .. })
+        ));
+        let stand = parse("[leader]\nstand = true").unwrap();
+        assert!(matches!(
+            stand.leader.path,
+            Some(earshot_sim::LeaderPath::Stationary { .. })
+        ));
+        assert_eq!(parse("").unwrap().leader.path, None);
+        let err = |text: &str| parse(text).unwrap_err().to_string();
+        for (text, needles) in [
+            ("[leader]\nscript = [[0.0, 0.2, 0.0]]", &["leader.script", "0 < seconds"][..]),
+            (
+                "[leader]\nstand = true\nwaypoints_m = [[0.0, 0.0], [3.0, 0.0], [3.0, 2.0]]",
+                &["leader.stand"],
+            ),
+            (
+                "[leader]\nwaypoints_m = [[0.0, 0.0], [0.3, 0.0], [0.3, 0.3]]",
+                &["leader.waypoints_m", "turning radius"],
+            ),
+            ("[leader]\nspeed_m_s = 0.2", &["leader.waypoints_m", "absent"]),
+            ("[emulator]\ncommand_latency_ms = [200.0, 100.0]", &["emulator.command_latency_ms"]),
+            ("[emulator]\nwheel_gain = [0.1, 1.0]", &["emulator.wheel_gain", "0.5–1.5"]),
+            (
+                "[base]\nport = \"/dev/ttyUSB0\"\n[ears]\nsource = \"virtual\"\n[leader]\nspace_m = [20.0, 10.0]\n[emulator]\nsip_ms = 100",
+                &["emulator", "only with base.port"],
+            ),
+            (
+                "[ears]\nsource = \"virtual\"\n[leader]\nspace_m = [10.0, 10.0]",
+                &["leader.space_m", "at least [14.02, 6.52]"],
+            ),
+        ] {
+            let e = err(text);
+            for n in needles {
+                assert!(e.contains(n), "{text}: {e:?} lacks {n:?}");
+            }
+        }
     }
 
     /// `[ears] cues`: the paper's inputs with the tone (the default signal), the sub-band

@@ -49,6 +49,9 @@ pub struct Dynamics {
     /// Each packet received takes effect after a delay drawn uniformly from this range, s
     /// (in order: never before the one received before it).
     pub command_latency_s: (f64, f64),
+    /// Its SIPs report no odometry: the pose fields stay at zero (a base without
+    /// encoders), whatever it does.
+    pub no_odometry: bool,
 }
 
 impl Default for Dynamics {
@@ -57,6 +60,7 @@ impl Default for Dynamics {
             accel_cap_m_s2: None,
             rot_accel_cap_deg_s2: None,
             command_latency_s: (0.0, 0.0),
+            no_odometry: false,
         }
     }
 }
@@ -596,7 +600,18 @@ impl Robot {
             |m: f64| ((m * 1000.0 / p.dist_conv_mm).round() as i64).rem_euclid(32768) as u16;
         let turn = i64::from(p.angle_units_per_turn);
         let th_units = (self.odom.yaw_rad / p.angle_conv_rad()).round() as i64;
-        let mut th = th_units.rem_euclid(turn);
+        let mut th = if self.cfg.dynamics.no_odometry {
+            0
+        } else {
+            th_units.rem_euclid(turn)
+        };
+        let to_units = |m: f64| {
+            if self.cfg.dynamics.no_odometry {
+                0
+            } else {
+                to_units(m)
+            }
+        };
         if self.cfg.signed_heading && th >= turn / 2 {
             th -= turn;
         }
