@@ -202,6 +202,9 @@ pub struct RawEmulator {
     pub wheel_gain: Option<[f64; 2]>,
     /// SIP period, ms.
     pub sip_ms: Option<u64>,
+    /// Wheel slip [left, right]: the share of each wheel's turning that does not move
+    /// the robot (odometry drifts).
+    pub wheel_slip: Option<[f64; 2]>,
     /// The SIPs report odometry (false: their pose stays at zero).
     pub odometry: Option<bool>,
 }

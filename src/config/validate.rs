@@ -986,6 +986,17 @@ impl Config {
             }
             None => (1.0, 1.0),
         };
+        let wheel_slip = match em.wheel_slip {
+            Some([l, r]) if (0.0..=0.5).contains(&l) && (0.0..=0.5).contains(&r) => (l, r),
+            Some([l, r]) => {
+                return Err(range(
+                    "emulator.wheel_slip",
+                    format!("[{l}, {r}]"),
+                    "[left, right], each 0–0.5",
+                ))
+            }
+            None => (0.0, 0.0),
+        };
         let emulator = EmulatorConfig {
             dynamics: earshot_sim::robot::Dynamics {
                 accel_cap_m_s2: check(
@@ -1006,6 +1017,7 @@ impl Config {
                 )?,
                 command_latency_s: latency,
                 no_odometry: em.odometry == Some(false),
+                wheel_slip,
             },
             wheel_gain,
             sip_s: check(path, "emulator.sip_ms", em.sip_ms, 20, 1000, "ms")?.unwrap_or(100) as f64

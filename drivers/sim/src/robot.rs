@@ -52,6 +52,9 @@ pub struct Dynamics {
     /// Its SIPs report no odometry: the pose fields stay at zero (a base without
     /// encoders), whatever it does.
     pub no_odometry: bool,
+    /// Wheel slip (left, right): the share of each wheel's turning that does not move
+    /// the robot. The encoders count it all, so odometry drifts from the truth.
+    pub wheel_slip: (f64, f64),
 }
 
 impl Default for Dynamics {
@@ -61,6 +64,7 @@ impl Default for Dynamics {
             rot_accel_cap_deg_s2: None,
             command_latency_s: (0.0, 0.0),
             no_odometry: false,
+            wheel_slip: (0.0, 0.0),
         }
     }
 }
@@ -584,7 +588,15 @@ impl Robot {
             }
         }
         self.wheel_speeds = (l, r);
-        for pose in [&mut self.truth, &mut self.odom] {
+        // The ground moves by what the wheels did not slip; the encoders count it all.
+        let (sl, sr) = self.cfg.dynamics.wheel_slip;
+        let (lg, rg) = (l * (1.0 - sl), r * (1.0 - sr));
+        let ground = if self.against_wall != 0 {
+            (0.0, (rg - lg) / (2.0 * half_track_mm))
+        } else {
+            ((lg + rg) / 2000.0, (rg - lg) / (2.0 * half_track_mm))
+        };
+        for (pose, (v_m, w)) in [(&mut self.truth, ground), (&mut self.odom, (v_m, w))] {
             // Midpoint integration: exact for constant v, w over a step to second order.
             let mid = pose.yaw_rad + w * dt / 2.0;
             pose.x_m += v_m * mid.cos() * dt;
@@ -729,6 +741,37 @@ mod tests {
         r.advance_to(3.0);
         assert!((r.snapshot().truth.x_m - 0.30).abs() < 1e-3);
         assert_eq!(r.snapshot().linear_m_s, 0.0);
+    }
+
+    /// Slip moves the ground less than the wheels turn, and the encoders count the
+    /// turning: 2 % slip on the right wheel drifts the odometry's heading and position
+    /// from the truth; none keeps them equal.
+    #[test]
+    fn wheel_slip_drifts_the_odometry_from_the_truth() {
+        let drive = |slip: (f64, f64)| {
+            let mut r = open_robot();
+            r.set_dynamics(Dynamics {
+                wheel_slip: slip,
+                ..Default::default()
+            });
+            r.handle(&Command::Vel(300).to_packet(), 0.0);
+            for k in 1..=10 {
+                r.handle(&Command::Pulse.to_packet(), k as f64);
+            }
+            r.snapshot()
+        };
+        let clean = drive((0.0, 0.0));
+        assert_eq!(clean.truth, clean.odometry);
+        let s = drive((0.0, 0.02));
+        // The odometry drives straight; the truth curves right (the right wheel slips) and
+        // covers 1 % less ground.
+        assert!(s.odometry.yaw_rad.abs() < 1e-12 && s.odometry.y_m.abs() < 1e-9);
+        assert!(
+            s.truth.yaw_rad < -0.01 && s.truth.y_m < -0.01,
+            "{:?}",
+            s.truth
+        );
+        assert!((s.truth.x_m - 0.99 * s.odometry.x_m).abs() < 0.02, "{s:?}");
     }
 
     /// An acceleration cap holds whatever SETA says: 0.1 m/s² takes 3 s to 0.3 m/s.
