@@ -1,6 +1,7 @@
 //! Issue 16: a virtual leader for a real base, in real time. The base is the emulator with
 //! harder dynamics than a model robot's (acceleration caps, a 100–200 ms command latency,
-//! a 3 % slow wheel, SIPs at 10 Hz), over a pseudo-terminal and over TCP; the leader and
+//! a 3 % slow wheel, SIPs at 10 Hz; over the pty also 2 % slip on that wheel), over a
+//! pseudo-terminal and over TCP; the leader and
 //! the ears are the simulated world's, heard at the base's odometry. A blank robot
 //! explores, trains and follows for one lap of the shipped course (about two minutes of
 //! real time each; the two run side by side). And the mistakes: `--fast` on a real base, a
@@ -92,9 +93,10 @@ fn over_a_pty_a_blank_robot_explores_trains_and_follows_the_virtual_leader() {
     let dir = tmp("pty");
     let out = run(&dir, &config(), &["--duration", SECONDS]);
     let s = check(&out, &dir, true);
-    // The emulator reports its true pose: the drift is measured (its wheels do not slip,
-    // so it stays small).
-    assert!(s["odometry_drift_m"].as_f64().unwrap() < 0.05, "{s}");
+    // The emulator reports its true pose: the drift its slipping wheel causes is measured,
+    // and the world heard the follower where odometry, not the truth, put it.
+    let drift = s["odometry_drift_m"].as_f64().unwrap();
+    assert!(drift > 0.02 && drift < 2.0, "{s}");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("virtual leader: starts 1.88 m ahead"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
