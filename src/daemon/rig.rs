@@ -378,7 +378,9 @@ pub async fn virtual_leader(
     let feed = world.clone();
     let runtime = assemble(lcfg, ocfg, ears, norm, client, clock)
         .hear_cues(&cfg.ears.cues, settings.band_hz)?
-        .feed_odometry(Box::new(move |pose| feed.set_odometry(pose)));
+        .feed_odometry(Box::new(move |pose, session| {
+            feed.set_odometry_in_session(pose, session)
+        }));
     Ok(VirtualRig {
         world,
         runtime,

@@ -83,7 +83,7 @@ pub struct Runtime {
     normalizer: Normalizer,
     /// Told the base's odometric pose from the latest SIP before the ears are heard (a
     /// virtual leader's world hears the follower there).
-    odometry_sink: Option<Box<dyn FnMut(earshot_base::Pose2) + Send>>,
+    odometry_sink: Option<Box<dyn FnMut(earshot_base::Pose2, u32) + Send>>,
     /// SIPs the sink has been told of.
     odometry_sips: u64,
     /// The cue meters and the cues they give, when `[ears] cues` asks for any.
@@ -184,9 +184,9 @@ impl Runtime {
         Ok(self)
     }
 
-    /// Tells `sink` the base's odometric pose from each new SIP, before the ears are
-    /// heard at that tick.
-    pub fn feed_odometry(mut self, sink: Box<dyn FnMut(earshot_base::Pose2) + Send>) -> Self {
+    /// Tells `sink` the base's odometric pose from each new SIP, and the link session it
+    /// came in, before the ears are heard at that tick.
+    pub fn feed_odometry(mut self, sink: Box<dyn FnMut(earshot_base::Pose2, u32) + Send>) -> Self {
         self.odometry_sink = Some(sink);
         self
     }
@@ -497,10 +497,10 @@ impl Runtime {
     /// the ears, the link, the tick, then a job that finished.
     async fn step(&mut self, late_ms: f64) -> Result<TickRecord> {
         if let Some(sink) = &mut self.odometry_sink {
-            let robot = self.client.status().robot;
-            if robot.sips > self.odometry_sips {
-                self.odometry_sips = robot.sips;
-                sink(robot.pose);
+            let status = self.client.status();
+            if status.robot.sips != self.odometry_sips {
+                self.odometry_sips = status.robot.sips;
+                sink(status.robot.pose, status.sessions);
             }
         }
         let frames = self.ears.poll().context("the ears failed")?;

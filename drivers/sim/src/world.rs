@@ -363,6 +363,8 @@ struct Odometry {
     now: Pose2,
     /// Poses fed.
     fed: u64,
+    /// The link session the anchor was made in.
+    session: Option<u32>,
 }
 
 /// A virtual leader for a real base: the leader, its signal and the room as the simulated
@@ -413,6 +415,7 @@ impl VirtualWorld {
                 first: None,
                 now: start,
                 fed: 0,
+                session: None,
             })),
             epoch: Instant::now(),
         })
@@ -433,6 +436,21 @@ impl VirtualWorld {
         let first = *o.first.get_or_insert(odom);
         o.now = compose(o.start, relative(first, odom));
         o.fed += 1;
+    }
+
+    /// [`VirtualWorld::set_odometry`] from link session `session`: a new session (a
+    /// reconnect, after which a base may count its odometry from zero again) re-anchors
+    /// the odometry where the follower was, so the world's follower does not jump.
+    pub fn set_odometry_in_session(&self, odom: Pose2, session: u32) {
+        {
+            let mut o = self.odometry();
+            if o.session.is_some_and(|s| s != session) {
+                o.start = o.now;
+                o.first = None;
+            }
+            o.session = Some(session);
+        }
+        self.set_odometry(odom);
     }
 
     /// Odometric poses fed so far.
@@ -738,6 +756,23 @@ mod tests {
         let l = w.to_odom(l0).unwrap();
         assert!(near(l, pose(5.0, 3.5, -90.0)), "{l:?}");
         assert_eq!(w.odometry_fed(), 2);
+    }
+
+    /// After a reconnect the base may count from zero again: the new session's first
+    /// odometry is anchored where the follower was, and it moves on from there.
+    #[tokio::test(start_paused = true)]
+    async fn a_new_session_re_anchors_the_odometry_where_the_follower_was() {
+        let w = VirtualWorld::new(WorldConfig::default()).unwrap();
+        let start = w.follower_pose();
+        w.set_odometry_in_session(pose(0.0, 0.0, 0.0), 1);
+        w.set_odometry_in_session(pose(1.0, 0.0, 0.0), 1);
+        let was = w.follower_pose();
+        assert!(near(was, pose(start.x_m + 1.0, start.y_m, 0.0)), "{was:?}");
+        // Session 2 starts counting at zero again: no jump, then the motion adds on.
+        w.set_odometry_in_session(pose(0.0, 0.0, 0.0), 2);
+        assert!(near(w.follower_pose(), was), "{:?}", w.follower_pose());
+        w.set_odometry_in_session(pose(0.5, 0.0, 0.0), 2);
+        assert!(near(w.follower_pose(), pose(was.x_m + 0.5, was.y_m, 0.0)));
     }
 
     /// What the virtual world's ears hear is the acoustics at the odometric pose: the same
