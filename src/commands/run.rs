@@ -415,6 +415,9 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let criteria = crate::core::metrics::Criteria::default();
     let start = tokio::time::Instant::now();
     let mut ticker = Ticker::new(cfg.run.tick).on_signal();
+    if !opts.fast {
+        ticker = ticker.precise();
+    }
     // A duration too long for a `Duration` (or infinite: a robot's daemon) has no end.
     if let Ok(d) = Duration::try_from_secs_f64(duration) {
         ticker = ticker.until(d);

@@ -48,7 +48,14 @@ pub struct Ticker {
     interval: Interval,
     end: Option<Instant>,
     signal: Option<Pin<Box<dyn Future<Output = ()> + Send>>>,
+    /// Real time only: the next tick's due time, woken for [`PRECISE_EARLY`] ahead and
+    /// slept out on the thread (see [`Ticker::precise`]).
+    precise: Option<(Duration, Instant)>,
 }
+
+/// How early a precise ticker wakes on tokio's timer before it sleeps the rest on the
+/// thread: more than the timer wheel's millisecond and a wake-up.
+pub const PRECISE_EARLY: Duration = Duration::from_micros(2500);
 
 impl Ticker {
     /// A ticker every `tick`, with no end.
@@ -59,7 +66,42 @@ impl Ticker {
             interval,
             end: None,
             signal: None,
+            precise: None,
         }
+    }
+
+    /// Ticks on time to a fraction of a millisecond, for real time only (a paused clock
+    /// does not move while the thread sleeps): tokio's timer fires on whole milliseconds
+    /// and late by a wake-up, so the ticker wakes [`PRECISE_EARLY`] ahead and sleeps the
+    /// rest on the thread (a high-resolution sleep; at most that long a tick, the worker
+    /// blocked). The schedule is the interval's: start, then every tick, missed ones
+    /// skipped.
+    pub fn precise(mut self) -> Self {
+        let tick = self.interval.period();
+        self.precise = Some((tick, Instant::now()));
+        self
+    }
+
+    async fn precise_tick(&mut self) -> Instant {
+        let Some((tick, due)) = self.precise else {
+            return self.interval.tick().await;
+        };
+        if let Some(wake) = due.checked_sub(PRECISE_EARLY) {
+            tokio::time::sleep_until(wake).await;
+        }
+        let now = Instant::now();
+        if now < due {
+            std::thread::sleep(due - now);
+        }
+        // The next due time: the next of start + k·tick after now (missed ticks skipped).
+        let now = Instant::now();
+        let mut next = due + tick;
+        if next <= now {
+            let behind = (now - next).as_nanos() / tick.as_nanos().max(1) + 1;
+            next += tick * u32::try_from(behind).unwrap_or(u32::MAX);
+        }
+        self.precise = Some((tick, next));
+        due
     }
 
     /// Ends after `d` from now (an infinite or huge `d` never ends).
@@ -79,12 +121,19 @@ impl Ticker {
         if self.end.is_some_and(|e| Instant::now() >= e) {
             return Event::Shutdown(Stop::Elapsed);
         }
-        let due = match &mut self.signal {
-            Some(sig) => tokio::select! {
-                due = self.interval.tick() => due,
-                _ = sig.as_mut() => return Event::Shutdown(Stop::Signal),
-            },
-            None => self.interval.tick().await,
+        let due = match self.signal.take() {
+            Some(mut sig) => {
+                let r = tokio::select! {
+                    due = self.precise_tick() => Some(due),
+                    _ = sig.as_mut() => None,
+                };
+                self.signal = Some(sig);
+                match r {
+                    Some(due) => due,
+                    None => return Event::Shutdown(Stop::Signal),
+                }
+            }
+            None => self.precise_tick().await,
         };
         Event::Tick {
             late_ms: (Instant::now() - due).as_secs_f64() * 1000.0,
@@ -112,5 +161,39 @@ pub async fn shutdown_signal() {
     #[cfg(not(unix))]
     {
         let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn late(e: Event) -> f64 {
+        match e {
+            Event::Tick { late_ms } => late_ms,
+            _ => panic!("not a tick"),
+        }
+    }
+
+    /// The precise ticker keeps the interval's schedule in real time: the first tick at
+    /// once, each later one never before start + k·tick; a stall's missed tick fires at
+    /// once and says how late it is, then the schedule skips to the next multiple (no
+    /// burst of catch-up ticks), as the interval's `Skip` does.
+    #[tokio::test]
+    async fn the_precise_ticker_keeps_the_schedule_and_skips_missed_ticks() {
+        let tick = Duration::from_millis(50);
+        let start = std::time::Instant::now();
+        let mut t = Ticker::new(tick).precise();
+        late(t.next().await);
+        late(t.next().await);
+        assert!(start.elapsed() >= tick, "{:?}", start.elapsed());
+        // Stall from ~50 ms to ~180 ms: the tick due at 100 ms is missed, 150 ms too.
+        std::thread::sleep(Duration::from_millis(130));
+        let l = late(t.next().await);
+        assert!(l >= 75.0, "the missed tick says it is {l} ms late");
+        let l = late(t.next().await);
+        let at = start.elapsed();
+        assert!(at >= 4 * tick, "the next multiple, 200 ms, not 150: {at:?}");
+        assert!(l < 50.0, "{l} ms late");
     }
 }
