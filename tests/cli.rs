@@ -25,7 +25,9 @@ fn json(text: &str) -> serde_json::Value {
 
 #[test]
 fn probe_json_against_the_builtin_emulator() {
-    let (code, out, err) = run(&["probe", "--base", "emulator", "--seconds", "1", "--json"]);
+    // Three seconds: the rate counts whole SIPs over the window, and over one second a
+    // window that ends just before the tenth reads 9/1.0004 s = 8.996 Hz.
+    let (code, out, err) = run(&["probe", "--base", "emulator", "--seconds", "3", "--json"]);
     assert_eq!(code, 0, "{err}");
     let v = json(&out);
     for key in [
@@ -49,7 +51,7 @@ fn probe_json_against_the_builtin_emulator() {
     assert_eq!(v["checksum_errors"], 0);
     let hz = v["sip_hz"].as_f64().unwrap();
     assert!((hz - 10.0).abs() < 1.0, "SIP rate {hz}");
-    assert!(v["sips"].as_u64().unwrap() >= 9);
+    assert!(v["sips"].as_u64().unwrap() >= 28);
     assert_eq!(v["motors_enabled"], false, "probe never enables the motors");
 }
 
