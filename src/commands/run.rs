@@ -178,21 +178,7 @@ fn announce_virtual_leader(settings: &Settings, opts: &RunOptions) -> Result<()>
     let cfg = &settings.config;
     let w = world_config(settings);
     let leader = earshot_sim::Leader::new(w.leader.clone())?;
-    let start = match w.follower_start {
-        Some((x, y, yaw)) => earshot_base::Pose2 {
-            x_m: x,
-            y_m: y,
-            yaw_rad: yaw.to_radians(),
-        },
-        None => {
-            let p = leader.pose();
-            earshot_base::Pose2 {
-                x_m: p.x_m - w.formation_distance_m * p.yaw_rad.cos(),
-                y_m: p.y_m - w.formation_distance_m * p.yaw_rad.sin(),
-                yaw_rad: p.yaw_rad,
-            }
-        }
-    };
+    let start = earshot_sim::world::follower_start(&w, &leader);
     let rel = earshot_sim::relative(start, leader.pose());
     let (nx, ny) = crate::config::space_needed(&w.leader);
     eprintln!(

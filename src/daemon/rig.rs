@@ -286,26 +286,13 @@ pub async fn sim(
         }
     };
     let client = Client::connect(cfg.base.client_config(endpoint)).await?;
-    // The simulated ears' own scale: 1.0 at the on-axis level 0.5 m from the leader.
-    let norm = settings.normalizer(world.acoustics().source_level_db + 6.02);
-    let band = settings.band_hz;
-    let ears = Ears::new(
+    let runtime = simulated_loop(
+        settings,
         sim_pcm(cfg, &world),
-        BandConfig {
-            band_low_hz: band.0,
-            band_high_hz: band.1,
-            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
-        },
+        world.acoustics(),
+        client,
+        clock,
     )?;
-    // What the ears hear of a leader dead ahead at range r: the governor and the observer
-    // are set from it, so they must know the ears' own pattern (omni ears hear 2.5 dB more
-    // than cardioids aimed ±60°, and would otherwise stop 1.3 m short) and the room's
-    // reverberant field.
-    let acoustics = world.acoustics();
-    let level_at = move |r: f64| norm.level(acoustics.level_ahead_db(r));
-    let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
-    let runtime = assemble(lcfg, ocfg, ears, norm, client, clock)
-        .hear_cues(&cfg.ears.cues, settings.band_hz)?;
     Ok(SimRig {
         world,
         runtime,
@@ -361,32 +348,53 @@ pub async fn virtual_leader(
             (base.client, emu, pty)
         }
     };
-    // The simulated ears' own scale, as in the simulated world.
-    let norm = settings.normalizer(world.acoustics().source_level_db + 6.02);
-    let band = settings.band_hz;
-    let ears = Ears::new(
-        Box::new(world.ears()),
-        BandConfig {
-            band_low_hz: band.0,
-            band_high_hz: band.1,
-            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
-        },
-    )?;
-    let acoustics = world.acoustics();
-    let level_at = move |r: f64| norm.level(acoustics.level_ahead_db(r));
-    let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
     let feed = world.clone();
-    let runtime = assemble(lcfg, ocfg, ears, norm, client, clock)
-        .hear_cues(&cfg.ears.cues, settings.band_hz)?
-        .feed_odometry(Box::new(move |pose, session| {
-            feed.set_odometry_in_session(pose, session)
-        }));
+    let runtime = simulated_loop(
+        settings,
+        Box::new(world.ears()),
+        world.acoustics(),
+        client,
+        clock,
+    )?
+    .feed_odometry(Box::new(move |pose, session| {
+        feed.set_odometry_in_session(pose, session)
+    }));
     Ok(VirtualRig {
         world,
         runtime,
         emulator,
         pty,
     })
+}
+
+/// The loop over simulated ears (the simulated world's or a virtual leader's) through the
+/// real FFT path, on their own scale, with the governor and the observer set from what
+/// they hear of a leader dead ahead.
+fn simulated_loop(
+    settings: &Settings,
+    pcm: Box<dyn PcmSource>,
+    acoustics: earshot_sim::AcousticConfig,
+    client: Client,
+    clock: Clock,
+) -> Result<Runtime> {
+    // The simulated ears' own scale: 1.0 at the on-axis level 0.5 m from the leader.
+    let norm = settings.normalizer(acoustics.source_level_db + 6.02);
+    let band = settings.band_hz;
+    let ears = Ears::new(
+        pcm,
+        BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
+        },
+    )?;
+    // What the ears hear of a leader dead ahead at range r: the governor and the observer
+    // are set from it, so they must know the ears' own pattern (omni ears hear 2.5 dB more
+    // than cardioids aimed ±60°, and would otherwise stop 1.3 m short) and the room's
+    // reverberant field.
+    let level_at = move |r: f64| norm.level(acoustics.level_ahead_db(r));
+    let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
+    assemble(lcfg, ocfg, ears, norm, client, clock).hear_cues(&settings.config.ears.cues, band)
 }
 
 fn assemble(

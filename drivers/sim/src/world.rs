@@ -117,6 +117,21 @@ struct State {
 }
 
 impl State {
+    /// The leader at its start, the follower at `start`, the schedule in time order.
+    fn new(cfg: &WorldConfig, leader: Leader, start: Pose2) -> State {
+        let mut schedule = cfg.schedule.clone();
+        schedule.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        State {
+            last_leader: leader.pose(),
+            leader,
+            acoustics: Acoustics::new(cfg.acoustics.clone()),
+            wait_s: cfg.leader_wait_s.max(0.0),
+            last_follower: start,
+            pending: schedule.into(),
+            applied: Vec::new(),
+        }
+    }
+
     /// `frames` frames from the current world time, the follower gliding from where it was
     /// last heard to `follower_now`, the leader waiting then driving; a scheduled change is
     /// handed to `apply` at its exact sample.
@@ -167,7 +182,7 @@ impl State {
 
 /// The follower's start pose for `cfg`: as given, else `formation_distance_m` behind the
 /// leader's start, facing its way.
-fn follower_start(cfg: &WorldConfig, leader: &Leader) -> Pose2 {
+pub fn follower_start(cfg: &WorldConfig, leader: &Leader) -> Pose2 {
     match cfg.follower_start {
         Some((x, y, yaw)) => Pose2 {
             x_m: x,
@@ -205,17 +220,7 @@ impl World {
         // In a room the walls stop the robot: it cannot drive out of what it hears.
         robot.walls = cfg.acoustics.room.map(|r| r.extent());
         let emulator = Emulator::new(robot, seed);
-        let mut schedule = cfg.schedule.clone();
-        schedule.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-        let state = State {
-            last_leader: leader.pose(),
-            leader,
-            acoustics: Acoustics::new(cfg.acoustics.clone()),
-            wait_s: cfg.leader_wait_s.max(0.0),
-            last_follower: start,
-            pending: schedule.into(),
-            applied: Vec::new(),
-        };
+        let state = State::new(&cfg, leader, start);
         Ok(World {
             ears_stalled: Arc::default(),
             state: Arc::new(Mutex::new(state)),
@@ -397,17 +402,7 @@ impl VirtualWorld {
         }
         let leader = Leader::new(cfg.leader.clone())?;
         let start = follower_start(&cfg, &leader);
-        let mut schedule = cfg.schedule.clone();
-        schedule.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-        let state = State {
-            last_leader: leader.pose(),
-            leader,
-            acoustics: Acoustics::new(cfg.acoustics.clone()),
-            wait_s: cfg.leader_wait_s.max(0.0),
-            last_follower: start,
-            pending: schedule.into(),
-            applied: Vec::new(),
-        };
+        let state = State::new(&cfg, leader, start);
         Ok(VirtualWorld {
             state: Arc::new(Mutex::new(state)),
             odom: Arc::new(Mutex::new(Odometry {
