@@ -110,8 +110,26 @@ impl Ticker {
         self
     }
 
-    /// Also ends on SIGINT or SIGTERM.
+    /// Also ends on SIGINT or SIGTERM. The handlers are installed here, not when the
+    /// ticker first waits: a tick that is due at once returns without polling them, and a
+    /// signal in that gap would kill the process instead of ending the run.
     pub fn on_signal(mut self) -> Self {
+        #[cfg(unix)]
+        {
+            use tokio::signal::unix::{signal, SignalKind};
+            if let (Ok(mut int), Ok(mut term)) = (
+                signal(SignalKind::interrupt()),
+                signal(SignalKind::terminate()),
+            ) {
+                self.signal = Some(Box::pin(async move {
+                    tokio::select! {
+                        _ = int.recv() => {}
+                        _ = term.recv() => {}
+                    }
+                }));
+                return self;
+            }
+        }
         self.signal = Some(Box::pin(shutdown_signal()));
         self
     }
