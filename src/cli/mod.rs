@@ -270,6 +270,11 @@ pub enum Cmd {
         /// "virtual"`: the robot will drive).
         #[arg(long)]
         yes: bool,
+        /// Serve the run's channels live over the Foxglove WebSocket protocol, on
+        /// 127.0.0.1:8765 or the HOST:PORT given (port 0: any free port).
+        #[arg(long, value_name = "HOST:PORT", num_args = 0..=1,
+              default_missing_value = "127.0.0.1:8765")]
+        live: Option<std::net::SocketAddr>,
     },
     /// The paper's experiment (section 8.7) in virtual time: each controller follows the
     /// leader round the two-lap course and is measured the same way.

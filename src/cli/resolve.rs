@@ -520,6 +520,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             blank,
             train_load,
             yes,
+            live,
         } => {
             let mut o = Overridden::load(config.as_deref())?;
             let w = o.raw.world.get_or_insert_with(Default::default);
@@ -576,6 +577,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                     blank,
                     train_load,
                     yes,
+                    live,
                 },
             }
         }

@@ -418,8 +418,17 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
     let mut explore_ticks = 0usize;
     let mut wall_ticks = 0usize;
     let start = tokio::time::Instant::now();
+    let mut channels = match &opts.plot_dir {
+        Some(dir) => Some(open_channels(settings, dir, who, opts.seed)?),
+        None => None,
+    };
+    let scene = crate::daemon::scene::Scene::Sim(world.clone());
     let mut ticker = Ticker::new(cfg.run.tick).until(duration);
     rt.drive(&mut ticker, |rt, rec| {
+        if let Some(ch) = &mut channels {
+            ch.tick(&scene.frame(rt, rec, &rt.controller_name()))?;
+            ch.catch_up(rec.t, &rt.events, rt.trained())?;
+        }
         if rt.phase() == Phase::Exploring && rt.trained().is_empty() && who.learns() {
             explore_ticks += 1;
         }
@@ -440,6 +449,9 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         })
     })
     .await?;
+    if let Some(ch) = channels {
+        ch.finish()?;
+    }
     let c = Criteria::default();
     let mut fig = figures(&ticks, &c, wait_s);
     fig.explore_ticks = explore_ticks;
@@ -471,6 +483,32 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
     };
     rt.shutdown().await.context("closing the simulated robot")?;
     Ok((row, trace))
+}
+
+/// `<controller>-run.mcap` in `dir`: the run's channels, as `earshot run` records them.
+fn open_channels(
+    settings: &Settings,
+    dir: &std::path::Path,
+    who: Who,
+    seed: u64,
+) -> Result<crate::daemon::channels::Channels> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let stem = format!("{}-run", who.name());
+    // A second course into the same folder replaces the file, as it does the plots.
+    let path = dir.join(format!("{stem}.mcap"));
+    if path.exists() {
+        std::fs::remove_file(&path)
+            .with_context(|| format!("cannot replace {}", path.display()))?;
+    }
+    let mut c = crate::daemon::channels::ChannelsConfig::for_run(
+        settings,
+        (dir, &stem),
+        ("sim-p3dx", who.name()),
+        crate::daemon::channels::WORLD_FRAME,
+        0,
+    );
+    c.metadata.insert("seed".into(), seed.to_string());
+    crate::daemon::channels::Channels::open(c)
 }
 
 /// Writes `<controller>-distance-heading.png`, `<controller>-trajectories.png`, the

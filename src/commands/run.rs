@@ -17,6 +17,7 @@ use crate::core::lifecycle::{LifeEvent, Phase};
 use crate::daemon::event::Ticker;
 use crate::daemon::rig::{self, Clock};
 use crate::daemon::runtime::Flow;
+use crate::daemon::scene::Scene;
 use crate::daemon::sinks::{max_rss_mb, Lateness, Notify, RotatingLog};
 use crate::daemon::trainer::spawn_train_load;
 use crate::store::library::Library;
@@ -94,6 +95,8 @@ pub struct RunOptions {
     pub train_load: bool,
     /// Start a virtual leader on a real robot without asking.
     pub yes: bool,
+    /// Serve the live view (Foxglove WebSocket) here.
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// What the loop keeps of a run while it goes.
@@ -120,56 +123,32 @@ struct Tally {
 /// stops: the base reports no odometry, and the world would hear the follower stand still.
 const FROZEN_ODOMETRY_TICKS: u64 = 50;
 
-/// What the run knows of the world beyond the robot's own sensors.
-enum Scene {
-    /// The simulated world (its emulated robot, the leader, the ears).
-    Sim(earshot_sim::World),
-    /// A virtual leader heard at the base's odometry; the built-in emulator when it is
-    /// the base (its true pose).
-    Virtual(earshot_sim::VirtualWorld, Option<earshot_sim::Emulator>),
-    /// A robot and a sound card: nothing beyond them.
-    Robot,
-}
-
-impl Scene {
-    /// The leader and the follower, in the frame the figures and plots use: the world's
-    /// in simulation; for a virtual leader the base's `odom` frame, the follower where the
-    /// acoustic world hears it (its odometry).
-    fn poses(&self) -> Option<(earshot_base::Pose2, earshot_base::Pose2)> {
-        match self {
-            Scene::Sim(w) => Some((w.leader_pose(), w.follower_pose())),
-            Scene::Virtual(w, _) => {
-                Some((w.to_odom(w.leader_pose())?, w.to_odom(w.follower_pose())?))
-            }
-            Scene::Robot => None,
-        }
-    }
-
-    /// The robot's true pose, where the base reports one (the emulator's), in the frame
-    /// its odometry started in: so odometry minus truth is the drift.
-    fn truth(&self) -> Option<earshot_base::Pose2> {
-        let e = self.emulator()?;
-        let start = e.with_robot(|r| r.config().start);
-        Some(earshot_sim::relative(start, e.snapshot().truth))
-    }
-
-    /// The leader, when there is one to know.
-    fn leader(&self) -> Option<earshot_sim::Leader> {
-        match self {
-            Scene::Sim(w) => Some(w.leader()),
-            Scene::Virtual(w, _) => Some(w.leader()),
-            Scene::Robot => None,
-        }
-    }
-
-    /// The built-in emulator, when it is the base.
-    fn emulator(&self) -> Option<&earshot_sim::Emulator> {
-        match self {
-            Scene::Sim(w) => Some(w.emulator()),
-            Scene::Virtual(_, e) => e.as_ref(),
-            Scene::Robot => None,
-        }
-    }
+/// The run's MCAP log (`run.mcap`) and, when asked for, the live view.
+fn open_channels(
+    settings: &Settings,
+    opts: &RunOptions,
+    dir: &std::path::Path,
+    robot: &str,
+    world: &Scene,
+) -> Result<crate::daemon::channels::Channels> {
+    let cfg = &settings.config;
+    // Virtual time is the run's own; a real-time run is stamped with the wall clock.
+    let origin_ns = if opts.fast {
+        0
+    } else {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    };
+    let mut c = crate::daemon::channels::ChannelsConfig::for_run(
+        settings,
+        (dir, "run"),
+        (robot, cfg.learning.kind.name()),
+        world.frame_id(),
+        origin_ns,
+    );
+    c.live = opts.live;
+    crate::daemon::channels::Channels::open(c)
 }
 
 /// Says where the virtual leader starts and what space its course needs, before anything
@@ -382,6 +361,13 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 .unwrap_or_default()
         );
     }
+    let mut channels = open_channels(settings, opts, &dir, &robot, &world)?;
+    if let Some(a) = channels.live_addr() {
+        tracing::info!("live view on ws://{a} (Foxglove: Open connection → Foxglove WebSocket)");
+        if !opts.json {
+            eprintln!("live view: ws://{a}");
+        }
+    }
     let events_path = dir.join("events.jsonl");
     let mut events_file = std::io::BufWriter::new(crate::daemon::sinks::create_new(&events_path)?);
     let mut tally = Tally {
@@ -489,6 +475,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 opt(truth.map(|p| p.y_m), 4),
                 opt(truth.map(|p| p.yaw_rad), 5),
             ))?;
+            channels.tick(&world.frame(rt, rec, &rt.controller_name()))?;
+            channels.catch_up(rec.t, &rt.events, rt.trained())?;
             let (lost, gaps) = rt.ear_losses();
             if lost > tally.overruns {
                 tracing::warn!(
@@ -544,6 +532,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     for e in &rt.events[tally.logged_events..] {
         writeln!(events_file, "{}", serde_json::to_string(e)?)?;
     }
+    channels.catch_up(end_t, &rt.events, rt.trained())?;
+    channels.finish()?;
     events_file.flush()?;
     events_file.get_ref().sync_all()?;
     memory_log.finish()?;

@@ -92,6 +92,8 @@ pub struct RunConfig {
     pub memory_file_max_bytes: u64,
     /// Telemetry file rotation size, bytes.
     pub telemetry_file_max_bytes: u64,
+    /// MCAP log rotation size, bytes.
+    pub mcap_file_max_bytes: u64,
     /// Rotated files of each stream kept per run.
     pub rotated_files_keep: u32,
     /// Smallest one-ear step taken as an ear fault, dB (0: off).
@@ -822,6 +824,16 @@ impl Config {
                 "MB",
             )?
             .unwrap_or(64.0)
+                * 1e6) as u64,
+            mcap_file_max_bytes: (check(
+                path,
+                "run.mcap_file_max_mb",
+                r.mcap_file_max_mb,
+                0.01,
+                100_000.0,
+                "MB",
+            )?
+            .unwrap_or(256.0)
                 * 1e6) as u64,
             rotated_files_keep: check(
                 path,

@@ -243,6 +243,47 @@ pub enum LifeEvent {
     },
 }
 
+impl LifeEvent {
+    /// Loop time of the event, s.
+    pub fn t(&self) -> f64 {
+        match self {
+            LifeEvent::Trained { t, .. }
+            | LifeEvent::Insufficient { t, .. }
+            | LifeEvent::EarStep { t, .. }
+            | LifeEvent::Inaudible { t }
+            | LifeEvent::Heard { t }
+            | LifeEvent::WholeMemory { t, .. }
+            | LifeEvent::Kept { t, .. }
+            | LifeEvent::Phase { t, .. }
+            | LifeEvent::Link { t, .. }
+            | LifeEvent::SafetyStop { t, .. }
+            | LifeEvent::EarsStale { t }
+            | LifeEvent::Shutdown { t, .. }
+            | LifeEvent::Alarm { t, .. }
+            | LifeEvent::TrainingStarted { t, .. }
+            | LifeEvent::StartedFrom { t, .. }
+            | LifeEvent::Stored { t, .. }
+            | LifeEvent::Explore { t, .. } => *t,
+        }
+    }
+
+    /// Something an operator should look at: a fault, a loss, a safety stop, an alarm, a
+    /// training that could not run (a log viewer's warning level).
+    pub fn is_warning(&self) -> bool {
+        match self {
+            LifeEvent::Insufficient { .. }
+            | LifeEvent::EarStep { .. }
+            | LifeEvent::Inaudible { .. }
+            | LifeEvent::SafetyStop { .. }
+            | LifeEvent::EarsStale { .. }
+            | LifeEvent::Alarm { .. } => true,
+            LifeEvent::Link { state, .. } => state == "stale" || state == "reconnecting",
+            LifeEvent::Shutdown { reason, .. } => reason.starts_with("failure"),
+            _ => false,
+        }
+    }
+}
+
 /// A training job to run: what to learn from and how. [`TrainJob::run`] is pure; the
 /// daemon decides where it runs.
 #[derive(Debug, Clone)]

@@ -3,8 +3,10 @@
 //! jobs on a worker or in the tick by policy, the rig that assembles the simulated world's
 //! or the robot's parts, and the sinks a run writes to.
 
+pub mod channels;
 pub mod event;
 pub mod rig;
 pub mod runtime;
+pub mod scene;
 pub mod sinks;
 pub mod trainer;

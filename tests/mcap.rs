@@ -1,0 +1,266 @@
+//! run.mcap: read back by the MCAP format's Python reader (an implementation that shares no
+//! code with the writer) against telemetry.csv, the memory, the events and the controller
+//! files; left recoverable by a kill -9; rotated into complete files; written by `course
+//! --plot` for each controller.
+
+mod peers;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use foxglove::messages::PoseInFrame;
+use prost::Message as _;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("earshot-mcap-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn earshot() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_earshot"))
+}
+
+/// configs/sim.toml with these lines added under their tables (`[table] key = value`).
+fn config_with(dir: &Path, extra: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string("configs/sim.toml").unwrap();
+    for (table, line) in extra {
+        let head = format!("[{table}]\n");
+        let at = text.find(&head).expect("table in configs/sim.toml") + head.len();
+        text.insert_str(at, &format!("{line}\n"));
+    }
+    std::fs::create_dir_all(dir).unwrap();
+    let p = dir.join("config.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Each topic's messages: log time, ns, and the encoded message.
+type Topics = BTreeMap<String, Vec<(u64, Vec<u8>)>>;
+
+/// Every message of an MCAP file, read sequentially; a truncated tail ends the stream
+/// (what `mcap recover` restores). Returns the messages per topic and whether the file
+/// ended cleanly.
+fn messages(path: &Path) -> (Topics, bool) {
+    let bytes = std::fs::read(path).unwrap();
+    let mut out = Topics::new();
+    let stream =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .unwrap();
+    let mut clean = true;
+    for m in stream {
+        match m {
+            Ok(m) => out
+                .entry(m.channel.topic.clone())
+                .or_default()
+                .push((m.log_time, m.data.into_owned())),
+            Err(_) => {
+                clean = false;
+                break;
+            }
+        }
+    }
+    (out, clean)
+}
+
+fn csv_rows(path: &Path) -> Vec<BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(str::to_string))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_events() {
+    let dir = tmp("python");
+    let cfg = config_with(&dir, &[("ears", r#"cues = ["subband", "itd"]"#)]);
+    let out = dir.join("run");
+    let o = earshot()
+        .args(["run", "--fast", "--json", "--blank", "--duration", "150"])
+        .args(["--explore-s", "40", "--leader-wait-s", "60", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .arg("--library")
+        .arg(dir.join("lib"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(summary["retrains"].as_u64().unwrap() >= 1, "{summary}");
+    let check = Command::new(peers::python())
+        .arg(peers::script("check_mcap.py"))
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    eprintln!("{report}");
+    assert_eq!(report["ticks"], summary["ticks"]);
+    assert_eq!(report["memory_matched"], summary["ticks"], "{report}");
+    assert_eq!(report["cues"], serde_json::json!(["subband", "itd"]));
+    assert_eq!(report["attachments"], summary["retrains"]);
+    assert!(report["events"].as_u64().unwrap() >= 3, "{report}");
+    assert_eq!(report["channels"], 8);
+}
+
+#[test]
+fn kill_9_leaves_an_mcap_whose_chunks_hold_all_but_the_last_second() {
+    let dir = tmp("kill");
+    let out = dir.join("run");
+    let mut child = earshot()
+        .args([
+            "run",
+            "--config",
+            "configs/sim.toml",
+            "--blank",
+            "--duration",
+            "120",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .arg("--library")
+        .arg(dir.join("lib"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let telemetry = out.join("telemetry.csv.partial");
+    let t0 = Instant::now();
+    while std::fs::read_to_string(&telemetry)
+        .map(|t| t.lines().count() < 45)
+        .unwrap_or(true)
+    {
+        assert!(t0.elapsed() < Duration::from_secs(60), "no telemetry");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let ticks = csv_rows(&telemetry).len();
+    let bytes = std::fs::read(out.join("run.mcap")).unwrap();
+    // Killed: no summary or footer was written, only the chunks closed so far.
+    assert!(!matches!(mcap::Summary::read(&bytes), Ok(Some(_))));
+    let (msgs, _) = messages(&out.join("run.mcap"));
+    let state = msgs.get("/earshot/state").map_or(0, Vec::len);
+    let poses = msgs.get("/earshot/follower").map_or(0, Vec::len);
+    eprintln!("killed after {ticks} ticks: {state} states, {poses} poses recovered");
+    // A chunk is closed every loop second (10 ticks): at most that and the tick in flight
+    // are lost.
+    assert!(state <= ticks && state + 11 >= ticks, "{state} of {ticks}");
+    assert_eq!(poses, state);
+    // What was recovered is what the telemetry says.
+    let rows = csv_rows(&telemetry);
+    for (i, (_, data)) in msgs["/earshot/follower"].iter().enumerate() {
+        let p = PoseInFrame::decode(data.as_slice()).unwrap();
+        let x = p.pose.unwrap().position.unwrap().x;
+        let want: f64 = rows[i]["follower_x_m"].parse().unwrap();
+        assert!((x - want).abs() < 6e-5, "tick {i}: {x} vs {want}");
+    }
+}
+
+#[test]
+fn mcap_rotates_into_complete_files_that_together_hold_every_tick() {
+    let dir = tmp("rotate");
+    let cfg = config_with(&dir, &[("run", "mcap_file_max_mb = 0.05")]);
+    let out = dir.join("run");
+    let o = earshot()
+        .args([
+            "run",
+            "--fast",
+            "--json",
+            "--blank",
+            "--duration",
+            "25",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .arg("--library")
+        .arg(dir.join("lib"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 3, "{files:?}");
+    assert!(files.iter().all(|f| {
+        let n = f.file_name().unwrap().to_string_lossy();
+        n == "run.mcap" || (n.starts_with("run.") && n.ends_with(".mcap"))
+    }));
+    let mut total = 0;
+    let mut times = Vec::new();
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        let s = mcap::Summary::read(&bytes)
+            .unwrap()
+            .unwrap_or_else(|| panic!("{} has no summary", f.display()));
+        assert!(
+            s.metadata_indexes.iter().any(|m| m.name == "earshot"),
+            "{}: no run metadata",
+            f.display()
+        );
+        let (msgs, clean) = messages(f);
+        assert!(clean, "{} is not a complete MCAP file", f.display());
+        let state = &msgs["/earshot/state"];
+        total += state.len();
+        times.extend(state.iter().map(|m| m.0));
+    }
+    assert_eq!(total as u64, summary["ticks"].as_u64().unwrap());
+    times.sort_unstable();
+    times.dedup();
+    assert_eq!(times.len(), total, "a tick recorded twice");
+}
+
+#[test]
+fn course_plot_writes_each_controllers_run_mcap() {
+    let dir = tmp("course");
+    let o = earshot()
+        .args(["course", "--controller", "classic", "--laps", "1", "--plot"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (msgs, clean) = messages(&dir.join("classic-run.mcap"));
+    assert!(clean);
+    let rows = csv_rows(&dir.join("classic-series.csv"));
+    let poses = &msgs["/earshot/follower"];
+    assert_eq!(poses.len(), rows.len());
+    assert_eq!(msgs["/earshot/state"].len(), rows.len());
+    for (i, (t, data)) in poses.iter().enumerate() {
+        let p = PoseInFrame::decode(data.as_slice()).unwrap();
+        assert_eq!(p.frame_id, "world");
+        let pos = p.pose.unwrap().position.unwrap();
+        let want: (f64, f64) = (
+            rows[i]["follower_x_m"].parse().unwrap(),
+            rows[i]["follower_y_m"].parse().unwrap(),
+        );
+        assert!((pos.x - want.0).abs() < 6e-5 && (pos.y - want.1).abs() < 6e-5);
+        let t_s: f64 = rows[i]["t_s"].parse().unwrap();
+        assert!((*t as f64 / 1e9 - t_s).abs() < 6e-4, "{t} ns vs {t_s} s");
+    }
+}
