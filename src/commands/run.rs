@@ -75,6 +75,12 @@ pub struct Summary {
     pub overruns: u64,
     /// The run folder.
     pub run_dir: String,
+    /// The MCAP log (the live file; rotated ones beside it as `run.N.mcap`).
+    pub mcap: Option<String>,
+    /// Where the live view served (`--live`).
+    pub live: Option<String>,
+    /// Most viewers connected at once.
+    pub live_viewers_max: usize,
 }
 
 /// What `earshot run` was asked for on the command line.
@@ -112,6 +118,8 @@ struct Tally {
     last_phase: Phase,
     /// Capture frames lost, as last warned about.
     overruns: u64,
+    /// Live viewers connected at the last tick, and the most at once.
+    viewers: (usize, usize),
     /// Ticks following once the leader drove, and those in formation.
     following: (u64, u64),
     /// A virtual leader's guard: the first odometry seen, and the ticks commanded to move
@@ -381,6 +389,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         logged_events: 0,
         last_phase: rt.phase(),
         overruns: 0,
+        viewers: (0, 0),
         following: (0, 0),
         still_odometry: None,
     };
@@ -477,6 +486,11 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             ))?;
             channels.tick(&world.frame(rt, rec, &rt.controller_name()))?;
             channels.catch_up(rec.t, &rt.events, rt.trained())?;
+            let viewers = channels.live_clients();
+            if viewers != tally.viewers.0 {
+                tracing::info!("live view: {viewers} viewer(s) connected");
+            }
+            tally.viewers = (viewers, tally.viewers.1.max(viewers));
             let (lost, gaps) = rt.ear_losses();
             if lost > tally.overruns {
                 tracing::warn!(
@@ -533,6 +547,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         writeln!(events_file, "{}", serde_json::to_string(e)?)?;
     }
     channels.catch_up(end_t, &rt.events, rt.trained())?;
+    let mcap = channels.mcap_path().map(|p| p.display().to_string());
+    let live = channels.live_addr().map(|a| format!("ws://{a}"));
     channels.finish()?;
     events_file.flush()?;
     events_file.get_ref().sync_all()?;
@@ -583,6 +599,9 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         max_rss_mb: max_rss_mb(),
         overruns: rt.ear_losses().0,
         run_dir: dir.display().to_string(),
+        mcap,
+        live,
+        live_viewers_max: tally.viewers.1,
     };
     for (i, c) in rt.trained().iter().enumerate() {
         c.save(&dir.join(format!("controller-{}.json", i + 1)))?;

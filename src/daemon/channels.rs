@@ -272,9 +272,21 @@ struct Live {
     addr: std::net::SocketAddr,
 }
 
+impl Drop for Live {
+    fn drop(&mut self) {
+        if let Some(h) = self.handle.take() {
+            drop(h.stop());
+        }
+        // Not a plain drop: that blocks, and may not run inside the loop's runtime.
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
 /// Messages queued per viewer before the oldest are dropped: a viewer that reads slowly
 /// loses messages, the loop never waits for it.
-const LIVE_BACKLOG: usize = 1024;
+const LIVE_BACKLOG: usize = 256;
 
 /// Where the run's channels go: the MCAP log, the live view, or both.
 pub struct Channels {
@@ -610,14 +622,7 @@ impl Channels {
 
     /// Stops the live view and completes the MCAP log (summary, footer, synced).
     pub fn finish(mut self) -> Result<()> {
-        if let Some(mut l) = self.live.take() {
-            if let Some(h) = l.handle.take() {
-                drop(h.stop());
-            }
-            if let Some(rt) = l.runtime.take() {
-                rt.shutdown_background();
-            }
-        }
+        drop(self.live.take());
         if let Some(m) = &mut self.mcap {
             m.close()?;
         }
@@ -641,14 +646,21 @@ fn start_live(ctx: &Arc<Context>, addr: std::net::SocketAddr) -> Result<Live> {
         .tokio_runtime(runtime.handle());
     // `block_on` may not run on a thread inside a runtime (the loop's): start it on one
     // that is not.
-    let handle = std::thread::scope(|s| s.spawn(|| runtime.block_on(server.start())).join())
-        .map_err(|_| anyhow::anyhow!("the live view's start panicked"))?
-        .map_err(|e| {
-            anyhow::anyhow!(
-                "cannot serve the live view on {addr}: {e}; is the port in use? pass another \
+    let started = std::thread::scope(|s| s.spawn(|| runtime.block_on(server.start())).join());
+    let handle = match started {
+        Ok(Ok(h)) => h,
+        failed => {
+            runtime.shutdown_background();
+            let why = match failed {
+                Ok(Err(e)) => e.to_string(),
+                _ => "its start panicked".into(),
+            };
+            anyhow::bail!(
+                "cannot serve the live view on {addr}: {why}; is the port in use? pass another \
                  address to --live (HOST:PORT)"
-            )
-        })?;
+            );
+        }
+    };
     let port = handle.port();
     Ok(Live {
         handle: Some(handle),
