@@ -26,8 +26,16 @@ fn exit_code(e: &anyhow::Error) -> u8 {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
+    // The DDS stack reports every unreachable peer at warning level, many a second: its
+    // errors only, unless the filter names it.
+    let mut spec = std::env::var("RUST_LOG").unwrap_or_else(|_| cli.log.clone());
+    for chatty in ["rustdds", "ros2_client"] {
+        if !spec.contains(chatty) {
+            spec.push_str(&format!(",{chatty}=error"));
+        }
+    }
+    let filter = tracing_subscriber::EnvFilter::try_new(&spec)
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

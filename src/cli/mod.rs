@@ -275,6 +275,10 @@ pub enum Cmd {
         #[arg(long, value_name = "HOST:PORT", num_args = 0..=1,
               default_missing_value = "127.0.0.1:8765")]
         live: Option<std::net::SocketAddr>,
+        /// No controller and no learning: the robot stands unless teleoperated (ROS 2
+        /// `cmd_vel`); the ears, logs and safety stops run as ever.
+        #[arg(long)]
+        no_controller: bool,
     },
     /// The paper's experiment (section 8.7) in virtual time: each controller follows the
     /// leader round the two-lap course and is measured the same way.

@@ -521,6 +521,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             train_load,
             yes,
             live,
+            no_controller,
         } => {
             let mut o = Overridden::load(config.as_deref())?;
             let w = o.raw.world.get_or_insert_with(Default::default);
@@ -564,6 +565,12 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 }
                 _ => {}
             }
+            if cfg.ros2.enabled && fast {
+                return Err(usage(
+                    "--fast with [ros2] enabled: ROS 2 peers live in real time (stamps, the \
+                     cmd_vel timeout); drop --fast, or set ros2.enabled = false",
+                ));
+            }
             if let Some(d) = duration {
                 positive("--duration", d)?;
             }
@@ -578,6 +585,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                     train_load,
                     yes,
                     live,
+                    no_controller,
                 },
             }
         }

@@ -81,6 +81,95 @@ pub struct Summary {
     pub live: Option<String>,
     /// Most viewers connected at once.
     pub live_viewers_max: usize,
+    /// Ticks driven by teleop (ROS 2 `cmd_vel`).
+    pub teleop_ticks: u64,
+    /// Teleop commands beyond the top speed, driven at it.
+    pub teleop_clamped: u64,
+    /// The ROS 2 node's figures, when `[ros2] enabled`.
+    pub ros2: Option<Ros2Summary>,
+}
+
+/// The ROS 2 side of a run, in the summary.
+#[derive(Debug, Serialize)]
+pub struct Ros2Summary {
+    /// The node's namespace.
+    pub namespace: String,
+    /// The DDS domain.
+    pub domain_id: u16,
+    /// `cmd_vel` commands received.
+    pub cmd_vel_received: u64,
+    /// Publishes that failed (a full send window: the tick never waits).
+    pub publish_errors: u64,
+}
+
+/// The ROS 2 node of a run when `[ros2] enabled` (nothing without the `ros2` feature,
+/// whose absence the config check already refused).
+struct Ros {
+    #[cfg(feature = "ros2")]
+    node: Option<crate::daemon::ros2::Ros2>,
+    namespace: String,
+    domain_id: u16,
+}
+
+impl Ros {
+    fn start(settings: &Settings, origin_ns: u64) -> Result<Ros> {
+        let c = &settings.config.ros2;
+        let mut ros = Ros {
+            #[cfg(feature = "ros2")]
+            node: None,
+            namespace: c.namespace.clone(),
+            domain_id: c.domain_id,
+        };
+        #[cfg(feature = "ros2")]
+        if c.enabled {
+            ros.node = Some(crate::daemon::ros2::Ros2::start(
+                c,
+                &settings.config.ears.cues,
+                origin_ns,
+            )?);
+            tracing::info!(
+                "ROS 2: node {}{}{} on DDS domain {}: odom, tf, earshot/ears, earshot/state; \
+                 cmd_vel overrides for {} ms",
+                c.namespace,
+                if c.namespace == "/" { "" } else { "/" },
+                c.node_name,
+                c.domain_id,
+                c.cmd_vel_timeout.as_millis()
+            );
+        }
+        #[cfg(not(feature = "ros2"))]
+        let _ = (&mut ros, origin_ns);
+        Ok(ros)
+    }
+
+    fn teleop_source(&self) -> Option<crate::daemon::runtime::TeleopSource> {
+        #[cfg(feature = "ros2")]
+        return self.node.as_ref().map(|n| n.teleop_source());
+        #[cfg(not(feature = "ros2"))]
+        None
+    }
+
+    fn publish(&mut self, _frame: &crate::daemon::channels::Frame) {
+        #[cfg(feature = "ros2")]
+        if let Some(n) = &mut self.node {
+            n.publish(_frame);
+        }
+    }
+
+    fn summary(&self) -> Option<Ros2Summary> {
+        #[cfg(feature = "ros2")]
+        return self.node.as_ref().map(|n| Ros2Summary {
+            namespace: self.namespace.clone(),
+            domain_id: self.domain_id,
+            cmd_vel_received: n.teleop_received(),
+            publish_errors: n.send_errors,
+        });
+        #[cfg(not(feature = "ros2"))]
+        {
+            let _ = (&self.namespace, self.domain_id);
+            None
+        }
+    }
 }
 
 /// What `earshot run` was asked for on the command line.
@@ -103,6 +192,8 @@ pub struct RunOptions {
     pub yes: bool,
     /// Serve the live view (Foxglove WebSocket) here.
     pub live: Option<std::net::SocketAddr>,
+    /// No controller, no learning: the robot stands unless teleoperated.
+    pub no_controller: bool,
 }
 
 /// What the loop keeps of a run while it goes.
@@ -135,19 +226,11 @@ const FROZEN_ODOMETRY_TICKS: u64 = 50;
 fn open_channels(
     settings: &Settings,
     opts: &RunOptions,
-    dir: &std::path::Path,
+    (dir, origin_ns): (&std::path::Path, u64),
     robot: &str,
     world: &Scene,
 ) -> Result<crate::daemon::channels::Channels> {
     let cfg = &settings.config;
-    // Virtual time is the run's own; a real-time run is stamped with the wall clock.
-    let origin_ns = if opts.fast {
-        0
-    } else {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64)
-    };
     let mut c = crate::daemon::channels::ChannelsConfig::for_run(
         settings,
         (dir, "run"),
@@ -313,7 +396,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let robot = cfg.learning.robot.clone().unwrap_or(robot_default);
     let library = Library::new(&cfg.learning.library, &robot);
     let kind = cfg.learning.kind;
-    let start_from = if cfg.learning.start_from_library && !opts.blank {
+    let start_from = if cfg.learning.start_from_library && !opts.blank && !opts.no_controller {
         let (best, bad) = library.best(kind, &cfg.ears.cues);
         for b in bad {
             tracing::warn!("library: skipped {b}");
@@ -325,7 +408,11 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let mut learning = settings.learning(kind, seed);
     learning.start_from = start_from.as_ref().map(|e| e.controller.clone());
     learning.conditions = settings.conditions(&robot);
-    let mut rt = runtime.learn(learning).store_in(library.clone());
+    let mut rt = if opts.no_controller {
+        runtime.with_controller(Box::new(crate::core::control::Stand))
+    } else {
+        runtime.learn(learning).store_in(library.clone())
+    };
     if let Some(e) = &start_from {
         rt.events.push(LifeEvent::StartedFrom {
             t: 0.0,
@@ -369,7 +456,19 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 .unwrap_or_default()
         );
     }
-    let mut channels = open_channels(settings, opts, &dir, &robot, &world)?;
+    // Virtual time is the run's own; a real-time run is stamped with the wall clock.
+    let origin_ns = if opts.fast {
+        0
+    } else {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    };
+    let mut channels = open_channels(settings, opts, (&dir, origin_ns), &robot, &world)?;
+    let mut ros = Ros::start(settings, origin_ns)?;
+    if let Some(source) = ros.teleop_source() {
+        rt = rt.teleop_from(source, cfg.ros2.cmd_vel_timeout);
+    }
     if let Some(a) = channels.live_addr() {
         tracing::info!("live view on ws://{a} (Foxglove: Open connection → Foxglove WebSocket)");
         if !opts.json {
@@ -484,7 +583,10 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 opt(truth.map(|p| p.y_m), 4),
                 opt(truth.map(|p| p.yaw_rad), 5),
             ))?;
-            channels.tick(&world.frame(rt, rec, &rt.controller_name()))?;
+            let name = rt.controller_name();
+            let frame = world.frame(rt, rec, &name);
+            channels.tick(&frame)?;
+            ros.publish(&frame);
             channels.catch_up(rec.t, &rt.events, rt.trained())?;
             let viewers = channels.live_clients();
             if viewers != tally.viewers.0 {
@@ -602,6 +704,9 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         mcap,
         live,
         live_viewers_max: tally.viewers.1,
+        teleop_ticks: rt.teleop_ticks,
+        teleop_clamped: rt.teleop_clamped,
+        ros2: ros.summary(),
     };
     for (i, c) in rt.trained().iter().enumerate() {
         c.save(&dir.join(format!("controller-{}.json", i + 1)))?;

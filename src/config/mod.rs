@@ -10,5 +10,5 @@ pub use raw::{RawConfig, RawLeader, RawRoom};
 pub use settings::Settings;
 pub use validate::{
     parse_port, space_needed, BaseConfig, BasePort, Config, ConfigError, EarsConfig, EarsSource,
-    EmulatorConfig, LearnConfig, RunConfig, SimWorldConfig, SIM_TOML,
+    EmulatorConfig, LearnConfig, Ros2Config, RunConfig, SimWorldConfig, SIM_TOML,
 };

@@ -211,6 +211,26 @@ pub struct RawEmulator {
     pub odometry: Option<bool>,
 }
 
+/// The `[ros2]` table: the daemon on a ROS 2 network (the `ros2` cargo feature).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRos2 {
+    /// Publish and subscribe over DDS.
+    pub enabled: Option<bool>,
+    /// The DDS domain (ROS_DOMAIN_ID).
+    pub domain_id: Option<u16>,
+    /// The node's namespace: `/` or `/name[/name…]` (one per robot in a fleet).
+    pub namespace: Option<String>,
+    /// The node's name.
+    pub node_name: Option<String>,
+    /// Prefix of the frame ids (default: the namespace's, `follower1/` for `/follower1`).
+    pub frame_prefix: Option<String>,
+    /// Discovery and traffic on the loopback interface only (ROS_LOCALHOST_ONLY).
+    pub localhost_only: Option<bool>,
+    /// A `cmd_vel` teleop command holds this long; then control returns, ms.
+    pub cmd_vel_timeout_ms: Option<u64>,
+}
+
 /// The whole file as written.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -229,6 +249,8 @@ pub struct RawConfig {
     pub leader: Option<RawLeader>,
     /// The built-in emulator's dynamics.
     pub emulator: Option<RawEmulator>,
+    /// ROS 2.
+    pub ros2: Option<RawRos2>,
 }
 
 impl RawConfig {

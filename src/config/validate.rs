@@ -247,6 +247,113 @@ pub struct Config {
     pub leader: LeaderConfig,
     /// The built-in emulator's dynamics.
     pub emulator: EmulatorConfig,
+    /// ROS 2.
+    pub ros2: Ros2Config,
+}
+
+/// The validated `[ros2]` table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2Config {
+    /// Publish and subscribe over DDS.
+    pub enabled: bool,
+    /// The DDS domain (ROS_DOMAIN_ID), 0–232.
+    pub domain_id: u16,
+    /// The node's namespace, absolute (`/` or `/a/b`).
+    pub namespace: String,
+    /// The node's name.
+    pub node_name: String,
+    /// Prefix of every frame id (empty, or ending in `/`).
+    pub frame_prefix: String,
+    /// Loopback only.
+    pub localhost_only: bool,
+    /// How long a teleop command holds.
+    pub cmd_vel_timeout: Duration,
+}
+
+/// A ROS name token: a letter or `_` first, then letters, digits, `_`, no `__`.
+fn ros_token(t: &str) -> bool {
+    t.chars()
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+        && !t.contains("__")
+}
+
+impl Ros2Config {
+    fn from_raw(r: Option<crate::config::raw::RawRos2>, path: &Path) -> Result<Self, ConfigError> {
+        let range = |key: &'static str, value: String, allowed: &str| ConfigError::Range {
+            path: path.to_path_buf(),
+            key,
+            value,
+            allowed: allowed.into(),
+        };
+        let r = r.unwrap_or_default();
+        let enabled = r.enabled.unwrap_or(false);
+        if enabled && !cfg!(feature = "ros2") {
+            return Err(range(
+                "ros2.enabled",
+                "true".into(),
+                "false in this build: it was built without ROS 2; build with \
+                 `cargo build --release --features ros2`",
+            ));
+        }
+        let namespace = r.namespace.unwrap_or_else(|| "/".into());
+        let ok = namespace == "/"
+            || (namespace.starts_with('/')
+                && !namespace.ends_with('/')
+                && namespace[1..].split('/').all(ros_token));
+        if !ok {
+            return Err(range(
+                "ros2.namespace",
+                format!("{namespace:?}"),
+                "\"/\" or \"/name[/name…]\", each name a letter or _ then letters, digits, _",
+            ));
+        }
+        let node_name = r.node_name.unwrap_or_else(|| "earshot".into());
+        if !ros_token(&node_name) {
+            return Err(range(
+                "ros2.node_name",
+                format!("{node_name:?}"),
+                "a letter or _ then letters, digits, _",
+            ));
+        }
+        let frame_prefix = match r.frame_prefix {
+            Some(p)
+                if p.is_empty()
+                    || (p.ends_with('/') && p[..p.len() - 1].split('/').all(ros_token)) =>
+            {
+                p
+            }
+            Some(p) => {
+                return Err(range(
+                    "ros2.frame_prefix",
+                    format!("{p:?}"),
+                    "\"\" or names ending in \"/\" (\"follower1/\")",
+                ))
+            }
+            None if namespace == "/" => String::new(),
+            None => format!("{}/", &namespace[1..]),
+        };
+        Ok(Ros2Config {
+            enabled,
+            domain_id: check(path, "ros2.domain_id", r.domain_id, 0, 232, "")?.unwrap_or(0),
+            namespace,
+            node_name,
+            frame_prefix,
+            localhost_only: r.localhost_only.unwrap_or(false),
+            cmd_vel_timeout: Duration::from_millis(
+                check(
+                    path,
+                    "ros2.cmd_vel_timeout_ms",
+                    r.cmd_vel_timeout_ms,
+                    50,
+                    10_000,
+                    "ms",
+                )?
+                .unwrap_or(500),
+            ),
+        })
+    }
 }
 
 impl Default for Config {
@@ -1037,6 +1144,7 @@ impl Config {
         };
         Ok(Config {
             emulator,
+            ros2: Ros2Config::from_raw(raw.ros2.clone(), path)?,
             leader: LeaderConfig {
                 signal,
                 signal_name,

@@ -32,6 +32,24 @@ pub trait Controller: Send {
     fn blocked(&mut self) {}
 }
 
+/// No controller: the robot stands (`run --no-controller`), moved only by teleop.
+#[derive(Debug, Clone, Default)]
+pub struct Stand;
+
+impl Controller for Stand {
+    fn decide(&mut self, _history: &[Sense], _previous: Action) -> Action {
+        Action::Straight
+    }
+
+    fn name(&self) -> String {
+        "none".into()
+    }
+
+    fn speed_m_s(&mut self, _governor: f64) -> f64 {
+        0.0
+    }
+}
+
 /// The paper's baseline (Braitenberg): turn toward the louder ear outside a dead zone
 /// (toward the side the first direction cue gives, when the hearing gives cues).
 #[derive(Debug, Clone)]

@@ -241,6 +241,13 @@ pub enum LifeEvent {
         /// Ticks of exploration.
         ticks: usize,
     },
+    /// A teleop override (ROS 2 `cmd_vel`) took the robot, or gave it back.
+    Teleop {
+        /// Loop time, s.
+        t: f64,
+        /// `started`, or `ended` (no command within the timeout).
+        state: String,
+    },
 }
 
 impl LifeEvent {
@@ -263,7 +270,8 @@ impl LifeEvent {
             | LifeEvent::TrainingStarted { t, .. }
             | LifeEvent::StartedFrom { t, .. }
             | LifeEvent::Stored { t, .. }
-            | LifeEvent::Explore { t, .. } => *t,
+            | LifeEvent::Explore { t, .. }
+            | LifeEvent::Teleop { t, .. } => *t,
         }
     }
 

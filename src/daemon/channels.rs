@@ -47,6 +47,8 @@ pub struct Frame<'a> {
     pub t_s: f64,
     /// The base's odometric pose (its latest SIP), `odom` frame.
     pub odom: Pose2,
+    /// The base's forward speed, m/s, and turn rate, rad/s (its latest SIP).
+    pub odom_twist: (f64, f64),
     /// SIPs received.
     pub sips: u64,
     /// The leader in the `odom` frame, where known.
@@ -111,6 +113,31 @@ struct StateMsg {
     overruns: u64,
     sips: u64,
     late_ms: f64,
+}
+
+impl StateMsg {
+    fn of(f: &Frame) -> StateMsg {
+        StateMsg {
+            t_s: f.t_s,
+            action: f.action.name(),
+            speed_m_s: f.speed_m_s,
+            controller: f.controller.to_string(),
+            phase: f.phase.name(),
+            training: f.training,
+            observer_score: f.observer,
+            stopped: f.stopped,
+            distance_m: f.distance_m,
+            heading_diff_deg: f.heading_diff_deg,
+            overruns: f.overruns,
+            sips: f.sips,
+            late_ms: f.late_ms,
+        }
+    }
+}
+
+/// The tick's state as the JSON `/earshot/state` carries (also on ROS 2).
+pub fn state_json(f: &Frame) -> String {
+    serde_json::to_string(&StateMsg::of(f)).unwrap_or_default()
 }
 
 /// A message sent as JSON with a JSON Schema, which Foxglove plots field by field.
@@ -523,22 +550,7 @@ impl Channels {
             cues,
         };
         self.ears.log_with_meta(&Json(ears), meta);
-        let state = StateMsg {
-            t_s: f.t_s,
-            action: f.action.name(),
-            speed_m_s: f.speed_m_s,
-            controller: f.controller.to_string(),
-            phase: f.phase.name(),
-            training: f.training,
-            observer_score: f.observer,
-            stopped: f.stopped,
-            distance_m: f.distance_m,
-            heading_diff_deg: f.heading_diff_deg,
-            overruns: f.overruns,
-            sips: f.sips,
-            late_ms: f.late_ms,
-        };
-        self.state.log_with_meta(&Json(state), meta);
+        self.state.log_with_meta(&Json(StateMsg::of(f)), meta);
         if f.t_s - self.last_flush_s >= FLUSH_EVERY_S {
             self.last_flush_s = f.t_s;
             self.flush()?;

@@ -38,6 +38,8 @@ pub enum Event {
     },
     /// A training job finished.
     Trained(Box<JobResult>),
+    /// A teleop velocity command came (ROS 2 `cmd_vel`): it overrides the controller.
+    Teleop(crate::daemon::runtime::Teleop),
     /// The run ends.
     Shutdown(Stop),
 }

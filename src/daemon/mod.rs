@@ -6,6 +6,8 @@
 pub mod channels;
 pub mod event;
 pub mod rig;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod runtime;
 pub mod scene;
 pub mod sinks;

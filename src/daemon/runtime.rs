@@ -67,6 +67,19 @@ pub struct TickRecord {
     pub late_ms: f64,
 }
 
+/// A teleop velocity command (ROS 2 `geometry_msgs/Twist` on `cmd_vel`, REP-103: x forward,
+/// turns counter-clockwise positive).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Teleop {
+    /// Forward speed, m/s (negative: backward).
+    pub linear_m_s: f64,
+    /// Turn rate, rad/s, counter-clockwise positive.
+    pub angular_rad_s: f64,
+}
+
+/// Where teleop commands come from, polled once a tick.
+pub type TeleopSource = Box<dyn FnMut() -> Option<Teleop> + Send>;
+
 /// What the caller of [`Runtime::drive`] wants after a tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Flow {
@@ -118,6 +131,14 @@ pub struct Runtime {
     library: Option<Library>,
     /// What the loop and its lifecycle did, in order.
     pub events: Vec<LifeEvent>,
+    /// Teleop commands, and how long one holds.
+    teleop_source: Option<(TeleopSource, Duration)>,
+    /// The latest teleop command and when it came.
+    teleop: Option<(Teleop, Instant)>,
+    /// Ticks driven by teleop.
+    pub teleop_ticks: u64,
+    /// Teleop commands faster than the governor's top speed, driven at it.
+    pub teleop_clamped: u64,
 }
 
 impl Runtime {
@@ -161,7 +182,18 @@ impl Runtime {
             trainer: Trainer::new(policy),
             library: None,
             events: Vec::new(),
+            teleop_source: None,
+            teleop: None,
+            teleop_ticks: 0,
+            teleop_clamped: 0,
         }
+    }
+
+    /// Takes teleop commands from `source`: each overrides the controller for `timeout`,
+    /// after which the robot is stopped and the controller drives again.
+    pub fn teleop_from(mut self, source: TeleopSource, timeout: Duration) -> Self {
+        self.teleop_source = Some((source, timeout));
+        self
     }
 
     /// Hears `cues` beside the band levels every tick, in `band_hz`, and gives them to the
@@ -317,6 +349,17 @@ impl Runtime {
                 self.on_trained(*done);
                 Ok(None)
             }
+            Event::Teleop(cmd) => {
+                if self.teleop.is_none() {
+                    self.events.push(LifeEvent::Teleop {
+                        t: self.now_s(),
+                        state: "started".into(),
+                    });
+                    tracing::info!("teleop: cmd_vel overrides the controller");
+                }
+                self.teleop = Some((cmd, Instant::now()));
+                Ok(None)
+            }
             Event::Shutdown(_) => Ok(None),
         }
     }
@@ -363,6 +406,9 @@ impl Runtime {
             self.link_stops += 1;
             self.client.set_velocity(0.0, 0.0).await?;
             return Ok(self.held(t, true, late_ms));
+        }
+        if let Some(rec) = self.on_teleop(now, t, late_ms).await? {
+            return Ok(rec);
         }
         if !fresh && !self.seen.3 {
             self.events.push(LifeEvent::EarsStale { t });
@@ -468,6 +514,70 @@ impl Runtime {
     }
 
     /// Swaps in a finished job's controller, at this tick boundary, and stores it.
+    /// Drives by the latest teleop command while it holds; when it has timed out, stops the
+    /// robot this tick and gives control back. `None`: no teleop, the controller drives.
+    /// Nothing is remembered while teleop drives: its motions are not the controller's.
+    async fn on_teleop(
+        &mut self,
+        now: Instant,
+        t: f64,
+        late_ms: f64,
+    ) -> Result<Option<TickRecord>> {
+        let Some((cmd, at)) = self.teleop else {
+            return Ok(None);
+        };
+        let timeout = self.teleop_source.as_ref().map_or(Duration::ZERO, |s| s.1);
+        if now - at >= timeout {
+            self.teleop = None;
+            self.events.push(LifeEvent::Teleop {
+                t,
+                state: "ended".into(),
+            });
+            tracing::info!(
+                "teleop: no cmd_vel for {} ms: stopped, control returns",
+                timeout.as_millis()
+            );
+            self.client.set_velocity(0.0, 0.0).await?;
+            return Ok(Some(self.held(t, true, late_ms)));
+        }
+        let top = self.cfg.governor.max_speed_m_s;
+        let v = cmd.linear_m_s.clamp(-top, top);
+        if v != cmd.linear_m_s || !v.is_finite() {
+            self.teleop_clamped += 1;
+            if self.teleop_clamped == 1 {
+                tracing::warn!(
+                    "teleop: cmd_vel {:.2} m/s is beyond the top speed, {top:.2} m/s: driven \
+                     at it (counted in the summary)",
+                    cmd.linear_m_s
+                );
+            }
+        }
+        let w = if cmd.angular_rad_s.is_finite() {
+            cmd.angular_rad_s
+        } else {
+            0.0
+        };
+        let v = if v.is_finite() { v } else { 0.0 };
+        self.client.set_velocity(v, w).await?;
+        self.teleop_ticks += 1;
+        self.action = if w > 1e-3 {
+            Action::Left
+        } else if w < -1e-3 {
+            Action::Right
+        } else {
+            Action::Straight
+        };
+        Ok(Some(TickRecord {
+            t,
+            sense: self.sense.take(),
+            action: self.action,
+            speed_m_s: v,
+            observer: self.observer.score(),
+            stopped: false,
+            late_ms,
+        }))
+    }
+
     fn on_trained(&mut self, done: JobResult) {
         let t = self.now_s();
         let Some(lc) = &mut self.lifecycle else {
@@ -515,6 +625,13 @@ impl Runtime {
             }
         }
         self.handle(Event::Ears(sense)).await?;
+        let commands: Vec<Teleop> = match &mut self.teleop_source {
+            Some((source, _)) => std::iter::from_fn(source).collect(),
+            None => Vec::new(),
+        };
+        for cmd in commands {
+            self.handle(Event::Teleop(cmd)).await?;
+        }
         let status = self.client.status();
         self.handle(Event::Link(status)).await?;
         let rec = self

@@ -100,6 +100,7 @@ impl Scene {
         Frame {
             t_s: rec.t,
             odom: robot.pose,
+            odom_twist: (robot.linear_m_s, robot.angular_rad_s),
             sips: robot.sips,
             leader_odom: self.leader_odom(),
             odom_in_world: self.odom_in_world(),

@@ -1,0 +1,474 @@
+//! The daemon on a ROS 2 network (the `ros2` feature), over RustDDS — a pure-Rust DDS, so
+//! no ROS install is needed to build: it publishes `odom` (`nav_msgs/Odometry`), `tf`
+//! (`tf2_msgs/TFMessage`), `earshot/ears` (`std_msgs/Float64MultiArray`) and
+//! `earshot/state` (`std_msgs/String`, JSON), all under `[ros2] namespace`, and takes
+//! `cmd_vel` (`geometry_msgs/Twist`) as a teleop override (README "ROS 2").
+//!
+//! The messages are the ROS interface definitions field for field, in their order, so the
+//! CDR that serde writes is the bytes a ROS node expects.
+
+use std::sync::Arc;
+
+use anyhow::{Context as _, Result};
+use ros2_client::dds::rustdds;
+use ros2_client::qos::{Durability, History, Reliability, WhenFull};
+use ros2_client::{
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+    Subscription,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::config::Ros2Config;
+use crate::daemon::channels::{Frame, BASE_FRAME, LEADER_FRAME, ODOM_FRAME};
+use crate::daemon::runtime::{Teleop, TeleopSource};
+
+/// `builtin_interfaces/Time`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Time {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds.
+    pub nanosec: u32,
+}
+
+/// `std_msgs/Header`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// When.
+    pub stamp: Time,
+    /// The frame the data is in.
+    pub frame_id: String,
+}
+
+/// `geometry_msgs/Vector3` (also `Point`: the same three doubles).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// m (or m/s, rad/s).
+    pub x: f64,
+    /// m.
+    pub y: f64,
+    /// m.
+    pub z: f64,
+}
+
+/// `geometry_msgs/Quaternion`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+    /// w.
+    pub w: f64,
+}
+
+/// `geometry_msgs/Pose`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Where.
+    pub position: Vector3,
+    /// Which way.
+    pub orientation: Quaternion,
+}
+
+/// `geometry_msgs/Twist`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    /// m/s.
+    pub linear: Vector3,
+    /// rad/s.
+    pub angular: Vector3,
+}
+
+/// `float64[36]`: a fixed array, written without a length as CDR wants (serde's arrays
+/// stop at 32).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Covariance(pub [f64; 36]);
+
+impl Serialize for Covariance {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeTuple;
+        let mut t = s.serialize_tuple(36)?;
+        for v in &self.0 {
+            t.serialize_element(v)?;
+        }
+        t.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for Covariance {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Covariance;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("36 doubles")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut a: A,
+            ) -> Result<Covariance, A::Error> {
+                let mut c = [0.0; 36];
+                for (i, v) in c.iter_mut().enumerate() {
+                    *v = a
+                        .next_element()?
+                        .ok_or_else(|| serde::de::Error::invalid_length(i, &self))?;
+                }
+                Ok(Covariance(c))
+            }
+        }
+        d.deserialize_tuple(36, V)
+    }
+}
+
+/// `geometry_msgs/PoseWithCovariance`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseWithCovariance {
+    /// The pose.
+    pub pose: Pose,
+    /// Row-major (x, y, z, roll, pitch, yaw).
+    pub covariance: Covariance,
+}
+
+/// `geometry_msgs/TwistWithCovariance`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TwistWithCovariance {
+    /// The twist.
+    pub twist: Twist,
+    /// Row-major (x, y, z, roll, pitch, yaw).
+    pub covariance: Covariance,
+}
+
+/// `nav_msgs/Odometry`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Odometry {
+    /// Stamp, and the pose's frame (`odom`).
+    pub header: Header,
+    /// The twist's frame (`base_link`).
+    pub child_frame_id: String,
+    /// In `header.frame_id`.
+    pub pose: PoseWithCovariance,
+    /// In `child_frame_id`.
+    pub twist: TwistWithCovariance,
+}
+
+/// `geometry_msgs/Transform`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    /// m.
+    pub translation: Vector3,
+    /// Rotation.
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/TransformStamped`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    /// Stamp and parent frame.
+    pub header: Header,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// Child in parent.
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/TFMessage`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TfMessage {
+    /// The transforms.
+    pub transforms: Vec<TransformStamped>,
+}
+
+/// `std_msgs/MultiArrayDimension`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayDimension {
+    /// What the dimension holds.
+    pub label: String,
+    /// Its size.
+    pub size: u32,
+    /// Its stride.
+    pub stride: u32,
+}
+
+/// `std_msgs/MultiArrayLayout`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayLayout {
+    /// The dimensions.
+    pub dim: Vec<MultiArrayDimension>,
+    /// Padding before the data.
+    pub data_offset: u32,
+}
+
+/// `std_msgs/Float64MultiArray`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Float64MultiArray {
+    /// The layout.
+    pub layout: MultiArrayLayout,
+    /// The values.
+    pub data: Vec<f64>,
+}
+
+/// `std_msgs/String`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StringMsg {
+    /// The text.
+    pub data: String,
+}
+
+/// The node, its publishers, and the `cmd_vel` subscription.
+pub struct Ros2 {
+    _node: Node,
+    odom: Publisher<Odometry>,
+    tf: Publisher<TfMessage>,
+    ears: Publisher<Float64MultiArray>,
+    state: Publisher<StringMsg>,
+    cmd_vel: Arc<Subscription<Twist>>,
+    prefix: String,
+    origin_ns: u64,
+    cue_names: Vec<&'static str>,
+    /// Publishes that failed (counted, warned about once).
+    pub send_errors: u64,
+    /// Teleop commands received.
+    received: Arc<std::sync::atomic::AtomicU64>,
+}
+
+fn yaw_q(yaw: f64) -> Quaternion {
+    let (s, c) = (yaw / 2.0).sin_cos();
+    Quaternion {
+        x: 0.0,
+        y: 0.0,
+        z: s,
+        w: c,
+    }
+}
+
+impl Ros2 {
+    /// Joins the DDS domain as node `[ros2] namespace/node_name` and creates its topics.
+    /// `origin_ns` is the Unix time of loop time 0 (stamps are origin + loop time).
+    pub fn start(
+        cfg: &Ros2Config,
+        cues: &[crate::core::action::Cue],
+        origin_ns: u64,
+    ) -> Result<Ros2> {
+        let mut b = rustdds::DomainParticipantBuilder::new(cfg.domain_id);
+        if cfg.localhost_only {
+            b = b.with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])]);
+        }
+        let dp = b.build().with_context(|| {
+            format!(
+                "cannot join DDS domain {} (ROS 2): are its UDP ports (7400 + 250 × domain) \
+                 free and the network up?",
+                cfg.domain_id
+            )
+        })?;
+        let ctx = Context::from_domain_participant(dp).context("ROS 2 context")?;
+        let mut node = ctx
+            .new_node(
+                NodeName::new(&cfg.namespace, &cfg.node_name)
+                    .map_err(|e| anyhow::anyhow!("[ros2] node name: {e:?}"))?,
+                NodeOptions::new(),
+            )
+            .context("ROS 2 node")?;
+        // Names resolved here under the namespace, absolute: ROS's rules for relative
+        // names, without relying on the client library's.
+        let name = |rel: &str| -> Result<Name> {
+            let full = if cfg.namespace == "/" {
+                format!("/{rel}")
+            } else {
+                format!("{}/{rel}", cfg.namespace)
+            };
+            let (ns, base) = full.rsplit_once('/').unwrap_or(("", &full));
+            Name::new(if ns.is_empty() { "/" } else { ns }, base)
+                .map_err(|e| anyhow::anyhow!("ROS 2 name {full}: {e:?}"))
+        };
+        // ROS's defaults: reliable, volatile, keep last 10; tf keeps 100 (tf2's own);
+        // sensor data best effort, as rclcpp's SensorDataQoS. A full send window fails the
+        // publish at once (counted): the tick never waits for a subscriber.
+        let reliable = |depth: usize| {
+            QosProfile::publisher_default()
+                .reliability(Reliability::Reliable {
+                    when_full: WhenFull::Fail,
+                })
+                .durability(Durability::Volatile)
+                .history(History::KeepLast { depth })
+        };
+        let sensor = QosProfile::subscription_default()
+            .reliability(Reliability::BestEffort)
+            .durability(Durability::Volatile)
+            .history(History::KeepLast { depth: 5 });
+        let topic = |node: &mut Node, rel: &str, pkg: &str, ty: &str, q: &QosProfile| {
+            node.create_topic(&name(rel)?, MessageTypeName::new(pkg, ty), q)
+                .with_context(|| format!("ROS 2 topic {rel}"))
+        };
+        let t_odom = topic(&mut node, "odom", "nav_msgs", "Odometry", &reliable(10))?;
+        let t_tf = topic(&mut node, "tf", "tf2_msgs", "TFMessage", &reliable(100))?;
+        let t_ears = topic(
+            &mut node,
+            "earshot/ears",
+            "std_msgs",
+            "Float64MultiArray",
+            &sensor,
+        )?;
+        let t_state = topic(
+            &mut node,
+            "earshot/state",
+            "std_msgs",
+            "String",
+            &reliable(10),
+        )?;
+        // Best effort takes every publisher: a reliable one (teleop_twist_keyboard) too.
+        let t_cmd = topic(&mut node, "cmd_vel", "geometry_msgs", "Twist", &sensor)?;
+        let odom = node
+            .create_publisher(&t_odom, None)
+            .context("publisher odom")?;
+        let tf = node.create_publisher(&t_tf, None).context("publisher tf")?;
+        let ears = node
+            .create_publisher(&t_ears, None)
+            .context("publisher ears")?;
+        let state = node
+            .create_publisher(&t_state, None)
+            .context("publisher state")?;
+        let cmd_vel = node
+            .create_subscription(&t_cmd, None)
+            .context("subscription cmd_vel")?;
+        Ok(Ros2 {
+            _node: node,
+            odom,
+            tf,
+            ears,
+            state,
+            cmd_vel: Arc::new(cmd_vel),
+            prefix: cfg.frame_prefix.clone(),
+            origin_ns,
+            cue_names: cues.iter().map(|c| c.name()).collect(),
+            send_errors: 0,
+            received: Arc::new(std::sync::atomic::AtomicU64::new(0)),
+        })
+    }
+
+    /// Teleop commands received so far.
+    pub fn teleop_received(&self) -> u64 {
+        self.received.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The `cmd_vel` commands that came since the last call, for the loop's teleop.
+    pub fn teleop_source(&self) -> TeleopSource {
+        let sub = self.cmd_vel.clone();
+        let received = self.received.clone();
+        Box::new(move || loop {
+            match sub.take() {
+                Ok(Some((m, _))) => {
+                    received.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    return Some(Teleop {
+                        linear_m_s: m.linear.x,
+                        angular_rad_s: m.angular.z,
+                    });
+                }
+                Ok(None) => return None,
+                // A sample that does not decode is skipped (and said), the next one tried.
+                Err(e) => tracing::warn!("ROS 2 cmd_vel: a sample was unreadable: {e:?}"),
+            }
+        })
+    }
+
+    fn frame(&self, name: &str) -> String {
+        format!("{}{name}", self.prefix)
+    }
+
+    /// Publishes one tick.
+    pub fn publish(&mut self, f: &Frame) {
+        let ns = self.origin_ns + (f.t_s.max(0.0) * 1e9).round() as u64;
+        let stamp = Time {
+            sec: (ns / 1_000_000_000) as i32,
+            nanosec: (ns % 1_000_000_000) as u32,
+        };
+        let header = |frame: &str| Header {
+            stamp,
+            frame_id: self.frame(frame),
+        };
+        let pose = |p: earshot_base::Pose2| Pose {
+            position: Vector3 {
+                x: p.x_m,
+                y: p.y_m,
+                z: 0.0,
+            },
+            orientation: yaw_q(p.yaw_rad),
+        };
+        let odom = Odometry {
+            header: header(ODOM_FRAME),
+            child_frame_id: self.frame(BASE_FRAME),
+            pose: PoseWithCovariance {
+                pose: pose(f.odom),
+                covariance: Covariance([0.0; 36]),
+            },
+            twist: TwistWithCovariance {
+                twist: Twist {
+                    linear: Vector3 {
+                        x: f.odom_twist.0,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: Vector3 {
+                        x: 0.0,
+                        y: 0.0,
+                        z: f.odom_twist.1,
+                    },
+                },
+                covariance: Covariance([0.0; 36]),
+            },
+        };
+        let tf = |child: &str, p: earshot_base::Pose2| TransformStamped {
+            header: header(ODOM_FRAME),
+            child_frame_id: self.frame(child),
+            transform: Transform {
+                translation: pose(p).position,
+                rotation: yaw_q(p.yaw_rad),
+            },
+        };
+        let mut transforms = vec![tf(BASE_FRAME, f.odom)];
+        if let Some(l) = f.leader_odom {
+            transforms.push(tf(LEADER_FRAME, l));
+        }
+        let mut labels = vec!["left", "right"];
+        labels.extend(self.cue_names.iter().copied());
+        let data: Vec<f64> = match f.sense {
+            Some(s) => [s.left, s.right]
+                .into_iter()
+                .chain(s.cues.values().iter().map(|&v| f64::from(v)))
+                .collect(),
+            None => Vec::new(),
+        };
+        let ears = Float64MultiArray {
+            layout: MultiArrayLayout {
+                dim: vec![MultiArrayDimension {
+                    label: labels.join(","),
+                    size: data.len() as u32,
+                    stride: data.len() as u32,
+                }],
+                data_offset: 0,
+            },
+            data,
+        };
+        let state = StringMsg {
+            data: crate::daemon::channels::state_json(f),
+        };
+        let results = [
+            self.odom.publish(odom).map_err(|e| format!("{e:?}")),
+            self.tf
+                .publish(TfMessage { transforms })
+                .map_err(|e| format!("{e:?}")),
+            self.ears.publish(ears).map_err(|e| format!("{e:?}")),
+            self.state.publish(state).map_err(|e| format!("{e:?}")),
+        ];
+        for r in results {
+            if let Err(e) = r {
+                self.send_errors += 1;
+                if self.send_errors == 1 {
+                    tracing::warn!("ROS 2: a publish failed ({e}); counted in the summary");
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,202 @@
+"""A second DDS participant from another implementation than earshot's (Eclipse Cyclone DDS,
+the C library behind ROS 2's rmw_cyclonedds, through its Python binding): it subscribes to
+a follower's ROS 2 topics with the ROS interface types written out here, then publishes
+cmd_vel and listens on (tests/ros2.rs runs it against `earshot run`).
+
+A reader only matches a writer of the same type name, so what arrives arrived under the
+ROS type names (nav_msgs::msg::dds_::Odometry_ …) and decoded with ROS's field layout.
+
+Usage: ros2_peer.py NAMESPACE DOMAIN LISTEN_S DRIVE_S AFTER_S LINEAR_M_S ANGULAR_RAD_S
+Prints a JSON report; loopback only.
+"""
+
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+os.environ["CYCLONEDDS_URI"] = (
+    '<CycloneDDS><Domain id="any"><General><Interfaces>'
+    '<NetworkInterface address="127.0.0.1"/></Interfaces>'
+    "<AllowMulticast>false</AllowMulticast></General><Discovery>"
+    "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>60</MaxAutoParticipantIndex>"
+    '<Peers><Peer address="127.0.0.1"/></Peers></Discovery></Domain></CycloneDDS>'
+)
+
+from cyclonedds.core import Policy, Qos  # noqa: E402
+from cyclonedds.domain import DomainParticipant  # noqa: E402
+from cyclonedds.idl import IdlStruct  # noqa: E402
+from cyclonedds.idl.types import array, float64, int32, sequence, uint32  # noqa: E402
+from cyclonedds.pub import DataWriter  # noqa: E402
+from cyclonedds.sub import DataReader  # noqa: E402
+from cyclonedds.topic import Topic  # noqa: E402
+
+
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time
+    frame_id: str
+
+
+@dataclass
+class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: float64
+    y: float64
+    z: float64
+    w: float64
+
+
+@dataclass
+class Pose(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
+    position: Point
+    orientation: Quaternion
+
+
+@dataclass
+class PoseWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovariance_"):
+    pose: Pose
+    covariance: array[float64, 36]
+
+
+@dataclass
+class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    linear: Vector3
+    angular: Vector3
+
+
+@dataclass
+class TwistWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::TwistWithCovariance_"):
+    twist: Twist
+    covariance: array[float64, 36]
+
+
+@dataclass
+class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
+    header: Header
+    child_frame_id: str
+    pose: PoseWithCovariance
+    twist: TwistWithCovariance
+
+
+@dataclass
+class Transform(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3
+    rotation: Quaternion
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+@dataclass
+class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: sequence[TransformStamped]
+
+
+@dataclass
+class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
+    data: str
+
+
+@dataclass
+class MultiArrayDimension(IdlStruct, typename="std_msgs::msg::dds_::MultiArrayDimension_"):
+    label: str
+    size: uint32
+    stride: uint32
+
+
+@dataclass
+class MultiArrayLayout(IdlStruct, typename="std_msgs::msg::dds_::MultiArrayLayout_"):
+    dim: sequence[MultiArrayDimension]
+    data_offset: uint32
+
+
+@dataclass
+class Float64MultiArray(IdlStruct, typename="std_msgs::msg::dds_::Float64MultiArray_"):
+    layout: MultiArrayLayout
+    data: sequence[float64]
+
+
+def main(ns, domain, listen_s, drive_s, after_s, v, w):
+    prefix = "rt" + ("" if ns == "/" else ns) + "/"
+    dp = DomainParticipant(domain)
+    reliable = Qos(Policy.Reliability.Reliable(0), Policy.History.KeepLast(100))
+    best = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(100))
+    odom = DataReader(dp, Topic(dp, prefix + "odom", Odometry), qos=reliable)
+    tf = DataReader(dp, Topic(dp, prefix + "tf", TFMessage), qos=reliable)
+    state = DataReader(dp, Topic(dp, prefix + "earshot/state", String), qos=reliable)
+    ears = DataReader(dp, Topic(dp, prefix + "earshot/ears", Float64MultiArray), qos=best)
+    cmd = DataWriter(dp, Topic(dp, prefix + "cmd_vel", Twist), qos=Qos(Policy.Reliability.Reliable(0)))
+    report = {"odom": [], "state": [], "tf_frames": [], "ears": [], "phases": {}}
+
+    def drain(phase):
+        for m in odom.take(N=1000):
+            st = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+            q = m.pose.pose.orientation
+            report["odom"].append({
+                "phase": phase, "stamp": st, "x": m.pose.pose.position.x, "y": m.pose.pose.position.y,
+                "qz": q.z, "qw": q.w, "vx": m.twist.twist.linear.x, "wz": m.twist.twist.angular.z,
+                "frame_id": m.header.frame_id, "child_frame_id": m.child_frame_id,
+            })
+        for m in state.take(N=1000):
+            report["state"].append(json.loads(m.data))
+        for m in tf.take(N=1000):
+            for t in m.transforms:
+                pair = [t.header.frame_id, t.child_frame_id]
+                if pair not in report["tf_frames"]:
+                    report["tf_frames"].append(pair)
+        for m in ears.take(N=1000):
+            if len(report["ears"]) < 5:
+                report["ears"].append({"labels": m.layout.dim[0].label if m.layout.dim else "", "data": list(m.data)})
+
+    t0 = time.monotonic()
+    while not report["odom"]:
+        if time.monotonic() - t0 > 30:
+            print(json.dumps({"error": "no odom within 30 s"}))
+            sys.exit(1)
+        drain("discovery")
+        time.sleep(0.02)
+    report["discovery_s"] = time.monotonic() - t0
+    for phase, seconds, drive in [("listen", listen_s, False), ("drive", drive_s, True), ("after", after_s, False)]:
+        start = time.monotonic()
+        report["phases"][phase] = time.time()
+        nxt = start
+        while time.monotonic() - start < seconds:
+            if drive and time.monotonic() >= nxt:
+                cmd.write(Twist(Vector3(v, 0.0, 0.0), Vector3(0.0, 0.0, w)))
+                nxt += 0.1
+            drain(phase)
+            time.sleep(0.01)
+    drain("after")
+    print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 8:
+        raise SystemExit(__doc__)
+    a = sys.argv
+    main(a[1], int(a[2]), float(a[3]), float(a[4]), float(a[5]), float(a[6]), float(a[7]))

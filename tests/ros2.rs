@@ -1,0 +1,239 @@
+//! ROS 2 (the `ros2` feature): a second DDS participant from another implementation
+//! (Eclipse Cyclone DDS through its Python binding, tests/py/ros2_peer.py) on loopback
+//! receives a follower's `odom` at the tick rate under the ROS type names, with the values
+//! telemetry.csv holds; its `cmd_vel` moves the emulated robot, which stops once the
+//! commands time out. A second follower on the same domain, in another namespace, is not
+//! moved and not heard: the fleet case.
+
+mod peers;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("earshot-ros2-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// `earshot run --no-controller` in real time on the simulated world, as ROS 2 node
+/// `NAMESPACE/earshot` on `domain`, loopback only.
+fn follower(dir: &Path, namespace: &str, domain: u16) -> Child {
+    let cfg = format!(
+        "{}\n[ros2]\nenabled = true\ndomain_id = {domain}\nnamespace = \"{namespace}\"\n\
+         localhost_only = true\ncmd_vel_timeout_ms = 500\n",
+        std::fs::read_to_string("configs/sim.toml").unwrap()
+    );
+    std::fs::write(dir.join("config.toml"), cfg).unwrap();
+    Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args([
+            "run",
+            "--no-controller",
+            "--json",
+            "--duration",
+            "60",
+            "--config",
+        ])
+        .arg(dir.join("config.toml"))
+        .arg("--out")
+        .arg(dir.join("run"))
+        .arg("--library")
+        .arg(dir.join("lib"))
+        .stdout(Stdio::piped())
+        // A file, not a pipe nobody reads: a full pipe would stall the daemon's logging.
+        .stderr(std::fs::File::create(dir.join("stderr.txt")).unwrap())
+        .spawn()
+        .unwrap()
+}
+
+/// SIGINT, then the summary.
+fn stop(child: Child) -> serde_json::Value {
+    assert!(Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "exit {:?}", o.status);
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+fn telemetry(dir: &Path) -> Vec<BTreeMap<String, f64>> {
+    let text = std::fs::read_to_string(dir.join("run/telemetry.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .zip(l.split(','))
+                .filter_map(|(h, v)| v.parse().ok().map(|x| (h.to_string(), x)))
+                .collect()
+        })
+        .collect()
+}
+
+fn f(v: &serde_json::Value, k: &str) -> f64 {
+    v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"))
+}
+
+#[test]
+fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_vel() {
+    let domain = 100 + (std::process::id() % 100) as u16;
+    let (a, b) = (tmp("follower1"), tmp("follower2"));
+    let one = follower(&a, "/follower1", domain);
+    let two = follower(&b, "/follower2", domain);
+    let peer = Command::new(peers::python())
+        .arg(peers::script("ros2_peer.py"))
+        .args([
+            "/follower1",
+            &domain.to_string(),
+            "3",
+            "3",
+            "3",
+            "0.2",
+            "0.3",
+        ])
+        .output()
+        .unwrap();
+    let (s1, s2) = (stop(one), stop(two));
+    assert!(
+        peer.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&peer.stdout),
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&peer.stdout).unwrap();
+    let odom = r["odom"].as_array().unwrap();
+    eprintln!(
+        "phases: {:?}",
+        odom.iter()
+            .map(|o| o["phase"].as_str().unwrap().chars().next().unwrap())
+            .collect::<String>()
+    );
+    eprintln!(
+        "discovery {:.2} s, {} odom messages; follower1 {s1}; follower2 {s2}",
+        f(&r, "discovery_s"),
+        odom.len()
+    );
+    // Frames: the namespace's prefix, REP-105's names.
+    for o in odom {
+        assert_eq!(o["frame_id"], "follower1/odom");
+        assert_eq!(o["child_frame_id"], "follower1/base_link");
+    }
+    let frames = r["tf_frames"].as_array().unwrap();
+    assert!(frames.contains(&serde_json::json!([
+        "follower1/odom",
+        "follower1/base_link"
+    ])));
+    assert!(frames.contains(&serde_json::json!(["follower1/odom", "follower1/leader"])));
+    assert!(!frames.iter().any(|p| p.to_string().contains("follower2")));
+    // At the tick rate: 10 Hz by the stamps, every tick there.
+    let listen: Vec<&serde_json::Value> = odom.iter().filter(|o| o["phase"] == "listen").collect();
+    let span = f(listen[listen.len() - 1], "stamp") - f(listen[0], "stamp");
+    let hz = (listen.len() - 1) as f64 / span;
+    assert!((hz - 10.0).abs() < 0.5, "{hz} Hz over {span} s");
+    assert!(listen.len() >= 27, "{} odom in 3 s", listen.len());
+    for w in odom.windows(2) {
+        let dt = f(&w[1], "stamp") - f(&w[0], "stamp");
+        assert!(
+            (0.05..0.2).contains(&dt),
+            "odom stamps {dt} s apart: one lost or doubled"
+        );
+    }
+    // The values are telemetry.csv's: the same poses, tick for tick, from the first that
+    // moved.
+    let rows = telemetry(&a);
+    let moving = odom
+        .iter()
+        .position(|o| f(o, "x") > 0.02)
+        .expect("odom moved");
+    let k = rows
+        .iter()
+        .position(|row| {
+            (row["odom_x_m"] - f(&odom[moving], "x")).abs() < 6e-5
+                && (row["odom_y_m"] - f(&odom[moving], "y")).abs() < 6e-5
+        })
+        .expect("the moving pose in telemetry.csv");
+    let base = k - moving;
+    for (i, o) in odom.iter().enumerate() {
+        let row = &rows[base + i];
+        assert!(
+            (row["odom_x_m"] - f(o, "x")).abs() < 6e-5,
+            "tick {i}: {o} vs {row:?}"
+        );
+        assert!(
+            (row["odom_y_m"] - f(o, "y")).abs() < 6e-5,
+            "tick {i}: {o} vs {row:?}"
+        );
+        let yaw = 2.0 * f(o, "qz").atan2(f(o, "qw"));
+        let d = (yaw - row["odom_yaw_rad"] + std::f64::consts::PI)
+            .rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        assert!(
+            d.abs() < 6e-5,
+            "tick {i}: yaw {yaw} vs {}",
+            row["odom_yaw_rad"]
+        );
+        let dt = f(o, "stamp") - f(&odom[0], "stamp");
+        assert!(
+            (dt - (row["t_s"] - rows[base]["t_s"])).abs() < 2e-3,
+            "tick {i}: stamp"
+        );
+    }
+    // cmd_vel drove it: 0.2 m/s forward, 0.3 rad/s to the left, as the SIPs report.
+    let drive: Vec<&serde_json::Value> = odom.iter().filter(|o| o["phase"] == "drive").collect();
+    let vx = drive.iter().map(|o| f(o, "vx")).fold(0.0, f64::max);
+    let wz = drive.iter().map(|o| f(o, "wz")).fold(0.0, f64::max);
+    assert!((vx - 0.2).abs() < 0.02, "vx {vx}");
+    assert!((wz - 0.3).abs() < 0.03, "wz {wz}");
+    let last = odom.last().unwrap();
+    assert!(f(last, "x").hypot(f(last, "y")) > 0.4, "{last}");
+    // ... and the commands timed out (0.5 s) and it stopped: still for the last 1.5 s.
+    let after: Vec<&serde_json::Value> = odom.iter().filter(|o| o["phase"] == "after").collect();
+    let t_end = f(after[after.len() - 1], "stamp");
+    let still: Vec<&&serde_json::Value> = after
+        .iter()
+        .filter(|o| f(o, "stamp") > t_end - 1.5)
+        .collect();
+    assert!(still.len() >= 13);
+    for o in &still {
+        assert_eq!(f(o, "vx"), 0.0, "{o}");
+        assert!((f(o, "x") - f(last, "x")).abs() < 1e-4 && (f(o, "y") - f(last, "y")).abs() < 1e-4);
+    }
+    // The emulator's truth moved with it; the run says what teleop did.
+    let end = rows.last().unwrap();
+    assert!(end["true_x_m"].hypot(end["true_y_m"]) > 0.4, "{end:?}");
+    let events = std::fs::read_to_string(a.join("run/events.jsonl")).unwrap();
+    assert!(events.contains(r#""event":"teleop","t":"#), "{events}");
+    assert!(events.contains(r#""state":"started""#) && events.contains(r#""state":"ended""#));
+    let ticks = s1["teleop_ticks"].as_u64().unwrap();
+    assert!(
+        (30..=40).contains(&ticks),
+        "{ticks} teleop ticks for 3 s and a 0.5 s timeout"
+    );
+    assert!(
+        s1["ros2"]["cmd_vel_received"].as_u64().unwrap() >= 25,
+        "{s1}"
+    );
+    assert_eq!(s1["ros2"]["namespace"], "/follower1");
+    assert_eq!(s1["ros2"]["publish_errors"], 0);
+    // The state and the ears came through too.
+    assert!(r["state"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|s| s["controller"] == "none"));
+    assert!(!r["state"].as_array().unwrap().is_empty());
+    let ears = &r["ears"][0];
+    assert_eq!(ears["labels"], "left,right");
+    assert_eq!(ears["data"].as_array().unwrap().len(), 2);
+    // The other follower was neither driven nor heard on follower1's topics.
+    assert_eq!(s2["teleop_ticks"], 0, "{s2}");
+    assert_eq!(s2["ros2"]["cmd_vel_received"], 0, "{s2}");
+    let end2 = telemetry(&b);
+    let end2 = end2.last().unwrap();
+    assert!(end2["true_x_m"].hypot(end2["true_y_m"]) < 1e-3, "{end2:?}");
+}
