@@ -263,3 +263,43 @@ fn calibration_values_are_checked_before_anything_opens() {
         check(&["run", "--config", &cfg], &needles);
     }
 }
+
+#[test]
+fn ros2_mistakes_exit_2_before_anything_opens() {
+    let d = dir();
+    let cases: &[(&str, &[&str])] = &[
+        (
+            "[ros2]\nnamespace = \"follower1\"\n",
+            &["ros2.namespace", "\"/name[/name…]\""],
+        ),
+        ("[ros2]\nnamespace = \"/a//b\"\n", &["ros2.namespace"]),
+        ("[ros2]\nnode_name = \"9lives\"\n", &["ros2.node_name"]),
+        ("[ros2]\ndomain_id = 300\n", &["ros2.domain_id", "300"]),
+        (
+            "[ros2]\ncmd_vel_timeout_ms = 10\n",
+            &["ros2.cmd_vel_timeout_ms", "50..=10000 ms"],
+        ),
+        ("[ros2]\nframe_prefix = \"robot\"\n", &["ros2.frame_prefix"]),
+        ("[ros2]\ndomain = 3\n", &["unknown field `domain`"]),
+    ];
+    for (i, (text, needles)) in cases.iter().enumerate() {
+        let f = d.join(format!("ros2-{i}.toml"));
+        std::fs::write(&f, text).unwrap();
+        check(&["run", "--fast", "--config", f.to_str().unwrap()], needles);
+    }
+    let f = d.join("ros2-on.toml");
+    std::fs::write(&f, "[ros2]\nenabled = true\n").unwrap();
+    // Built without the feature, the key says how to build with it; with it, ROS 2 and
+    // virtual time do not mix.
+    if cfg!(feature = "ros2") {
+        check(
+            &["run", "--fast", "--config", f.to_str().unwrap()],
+            &["--fast with [ros2] enabled"],
+        );
+    } else {
+        check(
+            &["run", "--config", f.to_str().unwrap()],
+            &["ros2.enabled", "--features ros2"],
+        );
+    }
+}
