@@ -115,6 +115,7 @@ fn run_fast_json_summary_repeats_for_a_seed() {
         let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         v.as_object_mut().unwrap().remove("wall_s");
         v.as_object_mut().unwrap().remove("run_dir");
+        v.as_object_mut().unwrap().remove("mcap"); // in the run folder
         v.as_object_mut().unwrap().remove("max_rss_mb");
         v.as_object_mut().unwrap().remove("max_train_ms"); // wall time
         v
