@@ -85,23 +85,37 @@ fn csv_rows(path: &Path) -> Vec<BTreeMap<String, String>> {
         .collect()
 }
 
-#[test]
-fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_events() {
-    let dir = tmp("python");
-    let cfg = config_with(&dir, &[("ears", r#"cues = ["subband", "itd"]"#)]);
-    let out = dir.join("run");
+/// `earshot run --fast --json --blank` with `cfg` and these arguments into `dir/run`; the
+/// summary.
+fn run_fast(dir: &Path, cfg: &Path, args: &[&str]) -> serde_json::Value {
     let o = earshot()
-        .args(["run", "--fast", "--json", "--blank", "--duration", "150"])
-        .args(["--explore-s", "40", "--leader-wait-s", "60", "--config"])
-        .arg(&cfg)
+        .args(["run", "--fast", "--json", "--blank", "--config"])
+        .arg(cfg)
+        .args(args)
         .arg("--out")
-        .arg(&out)
+        .arg(dir.join("run"))
         .arg("--library")
         .arg(dir.join("lib"))
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_events() {
+    let dir = tmp("python");
+    let cfg = config_with(&dir, &[("ears", r#"cues = ["subband", "itd"]"#)]);
+    let out = dir.join("run");
+    let args = [
+        "--duration",
+        "150",
+        "--explore-s",
+        "40",
+        "--leader-wait-s",
+        "60",
+    ];
+    let summary = run_fast(&dir, &cfg, &args);
     assert!(summary["retrains"].as_u64().unwrap() >= 1, "{summary}");
     let check = Command::new(peers::python())
         .arg(peers::script("check_mcap.py"))
@@ -182,25 +196,7 @@ fn mcap_rotates_into_complete_files_that_together_hold_every_tick() {
     let dir = tmp("rotate");
     let cfg = config_with(&dir, &[("run", "mcap_file_max_mb = 0.05")]);
     let out = dir.join("run");
-    let o = earshot()
-        .args([
-            "run",
-            "--fast",
-            "--json",
-            "--blank",
-            "--duration",
-            "25",
-            "--config",
-        ])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .arg("--library")
-        .arg(dir.join("lib"))
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let summary = run_fast(&dir, &cfg, &["--duration", "25"]);
     let mut files: Vec<PathBuf> = std::fs::read_dir(&out)
         .unwrap()
         .map(|e| e.unwrap().path())

@@ -516,12 +516,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 }
             }
             let poses = world.poses();
-            let k = poses.map(|(l, f)| crate::core::metrics::Tick {
-                t: rec.t,
-                leader: (l.x_m, l.y_m, l.yaw_rad),
-                follower: (f.x_m, f.y_m, f.yaw_rad),
-                action: rec.action,
-            });
+            let k = world.metrics_tick(rec);
             if let Some(k) = &k {
                 let d = k.distance_m();
                 tally.sum_distance += d;
@@ -772,6 +767,9 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             summary.tick_jitter_p99_ms
         );
         println!("run folder: {}", dir.display());
+        if let Some(m) = &summary.mcap {
+            println!("mcap: {m} (open in Foxglove)");
+        }
         for p in plots {
             println!("plot: {}", p.display());
         }
