@@ -181,6 +181,20 @@ fn kill_9_leaves_an_mcap_whose_chunks_hold_all_but_the_last_second() {
     // are lost.
     assert!(state <= ticks && state + 11 >= ticks, "{state} of {ticks}");
     assert_eq!(poses, state);
+    // The format's Python stream reader recovers the same.
+    let py = Command::new(peers::python())
+        .arg(peers::script("recover_mcap.py"))
+        .arg(out.join("run.mcap"))
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let py: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(py["/earshot/state"].as_u64(), Some(state as u64), "{py}");
+    assert_eq!(py["/earshot/follower"].as_u64(), Some(state as u64), "{py}");
     // What was recovered is what the telemetry says.
     let rows = csv_rows(&telemetry);
     for (i, (_, data)) in msgs["/earshot/follower"].iter().enumerate() {
