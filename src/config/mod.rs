@@ -9,6 +9,7 @@ pub mod validate;
 pub use raw::{RawConfig, RawLeader, RawRoom};
 pub use settings::Settings;
 pub use validate::{
-    parse_port, space_needed, BaseConfig, BasePort, Config, ConfigError, EarsConfig, EarsSource,
-    EmulatorConfig, LearnConfig, Ros2Config, RunConfig, SimWorldConfig, SIM_TOML,
+    parse_port, resolve_ros_name, space_needed, BaseConfig, BasePort, Config, ConfigError,
+    EarsConfig, EarsSource, EmulatorConfig, LearnConfig, Ros2Config, Ros2Topics, RunConfig,
+    SimWorldConfig, SIM_TOML,
 };

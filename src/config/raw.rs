@@ -229,6 +229,16 @@ pub struct RawRos2 {
     pub localhost_only: Option<bool>,
     /// A `cmd_vel` teleop command holds this long; then control returns, ms.
     pub cmd_vel_timeout_ms: Option<u64>,
+    /// Topic names: relative ones resolve under the namespace, `/…` ones are absolute.
+    pub odom_topic: Option<String>,
+    /// The tf topic (`/tf` to share one tree across a fleet, the frames prefixed).
+    pub tf_topic: Option<String>,
+    /// The ears' topic.
+    pub ears_topic: Option<String>,
+    /// The state's topic.
+    pub state_topic: Option<String>,
+    /// The teleop topic.
+    pub cmd_vel_topic: Option<String>,
 }
 
 /// The whole file as written.

@@ -268,6 +268,41 @@ pub struct Ros2Config {
     pub localhost_only: bool,
     /// How long a teleop command holds.
     pub cmd_vel_timeout: Duration,
+    /// Topic names, resolved: absolute, under the namespace unless given absolute.
+    pub topics: Ros2Topics,
+}
+
+/// The ROS 2 topics, each an absolute ROS name.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2Topics {
+    /// `nav_msgs/Odometry`.
+    pub odom: String,
+    /// `tf2_msgs/TFMessage`.
+    pub tf: String,
+    /// `std_msgs/Float64MultiArray`.
+    pub ears: String,
+    /// `std_msgs/String` (JSON).
+    pub state: String,
+    /// `geometry_msgs/Twist`, subscribed.
+    pub cmd_vel: String,
+}
+
+/// A ROS name resolved against `namespace`: `/a/b` as it is, `a/b` under the namespace.
+/// `None` when it is not a ROS name (tokens of letters, digits and `_`, a letter or `_`
+/// first, no `__`, no empty token).
+pub fn resolve_ros_name(namespace: &str, name: &str) -> Option<String> {
+    let (abs, rel) = match name.strip_prefix('/') {
+        Some(r) => (true, r),
+        None => (false, name),
+    };
+    if rel.is_empty() || !rel.split('/').all(ros_token) {
+        return None;
+    }
+    Some(if abs || namespace == "/" {
+        format!("/{rel}")
+    } else {
+        format!("{namespace}/{rel}")
+    })
 }
 
 /// A ROS name token: a letter or `_` first, then letters, digits, `_`, no `__`.
@@ -334,7 +369,25 @@ impl Ros2Config {
             None if namespace == "/" => String::new(),
             None => format!("{}/", &namespace[1..]),
         };
+        let topic = |key: &'static str, v: Option<String>, default: &str| {
+            let v = v.unwrap_or_else(|| default.into());
+            resolve_ros_name(&namespace, &v).ok_or_else(|| {
+                range(
+                    key,
+                    format!("{v:?}"),
+                    "a ROS name: \"name[/name…]\" (under the namespace) or \"/name[/name…]\"",
+                )
+            })
+        };
+        let topics = Ros2Topics {
+            odom: topic("ros2.odom_topic", r.odom_topic, "odom")?,
+            tf: topic("ros2.tf_topic", r.tf_topic, "tf")?,
+            ears: topic("ros2.ears_topic", r.ears_topic, "earshot/ears")?,
+            state: topic("ros2.state_topic", r.state_topic, "earshot/state")?,
+            cmd_vel: topic("ros2.cmd_vel_topic", r.cmd_vel_topic, "cmd_vel")?,
+        };
         Ok(Ros2Config {
+            topics,
             enabled,
             domain_id: check(path, "ros2.domain_id", r.domain_id, 0, 232, "")?.unwrap_or(0),
             namespace,
@@ -1448,5 +1501,24 @@ mod shipped {
             }
         }
         assert!(n >= 3);
+    }
+}
+
+#[cfg(test)]
+mod ros_names {
+    use super::resolve_ros_name as r;
+
+    #[test]
+    fn relative_names_resolve_under_the_namespace_and_absolute_ones_stay() {
+        assert_eq!(r("/", "odom").as_deref(), Some("/odom"));
+        assert_eq!(r("/follower1", "odom").as_deref(), Some("/follower1/odom"));
+        assert_eq!(
+            r("/fleet/f1", "earshot/ears").as_deref(),
+            Some("/fleet/f1/earshot/ears")
+        );
+        assert_eq!(r("/follower1", "/tf").as_deref(), Some("/tf"));
+        for bad in ["", "/", "a//b", "a/", "9a", "a__b", "cmd vel", "a-b"] {
+            assert_eq!(r("/x", bad), None, "{bad:?}");
+        }
     }
 }

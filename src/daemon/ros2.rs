@@ -271,15 +271,10 @@ impl Ros2 {
                 NodeOptions::new(),
             )
             .context("ROS 2 node")?;
-        // Names resolved here under the namespace, absolute: ROS's rules for relative
-        // names, without relying on the client library's.
-        let name = |rel: &str| -> Result<Name> {
-            let full = if cfg.namespace == "/" {
-                format!("/{rel}")
-            } else {
-                format!("{}/{rel}", cfg.namespace)
-            };
-            let (ns, base) = full.rsplit_once('/').unwrap_or(("", &full));
+        // The config resolved every name to an absolute one (ROS's rules for relative
+        // names, without relying on the client library's).
+        let name = |full: &str| -> Result<Name> {
+            let (ns, base) = full.rsplit_once('/').unwrap_or(("", full));
             Name::new(if ns.is_empty() { "/" } else { ns }, base)
                 .map_err(|e| anyhow::anyhow!("ROS 2 name {full}: {e:?}"))
         };
@@ -302,24 +297,13 @@ impl Ros2 {
             node.create_topic(&name(rel)?, MessageTypeName::new(pkg, ty), q)
                 .with_context(|| format!("ROS 2 topic {rel}"))
         };
-        let t_odom = topic(&mut node, "odom", "nav_msgs", "Odometry", &reliable(10))?;
-        let t_tf = topic(&mut node, "tf", "tf2_msgs", "TFMessage", &reliable(100))?;
-        let t_ears = topic(
-            &mut node,
-            "earshot/ears",
-            "std_msgs",
-            "Float64MultiArray",
-            &sensor,
-        )?;
-        let t_state = topic(
-            &mut node,
-            "earshot/state",
-            "std_msgs",
-            "String",
-            &reliable(10),
-        )?;
+        let t = &cfg.topics;
+        let t_odom = topic(&mut node, &t.odom, "nav_msgs", "Odometry", &reliable(10))?;
+        let t_tf = topic(&mut node, &t.tf, "tf2_msgs", "TFMessage", &reliable(100))?;
+        let t_ears = topic(&mut node, &t.ears, "std_msgs", "Float64MultiArray", &sensor)?;
+        let t_state = topic(&mut node, &t.state, "std_msgs", "String", &reliable(10))?;
         // Best effort takes every publisher: a reliable one (teleop_twist_keyboard) too.
-        let t_cmd = topic(&mut node, "cmd_vel", "geometry_msgs", "Twist", &sensor)?;
+        let t_cmd = topic(&mut node, &t.cmd_vel, "geometry_msgs", "Twist", &sensor)?;
         let odom = node
             .create_publisher(&t_odom, None)
             .context("publisher odom")?;
