@@ -128,18 +128,7 @@ fn the_live_view_serves_every_channel_at_the_tick_rate_and_a_stalled_viewer_cost
     let rt = tokio::runtime::Runtime::new().unwrap();
     let (stop_stalled, done) = tokio::sync::oneshot::channel();
     let stalled = rt.spawn(stalled_viewer(url.clone(), done));
-    let viewer = Command::new(peers::python())
-        .arg(peers::script("live_client.py"))
-        .arg(&url)
-        .arg("6")
-        .output()
-        .unwrap();
-    assert!(
-        viewer.status.success(),
-        "{}",
-        String::from_utf8_lossy(&viewer.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&viewer.stdout).unwrap();
+    let report = peers::run_json("live_client.py", &[url.as_str(), "6"]);
     let with_live = summary(live, &live_err);
     let _ = stop_stalled.send(());
     let stalled_got = rt.block_on(stalled).unwrap();

@@ -117,17 +117,7 @@ fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_eve
     ];
     let summary = run_fast(&dir, &cfg, &args);
     assert!(summary["retrains"].as_u64().unwrap() >= 1, "{summary}");
-    let check = Command::new(peers::python())
-        .arg(peers::script("check_mcap.py"))
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        check.status.success(),
-        "{}",
-        String::from_utf8_lossy(&check.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    let report = peers::run_json("check_mcap.py", &[&out]);
     eprintln!("{report}");
     assert_eq!(report["ticks"], summary["ticks"]);
     assert_eq!(report["memory_matched"], summary["ticks"], "{report}");
@@ -182,17 +172,7 @@ fn kill_9_leaves_an_mcap_whose_chunks_hold_all_but_the_last_second() {
     assert!(state <= ticks && state + 11 >= ticks, "{state} of {ticks}");
     assert_eq!(poses, state);
     // The format's Python stream reader recovers the same.
-    let py = Command::new(peers::python())
-        .arg(peers::script("recover_mcap.py"))
-        .arg(out.join("run.mcap"))
-        .output()
-        .unwrap();
-    assert!(
-        py.status.success(),
-        "{}",
-        String::from_utf8_lossy(&py.stderr)
-    );
-    let py: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let py = peers::run_json("recover_mcap.py", &[out.join("run.mcap")]);
     assert_eq!(py["/earshot/state"].as_u64(), Some(state as u64), "{py}");
     assert_eq!(py["/earshot/follower"].as_u64(), Some(state as u64), "{py}");
     // What was recovered is what the telemetry says.

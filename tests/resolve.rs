@@ -285,7 +285,10 @@ fn ros2_mistakes_exit_2_before_anything_opens() {
             "[ros2]\ntf_topic = \"/tf/\"\n",
             &["ros2.tf_topic", "a ROS name"],
         ),
-        ("[ros2]\ncmd_vel_topic = \"cmd vel\"\n", &["ros2.cmd_vel_topic"]),
+        (
+            "[ros2]\ncmd_vel_topic = \"cmd vel\"\n",
+            &["ros2.cmd_vel_topic"],
+        ),
     ];
     for (i, (text, needles)) in cases.iter().enumerate() {
         let f = d.join(format!("ros2-{i}.toml"));
