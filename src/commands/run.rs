@@ -515,8 +515,11 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                     memory_log.append(&serde_json::to_string(&m)?)?;
                 }
             }
-            let poses = world.poses();
-            let k = world.metrics_tick(rec);
+            // The one frame of this tick: the poses, truth and figures below are its.
+            let name = rt.controller_name();
+            let frame = world.frame(rt, rec, &name);
+            let poses = frame.scene;
+            let k = crate::daemon::scene::metrics_tick(poses, rec);
             if let Some(k) = &k {
                 let d = k.distance_m();
                 tally.sum_distance += d;
@@ -552,7 +555,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                     }
                 }
             }
-            let truth = world.truth();
+            let truth = frame.truth;
             telemetry.append(&format!(
                 "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{},{:.4},{:.4},{:.5},{},{},{},{}",
                 rec.t,
@@ -564,7 +567,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 opt(fp.map(|p| p.yaw_rad), 5),
                 rec.action.name(),
                 rec.speed_m_s,
-                rt.controller_name(),
+                name,
                 rec.observer,
                 opt(k.map(|k| k.distance_m()), 4),
                 opt(k.map(|k| k.heading_diff_deg()), 2),
@@ -578,8 +581,6 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                 opt(truth.map(|p| p.y_m), 4),
                 opt(truth.map(|p| p.yaw_rad), 5),
             ))?;
-            let name = rt.controller_name();
-            let frame = world.frame(rt, rec, &name);
             channels.tick(&frame)?;
             ros.publish(&frame);
             channels.catch_up(rec.t, &rt.events, rt.trained())?;

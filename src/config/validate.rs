@@ -498,15 +498,7 @@ pub fn space_needed(path: &earshot_sim::LeaderPath) -> (f64, f64) {
     } else {
         pts.push((0.0, 0.0));
     }
-    let (lo_x, hi_x, lo_y, hi_y) = pts.iter().fold(
-        (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ),
-        |a, p| (a.0.min(p.0), a.1.max(p.0), a.2.min(p.1), a.3.max(p.1)),
-    );
+    let (lo_x, hi_x, lo_y, hi_y) = earshot_sim::bounds(&pts);
     let body = 2.0 * earshot_sim::robot::BODY_RADIUS_M;
     (hi_x - lo_x + body, hi_y - lo_y + body)
 }

@@ -85,23 +85,27 @@ impl Scene {
     }
 }
 
-impl Scene {
-    /// The tick as the course's figures see it, where there is a leader to know.
-    pub fn metrics_tick(&self, rec: &TickRecord) -> Option<crate::core::metrics::Tick> {
-        self.poses().map(|(l, f)| crate::core::metrics::Tick {
-            t: rec.t,
-            leader: (l.x_m, l.y_m, l.yaw_rad),
-            follower: (f.x_m, f.y_m, f.yaw_rad),
-            action: rec.action,
-        })
-    }
+/// The tick as the course's figures see it, from the leader's and the follower's poses
+/// where there is a leader to know ([`Scene::poses`]).
+pub fn metrics_tick(
+    poses: Option<(earshot_base::Pose2, earshot_base::Pose2)>,
+    rec: &TickRecord,
+) -> Option<crate::core::metrics::Tick> {
+    poses.map(|(l, f)| crate::core::metrics::Tick {
+        t: rec.t,
+        leader: (l.x_m, l.y_m, l.yaw_rad),
+        follower: (f.x_m, f.y_m, f.yaw_rad),
+        action: rec.action,
+    })
+}
 
+impl Scene {
     /// One tick as the channels record it: the odometry, the poses the scene knows, what
     /// the loop heard and did.
     pub fn frame<'a>(&self, rt: &Runtime, rec: &'a TickRecord, controller: &'a str) -> Frame<'a> {
         let robot = rt.client().status().robot;
         let poses = self.poses();
-        let k = self.metrics_tick(rec);
+        let k = metrics_tick(poses, rec);
         Frame {
             t_s: rec.t,
             odom: robot.pose,

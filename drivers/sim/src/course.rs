@@ -401,6 +401,20 @@ impl Leader {
     }
 }
 
+/// The box around `pts`, m: (lowest x, highest x, lowest y, highest y); infinities for
+/// none.
+pub fn bounds(pts: &[(f64, f64)]) -> (f64, f64, f64, f64) {
+    pts.iter().fold(
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
+        |a, p| (a.0.min(p.0), a.1.max(p.0), a.2.min(p.1), a.3.max(p.1)),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -19,7 +19,7 @@ pub mod signal;
 pub mod world;
 
 pub use acoustics::{AcousticConfig, Acoustics, Directivity, Distractor};
-pub use course::{Leader, LeaderPath};
+pub use course::{bounds, Leader, LeaderPath};
 pub use emulator::{Emulator, Faults, LinkStats, PtyServer, TcpServer};
 pub use robot::{Conditions, Robot, RobotConfig, RobotSnapshot, Session};
 pub use room::{RoomConfig, Tail};

@@ -223,15 +223,7 @@ impl RoomConfig {
                 .map(|&(x, y)| (x0 + k * (x - x0), y0 + k * (y - y0)))
                 .collect();
             pts.push((x0 - behind_m * heading.cos(), y0 - behind_m * heading.sin()));
-            let (lo_x, hi_x, lo_y, hi_y) = pts.iter().fold(
-                (
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                ),
-                |a, p| (a.0.min(p.0), a.1.max(p.0), a.2.min(p.1), a.3.max(p.1)),
-            );
+            let (lo_x, hi_x, lo_y, hi_y) = crate::course::bounds(&pts);
             let fits = hi_x - lo_x <= self.size_m.0 - 2.0 * margin_m
                 && hi_y - lo_y <= self.size_m.1 - 2.0 * margin_m;
             fits.then_some(((lo_x + hi_x) / 2.0, (lo_y + hi_y) / 2.0))

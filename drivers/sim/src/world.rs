@@ -117,6 +117,20 @@ struct State {
 }
 
 impl State {
+    /// Applies a change to the world's own parts (acoustics, leader); false for a change
+    /// to the robot, which is the emulator's.
+    fn apply_own(&mut self, change: Change) -> bool {
+        let a = self.acoustics.config_mut();
+        match change {
+            Change::EarGainDb { left_db, right_db } => a.ear_gain_db = (left_db, right_db),
+            Change::ToneHz { hz } => a.tone_hz = hz,
+            Change::SourceLevelDb { db } => a.source_level_db = db,
+            Change::LeaderSpeed { m_s } => self.leader.set_speed(m_s),
+            Change::WheelGain { .. } | Change::PlaceFollower { .. } => return false,
+        }
+        true
+    }
+
     /// The leader at its start, the follower at `start`, the schedule in time order.
     fn new(cfg: &WorldConfig, leader: Leader, start: Pose2) -> State {
         let mut schedule = cfg.schedule.clone();
@@ -281,12 +295,10 @@ impl World {
     }
 
     fn apply_locked(&self, s: &mut State, sc: Scheduled) {
-        let a = s.acoustics.config_mut();
+        // The acoustics' and the leader's changes are the state's own; the robot's are
+        // the emulator's.
         match sc.change {
-            Change::EarGainDb { left_db, right_db } => a.ear_gain_db = (left_db, right_db),
-            Change::ToneHz { hz } => a.tone_hz = hz,
-            Change::SourceLevelDb { db } => a.source_level_db = db,
-            Change::LeaderSpeed { m_s } => s.leader.set_speed(m_s),
+            _ if s.apply_own(sc.change) => {}
             Change::WheelGain { left, right } => {
                 let mut c = self.emulator.with_robot(|r| r.conditions());
                 c.wheel_gain = (left, right);
@@ -307,6 +319,8 @@ impl World {
                     hold_s,
                 )
             }),
+            // Every other change is the state's own (`apply_own`'s match is exhaustive).
+            _ => {}
         }
         tracing::info!("world t={:.2} s: {:?}", sc.at_s, sc.change);
         s.applied.push(sc);
@@ -496,15 +510,8 @@ impl VirtualWorld {
         let follower_now = self.follower_pose();
         let mut s = self.lock();
         s.synthesize(follower_now, frames, out, &mut |s, sc| {
-            let a = s.acoustics.config_mut();
-            match sc.change {
-                Change::EarGainDb { left_db, right_db } => a.ear_gain_db = (left_db, right_db),
-                Change::ToneHz { hz } => a.tone_hz = hz,
-                Change::SourceLevelDb { db } => a.source_level_db = db,
-                Change::LeaderSpeed { m_s } => s.leader.set_speed(m_s),
-                // Refused by `new`.
-                Change::WheelGain { .. } | Change::PlaceFollower { .. } => {}
-            }
+            // The robot's changes are refused by `new`: only the world's own come here.
+            s.apply_own(sc.change);
             tracing::info!("virtual world t={:.2} s: {:?}", sc.at_s, sc.change);
             s.applied.push(sc);
         });
