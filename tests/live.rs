@@ -118,6 +118,9 @@ async fn stalled_viewer(url: String, done: tokio::sync::oneshot::Receiver<()>) -
 fn the_live_view_serves_every_channel_at_the_tick_rate_and_a_stalled_viewer_costs_the_loop_nothing()
 {
     let seconds = 16;
+    // The viewer's Python first: on a fresh machine making its environment takes longer
+    // than the run, and a viewer started after the daemon ended is refused (issue 29).
+    peers::python();
     // Side by side, so both loops run under the same load: one with the live view and its
     // two viewers, one without a live view.
     let (plain, plain_err, _) = spawn_run("plain", seconds, false);

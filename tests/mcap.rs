@@ -129,6 +129,8 @@ fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_eve
 
 #[test]
 fn kill_9_leaves_an_mcap_whose_chunks_hold_all_but_the_last_second() {
+    // The reader's Python before the run it reads, as in every peer test.
+    peers::python();
     let dir = tmp("kill");
     let out = dir.join("run");
     let mut child = earshot()

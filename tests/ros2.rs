@@ -82,10 +82,12 @@ fn f(v: &serde_json::Value, k: &str) -> f64 {
 #[test]
 fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_vel() {
     let domain = 100 + (std::process::id() % 100) as u16;
+    // The peer's Python before the daemons start, so installing it never eats their run.
+    let python = peers::python();
     let (a, b) = (tmp("follower1"), tmp("follower2"));
     let one = follower(&a, "/follower1", domain);
     let two = follower(&b, "/follower2", domain);
-    let peer = Command::new(peers::python())
+    let peer = Command::new(&python)
         .arg(peers::script("ros2_peer.py"))
         .args([
             "/follower1",
