@@ -47,7 +47,7 @@ fn main() -> ExitCode {
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("earshot: {e:#}");
+            earshot::errln!("earshot: {e:#}");
             ExitCode::from(exit_code(&e))
         }
     }

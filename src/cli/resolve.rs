@@ -574,6 +574,12 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             if let Some(d) = duration {
                 positive("--duration", d)?;
             }
+            // A run that learns stores what it learned: a library it cannot write would lose
+            // every controller while the run reports success.
+            if !no_controller {
+                crate::store::library::Library::check_writable(&cfg.learning.library)
+                    .map_err(usage)?;
+            }
             Resolved::Run {
                 settings: Settings::resolve(cfg)?,
                 opts: RunOptions {

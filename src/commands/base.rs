@@ -1,7 +1,6 @@
 //! The base subcommands: `probe` (bring-up), `emulate` (a robot for any P2OS client),
 //! `drive` (open-loop motion) and `square` (the demo: drive a square on the emulator).
 
-use std::io::Write;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
@@ -117,39 +116,47 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
     };
     let _ = client.close().await;
     if json {
-        println!("{}", serde_json::to_string(&report)?);
+        crate::outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!("port        {}", report.port);
-        println!(
+        crate::outln!("port        {}", report.port)?;
+        crate::outln!(
             "identity    name {:?}, class {:?}, subclass {:?}",
-            report.name, report.class, report.subclass
-        );
-        println!("profile     {} ({})", report.profile, info.profile.model);
+            report.name,
+            report.class,
+            report.subclass
+        )?;
+        crate::outln!("profile     {} ({})", report.profile, info.profile.model)?;
         if let Some(b) = report.baud {
-            println!("baud        {b}");
+            crate::outln!("baud        {b}")?;
         }
-        println!("sync        {:.1} ms", report.sync_ms);
-        println!("battery     {:.1} V", report.battery_v);
-        println!(
+        crate::outln!("sync        {:.1} ms", report.sync_ms)?;
+        crate::outln!("battery     {:.1} V", report.battery_v)?;
+        crate::outln!(
             "pose        x {:.3} m, y {:.3} m, th {:.1}°",
-            report.x_m, report.y_m, report.th_deg
-        );
-        println!(
+            report.x_m,
+            report.y_m,
+            report.th_deg
+        )?;
+        crate::outln!(
             "SIPs        {} at {:.1} Hz, {} checksum errors, {} garbage bytes",
-            report.sips, report.sip_hz, report.checksum_errors, report.garbage_bytes
-        );
-        println!(
+            report.sips,
+            report.sip_hz,
+            report.checksum_errors,
+            report.garbage_bytes
+        )?;
+        crate::outln!(
             "motors      {}",
             if report.motors_enabled {
                 "enabled"
             } else {
                 "disabled"
             }
-        );
-        println!(
+        )?;
+        crate::outln!(
             "limits      {:.2} m/s, {:.0} deg/s",
-            report.max_speed_m_s, report.max_turn_rate_deg_s
-        );
+            report.max_speed_m_s,
+            report.max_turn_rate_deg_s
+        )?;
     }
     if let Some(t) = report.link_lost_at_s {
         bail!(
@@ -173,10 +180,9 @@ pub async fn emulate(profile_key: &str, pty: bool, tcp: Option<&str>, seed: u64)
     let emu = Emulator::new(RobotConfig::new(p), seed);
     let mut _pty: Option<PtyServer> = None;
     let mut _tcp: Option<TcpServer> = None;
-    let out = std::io::stdout();
     if pty || tcp.is_none() {
         let (_, server) = emulator_on_pty(&emu)?;
-        writeln!(out.lock(), "{}", server.path)?;
+        crate::outln!("{}", server.path)?;
         _pty = Some(server);
     }
     if let Some(addr) = tcp {
@@ -184,10 +190,9 @@ pub async fn emulate(profile_key: &str, pty: bool, tcp: Option<&str>, seed: u64)
             .serve_tcp(addr)
             .await
             .with_context(|| format!("cannot listen on {addr}"))?;
-        writeln!(out.lock(), "tcp://{}", server.addr)?;
+        crate::outln!("tcp://{}", server.addr)?;
         _tcp = Some(server);
     }
-    out.lock().flush()?;
     tracing::info!("emulating a {} until interrupted", profile_key);
     shutdown_signal().await;
     let s = emu.snapshot();
@@ -272,17 +277,17 @@ pub async fn drive(cfg: &BaseConfig, speed_m_s: f64, turn_deg_s: f64, seconds: f
             .set_velocity(speed_m_s, turn_deg_s.to_radians())
             .await?;
         if printed.elapsed() >= Duration::from_millis(500) {
-            println!(
+            crate::outln!(
                 "{}",
                 odometry_line(t0.elapsed().as_secs_f64(), &client.status().robot)
-            );
+            )?;
             printed = Instant::now();
         }
     }
     client.stop().await?;
     let s = settle(&mut client, Duration::from_secs(10)).await?;
-    println!("{}", odometry_line(t0.elapsed().as_secs_f64(), &s));
-    println!("stopped{}", if interrupted { " (interrupted)" } else { "" });
+    crate::outln!("{}", odometry_line(t0.elapsed().as_secs_f64(), &s))?;
+    crate::outln!("stopped{}", if interrupted { " (interrupted)" } else { "" })?;
     client.close().await?;
     Ok(())
 }
@@ -296,14 +301,14 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
     let base = connect(cfg, &Default::default()).await?;
     let mut client = base.client;
     let info = client.info().clone();
-    println!(
+    crate::outln!(
         "connected to {} {} on {} (profile {}), sync {:.0} ms",
         info.identity.class,
         info.identity.subclass,
         client.port(),
         info.profile.key,
         info.sync_time.as_secs_f64() * 1000.0
-    );
+    )?;
     let t0 = Instant::now();
     let start = client.status().robot.pose;
     let mut printed = Instant::now();
@@ -325,7 +330,7 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
             }
         }
         let from = client.status().robot.pose;
-        println!("leg {}: heading {:5.1}°", leg + 1, heading);
+        crate::outln!("leg {}: heading {:5.1}°", leg + 1, heading)?;
         loop {
             let s = client.status().robot;
             let done = ((s.pose.x_m - from.x_m).powi(2) + (s.pose.y_m - from.y_m).powi(2)).sqrt();
@@ -339,7 +344,7 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
                 .max(0.02);
             client.set_velocity(v, 0.0).await?;
             if printed.elapsed() >= Duration::from_millis(500) {
-                println!("  {}", odometry_line(t0.elapsed().as_secs_f64(), &s));
+                crate::outln!("  {}", odometry_line(t0.elapsed().as_secs_f64(), &s))?;
                 printed = Instant::now();
             }
             tokio::select! {
@@ -351,23 +356,23 @@ pub async fn square(cfg: &BaseConfig, side_m: f64, speed_m_s: f64) -> Result<()>
         settle(&mut client, Duration::from_secs(5)).await?;
     }
     let end = settle(&mut client, Duration::from_secs(5)).await?;
-    println!("  {}", odometry_line(t0.elapsed().as_secs_f64(), &end));
+    crate::outln!("  {}", odometry_line(t0.elapsed().as_secs_f64(), &end))?;
     let gap = ((end.pose.x_m - start.x_m).powi(2) + (end.pose.y_m - start.y_m).powi(2)).sqrt();
-    println!(
+    crate::outln!(
         "square of {side_m:.2} m done in {:.1} s: odometry closes within {:.1} mm",
         t0.elapsed().as_secs_f64(),
         gap * 1000.0
-    );
+    )?;
     if let Some((emu, _)) = &base.emulator {
         let truth = emu.snapshot().truth;
-        println!(
+        crate::outln!(
             "emulator ground truth: x {:.3} m, y {:.3} m, th {:.1}°; odometry error {:.1} mm",
             truth.x_m,
             truth.y_m,
             truth.yaw_rad.to_degrees(),
             ((truth.x_m - end.pose.x_m).powi(2) + (truth.y_m - end.pose.y_m).powi(2)).sqrt()
                 * 1000.0
-        );
+        )?;
     }
     client.close().await?;
     Ok(())
@@ -500,22 +505,27 @@ pub async fn linkbench(
         idle_cpu_percent,
     };
     if json {
-        println!("{}", serde_json::to_string(&report)?);
+        crate::outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!("link          {}", report.port);
-        println!(
+        crate::outln!("link          {}", report.port)?;
+        crate::outln!(
             "sync          median {:.1} ms, max {:.1} ms over {} connects",
-            report.sync_ms_median, report.sync_ms_max, report.connects
-        );
-        println!("sync echo     median {:.3} ms", report.echo_ms_median);
-        println!(
+            report.sync_ms_median,
+            report.sync_ms_max,
+            report.connects
+        )?;
+        crate::outln!("sync echo     median {:.3} ms", report.echo_ms_median)?;
+        crate::outln!(
             "command→SIP   median {:.1} ms, p99 {:.1} ms over {} round trips",
-            report.rtt_ms_median, report.rtt_ms_p99, report.round_trips
-        );
-        println!(
+            report.rtt_ms_median,
+            report.rtt_ms_p99,
+            report.round_trips
+        )?;
+        crate::outln!(
             "idle client   {:.2} % of one core over {:.1} s",
-            report.idle_cpu_percent, report.idle_s
-        );
+            report.idle_cpu_percent,
+            report.idle_s
+        )?;
     }
     Ok(report)
 }

@@ -88,7 +88,7 @@ pub async fn beacon(opts: &BeaconOptions) -> Result<()> {
         );
     }
     if !opts.json {
-        eprintln!(
+        crate::errln!(
             "playing {} at {:.1} dB re full scale to {} ({} Hz); Ctrl-C to stop",
             opts.signal.1,
             opts.level_db,
@@ -141,12 +141,16 @@ pub async fn beacon(opts: &BeaconOptions) -> Result<()> {
         );
     }
     if opts.json {
-        println!("{}", serde_json::to_string(&report)?);
+        crate::outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!(
+        crate::outln!(
             "played {} frames ({:.1} s) of {} to {}; {} samples clipped",
-            report.frames, report.seconds, report.signal, report.device, report.clipped
-        );
+            report.frames,
+            report.seconds,
+            report.signal,
+            report.device,
+            report.clipped
+        )?;
     }
     Ok(())
 }

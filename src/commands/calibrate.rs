@@ -319,7 +319,7 @@ async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
 
 fn say(json: bool, text: &str) {
     if !json {
-        eprintln!("{text}");
+        crate::errln!("{text}");
     }
 }
 
@@ -327,7 +327,7 @@ fn ask(yes: bool, text: &str) -> Result<()> {
     if yes {
         return Ok(());
     }
-    eprintln!("{text} Press Enter when ready.");
+    crate::errln!("{text} Press Enter when ready.");
     let mut line = String::new();
     std::io::stdin()
         .read_line(&mut line)
@@ -531,12 +531,11 @@ pub async fn calibrate(
 }
 
 /// Prints the report: one JSON object, or a sentence and the profile's path.
-pub fn print(r: &Report, json: bool) {
+pub fn print(r: &Report, json: bool) -> Result<(), super::out::OutError> {
     if json {
-        println!("{}", serde_json::to_string(r).unwrap_or_default());
-        return;
+        return crate::outln!("{}", serde_json::to_string(r).unwrap_or_default());
     }
-    println!(
+    crate::outln!(
         "tone {:.0} Hz ({:.1} dB above the noise), band {:.0}..{:.0} Hz; noise floor L {:.1} R \
          {:.1} dB; gain correction L {:+.2} R {:+.2} dB; channels {}; fit R² {:.3}; levels near \
          {:.3} far {:.3}",
@@ -556,8 +555,8 @@ pub fn print(r: &Report, json: bool) {
         r.fit_r2,
         r.range_levels[0],
         r.range_levels[1]
-    );
-    println!("profile: {}", r.out);
+    )?;
+    crate::outln!("profile: {}", r.out)
 }
 
 /// The default profile path for a config: `calibration/<robot>.toml`.

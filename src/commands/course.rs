@@ -578,12 +578,12 @@ pub async fn run(settings: &Settings, opts: &CourseOptions, json: bool) -> Resul
             write_series(dir, &row, &trace)?;
         }
         if json {
-            println!("{}", serde_json::to_string(&row)?);
+            crate::outln!("{}", serde_json::to_string(&row)?)?;
         }
         rows.push(row);
     }
     if !json {
-        println!(
+        crate::outln!(
             "{:<9} {:>4} {:>6} {:>6} {:>6} {:>7} {:>8} {:>8} {:>6} {:>7} {:>5} {:>3} {:>7}",
             "controller",
             "laps",
@@ -598,10 +598,10 @@ pub async fn run(settings: &Settings, opts: &CourseOptions, json: bool) -> Resul
             "lost",
             "re",
             "wall_s"
-        );
+        )?;
         for r in &rows {
             let f = &r.figures;
-            println!(
+            crate::outln!(
                 "{:<9} {:>4} {:>6.2} {:>6.2} {:>6.2} {:>7.1} {:>8.1} {:>8.1} {:>6.3} {:>7} {:>5} {:>3} {:>7.2}",
                 r.controller,
                 r.laps_completed,
@@ -616,10 +616,10 @@ pub async fn run(settings: &Settings, opts: &CourseOptions, json: bool) -> Resul
                 f.lost,
                 r.retrains,
                 r.wall_s
-            );
+            )?;
         }
         for r in rows.iter().filter(|r| r.event_s.is_some()) {
-            println!(
+            crate::outln!(
                 "{}: {} at {:.0} s; back in formation {}; in formation {:.3} of the time after, leader {:.1}° off the nose",
                 r.controller,
                 r.scenario,
@@ -629,7 +629,7 @@ pub async fn run(settings: &Settings, opts: &CourseOptions, json: bool) -> Resul
                     .unwrap_or_else(|| "never".into()),
                 r.formation_after_event.unwrap_or(0.0),
                 r.mean_abs_bearing_after_event_deg.unwrap_or(0.0),
-            );
+            )?;
         }
     }
     Ok(rows)

@@ -1,7 +1,7 @@
 //! The ears subcommands: `devices` (what can be heard and driven) and `listen` (a live
 //! meter of the two ears, from a device or from the simulated world).
 
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
@@ -48,14 +48,14 @@ pub fn devices(json: bool) -> Result<()> {
         serial_ports: earshot_base::transport::list_serial_ports(),
     };
     if json {
-        println!("{}", serde_json::to_string(&report)?);
+        crate::outln!("{}", serde_json::to_string(&report)?)?;
         return Ok(());
     }
-    println!("audio inputs ({}):", report.audio_host);
+    crate::outln!("audio inputs ({}):", report.audio_host)?;
     if report.audio_inputs.is_empty() {
-        println!(
+        crate::outln!(
             "  none found (no sound card, or no permission: is the user in the `audio` group?)"
-        );
+        )?;
     }
     for d in &report.audio_inputs {
         let rates: Vec<String> = d
@@ -69,7 +69,7 @@ pub fn devices(json: bool) -> Result<()> {
                 }
             })
             .collect();
-        println!(
+        crate::outln!(
             "  {}{}  \"{}\"  {} ch  {} Hz  {}",
             d.id,
             if d.default { " (default)" } else { "" },
@@ -77,21 +77,21 @@ pub fn devices(json: bool) -> Result<()> {
             d.max_channels,
             rates.join(", "),
             d.formats.join(" ")
-        );
+        )?;
     }
-    println!("audio outputs (earshot beacon):");
+    crate::outln!("audio outputs (earshot beacon):")?;
     if report.audio_outputs.is_empty() {
-        println!("  none found");
+        crate::outln!("  none found")?;
     }
     for d in &report.audio_outputs {
-        println!("  {d}");
+        crate::outln!("  {d}")?;
     }
-    println!("serial ports:");
+    crate::outln!("serial ports:")?;
     if report.serial_ports.is_empty() {
-        println!("  none found (USB adapters appear as /dev/ttyUSB* or /dev/serial/by-id/*)");
+        crate::outln!("  none found (USB adapters appear as /dev/ttyUSB* or /dev/serial/by-id/*)")?;
     }
     for p in &report.serial_ports {
-        println!("  {p}");
+        crate::outln!("  {p}")?;
     }
     Ok(())
 }
@@ -172,9 +172,10 @@ pub async fn listen(
     )?;
     let search = (100.0, (f64::from(rate) / 2.0).min(10_000.0));
     if !json {
-        eprintln!(
+        crate::errln!(
             "listening to {name} at {rate} Hz, band {:.0}..{:.0} Hz; Ctrl-C to stop",
-            band.0, band.1
+            band.0,
+            band.1
         );
     }
     let tty = std::io::stdout().is_terminal() && !json;
@@ -185,7 +186,6 @@ pub async fn listen(
     let interrupt = crate::daemon::event::shutdown_signal();
     tokio::pin!(interrupt);
     let mut last_audio = Instant::now();
-    let mut out = std::io::stdout();
     let mut block = Vec::with_capacity(2 * rate as usize);
     loop {
         tokio::select! {
@@ -217,7 +217,7 @@ pub async fn listen(
         if c.frames == 0 {
             let quiet = last_audio.elapsed();
             if quiet > Duration::from_secs(1) && !json {
-                eprintln!("no audio from {name} for {:.1} s", quiet.as_secs_f64());
+                crate::errln!("no audio from {name} for {:.1} s", quiet.as_secs_f64());
                 last_audio = Instant::now();
             }
             continue;
@@ -242,7 +242,7 @@ pub async fn listen(
             overruns: pcm.overruns(),
         };
         if json {
-            writeln!(out, "{}", serde_json::to_string(&u)?)?;
+            crate::outln!("{}", serde_json::to_string(&u)?)?;
         } else {
             let opt = |v: Option<f64>, unit: &str| {
                 v.map_or_else(|| format!("    - {unit}"), |v| format!("{v:+5.2} {unit}"))
@@ -265,15 +265,14 @@ pub async fn listen(
                 u.overruns
             );
             if tty {
-                write!(out, "\r{line}")?;
+                crate::out!("\r{line}")?;
             } else {
-                writeln!(out, "{line}")?;
+                crate::outln!("{line}")?;
             }
         }
-        out.flush()?;
     }
     if tty {
-        writeln!(out)?;
+        crate::outln!()?;
     }
     Ok(())
 }

@@ -89,7 +89,7 @@ pub fn bounded_sample(all: &[Sample], max: usize) -> Vec<Sample> {
 pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> {
     let loaded = Memory::load(args.memory)?;
     for b in loaded.bad.iter().take(20) {
-        eprintln!(
+        crate::errln!(
             "earshot: {}:{}: skipped: {}",
             args.memory.display(),
             b.line,
@@ -97,7 +97,7 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
         );
     }
     if loaded.bad.len() > 20 {
-        eprintln!("earshot: ... and {} more bad lines", loaded.bad.len() - 20);
+        crate::errln!("earshot: ... and {} more bad lines", loaded.bad.len() - 20);
     }
     let mut memory = loaded.memory;
     if memory.is_empty() {
@@ -127,7 +127,7 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
     }
     let samples = bounded_sample(all, args.max_ticks);
     if samples.len() < all.len() && !args.json {
-        eprintln!(
+        crate::errln!(
             "memory: training on {} of its {} ticks, {} stretches of {} spread evenly over it \
              (--max-ticks; 0 for all)",
             samples.len(),
@@ -144,14 +144,14 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
     );
     let s = &preview.stats;
     if !args.json {
-        eprintln!(
+        crate::errln!(
             "memory: {} ticks ({} bad lines skipped); {:?} rules, {:?} network",
             samples.len(),
             loaded.bad.len(),
             cfg.options.rules,
             args.kind
         );
-        eprintln!(
+        crate::errln!(
             "training set: {} examples; positives left/straight/right {}/{}/{}, negatives {}/{}/{}; {} mirrored, {} filtered, {} ambiguous",
             s.examples,
             s.positives[0],
@@ -165,7 +165,7 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
             s.ambiguous
         );
         if let Some(c) = &s.categories {
-            eprintln!(
+            crate::errln!(
                 "principal parts: rising {}, stable {}, dropping labelled {}, dropping discarded {}, fluctuating {}",
                 c.rising, c.stable, c.dropping_labelled, c.dropping_discarded, c.fluctuating
             );
@@ -192,7 +192,7 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
         bar.set_position((r * cfg.ga.generations + p.generation) as u64);
         bar.set_message(format!("{:.4}", p.best));
         if lines && p.generation % tenth == 0 {
-            eprintln!(
+            crate::errln!(
                 "training: restart {}/{}, generation {}/{}, best fitness {:.4}, {:.1} s",
                 r + 1,
                 cfg.restarts.max(1),
@@ -224,9 +224,9 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
         out: args.out.display().to_string(),
     };
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        crate::outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!(
+        crate::outln!(
             "trained a {:?} controller in {} generations ({:.0} ms): fitness {:.4}, accuracy {:.3}{}; written to {}",
             c.kind,
             c.generations,
@@ -241,7 +241,7 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
                 ),
             },
             args.out.display()
-        );
+        )?;
     }
     Ok(report)
 }
@@ -358,10 +358,10 @@ pub fn run_inspect(path: &Path, n: usize, json: bool, plot: Option<&Path>) -> Re
         grid: cells,
     };
     if json {
-        println!("{}", serde_json::to_string(&report)?);
+        crate::outln!("{}", serde_json::to_string(&report)?)?;
         return Ok(());
     }
-    println!(
+    crate::outln!(
         "{:?} network {}-{}-3, transfer {:?}; trained to fitness {:.4}, accuracy {:.3} ({} examples, {:?} rules)",
         c.kind,
         c.network.inputs,
@@ -375,17 +375,17 @@ pub fn run_inspect(path: &Path, n: usize, json: bool, plot: Option<&Path>) -> Re
         c.accuracy,
         c.training.examples,
         c.options.rules
-    );
+    )?;
     if c.options.cues.is_empty() {
-        println!("inputs per tick: ML, MR");
+        crate::outln!("inputs per tick: ML, MR")?;
     } else {
         let names: Vec<&str> = c.options.cues.iter().map(|c| c.name()).collect();
-        println!(
+        crate::outln!(
             "inputs per tick: ML, MR, {} (the map shows the cues agreeing with the levels' balance)",
             names.join(", ")
-        );
+        )?;
     }
-    println!("action over (left ↑, right →) in [0, 1]: L left, . straight, R right");
+    crate::outln!("action over (left ↑, right →) in [0, 1]: L left, . straight, R right")?;
     for i in (0..n).rev() {
         let row: String = (0..n)
             .map(|j| match report.grid[i * n + j].action {
@@ -394,10 +394,10 @@ pub fn run_inspect(path: &Path, n: usize, json: bool, plot: Option<&Path>) -> Re
                 Action::Right => 'R',
             })
             .collect();
-        println!("{:5.2} {row}", i as f64 / (n - 1) as f64);
+        crate::outln!("{:5.2} {row}", i as f64 / (n - 1) as f64)?;
     }
     if let Some(p) = plot {
-        println!("heat map written to {}", p.display());
+        crate::outln!("heat map written to {}", p.display())?;
     }
     Ok(())
 }

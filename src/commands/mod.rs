@@ -7,6 +7,7 @@ pub mod calibrate;
 pub mod course;
 pub mod ears;
 pub mod learn;
+pub mod out;
 pub mod room;
 pub mod run;
 
@@ -40,6 +41,24 @@ fn block_on<T>(
     rt.block_on(f)
 }
 
+/// [`block_on`] for a command that holds a base but has no signal handling of its own
+/// (calibrate's steps, linkbench's phases): one of the shutdown signals ends it as a
+/// failure. The command's future is dropped, and with it its client, whose task stops and
+/// closes the robot (or, torn down with the runtime, the session's drop does).
+fn block_on_stoppable<T>(
+    virtual_time: bool,
+    workers: usize,
+    f: impl Future<Output = Result<T>>,
+) -> Result<T> {
+    block_on(virtual_time, workers, async move {
+        let signal = crate::daemon::event::shutdown_signal();
+        tokio::select! {
+            r = f => r,
+            name = signal => Err(anyhow::anyhow!("interrupted by {name}; the robot was sent STOP")),
+        }
+    })
+}
+
 /// Runs a resolved command.
 pub fn dispatch(cmd: Resolved) -> Result<()> {
     match cmd {
@@ -66,7 +85,7 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             round_trips,
             idle_seconds,
             json,
-        } => block_on(
+        } => block_on_stoppable(
             false,
             2,
             base::linkbench(&base, connects, round_trips, idle_seconds, json),
@@ -128,9 +147,9 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             yes,
             json,
             fast,
-        } => block_on(fast, 0, async move {
+        } => block_on_stoppable(fast, 0, async move {
             let r = calibrate::calibrate(&settings, &out, yes, json, fast).await?;
-            calibrate::print(&r, json);
+            calibrate::print(&r, json)?;
             Ok(())
         }),
         Resolved::Square {

@@ -187,7 +187,7 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
 pub fn room(opts: &RoomOptions) -> Result<()> {
     if !opts.json {
         let r = &opts.robot;
-        println!(
+        crate::outln!(
             "room {} · signal {} · robot at ({:.2}, {:.2}) m heading {:.0}° · leader {:.2} m away · {} s per bearing",
             opts.room_name,
             opts.signal_name,
@@ -196,12 +196,12 @@ pub fn room(opts: &RoomOptions) -> Result<()> {
             r.yaw_rad.to_degrees(),
             opts.distance_m,
             opts.seconds
-        );
-        println!(
+        )?;
+        crate::outln!(
             "{:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} | right-sign share: {:>5} {:>5} {:>5} {:>5} {:>5}",
             "bearing", "left dB", "right dB", "bal dB", "sub dB", "itd ms", "on dB", "on ms",
             "bal", "sub", "itd", "on dB", "on ms"
-        );
+        )?;
     }
     if let Some(path) = &opts.plot {
         write_map(opts, path)?;
@@ -211,9 +211,9 @@ pub fn room(opts: &RoomOptions) -> Result<()> {
         let ticks = hear(&opts.acoustics, opts.robot, leader, opts.seconds)?;
         let row = summarize(opts, b, &ticks);
         if opts.json {
-            println!("{}", serde_json::to_string(&row)?);
+            crate::outln!("{}", serde_json::to_string(&row)?)?;
         } else {
-            println!(
+            crate::outln!(
                 "{:>8.1} {:>8.1} {:>8.1} {:>8.2} {:>8.2} {:>8} {:>8} {:>8} | {:>23} {:>5} {:>5} {:>5} {:>5}",
                 b,
                 row.left_db,
@@ -228,7 +228,7 @@ pub fn room(opts: &RoomOptions) -> Result<()> {
                 fmt_opt(row.itd_sign_share, 2),
                 fmt_opt(row.onset_balance_sign_share, 2),
                 fmt_opt(row.onset_itd_sign_share, 2),
-            );
+            )?;
         }
     }
     Ok(())
@@ -296,7 +296,7 @@ fn write_map(opts: &RoomOptions, path: &std::path::Path) -> Result<()> {
         .filter(|c| c.share.is_some_and(|s| s < 0.5))
         .count();
     let sided = cells.iter().filter(|c| c.share.is_some()).count();
-    eprintln!(
+    crate::errln!(
         "map written to {} ({} of {} leader positions heard on the wrong side)",
         path.display(),
         wrong,

@@ -85,6 +85,8 @@ pub struct Summary {
     pub teleop_ticks: u64,
     /// Teleop commands beyond the top speed, driven at it.
     pub teleop_clamped: u64,
+    /// Trained controllers the library could not store (the run then exits 1).
+    pub store_failed: u64,
     /// The ROS 2 node's figures, when `[ros2] enabled`.
     pub ros2: Option<Ros2Summary>,
 }
@@ -251,7 +253,7 @@ fn announce_virtual_leader(settings: &Settings, opts: &RunOptions) -> Result<()>
     let start = earshot_sim::world::follower_start(&w, &leader);
     let rel = earshot_sim::relative(start, leader.pose());
     let (nx, ny) = crate::config::space_needed(&w.leader);
-    eprintln!(
+    crate::errln!(
         "virtual leader: starts {:.2} m ahead and {:.2} m to the {} of the robot, facing {:+.0}° \
          from its heading; waits {:.0} s, then drives for {:.0} s; the course needs \
          {nx:.2} × {ny:.2} m of free space (x along the robot's heading){}",
@@ -267,7 +269,7 @@ fn announce_virtual_leader(settings: &Settings, opts: &RunOptions) -> Result<()>
             .unwrap_or_default()
     );
     if matches!(cfg.base.port, BasePort::Link(_)) && !opts.yes {
-        eprint!("the robot will drive on its own: is the space clear? type yes to start: ");
+        crate::err!("the robot will drive on its own: is the space clear? type yes to start: ");
         let mut answer = String::new();
         std::io::stdin()
             .read_line(&mut answer)
@@ -441,7 +443,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let mut notify = Notify::from_env();
     notify.send("READY=1");
     if !opts.json {
-        eprintln!(
+        crate::errln!(
             "earshot run: {} ears, {} controller, run folder {}{}",
             match cfg.ears.source {
                 EarsSource::Sim => "simulated",
@@ -472,7 +474,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     if let Some(a) = channels.live_addr() {
         tracing::info!("live view on ws://{a} (Foxglove: Open connection → Foxglove WebSocket)");
         if !opts.json {
-            eprintln!("live view: ws://{a}");
+            crate::errln!("live view: ws://{a}");
         }
     }
     let events_path = dir.join("events.jsonl");
@@ -609,7 +611,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             }
             tally.logged_events = rt.events.len();
             if rt.phase() != tally.last_phase && !opts.json {
-                eprintln!(
+                crate::errln!(
                     "t {:6.1} s: {:?} → {:?} ({})",
                     start.elapsed().as_secs_f64(),
                     tally.last_phase,
@@ -702,6 +704,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         live_viewers_max: tally.viewers.1,
         teleop_ticks: rt.teleop_ticks,
         teleop_clamped: rt.teleop_clamped,
+        store_failed: rt.store_failures,
         ros2: ros.summary(),
     };
     for (i, c) in rt.trained().iter().enumerate() {
@@ -744,7 +747,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     stopped.context("STOP at shutdown")?;
     closed.context("CLOSE at shutdown")?;
     if opts.json {
-        println!("{}", serde_json::to_string(&summary)?);
+        crate::outln!("{}", serde_json::to_string(&summary)?)?;
     } else {
         let laps = summary
             .laps
@@ -754,7 +757,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             (Some(a), Some(b)) => format!(", distance mean {a:.2} m, max {b:.2} m"),
             _ => String::new(),
         };
-        println!(
+        crate::outln!(
             "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; tick jitter p99 {:.2} ms",
             summary.ticks,
             summary.sim_s,
@@ -766,14 +769,23 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             summary.stale_stops,
             summary.inaudible_stops,
             summary.tick_jitter_p99_ms
-        );
-        println!("run folder: {}", dir.display());
+        )?;
+        crate::outln!("run folder: {}", dir.display())?;
         if let Some(m) = &summary.mcap {
-            println!("mcap: {m} (open in Foxglove)");
+            crate::outln!("mcap: {m} (open in Foxglove)")?;
         }
         for p in plots {
-            println!("plot: {}", p.display());
+            crate::outln!("plot: {}", p.display())?;
         }
+    }
+    if summary.store_failed > 0 {
+        anyhow::bail!(
+            "{} trained controller(s) could not be stored in the library {} (events.jsonl: \
+             store_failed); they are in the run folder {} as controller-N.json",
+            summary.store_failed,
+            library.dir().display(),
+            dir.display()
+        );
     }
     Ok(summary)
 }

@@ -185,6 +185,16 @@ pub enum LifeEvent {
         /// The state now.
         state: String,
     },
+    /// A reconnect reached another robot than the run started with (class, subclass and
+    /// name, each `class subclass "name"`): it was stopped and the run ends with a failure.
+    IdentityChanged {
+        /// Loop time, s.
+        t: f64,
+        /// The robot the run started with.
+        was: String,
+        /// The robot the link came back to.
+        now: String,
+    },
     /// The base client stopped the robot on its own (stale SIPs, timeout, stall, bumper).
     SafetyStop {
         /// Loop time, s.
@@ -234,6 +244,16 @@ pub enum LifeEvent {
         /// Its file.
         path: String,
     },
+    /// A trained controller could not be stored in the library (the run goes on with it,
+    /// and ends with a failure so that nobody mistakes the library for complete).
+    StoreFailed {
+        /// Loop time, s.
+        t: f64,
+        /// The library's shelf.
+        path: String,
+        /// Why.
+        error: String,
+    },
     /// Exploring again because the recent memory did not suffice.
     Explore {
         /// Loop time, s.
@@ -263,6 +283,7 @@ impl LifeEvent {
             | LifeEvent::Kept { t, .. }
             | LifeEvent::Phase { t, .. }
             | LifeEvent::Link { t, .. }
+            | LifeEvent::IdentityChanged { t, .. }
             | LifeEvent::SafetyStop { t, .. }
             | LifeEvent::EarsStale { t }
             | LifeEvent::Shutdown { t, .. }
@@ -270,6 +291,7 @@ impl LifeEvent {
             | LifeEvent::TrainingStarted { t, .. }
             | LifeEvent::StartedFrom { t, .. }
             | LifeEvent::Stored { t, .. }
+            | LifeEvent::StoreFailed { t, .. }
             | LifeEvent::Explore { t, .. }
             | LifeEvent::Teleop { t, .. } => *t,
         }
@@ -283,6 +305,8 @@ impl LifeEvent {
             | LifeEvent::EarStep { .. }
             | LifeEvent::Inaudible { .. }
             | LifeEvent::SafetyStop { .. }
+            | LifeEvent::IdentityChanged { .. }
+            | LifeEvent::StoreFailed { .. }
             | LifeEvent::EarsStale { .. }
             | LifeEvent::Alarm { .. } => true,
             LifeEvent::Link { state, .. } => state == "stale" || state == "reconnecting",

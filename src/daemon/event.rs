@@ -18,7 +18,7 @@ use crate::core::lifecycle::JobResult;
 pub enum Stop {
     /// Its duration passed.
     Elapsed,
-    /// SIGINT or SIGTERM.
+    /// One of [`SHUTDOWN_SIGNALS`].
     Signal,
     /// The caller's own condition (a course's leader finished, a test's).
     Done,
@@ -112,27 +112,15 @@ impl Ticker {
         self
     }
 
-    /// Also ends on SIGINT or SIGTERM. The handlers are installed here, not when the
-    /// ticker first waits: a tick that is due at once returns without polling them, and a
-    /// signal in that gap would kill the process instead of ending the run.
+    /// Also ends on SIGINT, SIGTERM, SIGHUP or SIGQUIT ([`shutdown_signal`]). The handlers
+    /// are installed here, not when the ticker first waits: a tick that is due at once
+    /// returns without polling them, and a signal in that gap would kill the process
+    /// instead of ending the run.
     pub fn on_signal(mut self) -> Self {
-        #[cfg(unix)]
-        {
-            use tokio::signal::unix::{signal, SignalKind};
-            if let (Ok(mut int), Ok(mut term)) = (
-                signal(SignalKind::interrupt()),
-                signal(SignalKind::terminate()),
-            ) {
-                self.signal = Some(Box::pin(async move {
-                    tokio::select! {
-                        _ = int.recv() => {}
-                        _ = term.recv() => {}
-                    }
-                }));
-                return self;
-            }
-        }
-        self.signal = Some(Box::pin(shutdown_signal()));
+        let sig = shutdown_signal();
+        self.signal = Some(Box::pin(async move {
+            sig.await;
+        }));
         self
     }
 
@@ -161,26 +149,57 @@ impl Ticker {
     }
 }
 
-/// Resolves when SIGINT or SIGTERM arrives.
-pub async fn shutdown_signal() {
+/// The signals that end a command the way Ctrl-C does: SIGINT, SIGTERM, and SIGHUP (the
+/// ssh session dropped) and SIGQUIT, which would otherwise kill the process without the
+/// STOP a robot needs.
+pub const SHUTDOWN_SIGNALS: [&str; 4] = ["SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT"];
+
+/// A future that resolves, with the signal's name, when one of [`SHUTDOWN_SIGNALS`]
+/// arrives. The handlers are installed by this call, not at the first poll, so a signal
+/// that comes before the caller first waits is still caught. Must be called inside a
+/// tokio runtime.
+pub fn shutdown_signal() -> Pin<Box<dyn Future<Output = &'static str> + Send>> {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{signal, SignalKind};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
-                }
-            }
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
+        let kinds = [
+            SignalKind::interrupt(),
+            SignalKind::terminate(),
+            SignalKind::hangup(),
+            SignalKind::quit(),
+        ];
+        let mut streams = Vec::new();
+        for (kind, name) in kinds.into_iter().zip(SHUTDOWN_SIGNALS) {
+            match signal(kind) {
+                Ok(s) => streams.push((s, name)),
+                Err(e) => tracing::warn!("cannot listen for {name}: {e}"),
             }
         }
+        tracing::debug!("listening for {}", SHUTDOWN_SIGNALS.join(", "));
+        Box::pin(async move {
+            if streams.is_empty() {
+                let _ = tokio::signal::ctrl_c().await;
+                return "SIGINT";
+            }
+            let name = std::future::poll_fn(|cx| {
+                for (s, name) in &mut streams {
+                    if s.poll_recv(cx).is_ready() {
+                        return std::task::Poll::Ready(*name);
+                    }
+                }
+                std::task::Poll::Pending
+            })
+            .await;
+            tracing::info!("{name}: stopping");
+            name
+        })
     }
     #[cfg(not(unix))]
     {
-        let _ = tokio::signal::ctrl_c().await;
+        Box::pin(async {
+            let _ = tokio::signal::ctrl_c().await;
+            "SIGINT"
+        })
     }
 }
 

@@ -139,6 +139,8 @@ pub struct Runtime {
     pub teleop_ticks: u64,
     /// Teleop commands faster than the governor's top speed, driven at it.
     pub teleop_clamped: u64,
+    /// Trained controllers the library could not store (each a `store_failed` event).
+    pub store_failures: u64,
 }
 
 impl Runtime {
@@ -186,6 +188,7 @@ impl Runtime {
             teleop: None,
             teleop_ticks: 0,
             teleop_clamped: 0,
+            store_failures: 0,
         }
     }
 
@@ -341,7 +344,7 @@ impl Runtime {
                 Ok(None)
             }
             Event::Link(status) => {
-                self.on_link(status);
+                self.on_link(status)?;
                 Ok(None)
             }
             Event::Tick { late_ms } => self.on_tick(late_ms).await.map(Some),
@@ -364,9 +367,22 @@ impl Runtime {
         }
     }
 
-    fn on_link(&mut self, status: Status) {
+    /// Records the link's changes as events; a reconnect to another robot ends the run.
+    fn on_link(&mut self, status: Status) -> Result<()> {
         self.blocked = status.robot.blocked();
         let t = self.now_s();
+        if let Some(change) = &status.identity_changed {
+            self.events.push(LifeEvent::IdentityChanged {
+                t,
+                was: change.was.label(),
+                now: change.now.label(),
+            });
+            anyhow::bail!(
+                "{}: it was stopped and closed; check which port the robot is on (a USB \
+                 adapter may have renumbered) and start the run again",
+                change.describe()
+            );
+        }
         // Every link change and safety stop is an event, beside the counters.
         if self.seen.1.is_some_and(|l| l != status.link)
             || (self.seen.1.is_none() && status.link != Link::Up)
@@ -391,6 +407,7 @@ impl Runtime {
             self.sessions_seen = status.sessions;
             self.hold_until = Some(Instant::now() + self.cfg.link_hold);
         }
+        Ok(())
     }
 
     async fn on_tick(&mut self, late_ms: f64) -> Result<TickRecord> {
@@ -594,7 +611,16 @@ impl Runtime {
                     t,
                     path: path.display().to_string(),
                 }),
-                Err(e) => tracing::error!("{:#}", anyhow::Error::from(e)),
+                Err(e) => {
+                    let error = format!("{:#}", anyhow::Error::from(e));
+                    tracing::error!("{error}");
+                    self.store_failures += 1;
+                    self.events.push(LifeEvent::StoreFailed {
+                        t,
+                        path: lib.dir().display().to_string(),
+                        error,
+                    });
+                }
             }
         }
         // `run` logs every event at info as it writes events.jsonl; this is for the rest.

@@ -94,7 +94,8 @@ impl Calibration {
             "; make it on the robot with `earshot calibrate --config FILE --out {}`",
             path.display()
         );
-        let text = std::fs::read_to_string(path).map_err(|source| StoreError::Read {
+        // A profile is a few hundred bytes: a megabyte is a wrong file.
+        let text = super::read_regular(path, 1 << 20).map_err(|source| StoreError::Read {
             what: WHAT,
             path: path.to_path_buf(),
             hint: hint.clone(),

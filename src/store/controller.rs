@@ -9,10 +9,14 @@ use crate::core::learn::train::{ControllerFile, CONTROLLER_FORMAT};
 
 const WHAT: &str = "controller";
 
+/// The largest controller file read: far above any network earshot trains (tens of KB),
+/// far below what would hurt a robot's computer.
+const MAX_BYTES: u64 = 16 << 20;
+
 impl ControllerFile {
     /// Reads and checks a controller file.
     pub fn load(path: &Path) -> Result<ControllerFile, StoreError> {
-        let text = std::fs::read_to_string(path).map_err(|source| StoreError::Read {
+        let text = super::read_regular(path, MAX_BYTES).map_err(|source| StoreError::Read {
             what: WHAT,
             path: path.to_path_buf(),
             hint: String::new(),

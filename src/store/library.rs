@@ -46,28 +46,71 @@ impl Library {
         &self.dir
     }
 
-    /// Stores `c` atomically under a name no other store uses; returns its path.
+    /// Stores `c` atomically under a name no other store uses, even one made at the same
+    /// instant by another run (see [`write_new_atomic`](super::write_new_atomic)); returns
+    /// its path.
     pub fn store(&self, c: &ControllerFile) -> Result<PathBuf, StoreError> {
-        std::fs::create_dir_all(&self.dir).map_err(|source| StoreError::Write {
+        let write = |path: PathBuf, source| StoreError::Write {
             what: "controller library",
-            path: self.dir.clone(),
+            path,
             source,
-        })?;
+        };
+        std::fs::create_dir_all(&self.dir).map_err(|e| write(self.dir.clone(), e))?;
+        let text = serde_json::to_string_pretty(c)
+            .map_err(|e| write(self.dir.clone(), std::io::Error::other(e)))?;
         let kind = c.kind.name();
-        let mut n = 0;
-        loop {
-            let p = self.dir.join(format!(
-                "{kind}-{}-seed{}-{n}.json",
-                c.created_unix_s, c.seed
-            ));
-            if !p.exists() {
-                c.save(&p)?;
-                return Ok(p);
-            }
-            n += 1;
-        }
+        super::write_new_atomic(
+            &self.dir,
+            |n| format!("{kind}-{}-seed{}-{n}.json", c.created_unix_s, c.seed),
+            text.as_bytes(),
+        )
+        .map_err(|e| write(self.dir.clone(), e))
     }
 
+    /// Checks, before anything opens, that controllers can be stored under `root`: it is
+    /// a folder this process can create files in, or does not exist yet under a folder it
+    /// can create it in. Nothing is left behind. The error says what `root` is instead.
+    pub fn check_writable(root: &Path) -> Result<(), String> {
+        let shown = root.display();
+        match std::fs::metadata(root) {
+            Ok(m) if !m.is_dir() => {
+                return Err(format!(
+                    "the controller library {shown} is not a folder; point learning.library \
+                     (or --library) at a folder"
+                ))
+            }
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                // Created at the first store: its nearest existing ancestor must take it.
+                let mut up = root.parent();
+                while let Some(p) = up {
+                    let p = if p.as_os_str().is_empty() {
+                        Path::new(".")
+                    } else {
+                        p
+                    };
+                    match std::fs::metadata(p) {
+                        Ok(m) if m.is_dir() => return probe(p, root),
+                        Ok(_) => {
+                            return Err(format!(
+                                "the controller library {shown} cannot be made: {} is not a \
+                                 folder; point learning.library (or --library) elsewhere",
+                                p.display()
+                            ))
+                        }
+                        Err(_) => up = p.parent(),
+                    }
+                }
+                return Ok(());
+            }
+            Err(e) => {
+                return Err(format!(
+                    "the controller library {shown} cannot be read: {e}"
+                ))
+            }
+        }
+        probe(root, root)
+    }
     /// Every readable controller of `kind` that takes `cues` beside ML, MR, and a line for
     /// each file that could not be read or takes other cues (named, so the operator can
     /// remove it; it never stops a run).
@@ -121,6 +164,29 @@ impl Library {
                 .then(a.path.cmp(&b.path))
         });
         (best, bad)
+    }
+}
+
+/// Creates and removes a file in `dir`, the only sure test of write access (permission
+/// bits say nothing of a read-only mount, and root ignores them).
+fn probe(dir: &Path, root: &Path) -> Result<(), String> {
+    let p = dir.join(format!(".earshot-write-check.{}", std::process::id()));
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&p)
+    {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&p);
+            Ok(())
+        }
+        Err(e) => Err(format!(
+            "the controller library {} is not writable ({} refused a new file: {e}); trained \
+             controllers would be lost: fix its permissions, or point learning.library (or \
+             --library) at a writable folder",
+            root.display(),
+            dir.display()
+        )),
     }
 }
 

@@ -9,14 +9,18 @@
 //! - STOP when SIPs go stale, when the caller stops commanding motion for `command_timeout`,
 //!   when a wheel stalls or a bumper is hit;
 //! - speeds are clamped to the profile's limits;
-//! - on close, on drop of the last handle, and on link loss it stops the motors first.
+//! - on close, on drop of the last handle, and on link loss it stops the motors first;
+//! - if the task itself is cancelled before it could close (a panic's unwinding tears the
+//!   runtime down, a command returns before the task ran), the session's drop still writes
+//!   STOP, ENABLE 0 and CLOSE, without the runtime.
 //!
 //! The firmware watchdog backs all of this up: if this task itself stalls, no PULSE goes out
 //! and the robot stops after its watchdog time (2 s by default).
 
+use std::pin::Pin;
 use std::time::Duration;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::time::{timeout_at, Instant};
 use tracing::{debug, info, warn};
@@ -145,6 +149,36 @@ pub struct Status {
     pub garbage_bytes: u64,
     /// Times the client stopped the robot on its own (stale SIPs, timeout, stall, bumper).
     pub safety_stops: u64,
+    /// A reconnect found another robot than the first session's: the client stopped it,
+    /// closed, and ended (a USB adapter renumbered onto another robot must never be driven
+    /// with the first one's profile). Set once; the link is then `Closed`.
+    pub identity_changed: Option<IdentityChange>,
+}
+
+/// The identities of the first session and of the robot a reconnect found instead.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct IdentityChange {
+    /// The first session's robot.
+    pub was: Identity,
+    /// The robot the reconnect reached.
+    pub now: Identity,
+}
+
+impl IdentityChange {
+    /// One line for logs and errors.
+    pub fn describe(&self) -> String {
+        format!(
+            "the link came back to another robot: {} before, {} now",
+            self.was.label(),
+            self.now.label()
+        )
+    }
+}
+
+/// Whether two SYNC2 identities name the same robot (name, class, and subclass, the last
+/// compared case-insensitively as profiles are).
+pub fn same_robot(a: &Identity, b: &Identity) -> bool {
+    a.name == b.name && a.class == b.class && a.subclass.eq_ignore_ascii_case(&b.subclass)
 }
 
 /// Something that happened on the link, for logs and for the daemon's event loop.
@@ -187,6 +221,8 @@ pub enum BaseEvent {
         /// Why.
         reason: String,
     },
+    /// A reconnect reached another robot; it was stopped and closed, and the client ended.
+    IdentityChanged(IdentityChange),
     /// The client shut down cleanly.
     Closed,
 }
@@ -223,6 +259,7 @@ impl Client {
             sessions: 1,
             garbage_bytes: 0,
             safety_stops: 0,
+            identity_changed: None,
         });
         let (events, _) = broadcast::channel(256);
         let (tx, rx) = mpsc::channel(64);
@@ -234,6 +271,7 @@ impl Client {
             session: 1,
         });
         let actor = Actor {
+            first: info.identity.clone(),
             cfg,
             rx,
             status: status_tx,
@@ -391,11 +429,88 @@ fn finite_or_zero(v: f64) -> f64 {
 }
 
 /// A freshly opened session, before the task takes it over.
+///
+/// Dropped before it ended (the client task cancelled by a runtime torn down in a panic's
+/// unwinding, or by a command that returned early while the task had not yet run), it
+/// stops the robot on its way out: see [`emergency_stop`].
 struct Session {
     io: BoxTransport,
     decoder: Decoder,
     info: Connected,
     first_sip: Sip,
+    /// The pause between commands the link needs (serial firmware's input buffer).
+    gap: Duration,
+    /// Closed with STOP, ENABLE 0, CLOSE, or lost: nothing left to send.
+    ended: bool,
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        if !self.ended {
+            let sent = emergency_stop(&mut self.io, self.gap);
+            warn!("the client ended without closing the robot: sent {sent} of STOP, ENABLE 0, CLOSE on the way out");
+        }
+    }
+}
+
+/// A link whose robot has an open session that no [`Session`] owns yet (the rest of the
+/// handshake): dropped on any way out but success (an error, the connect cancelled by a
+/// signal), it closes the robot's session as a session's drop does.
+struct OpenLink {
+    io: Option<BoxTransport>,
+    gap: Duration,
+}
+
+impl OpenLink {
+    fn io(&mut self) -> &mut BoxTransport {
+        self.io
+            .as_mut()
+            .expect("an OpenLink holds its link until handed on")
+    }
+
+    fn hand_on(mut self) -> BoxTransport {
+        self.io.take().expect("an OpenLink is handed on once")
+    }
+}
+
+impl Drop for OpenLink {
+    fn drop(&mut self) {
+        if let Some(io) = &mut self.io {
+            emergency_stop(io, self.gap);
+        }
+    }
+}
+
+/// Writes STOP, ENABLE 0 and CLOSE with no runtime to wait on: each write is tried with a
+/// no-op waker (the transport's own non-blocking path), retried for at most 50 ms, and the
+/// link's command gap is slept on the thread between commands. Returns how many commands
+/// went out whole. This is the invariant behind "dropping the last handle stops the robot"
+/// when the client task can no longer run its orderly shutdown.
+fn emergency_stop(io: &mut BoxTransport, gap: Duration) -> usize {
+    use std::task::{Context, Poll, Waker};
+    let mut cx = Context::from_waker(Waker::noop());
+    let mut whole = 0;
+    for cmd in [Command::Stop, Command::Enable(false), Command::Close] {
+        let bytes = cmd.encode();
+        let mut off = 0;
+        let give_up = std::time::Instant::now() + Duration::from_millis(50);
+        while off < bytes.len() {
+            match Pin::new(&mut *io).poll_write(&mut cx, &bytes[off..]) {
+                Poll::Ready(Ok(0)) | Poll::Ready(Err(_)) => return whole,
+                Poll::Ready(Ok(n)) => off += n,
+                Poll::Pending if std::time::Instant::now() < give_up => {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                Poll::Pending => return whole,
+            }
+        }
+        let _ = Pin::new(&mut *io).poll_flush(&mut cx);
+        whole += 1;
+        if !gap.is_zero() {
+            std::thread::sleep(gap);
+        }
+    }
+    whole
 }
 
 /// Hex of the first bytes a peer sent, for the no-sync message.
@@ -603,8 +718,15 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
             }
         };
         write_cmd(&mut io, &Command::Open).await.map_err(io_err)?;
+        // From here the robot holds a session: any way out but success closes it.
+        let mut link = OpenLink {
+            io: Some(io),
+            gap: cfg.command_gap,
+        };
         if cfg.request_config {
-            write_cmd(&mut io, &Command::Config).await.map_err(io_err)?;
+            write_cmd(link.io(), &Command::Config)
+                .await
+                .map_err(io_err)?;
         }
         let sip_deadline = Instant::now() + cfg.first_sip_timeout;
         let config_deadline = Instant::now() + Duration::from_millis(1000);
@@ -619,7 +741,7 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
             if Instant::now() >= deadline {
                 break;
             }
-            match read_packet(&mut io, &mut dec, deadline, &mut seen).await {
+            match read_packet(link.io(), &mut dec, deadline, &mut seen).await {
                 Ok(Some(p)) if Sip::is_sip(p.kind) => {
                     if let Ok(s) = Sip::decode(&p) {
                         first_sip = Some(s);
@@ -655,7 +777,7 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
             profile.max_turn_rate_deg_s = profile.max_turn_rate_deg_s.min(w);
         }
         if cfg.enable_motors {
-            write_cmd(&mut io, &Command::Enable(true))
+            write_cmd(link.io(), &Command::Enable(true))
                 .await
                 .map_err(io_err)?;
         }
@@ -675,10 +797,12 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
             baud.map(|b| format!(", {b} baud")).unwrap_or_default()
         );
         return Ok(Session {
-            io,
+            io: link.hand_on(),
             decoder: dec,
             info,
             first_sip,
+            gap: cfg.command_gap,
+            ended: false,
         });
     }
     Err(BaseError::NoSync {
@@ -701,6 +825,8 @@ enum End {
 }
 
 struct Actor {
+    /// The first session's robot: every later session must be the same one.
+    first: Identity,
     cfg: ClientConfig,
     rx: mpsc::Receiver<Request>,
     status: watch::Sender<Status>,
@@ -724,6 +850,9 @@ impl Actor {
     async fn run(mut self, mut session: Session) {
         loop {
             let end = self.session(&mut session).await;
+            // Closed in order, or lost (the reconnect logic owns what follows): either way
+            // the session's drop has nothing to send.
+            session.ended = true;
             self.garbage_before += session.decoder.stats().garbage_bytes;
             self.checksum_before += session.decoder.stats().checksum_errors;
             match end {
@@ -789,6 +918,24 @@ impl Actor {
                 }
             }
             match establish(&self.cfg).await {
+                Ok(mut session) if !same_robot(&self.first, &session.info.identity) => {
+                    let change = IdentityChange {
+                        was: self.first.clone(),
+                        now: session.info.identity.clone(),
+                    };
+                    warn!("{}: stopping it and ending", change.describe());
+                    let mut sent = Sent {
+                        last_write: Instant::now(),
+                        last_motion: Instant::now(),
+                        moving: false,
+                    };
+                    self.shutdown(&mut session.io, &mut sent).await;
+                    session.ended = true;
+                    self.status
+                        .send_modify(|s| s.identity_changed = Some(change.clone()));
+                    let _ = self.events.send(BaseEvent::IdentityChanged(change));
+                    return None;
+                }
                 Ok(session) => {
                     self.sessions += 1;
                     self.tracker.new_session();

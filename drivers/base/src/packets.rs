@@ -293,6 +293,11 @@ pub struct Identity {
 }
 
 impl Identity {
+    /// `class subclass "name"`, for logs and events.
+    pub fn label(&self) -> String {
+        format!("{} {} {:?}", self.class, self.subclass, self.name)
+    }
+
     /// Reads the SYNC2 reply's data; missing strings come back empty.
     pub fn decode(data: &[u8]) -> Identity {
         let mut r = Reader::new(data);

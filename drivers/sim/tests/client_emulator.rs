@@ -191,6 +191,55 @@ async fn dropping_the_client_stops_the_robot() {
     assert!(emu.command_log().contains(&Command::Stop));
 }
 
+/// Issue 23.1: a panic while the robot moves (the command's runtime torn down in the
+/// unwinding, so the client task never runs its orderly close) still sends STOP,
+/// ENABLE 0 and CLOSE, from the session's drop. The emulator runs on the test's own
+/// runtime, over TCP, so it outlives the client's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_panic_while_driving_still_stops_and_closes_the_robot() {
+    let emu = p3dx();
+    let server = emu.serve_tcp("127.0.0.1:0").await.unwrap();
+    let addr = server.addr;
+    let moving = emu.clone();
+    let panicked = tokio::task::spawn_blocking(move || {
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap();
+            rt.block_on(async {
+                let ep = Endpoint::parse(&format!("tcp://{addr}"), None).unwrap();
+                let client = Client::connect(ClientConfig::new(ep)).await.unwrap();
+                let t0 = Instant::now();
+                while moving.snapshot().linear_m_s < 0.05 {
+                    assert!(t0.elapsed() < Duration::from_secs(5), "never moved");
+                    client.set_velocity(0.3, 0.0).await.unwrap();
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+                panic!("a print that panicked, mid-drive");
+            })
+        }))
+        .is_err()
+    })
+    .await
+    .unwrap();
+    assert!(panicked);
+    assert!(
+        until(Duration::from_secs(3), || emu.command_log().last()
+            == Some(&Command::Close))
+        .await,
+        "the robot heard: {:?}",
+        emu.command_log()
+    );
+    let log = emu.command_log();
+    let tail: Vec<_> = log.iter().rev().take(3).rev().cloned().collect();
+    assert_eq!(
+        tail,
+        vec![Command::Stop, Command::Enable(false), Command::Close]
+    );
+    assert!(until(Duration::from_secs(3), || emu.snapshot().linear_m_s == 0.0).await);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn firmware_watchdog_stops_a_silent_client_over_pty() {
     use tokio::io::AsyncWriteExt;
@@ -399,6 +448,78 @@ mod virtual_time {
             assert!(took <= limit, "{timeout:?}: stopped after {took:?}");
             drop(client);
         }
+    }
+
+    /// Issue 23.1: a link that comes back to another robot (ttyUSB0 renumbered onto
+    /// another base) is never driven: the client stops and closes the newcomer, reports
+    /// both identities, and ends.
+    #[tokio::test(start_paused = true)]
+    async fn a_reconnect_to_another_robot_stops_it_and_ends_the_client() {
+        let first = p3dx();
+        let other = Emulator::with_profile(profile::by_key("amigobot").unwrap());
+        let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let (a, b, n) = (
+            first.pipe_connector(),
+            other.pipe_connector(),
+            calls.clone(),
+        );
+        let connect: earshot_base::transport::PipeConnector = std::sync::Arc::new(move || {
+            if n.fetch_add(1, std::sync::atomic::Ordering::SeqCst) == 0 {
+                a()
+            } else {
+                b()
+            }
+        });
+        let ep = Endpoint::Pipe {
+            name: "renumbered".into(),
+            connect,
+        };
+        let client = Client::connect(ClientConfig::new(ep)).await.unwrap();
+        let mut events = client.events();
+        for _ in 0..5 {
+            client.set_velocity(0.3, 0.0).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        first.drop_connections();
+        let got = event(&mut events, Duration::from_secs(10), |e| {
+            matches!(e, BaseEvent::IdentityChanged(_))
+        })
+        .await
+        .expect("an identity_changed event");
+        let BaseEvent::IdentityChanged(change) = got else {
+            unreachable!()
+        };
+        assert_eq!(change.was.subclass, "p3dx");
+        assert_eq!(change.now.subclass, "amigo");
+        // Motion asked for after the change reaches nobody.
+        let _ = client.set_velocity(0.3, 0.0).await;
+        assert!(
+            until(Duration::from_secs(2), || client.status().link
+                == Link::Closed)
+            .await
+        );
+        let s = client.status();
+        assert_eq!(s.identity_changed, Some(change));
+        assert_eq!(
+            s.sessions, 1,
+            "the other robot's session is never counted as ours"
+        );
+        // The newcomer heard the sync, then STOP, ENABLE 0, CLOSE, and no motion at all.
+        let log = other.command_log();
+        assert!(
+            !log.iter().any(|c| matches!(
+                c,
+                Command::Vel(_) | Command::RotVel(_) | Command::Vel2 { .. }
+            )),
+            "{log:?}"
+        );
+        let tail: Vec<_> = log.iter().rev().take(3).rev().cloned().collect();
+        assert_eq!(
+            tail,
+            vec![Command::Stop, Command::Enable(false), Command::Close],
+            "{log:?}"
+        );
+        assert_eq!(other.snapshot().linear_m_s, 0.0);
     }
 
     #[tokio::test(start_paused = true)]
