@@ -28,7 +28,19 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // The DDS stack reports every unreachable peer at warning level, many a second: its
     // errors only, unless the filter names it.
-    let mut spec = std::env::var("RUST_LOG").unwrap_or_else(|_| cli.log.clone());
+    let (source, given) = match std::env::var("RUST_LOG") {
+        Ok(v) => ("RUST_LOG", v),
+        Err(_) => ("--log", cli.log.clone()),
+    };
+    // A filter that does not parse would silently log at another level: a usage mistake.
+    if let Err(e) = tracing_subscriber::EnvFilter::try_new(&given) {
+        earshot::errln!(
+            "earshot: {source} {given:?} is not a log filter ({e}); e.g. info, debug, \
+             earshot=debug,warn"
+        );
+        return ExitCode::from(2);
+    }
+    let mut spec = given;
     for chatty in ["rustdds", "ros2_client"] {
         if !spec.contains(chatty) {
             spec.push_str(&format!(",{chatty}=error"));

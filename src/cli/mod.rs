@@ -158,12 +158,12 @@ pub enum Cmd {
         /// Sample format to open the device in (i16, i32, f32, ...; default: the device's).
         #[arg(long)]
         format: Option<String>,
-        /// Channel index of the left ear.
-        #[arg(long, default_value_t = 0)]
-        left_channel: u16,
-        /// Channel index of the right ear.
-        #[arg(long, default_value_t = 1)]
-        right_channel: u16,
+        /// Channel index of the left ear (default 0).
+        #[arg(long)]
+        left_channel: Option<u16>,
+        /// Channel index of the right ear (default 1).
+        #[arg(long)]
+        right_channel: Option<u16>,
         /// One JSON object per update.
         #[arg(long)]
         json: bool,

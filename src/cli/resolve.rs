@@ -221,6 +221,30 @@ impl Overridden {
     }
 }
 
+/// `--format`: one of the sample formats, or absent.
+fn check_format(format: Option<&str>) -> Result<(), ConfigError> {
+    match format {
+        Some(f) if !earshot_ears::is_sample_format(f) => Err(usage(format!(
+            "--format {f:?} is not a sample format; allowed: {}",
+            earshot_ears::SAMPLE_FORMATS
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// `--band LO..HI` must lie below half the sample rate.
+fn check_band_fits(band: (f64, f64), rate_hz: u32) -> Result<(), ConfigError> {
+    let nyquist = f64::from(rate_hz) / 2.0;
+    if band.1 >= nyquist {
+        return Err(usage(format!(
+            "--band {:.0}..{:.0} Hz: the upper edge must lie below {nyquist:.0} Hz (half the \
+             sample rate, {rate_hz} Hz); lower the band or raise --rate",
+            band.0, band.1
+        )));
+    }
+    Ok(())
+}
+
 fn usage(text: impl Into<String>) -> ConfigError {
     ConfigError::Usage(text.into())
 }
@@ -265,12 +289,17 @@ fn base_config(args: &BaseArgs, need_port: bool) -> Result<BaseConfig, ConfigErr
     Ok(cfg)
 }
 
+/// The longest time a flag takes, s (about 31.7 years): a larger one is a typo, and
+/// "forever" is said by leaving the flag out.
+pub const MAX_SECONDS: f64 = 1e9;
+
 fn positive(flag: &str, v: f64) -> Result<f64, ConfigError> {
-    if v.is_finite() && v > 0.0 {
+    if v.is_finite() && v > 0.0 && v <= MAX_SECONDS {
         Ok(v)
     } else {
         Err(usage(format!(
-            "{flag} {v}: must be a positive number of seconds"
+            "{flag} {v}: must be a positive number of seconds, at most {MAX_SECONDS:e} (leave \
+             {flag} out to run until stopped, where the command allows it)"
         )))
     }
 }
@@ -381,6 +410,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 sig.validate(r)
                     .map_err(|e| usage(format!("--signal {name} at --rate {r}: {e}")))?;
             }
+            check_format(format.as_deref())?;
             Resolved::Beacon(crate::commands::beacon::BeaconOptions {
                 playback: earshot_ears::PlaybackConfig {
                     device,
@@ -409,14 +439,38 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             let band = crate::commands::ears::parse_band(&band)
                 .map_err(|e| usage(format!("--band: {e}")))?;
             let source = if sim {
+                // The simulated world has its own rate, format and wiring: a device's flags
+                // would be ignored, and an ignored flag is a mistake to name.
+                let ignored: Vec<&str> = [
+                    ("--rate", rate.is_some()),
+                    ("--format", format.is_some()),
+                    ("--device", device.is_some()),
+                    ("--left-channel", left_channel.is_some()),
+                    ("--right-channel", right_channel.is_some()),
+                ]
+                .into_iter()
+                .filter_map(|(f, given)| given.then_some(f))
+                .collect();
+                if !ignored.is_empty() {
+                    return Err(usage(format!(
+                        "listen --sim takes the simulated world's rate, format and channels: \
+                         drop {}",
+                        ignored.join(", ")
+                    )));
+                }
+                check_band_fits(band, crate::commands::ears::sim_rate_hz())?;
                 ListenSource::Sim
             } else {
+                check_format(format.as_deref())?;
+                if let Some(r) = rate {
+                    check_band_fits(band, r)?;
+                }
                 ListenSource::Device(earshot_ears::CaptureConfig {
                     device,
                     sample_rate_hz: rate,
                     sample_format: format,
-                    left_channel,
-                    right_channel,
+                    left_channel: left_channel.unwrap_or(0),
+                    right_channel: right_channel.unwrap_or(1),
                     ..Default::default()
                 })
             };
@@ -626,6 +680,22 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 ));
             }
             let who = Who::parse(&controller).map_err(|e| usage(format!("--controller: {e}")))?;
+            if let Some(p) = &pretrained {
+                if !who.iter().any(|w| w.learns()) {
+                    return Err(usage(format!(
+                        "--pretrained {} starts a learner, and --controller {controller} has \
+                         none: use --controller reactive, memory or all",
+                        p.display()
+                    )));
+                }
+                if !p.is_file() {
+                    return Err(usage(format!(
+                        "--pretrained {}: no such controller file (train one with `earshot \
+                         train`, or take one from the library)",
+                        p.display()
+                    )));
+                }
+            }
             if laps == 0 || laps > 20 {
                 return Err(usage(format!("--laps {laps}: allowed 1..=20")));
             }
@@ -732,6 +802,10 @@ fn room_and_signal(o: &mut Overridden, room: Option<String>, signal: Option<Stri
 fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions, ConfigError> {
     use crate::commands::room as cmd;
     use earshot_sim::RoomConfig;
+    if let Some(p) = &f.plot {
+        // The map takes the longest of the room's work: its file is checked first.
+        crate::store::check_writable_file(p).map_err(|e| usage(format!("--plot: {e}")))?;
+    }
     let o = Overridden::load(f.config.as_deref())?;
     let file_signal = o.raw.leader.as_ref().and_then(|l| l.signal.clone());
     let cfg = o.validate()?;

@@ -71,6 +71,7 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
     let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
     let mut watch = client.watch();
     let (t0, sips0) = (Instant::now(), client.status().robot.sips);
+    let bad0 = bad_bytes(&client.status());
     // One signal listener for the whole wait, so a signal between iterations is not lost.
     let interrupt = shutdown_signal();
     tokio::pin!(interrupt);
@@ -115,6 +116,7 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
         max_turn_rate_deg_s: info.profile.max_turn_rate_deg_s,
     };
     let _ = client.close().await;
+    let bad = bad_bytes(&status) - bad0;
     if json {
         crate::outln!("{}", serde_json::to_string(&report)?)?;
     } else {
@@ -165,7 +167,33 @@ pub async fn probe(cfg: &BaseConfig, seconds: f64, json: bool) -> Result<ProbeRe
             report.port
         );
     }
+    // A robot sends SIPs at 10 Hz (every 100 ms; some firmware 50 ms): under a fifth of
+    // that while bytes kept coming means the bytes are not packets at this baud.
+    if window >= 1.0 && report.sip_hz < PROBE_MIN_SIP_HZ && bad > 0 {
+        bail!(
+            "SIPs from {} collapsed to {:.1} Hz while bytes kept arriving ({} checksum errors, \
+             {} garbage bytes in {window:.1} s): the baud rate is likely wrong{} or the cable \
+             is bad (noise, a loose ground); try --baud with the robot's rate, another cable, \
+             or a shorter one",
+            report.port,
+            report.sip_hz,
+            report.checksum_errors,
+            report.garbage_bytes,
+            report
+                .baud
+                .map(|b| format!(" (the sync answered at {b} baud)"))
+                .unwrap_or_default()
+        );
+    }
     Ok(report)
+}
+
+/// The SIP rate under which a probe whose link carries bytes fails (see [`probe`]).
+pub const PROBE_MIN_SIP_HZ: f64 = 2.0;
+
+/// Bytes that came but made no good packet: checksum errors and garbage, all sessions.
+fn bad_bytes(s: &earshot_base::client::Status) -> u64 {
+    s.robot.checksum_errors + s.garbage_bytes
 }
 
 /// `earshot emulate`: serves the emulator until interrupted. The first line printed is the

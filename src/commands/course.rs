@@ -70,7 +70,8 @@ impl Who {
             })
     }
 
-    fn learns(self) -> bool {
+    /// Whether it learns (and so can start from `--pretrained`).
+    pub fn learns(self) -> bool {
         matches!(self, Who::Reactive | Who::Memory)
     }
 }

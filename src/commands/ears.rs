@@ -10,6 +10,11 @@ use earshot_sim::{World, WorldConfig};
 use serde::Serialize;
 use tokio::time::Instant;
 
+/// The simulated world's sample rate, as `listen --sim` hears it.
+pub fn sim_rate_hz() -> u32 {
+    WorldConfig::default().acoustics.sample_rate_hz
+}
+
 /// Parses `LOW..HIGH` (Hz).
 pub fn parse_band(text: &str) -> Result<(f64, f64)> {
     let (lo, hi) = text

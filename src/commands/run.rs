@@ -361,6 +361,17 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     if cfg.ears.source == EarsSource::Virtual {
         announce_virtual_leader(settings, opts)?;
     }
+    // Outputs first, then the work: a live view's port that is taken fails here, before
+    // a run folder exists (the server binds it again below; a port taken in between still
+    // fails there, naming it).
+    if let Some(addr) = opts.live {
+        std::net::TcpListener::bind(addr).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot serve the live view on {addr}: {e}; is the port in use? pass another \
+                 address to --live (HOST:PORT)"
+            )
+        })?;
+    }
     let dir = create_run_dir(settings, opts, sim)?;
     let clock = if opts.fast {
         Clock::Virtual

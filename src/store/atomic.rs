@@ -29,6 +29,42 @@ fn sync_dir(dir: &Path) {
     }
 }
 
+/// Checks, before any work, that a file can later be written at `path`: its folder exists
+/// and takes a new file (created and removed at once), and `path` is not a folder. The
+/// error names the path and why.
+pub fn check_writable_file(path: &Path) -> Result<(), String> {
+    if path.is_dir() {
+        return Err(format!("{} is a folder, not a file", path.display()));
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !dir.is_dir() {
+        return Err(format!(
+            "cannot write {}: its folder {} does not exist",
+            path.display(),
+            dir.display()
+        ));
+    }
+    let probe = tmp_beside(&dir, "write-check");
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+    {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => Err(format!(
+            "cannot write {}: its folder {} refused a new file ({e})",
+            path.display(),
+            dir.display()
+        )),
+    }
+}
+
 /// Writes `bytes` under the first of `name(0)`, `name(1)`, … in `dir` that no file holds,
 /// atomically and without ever replacing one: the content is written and synced under a
 /// temporary name, then hard-linked to the candidate name, which fails if the name is

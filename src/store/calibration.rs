@@ -79,6 +79,13 @@ impl Calibration {
         within("span_db", &[self.span_db], 10.0, 150.0, " dB")?;
         within("range_levels", &self.range_levels, 0.0, 1.0, "")?;
         within("fit_r2", &[self.fit_r2], -1.0, 1.0, "")?;
+        // The same bound as `ears.left_channel` / `ears.right_channel`.
+        if let Some(c) = self.channels.iter().find(|&&c| c > 63) {
+            return Err(format!(
+                "key `channels` = {:?}: channel {c} is out of range; allowed: 0..=63",
+                self.channels
+            ));
+        }
         if self.channels[0] == self.channels[1] {
             return Err(format!(
                 "key `channels` = {:?}: the two ears need two channels",

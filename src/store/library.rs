@@ -80,7 +80,12 @@ impl Library {
                 ))
             }
             Ok(_) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory
+                ) =>
+            {
                 // Created at the first store: its nearest existing ancestor must take it.
                 let mut up = root.parent();
                 while let Some(p) = up {

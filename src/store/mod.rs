@@ -10,7 +10,7 @@ pub mod library;
 pub mod memory;
 pub mod plots;
 
-pub use atomic::{read_regular, write_atomic, write_new_atomic};
+pub use atomic::{check_writable_file, read_regular, write_atomic, write_new_atomic};
 pub use error::StoreError;
 
 /// Seconds since the Unix epoch, for the files' `created_unix_s` (0 if the clock is

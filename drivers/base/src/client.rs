@@ -1163,6 +1163,12 @@ impl Actor {
 
     /// Decodes buffered packets into state. Returns a reason if the robot reset.
     fn take_packets(&mut self, decoder: &mut Decoder) -> Option<String> {
+        // The counters are published on every read, not only with a good SIP: a link on
+        // which every packet fails its checksum must show it (probe's diagnosis).
+        let before = (
+            decoder.stats().checksum_errors,
+            decoder.stats().garbage_bytes,
+        );
         let mut changed = false;
         while let Some(p) = decoder.next_packet() {
             match p.kind {
@@ -1185,7 +1191,11 @@ impl Actor {
         }
         self.tracker.state_mut().checksum_errors =
             self.checksum_before + decoder.stats().checksum_errors;
-        if changed {
+        let after = (
+            decoder.stats().checksum_errors,
+            decoder.stats().garbage_bytes,
+        );
+        if changed || after != before {
             self.publish(decoder);
         }
         None

@@ -143,6 +143,15 @@ fn find_device(host: &cpal::Host, name: Option<&str>) -> Result<cpal::Device, Ea
     })
 }
 
+/// The sample formats `--format` and `sample_format` take, by name.
+pub const SAMPLE_FORMATS: &str = "i8, i16, i24, i32, i64, u8, u16, u24, u32, u64, f32, f64";
+
+/// Whether `s` names a sample format (case-insensitive), so callers can refuse a wrong one
+/// before any device opens.
+pub fn is_sample_format(s: &str) -> bool {
+    parse_format(s).is_some()
+}
+
 pub(crate) fn parse_format(s: &str) -> Option<SampleFormat> {
     use SampleFormat::*;
     Some(match s.to_ascii_lowercase().as_str() {

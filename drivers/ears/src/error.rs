@@ -21,6 +21,23 @@ pub enum EarsError {
         /// The input devices found.
         available: Vec<String>,
     },
+    /// No output device of that name (the beacon plays through one). Pick one listed.
+    #[error("no audio output device {name:?}; available output devices: {}", list(.available))]
+    NoSuchOutput {
+        /// The name asked for.
+        name: String,
+        /// The output devices found (id and description).
+        available: Vec<String>,
+    },
+    /// No default output device. Name one.
+    #[error(
+        "no default audio output device (is a speaker connected, and is the user in the \
+         `audio` group?); available output devices: {}", list(.available)
+    )]
+    NoDefaultOutput {
+        /// The output devices found.
+        available: Vec<String>,
+    },
     /// The device has too few input channels for the channels configured.
     #[error(
         "audio device {device:?} has {channels} input channel(s), but channel {wanted} is \

@@ -23,7 +23,9 @@ pub mod source;
 
 pub use band::{power_db, BandConfig, BandMeter, EarFrame};
 #[cfg(feature = "cpal")]
-pub use capture::{list_input_devices, Capture, CaptureConfig, DeviceInfo};
+pub use capture::{
+    is_sample_format, list_input_devices, Capture, CaptureConfig, DeviceInfo, SAMPLE_FORMATS,
+};
 /// The audio backend, re-exported so callers pick hosts without a direct dependency.
 #[cfg(feature = "cpal")]
 pub use cpal;

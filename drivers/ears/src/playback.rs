@@ -62,7 +62,7 @@ fn find_output(host: &cpal::Host, name: Option<&str>) -> Result<cpal::Device, Ea
     let Some(name) = name else {
         return host
             .default_output_device()
-            .ok_or_else(|| EarsError::NoDefaultDevice {
+            .ok_or_else(|| EarsError::NoDefaultOutput {
                 available: list_output_devices(host),
             });
     };
@@ -77,7 +77,7 @@ fn find_output(host: &cpal::Host, name: Option<&str>) -> Result<cpal::Device, Ea
             return Ok(d);
         }
     }
-    Err(EarsError::NoSuchDevice {
+    Err(EarsError::NoSuchOutput {
         name: name.to_string(),
         available: list_output_devices(host),
     })
