@@ -228,6 +228,45 @@ fn mcap_rotates_into_complete_files_that_together_hold_every_tick() {
     assert_eq!(times.len(), total, "a tick recorded twice");
 }
 
+/// Issue 23.2: the MCAP writer keeps each chunk's index (a chunk a loop second) in memory
+/// until its file closes, which grew a 10 h run's RSS by 9.5 MB over a 1 h run's at the
+/// 256 MB size rotation alone. Rotating by age (`run.mcap_file_max_s`) bounds a file's
+/// chunks, and so that memory, by its age: each file spans at most that long of loop time
+/// and holds at most one chunk a second of it, and together they hold every tick.
+#[test]
+fn mcap_rotates_by_age_so_a_files_index_is_bounded_by_its_age() {
+    let dir = tmp("rotate-age");
+    let max_s = 30.0;
+    let cfg = config_with(&dir, &[("run", "mcap_file_max_s = 30.0")]);
+    let out = dir.join("run");
+    let summary = run_fast(&dir, &cfg, &["--duration", "100"]);
+    let files: Vec<PathBuf> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    // 100 s of loop time in files of 30 s at most: three rotated, the current one.
+    assert_eq!(files.len(), 4, "{files:?}");
+    let mut total = 0;
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        let s = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let (msgs, clean) = messages(f);
+        assert!(clean, "{}", f.display());
+        let state = &msgs["/earshot/state"];
+        let span_s = (state.last().unwrap().0 - state[0].0) as f64 / 1e9;
+        assert!(span_s <= max_s + 1e-6, "{}: {span_s} s", f.display());
+        assert!(
+            s.chunk_indexes.len() as f64 <= max_s + 2.0,
+            "{}: {} chunks",
+            f.display(),
+            s.chunk_indexes.len()
+        );
+        total += state.len();
+    }
+    assert_eq!(total as u64, summary["ticks"].as_u64().unwrap());
+}
+
 #[test]
 fn course_plot_writes_each_controllers_run_mcap() {
     let dir = tmp("course");

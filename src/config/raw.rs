@@ -113,6 +113,9 @@ pub struct RawRun {
     pub telemetry_file_max_mb: Option<f64>,
     /// The run's MCAP log is rotated at this size, MB.
     pub mcap_file_max_mb: Option<f64>,
+    /// MCAP log rotation age, s of loop time: a file holds at most this long (its index,
+    /// kept in memory until the file closes, stays bounded).
+    pub mcap_file_max_s: Option<f64>,
     /// Rotated memory and telemetry files kept per run (the oldest are deleted).
     pub rotated_files_keep: Option<u32>,
     /// A one-ear level step at least this large is an ear fault and is corrected, dB; 0

@@ -94,6 +94,8 @@ pub struct RunConfig {
     pub telemetry_file_max_bytes: u64,
     /// MCAP log rotation size, bytes.
     pub mcap_file_max_bytes: u64,
+    /// MCAP log rotation age, s of loop time.
+    pub mcap_file_max_s: f64,
     /// Rotated files of each stream kept per run.
     pub rotated_files_keep: u32,
     /// Smallest one-ear step taken as an ear fault, dB (0: off).
@@ -987,6 +989,17 @@ impl Config {
             )?
             .unwrap_or(256.0)
                 * 1e6) as u64,
+            // An hour: the writer keeps every chunk's index (a chunk a second) in memory
+            // until the file closes, so a file's age bounds the daemon's memory.
+            mcap_file_max_s: check(
+                path,
+                "run.mcap_file_max_s",
+                r.mcap_file_max_s,
+                10.0,
+                86_400.0,
+                "s",
+            )?
+            .unwrap_or(3600.0),
             rotated_files_keep: check(
                 path,
                 "run.rotated_files_keep",

@@ -213,6 +213,9 @@ struct McapLog {
     handle: Option<McapWriterHandle<Counted>>,
     len: Arc<AtomicU64>,
     max_bytes: u64,
+    /// Rotation age, s of loop time, and the loop time the file was opened at.
+    max_s: f64,
+    opened_s: f64,
     keep: u32,
     rotations: usize,
     metadata: BTreeMap<String, String>,
@@ -269,10 +272,17 @@ impl McapLog {
         Ok(())
     }
 
-    fn rotate_if_full(&mut self, ctx: &Arc<Context>) -> Result<()> {
-        if self.len.load(Ordering::Relaxed) < self.max_bytes {
+    fn rotate_if_full(&mut self, ctx: &Arc<Context>, t_s: f64) -> Result<()> {
+        if self.opened_s.is_nan() {
+            self.opened_s = t_s;
+        }
+        let full = self.len.load(Ordering::Relaxed) >= self.max_bytes;
+        // 0 (a config built by hand): no rotation by age.
+        let old = self.max_s > 0.0 && t_s - self.opened_s >= self.max_s;
+        if !full && !old {
             return Ok(());
         }
+        self.opened_s = t_s;
         self.close()?;
         self.rotations += 1;
         let to = self
@@ -342,6 +352,8 @@ pub struct ChannelsConfig {
     pub mcap: Option<(PathBuf, String)>,
     /// MCAP rotation size, bytes.
     pub mcap_max_bytes: u64,
+    /// MCAP rotation age, s of loop time (0: none).
+    pub mcap_max_s: f64,
     /// Rotated MCAP files kept.
     pub rotated_keep: u32,
     /// Serve the live view here.
@@ -391,6 +403,7 @@ impl ChannelsConfig {
         ChannelsConfig {
             mcap: Some((dir.to_path_buf(), stem.to_string())),
             mcap_max_bytes: cfg.run.mcap_file_max_bytes,
+            mcap_max_s: cfg.run.mcap_file_max_s,
             rotated_keep: cfg.run.rotated_files_keep,
             live: None,
             origin_ns,
@@ -469,6 +482,8 @@ impl Channels {
                 handle: None,
                 len: Arc::new(AtomicU64::new(0)),
                 max_bytes: cfg.mcap_max_bytes.max(1),
+                max_s: cfg.mcap_max_s,
+                opened_s: f64::NAN,
                 keep: cfg.rotated_keep,
                 rotations: 0,
                 metadata: cfg.metadata,
@@ -556,7 +571,7 @@ impl Channels {
             self.flush()?;
         }
         if let Some(m) = &mut self.mcap {
-            m.rotate_if_full(&self.ctx)?;
+            m.rotate_if_full(&self.ctx, f.t_s)?;
         }
         Ok(())
     }
