@@ -225,3 +225,98 @@ fn a_live_address_in_use_is_a_runtime_failure_and_a_malformed_one_a_usage_error(
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--live"));
 }
+
+/// A WebSocket upgrade request's status line, as the live view answers it.
+fn upgrade_status(addr: &str, origin: Option<&str>) -> (String, std::net::TcpStream) {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let origin = origin
+        .map(|o| format!("Origin: {o}\r\n"))
+        .unwrap_or_default();
+    write!(
+        s,
+        "GET / HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
+         Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n{origin}\r\n"
+    )
+    .unwrap();
+    let mut got = Vec::new();
+    let mut b = [0u8; 1];
+    while !got.ends_with(b"\r\n") {
+        if s.read(&mut b).unwrap() == 0 {
+            break;
+        }
+        got.push(b[0]);
+    }
+    (String::from_utf8_lossy(&got).trim().to_string(), s)
+}
+
+/// Issue 23.3: the live view lets in `[live] max_viewers` at once and web pages only from
+/// the allowed origins (a page in a browser on the robot's network must not read the
+/// stream); a client without an `Origin` (the desktop app, a script) is let in. Each
+/// refusal is counted in the summary.
+#[test]
+fn the_live_view_caps_its_viewers_and_refuses_pages_from_other_origins() {
+    let dir = tmp("gate");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("config.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "{}\n[live]\nmax_viewers = 2\n",
+            std::fs::read_to_string("configs/sim.toml").unwrap()
+        ),
+    )
+    .unwrap();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
+    c.args([
+        "run",
+        "--blank",
+        "--json",
+        "--duration",
+        "8",
+        "--live",
+        "127.0.0.1:0",
+    ])
+    .arg("--config")
+    .arg(&cfg)
+    .arg("--out")
+    .arg(dir.join("run"))
+    .arg("--library")
+    .arg(dir.join("lib"))
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped());
+    let mut child = c.spawn().unwrap();
+    let err = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(err).lines() {
+            let Ok(line) = line else { break };
+            if let Some(at) = line.find("live view on ws://") {
+                let url = line[at + "live view on ws://".len()..]
+                    .split_whitespace()
+                    .next()
+                    .unwrap()
+                    .to_string();
+                let _ = tx.send(url);
+            }
+        }
+    });
+    let addr = rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the live view's address on stderr");
+    let (evil, _) = upgrade_status(&addr, Some("https://evil.example"));
+    assert!(evil.contains(" 403 "), "{evil}");
+    let (app, _keep_app) = upgrade_status(&addr, Some("https://app.foxglove.dev"));
+    assert!(app.contains(" 101 "), "{app}");
+    let (script, _keep_script) = upgrade_status(&addr, None);
+    assert!(script.contains(" 101 "), "{script}");
+    let (third, _) = upgrade_status(&addr, None);
+    assert!(third.contains(" 503 "), "{third}");
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success());
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["live_refused"], 2, "{summary}");
+    assert_eq!(summary["live_viewers_max"], 2, "{summary}");
+}

@@ -20,10 +20,10 @@ fn tmp(name: &str) -> PathBuf {
 
 /// `earshot run --no-controller` in real time on the simulated world, as ROS 2 node
 /// `NAMESPACE/earshot` on `domain`, loopback only.
-fn follower(dir: &Path, namespace: &str, domain: u16) -> Child {
+fn follower(dir: &Path, namespace: &str, domain: u16, extra: &str) -> Child {
     let cfg = format!(
         "{}\n[ros2]\nenabled = true\ndomain_id = {domain}\nnamespace = \"{namespace}\"\n\
-         localhost_only = true\ncmd_vel_timeout_ms = 500\n",
+         localhost_only = true\ncmd_vel_timeout_ms = 500\n{extra}",
         std::fs::read_to_string("configs/sim.toml").unwrap()
     );
     std::fs::write(dir.join("config.toml"), cfg).unwrap();
@@ -85,8 +85,23 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
     // The peer's Python before the daemons start, so installing it never eats their run.
     let python = peers::python();
     let (a, b) = (tmp("follower1"), tmp("follower2"));
-    let one = follower(&a, "/follower1", domain);
-    let two = follower(&b, "/follower2", domain);
+    // follower1 takes teleop, capped at 10°/s of turn; follower2 leaves it off (the
+    // default), and a second peer drives at it all the same.
+    let one = follower(
+        &a,
+        "/follower1",
+        domain,
+        "teleop = true\nteleop_max_turn_deg_s = 10.0\n",
+    );
+    let two = follower(&b, "/follower2", domain, "");
+    let (py2, d2) = (python.clone(), domain.to_string());
+    let uninvited = std::thread::spawn(move || {
+        Command::new(&py2)
+            .arg(peers::script("ros2_peer.py"))
+            .args(["/follower2", &d2, "3", "3", "3", "0.2", "0.3"])
+            .output()
+            .unwrap()
+    });
     let peer = Command::new(&python)
         .arg(peers::script("ros2_peer.py"))
         .args([
@@ -100,7 +115,13 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
         ])
         .output()
         .unwrap();
+    let other = uninvited.join().unwrap();
     let (s1, s2) = (stop(one), stop(two));
+    assert!(
+        other.status.success(),
+        "{}",
+        String::from_utf8_lossy(&other.stderr)
+    );
     assert!(
         peer.status.success(),
         "{}{}",
@@ -185,12 +206,14 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
             "tick {i}: stamp"
         );
     }
-    // cmd_vel drove it: 0.2 m/s forward, 0.3 rad/s to the left, as the SIPs report.
+    // cmd_vel drove it: 0.2 m/s forward, and 0.3 rad/s to the left asked for, driven at
+    // teleop's cap of 10°/s, as the SIPs report.
     let drive: Vec<&serde_json::Value> = odom.iter().filter(|o| o["phase"] == "drive").collect();
     let vx = drive.iter().map(|o| f(o, "vx")).fold(0.0, f64::max);
     let wz = drive.iter().map(|o| f(o, "wz")).fold(0.0, f64::max);
     assert!((vx - 0.2).abs() < 0.02, "vx {vx}");
-    assert!((wz - 0.3).abs() < 0.03, "wz {wz}");
+    assert!((wz - 10f64.to_radians()).abs() < 0.02, "wz {wz}");
+    assert!(s1["teleop_clamped"].as_u64().unwrap() >= 25, "{s1}");
     let last = odom.last().unwrap();
     assert!(f(last, "x").hypot(f(last, "y")) > 0.4, "{last}");
     // ... and the commands timed out (0.5 s) and it stopped: still for the last 1.5 s.
@@ -232,10 +255,39 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
     let ears = &r["ears"][0];
     assert_eq!(ears["labels"], "left,right");
     assert_eq!(ears["data"].as_array().unwrap().len(), 2);
-    // The other follower was neither driven nor heard on follower1's topics.
+    // The other follower, teleop off, was not driven by the peer that tried, and heard
+    // nothing on follower1's topics: it has no cmd_vel subscription at all.
     assert_eq!(s2["teleop_ticks"], 0, "{s2}");
     assert_eq!(s2["ros2"]["cmd_vel_received"], 0, "{s2}");
     let end2 = telemetry(&b);
     let end2 = end2.last().unwrap();
     assert!(end2["true_x_m"].hypot(end2["true_y_m"]) < 1e-3, "{end2:?}");
+}
+
+/// Teleop open to the network (not localhost-only, no DDS security) in an unattended run
+/// is refused before anything opens, unless the operator says they mean it.
+#[test]
+fn insecure_teleop_in_an_unattended_run_exits_2_before_anything_opens() {
+    let dir = tmp("insecure");
+    let cfg = format!(
+        "{}\n[ros2]\nenabled = true\ndomain_id = 7\nteleop = true\n",
+        std::fs::read_to_string("configs/sim.toml").unwrap()
+    );
+    std::fs::write(dir.join("config.toml"), cfg).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(["run", "--yes", "--duration", "5", "--config"])
+        .arg(dir.join("config.toml"))
+        .arg("--out")
+        .arg(dir.join("run"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("anyone on this network could drive the robot"),
+        "{err}"
+    );
+    assert!(err.contains("ros2.allow_insecure_teleop"), "{err}");
+    assert!(!dir.join("run").exists());
 }

@@ -619,6 +619,21 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 }
                 _ => {}
             }
+            // Nobody drives the robot uninvited: teleop open to the network runs only where
+            // someone sees the warning, or where the operator has said they mean it.
+            let unattended = yes || !std::io::IsTerminal::is_terminal(&std::io::stdin());
+            if cfg.ros2.teleop_is_open_to_the_network()
+                && !cfg.ros2.allow_insecure_teleop
+                && unattended
+            {
+                return Err(usage(format!(
+                    "ros2.teleop = true on DDS domain {}, not localhost-only, with no DDS \
+                     security: anyone on this network could drive the robot, and this run is \
+                     unattended (--yes, or no terminal); set ros2.localhost_only = true, or \
+                     ros2.allow_insecure_teleop = true if that is meant",
+                    cfg.ros2.domain_id
+                )));
+            }
             if cfg.ros2.enabled && fast {
                 return Err(usage(
                     "--fast with [ros2] enabled: ROS 2 peers live in real time (stamps, the \

@@ -81,10 +81,14 @@ pub struct Summary {
     pub live: Option<String>,
     /// Most viewers connected at once.
     pub live_viewers_max: usize,
+    /// Viewers the live view refused: past `[live] max_viewers`, a web origin not allowed.
+    pub live_refused: u64,
     /// Ticks driven by teleop (ROS 2 `cmd_vel`).
     pub teleop_ticks: u64,
     /// Teleop commands beyond the top speed, driven at it.
     pub teleop_clamped: u64,
+    /// Teleop commands refused whole (a non-finite speed or turn rate).
+    pub teleop_refused: u64,
     /// Trained controllers the library could not store (the run then exits 1).
     pub store_failed: u64,
     /// The ROS 2 node's figures, when `[ros2] enabled`.
@@ -130,14 +134,24 @@ impl Ros {
                 origin_ns,
             )?);
             tracing::info!(
-                "ROS 2: node {}{}{} on DDS domain {}: odom, tf, earshot/ears, earshot/state; \
-                 cmd_vel overrides for {} ms",
+                "ROS 2: node {}{}{} on DDS domain {}: odom, tf, earshot/ears, earshot/state; {}",
                 c.namespace,
                 if c.namespace == "/" { "" } else { "/" },
                 c.node_name,
                 c.domain_id,
-                c.cmd_vel_timeout.as_millis()
+                if c.teleop {
+                    format!("cmd_vel overrides for {} ms", c.cmd_vel_timeout.as_millis())
+                } else {
+                    "no teleop (ros2.teleop = false: cmd_vel is not subscribed)".to_string()
+                }
             );
+            if c.teleop_is_open_to_the_network() {
+                tracing::warn!(
+                    "teleop on domain {}, not localhost-only, no DDS security: anyone on this \
+                     network can drive the robot",
+                    c.domain_id
+                );
+            }
         }
         #[cfg(not(feature = "ros2"))]
         let _ = (&mut ros, origin_ns);
@@ -146,7 +160,7 @@ impl Ros {
 
     fn teleop_source(&self) -> Option<crate::daemon::runtime::TeleopSource> {
         #[cfg(feature = "ros2")]
-        return self.node.as_ref().map(|n| n.teleop_source());
+        return self.node.as_ref().and_then(|n| n.teleop_source());
         #[cfg(not(feature = "ros2"))]
         None
     }
@@ -480,7 +494,19 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let mut channels = open_channels(settings, opts, (&dir, origin_ns), &robot, &world)?;
     let mut ros = Ros::start(settings, origin_ns)?;
     if let Some(source) = ros.teleop_source() {
-        rt = rt.teleop_from(source, cfg.ros2.cmd_vel_timeout);
+        let limits = crate::daemon::runtime::TeleopLimits {
+            timeout: cfg.ros2.cmd_vel_timeout,
+            max_speed_m_s: cfg
+                .ros2
+                .teleop_max_speed_m_s
+                .unwrap_or(cfg.run.max_forward_m_s),
+            max_turn_rad_s: cfg
+                .ros2
+                .teleop_max_turn_deg_s
+                .unwrap_or(cfg.run.turn_rate_deg_s)
+                .to_radians(),
+        };
+        rt = rt.teleop_from(source, limits);
     }
     if let Some(a) = channels.live_addr() {
         tracing::info!("live view on ws://{a} (Foxglove: Open connection → Foxglove WebSocket)");
@@ -660,6 +686,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     channels.catch_up(end_t, &rt.events, rt.trained())?;
     let mcap = channels.mcap_path().map(|p| p.display().to_string());
     let live = channels.live_addr().map(|a| format!("ws://{a}"));
+    let live_refused = channels.live_refused();
     channels.finish()?;
     events_file.flush()?;
     events_file.get_ref().sync_all()?;
@@ -713,8 +740,10 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         mcap,
         live,
         live_viewers_max: tally.viewers.1,
+        live_refused,
         teleop_ticks: rt.teleop_ticks,
         teleop_clamped: rt.teleop_clamped,
+        teleop_refused: rt.teleop_refused,
         store_failed: rt.store_failures,
         ros2: ros.summary(),
     };

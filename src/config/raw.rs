@@ -242,6 +242,26 @@ pub struct RawRos2 {
     pub state_topic: Option<String>,
     /// The teleop topic.
     pub cmd_vel_topic: Option<String>,
+    /// Subscribe to `cmd_vel` at all (off by default: nobody drives the robot uninvited).
+    pub teleop: Option<bool>,
+    /// Teleop's top speed, forward and backward, m/s (default: run.max_forward_m_s).
+    pub teleop_max_speed_m_s: Option<f64>,
+    /// Teleop's top turn rate, deg/s (default: run.turn_rate_deg_s).
+    pub teleop_max_turn_deg_s: Option<f64>,
+    /// Let teleop run unattended (`--yes`, no terminal) on a shared network without DDS
+    /// security: the operator says they mean it.
+    pub allow_insecure_teleop: Option<bool>,
+}
+
+/// The `[live]` table: who may watch `run --live`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLive {
+    /// Viewers connected at once; the next is refused (and counted).
+    pub max_viewers: Option<u32>,
+    /// Web origins whose pages may connect (a client sending no `Origin`, such as the
+    /// Foxglove desktop app or a script, is always let in).
+    pub allowed_origins: Option<Vec<String>>,
 }
 
 /// The whole file as written.
@@ -264,6 +284,8 @@ pub struct RawConfig {
     pub emulator: Option<RawEmulator>,
     /// ROS 2.
     pub ros2: Option<RawRos2>,
+    /// The live view.
+    pub live: Option<RawLive>,
 }
 
 impl RawConfig {

@@ -251,6 +251,46 @@ pub struct Config {
     pub emulator: EmulatorConfig,
     /// ROS 2.
     pub ros2: Ros2Config,
+    /// The live view.
+    pub live: LiveConfig,
+}
+
+/// The validated `[live]` table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveConfig {
+    /// Viewers at once.
+    pub max_viewers: usize,
+    /// Web origins let in (clients without an `Origin` header always are).
+    pub allowed_origins: Vec<String>,
+}
+
+impl LiveConfig {
+    fn from_raw(r: Option<crate::config::raw::RawLive>, path: &Path) -> Result<Self, ConfigError> {
+        let r = r.unwrap_or_default();
+        let allowed_origins = r
+            .allowed_origins
+            .unwrap_or_else(|| vec!["https://app.foxglove.dev".into()]);
+        for o in &allowed_origins {
+            let ok = (o.starts_with("https://") || o.starts_with("http://"))
+                && !o.ends_with('/')
+                && !o.contains(char::is_whitespace);
+            if !ok {
+                return Err(ConfigError::Range {
+                    path: path.to_path_buf(),
+                    key: "live.allowed_origins",
+                    value: format!("{o:?}"),
+                    allowed: "web origins, scheme and host without a path: \
+                              \"https://app.foxglove.dev\""
+                        .into(),
+                });
+            }
+        }
+        Ok(LiveConfig {
+            max_viewers: check(path, "live.max_viewers", r.max_viewers, 1, 1000, "")?.unwrap_or(8)
+                as usize,
+            allowed_origins,
+        })
+    }
 }
 
 /// The validated `[ros2]` table.
@@ -270,6 +310,14 @@ pub struct Ros2Config {
     pub localhost_only: bool,
     /// How long a teleop command holds.
     pub cmd_vel_timeout: Duration,
+    /// Subscribe to `cmd_vel` (teleop) at all.
+    pub teleop: bool,
+    /// Teleop's top speed, forward and backward, m/s (`None`: the run's top speed).
+    pub teleop_max_speed_m_s: Option<f64>,
+    /// Teleop's top turn rate, deg/s (`None`: the run's turn rate).
+    pub teleop_max_turn_deg_s: Option<f64>,
+    /// Teleop may run unattended on a shared network without DDS security.
+    pub allow_insecure_teleop: bool,
     /// Topic names, resolved: absolute, under the namespace unless given absolute.
     pub topics: Ros2Topics,
 }
@@ -407,7 +455,31 @@ impl Ros2Config {
                 )?
                 .unwrap_or(500),
             ),
+            teleop: r.teleop.unwrap_or(false),
+            teleop_max_speed_m_s: check(
+                path,
+                "ros2.teleop_max_speed_m_s",
+                r.teleop_max_speed_m_s,
+                0.0,
+                2.0,
+                "m/s",
+            )?,
+            teleop_max_turn_deg_s: check(
+                path,
+                "ros2.teleop_max_turn_deg_s",
+                r.teleop_max_turn_deg_s,
+                0.0,
+                500.0,
+                "deg/s",
+            )?,
+            allow_insecure_teleop: r.allow_insecure_teleop.unwrap_or(false),
         })
+    }
+
+    /// Whether anyone on the network could drive the robot: teleop on, over a network
+    /// other than loopback, with no DDS security (earshot has none yet).
+    pub fn teleop_is_open_to_the_network(&self) -> bool {
+        self.enabled && self.teleop && !self.localhost_only
     }
 }
 
@@ -1203,6 +1275,7 @@ impl Config {
         Ok(Config {
             emulator,
             ros2: Ros2Config::from_raw(raw.ros2.clone(), path)?,
+            live: LiveConfig::from_raw(raw.live.clone(), path)?,
             leader: LeaderConfig {
                 signal,
                 signal_name,

@@ -307,6 +307,7 @@ struct Live {
     handle: Option<foxglove::WebSocketServerHandle>,
     runtime: Option<tokio::runtime::Runtime>,
     addr: std::net::SocketAddr,
+    gate: Arc<super::live_gate::Counts>,
 }
 
 impl Drop for Live {
@@ -358,6 +359,8 @@ pub struct ChannelsConfig {
     pub rotated_keep: u32,
     /// Serve the live view here.
     pub live: Option<std::net::SocketAddr>,
+    /// Who may watch it.
+    pub live_policy: super::live_gate::Policy,
     /// Unix time of loop time 0, ns (0 for the simulator: its time is its own).
     pub origin_ns: u64,
     /// The cues the ears give, in their order in [`Sense::cues`].
@@ -406,6 +409,10 @@ impl ChannelsConfig {
             mcap_max_s: cfg.run.mcap_file_max_s,
             rotated_keep: cfg.run.rotated_files_keep,
             live: None,
+            live_policy: super::live_gate::Policy {
+                max_viewers: cfg.live.max_viewers,
+                allowed_origins: cfg.live.allowed_origins.clone(),
+            },
             origin_ns,
             cues: cfg.ears.cues.clone(),
             metadata,
@@ -492,7 +499,7 @@ impl Channels {
             ch.mcap = Some(m);
         }
         if let Some(addr) = cfg.live {
-            ch.live = Some(start_live(&ctx, addr)?);
+            ch.live = Some(start_live(&ctx, addr, cfg.live_policy.clone())?);
         }
         Ok(ch)
     }
@@ -505,6 +512,17 @@ impl Channels {
     /// The MCAP log's live path, if one is written.
     pub fn mcap_path(&self) -> Option<PathBuf> {
         self.mcap.as_ref().map(McapLog::path)
+    }
+
+    /// Viewers the live view's gate refused so far: too many at once, a web origin not
+    /// allowed, not a WebSocket request.
+    pub fn live_refused(&self) -> u64 {
+        self.live.as_ref().map_or(0, |l| {
+            use std::sync::atomic::Ordering::Relaxed;
+            l.gate.refused_full.load(Relaxed)
+                + l.gate.refused_origin.load(Relaxed)
+                + l.gate.refused_malformed.load(Relaxed)
+        })
     }
 
     /// Viewers connected now.
@@ -657,8 +675,32 @@ impl Channels {
     }
 }
 
-/// Starts the Foxglove WebSocket server on its own runtime.
-fn start_live(ctx: &Arc<Context>, addr: std::net::SocketAddr) -> Result<Live> {
+/// Starts the Foxglove WebSocket server on its own runtime, on a loopback port of its
+/// own, behind the gate that takes `addr` ([`super::live_gate`]).
+fn start_live(
+    ctx: &Arc<Context>,
+    addr: std::net::SocketAddr,
+    policy: super::live_gate::Policy,
+) -> Result<Live> {
+    let taken = |why: String| {
+        anyhow::anyhow!(
+            "cannot serve the live view on {addr}: {why}; is the port in use? pass another \
+             address to --live (HOST:PORT)"
+        )
+    };
+    let public = std::net::TcpListener::bind(addr).map_err(|e| taken(e.to_string()))?;
+    public
+        .set_nonblocking(true)
+        .map_err(|e| taken(e.to_string()))?;
+    let public_addr = public.local_addr().map_err(|e| taken(e.to_string()))?;
+    if !addr.ip().is_loopback() {
+        tracing::warn!(
+            "live view on {public_addr}, not loopback: anyone who can reach it sees the run \
+             (at most {} viewers; web pages only from {:?})",
+            policy.max_viewers,
+            policy.allowed_origins
+        );
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .thread_name("earshot-live")
@@ -668,7 +710,7 @@ fn start_live(ctx: &Arc<Context>, addr: std::net::SocketAddr) -> Result<Live> {
     let server = foxglove::WebSocketServer::new()
         .name("earshot")
         .context(ctx)
-        .bind(addr.ip().to_string(), addr.port())
+        .bind("127.0.0.1", 0)
         .message_backlog_size(LIVE_BACKLOG)
         .tokio_runtime(runtime.handle());
     // `block_on` may not run on a thread inside a runtime (the loop's): start it on one
@@ -682,16 +724,25 @@ fn start_live(ctx: &Arc<Context>, addr: std::net::SocketAddr) -> Result<Live> {
                 Ok(Err(e)) => e.to_string(),
                 _ => "its start panicked".into(),
             };
-            anyhow::bail!(
-                "cannot serve the live view on {addr}: {why}; is the port in use? pass another \
-                 address to --live (HOST:PORT)"
-            );
+            return Err(taken(why));
         }
     };
-    let port = handle.port();
+    let inner = std::net::SocketAddr::from(([127, 0, 0, 1], handle.port()));
+    let gate = Arc::new(super::live_gate::Counts::default());
+    let listener = {
+        let _in = runtime.enter();
+        tokio::net::TcpListener::from_std(public).map_err(|e| taken(e.to_string()))?
+    };
+    runtime.spawn(super::live_gate::serve(
+        listener,
+        inner,
+        policy,
+        gate.clone(),
+    ));
     Ok(Live {
         handle: Some(handle),
         runtime: Some(runtime),
-        addr: std::net::SocketAddr::new(addr.ip(), port),
+        addr: public_addr,
+        gate,
     })
 }

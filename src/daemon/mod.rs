@@ -5,6 +5,7 @@
 
 pub mod channels;
 pub mod event;
+pub mod live_gate;
 pub mod rig;
 #[cfg(feature = "ros2")]
 pub mod ros2;

@@ -224,7 +224,7 @@ pub struct Ros2 {
     tf: Publisher<TfMessage>,
     ears: Publisher<Float64MultiArray>,
     state: Publisher<StringMsg>,
-    cmd_vel: Arc<Subscription<Twist>>,
+    cmd_vel: Option<Arc<Subscription<Twist>>>,
     prefix: String,
     origin_ns: u64,
     cue_names: Vec<&'static str>,
@@ -302,8 +302,7 @@ impl Ros2 {
         let t_tf = topic(&mut node, &t.tf, "tf2_msgs", "TFMessage", &reliable(100))?;
         let t_ears = topic(&mut node, &t.ears, "std_msgs", "Float64MultiArray", &sensor)?;
         let t_state = topic(&mut node, &t.state, "std_msgs", "String", &reliable(10))?;
-        // Best effort takes every publisher: a reliable one (teleop_twist_keyboard) too.
-        let t_cmd = topic(&mut node, &t.cmd_vel, "geometry_msgs", "Twist", &sensor)?;
+
         let odom = node
             .create_publisher(&t_odom, None)
             .context("publisher odom")?;
@@ -314,16 +313,25 @@ impl Ros2 {
         let state = node
             .create_publisher(&t_state, None)
             .context("publisher state")?;
-        let cmd_vel = node
-            .create_subscription(&t_cmd, None)
-            .context("subscription cmd_vel")?;
+        // Teleop is opt-in: without it there is no cmd_vel subscription for anyone to
+        // drive through. Best effort takes every publisher: a reliable one
+        // (teleop_twist_keyboard) too.
+        let cmd_vel = if cfg.teleop {
+            let t_cmd = topic(&mut node, &t.cmd_vel, "geometry_msgs", "Twist", &sensor)?;
+            Some(Arc::new(
+                node.create_subscription(&t_cmd, None)
+                    .context("subscription cmd_vel")?,
+            ))
+        } else {
+            None
+        };
         Ok(Ros2 {
             _node: node,
             odom,
             tf,
             ears,
             state,
-            cmd_vel: Arc::new(cmd_vel),
+            cmd_vel,
             prefix: cfg.frame_prefix.clone(),
             origin_ns,
             cue_names: cues.iter().map(|c| c.name()).collect(),
@@ -337,11 +345,12 @@ impl Ros2 {
         self.received.load(std::sync::atomic::Ordering::Relaxed)
     }
 
-    /// The `cmd_vel` commands that came since the last call, for the loop's teleop.
-    pub fn teleop_source(&self) -> TeleopSource {
-        let sub = self.cmd_vel.clone();
+    /// The `cmd_vel` commands that came since the last call, for the loop's teleop
+    /// (`None` when teleop is off: nothing is subscribed).
+    pub fn teleop_source(&self) -> Option<TeleopSource> {
+        let sub = self.cmd_vel.clone()?;
         let received = self.received.clone();
-        Box::new(move || loop {
+        Some(Box::new(move || loop {
             match sub.take() {
                 Ok(Some((m, _))) => {
                     received.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -354,7 +363,7 @@ impl Ros2 {
                 // A sample that does not decode is skipped (and said), the next one tried.
                 Err(e) => tracing::warn!("ROS 2 cmd_vel: a sample was unreadable: {e:?}"),
             }
-        })
+        }))
     }
 
     fn frame(&self, name: &str) -> String {

@@ -80,6 +80,18 @@ pub struct Teleop {
 /// Where teleop commands come from, polled once a tick.
 pub type TeleopSource = Box<dyn FnMut() -> Option<Teleop> + Send>;
 
+/// What a teleop command may do: how long one holds, and its own caps (forward and
+/// backward alike), beside the profile's that the base client applies anyway.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeleopLimits {
+    /// A command holds this long; then the robot stops and control returns.
+    pub timeout: Duration,
+    /// Top speed, m/s, either way.
+    pub max_speed_m_s: f64,
+    /// Top turn rate, rad/s, either way.
+    pub max_turn_rad_s: f64,
+}
+
 /// What the caller of [`Runtime::drive`] wants after a tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Flow {
@@ -131,14 +143,16 @@ pub struct Runtime {
     library: Option<Library>,
     /// What the loop and its lifecycle did, in order.
     pub events: Vec<LifeEvent>,
-    /// Teleop commands, and how long one holds.
-    teleop_source: Option<(TeleopSource, Duration)>,
+    /// Teleop commands, and what one may do.
+    teleop_source: Option<(TeleopSource, TeleopLimits)>,
     /// The latest teleop command and when it came.
     teleop: Option<(Teleop, Instant)>,
     /// Ticks driven by teleop.
     pub teleop_ticks: u64,
-    /// Teleop commands faster than the governor's top speed, driven at it.
+    /// Teleop commands beyond teleop's top speed or turn rate, driven at it.
     pub teleop_clamped: u64,
+    /// Teleop commands refused whole: a speed or turn rate that is not a finite number.
+    pub teleop_refused: u64,
     /// Trained controllers the library could not store (each a `store_failed` event).
     pub store_failures: u64,
 }
@@ -188,14 +202,15 @@ impl Runtime {
             teleop: None,
             teleop_ticks: 0,
             teleop_clamped: 0,
+            teleop_refused: 0,
             store_failures: 0,
         }
     }
 
     /// Takes teleop commands from `source`: each overrides the controller for `timeout`,
     /// after which the robot is stopped and the controller drives again.
-    pub fn teleop_from(mut self, source: TeleopSource, timeout: Duration) -> Self {
-        self.teleop_source = Some((source, timeout));
+    pub fn teleop_from(mut self, source: TeleopSource, limits: TeleopLimits) -> Self {
+        self.teleop_source = Some((source, limits));
         self
     }
 
@@ -353,6 +368,20 @@ impl Runtime {
                 Ok(None)
             }
             Event::Teleop(cmd) => {
+                if !(cmd.linear_m_s.is_finite() && cmd.angular_rad_s.is_finite()) {
+                    // Not a command anyone meant: refused whole, never driven as zero
+                    // (it would also hold off the timeout's stop).
+                    self.teleop_refused += 1;
+                    if self.teleop_refused == 1 {
+                        tracing::warn!(
+                            "teleop: cmd_vel ({}, {}) is not a finite velocity: refused \
+                             (counted in the summary)",
+                            cmd.linear_m_s,
+                            cmd.angular_rad_s
+                        );
+                    }
+                    return Ok(None);
+                }
                 if self.teleop.is_none() {
                     self.events.push(LifeEvent::Teleop {
                         t: self.now_s(),
@@ -543,8 +572,10 @@ impl Runtime {
         let Some((cmd, at)) = self.teleop else {
             return Ok(None);
         };
-        let timeout = self.teleop_source.as_ref().map_or(Duration::ZERO, |s| s.1);
-        if now - at >= timeout {
+        let Some(limits) = self.teleop_source.as_ref().map(|s| s.1) else {
+            return Ok(None);
+        };
+        if now - at >= limits.timeout {
             self.teleop = None;
             self.events.push(LifeEvent::Teleop {
                 t,
@@ -552,29 +583,26 @@ impl Runtime {
             });
             tracing::info!(
                 "teleop: no cmd_vel for {} ms: stopped, control returns",
-                timeout.as_millis()
+                limits.timeout.as_millis()
             );
             self.client.set_velocity(0.0, 0.0).await?;
             return Ok(Some(self.held(t, true, late_ms)));
         }
-        let top = self.cfg.governor.max_speed_m_s;
+        let (top, turn) = (limits.max_speed_m_s, limits.max_turn_rad_s);
         let v = cmd.linear_m_s.clamp(-top, top);
-        if v != cmd.linear_m_s || !v.is_finite() {
+        let w = cmd.angular_rad_s.clamp(-turn, turn);
+        if v != cmd.linear_m_s || w != cmd.angular_rad_s {
             self.teleop_clamped += 1;
             if self.teleop_clamped == 1 {
                 tracing::warn!(
-                    "teleop: cmd_vel {:.2} m/s is beyond the top speed, {top:.2} m/s: driven \
-                     at it (counted in the summary)",
-                    cmd.linear_m_s
+                    "teleop: cmd_vel {:.2} m/s, {:.1}°/s is beyond teleop's limits ({top:.2} \
+                     m/s, {:.1}°/s): driven at them (counted in the summary)",
+                    cmd.linear_m_s,
+                    cmd.angular_rad_s.to_degrees(),
+                    turn.to_degrees()
                 );
             }
         }
-        let w = if cmd.angular_rad_s.is_finite() {
-            cmd.angular_rad_s
-        } else {
-            0.0
-        };
-        let v = if v.is_finite() { v } else { 0.0 };
         self.client.set_velocity(v, w).await?;
         self.teleop_ticks += 1;
         self.action = if w > 1e-3 {
