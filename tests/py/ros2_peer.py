@@ -6,7 +6,8 @@ cmd_vel and listens on (tests/ros2.rs runs it against `earshot run`).
 A reader only matches a writer of the same type name, so what arrives arrived under the
 ROS type names (nav_msgs::msg::dds_::Odometry_ …) and decoded with ROS's field layout.
 
-Usage: ros2_peer.py NAMESPACE DOMAIN LISTEN_S DRIVE_S AFTER_S LINEAR_M_S ANGULAR_RAD_S
+Usage: ros2_peer.py NAMESPACE DOMAIN LISTEN_S DRIVE_S AFTER_S LINEAR_M_S ANGULAR_RAD_S [RATE_HZ]
+(RATE_HZ: how often cmd_vel is published while driving, default 10; 1000 floods it)
 Prints a JSON report; loopback only.
 """
 
@@ -141,7 +142,7 @@ class Float64MultiArray(IdlStruct, typename="std_msgs::msg::dds_::Float64MultiAr
     data: sequence[float64]
 
 
-def main(ns, domain, listen_s, drive_s, after_s, v, w):
+def main(ns, domain, listen_s, drive_s, after_s, v, w, rate_hz=10.0):
     prefix = "rt" + ("" if ns == "/" else ns) + "/"
     dp = DomainParticipant(domain)
     reliable = Qos(Policy.Reliability.Reliable(0), Policy.History.KeepLast(100))
@@ -181,14 +182,17 @@ def main(ns, domain, listen_s, drive_s, after_s, v, w):
         drain("discovery")
         time.sleep(0.02)
     report["discovery_s"] = time.monotonic() - t0
+    report["published"] = 0
     for phase, seconds, drive in [("listen", listen_s, False), ("drive", drive_s, True), ("after", after_s, False)]:
         start = time.monotonic()
         report["phases"][phase] = time.time()
         nxt = start
         while time.monotonic() - start < seconds:
-            if drive and time.monotonic() >= nxt:
+            # Catch up in bursts: the loop wakes every 10 ms, a 1 kHz flood needs ten a wake.
+            while drive and time.monotonic() >= nxt:
                 cmd.write(Twist(Vector3(v, 0.0, 0.0), Vector3(0.0, 0.0, w)))
-                nxt += 0.1
+                nxt += 1.0 / rate_hz
+                report["published"] += 1
             drain(phase)
             time.sleep(0.01)
     drain("after")
@@ -196,7 +200,8 @@ def main(ns, domain, listen_s, drive_s, after_s, v, w):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 8:
+    if len(sys.argv) not in (8, 9):
         raise SystemExit(__doc__)
     a = sys.argv
-    main(a[1], int(a[2]), float(a[3]), float(a[4]), float(a[5]), float(a[6]), float(a[7]))
+    rate = float(a[8]) if len(a) == 9 else 10.0
+    main(a[1], int(a[2]), float(a[3]), float(a[4]), float(a[5]), float(a[6]), float(a[7]), rate)
