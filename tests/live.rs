@@ -6,6 +6,7 @@
 mod peers;
 
 use std::io::BufRead;
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -26,10 +27,12 @@ fn spawn_run(
     name: &str,
     seconds: u32,
     live: bool,
+    config: &Path,
 ) -> (Child, Arc<Mutex<String>>, std::sync::mpsc::Receiver<String>) {
     let dir = tmp(name);
     let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
-    c.args(["run", "--config", "configs/sim.toml", "--blank", "--json"])
+    c.args(["run", "--blank", "--json", "--config"])
+        .arg(config)
         .args(["--duration", &seconds.to_string()])
         .arg("--out")
         .arg(dir.join("run"))
@@ -123,8 +126,9 @@ fn the_live_view_serves_every_channel_at_the_tick_rate_and_a_stalled_viewer_cost
     peers::python();
     // Side by side, so both loops run under the same load: one with the live view and its
     // two viewers, one without a live view.
-    let (plain, plain_err, _) = spawn_run("plain", seconds, false);
-    let (live, live_err, url) = spawn_run("live", seconds, true);
+    let sim = Path::new("configs/sim.toml");
+    let (plain, plain_err, _) = spawn_run("plain", seconds, false, sim);
+    let (live, live_err, url) = spawn_run("live", seconds, true, sim);
     let url = url
         .recv_timeout(Duration::from_secs(30))
         .expect("the live view's address on stderr");
@@ -269,43 +273,11 @@ fn the_live_view_caps_its_viewers_and_refuses_pages_from_other_origins() {
         ),
     )
     .unwrap();
-    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
-    c.args([
-        "run",
-        "--blank",
-        "--json",
-        "--duration",
-        "8",
-        "--live",
-        "127.0.0.1:0",
-    ])
-    .arg("--config")
-    .arg(&cfg)
-    .arg("--out")
-    .arg(dir.join("run"))
-    .arg("--library")
-    .arg(dir.join("lib"))
-    .stdout(Stdio::piped())
-    .stderr(Stdio::piped());
-    let mut child = c.spawn().unwrap();
-    let err = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(err).lines() {
-            let Ok(line) = line else { break };
-            if let Some(at) = line.find("live view on ws://") {
-                let url = line[at + "live view on ws://".len()..]
-                    .split_whitespace()
-                    .next()
-                    .unwrap()
-                    .to_string();
-                let _ = tx.send(url);
-            }
-        }
-    });
-    let addr = rx
+    let (child, stderr, url) = spawn_run("gate-run", 8, true, &cfg);
+    let url = url
         .recv_timeout(Duration::from_secs(30))
         .expect("the live view's address on stderr");
+    let addr = url.trim_start_matches("ws://").to_string();
     let (evil, _) = upgrade_status(&addr, Some("https://evil.example"));
     assert!(evil.contains(" 403 "), "{evil}");
     let (app, _keep_app) = upgrade_status(&addr, Some("https://app.foxglove.dev"));
@@ -314,9 +286,7 @@ fn the_live_view_caps_its_viewers_and_refuses_pages_from_other_origins() {
     assert!(script.contains(" 101 "), "{script}");
     let (third, _) = upgrade_status(&addr, None);
     assert!(third.contains(" 503 "), "{third}");
-    let o = child.wait_with_output().unwrap();
-    assert!(o.status.success());
-    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let summary = summary(child, &stderr);
     assert_eq!(summary["live_refused"], 2, "{summary}");
     assert_eq!(summary["live_viewers_max"], 2, "{summary}");
 }

@@ -1,7 +1,8 @@
 //! Issue 23.1: every way a command that holds a base ends sends the robot STOP, ENABLE 0
 //! and CLOSE — each shutdown signal on each such command, and a standard output closed by
-//! its reader. The robot is `earshot emulate` in another process, over TCP, whose debug
-//! log is what the robot heard; each case is a row of the tables below.
+//! its reader. The robot is `earshot emulate` in another process on a pseudo-terminal (one
+//! line, as a robot's serial port: what was written arrives in order), whose debug log is
+//! what the robot heard; each case is a row of the tables below.
 
 mod common;
 
@@ -47,7 +48,7 @@ fn wait_exit(child: &mut Child, limit: Duration, what: &str) -> ExitStatus {
     }
 }
 
-/// `earshot emulate --tcp` with its debug log (every command the robot receives) in a file.
+/// `earshot emulate --pty` with its debug log (every command the robot receives) in a file.
 struct Robot {
     child: Child,
     url: String,
@@ -58,7 +59,7 @@ impl Robot {
     fn start(dir: &Path) -> Robot {
         let log = dir.join("robot.log");
         let mut child = earshot()
-            .args(["emulate", "--tcp", "127.0.0.1:0"])
+            .args(["emulate", "--pty"])
             .env("RUST_LOG", "debug")
             .stdout(Stdio::piped())
             .stderr(std::fs::File::create(&log).unwrap())
@@ -68,7 +69,7 @@ impl Robot {
         BufReader::new(child.stdout.take().unwrap())
             .read_line(&mut line)
             .unwrap();
-        assert!(line.starts_with("tcp://"), "the emulator printed {line:?}");
+        assert!(line.starts_with("/dev/"), "the emulator printed {line:?}");
         Robot {
             child,
             url: line.trim().to_string(),
@@ -366,13 +367,16 @@ fn report_commands_with_a_closed_stdout_exit_1_without_a_panic() {
         if name == "inspect" && !o.status.success() {
             panic!("train for inspect: {}", String::from_utf8_lossy(&o.stderr));
         }
+        // The reader is gone before the command starts: a socket whose peer is closed, so
+        // the first write fails with EPIPE whatever the command's speed.
+        let (gone, out) = std::os::unix::net::UnixStream::pair().unwrap();
+        drop(gone);
         let mut child = earshot()
             .args(&args)
-            .stdout(Stdio::piped())
+            .stdout(Stdio::from(std::os::fd::OwnedFd::from(out)))
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        drop(child.stdout.take()); // the reader is gone before the first line
         let st = wait_exit(&mut child, Duration::from_secs(120), name);
         let mut err = String::new();
         std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();

@@ -231,7 +231,7 @@ pub enum Cmd {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Seconds to run (default: the leader's wait plus two laps in simulation, else until
-        /// SIGINT/SIGTERM).
+        /// SIGINT, SIGTERM, SIGHUP or SIGQUIT).
         #[arg(long)]
         duration: Option<f64>,
         /// Virtual time (an in-memory link, paused clock): as fast as the CPU allows.

@@ -22,7 +22,7 @@ pub struct BeaconOptions {
     pub tone_hz: f64,
     /// Mean-square level re full scale, dB.
     pub level_db: f64,
-    /// Play this long (`None`: until SIGINT/SIGTERM).
+    /// Play this long (`None`: until SIGINT, SIGTERM, SIGHUP or SIGQUIT).
     pub seconds: Option<f64>,
     /// Seed of the noise.
     pub seed: u64,

@@ -38,7 +38,18 @@ fn block_on<T>(
         b.start_paused(true);
     }
     let rt = b.build().context("cannot start the async runtime")?;
-    rt.block_on(f)
+    let out = rt.block_on(f);
+    // However the command ended (done, an error, a signal), each base it held is closing in
+    // its client task (STOP, ENABLE 0, CLOSE): let those finish in order, for a bounded
+    // while, before the runtime goes (its drop would cancel them; the sessions' own drop
+    // is then the last resort).
+    rt.block_on(async {
+        let give_up = tokio::time::Instant::now() + std::time::Duration::from_secs(2);
+        while earshot_base::client::open_sessions() > 0 && tokio::time::Instant::now() < give_up {
+            tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+        }
+    });
+    out
 }
 
 /// [`block_on`] for a command that holds a base but has no signal handling of its own

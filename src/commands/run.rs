@@ -1,7 +1,8 @@
 //! `earshot run`, the daemon: loads the config, opens the ears (the simulated world's
 //! microphones or a sound card through cpal) and the base (serial, TCP, or the emulator over
 //! a pseudo-terminal), and runs the tick loop with the learning lifecycle until the duration
-//! ends or SIGINT/SIGTERM; then STOP, CLOSE, and the run folder is completed.
+//! ends or a shutdown signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT); then STOP, CLOSE, and the
+//! run folder is completed.
 
 use std::io::Write;
 use std::path::PathBuf;

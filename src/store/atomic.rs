@@ -47,22 +47,24 @@ pub fn check_writable_file(path: &Path) -> Result<(), String> {
             dir.display()
         ));
     }
-    let probe = tmp_beside(&dir, "write-check");
-    match std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&probe)
-    {
-        Ok(_) => {
-            let _ = std::fs::remove_file(&probe);
-            Ok(())
-        }
-        Err(e) => Err(format!(
+    can_create_in(&dir).map_err(|e| {
+        format!(
             "cannot write {}: its folder {} refused a new file ({e})",
             path.display(),
             dir.display()
-        )),
-    }
+        )
+    })
+}
+
+/// Creates and removes a file in `dir`: the only sure test of write access (permission
+/// bits say nothing of a read-only mount, and root ignores them).
+pub fn can_create_in(dir: &Path) -> std::io::Result<()> {
+    let probe = tmp_beside(dir, "write-check");
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)?;
+    std::fs::remove_file(&probe)
 }
 
 /// Writes `bytes` under the first of `name(0)`, `name(1)`, … in `dir` that no file holds,

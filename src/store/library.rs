@@ -172,27 +172,17 @@ impl Library {
     }
 }
 
-/// Creates and removes a file in `dir`, the only sure test of write access (permission
-/// bits say nothing of a read-only mount, and root ignores them).
+/// `root` can take new files in `dir` (itself, or the ancestor it will be made in).
 fn probe(dir: &Path, root: &Path) -> Result<(), String> {
-    let p = dir.join(format!(".earshot-write-check.{}", std::process::id()));
-    match std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&p)
-    {
-        Ok(_) => {
-            let _ = std::fs::remove_file(&p);
-            Ok(())
-        }
-        Err(e) => Err(format!(
+    super::atomic::can_create_in(dir).map_err(|e| {
+        format!(
             "the controller library {} is not writable ({} refused a new file: {e}); trained \
              controllers would be lost: fix its permissions, or point learning.library (or \
              --library) at a writable folder",
             root.display(),
             dir.display()
-        )),
-    }
+        )
+    })
 }
 
 #[cfg(test)]

@@ -444,8 +444,18 @@ struct Session {
     ended: bool,
 }
 
+/// Sessions with a robot opened (OPEN sent) and not yet dropped, in this process.
+static OPEN_SESSIONS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// How many robot sessions this process holds open: a caller ending a command waits for
+/// this to reach 0 (each client task closing in order) before it tears its runtime down.
+pub fn open_sessions() -> usize {
+    OPEN_SESSIONS.load(std::sync::atomic::Ordering::SeqCst)
+}
+
 impl Drop for Session {
     fn drop(&mut self) {
+        OPEN_SESSIONS.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
         if !self.ended {
             let sent = emergency_stop(&mut self.io, self.gap);
             warn!("the client ended without closing the robot: sent {sent} of STOP, ENABLE 0, CLOSE on the way out");
@@ -476,6 +486,7 @@ impl OpenLink {
 impl Drop for OpenLink {
     fn drop(&mut self) {
         if let Some(io) = &mut self.io {
+            OPEN_SESSIONS.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
             emergency_stop(io, self.gap);
         }
     }
@@ -719,6 +730,7 @@ async fn establish(cfg: &ClientConfig) -> Result<Session, BaseError> {
         };
         write_cmd(&mut io, &Command::Open).await.map_err(io_err)?;
         // From here the robot holds a session: any way out but success closes it.
+        OPEN_SESSIONS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         let mut link = OpenLink {
             io: Some(io),
             gap: cfg.command_gap,
