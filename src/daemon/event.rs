@@ -29,8 +29,8 @@ pub enum Stop {
 pub enum Event {
     /// The ears since the last tick, normalized (`None`: no frame came).
     Ears(Option<Sense>),
-    /// The base's link as the client sees it.
-    Link(Status),
+    /// The base's link as the client sees it (boxed: it carries identities).
+    Link(Box<Status>),
     /// A tick is due; it came this late, ms.
     Tick {
         /// Lateness against the schedule, ms.

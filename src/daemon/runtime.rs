@@ -359,7 +359,7 @@ impl Runtime {
                 Ok(None)
             }
             Event::Link(status) => {
-                self.on_link(status)?;
+                self.on_link(*status)?;
                 Ok(None)
             }
             Event::Tick { late_ms } => self.on_tick(late_ms).await.map(Some),
@@ -687,7 +687,7 @@ impl Runtime {
             self.handle(Event::Teleop(cmd)).await?;
         }
         let status = self.client.status();
-        self.handle(Event::Link(status)).await?;
+        self.handle(Event::Link(Box::new(status))).await?;
         let rec = self
             .handle(Event::Tick { late_ms })
             .await?
