@@ -162,7 +162,8 @@ fn usage_mistakes_exit_2_naming_the_flag_or_key_before_anything_opens() {
 }
 
 #[test]
-fn runtime_failures_exit_1_naming_what_failed_and_leave_nothing_behind() {
+fn runtime_failures_exit_1_naming_what_failed() {
+    // (A live view on a taken port: tests/live.rs, which also checks no run folder is left.)
     let dir = tmp("runtime");
     // A beacon's device is an output: the message says so and lists outputs.
     let o = run(&["beacon", "--device", "nonexistent", "--seconds", "1"]);
@@ -173,28 +174,6 @@ fn runtime_failures_exit_1_naming_what_failed_and_leave_nothing_behind() {
         "{err}"
     );
     assert!(err.contains("available output devices"), "{err}");
-    // A live view whose port is taken fails before a run folder exists.
-    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = busy.local_addr().unwrap().to_string();
-    let out = dir.join("run");
-    let o = earshot()
-        .args([
-            "run",
-            "--fast",
-            "--blank",
-            "--duration",
-            "5",
-            "--live",
-            &addr,
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains(&addr), "{err}");
-    assert!(!out.exists(), "a partial run folder was left: {err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

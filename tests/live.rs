@@ -222,6 +222,11 @@ fn a_live_address_in_use_is_a_runtime_failure_and_a_malformed_one_a_usage_error(
         "{err}"
     );
     assert!(!err.contains("panicked"), "{err}");
+    // Checked before the work: no partial run folder is left (issue 23.4).
+    assert!(
+        !dir.join("run").exists(),
+        "a partial run folder was left: {err}"
+    );
     let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
         .args(["run", "--fast", "--live", "localhost-8765"])
         .output()

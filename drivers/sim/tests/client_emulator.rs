@@ -58,6 +58,17 @@ async fn until(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
     cond()
 }
 
+/// The last three commands the robot heard are STOP, ENABLE 0, CLOSE: the orderly end.
+fn assert_closed_in_order(emu: &Emulator) {
+    let log = emu.command_log();
+    let tail: Vec<_> = log.iter().rev().take(3).rev().cloned().collect();
+    assert_eq!(
+        tail,
+        vec![Command::Stop, Command::Enable(false), Command::Close],
+        "{log:?}"
+    );
+}
+
 /// Waits for an event matching `pick`.
 async fn event(
     rx: &mut tokio::sync::broadcast::Receiver<BaseEvent>,
@@ -167,12 +178,7 @@ async fn close_stops_the_motors_first() {
         .await
     );
     assert!(!emu.snapshot().motors_enabled);
-    let log = emu.command_log();
-    let tail: Vec<_> = log.iter().rev().take(3).rev().cloned().collect();
-    assert_eq!(
-        tail,
-        vec![Command::Stop, Command::Enable(false), Command::Close]
-    );
+    assert_closed_in_order(&emu);
     assert!(until(Duration::from_secs(3), || emu.snapshot().linear_m_s == 0.0).await);
 }
 
@@ -231,12 +237,7 @@ async fn a_panic_while_driving_still_stops_and_closes_the_robot() {
         "the robot heard: {:?}",
         emu.command_log()
     );
-    let log = emu.command_log();
-    let tail: Vec<_> = log.iter().rev().take(3).rev().cloned().collect();
-    assert_eq!(
-        tail,
-        vec![Command::Stop, Command::Enable(false), Command::Close]
-    );
+    assert_closed_in_order(&emu);
     assert!(until(Duration::from_secs(3), || emu.snapshot().linear_m_s == 0.0).await);
 }
 
