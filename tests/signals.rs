@@ -386,3 +386,116 @@ fn report_commands_with_a_closed_stdout_exit_1_without_a_panic() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Pipes each connection to `first` for the first client and to `then` for every later
+/// one: a USB adapter that renumbers onto another robot. `cut` closes the first client's
+/// connection (the cable pulled).
+struct Renumbering {
+    addr: std::net::SocketAddr,
+    first_conn: std::sync::Arc<std::sync::Mutex<Option<std::net::TcpStream>>>,
+}
+
+impl Renumbering {
+    fn start(first: std::net::SocketAddr, then: std::net::SocketAddr) -> Renumbering {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = l.local_addr().unwrap();
+        let first_conn = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let keep = first_conn.clone();
+        std::thread::spawn(move || {
+            for (n, client) in l.incoming().enumerate() {
+                let Ok(client) = client else { return };
+                let Ok(robot) = std::net::TcpStream::connect(if n == 0 { first } else { then })
+                else {
+                    return;
+                };
+                if n == 0 {
+                    *keep.lock().unwrap() = client.try_clone().ok();
+                }
+                for (mut a, mut b) in [
+                    (client.try_clone().unwrap(), robot.try_clone().unwrap()),
+                    (robot, client),
+                ] {
+                    std::thread::spawn(move || {
+                        let _ = std::io::copy(&mut a, &mut b);
+                        let _ = b.shutdown(std::net::Shutdown::Both);
+                    });
+                }
+            }
+        });
+        Renumbering { addr, first_conn }
+    }
+
+    fn cut(&self) {
+        if let Some(c) = self.first_conn.lock().unwrap().take() {
+            let _ = c.shutdown(std::net::Shutdown::Both);
+        }
+    }
+}
+
+fn emulate_tcp(dir: &Path, profile: &str) -> (Child, std::net::SocketAddr, PathBuf) {
+    let log = dir.join(format!("{profile}.log"));
+    let mut child = earshot()
+        .args(["emulate", "--tcp", "127.0.0.1:0", "--profile", profile])
+        .env("RUST_LOG", "debug")
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line.trim().trim_start_matches("tcp://").parse().unwrap();
+    (child, addr, log)
+}
+
+/// Issue 23.1: a run whose link comes back to another robot stops it, logs
+/// `identity_changed`, and ends with exit 1; the other robot never hears a motion command.
+#[test]
+fn a_run_whose_link_comes_back_to_another_robot_stops_and_exits_1() {
+    let dir = tmp("renumbered");
+    let (mut p3dx, a, p3dx_log) = emulate_tcp(&dir, "p3dx");
+    let (mut amigo, b, amigo_log) = emulate_tcp(&dir, "amigobot");
+    let usb = Renumbering::start(a, b);
+    let url = format!("tcp://{}", usb.addr);
+    let mut child = command("run", &url, &dir).spawn().unwrap();
+    let heard = |log: &Path| -> Vec<String> {
+        std::fs::read_to_string(log)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| l.split(" received ").nth(1).map(|c| c.trim().to_string()))
+            .collect()
+    };
+    wait_for(Duration::from_secs(60), "the p3dx moving", || {
+        heard(&p3dx_log)
+            .iter()
+            .any(|c| c.starts_with("Vel(") && !c.ends_with("(0)"))
+    });
+    usb.cut();
+    let st = wait_exit(&mut child, Duration::from_secs(60), "the renumbered run");
+    let err = std::fs::read_to_string(dir.join("stderr.txt")).unwrap();
+    assert_eq!(st.code(), Some(1), "{st}");
+    assert!(err.contains("the link came back to another robot"), "{err}");
+    let events = std::fs::read_to_string(dir.join("run/events.jsonl")).unwrap();
+    assert!(
+        events.contains("\"event\":\"identity_changed\""),
+        "{events}"
+    );
+    let other = heard(&amigo_log);
+    assert!(
+        !other
+            .iter()
+            .any(|c| c.starts_with("Vel") || c.starts_with("RotVel")),
+        "{other:?}"
+    );
+    let tail: Vec<&str> = other
+        .iter()
+        .rev()
+        .take(3)
+        .rev()
+        .map(String::as_str)
+        .collect();
+    assert_eq!(tail, ["Stop", "Enable(false)", "Close"], "{other:?}");
+    let _ = (p3dx.kill(), amigo.kill(), p3dx.wait(), amigo.wait());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
