@@ -56,10 +56,22 @@ struct Robot {
 }
 
 impl Robot {
+    /// The emulator on a pseudo-terminal.
     fn start(dir: &Path) -> Robot {
-        let log = dir.join("robot.log");
+        Robot::emulate(dir, &["--pty"], "robot.log")
+    }
+
+    /// The emulator of `profile` on a TCP port of its own.
+    fn start_tcp(dir: &Path, profile: &str) -> Robot {
+        let args = ["--tcp", "127.0.0.1:0", "--profile", profile];
+        Robot::emulate(dir, &args, &format!("{profile}.log"))
+    }
+
+    fn emulate(dir: &Path, args: &[&str], log: &str) -> Robot {
+        let log = dir.join(log);
         let mut child = earshot()
-            .args(["emulate", "--pty"])
+            .arg("emulate")
+            .args(args)
             .env("RUST_LOG", "debug")
             .stdout(Stdio::piped())
             .stderr(std::fs::File::create(&log).unwrap())
@@ -69,12 +81,20 @@ impl Robot {
         BufReader::new(child.stdout.take().unwrap())
             .read_line(&mut line)
             .unwrap();
-        assert!(line.starts_with("/dev/"), "the emulator printed {line:?}");
+        assert!(
+            line.starts_with("/dev/") || line.starts_with("tcp://"),
+            "the emulator printed {line:?}"
+        );
         Robot {
             child,
             url: line.trim().to_string(),
             log,
         }
+    }
+
+    /// The TCP address of a robot started with [`Robot::start_tcp`].
+    fn addr(&self) -> std::net::SocketAddr {
+        self.url.trim_start_matches("tcp://").parse().unwrap()
     }
 
     /// Every command the robot received so far, as the emulator names them (`Vel(300)`).
@@ -432,45 +452,19 @@ impl Renumbering {
     }
 }
 
-fn emulate_tcp(dir: &Path, profile: &str) -> (Child, std::net::SocketAddr, PathBuf) {
-    let log = dir.join(format!("{profile}.log"));
-    let mut child = earshot()
-        .args(["emulate", "--tcp", "127.0.0.1:0", "--profile", profile])
-        .env("RUST_LOG", "debug")
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line.trim().trim_start_matches("tcp://").parse().unwrap();
-    (child, addr, log)
-}
-
 /// Issue 23.1: a run whose link comes back to another robot stops it, logs
 /// `identity_changed`, and ends with exit 1; the other robot never hears a motion command.
 #[test]
 fn a_run_whose_link_comes_back_to_another_robot_stops_and_exits_1() {
     let dir = tmp("renumbered");
-    let (mut p3dx, a, p3dx_log) = emulate_tcp(&dir, "p3dx");
-    let (mut amigo, b, amigo_log) = emulate_tcp(&dir, "amigobot");
-    let usb = Renumbering::start(a, b);
+    let (p3dx, amigo) = (
+        Robot::start_tcp(&dir, "p3dx"),
+        Robot::start_tcp(&dir, "amigobot"),
+    );
+    let usb = Renumbering::start(p3dx.addr(), amigo.addr());
     let url = format!("tcp://{}", usb.addr);
     let mut child = command("run", &url, &dir).spawn().unwrap();
-    let heard = |log: &Path| -> Vec<String> {
-        std::fs::read_to_string(log)
-            .unwrap_or_default()
-            .lines()
-            .filter_map(|l| l.split(" received ").nth(1).map(|c| c.trim().to_string()))
-            .collect()
-    };
-    wait_for(Duration::from_secs(60), "the p3dx moving", || {
-        heard(&p3dx_log)
-            .iter()
-            .any(|c| c.starts_with("Vel(") && !c.ends_with("(0)"))
-    });
+    wait_for(Duration::from_secs(60), "the p3dx moving", || p3dx.moving());
     usb.cut();
     let st = wait_exit(&mut child, Duration::from_secs(60), "the renumbered run");
     let err = std::fs::read_to_string(dir.join("stderr.txt")).unwrap();
@@ -481,7 +475,7 @@ fn a_run_whose_link_comes_back_to_another_robot_stops_and_exits_1() {
         events.contains("\"event\":\"identity_changed\""),
         "{events}"
     );
-    let other = heard(&amigo_log);
+    let other = amigo.heard();
     assert!(
         !other
             .iter()
@@ -496,6 +490,5 @@ fn a_run_whose_link_comes_back_to_another_robot_stops_and_exits_1() {
         .map(String::as_str)
         .collect();
     assert_eq!(tail, ["Stop", "Enable(false)", "Close"], "{other:?}");
-    let _ = (p3dx.kill(), amigo.kill(), p3dx.wait(), amigo.wait());
     std::fs::remove_dir_all(&dir).unwrap();
 }
