@@ -291,3 +291,315 @@ fn insecure_teleop_in_an_unattended_run_exits_2_before_anything_opens() {
     assert!(err.contains("ros2.allow_insecure_teleop"), "{err}");
     assert!(!dir.join("run").exists());
 }
+
+/// An SROS 2 keystore made by tests/py/make_keystore.py (pyca/cryptography, as `ros2
+/// security` makes them): two CAs, a governance that admits no unauthenticated participant,
+/// and one enclave per entry of `spec` with exactly the DDS topics it lists.
+fn keystore(dir: &Path, domain: u16, spec: serde_json::Value) -> PathBuf {
+    let ks = dir.join("keystore");
+    let o = Command::new(peers::python())
+        .arg(peers::script("make_keystore.py"))
+        .arg(&ks)
+        .arg(domain.to_string())
+        .arg(spec.to_string())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    ks
+}
+
+/// What the credentialed participant saw of the follower's `odom`, by phase.
+#[derive(Debug, Default)]
+struct SecuredReport {
+    discovery_s: f64,
+    /// (phase, vx m/s, wz rad/s).
+    odom: Vec<(&'static str, f64, f64)>,
+    published: u64,
+}
+
+/// A second RustDDS participant with the `/teleop` enclave's credentials, in this process:
+/// it waits (bounded) for the follower's `odom`, listens for `listen_s`, drives forward at
+/// 0.2 m/s for `drive_s` (cmd_vel at 10 Hz), and listens on for 1 s.
+fn secured_teleop(enclave_dir: &Path, domain: u16, listen_s: f64, drive_s: f64) -> SecuredReport {
+    use earshot::daemon::ros2::{Odometry, Twist, Vector3};
+    use ros2_client::dds::rustdds;
+    use ros2_client::qos::Reliability;
+    use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
+    use std::time::{Duration, Instant};
+    let dp = rustdds::DomainParticipantBuilder::new(domain)
+        .with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])])
+        .builtin_security(
+            rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
+                enclave_dir,
+                String::new(),
+            ),
+        )
+        .build()
+        .expect("the /teleop enclave's participant");
+    let held = dp.clone();
+    let ctx = Context::from_domain_participant(dp).unwrap();
+    let mut node = ctx
+        .new_node(
+            NodeName::new("/follower1", "teleop").unwrap(),
+            NodeOptions::new(),
+        )
+        .unwrap();
+    let reliable = QosProfile::publisher_default().reliability(Reliability::Reliable {
+        when_full: ros2_client::qos::WhenFull::Fail,
+    });
+    let t_odom = node
+        .create_topic(
+            &Name::new("/follower1", "odom").unwrap(),
+            MessageTypeName::new("nav_msgs", "Odometry"),
+            &reliable,
+        )
+        .unwrap();
+    let t_cmd = node
+        .create_topic(
+            &Name::new("/follower1", "cmd_vel").unwrap(),
+            MessageTypeName::new("geometry_msgs", "Twist"),
+            &reliable,
+        )
+        .unwrap();
+    let odom = node.create_subscription::<Odometry>(&t_odom, None).unwrap();
+    let cmd = node.create_publisher::<Twist>(&t_cmd, None).unwrap();
+    let mut r = SecuredReport::default();
+    let t0 = Instant::now();
+    let drain = |phase: &'static str, r: &mut SecuredReport| {
+        while let Ok(Some((m, _))) = odom.take() {
+            r.odom
+                .push((phase, m.twist.twist.linear.x, m.twist.twist.angular.z));
+        }
+    };
+    while r.odom.is_empty() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the credentialed participant heard no odom within 30 s (secured discovery)"
+        );
+        drain("discovery", &mut r);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    r.discovery_s = t0.elapsed().as_secs_f64();
+    for (phase, seconds, drive) in [
+        ("listen", listen_s, false),
+        ("drive", drive_s, true),
+        ("after", 1.0, false),
+    ] {
+        let start = Instant::now();
+        let mut next = start;
+        while start.elapsed().as_secs_f64() < seconds {
+            if drive && Instant::now() >= next {
+                let twist = Twist {
+                    linear: Vector3 {
+                        x: 0.2,
+                        ..Default::default()
+                    },
+                    angular: Vector3::default(),
+                };
+                if cmd.publish(twist).is_ok() {
+                    r.published += 1;
+                }
+                next += Duration::from_millis(100);
+            }
+            drain(phase, &mut r);
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    drop((node, ctx, held));
+    r
+}
+
+/// DDS Security (SROS 2): a follower that joins with its enclave hears and answers only
+/// participants its permissions CA vouches for. A Cyclone DDS participant without
+/// credentials (another implementation; its Python build has no security plugins) drives at
+/// it and reads its topics the whole time and gets nothing; a RustDDS participant with the
+/// `/teleop` enclave, granted `cmd_vel` and `odom`, reads odom and drives it.
+#[test]
+fn a_secured_follower_is_read_and_driven_only_by_a_participant_its_permissions_allow() {
+    let domain = 200 + (std::process::id() % 30) as u16;
+    let python = peers::python();
+    let dir = tmp("secured");
+    // What every ros2-client node publishes besides its own topics.
+    let grant = |own: &'static str| {
+        vec![
+            "ros_discovery_info",
+            "rt/rosout",
+            "rt/parameter_events",
+            own,
+        ]
+    };
+    let ks = keystore(
+        &dir,
+        domain,
+        serde_json::json!({
+            "/earshot": {
+                "publish": grant("rt/follower1/*"),
+                "subscribe": ["ros_discovery_info", "rt/follower1/cmd_vel"],
+            },
+            "/teleop": {
+                "publish": grant("rt/follower1/cmd_vel"),
+                "subscribe": ["ros_discovery_info", "rt/follower1/odom"],
+            },
+        }),
+    );
+    let follower = follower(
+        &dir,
+        "/follower1",
+        domain,
+        &format!(
+            "teleop = true\nsecurity = {{ keystore = {:?}, enclave = \"/earshot\" }}\n",
+            ks.display().to_string()
+        ),
+    );
+    // The uninvited peer turns it at 0.5 rad/s if it is ever heard, from before the
+    // credentialed one joins until after it leaves (the stop file).
+    let (d, stop_file) = (domain.to_string(), dir.join("uninvited.stop"));
+    let sf = stop_file.clone();
+    let uninvited = std::thread::spawn(move || {
+        Command::new(&python)
+            .arg(peers::script("ros2_peer.py"))
+            .args(["--uninvited", "/follower1", &d])
+            .arg(&sf)
+            .args(["0.0", "0.5"])
+            .output()
+            .unwrap()
+    });
+    let started = dir.join("uninvited.stop.started");
+    let t0 = std::time::Instant::now();
+    while !started.exists() {
+        assert!(
+            t0.elapsed().as_secs() < 30,
+            "the uninvited peer did not start within 30 s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let r = secured_teleop(&ks.join("enclaves/teleop"), domain, 2.0, 2.0);
+    std::fs::write(&stop_file, "").unwrap();
+    let u = uninvited.join().unwrap();
+    let s = stop(follower);
+    assert!(u.status.success(), "{}", String::from_utf8_lossy(&u.stderr));
+    let u: serde_json::Value = serde_json::from_slice(&u.stdout).unwrap();
+    eprintln!(
+        "secured discovery {:.2} s, {} odom, {} cmd_vel sent; uninvited {u}; follower {s}",
+        r.discovery_s,
+        r.odom.len(),
+        r.published
+    );
+    // It had the whole run and heard nothing: no odom, tf, state or ears.
+    // It drove at the robot from before the credentialed peer's discovery until it left.
+    let covered = r.discovery_s + 5.0;
+    assert!(
+        f(&u, "seconds") >= covered && f(&u, "seconds") < 60.0,
+        "{u}"
+    );
+    assert!(
+        u["published"].as_u64().unwrap() as f64 >= 8.0 * covered,
+        "{u}"
+    );
+    for topic in ["odom", "tf", "state", "ears"] {
+        assert_eq!(u["heard"][topic], 0, "the uninvited peer read {topic}: {u}");
+    }
+    // The credentialed one read odom at the tick rate, and while it only listened the
+    // uninvited commands did not move the robot.
+    assert!(r.discovery_s < 15.0, "{r:?}");
+    let phase = |p: &str| -> Vec<(f64, f64)> {
+        r.odom
+            .iter()
+            .filter(|o| o.0 == p)
+            .map(|o| (o.1, o.2))
+            .collect()
+    };
+    let listen = phase("listen");
+    assert!(listen.len() >= 15, "{} odom in 2 s", listen.len());
+    assert!(
+        listen.iter().all(|&(vx, wz)| vx == 0.0 && wz == 0.0),
+        "{listen:?}"
+    );
+    // Its own commands drove it: 0.2 m/s ahead, and never the uninvited turn.
+    let drive = phase("drive");
+    let vx = drive.iter().map(|o| o.0).fold(0.0, f64::max);
+    let wz = drive.iter().map(|o| o.1.abs()).fold(0.0, f64::max);
+    assert!((vx - 0.2).abs() < 0.02, "vx {vx}");
+    assert!(
+        wz < 1e-3,
+        "turned at {wz} rad/s: an uninvited command was heard"
+    );
+    let ros = &s["ros2"];
+    assert_eq!(ros["enclave"], "/earshot", "{s}");
+    let got = ros["cmd_vel_received"].as_u64().unwrap();
+    assert!(
+        got >= 15 && got <= r.published,
+        "{got} of {} sent",
+        r.published
+    );
+    let end = telemetry(&dir);
+    let end = end.last().unwrap();
+    assert!(
+        end["true_x_m"] > 0.2 && end["true_y_m"].abs() < 0.02,
+        "{end:?}"
+    );
+}
+
+/// A keystore without the enclave's files is a configuration mistake: exit 2 naming the
+/// missing file and how to make it, before anything opens.
+#[test]
+fn a_missing_enclave_exits_2_naming_the_file_and_the_fix() {
+    let dir = tmp("no-enclave");
+    std::fs::create_dir_all(dir.join("keystore/enclaves")).unwrap();
+    let cfg = format!(
+        "{}\n[ros2]\nenabled = true\nsecurity = {{ keystore = \"keystore\", enclave = \"/earshot\" }}\n",
+        std::fs::read_to_string("configs/sim.toml").unwrap()
+    );
+    std::fs::write(dir.join("config.toml"), cfg).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(["run", "--yes", "--duration", "5", "--config"])
+        .arg(dir.join("config.toml"))
+        .arg("--out")
+        .arg(dir.join("run"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("keystore/enclaves/earshot/identity_ca.cert.pem is missing"),
+        "{err}"
+    );
+    assert!(err.contains("ros2 security create_enclave"), "{err}");
+    assert!(!dir.join("run").exists());
+}
+
+/// An enclave whose permissions do not grant a topic every node needs ends the run at
+/// start with exit 1, the plugins' reason named.
+#[test]
+fn an_enclave_without_a_needed_permission_ends_the_run_naming_the_topic() {
+    let domain = 200 + ((std::process::id() + 15) % 30) as u16;
+    let dir = tmp("short-grant");
+    let ks = keystore(
+        &dir,
+        domain,
+        serde_json::json!({
+            "/earshot": {
+                "publish": ["ros_discovery_info", "rt/rosout", "rt/follower1/*"],
+                "subscribe": ["ros_discovery_info"],
+            },
+        }),
+    );
+    let child = follower(
+        &dir,
+        "/follower1",
+        domain,
+        &format!(
+            "security = {{ keystore = {:?}, enclave = \"/earshot\" }}\n",
+            ks.display().to_string()
+        ),
+    );
+    let o = child.wait_with_output().unwrap();
+    let err = std::fs::read_to_string(dir.join("stderr.txt")).unwrap();
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("not allowed by security")
+            && err.contains("Not allowed to create the topic rt/parameter_events"),
+        "{err}"
+    );
+}

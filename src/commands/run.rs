@@ -107,6 +107,8 @@ pub struct Ros2Summary {
     pub cmd_vel_received: u64,
     /// Publishes that failed (a full send window: the tick never waits).
     pub publish_errors: u64,
+    /// The SROS 2 enclave the node joined with (`None`: no DDS Security).
+    pub enclave: Option<String>,
 }
 
 /// The ROS 2 node of a run when `[ros2] enabled` (nothing without the `ros2` feature,
@@ -116,6 +118,7 @@ struct Ros {
     node: Option<crate::daemon::ros2::Ros2>,
     namespace: String,
     domain_id: u16,
+    enclave: Option<String>,
 }
 
 impl Ros {
@@ -126,6 +129,7 @@ impl Ros {
             node: None,
             namespace: c.namespace.clone(),
             domain_id: c.domain_id,
+            enclave: c.security.as_ref().map(|s| s.enclave.clone()),
         };
         #[cfg(feature = "ros2")]
         if c.enabled {
@@ -146,6 +150,19 @@ impl Ros {
                     "no teleop (ros2.teleop = false: cmd_vel is not subscribed)".to_string()
                 }
             );
+            match &c.security {
+                Some(s) => tracing::info!(
+                    "DDS Security: joined as enclave {} (keystore {}): only participants \
+                     the permissions CA's documents allow are heard or answered",
+                    s.enclave,
+                    s.keystore.display()
+                ),
+                None => tracing::info!(
+                    "no DDS Security (ros2.security unset): any participant on domain {} \
+                     can read the topics",
+                    c.domain_id
+                ),
+            }
             if c.teleop_is_open_to_the_network() {
                 tracing::warn!(
                     "teleop on domain {}, not localhost-only, no DDS security: anyone on this \
@@ -180,10 +197,11 @@ impl Ros {
             domain_id: self.domain_id,
             cmd_vel_received: n.teleop_received(),
             publish_errors: n.send_errors,
+            enclave: self.enclave.clone(),
         });
         #[cfg(not(feature = "ros2"))]
         {
-            let _ = (&self.namespace, self.domain_id);
+            let _ = (&self.namespace, self.domain_id, &self.enclave);
             None
         }
     }

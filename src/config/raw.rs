@@ -251,6 +251,18 @@ pub struct RawRos2 {
     /// Let teleop run unattended (`--yes`, no terminal) on a shared network without DDS
     /// security: the operator says they mean it.
     pub allow_insecure_teleop: Option<bool>,
+    /// DDS Security: join the domain only with this SROS 2 enclave's credentials.
+    pub security: Option<RawRos2Security>,
+}
+
+/// `[ros2] security = { keystore = "...", enclave = "/earshot" }`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRos2Security {
+    /// The SROS 2 keystore (`ros2 security create_keystore`), relative to the config file.
+    pub keystore: Option<String>,
+    /// The enclave inside it (`ros2 security create_enclave`), an absolute ROS name.
+    pub enclave: Option<String>,
 }
 
 /// The `[live]` table: who may watch `run --live`.

@@ -318,8 +318,88 @@ pub struct Ros2Config {
     pub teleop_max_turn_deg_s: Option<f64>,
     /// Teleop may run unattended on a shared network without DDS security.
     pub allow_insecure_teleop: bool,
+    /// DDS Security (SROS 2): the enclave the node joins the domain with.
+    pub security: Option<Ros2Security>,
     /// Topic names, resolved: absolute, under the namespace unless given absolute.
     pub topics: Ros2Topics,
+}
+
+/// An SROS 2 enclave: where its credentials are, checked to be all there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2Security {
+    /// The keystore (resolved against the config file's folder).
+    pub keystore: PathBuf,
+    /// The enclave's ROS name (`/earshot`).
+    pub enclave: String,
+    /// `keystore/enclaves/<enclave>`: the files DDS Security reads.
+    pub dir: PathBuf,
+}
+
+/// The files an SROS 2 enclave holds that DDS Security's builtin plugins read (the names
+/// `rmw_dds_common` gives them).
+pub const ENCLAVE_FILES: [&str; 6] = [
+    "identity_ca.cert.pem",
+    "cert.pem",
+    "key.pem",
+    "permissions_ca.cert.pem",
+    "governance.p7s",
+    "permissions.p7s",
+];
+
+impl Ros2Security {
+    fn from_raw(
+        r: crate::config::raw::RawRos2Security,
+        path: &Path,
+        check_files: bool,
+    ) -> Result<Self, ConfigError> {
+        let range = |key: &'static str, value: String, allowed: &str| ConfigError::Range {
+            path: path.to_path_buf(),
+            key,
+            value,
+            allowed: allowed.into(),
+        };
+        let keystore = match r.keystore {
+            Some(k) if !k.is_empty() => k,
+            _ => {
+                return Err(range(
+                    "ros2.security.keystore",
+                    "missing".into(),
+                    "the SROS 2 keystore's folder (`ros2 security create_keystore DIR`)",
+                ))
+            }
+        };
+        let enclave = r.enclave.unwrap_or_default();
+        if resolve_ros_name("/", &enclave).as_deref() != Some(enclave.as_str()) {
+            return Err(range(
+                "ros2.security.enclave",
+                format!("{enclave:?}"),
+                "an absolute ROS name, \"/earshot\" or \"/fleet/follower1\"",
+            ));
+        }
+        let keystore = path.parent().unwrap_or(Path::new(".")).join(keystore);
+        let dir = keystore.join("enclaves").join(&enclave[1..]);
+        if check_files {
+            for f in ENCLAVE_FILES {
+                let file = dir.join(f);
+                if !file.is_file() {
+                    return Err(ConfigError::Keystore {
+                        path: path.to_path_buf(),
+                        file,
+                        fix: format!(
+                            "make the enclave with `ros2 security create_enclave {} {enclave}` \
+                             (or fix ros2.security.keystore / ros2.security.enclave)",
+                            keystore.display()
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(Ros2Security {
+            keystore,
+            enclave,
+            dir,
+        })
+    }
 }
 
 /// The ROS 2 topics, each an absolute ROS name.
@@ -473,13 +553,17 @@ impl Ros2Config {
                 "deg/s",
             )?,
             allow_insecure_teleop: r.allow_insecure_teleop.unwrap_or(false),
+            security: r
+                .security
+                .map(|s| Ros2Security::from_raw(s, path, enabled))
+                .transpose()?,
         })
     }
 
     /// Whether anyone on the network could drive the robot: teleop on, over a network
-    /// other than loopback, with no DDS security (earshot has none yet).
+    /// other than loopback, with no DDS security.
     pub fn teleop_is_open_to_the_network(&self) -> bool {
-        self.enabled && self.teleop && !self.localhost_only
+        self.enabled && self.teleop && !self.localhost_only && self.security.is_none()
     }
 }
 
@@ -540,6 +624,16 @@ pub enum ConfigError {
     /// Flags that do not fit the config or each other (`--fast` with a sound card).
     #[error("{0}")]
     Usage(String),
+    /// An SROS 2 enclave that lacks a file DDS Security needs.
+    #[error("config file {path}: [ros2] security: {} is missing; {fix}", file.display())]
+    Keystore {
+        /// The config file.
+        path: PathBuf,
+        /// The missing file.
+        file: PathBuf,
+        /// How to make it.
+        fix: String,
+    },
     /// The calibration profile `[ears] calibration` names cannot be used.
     #[error("[ears] calibration")]
     Calibration(#[source] crate::store::StoreError),

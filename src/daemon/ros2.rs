@@ -256,13 +256,36 @@ impl Ros2 {
         if cfg.localhost_only {
             b = b.with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])]);
         }
-        let dp = b.build().with_context(|| {
-            format!(
+        if let Some(sec) = &cfg.security {
+            // SROS 2 writes the enclave's key unencrypted (the keystore's folder is what
+            // is kept private), so there is no password to give.
+            b = b.builtin_security(
+                rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
+                    &sec.dir,
+                    String::new(),
+                ),
+            );
+        }
+        let dp = b.build().with_context(|| match &cfg.security {
+            // The plugins' own message (which check failed) is the error's cause.
+            Some(sec) => format!(
+                "cannot join DDS domain {} with DDS Security: enclave {} in keystore {} \
+                 was refused (a certificate or signed document that does not verify, \
+                 is out of date, or does not grant this domain)",
+                cfg.domain_id,
+                sec.enclave,
+                sec.keystore.display()
+            ),
+            None => format!(
                 "cannot join DDS domain {} (ROS 2): are its UDP ports (7400 + 250 × domain) \
                  free and the network up?",
                 cfg.domain_id
-            )
+            ),
         })?;
+        // Held here until the node is made: when the context or the node is refused (a
+        // topic the permissions do not grant), the participant is dropped on this thread,
+        // not last on RustDDS's discovery thread, which cannot join itself.
+        let _held = dp.clone();
         let ctx = Context::from_domain_participant(dp).context("ROS 2 context")?;
         let mut node = ctx
             .new_node(

@@ -8,6 +8,10 @@ ROS type names (nav_msgs::msg::dds_::Odometry_ …) and decoded with ROS's field
 
 Usage: ros2_peer.py NAMESPACE DOMAIN LISTEN_S DRIVE_S AFTER_S LINEAR_M_S ANGULAR_RAD_S [RATE_HZ]
 (RATE_HZ: how often cmd_vel is published while driving, default 10; 1000 floods it)
+       ros2_peer.py --uninvited NAMESPACE DOMAIN STOP_FILE LINEAR_M_S ANGULAR_RAD_S
+(a participant without DDS Security credentials: once its endpoints exist it writes
+STOP_FILE.started, then publishes cmd_vel at 10 Hz until STOP_FILE exists, at most 60 s,
+and counts what it hears, never waiting for it)
 Prints a JSON report; loopback only.
 """
 
@@ -142,7 +146,7 @@ class Float64MultiArray(IdlStruct, typename="std_msgs::msg::dds_::Float64MultiAr
     data: sequence[float64]
 
 
-def main(ns, domain, listen_s, drive_s, after_s, v, w, rate_hz=10.0):
+def endpoints(ns, domain):
     prefix = "rt" + ("" if ns == "/" else ns) + "/"
     dp = DomainParticipant(domain)
     reliable = Qos(Policy.Reliability.Reliable(0), Policy.History.KeepLast(100))
@@ -152,6 +156,26 @@ def main(ns, domain, listen_s, drive_s, after_s, v, w, rate_hz=10.0):
     state = DataReader(dp, Topic(dp, prefix + "earshot/state", String), qos=reliable)
     ears = DataReader(dp, Topic(dp, prefix + "earshot/ears", Float64MultiArray), qos=best)
     cmd = DataWriter(dp, Topic(dp, prefix + "cmd_vel", Twist), qos=Qos(Policy.Reliability.Reliable(0)))
+    return dp, odom, tf, state, ears, cmd
+
+
+def uninvited(ns, domain, stop_file, v, w):
+    dp, *readers, cmd = endpoints(ns, domain)
+    heard = {"odom": 0, "tf": 0, "state": 0, "ears": 0}
+    published = 0
+    open(stop_file + ".started", "w").close()
+    start = time.monotonic()
+    while not os.path.exists(stop_file) and time.monotonic() - start < 60:
+        cmd.write(Twist(Vector3(v, 0.0, 0.0), Vector3(0.0, 0.0, w)))
+        published += 1
+        for name, r in zip(heard, readers):
+            heard[name] += len(r.take(N=1000))
+        time.sleep(0.1)
+    print(json.dumps({"heard": heard, "published": published, "seconds": time.monotonic() - start}))
+
+
+def main(ns, domain, listen_s, drive_s, after_s, v, w, rate_hz=10.0):
+    dp, odom, tf, state, ears, cmd = endpoints(ns, domain)
     report = {"odom": [], "state": [], "tf_frames": [], "ears": [], "phases": {}}
 
     def drain(phase):
@@ -200,6 +224,10 @@ def main(ns, domain, listen_s, drive_s, after_s, v, w, rate_hz=10.0):
 
 
 if __name__ == "__main__":
+    if len(sys.argv) == 7 and sys.argv[1] == "--uninvited":
+        a = sys.argv
+        uninvited(a[2], int(a[3]), a[4], float(a[5]), float(a[6]))
+        sys.exit(0)
     if len(sys.argv) not in (8, 9):
         raise SystemExit(__doc__)
     a = sys.argv
