@@ -317,66 +317,103 @@ struct SecuredReport {
     published: u64,
 }
 
-/// A second RustDDS participant with the `/teleop` enclave's credentials, in this process:
-/// it waits (bounded) for the follower's `odom`, listens for `listen_s`, drives forward at
-/// 0.2 m/s for `drive_s` (cmd_vel at 10 Hz), and listens on for 1 s.
+/// A second RustDDS participant in this process, joined with an enclave's credentials:
+/// a `/follower1/odom` reader and a `/follower1/cmd_vel` writer.
+struct SecuredPeer {
+    odom: ros2_client::Subscription<earshot::daemon::ros2::Odometry>,
+    cmd: ros2_client::Publisher<earshot::daemon::ros2::Twist>,
+    _node: ros2_client::Node,
+    _dp: ros2_client::dds::rustdds::DomainParticipant,
+}
+
+impl SecuredPeer {
+    fn join(enclave_dir: &Path, domain: u16) -> SecuredPeer {
+        use ros2_client::dds::rustdds;
+        use ros2_client::qos::{Reliability, WhenFull};
+        use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
+        let dp = rustdds::DomainParticipantBuilder::new(domain)
+            .with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])])
+            .builtin_security(
+                rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
+                    enclave_dir,
+                    String::new(),
+                ),
+            )
+            .build()
+            .unwrap_or_else(|e| panic!("{}: {e:?}", enclave_dir.display()));
+        let ctx = Context::from_domain_participant(dp.clone()).unwrap();
+        let mut node = ctx
+            .new_node(
+                NodeName::new("/follower1", "teleop").unwrap(),
+                NodeOptions::new(),
+            )
+            .unwrap();
+        let reliable = QosProfile::publisher_default().reliability(Reliability::Reliable {
+            when_full: WhenFull::Fail,
+        });
+        let topic = |name: &str, pkg: &str, ty: &str| {
+            node.create_topic(
+                &Name::new("/follower1", name).unwrap(),
+                MessageTypeName::new(pkg, ty),
+                &reliable,
+            )
+            .unwrap()
+        };
+        let t_odom = topic("odom", "nav_msgs", "Odometry");
+        let t_cmd = topic("cmd_vel", "geometry_msgs", "Twist");
+        SecuredPeer {
+            odom: node.create_subscription(&t_odom, None).unwrap(),
+            cmd: node.create_publisher(&t_cmd, None).unwrap(),
+            _node: node,
+            _dp: dp,
+        }
+    }
+
+    /// The odom samples that came: (vx m/s, wz rad/s).
+    fn drain(&self) -> Vec<(f64, f64)> {
+        let mut v = Vec::new();
+        while let Ok(Some((m, _))) = self.odom.take() {
+            v.push((m.twist.twist.linear.x, m.twist.twist.angular.z));
+        }
+        v
+    }
+
+    /// One `cmd_vel`; whether it was sent.
+    fn drive(&self, linear_m_s: f64, angular_rad_s: f64) -> bool {
+        use earshot::daemon::ros2::{Twist, Vector3};
+        let v = |x: f64| Vector3 {
+            x,
+            ..Default::default()
+        };
+        let mut angular = v(0.0);
+        angular.z = angular_rad_s;
+        self.cmd
+            .publish(Twist {
+                linear: v(linear_m_s),
+                angular,
+            })
+            .is_ok()
+    }
+}
+
+/// The credentialed operator: waits (bounded) for the follower's `odom`, listens for
+/// `listen_s`, drives forward at 0.2 m/s for `drive_s` (cmd_vel at 10 Hz), and listens on
+/// for 1 s.
 fn secured_teleop(enclave_dir: &Path, domain: u16, listen_s: f64, drive_s: f64) -> SecuredReport {
-    use earshot::daemon::ros2::{Odometry, Twist, Vector3};
-    use ros2_client::dds::rustdds;
-    use ros2_client::qos::Reliability;
-    use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
     use std::time::{Duration, Instant};
-    let dp = rustdds::DomainParticipantBuilder::new(domain)
-        .with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])])
-        .builtin_security(
-            rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
-                enclave_dir,
-                String::new(),
-            ),
-        )
-        .build()
-        .expect("the /teleop enclave's participant");
-    let held = dp.clone();
-    let ctx = Context::from_domain_participant(dp).unwrap();
-    let mut node = ctx
-        .new_node(
-            NodeName::new("/follower1", "teleop").unwrap(),
-            NodeOptions::new(),
-        )
-        .unwrap();
-    let reliable = QosProfile::publisher_default().reliability(Reliability::Reliable {
-        when_full: ros2_client::qos::WhenFull::Fail,
-    });
-    let t_odom = node
-        .create_topic(
-            &Name::new("/follower1", "odom").unwrap(),
-            MessageTypeName::new("nav_msgs", "Odometry"),
-            &reliable,
-        )
-        .unwrap();
-    let t_cmd = node
-        .create_topic(
-            &Name::new("/follower1", "cmd_vel").unwrap(),
-            MessageTypeName::new("geometry_msgs", "Twist"),
-            &reliable,
-        )
-        .unwrap();
-    let odom = node.create_subscription::<Odometry>(&t_odom, None).unwrap();
-    let cmd = node.create_publisher::<Twist>(&t_cmd, None).unwrap();
+    let peer = SecuredPeer::join(enclave_dir, domain);
     let mut r = SecuredReport::default();
     let t0 = Instant::now();
-    let drain = |phase: &'static str, r: &mut SecuredReport| {
-        while let Ok(Some((m, _))) = odom.take() {
-            r.odom
-                .push((phase, m.twist.twist.linear.x, m.twist.twist.angular.z));
-        }
+    let record = |phase: &'static str, r: &mut SecuredReport| {
+        r.odom
+            .extend(peer.drain().into_iter().map(|(vx, wz)| (phase, vx, wz)));
     };
     while r.odom.is_empty() {
         assert!(
             t0.elapsed() < Duration::from_secs(30),
             "the credentialed participant heard no odom within 30 s (secured discovery)"
         );
-        drain("discovery", &mut r);
+        record("discovery", &mut r);
         std::thread::sleep(Duration::from_millis(20));
     }
     r.discovery_s = t0.elapsed().as_secs_f64();
@@ -389,31 +426,23 @@ fn secured_teleop(enclave_dir: &Path, domain: u16, listen_s: f64, drive_s: f64) 
         let mut next = start;
         while start.elapsed().as_secs_f64() < seconds {
             if drive && Instant::now() >= next {
-                let twist = Twist {
-                    linear: Vector3 {
-                        x: 0.2,
-                        ..Default::default()
-                    },
-                    angular: Vector3::default(),
-                };
-                if cmd.publish(twist).is_ok() {
-                    r.published += 1;
-                }
+                r.published += u64::from(peer.drive(0.2, 0.0));
                 next += Duration::from_millis(100);
             }
-            drain(phase, &mut r);
+            record(phase, &mut r);
             std::thread::sleep(Duration::from_millis(10));
         }
     }
-    drop((node, ctx, held));
     r
 }
 
 /// DDS Security (SROS 2): a follower that joins with its enclave hears and answers only
 /// participants its permissions CA vouches for. A Cyclone DDS participant without
 /// credentials (another implementation; its Python build has no security plugins) drives at
-/// it and reads its topics the whole time and gets nothing; a RustDDS participant with the
-/// `/teleop` enclave, granted `cmd_vel` and `odom`, reads odom and drives it.
+/// it and reads its topics the whole time and gets nothing, and so does a RustDDS
+/// participant with a genuine identity whose permissions (everything) a CA of its own
+/// signed; a RustDDS participant with the `/teleop` enclave, granted `cmd_vel` and `odom`,
+/// reads odom and drives it.
 #[test]
 fn a_secured_follower_is_read_and_driven_only_by_a_participant_its_permissions_allow() {
     let domain = 200 + (std::process::id() % 30) as u16;
@@ -440,6 +469,7 @@ fn a_secured_follower_is_read_and_driven_only_by_a_participant_its_permissions_a
                 "publish": grant("rt/follower1/cmd_vel"),
                 "subscribe": ["ros_discovery_info", "rt/follower1/odom"],
             },
+            "/forger": {"publish": ["*"], "subscribe": ["*"], "forged": true},
         }),
     );
     let follower = follower(
@@ -473,17 +503,40 @@ fn a_secured_follower_is_read_and_driven_only_by_a_participant_its_permissions_a
         );
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
+    // The forger turns it the other way, from before the operator joins until it leaves.
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let forger = {
+        let (dir, done) = (ks.join("enclaves/forger"), done.clone());
+        let peer = SecuredPeer::join(&dir, domain);
+        std::thread::spawn(move || {
+            let (mut heard, mut sent) = (0, 0);
+            while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                sent += u64::from(peer.drive(0.0, -0.5));
+                heard += peer.drain().len();
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+            (heard, sent)
+        })
+    };
     let r = secured_teleop(&ks.join("enclaves/teleop"), domain, 2.0, 2.0);
     std::fs::write(&stop_file, "").unwrap();
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    let (forger_heard, forger_sent) = forger.join().unwrap();
     let u = uninvited.join().unwrap();
     let s = stop(follower);
     assert!(u.status.success(), "{}", String::from_utf8_lossy(&u.stderr));
     let u: serde_json::Value = serde_json::from_slice(&u.stdout).unwrap();
     eprintln!(
-        "secured discovery {:.2} s, {} odom, {} cmd_vel sent; uninvited {u}; follower {s}",
+        "secured discovery {:.2} s, {} odom, {} cmd_vel sent; uninvited {u}; forger heard \
+         {forger_heard} of its {forger_sent} sent; follower {s}",
         r.discovery_s,
         r.odom.len(),
         r.published
+    );
+    assert_eq!(forger_heard, 0, "the forged permissions read odom");
+    assert!(
+        forger_sent as f64 >= 8.0 * (r.discovery_s + 5.0),
+        "{forger_sent}"
     );
     // It had the whole run and heard nothing: no odom, tf, state or ears.
     // It drove at the robot from before the credentialed peer's discovery until it left.
@@ -526,6 +579,10 @@ fn a_secured_follower_is_read_and_driven_only_by_a_participant_its_permissions_a
     );
     let ros = &s["ros2"];
     assert_eq!(ros["enclave"], "/earshot", "{s}");
+    // The plugins' verdicts, counted: the operator in, the forger out (the Cyclone peer
+    // never offers a handshake to refuse).
+    assert_eq!(ros["participants_authenticated"], 1, "{s}");
+    assert!(ros["participants_rejected"].as_u64().unwrap() >= 1, "{s}");
     let got = ros["cmd_vel_received"].as_u64().unwrap();
     assert!(
         got >= 15 && got <= r.published,

@@ -109,6 +109,10 @@ pub struct Ros2Summary {
     pub publish_errors: u64,
     /// The SROS 2 enclave the node joined with (`None`: no DDS Security).
     pub enclave: Option<String>,
+    /// Remote participants DDS Security authenticated.
+    pub participants_authenticated: u64,
+    /// Remote participants DDS Security refused.
+    pub participants_rejected: u64,
 }
 
 /// The ROS 2 node of a run when `[ros2] enabled` (nothing without the `ros2` feature,
@@ -198,6 +202,8 @@ impl Ros {
             cmd_vel_received: n.teleop_received(),
             publish_errors: n.send_errors,
             enclave: self.enclave.clone(),
+            participants_authenticated: n.participants_authenticated,
+            participants_rejected: n.participants_rejected,
         });
         #[cfg(not(feature = "ros2"))]
         {

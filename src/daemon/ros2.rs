@@ -232,6 +232,15 @@ pub struct Ros2 {
     pub send_errors: u64,
     /// Teleop commands received.
     received: Arc<std::sync::atomic::AtomicU64>,
+    /// The participant's status events (discovery, and DDS Security's verdicts on each
+    /// remote participant), drained every tick: unread, its bounded queue fills and the
+    /// stack logs an error for every event after.
+    status: rustdds::DomainParticipantStatusListener,
+    /// Remote participants DDS Security authenticated (and whose permissions verified).
+    pub participants_authenticated: u64,
+    /// Remote participants DDS Security refused: no credentials, or not from this
+    /// keystore's CAs.
+    pub participants_rejected: u64,
 }
 
 fn yaw_q(yaw: f64) -> Quaternion {
@@ -286,6 +295,7 @@ impl Ros2 {
         // topic the permissions do not grant), the participant is dropped on this thread,
         // not last on RustDDS's discovery thread, which cannot join itself.
         let _held = dp.clone();
+        let status = dp.status_listener();
         let ctx = Context::from_domain_participant(dp).context("ROS 2 context")?;
         let mut node = ctx
             .new_node(
@@ -360,7 +370,43 @@ impl Ros2 {
             cue_names: cues.iter().map(|c| c.name()).collect(),
             send_errors: 0,
             received: Arc::new(std::sync::atomic::AtomicU64::new(0)),
+            status,
+            participants_authenticated: 0,
+            participants_rejected: 0,
         })
+    }
+
+    /// Takes the participant's pending status events; counts and logs DDS Security's
+    /// verdicts (a refused participant is warned about, the first few by name).
+    fn drain_status(&mut self) {
+        use rustdds::{DomainParticipantStatusEvent as E, StatusEvented};
+        while let Some(ev) = self.status.try_recv_status() {
+            if let E::Authentication {
+                participant,
+                status,
+            } = ev
+            {
+                // The status type is not exported by name; its variants are stable words.
+                match format!("{status:?}").as_str() {
+                    "Authenticated" => {
+                        self.participants_authenticated += 1;
+                        tracing::info!("DDS Security: participant {participant:?} authenticated");
+                    }
+                    "Rejected" => {
+                        self.participants_rejected += 1;
+                        if self.participants_rejected <= 10 {
+                            tracing::warn!(
+                                "DDS Security: refused participant {participant:?}: no \
+                                 credentials, or not from this keystore's CAs \
+                                 ({} refused so far; counted in the summary)",
+                                self.participants_rejected
+                            );
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
     }
 
     /// Teleop commands received so far.
@@ -395,6 +441,7 @@ impl Ros2 {
 
     /// Publishes one tick.
     pub fn publish(&mut self, f: &Frame) {
+        self.drain_status();
         let ns = self.origin_ns + (f.t_s.max(0.0) * 1e9).round() as u64;
         let stamp = Time {
             sec: (ns / 1_000_000_000) as i32,

@@ -14,8 +14,12 @@ text signatures (DDS Security 1.1 §9.4.1.2). The governance admits no unauthent
 participant and controls reads and writes on every topic; each enclave's permissions grant
 exactly the DDS topics the spec lists.
 
+A "forged" enclave has a genuine identity (the identity CA signed its certificate) but
+permissions and governance signed by a CA of its own, which its permissions_ca.cert.pem
+names: its own participant starts, and any participant of the real keystore refuses it.
+
 Usage: make_keystore.py KEYSTORE DOMAIN SPEC_JSON
-SPEC_JSON: {"/enclave": {"publish": ["rt/odom", ...], "subscribe": [...]}, ...}
+SPEC_JSON: {"/enclave": {"publish": ["rt/odom", ...], "subscribe": [...], "forged": false}, ...}
 """
 
 import datetime
@@ -156,12 +160,17 @@ def main(keystore, domain, spec):
         write(f"{d}/cert.pem", c.public_bytes(serialization.Encoding.PEM))
         perms = permissions(enclave, domain, grant).encode()
         write(f"{d}/permissions.xml", perms)
-        write(f"{d}/permissions.p7s", sign(perms, pc, pk))
-        links = {
-            "identity_ca.cert.pem": os.path.join(keystore, "public/identity_ca.cert.pem"),
-            "permissions_ca.cert.pem": os.path.join(keystore, "public/permissions_ca.cert.pem"),
-            "governance.p7s": os.path.join(keystore, "enclaves/governance.p7s"),
-        }
+        links = {"identity_ca.cert.pem": os.path.join(keystore, "public/identity_ca.cert.pem")}
+        if grant.get("forged"):
+            rk = ec.generate_private_key(ec.SECP256R1())
+            rc = cert("earshot test permissions_ca", rk, "earshot test permissions_ca", rk, True)
+            write(f"{d}/permissions_ca.cert.pem", rc.public_bytes(serialization.Encoding.PEM))
+            write(f"{d}/permissions.p7s", sign(perms, rc, rk))
+            write(f"{d}/governance.p7s", sign(gov, rc, rk))
+        else:
+            write(f"{d}/permissions.p7s", sign(perms, pc, pk))
+            links["permissions_ca.cert.pem"] = os.path.join(keystore, "public/permissions_ca.cert.pem")
+            links["governance.p7s"] = os.path.join(keystore, "enclaves/governance.p7s")
         for name, target in links.items():
             os.symlink(os.path.relpath(target, d), os.path.join(d, name))
 
