@@ -3,76 +3,19 @@
 //! rate, while a second viewer that subscribes and never reads leaves the loop's tick count
 //! and jitter where a run without a live view, beside it, has them.
 
+#[path = "support/live_run.rs"]
+mod live_run;
 mod peers;
 
-use std::io::BufRead;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::process::Command;
 use std::time::Duration;
+
+use live_run::{spawn_run, summary, tmp};
 
 use futures_util::{SinkExt, StreamExt};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
-
-fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-live-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-/// A real-time run of `seconds`; its stderr read as it comes (so the daemon never waits on
-/// a full pipe) into the returned buffer, and the live view's URL sent once printed.
-fn spawn_run(
-    name: &str,
-    seconds: u32,
-    live: bool,
-    config: &Path,
-) -> (Child, Arc<Mutex<String>>, std::sync::mpsc::Receiver<String>) {
-    let dir = tmp(name);
-    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
-    c.args(["run", "--blank", "--json", "--config"])
-        .arg(config)
-        .args(["--duration", &seconds.to_string()])
-        .arg("--out")
-        .arg(dir.join("run"))
-        .arg("--library")
-        .arg(dir.join("lib"))
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    if live {
-        c.args(["--live", "127.0.0.1:0"]);
-    }
-    let mut child = c.spawn().unwrap();
-    let err = child.stderr.take().unwrap();
-    let text = Arc::new(Mutex::new(String::new()));
-    let (tx, rx) = std::sync::mpsc::channel();
-    let t2 = text.clone();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(err).lines() {
-            let Ok(line) = line else { break };
-            if let Some(at) = line.find("live view on ws://") {
-                let url = line[at + "live view on ".len()..]
-                    .split_whitespace()
-                    .next()
-                    .unwrap()
-                    .to_string();
-                let _ = tx.send(url);
-            }
-            let mut t = t2.lock().unwrap();
-            t.push_str(&line);
-            t.push('\n');
-        }
-    });
-    (child, text, rx)
-}
-
-fn summary(child: Child, stderr: &Mutex<String>) -> serde_json::Value {
-    let o = child.wait_with_output().unwrap();
-    assert!(o.status.success(), "{}", stderr.lock().unwrap());
-    serde_json::from_slice(&o.stdout).unwrap()
-}
 
 /// Connects with a 4 KiB receive buffer, subscribes to every advertised channel, then never
 /// reads until `done`; returns how many messages it got in all.
@@ -233,65 +176,4 @@ fn a_live_address_in_use_is_a_runtime_failure_and_a_malformed_one_a_usage_error(
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--live"));
-}
-
-/// A WebSocket upgrade request's status line, as the live view answers it.
-fn upgrade_status(addr: &str, origin: Option<&str>) -> (String, std::net::TcpStream) {
-    use std::io::{Read, Write};
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let origin = origin
-        .map(|o| format!("Origin: {o}\r\n"))
-        .unwrap_or_default();
-    write!(
-        s,
-        "GET / HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
-         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
-         Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n{origin}\r\n"
-    )
-    .unwrap();
-    let mut got = Vec::new();
-    let mut b = [0u8; 1];
-    while !got.ends_with(b"\r\n") {
-        if s.read(&mut b).unwrap() == 0 {
-            break;
-        }
-        got.push(b[0]);
-    }
-    (String::from_utf8_lossy(&got).trim().to_string(), s)
-}
-
-/// Issue 23.3: the live view lets in `[live] max_viewers` at once and web pages only from
-/// the allowed origins (a page in a browser on the robot's network must not read the
-/// stream); a client without an `Origin` (the desktop app, a script) is let in. Each
-/// refusal is counted in the summary.
-#[test]
-fn the_live_view_caps_its_viewers_and_refuses_pages_from_other_origins() {
-    let dir = tmp("gate");
-    std::fs::create_dir_all(&dir).unwrap();
-    let cfg = dir.join("config.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "{}\n[live]\nmax_viewers = 2\n",
-            std::fs::read_to_string("configs/sim.toml").unwrap()
-        ),
-    )
-    .unwrap();
-    let (child, stderr, url) = spawn_run("gate-run", 8, true, &cfg);
-    let url = url
-        .recv_timeout(Duration::from_secs(30))
-        .expect("the live view's address on stderr");
-    let addr = url.trim_start_matches("ws://").to_string();
-    let (evil, _) = upgrade_status(&addr, Some("https://evil.example"));
-    assert!(evil.contains(" 403 "), "{evil}");
-    let (app, _keep_app) = upgrade_status(&addr, Some("https://app.foxglove.dev"));
-    assert!(app.contains(" 101 "), "{app}");
-    let (script, _keep_script) = upgrade_status(&addr, None);
-    assert!(script.contains(" 101 "), "{script}");
-    let (third, _) = upgrade_status(&addr, None);
-    assert!(third.contains(" 503 "), "{third}");
-    let summary = summary(child, &stderr);
-    assert_eq!(summary["live_refused"], 2, "{summary}");
-    assert_eq!(summary["live_viewers_max"], 2, "{summary}");
 }
