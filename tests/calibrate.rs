@@ -63,13 +63,15 @@ fn imbalance_swap_and_tone_are_measured_and_a_silent_leader_is_refused() {
     assert!(earshot::store::calibration::Calibration::load_for(
         &dir.join("imbalanced-cal.toml"),
         "simulated world",
-        48_000
+        48_000,
+        "tone",
     )
     .is_ok());
     let refused = earshot::store::calibration::Calibration::load_for(
         &dir.join("imbalanced-cal.toml"),
         "alsa:hw:1,0",
         44_100,
+        "tone",
     )
     .unwrap_err()
     .to_string();
@@ -228,4 +230,118 @@ fn calibrate_real_time(cfg: &Path, out: &Path) -> (bool, (), String) {
         (),
         String::from_utf8_lossy(&o.stderr).to_string(),
     )
+}
+
+/// configs/sim.toml with the leader playing `signal` (and `world` lines in `[world]`), in
+/// `room` (a preset; `None`: the open world).
+fn signal_config(dir: &Path, name: &str, signal: &str, world: &str, room: Option<&str>) -> PathBuf {
+    let sim = std::fs::read_to_string("configs/sim.toml").unwrap();
+    let mut text = sim.replace("[world]\n", &format!("[world]\n{world}\n"));
+    text.push_str(&format!("\n[leader]\nsignal = \"{signal}\"\n"));
+    if let Some(room) = room {
+        text.push_str(&format!("\n[world.room]\npreset = \"{room}\"\n"));
+    }
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn pair(v: &serde_json::Value) -> (f64, f64) {
+    (v[0].as_f64().unwrap(), v[1].as_f64().unwrap())
+}
+
+/// Issue 30: calibrate knows what the leader plays. The tone's band is ±5 % around the
+/// peak found; a band signal's is where its spectrum stands 10 dB over the noise's (to
+/// within 10 dB of its own level), each edge within 80 Hz of the signal's nominal one (the
+/// window's main lobe, ±47 Hz here, and the 50 Hz smoothing) in the open and in a hall,
+/// and its balance fit at least as good as the tone's in the same room. The profile names
+/// the signal; a run for another signal refuses it (exit 2, naming both), and a leader
+/// that plays something else than the config says is refused, naming both bands.
+#[test]
+fn each_signal_is_calibrated_in_its_own_band_and_a_profile_for_another_is_refused() {
+    let dir = tmp("signals");
+    let mut tone_r2 = std::collections::BTreeMap::new();
+    for room in [None, Some("hall")] {
+        for signal in ["tone", "wide-noise", "beacon", "chirp"] {
+            if room.is_some() && signal == "chirp" {
+                continue;
+            }
+            let tag = format!("{signal}-{}", room.unwrap_or("open"));
+            let cfg = signal_config(&dir, &format!("{tag}.toml"), signal, "", room);
+            let (ok, r, err) = calibrate(&cfg, &dir.join(format!("{tag}-cal.toml")));
+            assert!(ok, "{tag}: {err}");
+            eprintln!("{tag}: {r}");
+            assert_eq!(r["signal"], signal, "{r}");
+            let (lo, hi) = pair(&r["band_hz"]);
+            let r2 = r["fit_r2"].as_f64().unwrap();
+            if signal == "tone" {
+                assert_eq!(r["band_method"], "peak ±5 %");
+                assert!(r["nominal_band_hz"].is_null());
+                assert!(
+                    (lo - 1900.0).abs() < 5.0 && (hi - 2100.0).abs() < 5.0,
+                    "{r}"
+                );
+                tone_r2.insert(room, r2);
+            } else {
+                assert_eq!(r["band_method"], "spectrum ≥ 10 dB over the noise");
+                assert_eq!(pair(&r["nominal_band_hz"]), (1000.0, 4000.0));
+                assert!(
+                    (lo - 1000.0).abs() <= 80.0 && (hi - 4000.0).abs() <= 80.0,
+                    "{tag}: {r}"
+                );
+                assert!(
+                    r2 >= tone_r2[&room],
+                    "{tag}: R² {r2} under the tone's {}",
+                    tone_r2[&room]
+                );
+            }
+            assert!(r["snr_db"].as_f64().unwrap() > 25.0, "{r}");
+            let profile = std::fs::read_to_string(dir.join(format!("{tag}-cal.toml"))).unwrap();
+            assert!(
+                profile.contains(&format!("signal = \"{signal}\"")),
+                "{profile}"
+            );
+        }
+    }
+    // A profile for the tone, named by a wide-noise run: refused before anything opens.
+    let wide = signal_config(&dir, "wide-run.toml", "wide-noise", "", None);
+    let text = std::fs::read_to_string(&wide).unwrap().replace(
+        "[ears]\n",
+        &format!(
+            "[ears]\ncalibration = {:?}\n",
+            dir.join("tone-open-cal.toml").display().to_string()
+        ),
+    );
+    std::fs::write(&wide, text).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        .args(["run", "--fast", "--duration", "5", "--config"])
+        .arg(&wide)
+        .arg("--out")
+        .arg(dir.join("refused-run"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(r#"made for the leader's signal "tone", not "wide-noise""#),
+        "{err}"
+    );
+    assert!(!dir.join("refused-run").exists());
+    // The config says wide-noise; the leader plays ±10 % noise around 2 kHz.
+    let cfg = signal_config(
+        &dir,
+        "other.toml",
+        "wide-noise",
+        "leader_plays = \"noise\"",
+        None,
+    );
+    let out = dir.join("other-cal.toml");
+    let (ok, _, err) = calibrate(&cfg, &out);
+    assert!(!ok, "{err}");
+    assert!(
+        err.contains("plays 1000–4000 Hz") && err.contains("stands above the noise from 17"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -24,11 +24,18 @@ pub struct Report {
     pub noise_floor_db: [f64; 2],
     /// Each ear's noise spread (standard deviation), dB.
     pub noise_spread_db: [f64; 2],
-    /// The band set around the tone, Hz.
+    /// The leader's signal the profile is made for (`[leader] signal`).
+    pub signal: String,
+    /// The band the ears will listen to, Hz.
     pub band_hz: [f64; 2],
-    /// The tone, Hz.
+    /// How the band was found: `peak ±5 %` (the tone) or `spectrum ≥ 10 dB over the noise`
+    /// (a band signal, checked against its nominal band).
+    pub band_method: String,
+    /// The band the signal plays, Hz (`None` for the tone: its frequency is what is found).
+    pub nominal_band_hz: Option<[f64; 2]>,
+    /// The strongest frequency of the leader's spectrum (the tone), Hz.
     pub peak_hz: f64,
-    /// The tone's level above the noise floor, dB.
+    /// The leader's level in the band above the noise floor there, dB.
     pub snr_db: f64,
     /// Gain corrections that balance the ears, dB.
     pub gain_db: [f64; 2],
@@ -103,16 +110,17 @@ impl Rig {
         let mut out = Vec::new();
         let mut ticker = Ticker::new(self.tick).until(Duration::from_secs_f64(secs));
         let bar = self.bar((secs / self.tick.as_secs_f64()) as u64);
+        // Every frame of the tick counts (a beacon's bursts are shorter than a tick): the
+        // frames from before this step do not.
+        self.ears.meter_mut().take_mean_spectrum();
         while let Event::Tick { .. } = ticker.next().await {
             bar.inc(1);
             self.client.set_velocity(v, w).await?;
-            let frames = self.ears.poll().context("the ears failed")?.len();
-            if frames == 0 {
+            self.ears.poll().context("the ears failed")?;
+            let bin = self.ears.meter().bin_hz(1);
+            let Some((l, r, _)) = self.ears.meter_mut().take_mean_spectrum() else {
                 continue;
-            }
-            let m = self.ears.meter();
-            let Some((l, r)) = m.spectrum() else { continue };
-            let bin = m.bin_hz(1);
+            };
             let sum = |s: &[f32]| -> f64 {
                 s.iter()
                     .enumerate()
@@ -124,7 +132,7 @@ impl Rig {
                     .sum()
             };
             let yaw = self.client.status().robot.pose.yaw_rad;
-            out.push((yaw, sum(l), sum(r)));
+            out.push((yaw, sum(&l), sum(&r)));
         }
         bar.finish_and_clear();
         Ok(out)
@@ -155,23 +163,27 @@ impl Rig {
         Ok(())
     }
 
-    /// The summed spectrum of both ears over `secs`, for the tone search.
+    /// The mean power spectrum of both ears (summed) over every frame of `secs`.
     async fn spectrum(&mut self, secs: f64) -> Result<Vec<f32>> {
         let mut acc: Vec<f32> = Vec::new();
+        let mut frames = 0usize;
         let mut ticker = Ticker::new(self.tick).until(Duration::from_secs_f64(secs));
+        self.ears.meter_mut().take_mean_spectrum();
         while let Event::Tick { .. } = ticker.next().await {
             self.client.set_velocity(0.0, 0.0).await?;
-            if self.ears.poll().context("the ears failed")?.is_empty() {
-                continue;
-            }
-            if let Some((l, r)) = self.ears.meter().spectrum() {
+            self.ears.poll().context("the ears failed")?;
+            if let Some((l, r, n)) = self.ears.meter_mut().take_mean_spectrum() {
                 if acc.is_empty() {
                     acc = vec![0.0; l.len()];
                 }
-                for (a, (x, y)) in acc.iter_mut().zip(l.iter().zip(r)) {
-                    *a += x + y;
+                for (a, (x, y)) in acc.iter_mut().zip(l.iter().zip(&r)) {
+                    *a += (x + y) * n as f32;
                 }
+                frames += n;
             }
+        }
+        for a in &mut acc {
+            *a /= frames.max(1) as f32;
         }
         Ok(acc)
     }
@@ -230,6 +242,58 @@ fn fit_harmonic(pts: &[(f64, f64)]) -> (f64, f64, f64, f64) {
         0.0
     };
     (sol[0], sol[1], sol[2], r2)
+}
+
+/// How far above the noise floor's spectrum a band signal's must stand to count as its
+/// band, dB.
+const BAND_MARGIN_DB: f64 = 10.0;
+/// How far each edge of the band found may lie from the signal's nominal edge, as a share
+/// of the nominal width: beyond it the leader plays something else, or a microphone cuts
+/// the band.
+const BAND_TOLERANCE: f64 = 0.15;
+
+/// A band signal's band: where the leader's mean spectrum `spec` stands
+/// [`BAND_MARGIN_DB`] over the noise's `noise` and within 10 dB of its own median level
+/// (a room's response tilts and dips it by several dB across the band; the window's skirts
+/// stand far lower), smoothed over 50 Hz and across dips up to 300 Hz wide, checked against
+/// the signal's nominal band `nominal`.
+fn signal_band(
+    spec: &[f32],
+    noise: &[f32],
+    bin_hz: f64,
+    search: (f64, f64),
+    nominal: (f64, f64),
+    name: &str,
+) -> Result<(f64, f64)> {
+    let search = earshot_ears::band::BandSearch {
+        within_hz: search,
+        margin_db: BAND_MARGIN_DB,
+        edge_db: 10.0,
+        smooth_hz: 50.0,
+        gap_hz: 300.0,
+    };
+    let found =
+        earshot_ears::band::occupied_band(spec, noise, bin_hz, &search).with_context(|| {
+            format!(
+            "no signal found: nothing between {:.0} and {:.0} Hz stands {BAND_MARGIN_DB} dB above \
+             the noise floor; is the leader playing its {name} signal, within a few metres?",
+            search.within_hz.0, search.within_hz.1
+        )
+        })?;
+    let tol = BAND_TOLERANCE * (nominal.1 - nominal.0);
+    if (found.0 - nominal.0).abs() > tol || (found.1 - nominal.1).abs() > tol {
+        bail!(
+            "the leader's sound stands above the noise from {:.0} to {:.0} Hz, but `[leader] \
+             signal = \"{name}\"` plays {:.0}–{:.0} Hz (each edge may differ by {tol:.0} Hz): \
+             the leader plays something else, or a microphone cuts the band; check the \
+             leader's signal and the microphones, then calibrate again",
+            found.0,
+            found.1,
+            nominal.0,
+            nominal.1
+        );
+    }
+    Ok(found)
 }
 
 /// The simulated rig: the leader standing 1.5 m ahead, the robot in place; in `[world]`
@@ -344,7 +408,11 @@ pub async fn calibrate(
     fast: bool,
 ) -> Result<Report> {
     let cfg = &settings.config;
-    let quiet_s = 3.0;
+    // A band signal's band is where it stands above the noise: the noise's spectrum is
+    // measured too, in a longer quiet.
+    let signal = cfg.leader.signal;
+    let nominal = (signal != earshot_sim::Signal::Tone).then(|| signal.band_hz(cfg.world.tone_hz));
+    let quiet_s = if nominal.is_some() { 4.5 } else { 3.0 };
     // `resolve` has matched --fast to the ears (virtual time for the simulated robot only).
     let mut rig = match &cfg.ears.source {
         EarsSource::Sim => sim_rig(cfg, quiet_s, fast).await?,
@@ -361,19 +429,36 @@ pub async fn calibrate(
         "step 1/4: measuring the noise floor (3 s, leader silent)",
     );
     let wide = (300.0, (f64::from(rig.rate) / 2.0 - 200.0).min(8000.0));
-    let noise = rig.listen(quiet_s - 0.2, wide, 0.0, 0.0).await?;
+    let noise = rig.listen(2.8, wide, 0.0, 0.0).await?;
+    let noise_spectrum = match nominal {
+        Some(_) => Some(rig.spectrum(1.4).await?),
+        None => None,
+    };
+    let what = if nominal.is_some() { "signal" } else { "tone" };
     ask(
         yes,
-        "Step 2/4, the tone: let the leader sound its tone, 1.5 m ahead of the robot.",
+        &format!(
+            "Step 2/4, the {what}: let the leader play its {} signal, 1.5 m ahead of the robot.",
+            cfg.leader.signal_name
+        ),
     )?;
-    // Let the tone start (the simulated leader's schedule, the operator's hand) first.
+    // Let the signal start (the simulated leader's schedule, the operator's hand) first.
     rig.listen(0.4, wide, 0.0, 0.0).await?;
-    say(json, "step 2/4: finding the leader's tone (2 s)");
+    say(
+        json,
+        &format!("step 2/4: finding the leader's {what} (2 s)"),
+    );
     let spec = rig.spectrum(2.0).await?;
     let bin = rig.ears.meter().bin_hz(1);
     let peak = earshot_ears::band::peak_hz(&spec, bin, wide.0, wide.1)
         .context("no spectrum from the ears")?;
-    let band = (peak * 0.95, peak * 1.05);
+    let (band, band_method) = match (nominal, &noise_spectrum) {
+        (Some(nom), Some(ns)) => (
+            signal_band(&spec, ns, bin, wide, nom, &cfg.leader.signal_name)?,
+            format!("spectrum ≥ {BAND_MARGIN_DB} dB over the noise"),
+        ),
+        _ => ((peak * 0.95, peak * 1.05), "peak ±5 %".to_string()),
+    };
     let noise_in_band: Vec<(f64, f64)> = {
         // The noise floor in the band found (the wide-band figures are the noise's share).
         let share = (band.1 - band.0) / (wide.1 - wide.0);
@@ -399,8 +484,10 @@ pub async fn calibrate(
     }
     if snr < 15.0 {
         bail!(
-            "the tone at {peak:.0} Hz is too weak: {snr:.1} dB above the noise floor (at least 15 dB \
-             needed); bring the leader closer or make it louder"
+            "the {what} at {:.0}–{:.0} Hz is too weak: {snr:.1} dB above the noise floor (at \
+             least 15 dB needed); bring the leader closer or make it louder",
+            band.0,
+            band.1
         );
     }
     ask(
@@ -492,6 +579,7 @@ pub async fn calibrate(
         device: rig.device.clone(),
         sample_rate_hz: rig.rate,
         channels: [cfg.ears.channels.0, cfg.ears.channels.1],
+        signal: cfg.leader.signal_name.clone(),
         band_hz: [band.0, band.1],
         peak_hz: peak,
         noise_floor_db: noise_floor,
@@ -518,7 +606,10 @@ pub async fn calibrate(
     Ok(Report {
         noise_floor_db: noise_floor,
         noise_spread_db: [spread_db(&nl), spread_db(&nr)],
+        signal: cfg.leader.signal_name.clone(),
         band_hz: [band.0, band.1],
+        band_method,
+        nominal_band_hz: nominal.map(|n| [n.0, n.1]),
         peak_hz: peak,
         snr_db: snr,
         gain_db: gain,

@@ -144,6 +144,9 @@ pub struct RawWorld {
     pub tone_hz: Option<f64>,
     /// The leader makes no sound.
     pub leader_silent: Option<bool>,
+    /// The simulated leader plays this signal instead of `[leader] signal` (a leader
+    /// that plays something else than the config says).
+    pub leader_plays: Option<String>,
     /// The ears are wired the other way round.
     pub swap_channels: Option<bool>,
     /// The leader's source level, dB at 1 m.

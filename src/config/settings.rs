@@ -30,8 +30,13 @@ impl Settings {
     pub fn resolve(config: Config) -> Result<Settings, ConfigError> {
         let calibration = match &config.ears.calibration {
             Some(path) => Some(
-                Calibration::load_for(path, &ears_device(&config), config.ears.sample_rate_hz)
-                    .map_err(ConfigError::Calibration)?,
+                Calibration::load_for(
+                    path,
+                    &ears_device(&config),
+                    config.ears.sample_rate_hz,
+                    &config.leader.signal_name,
+                )
+                .map_err(ConfigError::Calibration)?,
             ),
             None => None,
         };

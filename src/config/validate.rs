@@ -119,6 +119,8 @@ pub struct SimWorldConfig {
     pub tone_hz: f64,
     /// The leader makes no sound.
     pub leader_silent: bool,
+    /// The leader plays this instead of `[leader] signal` (`None`: what it says).
+    pub leader_plays: Option<earshot_sim::Signal>,
     /// The ears are wired the other way round.
     pub swap_channels: bool,
     /// The leader's source level, dB at 1 m (None: the world's).
@@ -1231,6 +1233,19 @@ impl Config {
             tone_hz: check(path, "world.tone_hz", w.tone_hz, 100.0, 10_000.0, "Hz")?
                 .unwrap_or(2000.0),
             leader_silent: w.leader_silent.unwrap_or(false),
+            leader_plays: match &w.leader_plays {
+                None => None,
+                Some(name) => Some(
+                    earshot_sim::Signal::named(name, w.tone_hz.unwrap_or(2000.0)).ok_or_else(
+                        || ConfigError::Range {
+                            path: path.to_path_buf(),
+                            key: "world.leader_plays",
+                            value: format!("{name:?}"),
+                            allowed: earshot_sim::Signal::NAMES.join(", "),
+                        },
+                    )?,
+                ),
+            },
             swap_channels: w.swap_channels.unwrap_or(false),
             source_level_db: check(
                 path,

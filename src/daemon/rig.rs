@@ -106,7 +106,7 @@ pub fn open_capture(cfg: &Config, device: &Option<String>) -> Result<Capture> {
 /// The world's `[world]` knobs (ear gain errors, tone, a silent leader) on `world_cfg`.
 pub fn apply_world_knobs(cfg: &Config, mut world_cfg: WorldConfig) -> WorldConfig {
     let w = &cfg.world;
-    world_cfg.acoustics.signal = cfg.leader.signal;
+    world_cfg.acoustics.signal = w.leader_plays.unwrap_or(cfg.leader.signal);
     // A room not yet placed (the course places its own): around the leader's course,
     // which validation has checked fits.
     if let (Some(room), None) = (&w.room, &world_cfg.acoustics.room) {

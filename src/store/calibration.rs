@@ -19,6 +19,10 @@ pub struct Calibration {
     pub sample_rate_hz: u32,
     /// Left and right channel indices.
     pub channels: [u16; 2],
+    /// The leader's signal it was made for (`[leader] signal`; a profile from before the
+    /// key was the tone's).
+    #[serde(default = "tone")]
+    pub signal: String,
     /// The band, Hz.
     pub band_hz: [f64; 2],
     /// The leader's tone, Hz.
@@ -39,6 +43,10 @@ pub struct Calibration {
     pub created_unix_s: u64,
     /// The balance fit's R².
     pub fit_r2: f64,
+}
+
+fn tone() -> String {
+    "tone".into()
 }
 
 /// `v` within `lo..=hi` (and a number), or the message naming `key`.
@@ -95,8 +103,15 @@ impl Calibration {
         Ok(())
     }
 
-    /// Reads a profile, checking it was made for `device` at `rate_hz`.
-    pub fn load_for(path: &Path, device: &str, rate_hz: u32) -> Result<Calibration, StoreError> {
+    /// Reads a profile, checking it was made for `device` at `rate_hz` and for the leader's
+    /// `signal` (a tone's slit band would hear a tenth of a wide signal, and a wide band
+    /// all the noise around a tone).
+    pub fn load_for(
+        path: &Path,
+        device: &str,
+        rate_hz: u32,
+        signal: &str,
+    ) -> Result<Calibration, StoreError> {
         let hint = format!(
             "; make it on the robot with `earshot calibrate --config FILE --out {}`",
             path.display()
@@ -127,6 +142,22 @@ impl Calibration {
                 hint: format!(
                     "; recalibrate with `earshot calibrate --config FILE --out {}`",
                     path.display()
+                ),
+            });
+        }
+        if c.signal != signal {
+            return Err(StoreError::Invalid {
+                what: WHAT,
+                path: path.to_path_buf(),
+                message: format!(
+                    "made for the leader's signal {:?}, not {signal:?} (`[leader] signal`)",
+                    c.signal
+                ),
+                hint: format!(
+                    "; recalibrate for it with `earshot calibrate --config FILE --out {}`, or \
+                     set `[leader] signal = {:?}`",
+                    path.display(),
+                    c.signal
                 ),
             });
         }

@@ -109,6 +109,8 @@ struct Channel {
     hist: Vec<f32>,
     smoothed: Option<f64>,
     spectrum: Vec<f32>,
+    /// The kept spectra summed since the last [`BandMeter::take_mean_spectrum`].
+    spectrum_sum: Vec<f32>,
 }
 
 /// The band meter for two channels.
@@ -129,6 +131,8 @@ pub struct BandMeter {
     output: Vec<Complex<f32>>,
     scratch: Vec<Complex<f32>>,
     keep_spectrum: bool,
+    /// Frames in the channels' `spectrum_sum`.
+    summed: usize,
 }
 
 impl BandMeter {
@@ -164,6 +168,7 @@ impl BandMeter {
             hist: vec![0.0; n],
             smoothed: None,
             spectrum: vec![0.0; n / 2 + 1],
+            spectrum_sum: vec![0.0; n / 2 + 1],
         };
         Ok(Self {
             input: fft.make_input_vec(),
@@ -178,6 +183,7 @@ impl BandMeter {
             len: 0,
             samples: 0,
             keep_spectrum: false,
+            summed: 0,
             cfg,
         })
     }
@@ -204,6 +210,28 @@ impl BandMeter {
     pub fn spectrum(&self) -> Option<(&[f32], &[f32])> {
         self.keep_spectrum
             .then(|| (&self.ch[0].spectrum[..], &self.ch[1].spectrum[..]))
+    }
+
+    /// The mean of the kept spectra of every frame since the last call, per channel, with
+    /// how many frames it averages (`None`: none came, or spectra are not kept); the next
+    /// mean starts empty. A signal that comes and goes (a beacon's bursts) is measured
+    /// whole this way, where the last frame alone samples it at one phase.
+    pub fn take_mean_spectrum(&mut self) -> Option<(Vec<f32>, Vec<f32>, usize)> {
+        let n = std::mem::take(&mut self.summed);
+        if !self.keep_spectrum || n == 0 {
+            return None;
+        }
+        let mut mean = |c: usize| -> Vec<f32> {
+            let v = self.ch[c]
+                .spectrum_sum
+                .iter()
+                .map(|x| x / n as f32)
+                .collect();
+            self.ch[c].spectrum_sum.fill(0.0);
+            v
+        };
+        let (l, r) = (mean(0), mean(1));
+        Some((l, r, n))
     }
 
     /// Frequency of bin `k`, Hz.
@@ -233,6 +261,9 @@ impl BandMeter {
             if self.len == n {
                 let left = self.channel_power(0);
                 let right = self.channel_power(1);
+                if self.keep_spectrum {
+                    self.summed += 1;
+                }
                 out.push(EarFrame {
                     left,
                     right,
@@ -267,9 +298,16 @@ impl BandMeter {
         p *= self.scale;
         if self.keep_spectrum {
             let scale = self.scale as f32;
-            for (k, (dst, x)) in ch.spectrum.iter_mut().zip(&self.output).enumerate() {
+            for (k, ((dst, sum), x)) in ch
+                .spectrum
+                .iter_mut()
+                .zip(ch.spectrum_sum.iter_mut())
+                .zip(&self.output)
+                .enumerate()
+            {
                 let edge = if k == 0 || k == n / 2 { 0.5 } else { 1.0 };
                 *dst = x.norm_sqr() * scale * edge;
+                *sum += *dst;
             }
         }
         match (self.alpha, ch.smoothed) {
@@ -307,10 +345,152 @@ pub fn peak_hz(spectrum: &[f32], bin_hz: f64, lo_hz: f64, hi_hz: f64) -> Option<
     Some((k as f64 + delta) * bin_hz)
 }
 
+/// How [`occupied_band`] looks for the band a band-filling signal occupies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BandSearch {
+    /// Where to look, Hz.
+    pub within_hz: (f64, f64),
+    /// How far the signal must stand above the noise, dB.
+    pub margin_db: f64,
+    /// How far below its own median level (noise taken off) a bin may fall and still be
+    /// the band's, dB: the window's skirts and a burst's splatter stand above the noise
+    /// too, but far below the band.
+    pub edge_db: f64,
+    /// Both spectra are smoothed over this first, Hz (a room's standing waves notch a
+    /// band signal's spectrum bin by bin).
+    pub smooth_hz: f64,
+    /// The band grows across dips this wide, Hz.
+    pub gap_hz: f64,
+}
+
+/// The band a band-filling signal occupies: where its mean power spectrum `signal`
+/// stands as `search` asks above the noise's `noise` (both the same bins, `bin_hz` apart)
+/// and near its own level, grown each way from its strongest bin. Returns the outer edges
+/// of its first and last bins, Hz: a flat band's edges widened by at most half of
+/// `smooth_hz` (the box smoother straddling the step) and half a bin.
+pub fn occupied_band(
+    signal: &[f32],
+    noise: &[f32],
+    bin_hz: f64,
+    search: &BandSearch,
+) -> Option<(f64, f64)> {
+    let BandSearch {
+        within_hz: (lo_hz, hi_hz),
+        margin_db,
+        edge_db,
+        smooth_hz,
+        gap_hz,
+    } = *search;
+    let n = signal.len().min(noise.len());
+    let lo = (lo_hz / bin_hz).ceil().max(1.0) as usize;
+    let hi = ((hi_hz / bin_hz).floor() as usize).min(n.checked_sub(1)?);
+    if lo >= hi {
+        return None;
+    }
+    let half = (smooth_hz / bin_hz / 2.0).round() as usize;
+    // Prefix sums: each bin's mean over ±half bins within the search range.
+    let smooth = |x: &[f32]| -> Vec<f64> {
+        let mut pre = vec![0.0f64; hi - lo + 2];
+        for k in lo..=hi {
+            pre[k - lo + 1] = pre[k - lo] + f64::from(x[k]);
+        }
+        (lo..=hi)
+            .map(|k| {
+                let (a, b) = (k.saturating_sub(half).max(lo), (k + half).min(hi));
+                (pre[b - lo + 1] - pre[a - lo]) / (b - a + 1) as f64
+            })
+            .collect()
+    };
+    let (s, z) = (smooth(signal), smooth(noise));
+    let above = |k: usize| 10.0 * (s[k].max(1e-30) / z[k].max(1e-30)).log10() >= margin_db;
+    // The signal's own power, and its typical level where it stands above the noise.
+    let own: Vec<f64> = s.iter().zip(&z).map(|(a, b)| (a - b).max(0.0)).collect();
+    let mut levels: Vec<f64> = (0..own.len())
+        .filter(|&k| above(k))
+        .map(|k| own[k])
+        .collect();
+    if levels.is_empty() {
+        return None;
+    }
+    levels.sort_by(f64::total_cmp);
+    let floor = levels[levels.len() / 2] * 10f64.powf(-edge_db / 10.0);
+    let inside = |k: usize| above(k) && own[k] >= floor;
+    let top = (0..own.len())
+        .filter(|&k| inside(k))
+        .max_by(|&a, &b| own[a].total_cmp(&own[b]))?;
+    let gap = (gap_hz / bin_hz).round().max(0.0) as usize;
+    let grow = |step: isize| -> usize {
+        let (mut edge, mut k, mut out) = (top, top as isize, 0usize);
+        loop {
+            k += step;
+            if k < 0 || k as usize >= own.len() {
+                return edge;
+            }
+            if inside(k as usize) {
+                edge = k as usize;
+                out = 0;
+            } else {
+                out += 1;
+                if out > gap {
+                    return edge;
+                }
+            }
+        }
+    };
+    let (a, b) = (grow(-1), grow(1));
+    Some((
+        ((lo + a) as f64 - 0.5) * bin_hz,
+        ((lo + b) as f64 + 0.5) * bin_hz,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    /// A flat band 1–4 kHz 30 dB over a flat floor, notched every 300 Hz for 60 Hz (a room's
+    /// standing waves), with skirts 15 dB over the floor for 200 Hz each side (a window's
+    /// leakage, a burst's splatter) and the floor 20 dB up below 500 Hz (hum): found at its
+    /// edges, within the smoothing's stated widening; a margin above what it stands gives
+    /// nothing.
+    #[test]
+    fn the_occupied_band_is_found_across_notches_skirts_and_hum() {
+        let bin = 1.0f64;
+        let n = 8000usize;
+        let mut noise = vec![1e-6f32; n];
+        for v in noise.iter_mut().take(500) {
+            *v = 1e-4;
+        }
+        let signal: Vec<f32> = (0..n)
+            .map(|k| {
+                let f = k as f64 * bin;
+                let notch = (f % 300.0) < 60.0;
+                if (1000.0..4000.0).contains(&f) && !notch {
+                    1e-3
+                } else if (800.0..4200.0).contains(&f) {
+                    noise[k] * 31.6
+                } else {
+                    noise[k]
+                }
+            })
+            .collect();
+        let band = |margin_db: f64| {
+            let search = BandSearch {
+                within_hz: (300.0, 7000.0),
+                margin_db,
+                edge_db: 10.0,
+                smooth_hz: 20.0,
+                gap_hz: 100.0,
+            };
+            occupied_band(&signal, &noise, bin, &search)
+        };
+        let (lo, hi) = band(10.0).unwrap();
+        // Half the 20 Hz smoothing, and half a bin.
+        assert!((989.5..=1000.5).contains(&lo), "{lo}");
+        assert!((3999.5..=4010.5).contains(&hi), "{hi}");
+        assert!(band(40.0).is_none());
+    }
 
     fn tone(rate: u32, secs: f64, f: f64, amp_l: f64, amp_r: f64) -> Vec<f32> {
         let n = (f64::from(rate) * secs) as usize;
