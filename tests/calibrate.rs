@@ -254,7 +254,9 @@ fn pair(v: &serde_json::Value) -> (f64, f64) {
 /// peak found; a band signal's is where its spectrum stands 10 dB over the noise's (to
 /// within 10 dB of its own level), each edge within 80 Hz of the signal's nominal one (the
 /// window's main lobe, ±47 Hz here, and the 50 Hz smoothing) in the open and in a hall,
-/// and its balance fit at least as good as the tone's in the same room. The profile names
+/// and its balance fit at least as good as the tone's in the same room; the cues the config
+/// uses are fitted over the turn too (each follows the bearing and agrees on the wiring,
+/// crossed or not). The profile names
 /// the signal; a run for another signal refuses it (exit 2, naming both), and a leader
 /// that plays something else than the config says is refused, naming both bands.
 #[test]
@@ -301,6 +303,33 @@ fn each_signal_is_calibrated_in_its_own_band_and_a_profile_for_another_is_refuse
                 profile.contains(&format!("signal = \"{signal}\"")),
                 "{profile}"
             );
+        }
+    }
+    // The cues the config uses, fitted over the same turn: each follows the bearing, and
+    // says what the levels say of the wiring, crossed or not.
+    for swap in [false, true] {
+        let cfg = signal_config(
+            &dir,
+            &format!("cues-{swap}.toml"),
+            "beacon",
+            &format!("swap_channels = {swap}"),
+            Some("hall"),
+        );
+        let text = std::fs::read_to_string(&cfg).unwrap().replace(
+            "[ears]\n",
+            "[ears]\ncues = [\"subband\", \"itd\", \"onset\"]\n",
+        );
+        std::fs::write(&cfg, text).unwrap();
+        let (ok, r, err) = calibrate(&cfg, &dir.join(format!("cues-{swap}-cal.toml")));
+        assert!(ok, "{err}");
+        assert_eq!(r["swapped"], swap, "{r}");
+        for cue in ["subband", "itd", "onset"] {
+            let c = &r["cues"][cue];
+            // The hall's reverberation smears the time difference most (R² 0.66 here).
+            assert!(c["fit_r2"].as_f64().unwrap() > 0.5, "{cue}: {r}");
+            assert_eq!(c["swapped"], swap, "{cue}: {r}");
+            assert_eq!(c["agrees"], true, "{cue}: {r}");
+            assert!(c["ticks"].as_u64().unwrap() >= 120, "{cue}: {r}");
         }
     }
     // A profile for the tone, named by a wide-noise run: refused before anything opens.

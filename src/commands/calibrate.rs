@@ -47,8 +47,26 @@ pub struct Report {
     pub fit_r2: f64,
     /// Normalized levels at the near and far ends of the following band.
     pub range_levels: [f64; 2],
+    /// Each cue the config uses (`[ears] cues`), fitted over the 360° turn as the levels'
+    /// balance is.
+    pub cues: std::collections::BTreeMap<String, CueFit>,
     /// The profile written.
     pub out: String,
+}
+
+/// A cue over the 360° turn: y ≈ a + c·cos b + s·sin b of the leader's bearing b.
+#[derive(Debug, Clone, Serialize)]
+pub struct CueFit {
+    /// R² of the fit (how much of the cue the bearing explains).
+    pub fit_r2: f64,
+    /// The cue says the channels are crossed (its sine term negative: louder, or earlier,
+    /// on the right with the leader on the left).
+    pub swapped: bool,
+    /// It says what the levels' balance says about the wiring.
+    pub agrees: bool,
+    /// Ticks with a value (an onset cue holds between a beacon's bursts; none before the
+    /// first).
+    pub ticks: usize,
 }
 
 /// Where the ears and the base come from.
@@ -62,6 +80,9 @@ struct Rig {
     device: String,
     rate: u32,
     tick: Duration,
+    /// While set, every tick's cues are heard too, with the robot's yaw.
+    cue_meter: Option<crate::core::hearing::cues::CueMeter>,
+    cue_log: Vec<(f64, crate::core::hearing::cues::TickCues)>,
 }
 
 /// Passes samples through, keeping the largest |sample| seen: clipping makes every level
@@ -133,6 +154,12 @@ impl Rig {
             };
             let yaw = self.client.status().robot.pose.yaw_rad;
             out.push((yaw, sum(&l), sum(&r)));
+            if let Some(meter) = &mut self.cue_meter {
+                if self.ears.pcm_gapped() {
+                    meter.restart()?;
+                }
+                self.cue_log.push((yaw, meter.tick(self.ears.pcm())));
+            }
         }
         bar.finish_and_clear();
         Ok(out)
@@ -244,6 +271,46 @@ fn fit_harmonic(pts: &[(f64, f64)]) -> (f64, f64, f64, f64) {
     (sol[0], sol[1], sol[2], r2)
 }
 
+/// Each of `wanted`'s cues over one revolution from `yaw0` (the leader ahead at the
+/// start), fitted against the leader's bearing as the levels' balance is; `swapped` is
+/// what the levels say of the wiring.
+fn cue_fits(
+    wanted: &[crate::core::action::Cue],
+    log: &[(f64, crate::core::hearing::cues::TickCues)],
+    yaw0: f64,
+    swapped: bool,
+) -> std::collections::BTreeMap<String, CueFit> {
+    use crate::core::action::Cue;
+    wanted
+        .iter()
+        .map(|&cue| {
+            let pts: Vec<(f64, f64)> = log
+                .iter()
+                .filter(|(y, _)| (y - yaw0).abs() < 2.0 * std::f64::consts::PI)
+                .filter_map(|(y, t)| {
+                    let v = match cue {
+                        Cue::Subband => Some(t.subband_balance_db),
+                        Cue::Itd => t.itd_s.map(|s| s * 1e3),
+                        Cue::Onset => t.onset_balance_db,
+                    };
+                    v.filter(|v| v.is_finite()).map(|v| (-(y - yaw0), v))
+                })
+                .collect();
+            let (_, _, s, r2) = fit_harmonic(&pts);
+            let says = s < 0.0;
+            (
+                cue.name().to_string(),
+                CueFit {
+                    fit_r2: r2,
+                    swapped: says,
+                    agrees: says == swapped,
+                    ticks: pts.len(),
+                },
+            )
+        })
+        .collect()
+}
+
 /// How far above the noise floor's spectrum a band signal's must stand to count as its
 /// band, dB.
 const BAND_MARGIN_DB: f64 = 10.0;
@@ -352,6 +419,8 @@ async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
         device,
         rate: 48_000,
         tick: cfg.run.tick,
+        cue_meter: None,
+        cue_log: Vec::new(),
     })
 }
 
@@ -378,6 +447,8 @@ async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
         device: device.clone().unwrap_or_else(|| "default".into()),
         rate,
         tick: cfg.run.tick,
+        cue_meter: None,
+        cue_log: Vec::new(),
     })
 }
 
@@ -497,7 +568,25 @@ pub async fn calibrate(
     say(json, "step 3/4: turning 360° in place, recording both ears");
     let yaw0 = rig.client.status().robot.pose.yaw_rad;
     let turn_s = 2.0 * std::f64::consts::PI / TURN_RAD_S + 1.0;
+    // The cues the config uses are heard over the turn too, in the band just found.
+    if !cfg.ears.cues.is_empty() {
+        let tick_frames = (f64::from(rig.rate) * rig.tick.as_secs_f64()).round() as usize;
+        rig.cue_meter = Some(
+            crate::core::hearing::cues::CueMeter::new(
+                rig.rate,
+                band,
+                crate::core::hearing::cues::EAR_SPACING_M,
+                tick_frames.max(64),
+            )
+            .context("the cue meters")?
+            .only(&cfg.ears.cues),
+        );
+        rig.ears.keep_pcm(true);
+    }
     let turn = rig.listen(turn_s, band, 0.0, TURN_RAD_S).await?;
+    rig.cue_meter = None;
+    rig.ears.keep_pcm(false);
+    let cue_log = std::mem::take(&mut rig.cue_log);
     rig.listen(1.0, band, 0.0, 0.0).await?;
     let turned = rig.client.status().robot.pose.yaw_rad - yaw0;
     if turned.abs() < 1.75 * std::f64::consts::PI {
@@ -534,6 +623,18 @@ pub async fn calibrate(
     // L − R ≈ d0 + dc·cos b + ds·sin b: the left ear should be louder with the leader on the
     // left (b = +90°), i.e. ds > 0; negative means the channels are crossed.
     let swapped = ds < 0.0;
+    let cues = cue_fits(&cfg.ears.cues, &cue_log, yaw0, swapped);
+    for (name, fit) in &cues {
+        if !fit.agrees {
+            tracing::warn!(
+                "the {name} cue says the channels are {}crossed, the levels that they are \
+                 {}: check the microphones' placement (fit R² {:.2})",
+                if fit.swapped { "" } else { "not " },
+                if swapped { "" } else { "not" },
+                fit.fit_r2
+            );
+        }
+    }
     // After the gain correction L − R ≈ A·cos(b − φ): equal at b = φ ± 90°; the one nearer
     // the front is the ears' axis.
     let phi = ds.atan2(dc);
@@ -617,6 +718,7 @@ pub async fn calibrate(
         balance_heading_deg: balance_heading,
         fit_r2: r2,
         range_levels: cal.range_levels,
+        cues,
         out: out.display().to_string(),
     })
 }
