@@ -332,6 +332,25 @@ fn each_signal_is_calibrated_in_its_own_band_and_a_profile_for_another_is_refuse
             assert!(c["ticks"].as_u64().unwrap() >= 120, "{cue}: {r}");
         }
     }
+    // The wide-noise profile at work: the classic follower on the course keeps formation
+    // through it, where on the tone's default scale it closes in on the leader.
+    let with = signal_config(&dir, "wide-with.toml", "wide-noise", "", None);
+    let text = std::fs::read_to_string(&with).unwrap().replace(
+        "[ears]\n",
+        &format!(
+            "[ears]\ncalibration = {:?}\n",
+            dir.join("wide-noise-open-cal.toml").display().to_string()
+        ),
+    );
+    std::fs::write(&with, text).unwrap();
+    let calibrated = classic_course(&with);
+    let bare = classic_course(&dir.join("wide-noise-open.toml"));
+    eprintln!("wide-noise course: calibrated {calibrated}\nuncalibrated {bare}");
+    assert!(
+        calibrated["formation_fraction"].as_f64().unwrap() > 0.9,
+        "{calibrated}"
+    );
+    assert!(calibrated["lost"] == false && bare["lost"] == false);
     // A profile for the tone, named by a wide-noise run: refused before anything opens.
     let wide = signal_config(&dir, "wide-run.toml", "wide-noise", "", None);
     let text = std::fs::read_to_string(&wide).unwrap().replace(
