@@ -235,8 +235,22 @@ fn calibrate_real_time(cfg: &Path, out: &Path) -> (bool, (), String) {
 /// configs/sim.toml with the leader playing `signal` (and `world` lines in `[world]`), in
 /// `room` (a preset; `None`: the open world).
 fn signal_config(dir: &Path, name: &str, signal: &str, world: &str, room: Option<&str>) -> PathBuf {
+    signal_config_with(dir, name, signal, world, "", room)
+}
+
+/// [`signal_config`] with `ears` lines in `[ears]`.
+fn signal_config_with(
+    dir: &Path,
+    name: &str,
+    signal: &str,
+    world: &str,
+    ears: &str,
+    room: Option<&str>,
+) -> PathBuf {
     let sim = std::fs::read_to_string("configs/sim.toml").unwrap();
-    let mut text = sim.replace("[world]\n", &format!("[world]\n{world}\n"));
+    let mut text = sim
+        .replace("[world]\n", &format!("[world]\n{world}\n"))
+        .replace("[ears]\n", &format!("[ears]\n{ears}\n"));
     text.push_str(&format!("\n[leader]\nsignal = \"{signal}\"\n"));
     if let Some(room) = room {
         text.push_str(&format!("\n[world.room]\npreset = \"{room}\"\n"));
@@ -308,18 +322,14 @@ fn each_signal_is_calibrated_in_its_own_band_and_a_profile_for_another_is_refuse
     // The cues the config uses, fitted over the same turn: each follows the bearing, and
     // says what the levels say of the wiring, crossed or not.
     for swap in [false, true] {
-        let cfg = signal_config(
+        let cfg = signal_config_with(
             &dir,
             &format!("cues-{swap}.toml"),
             "beacon",
             &format!("swap_channels = {swap}"),
+            "cues = [\"subband\", \"itd\", \"onset\"]",
             Some("hall"),
         );
-        let text = std::fs::read_to_string(&cfg).unwrap().replace(
-            "[ears]\n",
-            "[ears]\ncues = [\"subband\", \"itd\", \"onset\"]\n",
-        );
-        std::fs::write(&cfg, text).unwrap();
         let (ok, r, err) = calibrate(&cfg, &dir.join(format!("cues-{swap}-cal.toml")));
         assert!(ok, "{err}");
         assert_eq!(r["swapped"], swap, "{r}");
@@ -334,15 +344,15 @@ fn each_signal_is_calibrated_in_its_own_band_and_a_profile_for_another_is_refuse
     }
     // The wide-noise profile at work: the classic follower on the course keeps formation
     // through it, where on the tone's default scale it closes in on the leader.
-    let with = signal_config(&dir, "wide-with.toml", "wide-noise", "", None);
-    let text = std::fs::read_to_string(&with).unwrap().replace(
-        "[ears]\n",
-        &format!(
-            "[ears]\ncalibration = {:?}\n",
-            dir.join("wide-noise-open-cal.toml").display().to_string()
-        ),
+    let profile = |name: &str| format!("calibration = {:?}", dir.join(name).display().to_string());
+    let with = signal_config_with(
+        &dir,
+        "wide-with.toml",
+        "wide-noise",
+        "",
+        &profile("wide-noise-open-cal.toml"),
+        None,
     );
-    std::fs::write(&with, text).unwrap();
     let calibrated = classic_course(&with);
     let bare = classic_course(&dir.join("wide-noise-open.toml"));
     eprintln!("wide-noise course: calibrated {calibrated}\nuncalibrated {bare}");
@@ -352,15 +362,14 @@ fn each_signal_is_calibrated_in_its_own_band_and_a_profile_for_another_is_refuse
     );
     assert!(calibrated["lost"] == false && bare["lost"] == false);
     // A profile for the tone, named by a wide-noise run: refused before anything opens.
-    let wide = signal_config(&dir, "wide-run.toml", "wide-noise", "", None);
-    let text = std::fs::read_to_string(&wide).unwrap().replace(
-        "[ears]\n",
-        &format!(
-            "[ears]\ncalibration = {:?}\n",
-            dir.join("tone-open-cal.toml").display().to_string()
-        ),
+    let wide = signal_config_with(
+        &dir,
+        "wide-run.toml",
+        "wide-noise",
+        "",
+        &profile("tone-open-cal.toml"),
+        None,
     );
-    std::fs::write(&wide, text).unwrap();
     let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
         .args(["run", "--fast", "--duration", "5", "--config"])
         .arg(&wide)

@@ -85,13 +85,11 @@ mod ros2 {
     use crate::peers;
     use crate::ros2_follower::{f, follower, stop, telemetry, tmp};
 
-    /// Teleop open to the network (not localhost-only, no DDS security) in an unattended run
-    /// is refused before anything opens, unless the operator says they mean it.
-    #[test]
-    fn insecure_teleop_in_an_unattended_run_exits_2_before_anything_opens() {
-        let dir = tmp("insecure");
+    /// An unattended `earshot run` of configs/sim.toml with `ros2` appended, in `dir`:
+    /// its exit code and stderr (and no run folder may be left).
+    fn unattended_run(dir: &Path, ros2: &str) -> (Option<i32>, String) {
         let cfg = format!(
-            "{}\n[ros2]\nenabled = true\ndomain_id = 7\nteleop = true\n",
+            "{}\n[ros2]\nenabled = true\n{ros2}",
             std::fs::read_to_string("configs/sim.toml").unwrap()
         );
         std::fs::write(dir.join("config.toml"), cfg).unwrap();
@@ -103,14 +101,25 @@ mod ros2 {
             .stdin(Stdio::null())
             .output()
             .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(!dir.join("run").exists(), "a run folder was left");
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    }
+
+    /// Teleop open to the network (not localhost-only, no DDS security) in an unattended run
+    /// is refused before anything opens, unless the operator says they mean it.
+    #[test]
+    fn insecure_teleop_in_an_unattended_run_exits_2_before_anything_opens() {
+        let dir = tmp("insecure");
+        let (code, err) = unattended_run(&dir, "domain_id = 7\nteleop = true\n");
+        assert_eq!(code, Some(2), "{err}");
         assert!(
             err.contains("anyone on this network could drive the robot"),
             "{err}"
         );
         assert!(err.contains("ros2.allow_insecure_teleop"), "{err}");
-        assert!(!dir.join("run").exists());
     }
 
     /// An SROS 2 keystore made by tests/py/make_keystore.py (pyca/cryptography, as `ros2
@@ -429,27 +438,16 @@ mod ros2 {
     fn a_missing_enclave_exits_2_naming_the_file_and_the_fix() {
         let dir = tmp("no-enclave");
         std::fs::create_dir_all(dir.join("keystore/enclaves")).unwrap();
-        let cfg = format!(
-            "{}\n[ros2]\nenabled = true\nsecurity = {{ keystore = \"keystore\", enclave = \"/earshot\" }}\n",
-            std::fs::read_to_string("configs/sim.toml").unwrap()
+        let (code, err) = unattended_run(
+            &dir,
+            "security = { keystore = \"keystore\", enclave = \"/earshot\" }\n",
         );
-        std::fs::write(dir.join("config.toml"), cfg).unwrap();
-        let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
-            .args(["run", "--yes", "--duration", "5", "--config"])
-            .arg(dir.join("config.toml"))
-            .arg("--out")
-            .arg(dir.join("run"))
-            .stdin(Stdio::null())
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert_eq!(code, Some(2), "{err}");
         assert!(
             err.contains("keystore/enclaves/earshot/identity_ca.cert.pem is missing"),
             "{err}"
         );
         assert!(err.contains("ros2 security create_enclave"), "{err}");
-        assert!(!dir.join("run").exists());
     }
 
     /// An enclave whose permissions do not grant a topic every node needs ends the run at
