@@ -88,6 +88,11 @@ mod ros2 {
     /// An unattended `earshot run` of configs/sim.toml with `ros2` appended, in `dir`:
     /// its exit code and stderr (and no run folder may be left).
     fn unattended_run(dir: &Path, ros2: &str) -> (Option<i32>, String) {
+        unattended_run_with(dir, ros2, &[])
+    }
+
+    /// [`unattended_run`] with `env` set.
+    fn unattended_run_with(dir: &Path, ros2: &str, env: &[(&str, &Path)]) -> (Option<i32>, String) {
         let cfg = format!(
             "{}\n[ros2]\nenabled = true\n{ros2}",
             std::fs::read_to_string("configs/sim.toml").unwrap()
@@ -99,6 +104,7 @@ mod ros2 {
             .arg("--out")
             .arg(dir.join("run"))
             .stdin(Stdio::null())
+            .envs(env.iter().copied())
             .output()
             .unwrap();
         assert!(!dir.join("run").exists(), "a run folder was left");
@@ -448,6 +454,20 @@ mod ros2 {
             "{err}"
         );
         assert!(err.contains("ros2 security create_enclave"), "{err}");
+        // ROS 2's own switches say the same, with no `[ros2] security` in the file.
+        let ks = dir.join("keystore");
+        let env = [
+            ("ROS_SECURITY_ENABLE", Path::new("true")),
+            ("ROS_SECURITY_STRATEGY", Path::new("Enforce")),
+            ("ROS_SECURITY_KEYSTORE", ks.as_path()),
+            ("ROS_SECURITY_ENCLAVE_OVERRIDE", Path::new("/earshot")),
+        ];
+        let (code, err) = unattended_run_with(&dir, "", &env);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(
+            err.contains("keystore/enclaves/earshot/identity_ca.cert.pem is missing"),
+            "{err}"
+        );
     }
 
     /// An enclave whose permissions do not grant a topic every node needs ends the run at

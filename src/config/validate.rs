@@ -349,6 +349,62 @@ pub const ENCLAVE_FILES: [&str; 6] = [
 ];
 
 impl Ros2Security {
+    /// ROS 2's own switches, as rcl reads them, when the file has no `[ros2] security`:
+    /// `ROS_SECURITY_ENABLE=true` with `ROS_SECURITY_KEYSTORE` and
+    /// `ROS_SECURITY_ENCLAVE_OVERRIDE` join with that enclave. Under
+    /// `ROS_SECURITY_STRATEGY=Enforce` a keystore or enclave that is not there is a
+    /// configuration mistake (rcl refuses to start such a node); otherwise (`Permissive`)
+    /// the node joins without security, and says so.
+    fn from_env(
+        path: &Path,
+        var: impl Fn(&str) -> Option<String>,
+    ) -> Result<Option<Self>, ConfigError> {
+        if var("ROS_SECURITY_ENABLE").as_deref() != Some("true") {
+            return Ok(None);
+        }
+        let enforce = var("ROS_SECURITY_STRATEGY").as_deref() == Some("Enforce");
+        let found = match (
+            var("ROS_SECURITY_KEYSTORE"),
+            var("ROS_SECURITY_ENCLAVE_OVERRIDE"),
+        ) {
+            (Some(k), Some(e)) if !k.is_empty() => {
+                // Relative to where earshot was started, as for any ROS 2 node.
+                let keystore = std::env::current_dir()
+                    .map(|d| d.join(&k))
+                    .unwrap_or_else(|_| k.clone().into());
+                Self::from_raw(
+                    crate::config::raw::RawRos2Security {
+                        keystore: Some(keystore.display().to_string()),
+                        enclave: Some(e),
+                    },
+                    path,
+                    true,
+                )
+            }
+            (k, _) => Err(ConfigError::Usage(format!(
+                "ROS_SECURITY_ENABLE=true but {} is not set: set it (and \
+                 ROS_SECURITY_ENCLAVE_OVERRIDE=/earshot), or `[ros2] security = {{ keystore \
+                 = \"DIR\", enclave = \"/earshot\" }}` in {}",
+                if k.is_none_or(|k| k.is_empty()) {
+                    "ROS_SECURITY_KEYSTORE"
+                } else {
+                    "ROS_SECURITY_ENCLAVE_OVERRIDE"
+                },
+                path.display()
+            ))),
+        };
+        match found {
+            Ok(s) => Ok(Some(s)),
+            Err(e) if enforce => Err(e),
+            Err(e) => {
+                tracing::warn!(
+                    "ROS_SECURITY_STRATEGY is not Enforce: joining without DDS Security ({e})"
+                );
+                Ok(None)
+            }
+        }
+    }
+
     fn from_raw(
         r: crate::config::raw::RawRos2Security,
         path: &Path,
@@ -555,10 +611,11 @@ impl Ros2Config {
                 "deg/s",
             )?,
             allow_insecure_teleop: r.allow_insecure_teleop.unwrap_or(false),
-            security: r
-                .security
-                .map(|s| Ros2Security::from_raw(s, path, enabled))
-                .transpose()?,
+            security: match r.security {
+                Some(s) => Some(Ros2Security::from_raw(s, path, enabled)?),
+                None if enabled => Ros2Security::from_env(path, |k| std::env::var(k).ok())?,
+                None => None,
+            },
         })
     }
 
@@ -1707,5 +1764,59 @@ mod ros_names {
         for bad in ["", "/", "a//b", "a/", "9a", "a__b", "cmd vel", "a-b"] {
             assert_eq!(r("/x", bad), None, "{bad:?}");
         }
+    }
+}
+
+#[cfg(test)]
+mod ros_security_env {
+    use super::*;
+
+    fn env<'a>(pairs: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
+        move |k| {
+            pairs
+                .iter()
+                .find(|(n, _)| *n == k)
+                .map(|(_, v)| v.to_string())
+        }
+    }
+
+    /// rcl's switches: off unless ROS_SECURITY_ENABLE=true; under Enforce a keystore or
+    /// enclave that is not there is refused (naming the variable, or the missing file);
+    /// Permissive goes on without; a complete enclave is joined with.
+    #[test]
+    fn ros_security_variables_stand_for_the_table_and_enforce_refuses_what_is_missing() {
+        let cfg = Path::new("/etc/earshot/earshot.toml");
+        let from = |pairs: &[(&str, &str)]| Ros2Security::from_env(cfg, env(pairs));
+        assert!(from(&[]).unwrap().is_none());
+        assert!(from(&[("ROS_SECURITY_ENABLE", "false")]).unwrap().is_none());
+        let on = ("ROS_SECURITY_ENABLE", "true");
+        let enforce = ("ROS_SECURITY_STRATEGY", "Enforce");
+        let e = from(&[on, enforce]).unwrap_err().to_string();
+        assert!(e.contains("ROS_SECURITY_KEYSTORE is not set"), "{e}");
+        assert!(from(&[on]).unwrap().is_none(), "Permissive goes on");
+        let dir = std::env::temp_dir().join(format!("earshot-ros-env-{}", std::process::id()));
+        let enclave = dir.join("enclaves/fleet/follower1");
+        std::fs::create_dir_all(&enclave).unwrap();
+        let ks = dir.display().to_string();
+        let named = [
+            on,
+            enforce,
+            ("ROS_SECURITY_KEYSTORE", ks.as_str()),
+            ("ROS_SECURITY_ENCLAVE_OVERRIDE", "/fleet/follower1"),
+        ];
+        let e = from(&named).unwrap_err().to_string();
+        assert!(e.contains("identity_ca.cert.pem is missing"), "{e}");
+        let e = from(&named[..3]).unwrap_err().to_string();
+        assert!(
+            e.contains("ROS_SECURITY_ENCLAVE_OVERRIDE is not set"),
+            "{e}"
+        );
+        for f in ENCLAVE_FILES {
+            std::fs::write(enclave.join(f), "").unwrap();
+        }
+        let s = from(&named).unwrap().unwrap();
+        assert_eq!(s.enclave, "/fleet/follower1");
+        assert_eq!(s.dir, enclave);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
