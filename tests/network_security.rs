@@ -424,6 +424,14 @@ mod ros2 {
         // never offers a handshake to refuse).
         assert_eq!(ros["participants_authenticated"], 1, "{s}");
         assert!(ros["participants_rejected"].as_u64().unwrap() >= 1, "{s}");
+        // The plugins' refusals of the uninvited peer's messages, a dozen a second, are
+        // logged at most three a call site per 10 s (two call sites): seen, not a flood.
+        let log = std::fs::read_to_string(dir.join("stderr.txt")).unwrap();
+        let refusals = log.matches("Received an unprotected message").count();
+        assert!(
+            (1..=6).contains(&refusals),
+            "{refusals} refusal lines: {log}"
+        );
         let got = ros["cmd_vel_received"].as_u64().unwrap();
         assert!(
             got >= 15 && got <= r.published,

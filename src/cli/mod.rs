@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
+pub mod flood;
 pub mod resolve;
 
 pub use resolve::{resolve, Resolved};
