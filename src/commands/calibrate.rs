@@ -408,7 +408,7 @@ async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
         peak: peak.clone(),
     });
     let mut ears = Ears::new(pcm, BandConfig::around(48_000, 2000.0))?;
-    ears.meter_mut().keep_spectrum(true);
+    ears.meter_mut().keep_spectrum_mean(true);
     Ok(Rig {
         quiet: false,
         ears,
@@ -435,7 +435,7 @@ async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
         peak: peak.clone(),
     });
     let mut ears = Ears::new(pcm, BandConfig::around(rate, 2000.0))?;
-    ears.meter_mut().keep_spectrum(true);
+    ears.meter_mut().keep_spectrum_mean(true);
     let base = rig::connect_base(&cfg.base, &cfg.emulator).await?;
     Ok(Rig {
         quiet: false,

@@ -131,6 +131,8 @@ pub struct BandMeter {
     output: Vec<Complex<f32>>,
     scratch: Vec<Complex<f32>>,
     keep_spectrum: bool,
+    /// Sum the kept spectra for [`BandMeter::take_mean_spectrum`].
+    sum_spectrum: bool,
     /// Frames in the channels' `spectrum_sum`.
     summed: usize,
 }
@@ -183,6 +185,7 @@ impl BandMeter {
             len: 0,
             samples: 0,
             keep_spectrum: false,
+            sum_spectrum: false,
             summed: 0,
             cfg,
         })
@@ -205,6 +208,13 @@ impl BandMeter {
         self.keep_spectrum = on;
     }
 
+    /// Keep each frame's spectrum and sum them for [`BandMeter::take_mean_spectrum`] (a
+    /// meter that only reads the last frame's does not pay for the sum).
+    pub fn keep_spectrum_mean(&mut self, on: bool) {
+        self.keep_spectrum |= on;
+        self.sum_spectrum = on;
+    }
+
     /// The last frame's one-sided power spectrum per channel (mean-square per bin), when
     /// kept; bin k is at k·fs/N Hz.
     pub fn spectrum(&self) -> Option<(&[f32], &[f32])> {
@@ -213,12 +223,13 @@ impl BandMeter {
     }
 
     /// The mean of the kept spectra of every frame since the last call, per channel, with
-    /// how many frames it averages (`None`: none came, or spectra are not kept); the next
+    /// how many frames it averages (`None`: none came, or the sum is not kept: see
+    /// [`BandMeter::keep_spectrum_mean`]); the next
     /// mean starts empty. A signal that comes and goes (a beacon's bursts) is measured
     /// whole this way, where the last frame alone samples it at one phase.
     pub fn take_mean_spectrum(&mut self) -> Option<(Vec<f32>, Vec<f32>, usize)> {
         let n = std::mem::take(&mut self.summed);
-        if !self.keep_spectrum || n == 0 {
+        if !self.sum_spectrum || n == 0 {
             return None;
         }
         let mut mean = |c: usize| -> Vec<f32> {
@@ -261,7 +272,7 @@ impl BandMeter {
             if self.len == n {
                 let left = self.channel_power(0);
                 let right = self.channel_power(1);
-                if self.keep_spectrum {
+                if self.sum_spectrum {
                     self.summed += 1;
                 }
                 out.push(EarFrame {
@@ -298,16 +309,14 @@ impl BandMeter {
         p *= self.scale;
         if self.keep_spectrum {
             let scale = self.scale as f32;
-            for (k, ((dst, sum), x)) in ch
-                .spectrum
-                .iter_mut()
-                .zip(ch.spectrum_sum.iter_mut())
-                .zip(&self.output)
-                .enumerate()
-            {
+            for (k, (dst, x)) in ch.spectrum.iter_mut().zip(&self.output).enumerate() {
                 let edge = if k == 0 || k == n / 2 { 0.5 } else { 1.0 };
                 *dst = x.norm_sqr() * scale * edge;
-                *sum += *dst;
+            }
+            if self.sum_spectrum {
+                for (sum, v) in ch.spectrum_sum.iter_mut().zip(&ch.spectrum) {
+                    *sum += v;
+                }
             }
         }
         match (self.alpha, ch.smoothed) {
@@ -592,6 +601,55 @@ mod tests {
         // After one time constant, 1 − 1/e of a 4× step (window lag aside).
         let frac = (out.last().unwrap().left - low) / (4.0 * low - low);
         assert!((0.5..0.75).contains(&frac), "{frac}");
+    }
+
+    /// The mean spectrum is the mean of every frame's spectrum (read frame by frame here),
+    /// a tone that comes and goes included; without the sum kept there is none.
+    #[test]
+    fn the_mean_spectrum_is_the_mean_of_every_frames() {
+        let cfg = BandConfig::around(48_000, 2000.0);
+        let hop = cfg.hop;
+        let mut m = BandMeter::new(cfg).unwrap();
+        m.keep_spectrum_mean(true);
+        // 20 ms on, 80 ms off, 0.5 s.
+        let mut pcm = tone(48_000, 0.5, 2000.0, 0.3, 0.1);
+        for (i, s) in pcm.chunks_mut(2).enumerate() {
+            if (i % 4800) >= 960 {
+                s[0] = 0.0;
+                s[1] = 0.0;
+            }
+        }
+        let (mut sum, mut frames) = (Vec::<f64>::new(), 0usize);
+        let mut out = Vec::new();
+        for chunk in pcm.chunks(2 * hop) {
+            out.clear();
+            m.process(chunk, &mut out);
+            if !out.is_empty() {
+                let (l, _) = m.spectrum().unwrap();
+                if sum.is_empty() {
+                    sum = vec![0.0; l.len()];
+                }
+                for (a, v) in sum.iter_mut().zip(l) {
+                    *a += f64::from(*v);
+                }
+                frames += out.len();
+            }
+        }
+        let (l, r, n) = m.take_mean_spectrum().unwrap();
+        assert_eq!(n, frames);
+        for (k, (a, b)) in sum.iter().zip(&l).enumerate() {
+            let want = a / frames as f64;
+            assert!(
+                (want - f64::from(*b)).abs() <= 1e-6 * want.max(1e-12),
+                "bin {k}"
+            );
+        }
+        assert!(l[(2000.0 / m.bin_hz(1)) as usize] > 5.0 * r[(2000.0 / m.bin_hz(1)) as usize]);
+        assert!(m.take_mean_spectrum().is_none(), "a new mean starts empty");
+        let mut plain = BandMeter::new(BandConfig::around(48_000, 2000.0)).unwrap();
+        plain.keep_spectrum(true);
+        plain.process(&pcm, &mut out);
+        assert!(plain.take_mean_spectrum().is_none());
     }
 
     #[test]
