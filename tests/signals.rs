@@ -121,13 +121,7 @@ impl Robot {
             || self.heard().iter().any(|c| c == "Close"),
         );
         let heard: Vec<String> = self.heard().into_iter().filter(|c| c != "Pulse").collect();
-        let tail: Vec<&str> = heard
-            .iter()
-            .rev()
-            .take(3)
-            .rev()
-            .map(String::as_str)
-            .collect();
+        let tail = last_three(&heard);
         assert_eq!(
             tail,
             ["Stop", "Enable(false)", "Close"],
@@ -482,13 +476,15 @@ fn a_run_whose_link_comes_back_to_another_robot_stops_and_exits_1() {
             .any(|c| c.starts_with("Vel") || c.starts_with("RotVel")),
         "{other:?}"
     );
-    let tail: Vec<&str> = other
-        .iter()
-        .rev()
-        .take(3)
-        .rev()
-        .map(String::as_str)
-        .collect();
+    let tail = last_three(&other);
     assert_eq!(tail, ["Stop", "Enable(false)", "Close"], "{other:?}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The last three commands a robot heard (its closing sequence).
+fn last_three(heard: &[String]) -> Vec<&str> {
+    heard[heard.len().saturating_sub(3)..]
+        .iter()
+        .map(String::as_str)
+        .collect()
 }
