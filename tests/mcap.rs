@@ -105,7 +105,7 @@ fn run_fast(dir: &Path, cfg: &Path, args: &[&str]) -> serde_json::Value {
 #[test]
 fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_events() {
     let dir = tmp("python");
-    let cfg = config_with(&dir, &[("ears", r#"cues = ["subband", "itd"]"#)]);
+    let cfg = config_with(&dir, &[("ears", r#"cues = ["subband", "itd", "onset"]"#)]);
     let out = dir.join("run");
     let args = [
         "--duration",
@@ -117,14 +117,45 @@ fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_eve
     ];
     let summary = run_fast(&dir, &cfg, &args);
     assert!(summary["retrains"].as_u64().unwrap() >= 1, "{summary}");
-    let report = peers::run_json("check_mcap.py", &[&out]);
+    // With the shipped Foxglove layout: every topic, field and frame its panels name is in
+    // the run (checked by the same independent reader).
+    let layout = Path::new("foxglove/earshot-layout.json");
+    let report = peers::run_json("check_mcap.py", &[out.as_path(), layout]);
     eprintln!("{report}");
     assert_eq!(report["ticks"], summary["ticks"]);
     assert_eq!(report["memory_matched"], summary["ticks"], "{report}");
-    assert_eq!(report["cues"], serde_json::json!(["subband", "itd"]));
+    assert_eq!(
+        report["cues"],
+        serde_json::json!(["subband", "itd", "onset"])
+    );
     assert_eq!(report["attachments"], summary["retrains"]);
     assert!(report["events"].as_u64().unwrap() >= 3, "{report}");
-    assert_eq!(report["channels"], 8);
+    assert_eq!(report["channels"], 9);
+    // The trails retrace the follower's whole path but its last second.
+    let ticks = summary["ticks"].as_u64().unwrap();
+    let trail = report["trail_points"].as_u64().unwrap();
+    assert!(trail <= ticks && trail + 12 >= ticks, "{trail} of {ticks}");
+    assert!(report["layout_refs"].as_u64().unwrap() >= 20, "{report}");
+    // And the check can fail: a layout naming a field the run does not have, a topic it
+    // does not write, or a frame not in /tf is refused, naming it.
+    let text = std::fs::read_to_string(layout).unwrap();
+    for (from, to, named) in [
+        ("state.distance_m\"", "state.distance\"", "state.distance"),
+        ("\"/earshot/trails\"", "\"/earshot/path\"", "/earshot/path"),
+        ("\"followTf\": \"odom\"", "\"followTf\": \"map\"", "'map'"),
+    ] {
+        assert!(text.contains(from), "{from}");
+        let bad = dir.join("bad-layout.json");
+        std::fs::write(&bad, text.replacen(from, to, 1)).unwrap();
+        let o = Command::new(peers::python())
+            .arg(peers::script("check_mcap.py"))
+            .arg(&out)
+            .arg(&bad)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(named), "{named}: {err}");
+    }
 }
 
 #[test]

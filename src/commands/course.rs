@@ -526,6 +526,10 @@ fn write_series(dir: &std::path::Path, row: &Row, trace: &Trace) -> Result<()> {
         &prefix,
         &format!("{} ({}): ", row.controller, row.scenario),
         &rows,
+        &crate::store::plots::Timeline::from_events(
+            &trace.events,
+            ticks.last().map_or(0.0, |k| k.t),
+        ),
     )?;
     let mut csv = String::from("t_s,distance_m,heading_diff_deg,bearing_deg,leader_x_m,leader_y_m,follower_x_m,follower_y_m,action\n");
     for k in ticks {

@@ -776,6 +776,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         c.save(&dir.join(format!("controller-{}.json", i + 1)))?;
     }
     telemetry.finish()?;
+    let timeline = crate::store::plots::Timeline::from_events(&rt.events, end_t);
     let closed = rt.shutdown().await;
     if let Some(emu) = world.emulator() {
         // The CLOSE is on its way through the pseudo-terminal: let the emulator take it
@@ -800,7 +801,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let plots = if tally.plot_rows.rows().is_empty() {
         Vec::new()
     } else {
-        crate::store::plots::write_run_plots(&dir, tally.plot_rows.rows())?
+        crate::store::plots::write_run_plots(&dir, tally.plot_rows.rows(), &timeline)?
     };
     crate::store::write_atomic(
         &dir.join("summary.json"),

@@ -12,6 +12,9 @@
 //! - `/earshot/ears`, `/earshot/state` (JSON): the ears and every cue; the action, speed,
 //!   controller, phase and the observer's score.
 //! - `/earshot/events` (`foxglove.Log`): the lifecycle's events.
+//! - `/earshot/trails` (`foxglove.SceneUpdate`): both robots' paths, a new line entity per
+//!   second of each (entities persist, so the 3D panel draws the whole course from a few
+//!   bytes a second).
 //! - Attachments: each trained controller; metadata `earshot`: what the run was.
 
 use std::collections::BTreeMap;
@@ -23,7 +26,8 @@ use std::sync::Arc;
 use anyhow::{Context as _, Result};
 use earshot_base::Pose2;
 use foxglove::messages::{
-    FrameTransform, FrameTransforms, Log, Pose, PoseInFrame, Quaternion, Timestamp, Vector3,
+    Color, FrameTransform, FrameTransforms, LinePrimitive, Log, Point3, Pose, PoseInFrame,
+    Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, Encode, McapWriteOptions, McapWriter, McapWriterHandle, Schema};
 use serde::Serialize;
@@ -337,6 +341,8 @@ pub struct Channels {
     ears: Channel<Json<EarsMsg>>,
     state: Channel<Json<StateMsg>>,
     log: Channel<Log>,
+    trails: Channel<SceneUpdate>,
+    trail: Trail,
     mcap: Option<McapLog>,
     live: Option<Live>,
     origin_ns: u64,
@@ -344,6 +350,94 @@ pub struct Channels {
     last_flush_s: f64,
     attachments: usize,
     events_logged: usize,
+}
+
+/// Both robots' paths since the last trail entity, drawn as one line entity each a second.
+#[derive(Debug, Default)]
+struct Trail {
+    /// The segment's number (entity ids `leader-N`, `follower-N`).
+    seg: u64,
+    /// Loop time the segment started, s.
+    start_s: f64,
+    leader: Vec<Point3>,
+    follower: Vec<Point3>,
+}
+
+/// Seconds of path each trail entity holds.
+const TRAIL_SEGMENT_S: f64 = 1.0;
+
+impl Trail {
+    /// Adds a tick's poses; a segment's update once it spans a second. Each segment starts
+    /// at the previous one's last point, so the lines join.
+    fn push(
+        &mut self,
+        t_s: f64,
+        stamp: Timestamp,
+        frame: &str,
+        leader: Pose2,
+        follower: Pose2,
+    ) -> Option<SceneUpdate> {
+        let pt = |p: Pose2| Point3 {
+            x: p.x_m,
+            y: p.y_m,
+            z: 0.0,
+        };
+        if self.leader.is_empty() {
+            self.start_s = t_s;
+        }
+        self.leader.push(pt(leader));
+        self.follower.push(pt(follower));
+        if t_s - self.start_s < TRAIL_SEGMENT_S || self.leader.len() < 2 {
+            return None;
+        }
+        let entity = |who: &str, pts: Vec<Point3>, c: Color| SceneEntity {
+            timestamp: Some(stamp),
+            frame_id: frame.into(),
+            id: format!("{who}-{}", self.seg),
+            lines: vec![LinePrimitive {
+                r#type: foxglove::messages::line_primitive::Type::LineStrip as i32,
+                pose: Some(pose(Pose2::default())),
+                thickness: 0.03,
+                points: pts,
+                color: Some(c),
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        let keep = |v: &mut Vec<Point3>| {
+            let last = v.last().cloned();
+            std::mem::replace(v, last.into_iter().collect())
+        };
+        let (l, f) = (keep(&mut self.leader), keep(&mut self.follower));
+        let update = SceneUpdate {
+            deletions: Vec::new(),
+            entities: vec![
+                entity(
+                    "leader",
+                    l,
+                    Color {
+                        r: 0.86,
+                        g: 0.43,
+                        b: 0.08,
+                        a: 1.0,
+                    },
+                ),
+                entity(
+                    "follower",
+                    f,
+                    Color {
+                        r: 0.12,
+                        g: 0.35,
+                        b: 0.71,
+                        a: 1.0,
+                    },
+                ),
+            ],
+        };
+        self.seg += 1;
+        self.start_s = t_s;
+        Some(update)
+    }
 }
 
 /// Where [`Channels`] write, and what they say of the run.
@@ -473,6 +567,8 @@ impl Channels {
             ears: b("/earshot/ears").build(),
             state: b("/earshot/state").build(),
             log: b("/earshot/events").build(),
+            trails: b("/earshot/trails").build(),
+            trail: Trail::default(),
             ctx: ctx.clone(),
             mcap: None,
             live: None,
@@ -564,6 +660,11 @@ impl Channels {
         }
         if let Some(t) = f.truth {
             self.truth.log_with_meta(&in_frame(ODOM_FRAME, t), meta);
+        }
+        if let Some((l, fo)) = f.scene {
+            if let Some(update) = self.trail.push(f.t_s, stamp, f.scene_frame, l, fo) {
+                self.trails.log_with_meta(&update, meta);
+            }
         }
         let cues = f
             .sense

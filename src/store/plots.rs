@@ -1,5 +1,7 @@
 //! The run's two PNG plots, drawn directly (no font or system library needed): distance
-//! and heading difference to the leader over time, and both trajectories from above.
+//! and heading difference to the leader over time, shaded by what the robot was doing
+//! (exploring, training, following) with each retrain marked, and both trajectories from
+//! above.
 
 use std::path::{Path, PathBuf};
 
@@ -70,6 +72,108 @@ impl From<&crate::core::metrics::Tick> for Row {
             leader: (k.leader.0, k.leader.1),
             follower: (k.follower.0, k.follower.1),
         }
+    }
+}
+
+/// What the robot was doing over a stretch of time, shaded behind the time plots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Shade {
+    /// Exploring to fill its memory.
+    Explore,
+    /// A training job running (it explores or follows meanwhile: drawn over either).
+    Train,
+    /// Following with a trained network.
+    Follow,
+}
+
+impl Shade {
+    /// The span's fill: light, so the series stays readable over it.
+    pub fn colour(self) -> Rgb {
+        match self {
+            Shade::Explore => [252, 236, 196],
+            Shade::Train => [226, 214, 244],
+            Shade::Follow => [212, 238, 214],
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            Shade::Explore => "exploring",
+            Shade::Train => "training",
+            Shade::Follow => "following",
+        }
+    }
+}
+
+/// The colour of a retrain mark (a controller swapped in).
+pub const RETRAIN: Rgb = [170, 30, 40];
+
+/// When the robot learned: phase spans and the moments a trained controller took over,
+/// read off the lifecycle's events.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Timeline {
+    /// `(start s, end s, what)`, in time order; training spans overlap the phase spans.
+    pub spans: Vec<(f64, f64, Shade)>,
+    /// Loop times a newly trained controller was swapped in, s.
+    pub retrains: Vec<f64>,
+}
+
+impl Timeline {
+    /// The timeline of `events` up to `t_end` s: a `phase` event opens a span (a fixed
+    /// controller's phase has none), a training job spans from its start to its outcome
+    /// (trained, kept or insufficient; still running at `t_end` it ends there), and each
+    /// `trained` event is a retrain mark.
+    pub fn from_events(events: &[crate::core::lifecycle::LifeEvent], t_end: f64) -> Self {
+        use crate::core::lifecycle::{LifeEvent, Phase};
+        let mut tl = Timeline::default();
+        let mut phase: Option<(f64, Option<Shade>)> = None;
+        let mut training: Option<f64> = None;
+        let close = |tl: &mut Timeline, open: Option<(f64, Option<Shade>)>, t: f64| {
+            if let Some((t0, Some(s))) = open {
+                if t > t0 {
+                    tl.spans.push((t0, t, s));
+                }
+            }
+        };
+        for e in events {
+            match e {
+                LifeEvent::Phase { t, to, .. } => {
+                    close(&mut tl, phase, *t);
+                    let shade = if to == Phase::Exploring.name() {
+                        Some(Shade::Explore)
+                    } else if to == Phase::Following.name() {
+                        Some(Shade::Follow)
+                    } else {
+                        None
+                    };
+                    phase = Some((*t, shade));
+                }
+                LifeEvent::TrainingStarted { t, .. } => training = training.or(Some(*t)),
+                LifeEvent::Trained { t, .. }
+                | LifeEvent::Kept { t, .. }
+                | LifeEvent::Insufficient { t, .. } => {
+                    if let LifeEvent::Trained { .. } = e {
+                        tl.retrains.push(*t);
+                    }
+                    // A job done within its tick (virtual time) spans nothing to shade.
+                    if let Some(t0) = training.take().filter(|t0| t > t0) {
+                        tl.spans.push((t0, *t, Shade::Train));
+                    }
+                }
+                _ => {}
+            }
+        }
+        close(&mut tl, phase, t_end);
+        if let Some(t0) = training {
+            tl.spans.push((t0, t_end.max(t0), Shade::Train));
+        }
+        // Phases first, then training over them: the drawing order.
+        tl.spans.sort_by(|a, b| {
+            (a.2 == Shade::Train)
+                .cmp(&(b.2 == Shade::Train))
+                .then(a.0.total_cmp(&b.0))
+        });
+        tl
     }
 }
 
@@ -378,6 +482,34 @@ impl Panel {
         );
     }
 
+    fn x_of(&self, t: f64) -> i64 {
+        self.map(t.clamp(self.xr.0, self.xr.1), self.yr.0).0.round() as i64
+    }
+
+    /// Fills the time spans, behind everything else in the panel.
+    fn shade(&self, c: &mut Canvas, tl: &Timeline) {
+        let (top, bottom) = (self.y0.round() as i64, (self.y0 + self.h).round() as i64);
+        for &(t0, t1, s) in &tl.spans {
+            for x in self.x_of(t0)..self.x_of(t1).max(self.x_of(t0) + 1) {
+                for y in top..bottom {
+                    c.set(x, y, s.colour());
+                }
+            }
+        }
+    }
+
+    /// Draws the retrain marks, over the grid and under the series.
+    fn marks(&self, c: &mut Canvas, tl: &Timeline) {
+        let (top, bottom) = (self.y0.round() as i64, (self.y0 + self.h).round() as i64);
+        for &t in &tl.retrains {
+            let x = self.x_of(t);
+            for y in top..bottom {
+                c.set(x, y, RETRAIN);
+                c.set(x + 1, y, RETRAIN);
+            }
+        }
+    }
+
     fn series(&self, c: &mut Canvas, pts: impl Iterator<Item = (f64, f64)>, col: Rgb) {
         let mut prev: Option<(f64, f64)> = None;
         for (x, y) in pts {
@@ -410,13 +542,42 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 /// Writes `distance-heading.png` and `trajectories.png` into `dir`; returns their paths.
-pub fn write_run_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
-    write_plots(dir, "", "", rows)
+pub fn write_run_plots(dir: &Path, rows: &[Row], timeline: &Timeline) -> Result<Vec<PathBuf>> {
+    write_plots(dir, "", "", rows, timeline)
+}
+
+/// The legend under the time plots: a swatch per kind of span shown, and the mark.
+fn legend(c: &mut Canvas, x: i64, y: i64, tl: &Timeline) {
+    let mut x = x;
+    for s in [Shade::Explore, Shade::Train, Shade::Follow] {
+        if tl.spans.iter().any(|sp| sp.2 == s) {
+            for dy in 0..9 {
+                for dx in 0..14 {
+                    c.set(x + dx, y - 1 + dy, s.colour());
+                }
+            }
+            c.text(x + 18, y, s.label(), BLACK);
+            x += 18 + 6 * s.label().len() as i64 + 16;
+        }
+    }
+    if !tl.retrains.is_empty() {
+        for dy in 0..9 {
+            c.set(x + 6, y - 1 + dy, RETRAIN);
+            c.set(x + 7, y - 1 + dy, RETRAIN);
+        }
+        c.text(x + 18, y, "retrained", BLACK);
+    }
 }
 
 /// The same plots named `<prefix>distance-heading.png` and `<prefix>trajectories.png`,
-/// with `title` ahead of each panel's title.
-pub fn write_plots(dir: &Path, prefix: &str, title: &str, rows: &[Row]) -> Result<Vec<PathBuf>> {
+/// with `title` ahead of each panel's title and the time plots shaded by `timeline`.
+pub fn write_plots(
+    dir: &Path,
+    prefix: &str,
+    title: &str,
+    rows: &[Row],
+    timeline: &Timeline,
+) -> Result<Vec<PathBuf>> {
     let t_end = rows.last().map(|r| r.t).unwrap_or(1.0).max(1.0);
     let mut c = Canvas::new(900, 560);
     let dmax = range(rows.iter().map(|r| r.distance_m)).1.max(1.0);
@@ -428,12 +589,14 @@ pub fn write_plots(dir: &Path, prefix: &str, title: &str, rows: &[Row]) -> Resul
         xr: (0.0, t_end),
         yr: (0.0, dmax * 1.05),
     };
+    top.shade(&mut c, timeline);
     top.axes(
         &mut c,
         &format!("{title}distance to the leader"),
         "time s",
         "m",
     );
+    top.marks(&mut c, timeline);
     top.series(&mut c, rows.iter().map(|r| (r.t, r.distance_m)), BLUE);
     let bottom = Panel {
         x0: 70.0,
@@ -443,12 +606,15 @@ pub fn write_plots(dir: &Path, prefix: &str, title: &str, rows: &[Row]) -> Resul
         xr: (0.0, t_end),
         yr: (-180.0, 180.0),
     };
+    bottom.shade(&mut c, timeline);
     bottom.axes(
         &mut c,
         "heading difference (leader - follower)",
         "time s",
         "deg",
     );
+    bottom.marks(&mut c, timeline);
+    legend(&mut c, 70, 538, timeline);
     bottom.series(
         &mut c,
         rows.iter().map(|r| (r.t, r.heading_diff_deg)),
@@ -594,5 +760,138 @@ mod series_tests {
             short.push(row(f64::from(i)));
         }
         assert_eq!(short.rows().len(), 4436);
+    }
+}
+
+#[cfg(test)]
+mod timeline_tests {
+    use super::*;
+    use crate::core::lifecycle::LifeEvent;
+
+    fn phase(t: f64, from: &str, to: &str) -> LifeEvent {
+        LifeEvent::Phase {
+            t,
+            from: from.into(),
+            to: to.into(),
+            controller: "x".into(),
+        }
+    }
+
+    fn started(t: f64) -> LifeEvent {
+        LifeEvent::TrainingStarted {
+            t,
+            ticks: 100,
+            reason: "alarm".into(),
+        }
+    }
+
+    /// A learner's life: explore, train, follow, an alarm's retrain that kept the old
+    /// network, and one still running at the end.
+    fn life() -> Vec<LifeEvent> {
+        vec![
+            phase(0.0, "start", "exploring"),
+            started(30.0),
+            LifeEvent::Trained {
+                t: 40.0,
+                examples: 10,
+                accuracy: 0.9,
+                train_ms: 5.0,
+            },
+            phase(40.0, "exploring", "following"),
+            LifeEvent::Alarm {
+                t: 69.0,
+                score: 0.2,
+            },
+            started(70.0),
+            LifeEvent::Kept {
+                t: 75.0,
+                why: "worse".into(),
+            },
+            started(90.0),
+        ]
+    }
+
+    #[test]
+    fn the_events_give_the_phase_and_training_spans_and_the_retrains() {
+        let tl = Timeline::from_events(&life(), 100.0);
+        assert_eq!(
+            tl.spans,
+            vec![
+                (0.0, 40.0, Shade::Explore),
+                (40.0, 100.0, Shade::Follow),
+                (30.0, 40.0, Shade::Train),
+                (70.0, 75.0, Shade::Train),
+                (90.0, 100.0, Shade::Train),
+            ]
+        );
+        assert_eq!(tl.retrains, vec![40.0]);
+        // A fixed controller's run has no spans to shade.
+        let fixed = Timeline::from_events(&[phase(0.0, "start", "fixed")], 100.0);
+        assert_eq!(fixed, Timeline::default());
+    }
+
+    fn pixel(img: &[u8], w: usize, x: usize, y: usize) -> Rgb {
+        let i = (y * w + x) * 3;
+        [img[i], img[i + 1], img[i + 2]]
+    }
+
+    fn decode(path: &Path) -> (Vec<u8>, usize) {
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+        let mut r = dec.read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size()];
+        let info = r.next_frame(&mut buf).unwrap();
+        (buf, info.width as usize)
+    }
+
+    /// The drawn plot shows each span in its colour at its times, the retrain as a mark,
+    /// and a legend naming them; without a timeline the same place is white.
+    #[test]
+    fn the_time_plot_is_shaded_where_the_robot_explored_trained_and_followed() {
+        let dir = std::env::temp_dir().join(format!("earshot-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let rows: Vec<Row> = (0..=1000)
+            .map(|i| Row {
+                t: f64::from(i) * 0.1,
+                distance_m: 2.0,
+                heading_diff_deg: 0.0,
+                leader: (0.0, 0.0),
+                follower: (0.0, 0.0),
+            })
+            .collect();
+        let tl = Timeline::from_events(&life(), 100.0);
+        let shaded = write_plots(&dir, "a-", "", &rows, &tl).unwrap();
+        let plain = write_plots(&dir, "b-", "", &rows, &Timeline::default()).unwrap();
+        let (img, w) = decode(&shaded[0]);
+        let (bare, _) = decode(&plain[0]);
+        // The top panel spans x 70..870 for 0..100 s; y 110 lies between grid lines and
+        // away from the series (at y 40), the bottom panel's y 350 likewise. The plain
+        // plot is white there (or grid grey at 40 s, where the mark is drawn over it).
+        let x_of = |t: f64| (70.0 + t * 8.0).round() as usize;
+        for (t, want) in [
+            (10.0, Shade::Explore.colour()),
+            (35.0, Shade::Train.colour()),
+            (55.0, Shade::Follow.colour()),
+            (72.0, Shade::Train.colour()),
+            (85.0, Shade::Follow.colour()),
+            (95.0, Shade::Train.colour()),
+            (40.0, RETRAIN),
+        ] {
+            for y in [110, 350] {
+                assert_eq!(pixel(&img, w, x_of(t), y), want, "t {t} s, y {y}");
+                assert_ne!(pixel(&bare, w, x_of(t), y), want, "unshaded t {t} s");
+            }
+        }
+        // The legend, under the bottom panel, holds every colour; the plain one none.
+        let legend_row = |im: &[u8]| (0..w).map(|x| pixel(im, w, x, 540)).collect::<Vec<_>>();
+        for c in [
+            Shade::Explore.colour(),
+            Shade::Train.colour(),
+            Shade::Follow.colour(),
+            RETRAIN,
+        ] {
+            assert!(legend_row(&img).contains(&c), "legend has {c:?}");
+            assert!(!legend_row(&bare).contains(&c), "plain legend lacks {c:?}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

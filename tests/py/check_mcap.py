@@ -2,7 +2,10 @@
 against the folder's telemetry.csv, events.jsonl, summary.json and controller files: an
 implementation that shares no code with earshot's writer (tests/mcap.rs runs it).
 
-Usage: check_mcap.py RUN_DIR   (prints a JSON report; exits 1 with the first mismatch)
+With LAYOUT (foxglove/earshot-layout.json), also checks that every topic, field and frame
+the layout's panels name is in the run, and that its panel tree and configs agree.
+
+Usage: check_mcap.py RUN_DIR [LAYOUT]   (prints a JSON report; exits 1 at the first mismatch)
 """
 
 import csv
@@ -32,7 +35,11 @@ SCHEMAS = {
     "/earshot/ears": ("earshot.Ears", "json"),
     "/earshot/state": ("earshot.State", "json"),
     "/earshot/events": ("foxglove.Log", "protobuf"),
+    "/earshot/trails": ("foxglove.SceneUpdate", "protobuf"),
 }
+
+# What the 3D panel draws, of the schemas earshot writes.
+DRAWABLE = {"foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.FrameTransforms"}
 
 
 def fail(msg):
@@ -63,7 +70,85 @@ def close_pose(what, i, pose, x, y, th, frame_got, frame_want):
         fail(f"{what} tick {i}: not a unit yaw quaternion: {q}")
 
 
-def main(run_dir):
+def check_trails(rows, trails, scene_frame):
+    """The trail entities, joined in order, retrace each robot's telemetry path (all but
+    the last second, not yet drawn); each segment starts where the one before ended."""
+    paths = {"leader": [], "follower": []}
+    seen = set()
+    for _, upd in trails:
+        for e in upd.entities:
+            if e.id in seen:
+                fail(f"/earshot/trails: entity {e.id} sent twice")
+            seen.add(e.id)
+            if e.frame_id != scene_frame:
+                fail(f"/earshot/trails: {e.id} in {e.frame_id!r}, the scene is in {scene_frame!r}")
+            who = e.id.rsplit("-", 1)[0]
+            pts = [(p.x, p.y) for p in e.lines[0].points]
+            if paths[who] and paths[who][-1] != pts[0]:
+                fail(f"/earshot/trails: {e.id} starts at {pts[0]}, the last ended at {paths[who][-1]}")
+            paths[who].extend(pts if not paths[who] else pts[1:])
+    for who in paths:
+        want = [(float(r[f"{who}_x_m"]), float(r[f"{who}_y_m"])) for r in rows if r[f"{who}_x_m"] != ""]
+        got = paths[who]
+        if not got or len(got) > len(want) or len(want) - len(got) > 12:
+            fail(f"/earshot/trails: {len(got)} {who} points, telemetry has {len(want)}")
+        for i, (a, b) in enumerate(zip(got, want)):
+            if abs(a[0] - b[0]) > 6e-5 or abs(a[1] - b[1]) > 6e-5:
+                fail(f"/earshot/trails: {who} point {i} {a}, telemetry {b}")
+    return len(paths["follower"])
+
+
+def field(msg, path):
+    for k in path:
+        if not isinstance(msg, dict) or k not in msg:
+            return None
+        msg = msg[k]
+    return msg
+
+
+def check_layout(layout_path, topics, by_topic, frames):
+    """Every panel of the layout names only what the run holds."""
+    layout = json.load(open(layout_path))
+    configs = layout["configById"]
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    tree = leaves(layout["layout"])
+    if sorted(tree) != sorted(configs):
+        fail(f"layout: panels in the tree {sorted(tree)}, configured {sorted(configs)}")
+    refs = 0
+    for pid, cfg in configs.items():
+        kind = pid.split("!")[0]
+        named = []
+        if kind in ("Plot", "StateTransitions"):
+            named = [p["value"] for p in cfg["paths"]]
+        elif kind == "RosOut":
+            named = [cfg["topicToRender"]]
+            if topics.get(cfg["topicToRender"], ("",))[0] != "foxglove.Log":
+                fail(f"layout {pid}: {cfg['topicToRender']} is not a foxglove.Log channel")
+        elif kind == "3D":
+            for t in cfg["topics"]:
+                if t not in topics or topics[t][0] not in DRAWABLE:
+                    fail(f"layout {pid}: topic {t} is not a drawable channel of the run")
+                refs += 1
+            for f in [cfg["followTf"]] + [k.split(":", 1)[1] for k in cfg["transforms"]]:
+                if f not in frames:
+                    fail(f"layout {pid}: frame {f!r} not in /tf (frames {sorted(frames)})")
+                refs += 1
+        else:
+            fail(f"layout {pid}: a panel kind this check does not know")
+        for v in named:
+            topic, *path = v.split(".")
+            if topic not in topics:
+                fail(f"layout {pid}: {v}: no channel {topic}")
+            if path and not any(field(m, path) is not None for _, m in by_topic.get(topic, [])):
+                fail(f"layout {pid}: {v}: no message of {topic} has {'.'.join(path)}")
+            refs += 1
+    return refs
+
+
+def main(run_dir, layout=None):
     d = Path(run_dir)
     rows = list(csv.DictReader(open(d / "telemetry.csv")))
     summary = json.load(open(d / "summary.json"))
@@ -168,10 +253,14 @@ def main(run_dir):
     for name in controllers:
         if json.loads(attachments[name]) != json.load(open(d / name)):
             fail(f"attachment {name} differs from the file")
-    print(json.dumps({"ticks": n, "channels": len(topics), "events": len(logs), "attachments": len(attachments), "memory_matched": matched, "cues": names, "counts": counts}))
+    trail_points = check_trails(rows, by_topic["/earshot/trails"], scene_frame)
+    frames = {x.parent_frame_id for _, m in by_topic["/tf"] for x in m.transforms}
+    frames |= {x.child_frame_id for _, m in by_topic["/tf"] for x in m.transforms}
+    layout_refs = check_layout(layout, topics, by_topic, frames) if layout else None
+    print(json.dumps({"ticks": n, "channels": len(topics), "events": len(logs), "attachments": len(attachments), "memory_matched": matched, "cues": names, "counts": counts, "trail_points": trail_points, "layout_refs": layout_refs}))
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        fail("usage: check_mcap.py RUN_DIR")
-    main(sys.argv[1])
+    if len(sys.argv) not in (2, 3):
+        fail("usage: check_mcap.py RUN_DIR [LAYOUT]")
+    main(*sys.argv[1:])
