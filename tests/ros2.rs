@@ -197,3 +197,92 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
     let end2 = end2.last().unwrap();
     assert!(end2["true_x_m"].hypot(end2["true_y_m"]) < 1e-3, "{end2:?}");
 }
+
+/// `earshot doctor` on a ROS 2 config: a Cyclone DDS participant on the domain is seen
+/// (and, with teleop open and no DDS Security, warned about: it could drive the robot); an
+/// empty domain is said to be empty.
+#[test]
+fn doctor_sees_who_else_is_on_the_domain() {
+    let domain = 150 + (std::process::id() % 50) as u16;
+    let python = peers::python();
+    let dir = tmp("doctor");
+    let config = |domain: u16| {
+        let p = dir.join(format!("doctor-{domain}.toml"));
+        let text = format!(
+            "{}\n[ros2]\nenabled = true\ndomain_id = {domain}\nnamespace = \"/robot7\"\n\
+             localhost_only = true\nteleop = true\n",
+            std::fs::read_to_string("configs/sim.toml").unwrap()
+        );
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let doctor = |cfg: &std::path::Path| -> serde_json::Value {
+        let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+            .args(["doctor", "--json", "--config"])
+            .arg(cfg)
+            .output()
+            .unwrap();
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+            panic!("{e}: {}", String::from_utf8_lossy(&o.stderr));
+        })
+    };
+    let peer_row = |v: &serde_json::Value| {
+        v["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["check"] == "ros2 peers")
+            .cloned()
+            .unwrap_or_else(|| panic!("no ros2 peers row: {v}"))
+    };
+    let stop_file = dir.join("peer.stop");
+    let (py, d, sf) = (python.clone(), domain.to_string(), stop_file.clone());
+    let peer = std::thread::spawn(move || {
+        Command::new(&py)
+            .arg(peers::script("ros2_peer.py"))
+            .args(["--uninvited", "/robot7", &d])
+            .arg(&sf)
+            .args(["0", "0"])
+            .output()
+            .unwrap()
+    });
+    let started = dir.join("peer.stop.started");
+    let t0 = std::time::Instant::now();
+    while !started.exists() {
+        assert!(
+            t0.elapsed().as_secs() < 60,
+            "the Cyclone peer did not start"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let busy = doctor(&config(domain));
+    std::fs::write(&stop_file, "").unwrap();
+    let out = peer.join().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = peer_row(&busy);
+    assert_eq!(r["status"], "warn", "{r}");
+    assert!(
+        r["seen"].as_str().unwrap().contains("other participants"),
+        "{r}"
+    );
+    assert!(r["fix"].as_str().unwrap().contains("DDS Security"), "{r}");
+    let sec = busy["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["check"] == "ros2 security")
+        .unwrap();
+    assert_eq!(sec["status"], "warn", "{sec}");
+    // A domain of its own: nobody there.
+    let alone = doctor(&config(domain + 50));
+    let r = peer_row(&alone);
+    assert_eq!(r["status"], "ok", "{r}");
+    assert!(
+        r["seen"].as_str().unwrap().starts_with("nothing else"),
+        "{r}"
+    );
+}

@@ -348,6 +348,23 @@ pub enum Cmd {
         #[arg(long)]
         fast: bool,
     },
+    /// The first day's checks: serial port and robot, sound card, calibration, library,
+    /// machine, ROS 2 — each with what was seen and what to do (exit 1 when one fails).
+    Doctor {
+        /// Config file (default: /etc/earshot/earshot.toml, the package's).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Seconds to count the sound card's frames and measure the band.
+        #[arg(long, default_value_t = 1.0)]
+        listen_s: f64,
+        /// Seconds to wait for the robot to answer (every baud is tried when [base] baud is
+        /// unset).
+        #[arg(long, default_value_t = 20.0)]
+        connect_timeout_s: f64,
+    },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {
         #[command(flatten)]

@@ -145,6 +145,15 @@ pub enum Resolved {
         /// Virtual time.
         fast: bool,
     },
+    /// `doctor`.
+    Doctor {
+        /// The validated config (its calibration not loaded: doctor checks it).
+        cfg: Box<Config>,
+        /// What else it reads.
+        opts: crate::commands::doctor::DoctorOptions,
+        /// JSON output.
+        json: bool,
+    },
     /// `square`.
     Square {
         /// The base.
@@ -155,6 +164,9 @@ pub enum Resolved {
         speed_m_s: f64,
     },
 }
+
+/// The config `doctor` reads without `--config`: where the Debian package puts it.
+pub const DOCTOR_CONFIG: &str = "/etc/earshot/earshot.toml";
 
 /// A raw config and the flags written into it, by key.
 struct Overridden {
@@ -777,6 +789,44 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 yes,
                 json,
                 fast,
+            }
+        }
+        Cmd::Doctor {
+            config,
+            json,
+            listen_s,
+            connect_timeout_s,
+        } => {
+            let path = match config {
+                Some(p) => p,
+                None => {
+                    let p = PathBuf::from(DOCTOR_CONFIG);
+                    if !p.is_file() {
+                        return Err(usage(format!(
+                            "no {DOCTOR_CONFIG} (the Debian package installs it): give \
+                             --config FILE"
+                        )));
+                    }
+                    p
+                }
+            };
+            for (flag, v, hi) in [
+                ("--listen-s", listen_s, 60.0),
+                ("--connect-timeout-s", connect_timeout_s, 600.0),
+            ] {
+                if !(v > 0.0 && v <= hi) {
+                    return Err(usage(format!("{flag} {v}: allowed above 0, up to {hi}")));
+                }
+            }
+            let cfg = Overridden::load(Some(&path))?.validate()?;
+            Resolved::Doctor {
+                cfg: Box::new(cfg),
+                opts: crate::commands::doctor::DoctorOptions {
+                    config_path: path,
+                    listen_s,
+                    connect_timeout_s,
+                },
+                json,
             }
         }
         Cmd::Square {

@@ -5,6 +5,7 @@ pub mod base;
 pub mod beacon;
 pub mod calibrate;
 pub mod course;
+pub mod doctor;
 pub mod ears;
 pub mod learn;
 pub mod out;
@@ -162,6 +163,19 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             let r = calibrate::calibrate(&settings, &out, yes, json, fast).await?;
             calibrate::print(&r, json)?;
             Ok(())
+        }),
+        Resolved::Doctor { cfg, opts, json } => block_on(false, 2, async move {
+            let report = doctor::doctor(&cfg, &opts).await;
+            doctor::print(&report, json)?;
+            if report.ok {
+                Ok(())
+            } else {
+                anyhow::bail!(
+                    "doctor: {} of {} checks failed (each row says what to do)",
+                    report.failed,
+                    report.rows.len()
+                )
+            }
         }),
         Resolved::Square {
             base,

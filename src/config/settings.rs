@@ -92,12 +92,17 @@ impl Settings {
     }
 
     /// What a trained controller records of the conditions it was trained in: the robot,
-    /// the ears, and the band actually heard.
+    /// the ears, the band actually heard, and the tick.
     pub fn conditions(&self, robot: &str) -> BTreeMap<String, String> {
         BTreeMap::from([
             ("robot".to_string(), robot.to_string()),
             ("ears".to_string(), format!("{:?}", self.config.ears.source)),
             ("band_hz".to_string(), format!("{:?}", self.band_hz)),
+            // A network learned at one tick reads its memory window at that tick.
+            (
+                "tick_ms".to_string(),
+                self.config.run.tick.as_millis().to_string(),
+            ),
         ])
     }
 }

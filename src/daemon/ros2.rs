@@ -253,6 +253,68 @@ fn yaw_q(yaw: f64) -> Quaternion {
     }
 }
 
+/// Joins `cfg`'s DDS domain as a participant (with DDS Security when `[ros2] security`
+/// names an enclave).
+fn participant(cfg: &Ros2Config) -> Result<rustdds::DomainParticipant> {
+    let mut b = rustdds::DomainParticipantBuilder::new(cfg.domain_id);
+    if cfg.localhost_only {
+        b = b.with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])]);
+    }
+    if let Some(sec) = &cfg.security {
+        // SROS 2 writes the enclave's key unencrypted (the keystore's folder is what
+        // is kept private), so there is no password to give.
+        b = b.builtin_security(
+            rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
+                &sec.dir,
+                String::new(),
+            ),
+        );
+    }
+    b.build().with_context(|| match &cfg.security {
+        // The plugins' own message (which check failed) is the error's cause.
+        Some(sec) => format!(
+            "cannot join DDS domain {} with DDS Security: enclave {} in keystore {} \
+             was refused (a certificate or signed document that does not verify, \
+             is out of date, or does not grant this domain)",
+            cfg.domain_id,
+            sec.enclave,
+            sec.keystore.display()
+        ),
+        None => format!(
+            "cannot join DDS domain {} (ROS 2): are its UDP ports (7400 + 250 × domain) \
+             free and the network up?",
+            cfg.domain_id
+        ),
+    })
+}
+
+/// The other participants DDS discovery finds on `cfg`'s domain within `wait` (ROS 2 nodes,
+/// the `ros2` daemon, bridges), as their entity names where they give one: `earshot
+/// doctor`'s view of who else is there.
+pub fn others_on_domain(cfg: &Ros2Config, wait: std::time::Duration) -> Result<Vec<String>> {
+    use rustdds::{DomainParticipantStatusEvent as E, RTPSEntity, StatusEvented};
+    let dp = participant(cfg)?;
+    let status = dp.status_listener();
+    let mine = dp.guid().prefix;
+    let mut seen = std::collections::BTreeMap::new();
+    let until = std::time::Instant::now() + wait;
+    while std::time::Instant::now() < until {
+        while let Some(ev) = status.try_recv_status() {
+            if let E::ParticipantDiscovered { dpd } = ev {
+                if dpd.guid.prefix != mine {
+                    let name = dpd
+                        .entity_name
+                        .clone()
+                        .unwrap_or_else(|| format!("{:?}", dpd.guid.prefix));
+                    seen.insert(format!("{:?}", dpd.guid.prefix), name);
+                }
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    Ok(seen.into_values().collect())
+}
+
 impl Ros2 {
     /// Joins the DDS domain as node `[ros2] namespace/node_name` and creates its topics.
     /// `origin_ns` is the Unix time of loop time 0 (stamps are origin + loop time).
@@ -261,36 +323,7 @@ impl Ros2 {
         cues: &[crate::core::action::Cue],
         origin_ns: u64,
     ) -> Result<Ros2> {
-        let mut b = rustdds::DomainParticipantBuilder::new(cfg.domain_id);
-        if cfg.localhost_only {
-            b = b.with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])]);
-        }
-        if let Some(sec) = &cfg.security {
-            // SROS 2 writes the enclave's key unencrypted (the keystore's folder is what
-            // is kept private), so there is no password to give.
-            b = b.builtin_security(
-                rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
-                    &sec.dir,
-                    String::new(),
-                ),
-            );
-        }
-        let dp = b.build().with_context(|| match &cfg.security {
-            // The plugins' own message (which check failed) is the error's cause.
-            Some(sec) => format!(
-                "cannot join DDS domain {} with DDS Security: enclave {} in keystore {} \
-                 was refused (a certificate or signed document that does not verify, \
-                 is out of date, or does not grant this domain)",
-                cfg.domain_id,
-                sec.enclave,
-                sec.keystore.display()
-            ),
-            None => format!(
-                "cannot join DDS domain {} (ROS 2): are its UDP ports (7400 + 250 × domain) \
-                 free and the network up?",
-                cfg.domain_id
-            ),
-        })?;
+        let dp = participant(cfg)?;
         // Held here until the node is made: when the context or the node is refused (a
         // topic the permissions do not grant), the participant is dropped on this thread,
         // not last on RustDDS's discovery thread, which cannot join itself.
