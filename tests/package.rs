@@ -51,6 +51,11 @@ fn deb() -> &'static Path {
         let dir = target().join("deb-check");
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::copy(env!("CARGO_BIN_EXE_earshot"), dir.join("earshot")).unwrap();
+        let man = dir.join("man");
+        let _ = std::fs::remove_dir_all(&man);
+        ok(Command::new(env!("CARGO_BIN_EXE_earshot"))
+            .args(["manpage", "--dir"])
+            .arg(&man));
         let out = dir.join("out");
         let _ = std::fs::remove_dir_all(&out);
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -95,6 +100,15 @@ fn the_package_holds_the_daemon_its_unit_its_conffile_and_its_docs() {
         assert_eq!((m.as_str(), owner.as_str()), (mode, "0/0"), "{p}");
     };
     file("/usr/bin/earshot", "-rwxr-xr-x");
+    for page in [
+        "earshot",
+        "earshot-run",
+        "earshot-doctor",
+        "earshot-calibrate",
+        "earshot-probe",
+    ] {
+        file(&format!("/usr/share/man/man1/{page}.1.gz"), "-rw-r--r--");
+    }
     file("/lib/systemd/system/earshot.service", "-rw-r--r--");
     file("/etc/earshot/earshot.toml", "-rw-r--r--");
     for doc in [
@@ -140,10 +154,10 @@ fn the_package_holds_the_daemon_its_unit_its_conffile_and_its_docs() {
     }
 }
 
-/// The warnings lintian may give, each for a reason (README "On the robot"):
+/// The warning lintian may give, for a reason (README "On the robot"):
 /// `initial-upload-closes-no-bugs` (not an upload to Debian's archive, no ITP bug to
-/// close) and `no-manual-page` (`earshot --help` and the README are the manual).
-const ACCEPTED_LINTIAN: [&str; 2] = ["initial-upload-closes-no-bugs", "no-manual-page"];
+/// close).
+const ACCEPTED_LINTIAN: [&str; 1] = ["initial-upload-closes-no-bugs"];
 
 #[test]
 fn lintian_finds_no_error_and_only_the_accepted_warnings() {

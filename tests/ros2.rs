@@ -203,7 +203,8 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
 /// empty domain is said to be empty.
 #[test]
 fn doctor_sees_who_else_is_on_the_domain() {
-    let domain = 150 + (std::process::id() % 50) as u16;
+    // Domains up to 232 (RTPS's port arithmetic): this one and an empty one 40 above.
+    let domain = 150 + (std::process::id() % 40) as u16;
     let python = peers::python();
     let dir = tmp("doctor");
     let config = |domain: u16| {
@@ -278,7 +279,7 @@ fn doctor_sees_who_else_is_on_the_domain() {
         .unwrap();
     assert_eq!(sec["status"], "warn", "{sec}");
     // A domain of its own: nobody there.
-    let alone = doctor(&config(domain + 50));
+    let alone = doctor(&config(domain + 40));
     let r = peer_row(&alone);
     assert_eq!(r["status"], "ok", "{r}");
     assert!(

@@ -15,7 +15,12 @@ pub use resolve::{resolve, Resolved};
 #[command(
     name = "earshot",
     version,
-    about = "A robot that follows its leader by ear"
+    about = "A robot that follows its leader by ear",
+    long_about = "A robot that follows its leader by ear: it hears the leader's signal in \
+                  two microphones, drives a Pioneer-style base over its P2OS serial line, and \
+                  learns its own follow controller while it runs. Each command has its own \
+                  page (earshot-run, earshot-doctor, ...); the whole manual is \
+                  /usr/share/doc/earshot/README.md."
 )]
 pub struct Cli {
     /// Log level filter (also RUST_LOG), e.g. info, debug, earshot_base=trace.
@@ -364,6 +369,14 @@ pub enum Cmd {
         /// unset).
         #[arg(long, default_value_t = 20.0)]
         connect_timeout_s: f64,
+    },
+    /// Write the manual pages (gzipped roff): `earshot.1.gz` and one `earshot-COMMAND.1.gz`
+    /// per command.
+    #[command(hide = true)]
+    Manpage {
+        /// The folder to write them into (made if missing).
+        #[arg(long)]
+        dir: PathBuf,
     },
     /// Demo: drive a square by odometry (default: on the built-in emulator over a pty).
     Square {

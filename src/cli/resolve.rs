@@ -145,6 +145,11 @@ pub enum Resolved {
         /// Virtual time.
         fast: bool,
     },
+    /// `manpage`.
+    Manpage {
+        /// Where the pages go.
+        dir: PathBuf,
+    },
     /// `doctor`.
     Doctor {
         /// The validated config (its calibration not loaded: doctor checks it).
@@ -791,6 +796,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 fast,
             }
         }
+        Cmd::Manpage { dir } => Resolved::Manpage { dir },
         Cmd::Doctor {
             config,
             json,

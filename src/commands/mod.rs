@@ -71,6 +71,31 @@ fn block_on_stoppable<T>(
     })
 }
 
+/// Writes `earshot.1.gz` and a page per visible command (`earshot-run.1.gz`, …) into
+/// `dir`, compressed as Debian installs manual pages (no name or time in the gzip header,
+/// so the same binary writes the same bytes).
+fn manpages(dir: &std::path::Path) -> Result<()> {
+    use clap::CommandFactory;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let top = crate::cli::Cli::command();
+    let mut pages = vec![("earshot".to_string(), top.clone())];
+    for sub in top.get_subcommands().filter(|s| !s.is_hide_set()) {
+        let name = format!("earshot-{}", sub.get_name());
+        // Named as the page is, so its NAME line is what `whatis` finds.
+        pages.push((name.clone(), sub.clone().name(name)));
+    }
+    for (name, cmd) in pages {
+        let mut page = Vec::new();
+        clap_mangen::Man::new(cmd)
+            .render(&mut page)
+            .with_context(|| format!("cannot render the manual page {name}"))?;
+        let mut gz = flate2::GzBuilder::new().write(Vec::new(), flate2::Compression::best());
+        std::io::Write::write_all(&mut gz, &page)?;
+        crate::store::write_atomic(&dir.join(format!("{name}.1.gz")), &gz.finish()?)?;
+    }
+    Ok(())
+}
+
 /// Runs a resolved command.
 pub fn dispatch(cmd: Resolved) -> Result<()> {
     match cmd {
@@ -164,6 +189,7 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             calibrate::print(&r, json)?;
             Ok(())
         }),
+        Resolved::Manpage { dir } => manpages(&dir),
         Resolved::Doctor { cfg, opts, json } => block_on(false, 2, async move {
             let report = doctor::doctor(&cfg, &opts).await;
             doctor::print(&report, json)?;
