@@ -1,6 +1,9 @@
 //! The `earshot` binary end to end: probe, drive and emulate against the emulator over a
 //! real pseudo-terminal, and the messages and exit codes of the failures a user can cause.
 
+#[path = "support/devices.rs"]
+mod devices;
+
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 
@@ -57,18 +60,8 @@ fn probe_json_against_the_builtin_emulator() {
 
 #[test]
 fn emulate_prints_its_pty_first_and_serves_probe_and_drive() {
-    let mut child = earshot()
-        .args(["emulate", "--pty", "--profile", "amigobot"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut first = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut first)
-        .unwrap();
-    let path = first.trim().to_string();
-    assert!(path.starts_with("/dev/pts/"), "first line {first:?}");
+    let emu = devices::Emulator::start(&["--profile", "amigobot"]);
+    let path = emu.path.clone();
 
     let (code, out, err) = run(&[
         "probe",
@@ -106,13 +99,14 @@ fn emulate_prints_its_pty_first_and_serves_probe_and_drive() {
     assert!(last.contains("v  0.00"), "{last}");
 
     // SIGINT ends the emulator cleanly.
-    let pid = child.id().to_string();
+    let mut emu = emu;
+    let pid = emu.child.id().to_string();
     assert!(Command::new("kill")
         .args(["-INT", &pid])
         .status()
         .unwrap()
         .success());
-    let status = child.wait().unwrap();
+    let status = emu.child.wait().unwrap();
     assert_eq!(status.code(), Some(0));
 }
 
@@ -221,17 +215,8 @@ fn probe_and_drive_fail_when_the_link_dies_under_them() {
         vec!["probe", "--seconds", "20", "--json"],
         vec!["drive", "--speed-m-s", "0.2", "--seconds", "20"],
     ] {
-        let mut emu = earshot()
-            .args(["emulate", "--pty"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let mut first = String::new();
-        BufReader::new(emu.stdout.take().unwrap())
-            .read_line(&mut first)
-            .unwrap();
-        let path = first.trim().to_string();
+        let mut emu = devices::Emulator::start(&[]);
+        let path = emu.path.clone();
         let mut c = earshot()
             .args(&cmd)
             .args(["--base", &path])
@@ -253,8 +238,8 @@ fn probe_and_drive_fail_when_the_link_dies_under_them() {
                 break;
             }
         }
-        emu.kill().unwrap();
-        emu.wait().unwrap();
+        emu.child.kill().unwrap();
+        emu.child.wait().unwrap();
         let mut rest = String::new();
         std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
         let status = c.wait().unwrap();

@@ -3,9 +3,18 @@
 //! another process, and — as a user other than the port's and the library's owner — a port
 //! without permission and a read-only library.
 
-use std::io::{BufRead, BufReader};
+#[path = "support/devices.rs"]
+mod devices;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
+
+use devices::Emulator;
+
+/// The test's sound card: a file-fed ALSA PCM `doctor_mic`, left 6 dB above right.
+fn alsa_device(dir: &Path) -> String {
+    devices::tone_device(dir, "doctor_mic", (-6.0, -12.0))
+}
 
 fn earshot() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
@@ -18,60 +27,6 @@ fn tmp(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// The emulator on a new pseudo-terminal, and its path.
-struct Emulator(Child, String);
-
-impl Emulator {
-    fn start() -> Emulator {
-        let mut child = earshot()
-            .args(["emulate", "--pty"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let mut first = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut first)
-            .unwrap();
-        let path = first.trim().to_string();
-        assert!(path.starts_with("/dev/pts/"), "emulator said {first:?}");
-        Emulator(child, path)
-    }
-}
-
-impl Drop for Emulator {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// A stereo 2 kHz tone (left −6 dBFS, right −12 dBFS) as a raw file, and an ALSA config
-/// defining `doctor_mic`: a plug PCM reading it (faster than real time, as a file PCM does).
-fn alsa_device(dir: &Path) -> String {
-    let rate = 48_000u32;
-    let mut raw = Vec::new();
-    for i in 0..rate * 3 {
-        let s = (std::f64::consts::TAU * 2000.0 * f64::from(i) / f64::from(rate)).sin();
-        for db in [-6.0f64, -12.0] {
-            let v = (10f64.powf(db / 20.0) * s * 32767.0).round() as i16;
-            raw.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    std::fs::write(dir.join("tone.raw"), raw).unwrap();
-    let conf = format!(
-        "pcm.doctor_raw {{ type file slave.pcm \"null\" file \"/dev/null\" infile \"{}\" format \"raw\" }}\n\
-         pcm.doctor_mic {{ type plug slave {{ pcm \"doctor_raw\" format S16_LE rate {rate} channels 2 }} \
-         hint {{ show on description \"earshot doctor test\" }} }}\n",
-        dir.join("tone.raw").display()
-    );
-    std::fs::write(dir.join("mic.conf"), conf).unwrap();
-    format!(
-        "/usr/share/alsa/alsa.conf:{}",
-        dir.join("mic.conf").display()
-    )
 }
 
 /// configs/p3dx.toml with its port, sound card, calibration and state folders replaced.
@@ -129,9 +84,9 @@ fn row(v: &serde_json::Value, check: &str) -> (String, String, String) {
 #[test]
 fn doctor_reads_an_emulated_robot_and_names_a_sound_card_that_runs_too_fast() {
     let dir = tmp("emulated");
-    let emu = Emulator::start();
+    let emu = Emulator::start(&[]);
     let alsa = alsa_device(&dir);
-    let cfg = robot_config(&dir, &emu.1, "doctor_mic", None);
+    let cfg = robot_config(&dir, &emu.path, "doctor_mic", None);
     let (code, v) = doctor(earshot().env("ALSA_CONFIG_PATH", &alsa), &cfg);
     eprintln!("{v:#}");
     assert_eq!(code, 1, "the file-fed card fails the rate check");
@@ -244,14 +199,14 @@ fn doctor_names_a_missing_port_sound_card_and_calibration() {
 #[test]
 fn doctor_names_the_process_that_holds_the_port() {
     let dir = tmp("held");
-    let emu = Emulator::start();
+    let emu = Emulator::start(&[]);
     let alsa = alsa_device(&dir);
-    let cfg = robot_config(&dir, &emu.1, "doctor_mic", None);
+    let cfg = robot_config(&dir, &emu.path, "doctor_mic", None);
     // This test holds the port, as a second daemon would.
     let held = std::fs::OpenOptions::new()
         .read(true)
         .write(true)
-        .open(&emu.1)
+        .open(&emu.path)
         .unwrap();
     let (code, v) = doctor(earshot().env("ALSA_CONFIG_PATH", &alsa), &cfg);
     drop(held);
@@ -285,24 +240,24 @@ fn doctor_as_another_user_names_the_group_to_join_and_the_read_only_library() {
     use std::os::unix::fs::PermissionsExt;
     let dir = tmp("perm");
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let emu = Emulator::start();
+    let emu = Emulator::start(&[]);
     let alsa = alsa_device(&dir);
-    let cfg = robot_config(&dir, &emu.1, "doctor_mic", None);
+    let cfg = robot_config(&dir, &emu.path, "doctor_mic", None);
     // The library exists and is not the doctor's to write in.
     let lib = dir.join("state/library");
     std::fs::create_dir_all(&lib).unwrap();
     std::fs::create_dir_all(dir.join("state/runs")).unwrap();
     let mut cmd = if uid() == 0 {
         // As root: the port as a real adapter is (root:dialout 0660), the doctor as nobody.
-        std::os::unix::fs::chown(&emu.1, Some(0), Some(20)).unwrap();
-        std::fs::set_permissions(&emu.1, std::fs::Permissions::from_mode(0o660)).unwrap();
+        std::os::unix::fs::chown(&emu.path, Some(0), Some(20)).unwrap();
+        std::fs::set_permissions(&emu.path, std::fs::Permissions::from_mode(0o660)).unwrap();
         std::fs::set_permissions(&lib, std::fs::Permissions::from_mode(0o755)).unwrap();
         let mut c = Command::new("setpriv");
         c.args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
             .arg(env!("CARGO_BIN_EXE_earshot"));
         c
     } else {
-        std::fs::set_permissions(&emu.1, std::fs::Permissions::from_mode(0o000)).unwrap();
+        std::fs::set_permissions(&emu.path, std::fs::Permissions::from_mode(0o000)).unwrap();
         std::fs::set_permissions(&lib, std::fs::Permissions::from_mode(0o555)).unwrap();
         earshot()
     };

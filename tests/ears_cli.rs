@@ -2,6 +2,9 @@
 //! FFT path, and a real ALSA device (defined in a config file, fed from a file this test
 //! writes) through cpal.
 
+#[path = "support/devices.rs"]
+mod devices;
+
 use std::process::Command;
 
 fn earshot() -> Command {
@@ -63,27 +66,7 @@ fn listen_sim_json_reports_levels_balance_and_the_tone() {
 fn listen_to_an_alsa_device_from_a_config_file() {
     let dir = std::env::temp_dir().join(format!("earshot-listen-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let rate = 48_000u32;
-    let mut raw = Vec::new();
-    for i in 0..rate * 3 {
-        let s = (std::f64::consts::TAU * 2000.0 * f64::from(i) / f64::from(rate)).sin();
-        for db in [-6.0f64, -12.0] {
-            let v = (10f64.powf(db / 20.0) * s * 32767.0).round() as i16;
-            raw.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    std::fs::write(dir.join("tone.raw"), raw).unwrap();
-    let conf = format!(
-        "pcm.listen_raw {{ type file slave.pcm \"null\" file \"/dev/null\" infile \"{}\" format \"raw\" }}\n\
-         pcm.listen_mic {{ type plug slave {{ pcm \"listen_raw\" format S16_LE rate {rate} channels 2 }} \
-         hint {{ show on description \"earshot listen test\" }} }}\n",
-        dir.join("tone.raw").display()
-    );
-    std::fs::write(dir.join("mic.conf"), conf).unwrap();
-    let alsa = format!(
-        "/usr/share/alsa/alsa.conf:{}",
-        dir.join("mic.conf").display()
-    );
+    let alsa = devices::tone_device(&dir, "listen_mic", (-6.0, -12.0));
     let devices = earshot()
         .args(["devices", "--json"])
         .env("ALSA_CONFIG_PATH", &alsa)

@@ -287,7 +287,8 @@ mod ros2 {
     #[test]
     fn a_secured_follower_is_read_and_driven_only_by_a_participant_its_permissions_allow() {
         let domain = 200 + (std::process::id() % 30) as u16;
-        let python = peers::python();
+        // The peers' Python ready before the daemons start: installing it never eats their run.
+        peers::python();
         let dir = tmp("secured");
         // What every ros2-client node publishes besides its own topics.
         let grant = |own: &'static str| {
@@ -324,26 +325,8 @@ mod ros2 {
         );
         // The uninvited peer turns it at 0.5 rad/s if it is ever heard, from before the
         // credentialed one joins until after it leaves (the stop file).
-        let (d, stop_file) = (domain.to_string(), dir.join("uninvited.stop"));
-        let sf = stop_file.clone();
-        let uninvited = std::thread::spawn(move || {
-            Command::new(&python)
-                .arg(peers::script("ros2_peer.py"))
-                .args(["--uninvited", "/follower1", &d])
-                .arg(&sf)
-                .args(["0.0", "0.5"])
-                .output()
-                .unwrap()
-        });
-        let started = dir.join("uninvited.stop.started");
-        let t0 = std::time::Instant::now();
-        while !started.exists() {
-            assert!(
-                t0.elapsed().as_secs() < 30,
-                "the uninvited peer did not start within 30 s"
-            );
-            std::thread::sleep(std::time::Duration::from_millis(20));
-        }
+        let uninvited =
+            crate::ros2_follower::UninvitedPeer::start(&dir, "/follower1", domain, 0.0, 0.5);
         // The forger turns it the other way, from before the operator joins until it leaves.
         let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let forger = {
@@ -360,13 +343,10 @@ mod ros2 {
             })
         };
         let r = secured_teleop(&ks.join("enclaves/teleop"), domain, 2.0, 2.0);
-        std::fs::write(&stop_file, "").unwrap();
+        let u = uninvited.stop();
         done.store(true, std::sync::atomic::Ordering::Relaxed);
         let (forger_heard, forger_sent) = forger.join().unwrap();
-        let u = uninvited.join().unwrap();
         let s = stop(follower);
-        assert!(u.status.success(), "{}", String::from_utf8_lossy(&u.stderr));
-        let u: serde_json::Value = serde_json::from_slice(&u.stdout).unwrap();
         eprintln!(
             "secured discovery {:.2} s, {} odom, {} cmd_vel sent; uninvited {u}; forger heard \
              {forger_heard} of its {forger_sent} sent; follower {s}",

@@ -205,7 +205,7 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
 fn doctor_sees_who_else_is_on_the_domain() {
     // Domains up to 232 (RTPS's port arithmetic): this one and an empty one 40 above.
     let domain = 150 + (std::process::id() % 40) as u16;
-    let python = peers::python();
+    peers::python();
     let dir = tmp("doctor");
     let config = |domain: u16| {
         let p = dir.join(format!("doctor-{domain}.toml"));
@@ -236,34 +236,9 @@ fn doctor_sees_who_else_is_on_the_domain() {
             .cloned()
             .unwrap_or_else(|| panic!("no ros2 peers row: {v}"))
     };
-    let stop_file = dir.join("peer.stop");
-    let (py, d, sf) = (python.clone(), domain.to_string(), stop_file.clone());
-    let peer = std::thread::spawn(move || {
-        Command::new(&py)
-            .arg(peers::script("ros2_peer.py"))
-            .args(["--uninvited", "/robot7", &d])
-            .arg(&sf)
-            .args(["0", "0"])
-            .output()
-            .unwrap()
-    });
-    let started = dir.join("peer.stop.started");
-    let t0 = std::time::Instant::now();
-    while !started.exists() {
-        assert!(
-            t0.elapsed().as_secs() < 60,
-            "the Cyclone peer did not start"
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    let peer = ros2_follower::UninvitedPeer::start(&dir, "/robot7", domain, 0.0, 0.0);
     let busy = doctor(&config(domain));
-    std::fs::write(&stop_file, "").unwrap();
-    let out = peer.join().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    peer.stop();
     let r = peer_row(&busy);
     assert_eq!(r["status"], "warn", "{r}");
     assert!(

@@ -74,3 +74,46 @@ pub fn telemetry(dir: &Path) -> Vec<BTreeMap<String, f64>> {
 pub fn f(v: &serde_json::Value, k: &str) -> f64 {
     v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"))
 }
+
+/// tests/py/ros2_peer.py `--uninvited`: a Cyclone DDS participant of `namespace` on
+/// `domain` that sends `cmd_vel` (v m/s, w rad/s) every 0.1 s until it is stopped.
+pub struct UninvitedPeer {
+    handle: std::thread::JoinHandle<std::process::Output>,
+    stop_file: PathBuf,
+}
+
+impl UninvitedPeer {
+    /// Starts it (its files in `dir`) and returns once it has joined the domain.
+    pub fn start(dir: &Path, namespace: &str, domain: u16, v: f64, w: f64) -> UninvitedPeer {
+        let python = crate::peers::python();
+        let stop_file = dir.join("uninvited.stop");
+        let (ns, d, sf) = (namespace.to_string(), domain.to_string(), stop_file.clone());
+        let handle = std::thread::spawn(move || {
+            Command::new(&python)
+                .arg(crate::peers::script("ros2_peer.py"))
+                .args(["--uninvited", &ns, &d])
+                .arg(&sf)
+                .args([v.to_string(), w.to_string()])
+                .output()
+                .unwrap()
+        });
+        let started = dir.join("uninvited.stop.started");
+        let t0 = std::time::Instant::now();
+        while !started.exists() {
+            assert!(
+                t0.elapsed().as_secs() < 30,
+                "the uninvited peer did not start within 30 s"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        UninvitedPeer { handle, stop_file }
+    }
+
+    /// Stops it; its report (what it heard and sent), after checking it ran well.
+    pub fn stop(self) -> serde_json::Value {
+        std::fs::write(&self.stop_file, "").unwrap();
+        let o = self.handle.join().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    }
+}
