@@ -726,16 +726,11 @@ fn library(cfg: &Config, robot: Option<&str>, rows: &mut Vec<Row>) {
         return;
     };
     let lib = crate::store::library::Library::new(root, robot);
-    let (found, bad) = lib.list(cfg.learning.kind, &cfg.ears.cues);
-    let tick_ms = cfg.run.tick.as_millis().to_string();
-    let at_tick = found
-        .iter()
-        .filter(|e| e.controller.conditions.get("tick_ms") == Some(&tick_ms))
-        .count();
+    let tick_ms = cfg.run.tick.as_millis() as u64;
+    let (found, bad) = lib.list(cfg.learning.kind, &cfg.ears.cues, tick_ms);
     let newest = found.iter().map(|e| e.controller.created_unix_s).max();
     let mut seen = format!(
-        "{} is writable; {} {} controllers for {robot} ({at_tick} trained at {tick_ms} ms \
-         ticks)",
+        "{} is writable; {} {} controllers for {robot} at {tick_ms} ms ticks",
         root.display(),
         found.len(),
         cfg.learning.kind.name()

@@ -449,7 +449,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let library = Library::new(&cfg.learning.library, &robot);
     let kind = cfg.learning.kind;
     let start_from = if cfg.learning.start_from_library && !opts.blank && !opts.no_controller {
-        let (best, bad) = library.best(kind, &cfg.ears.cues);
+        let tick_ms = cfg.run.tick.as_millis() as u64;
+        let (best, bad) = library.best(kind, &cfg.ears.cues, tick_ms);
         for b in bad {
             tracing::warn!("library: skipped {b}");
         }

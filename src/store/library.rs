@@ -8,6 +8,15 @@ use super::error::StoreError;
 use crate::core::action::{Cue, NetKind};
 use crate::core::learn::train::ControllerFile;
 
+/// The tick a controller was trained at, ms: its `tick_ms` condition, or 100 for a file
+/// from before the condition was written (every config then ticked at 100 ms).
+pub fn trained_tick_ms(c: &ControllerFile) -> Option<u64> {
+    match c.conditions.get("tick_ms") {
+        Some(t) => t.parse().ok(),
+        None => Some(100),
+    }
+}
+
 /// One robot's shelf of controllers.
 #[derive(Debug, Clone)]
 pub struct Library {
@@ -116,10 +125,14 @@ impl Library {
         }
         probe(root, root)
     }
-    /// Every readable controller of `kind` that takes `cues` beside ML, MR, and a line for
-    /// each file that could not be read or takes other cues (named, so the operator can
-    /// remove it; it never stops a run).
-    pub fn list(&self, kind: NetKind, cues: &[Cue]) -> (Vec<Entry>, Vec<String>) {
+    /// Every readable controller of `kind` that takes `cues` beside ML, MR and was trained
+    /// at `tick_ms` ticks, and a line for each file that could not be read, takes other
+    /// cues or was trained at another tick (named, so the operator can remove it; it never
+    /// stops a run). A memory-based network reads a window of ticks and every network's
+    /// turns last a tick: one trained at 100 ms is another controller at 50 ms. Files from
+    /// before the tick was recorded (no `tick_ms` condition) were trained at the only tick
+    /// earshot's configs used, 100 ms, and are taken at that tick alone.
+    pub fn list(&self, kind: NetKind, cues: &[Cue], tick_ms: u64) -> (Vec<Entry>, Vec<String>) {
         let mut found = Vec::new();
         let mut bad = Vec::new();
         let Ok(dir) = std::fs::read_dir(&self.dir) else {
@@ -138,6 +151,21 @@ impl Library {
                     c.options.cues.iter().map(|c| c.name()).collect::<Vec<_>>(),
                     cues.iter().map(|c| c.name()).collect::<Vec<_>>()
                 )),
+                Ok(c) if c.kind == kind && trained_tick_ms(&c) != Some(tick_ms) => {
+                    let recorded = c.conditions.contains_key("tick_ms");
+                    bad.push(match trained_tick_ms(&c).filter(|_| recorded) {
+                        Some(t) => format!(
+                            "{} was trained at {t} ms ticks, this run ticks at {tick_ms} ms \
+                             ([run] tick_ms)",
+                            path.display()
+                        ),
+                        None => format!(
+                            "{} records no tick (trained before ticks were recorded, at \
+                             100 ms), this run ticks at {tick_ms} ms ([run] tick_ms)",
+                            path.display()
+                        ),
+                    })
+                }
                 Ok(c) if c.kind == kind => found.push(Entry {
                     path,
                     controller: c,
@@ -149,10 +177,11 @@ impl Library {
         (found, bad)
     }
 
-    /// The best controller of `kind`: the highest held-out accuracy (training accuracy when
-    /// none was held out), the newest on a tie.
-    pub fn best(&self, kind: NetKind, cues: &[Cue]) -> (Option<Entry>, Vec<String>) {
-        let (found, bad) = self.list(kind, cues);
+    /// The best controller of `kind` for `cues` and `tick_ms` ([`Library::list`]): the
+    /// highest held-out accuracy (training accuracy when none was held out), the newest on
+    /// a tie.
+    pub fn best(&self, kind: NetKind, cues: &[Cue], tick_ms: u64) -> (Option<Entry>, Vec<String>) {
+        let (found, bad) = self.list(kind, cues, tick_ms);
         let score = |e: &Entry| {
             e.controller
                 .validation_accuracy
@@ -225,12 +254,49 @@ mod tests {
         let lib = Library::new(&root, "r1");
         lib.store(&controller(Vec::new(), 0.9)).unwrap();
         let cued = lib.store(&controller(vec![Cue::Subband], 0.7)).unwrap();
-        let (best, bad) = lib.best(NetKind::Reactive, &[Cue::Subband]);
+        let (best, bad) = lib.best(NetKind::Reactive, &[Cue::Subband], 100);
         assert_eq!(best.unwrap().path, cued);
         assert_eq!(bad.len(), 1, "{bad:?}");
         assert!(bad[0].contains("takes the cues []"), "{bad:?}");
-        let (best, _) = lib.best(NetKind::Reactive, &[]);
+        let (best, _) = lib.best(NetKind::Reactive, &[], 100);
         assert_eq!(best.unwrap().controller.accuracy, 0.9);
+        std::fs::remove_dir_all(&root).ok();
+    }
+
+    /// Issue 24: a controller trained at another tick is passed over, and named; one from
+    /// before ticks were recorded counts as the 100 ms it was trained at.
+    #[test]
+    fn the_best_controller_was_trained_at_the_runs_tick() {
+        let root = std::env::temp_dir().join(format!("earshot-lib-tick-{}", std::process::id()));
+        let lib = Library::new(&root, "r1");
+        let at = |ms: Option<u64>, acc: f64| {
+            let mut c = controller(Vec::new(), acc);
+            if let Some(ms) = ms {
+                c.conditions.insert("tick_ms".into(), ms.to_string());
+            }
+            lib.store(&c).unwrap()
+        };
+        let fifty = at(Some(50), 0.95);
+        let hundred = at(Some(100), 0.8);
+        let old = at(None, 0.9);
+        let (best, bad) = lib.best(NetKind::Reactive, &[], 100);
+        assert_eq!(
+            best.unwrap().path,
+            old,
+            "the unrecorded one is 100 ms's best"
+        );
+        assert_eq!(bad.len(), 1, "{bad:?}");
+        assert!(
+            bad[0].contains("trained at 50 ms ticks, this run ticks at 100 ms"),
+            "{bad:?}"
+        );
+        let (best, bad) = lib.best(NetKind::Reactive, &[], 50);
+        assert_eq!(best.unwrap().path, fifty);
+        assert_eq!(bad.len(), 2, "{bad:?}");
+        assert!(bad.iter().any(|b| b.contains("records no tick")), "{bad:?}");
+        let (best, _) = lib.best(NetKind::Reactive, &[], 20);
+        assert!(best.is_none());
+        let _ = hundred;
         std::fs::remove_dir_all(&root).ok();
     }
 }
