@@ -2,7 +2,7 @@
 //! reactive 2-6-3 and memory-based 8-8-3, one core.
 
 use criterion::{criterion_group, Criterion};
-use earshot::core::control::Action;
+use earshot::core::action::Action;
 use earshot::core::learn::ffnn::{argmax, Ffnn, Transfer};
 use earshot::core::learn::ga::{evolve, Dataset, GaConfig};
 use earshot::core::learn::trainset::Example;

@@ -6,7 +6,7 @@
 //!
 //! Usage: `ga_peer DATA_DIR reactive|memory [SEED]`
 
-use earshot::core::control::Action;
+use earshot::core::action::Action;
 use earshot::core::learn::ga::{evolve, Dataset, GaConfig};
 use earshot::core::learn::trainset::Example;
 

@@ -395,7 +395,7 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
 /// experiment-findings.md's "exploration loses a moving leader"; the course issue works on it.)
 #[tokio::test(start_paused = true)]
 async fn a_wrong_controller_fires_the_observer_and_a_retrain_recovers() {
-    use earshot::core::control::NetKind;
+    use earshot::core::action::NetKind;
     use earshot::core::lifecycle::{LearningConfig, LifeEvent, Phase};
     for seed in [1u64, 2, 3] {
         // A good controller first (a blank robot, exploring while the leader waits).
@@ -553,7 +553,7 @@ fn the_memory_file_rotates_by_size_and_loses_no_tick() {
 /// the new controller is swapped in at a later tick than the one that started it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
-    use earshot::core::control::NetKind;
+    use earshot::core::action::NetKind;
     use earshot::core::lifecycle::{LearningConfig, LifeEvent, Phase};
     let sim = earshot::daemon::rig::sim_setup(
         WorldConfig {
@@ -640,7 +640,7 @@ async fn in_real_time_training_runs_on_the_worker_while_the_loop_ticks() {
 /// driving off; the leader's tone falling 20 dB makes the observer fire.
 #[test]
 fn a_retrain_short_of_turns_learns_from_the_whole_memory_not_by_exploring() {
-    use earshot::core::control::NetKind;
+    use earshot::core::action::NetKind;
     use earshot::core::lifecycle::{LearningConfig, LifeEvent, Phase};
     let cfg =
         earshot::config::Config::parse(earshot::config::SIM_TOML, Path::new("sim.toml")).unwrap();

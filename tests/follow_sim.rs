@@ -55,7 +55,7 @@ async fn classic_follows_the_leader_round_two_laps_by_ear() {
 
 #[tokio::test(start_paused = true)]
 async fn blank_robot_explores_trains_and_follows() {
-    use earshot::core::control::NetKind;
+    use earshot::core::action::NetKind;
     use earshot::core::lifecycle::{LearningConfig, Phase};
     for seed in [1u64, 2, 3] {
         let world_cfg = WorldConfig {

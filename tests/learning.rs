@@ -11,7 +11,8 @@
 
 mod common;
 
-use earshot::core::control::{Action, Classic, Controller, NetKind, Neural, Sense};
+use earshot::core::action::{Action, NetKind, Sense};
+use earshot::core::control::{Classic, Controller, Neural};
 use earshot::core::learn::ga::{evolve, Dataset, GaConfig};
 use earshot::core::learn::trainset::Example;
 use rand::{Rng, SeedableRng};

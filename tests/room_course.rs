@@ -153,10 +153,10 @@ struct Spin;
 impl earshot::core::control::Controller for Spin {
     fn decide(
         &mut self,
-        _history: &[earshot::core::control::Sense],
-        _previous: earshot::core::control::Action,
-    ) -> earshot::core::control::Action {
-        earshot::core::control::Action::Left
+        _history: &[earshot::core::action::Sense],
+        _previous: earshot::core::action::Action,
+    ) -> earshot::core::action::Action {
+        earshot::core::action::Action::Left
     }
     fn name(&self) -> String {
         "spin".into()

@@ -7,7 +7,8 @@
 
 mod common;
 
-use earshot::core::control::{Action, Classic, Controller, NetKind, Neural};
+use earshot::core::action::{Action, NetKind};
+use earshot::core::control::{Classic, Controller, Neural};
 use earshot::core::learn::memory::Sample;
 use earshot::core::learn::train::{train, TrainConfig};
 use earshot::core::learn::trainset::{principal_parts, reactive, TrainOptions};

@@ -10,7 +10,8 @@ use earshot_sim::{LeaderPath, RoomConfig, World, WorldConfig};
 use serde::Serialize;
 
 use crate::config::Settings;
-use crate::core::control::{Action, Controller, Explorer, NetKind, Sense};
+use crate::core::action::{Action, NetKind, Sense};
+use crate::core::control::{Controller, Explorer};
 use crate::core::lifecycle::Phase;
 use crate::core::metrics::{figures, Criteria, Figures, Tick};
 use crate::daemon::event::Ticker;

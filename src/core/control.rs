@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-pub use super::action::{Action, NetKind, Sense};
+use super::action::{Action, NetKind, Sense};
 use super::learn::ffnn::Ffnn;
 
 /// Decides the next action from the recent ear history.

@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use crate::core::control::Action;
+use crate::core::action::Action;
 
 /// One tick of a course run.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -13,6 +13,16 @@ use tokio::time::{Instant, Interval, MissedTickBehavior};
 use crate::core::action::Sense;
 use crate::core::lifecycle::JobResult;
 
+/// A teleop velocity command (ROS 2 `geometry_msgs/Twist` on `cmd_vel`, REP-103: x forward,
+/// turns counter-clockwise positive).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Teleop {
+    /// Forward speed, m/s (negative: backward).
+    pub linear_m_s: f64,
+    /// Turn rate, rad/s, counter-clockwise positive.
+    pub angular_rad_s: f64,
+}
+
 /// Why a run ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stop {
@@ -39,7 +49,7 @@ pub enum Event {
     /// A training job finished.
     Trained(Box<JobResult>),
     /// A teleop velocity command came (ROS 2 `cmd_vel`): it overrides the controller.
-    Teleop(crate::daemon::runtime::Teleop),
+    Teleop(Teleop),
     /// The run ends.
     Shutdown(Stop),
 }

@@ -20,7 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Ros2Config;
 use crate::daemon::channels::{Frame, BASE_FRAME, LEADER_FRAME, ODOM_FRAME};
-use crate::daemon::runtime::{Teleop, TeleopSource};
+use crate::daemon::event::Teleop;
+use crate::daemon::runtime::TeleopSource;
 
 /// `builtin_interfaces/Time`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]

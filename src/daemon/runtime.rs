@@ -11,7 +11,7 @@ use earshot_base::Client;
 use earshot_ears::Ears;
 use tokio::time::Instant;
 
-use super::event::{Event, Stop, Ticker};
+use super::event::{Event, Stop, Teleop, Ticker};
 use super::trainer::{Policy, Trainer};
 use crate::core::action::{Action, Cue, Sense};
 use crate::core::control::{Controller, SpeedGovernor};
@@ -65,16 +65,6 @@ pub struct TickRecord {
     pub stopped: bool,
     /// How late the tick came, ms (0 in virtual time).
     pub late_ms: f64,
-}
-
-/// A teleop velocity command (ROS 2 `geometry_msgs/Twist` on `cmd_vel`, REP-103: x forward,
-/// turns counter-clockwise positive).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Teleop {
-    /// Forward speed, m/s (negative: backward).
-    pub linear_m_s: f64,
-    /// Turn rate, rad/s, counter-clockwise positive.
-    pub angular_rad_s: f64,
 }
 
 /// Where teleop commands come from, polled once a tick.

@@ -6,7 +6,8 @@
 
 #![allow(dead_code)]
 
-use earshot::core::control::{Action, Controller, Explorer, Sense, SpeedGovernor};
+use earshot::core::action::{Action, Sense};
+use earshot::core::control::{Controller, Explorer, SpeedGovernor};
 use earshot::core::learn::memory::Sample;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};

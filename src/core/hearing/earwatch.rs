@@ -14,8 +14,8 @@
 
 use std::collections::VecDeque;
 
+use crate::core::action::Sense;
 use crate::core::action::{Cue, Cues};
-use crate::core::control::Sense;
 
 /// Settings, on the controllers' normalized scale.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::core::control::Action;
+use crate::core::action::Action;
 
 /// Outputs of every network: one per action.
 pub const OUTPUTS: usize = 3;

@@ -657,7 +657,7 @@ pub fn evolve(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::control::Action;
+    use crate::core::action::Action;
 
     fn ex(l: f32, r: f32, a: Action, positive: bool) -> Example {
         Example {
