@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 pub mod flood;
 pub mod resolve;
 
-pub use resolve::{resolve, Resolved};
+pub use resolve::resolve;
 
 #[derive(Parser)]
 #[command(

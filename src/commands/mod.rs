@@ -16,7 +16,166 @@ use std::future::Future;
 
 use anyhow::{Context, Result};
 
-use crate::cli::Resolved;
+use std::path::PathBuf;
+
+use crate::config::{BaseConfig, Config, Settings};
+use crate::core::action::NetKind;
+use crate::core::learn::train::TrainConfig;
+use course::CourseOptions;
+use ears::ListenSource;
+use run::RunOptions;
+
+/// A command with everything it needs, checked.
+// Built once per process and moved once: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
+pub enum Resolved {
+    /// `probe`.
+    Probe {
+        /// The base.
+        base: BaseConfig,
+        /// Listening time, s.
+        seconds: f64,
+        /// JSON output.
+        json: bool,
+    },
+    /// `emulate`.
+    Emulate {
+        /// Serve on a pty.
+        pty: bool,
+        /// Also on TCP.
+        tcp: Option<String>,
+        /// Robot model.
+        profile: String,
+        /// Fault seed.
+        seed: u64,
+    },
+    /// `drive`.
+    Drive {
+        /// The base.
+        base: BaseConfig,
+        /// Forward speed, m/s.
+        speed_m_s: f64,
+        /// Turn rate, deg/s.
+        turn_deg_s: f64,
+        /// How long, s.
+        seconds: f64,
+    },
+    /// `linkbench`.
+    Linkbench {
+        /// The base.
+        base: BaseConfig,
+        /// Connects to time.
+        connects: usize,
+        /// Round trips to time.
+        round_trips: usize,
+        /// Idle seconds.
+        idle_seconds: f64,
+        /// JSON output.
+        json: bool,
+    },
+    /// `devices`.
+    Devices {
+        /// JSON output.
+        json: bool,
+    },
+    /// `room`.
+    Room(crate::commands::room::RoomOptions),
+    /// `beacon`.
+    Beacon(crate::commands::beacon::BeaconOptions),
+    /// `listen`.
+    Listen {
+        /// Device or the simulated world.
+        source: ListenSource,
+        /// Band, Hz.
+        band: (f64, f64),
+        /// Stop after, s.
+        seconds: Option<f64>,
+        /// JSON output.
+        json: bool,
+    },
+    /// `train`.
+    Train {
+        /// `--cues` was given (else a memory carrying cues is refused: they need names).
+        cues_given: bool,
+        /// The memory file.
+        memory: PathBuf,
+        /// Network kind.
+        kind: NetKind,
+        /// GA seed.
+        seed: u64,
+        /// Where to write.
+        out: PathBuf,
+        /// JSON output.
+        json: bool,
+        /// Train on the latest this many ticks (0: all).
+        max_ticks: usize,
+        /// Training settings.
+        cfg: TrainConfig,
+    },
+    /// `inspect`.
+    Inspect {
+        /// The controller file.
+        controller: PathBuf,
+        /// Grid size.
+        grid: usize,
+        /// JSON output.
+        json: bool,
+        /// PNG heat map.
+        plot: Option<PathBuf>,
+    },
+    /// `run`.
+    Run {
+        /// The settings.
+        settings: Settings,
+        /// The flags that are not config keys.
+        opts: RunOptions,
+    },
+    /// `course`.
+    Course {
+        /// The settings.
+        settings: Settings,
+        /// What to run.
+        opts: CourseOptions,
+        /// JSON lines.
+        json: bool,
+    },
+    /// `calibrate`.
+    Calibrate {
+        /// The settings.
+        settings: Settings,
+        /// The profile to write.
+        out: PathBuf,
+        /// No operator prompts.
+        yes: bool,
+        /// JSON output.
+        json: bool,
+        /// Virtual time.
+        fast: bool,
+    },
+    /// `manpage`.
+    Manpage {
+        /// Where the pages go.
+        dir: PathBuf,
+    },
+    /// `doctor`.
+    Doctor {
+        /// The validated config (its calibration not loaded: doctor checks it).
+        cfg: Box<Config>,
+        /// What else it reads.
+        opts: crate::commands::doctor::DoctorOptions,
+        /// JSON output.
+        json: bool,
+    },
+    /// `square`.
+    Square {
+        /// The base.
+        base: BaseConfig,
+        /// Side, m.
+        side_m: f64,
+        /// Speed, m/s.
+        speed_m_s: f64,
+    },
+}
 
 /// Runs `f` to completion: in virtual time (a current-thread runtime whose clock starts
 /// paused and jumps to the next timer whenever every task waits, so a seeded run repeats
