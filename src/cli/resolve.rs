@@ -728,7 +728,7 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
     let o = Overridden::load(f.config.as_deref())?;
     let file_signal = o.raw.leader.as_ref().and_then(|l| l.signal.clone());
     let cfg = o.validate()?;
-    let world = crate::daemon::rig::apply_world_knobs(&cfg, earshot_sim::WorldConfig::default());
+    let world = crate::config::apply_world_knobs(&cfg, earshot_sim::WorldConfig::default());
     let mut acoustics = world.acoustics;
     acoustics.seed = f.seed;
     let (mut room, room_name) = match (&f.room, &f.room_size, f.rt60) {

@@ -375,7 +375,7 @@ async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
         follower_start: Some((0.0, 0.0, 0.0)),
         ..WorldConfig::default()
     };
-    world_cfg = rig::apply_world_knobs(cfg, world_cfg);
+    world_cfg = crate::config::apply_world_knobs(cfg, world_cfg);
     world_cfg.acoustics.seed = cfg.world.seed;
     let level = world_cfg.acoustics.source_level_db;
     world_cfg.acoustics.source_level_db = -300.0;

@@ -7,7 +7,7 @@ pub mod settings;
 pub mod validate;
 
 pub use raw::{RawConfig, RawLeader, RawRoom};
-pub use settings::Settings;
+pub use settings::{apply_world_knobs, Settings};
 pub use validate::{
     parse_port, resolve_ros_name, space_needed, BaseConfig, BasePort, Config, ConfigError,
     EarsConfig, EarsSource, EmulatorConfig, LearnConfig, Ros2Config, Ros2Topics, RunConfig,

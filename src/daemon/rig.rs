@@ -103,51 +103,6 @@ pub fn open_capture(cfg: &Config, device: &Option<String>) -> Result<Capture> {
     })
 }
 
-/// The world's `[world]` knobs (ear gain errors, tone, a silent leader) on `world_cfg`.
-pub fn apply_world_knobs(cfg: &Config, mut world_cfg: WorldConfig) -> WorldConfig {
-    let w = &cfg.world;
-    world_cfg.acoustics.signal = w.leader_plays.unwrap_or(cfg.leader.signal);
-    // A room not yet placed (the course places its own): around the leader's course,
-    // which validation has checked fits.
-    if let (Some(room), None) = (&w.room, &world_cfg.acoustics.room) {
-        match room.place_course(
-            &world_cfg.leader,
-            world_cfg.formation_distance_m,
-            earshot_sim::room::COURSE_WALL_MARGIN_M,
-        ) {
-            Ok((placed, path, _)) => {
-                world_cfg.acoustics.room = Some(placed);
-                world_cfg.leader = path;
-            }
-            // A leader that stands or follows a script: the room centred on its start.
-            Err(_) => {
-                let start = earshot_sim::Leader::new(world_cfg.leader.clone())
-                    .map(|l| l.pose())
-                    .unwrap_or_default();
-                world_cfg.acoustics.room = Some(earshot_sim::RoomConfig {
-                    origin_m: (
-                        start.x_m - room.size_m.0 / 2.0,
-                        start.y_m - room.size_m.1 / 2.0,
-                    ),
-                    ..*room
-                });
-                tracing::info!("[world.room] centred on the leader's start");
-            }
-        }
-    }
-    if w.ear_gain_db != (0.0, 0.0) {
-        world_cfg.acoustics.ear_gain_db = w.ear_gain_db;
-    }
-    world_cfg.acoustics.tone_hz = w.tone_hz;
-    if let Some(db) = w.source_level_db {
-        world_cfg.acoustics.source_level_db = db;
-    }
-    if w.leader_silent {
-        world_cfg.acoustics.source_level_db = -300.0;
-    }
-    world_cfg
-}
-
 /// The simulated ears, wired as `[world] swap_channels` says.
 pub fn sim_pcm(cfg: &Config, world: &World) -> Box<dyn PcmSource> {
     if cfg.world.swap_channels {
@@ -268,7 +223,7 @@ pub async fn sim(
         bail!("ears.source = \"sim\" needs the simulated robot: base.port = \"emulator:p3dx\"");
     };
     let world = World::new(
-        apply_world_knobs(cfg, world_cfg),
+        crate::config::apply_world_knobs(cfg, world_cfg),
         profile::by_key(key).context("emulator profile")?,
         seed,
     )?;
@@ -324,7 +279,7 @@ pub async fn virtual_leader(
     clock: Clock,
 ) -> Result<VirtualRig> {
     let cfg = &settings.config;
-    let world = earshot_sim::VirtualWorld::new(apply_world_knobs(cfg, world_cfg))?;
+    let world = earshot_sim::VirtualWorld::new(crate::config::apply_world_knobs(cfg, world_cfg))?;
     let (client, emulator, pty) = match (&cfg.base.port, clock) {
         (BasePort::Emulator(key), Clock::Virtual) => {
             let p = profile::by_key(key).with_context(|| format!("unknown profile {key}"))?;
