@@ -105,3 +105,78 @@ fn the_classic_dead_zone_is_the_widest_that_turns_round() {
     let wider = row("0.002");
     assert_eq!(wider["lost"], true, "{wider}");
 }
+
+/// Every `.rs` file of the repository but the build's and the fuzzer's, relative paths.
+fn sources(root: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut todo = vec![root.to_path_buf()];
+    while let Some(dir) = todo.pop() {
+        for e in std::fs::read_dir(&dir).unwrap().flatten() {
+            let p = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            if p.is_dir() {
+                if !name.starts_with('.') && name != "target" && name != "fuzz" {
+                    todo.push(p);
+                }
+            } else if name.ends_with(".rs") {
+                out.push(p.strip_prefix(root).unwrap().to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The name of the function a (trimmed) line declares, if it declares one.
+fn fn_name(line: &str) -> Option<&str> {
+    let rest = ["fn ", "pub fn ", "async fn ", "pub async fn "]
+        .iter()
+        .find_map(|p| line.strip_prefix(p))?;
+    rest.split(['(', '<']).next()
+}
+
+/// The index of bug stories (tests/REGRESSIONS.md) is complete and true: every test whose
+/// doc comment begins `Issue N` is a row, and every row's test exists where it says.
+#[test]
+fn every_bug_story_test_is_in_the_index_and_every_row_names_a_test() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let index = std::fs::read_to_string(root.join("tests/REGRESSIONS.md")).unwrap();
+    let listed: std::collections::BTreeSet<String> = index
+        .lines()
+        .filter_map(|l| l.rsplit('`').nth(1))
+        .filter(|s| s.contains("::"))
+        .map(str::to_string)
+        .collect();
+    let mut found = std::collections::BTreeSet::new();
+    let mut tests = std::collections::BTreeSet::new();
+    for rel in sources(root) {
+        let text = std::fs::read_to_string(root.join(&rel)).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        let shown = rel.display().to_string();
+        for (i, l) in lines.iter().enumerate() {
+            let t = l.trim_start();
+            if let Some(name) = fn_name(t) {
+                tests.insert(format!("{shown}::{name}"));
+            }
+            let story = t
+                .strip_prefix("/// Issue ")
+                .is_some_and(|r| r.starts_with(|c: char| c.is_ascii_digit()));
+            if story {
+                let name = lines[i..]
+                    .iter()
+                    .take(16)
+                    .find_map(|l| fn_name(l.trim_start()))
+                    .unwrap_or_else(|| panic!("{shown}:{}: a story with no test after it", i + 1));
+                found.insert(format!("{shown}::{name}"));
+            }
+        }
+    }
+    let missing: Vec<_> = found.difference(&listed).collect();
+    assert!(missing.is_empty(), "tests/REGRESSIONS.md lacks {missing:?}");
+    let stale: Vec<_> = listed.difference(&tests).collect();
+    assert!(
+        stale.is_empty(),
+        "tests/REGRESSIONS.md names tests that do not exist: {stale:?}"
+    );
+    assert!(found.len() >= 20, "{} stories found", found.len());
+}
