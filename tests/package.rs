@@ -1,4 +1,4 @@
-//! The Debian package (`cargo deb`, README "On the robot"): what it holds, with modes and
+//! The Debian package (`cargo deb`, docs/robot.md "On the robot"): what it holds, with modes and
 //! owners; lintian's verdict; the systemd unit as systemd reads it; and its maintainer
 //! scripts, run by dpkg in a scratch root through install, upgrade over an operator's edited
 //! conffile, remove and purge.
@@ -113,6 +113,9 @@ fn the_package_holds_the_daemon_its_unit_its_conffile_and_its_docs() {
     file("/etc/earshot/earshot.toml", "-rw-r--r--");
     for doc in [
         "README.md",
+        "docs/robot.md",
+        "docs/configuration.md",
+        "docs/img/distance-heading.png",
         "ARCHITECTURE.md",
         "changelog.gz",
         "changelog.Debian.gz",
@@ -154,7 +157,7 @@ fn the_package_holds_the_daemon_its_unit_its_conffile_and_its_docs() {
     }
 }
 
-/// The warning lintian may give, for a reason (README "On the robot"):
+/// The warning lintian may give, for a reason (docs/robot.md "On the robot"):
 /// `initial-upload-closes-no-bugs` (not an upload to Debian's archive, no ITP bug to
 /// close).
 const ACCEPTED_LINTIAN: [&str; 1] = ["initial-upload-closes-no-bugs"];

@@ -155,7 +155,7 @@ fn facing_away_with_omni_ears_the_memory_based_follower_turns_round_where_the_ot
 /// Issue 14: the learners follow in a room on what they learned there, from the
 /// room-proof signal (wide-noise, heard in 1–4 kHz) and the cue that survives it (the
 /// sub-band balance beside ML, MR, the default for that signal), where the steady tone
-/// loses them. As measured (README, "Following in a room"): never lost and formation ≥ 0.9
+/// loses them. As measured (docs/experiments.md, "Following in a room"): never lost and formation ≥ 0.9
 /// on every seed in the lab, the lab with an ear fault and the hall.
 #[test]
 fn in_a_room_the_learners_follow_and_the_tone_loses_them() {

@@ -359,7 +359,7 @@ async fn robot(
                 Status::Fail,
                 format!("no robot answered on {port}: {e:#}"),
                 "is it powered and cabled (RS-232 8N1)? leave [base] baud unset to try \
-                 every rate; README \"Robot bring-up\"",
+                 every rate; docs/robot.md, \"Robot bring-up\"",
             ));
             return None;
         }
@@ -371,7 +371,7 @@ async fn robot(
                     "no robot answered on {port} within {:.0} s",
                     limit.as_secs_f64()
                 ),
-                "is it powered and cabled (RS-232 8N1)? README \"Robot bring-up\"",
+                "is it powered and cabled (RS-232 8N1)? docs/robot.md, \"Robot bring-up\"",
             ));
             return None;
         }
@@ -673,7 +673,11 @@ fn calibration(cfg: &Config, rows: &mut Vec<Row>) {
                     c.sample_rate_hz,
                     c.signal,
                     c.fit_r2,
-                    if c.swapped { ", channels swapped back" } else { "" }
+                    if c.swapped {
+                        ", channels swapped back"
+                    } else {
+                        ""
+                    }
                 ),
                 if weak {
                     "the ears' balance did not follow the turn well: recalibrate in a quieter \
@@ -687,7 +691,7 @@ fn calibration(cfg: &Config, rows: &mut Vec<Row>) {
             "calibration",
             Status::Fail,
             format!("{:#}", anyhow::Error::from(e)),
-            "`earshot calibrate` on the robot, with the leader 1.5 m ahead (README \"On the robot\")",
+            "`earshot calibrate` on the robot, with the leader 1.5 m ahead (docs/robot.md)",
         )),
     }
 }
@@ -921,7 +925,7 @@ fn ros2(cfg: &Config, rows: &mut Vec<Row>) {
             Status::Warn,
             "no DDS Security, and teleop is on: anyone on the domain may drive the robot"
                 .to_string(),
-            "give [ros2] security = { keystore, enclave } (README \"DDS Security\")",
+            "give [ros2] security = { keystore, enclave } (docs/robot.md, \"DDS Security\")",
         ),
         (None, false) => (
             Status::Ok,

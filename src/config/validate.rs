@@ -1042,7 +1042,7 @@ impl Config {
             stale: ms(check(path, "ears.stale_ms", e.stale_ms, 50, 2000, "ms")?)
                 .unwrap_or(Duration::from_millis(300)),
             // A signal with a band to split gets the sub-band balance beside ML, MR (what
-            // kept the learners in formation in the rooms, README "Following in a room");
+            // kept the learners in formation in the rooms, docs/experiments.md, "Following in a room");
             // the paper's tone, and the paper's rules, keep the paper's inputs.
             cues: e.cues.clone().unwrap_or_else(|| {
                 let paper = raw.learning.as_ref().and_then(|l| l.rules) == Some(Rules::Paper);

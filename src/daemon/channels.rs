@@ -3,7 +3,7 @@
 //! protocol. Both are sinks of one Foxglove SDK context, so the live view serves exactly the
 //! channels the file records.
 //!
-//! Channels (README "Runs in Foxglove"):
+//! Channels (docs/robot.md, "Runs in Foxglove"):
 //! - `/tf` (`foxglove.FrameTransforms`): `odom` → `base_link` from the base's odometry every
 //!   tick; `odom` → `leader` where the leader is known; in the simulator `world` → `odom`
 //!   (where the odometry started).

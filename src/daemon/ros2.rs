@@ -2,7 +2,7 @@
 //! no ROS install is needed to build: it publishes `odom` (`nav_msgs/Odometry`), `tf`
 //! (`tf2_msgs/TFMessage`), `earshot/ears` (`std_msgs/Float64MultiArray`) and
 //! `earshot/state` (`std_msgs/String`, JSON), all under `[ros2] namespace`, and takes
-//! `cmd_vel` (`geometry_msgs/Twist`) as a teleop override (README "ROS 2").
+//! `cmd_vel` (`geometry_msgs/Twist`) as a teleop override (docs/robot.md, "ROS 2").
 //!
 //! The messages are the ROS interface definitions field for field, in their order, so the
 //! CDR that serde writes is the bytes a ROS node expects.

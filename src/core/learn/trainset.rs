@@ -10,7 +10,7 @@
 //! at its peak and says nothing, the ears' balance judges instead (scaled to the ears'
 //! own spread); every example is also shown at other ranges (level-shifted copies); and
 //! the memory-based set carries the reactive verdicts in window form beside the principal
-//! parts. What each rule bought is measured in the course (README, "Learning robustly").
+//! parts. What each rule bought is measured in the course (docs/experiments.md, "Learning robustly").
 
 use serde::{Deserialize, Serialize};
 
@@ -158,7 +158,7 @@ impl TrainOptions {
     /// | memory-based controller agreement | 0.727 | 0.903 |
     ///
     /// (The classic controller with a 0.02 dead zone scores 0.944 on the same ticks.) What
-    /// each robust rule bought on the simulated course is in the README ("Learning
+    /// each robust rule bought on the simulated course is in docs/experiments.md ("Learning
     /// robustly").
     pub fn robust() -> Self {
         Self {
