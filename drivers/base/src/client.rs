@@ -30,6 +30,7 @@ use crate::command::Command;
 use crate::error::BaseError;
 use crate::packets::{kind, ConfigPac, Identity, Sip};
 use crate::profile::{self, Profile};
+use crate::safety::{self, Admit};
 use crate::state::{RobotState, StateTracker};
 use crate::transport::{BoxTransport, Endpoint};
 
@@ -1000,10 +1001,11 @@ impl Actor {
     }
 
     fn sip_fresh(&self) -> bool {
-        match self.tracker.state().last_sip_s {
-            Some(t) => self.now_s() - t <= self.cfg.sip_stale.as_secs_f64(),
-            None => false,
-        }
+        safety::sip_fresh(
+            self.tracker.state().last_sip_s,
+            self.now_s(),
+            self.cfg.sip_stale,
+        )
     }
 
     async fn safety_stop(
@@ -1084,7 +1086,7 @@ impl Actor {
                         let _ = self.events.send(BaseEvent::SipFresh);
                     }
                     if sent.moving && self.tracker.state().blocked() {
-                        let why = blocked_reason(self.tracker.state());
+                        let why = safety::blocked_reason(self.tracker.state());
                         try_send!(self.safety_stop(io, &mut sent, &why).await);
                     }
                 }
@@ -1099,25 +1101,27 @@ impl Actor {
                         let motion: Option<Vec<Command>> = match &req {
                             Request::Velocity { mm_s, deg_s } => Some(vec![Command::Vel(*mm_s), Command::RotVel(*deg_s)]),
                             Request::Wheels { left, right } => Some(vec![Command::Vel2 { left: *left, right: *right }]),
-                            Request::Send(c) if is_motion(c) => Some(vec![c.clone()]),
+                            Request::Send(c) if safety::is_motion(c) => Some(vec![c.clone()]),
                             Request::Send(_) | Request::Close(_) => None,
                         };
                         match (motion, req) {
                             (Some(cmds), _) => {
-                                if !self.sip_fresh() {
-                                    debug!("motion refused: no fresh SIP");
-                                    continue;
+                                let blocked = self.tracker.state().blocked();
+                                match safety::admit(&cmds, self.sip_fresh(), blocked) {
+                                    Admit::NoFreshSip => {
+                                        debug!("motion refused: no fresh SIP");
+                                        continue;
+                                    }
+                                    // Do not drive into what stopped it.
+                                    Admit::Blocked => continue,
+                                    Admit::Send { moving } => {
+                                        for c in &cmds {
+                                            try_send!(self.send(io, &mut sent, c).await);
+                                        }
+                                        sent.last_motion = Instant::now();
+                                        sent.moving = moving;
+                                    }
                                 }
-                                let nonzero = cmds.iter().any(is_nonzero_motion);
-                                if nonzero && self.tracker.state().blocked() {
-                                    // Same rule as above: do not drive into what stopped us.
-                                    continue;
-                                }
-                                for c in &cmds {
-                                    try_send!(self.send(io, &mut sent, c).await);
-                                }
-                                sent.last_motion = Instant::now();
-                                sent.moving = nonzero;
                             }
                             (None, Request::Send(c)) => {
                                 if matches!(c, Command::Stop | Command::EStop) {
@@ -1154,18 +1158,13 @@ impl Actor {
                             try_send!(self.safety_stop(io, &mut sent, "SIPs went stale").await);
                         }
                     }
-                    if let Some(limit) = self.cfg.command_timeout {
-                        if sent.moving && now - sent.last_motion > limit {
-                            let why = format!("no motion command for {} ms", limit.as_millis());
-                            try_send!(self.safety_stop(io, &mut sent, &why).await);
-                        }
+                    let since_motion = now - sent.last_motion;
+                    if let Some(why) = safety::timeout_stop(sent.moving, since_motion, self.cfg.command_timeout) {
+                        try_send!(self.safety_stop(io, &mut sent, &why).await);
                     }
-                    // The keep-alive proves the caller alive: while the robot moves, only a
-                    // fresh motion command from the caller lets the client PULSE for it. A
-                    // hung control loop then starves the firmware watchdog (with
-                    // `command_timeout` off) instead of driving on at its last speed.
-                    let caller_alive = !sent.moving || now - sent.last_motion < self.cfg.keepalive;
-                    if now - sent.last_write >= self.cfg.keepalive && caller_alive {
+                    // The keep-alive proves the caller alive (safety::pulse_due).
+                    let since_motion = now - sent.last_motion;
+                    if safety::pulse_due(sent.moving, since_motion, now - sent.last_write, self.cfg.keepalive) {
                         try_send!(self.send(io, &mut sent, &Command::Pulse).await);
                     }
                 }
@@ -1212,42 +1211,4 @@ impl Actor {
         }
         None
     }
-}
-
-fn is_motion(c: &Command) -> bool {
-    matches!(
-        c,
-        Command::Vel(_)
-            | Command::RotVel(_)
-            | Command::Vel2 { .. }
-            | Command::Head(_)
-            | Command::DeltaHead(_)
-            | Command::Other { number: 8, .. }
-    )
-}
-
-fn is_nonzero_motion(c: &Command) -> bool {
-    match c {
-        Command::Vel(v) | Command::RotVel(v) | Command::DeltaHead(v) => *v != 0,
-        Command::Vel2 { left, right } => *left != 0 || *right != 0,
-        Command::Head(_) | Command::Other { .. } => true,
-        _ => false,
-    }
-}
-
-fn blocked_reason(s: &RobotState) -> String {
-    let mut parts = Vec::new();
-    if s.left_stalled {
-        parts.push("left wheel stalled");
-    }
-    if s.right_stalled {
-        parts.push("right wheel stalled");
-    }
-    if s.front_bumpers != 0 {
-        parts.push("front bumper pressed");
-    }
-    if s.rear_bumpers != 0 {
-        parts.push("rear bumper pressed");
-    }
-    parts.join(", ")
 }

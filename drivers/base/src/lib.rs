@@ -14,6 +14,7 @@ pub mod command;
 pub mod error;
 pub mod packets;
 pub mod profile;
+pub mod safety;
 pub mod state;
 pub mod transport;
 
