@@ -254,14 +254,9 @@ struct Tally {
     viewers: (usize, usize),
     /// Ticks following once the leader drove, and those in formation.
     following: (u64, u64),
-    /// A virtual leader's guard: the first odometry seen, and the ticks commanded to move
-    /// since with the odometry never leaving it.
-    still_odometry: Option<(earshot_base::Pose2, u64)>,
+    /// A virtual leader's guard against a base that reports no odometry.
+    frozen: crate::daemon::sinks::FrozenOdometry,
 }
-
-/// Ticks of motion commands with the odometry frozen after which a virtual leader's run
-/// stops: the base reports no odometry, and the world would hear the follower stand still.
-const FROZEN_ODOMETRY_TICKS: u64 = 50;
 
 /// The run's MCAP log (`run.mcap`) and, when asked for, the live view.
 fn open_channels(
@@ -474,7 +469,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     }
     let mut telemetry = RotatingLog::telemetry(
         &dir,
-        "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns,odom_x_m,odom_y_m,odom_yaw_rad,sips,true_x_m,true_y_m,true_yaw_rad",
+        crate::daemon::sinks::TELEMETRY_HEADER,
         cfg.run.telemetry_file_max_bytes,
         cfg.run.rotated_files_keep,
     )?;
@@ -555,7 +550,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         overruns: 0,
         viewers: (0, 0),
         following: (0, 0),
-        still_odometry: None,
+        frozen: Default::default(),
     };
     let criteria = crate::core::metrics::Criteria::default();
     let start = tokio::time::Instant::now();
@@ -595,56 +590,26 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
                     tally.following.1 += u64::from(criteria.in_formation(k));
                 }
             }
-            let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or_default();
-            let (le, ri) = rec
-                .sense
-                .map(|s| (format!("{:.5}", s.left), format!("{:.5}", s.right)))
-                .unwrap_or_default();
-            let (lp, fp) = (poses.map(|p| p.0), poses.map(|p| p.1));
             let robot = rt.client().status().robot;
-            if matches!(world, Scene::Virtual(..)) && robot.sips > 0 {
-                let (first, n) = tally.still_odometry.get_or_insert((robot.pose, 0));
-                if robot.pose != *first {
-                    *n = u64::MAX;
-                } else if *n != u64::MAX && (rec.speed_m_s > 0.02 || rec.action != Action::Straight)
-                {
-                    *n += 1;
-                    if *n >= FROZEN_ODOMETRY_TICKS {
-                        anyhow::bail!(
-                            "the base reports no odometry: its SIPs' pose has not moved in {:.0} s \
-                             of motion commands, and a virtual leader is heard at the odometry; \
-                             check the wheels and encoders (`earshot probe`, `earshot drive`) or \
-                             use ears.source = \"sim\"",
-                            *n as f64 * cfg.run.tick.as_secs_f64()
-                        );
-                    }
+            if matches!(world, Scene::Virtual(..)) {
+                let motion = rec.speed_m_s > 0.02 || rec.action != Action::Straight;
+                if let Some(n) = tally.frozen.observe(robot.pose, robot.sips, motion) {
+                    anyhow::bail!(
+                        "the base reports no odometry: its SIPs' pose has not moved in {:.0} s \
+                         of motion commands, and a virtual leader is heard at the odometry; \
+                         check the wheels and encoders (`earshot probe`, `earshot drive`) or \
+                         use ears.source = \"sim\"",
+                        n as f64 * cfg.run.tick.as_secs_f64()
+                    );
                 }
             }
-            let truth = frame.truth;
-            telemetry.append(&format!(
-                "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{},{:.4},{:.4},{:.5},{},{},{},{}",
-                rec.t,
-                opt(lp.map(|p| p.x_m), 4),
-                opt(lp.map(|p| p.y_m), 4),
-                opt(lp.map(|p| p.yaw_rad), 5),
-                opt(fp.map(|p| p.x_m), 4),
-                opt(fp.map(|p| p.y_m), 4),
-                opt(fp.map(|p| p.yaw_rad), 5),
-                rec.action.name(),
-                rec.speed_m_s,
-                name,
-                rec.observer,
-                opt(k.map(|k| k.distance_m()), 4),
-                opt(k.map(|k| k.heading_diff_deg()), 2),
-                u8::from(rt.training()),
+            telemetry.append(&crate::daemon::sinks::telemetry_row(
+                rec,
+                &frame,
+                k.as_ref(),
+                rt.training(),
                 rt.ear_losses().0,
-                robot.pose.x_m,
-                robot.pose.y_m,
-                robot.pose.yaw_rad,
-                robot.sips,
-                opt(truth.map(|p| p.x_m), 4),
-                opt(truth.map(|p| p.y_m), 4),
-                opt(truth.map(|p| p.yaw_rad), 5),
+                &robot,
             ))?;
             channels.tick(&frame)?;
             ros.publish(&frame);

@@ -1,5 +1,7 @@
 //! Where a run's record goes besides the terminal: systemd's notify socket and watchdog,
-//! the rotating memory log, the tick-lateness histogram, the process's peak memory.
+//! the rotating memory and telemetry logs (and telemetry's row), the tick-lateness
+//! histogram, the process's peak memory; and the virtual leader's guard against a base
+//! that reports no odometry.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -275,5 +277,123 @@ mod tests {
         }
         // 1,022 ticks: the 1,011th smallest is the last of the 3 ms ones.
         assert!((l.p99().unwrap() - 3.01).abs() < 1e-9, "{:?}", l.p99());
+    }
+}
+
+/// telemetry.csv's columns (every tick one row: [`telemetry_row`]).
+pub const TELEMETRY_HEADER: &str = "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns,odom_x_m,odom_y_m,odom_yaw_rad,sips,true_x_m,true_y_m,true_yaw_rad";
+
+/// One telemetry.csv row: the tick's record and frame (poses in the scene's frame, the
+/// ears, truth), its figures `k`, whether a job trains, the capture's losses so far, and the
+/// base's own odometry and SIP count. Empty cells where a value is not known.
+pub fn telemetry_row(
+    rec: &super::runtime::TickRecord,
+    frame: &super::channels::Frame,
+    k: Option<&crate::core::metrics::Tick>,
+    training: bool,
+    overruns: u64,
+    robot: &earshot_base::RobotState,
+) -> String {
+    let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or_default();
+    let (le, ri) = rec
+        .sense
+        .map(|s| (format!("{:.5}", s.left), format!("{:.5}", s.right)))
+        .unwrap_or_default();
+    let (lp, fp) = (frame.scene.map(|p| p.0), frame.scene.map(|p| p.1));
+    let truth = frame.truth;
+    format!(
+        "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{},{:.4},{:.4},{:.5},{},{},{},{}",
+        rec.t,
+        opt(lp.map(|p| p.x_m), 4),
+        opt(lp.map(|p| p.y_m), 4),
+        opt(lp.map(|p| p.yaw_rad), 5),
+        opt(fp.map(|p| p.x_m), 4),
+        opt(fp.map(|p| p.y_m), 4),
+        opt(fp.map(|p| p.yaw_rad), 5),
+        rec.action.name(),
+        rec.speed_m_s,
+        frame.controller,
+        rec.observer,
+        opt(k.map(|k| k.distance_m()), 4),
+        opt(k.map(|k| k.heading_diff_deg()), 2),
+        u8::from(training),
+        overruns,
+        robot.pose.x_m,
+        robot.pose.y_m,
+        robot.pose.yaw_rad,
+        robot.sips,
+        opt(truth.map(|p| p.x_m), 4),
+        opt(truth.map(|p| p.y_m), 4),
+        opt(truth.map(|p| p.yaw_rad), 5),
+    )
+}
+
+/// Ticks of motion commands with the odometry frozen after which a virtual leader's run
+/// stops: the base reports no odometry, and the world would hear the follower stand still.
+pub const FROZEN_ODOMETRY_TICKS: u64 = 50;
+
+/// A virtual leader is heard at the base's odometry: a base whose SIPs' pose never moves
+/// while it is told to would leave the robot deaf to its own motion. The guard counts the
+/// ticks of motion commands since the first odometry seen while the pose stays on it;
+/// once the pose moves, it never trips.
+#[derive(Debug, Clone, Default)]
+pub struct FrozenOdometry {
+    first: Option<earshot_base::Pose2>,
+    ticks: u64,
+    moved: bool,
+}
+
+impl FrozenOdometry {
+    /// One tick: the base's pose and SIP count, and whether the tick commanded motion.
+    /// Returns the ticks of motion with the pose frozen once they reach
+    /// [`FROZEN_ODOMETRY_TICKS`] (the run must stop), else `None`.
+    pub fn observe(&mut self, pose: earshot_base::Pose2, sips: u64, motion: bool) -> Option<u64> {
+        if self.moved || sips == 0 {
+            return None;
+        }
+        let first = *self.first.get_or_insert(pose);
+        if pose != first {
+            self.moved = true;
+            return None;
+        }
+        if motion {
+            self.ticks += 1;
+        }
+        (self.ticks >= FROZEN_ODOMETRY_TICKS).then_some(self.ticks)
+    }
+}
+
+#[cfg(test)]
+mod frozen_tests {
+    use super::*;
+    use earshot_base::Pose2;
+
+    fn at(x: f64) -> Pose2 {
+        Pose2 {
+            x_m: x,
+            ..Pose2::default()
+        }
+    }
+
+    #[test]
+    fn frozen_odometry_trips_after_its_ticks_of_motion_and_never_once_it_moved() {
+        let mut g = FrozenOdometry::default();
+        // No SIP yet: nothing to judge.
+        assert_eq!(g.observe(at(0.0), 0, true), None);
+        // Standing still while told to stand is no fault.
+        for _ in 0..1000 {
+            assert_eq!(g.observe(at(0.0), 5, false), None);
+        }
+        for _ in 0..FROZEN_ODOMETRY_TICKS - 1 {
+            assert_eq!(g.observe(at(0.0), 5, true), None);
+        }
+        assert_eq!(g.observe(at(0.0), 5, true), Some(FROZEN_ODOMETRY_TICKS));
+        // Once the pose has moved, it never trips, even if it freezes after.
+        let mut g = FrozenOdometry::default();
+        g.observe(at(0.0), 1, true);
+        g.observe(at(0.01), 2, true);
+        for _ in 0..1000 {
+            assert_eq!(g.observe(at(0.01), 3, true), None);
+        }
     }
 }
