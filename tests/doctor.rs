@@ -252,9 +252,12 @@ fn doctor_as_another_user_names_the_group_to_join_and_the_read_only_library() {
         std::os::unix::fs::chown(&emu.path, Some(0), Some(20)).unwrap();
         std::fs::set_permissions(&emu.path, std::fs::Permissions::from_mode(0o660)).unwrap();
         std::fs::set_permissions(&lib, std::fs::Permissions::from_mode(0o755)).unwrap();
+        // A copy of the binary where nobody can reach it, wherever the build folder lies.
+        let bin = dir.join("earshot");
+        std::fs::copy(env!("CARGO_BIN_EXE_earshot"), &bin).unwrap();
         let mut c = Command::new("setpriv");
         c.args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
-            .arg(env!("CARGO_BIN_EXE_earshot"));
+            .arg(&bin);
         c
     } else {
         std::fs::set_permissions(&emu.path, std::fs::Permissions::from_mode(0o000)).unwrap();
