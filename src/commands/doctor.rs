@@ -86,8 +86,11 @@ pub async fn doctor(cfg: &Config, opts: &DoctorOptions) -> Report {
         "",
     )];
     let robot = serial(cfg, opts, &mut rows).await;
-    sound(cfg, opts, &mut rows);
-    calibration(cfg, &mut rows);
+    // The profile is loaded once, checked as `run` checks it: its row, and the noise floor
+    // the sound card's band level is compared with.
+    let (calibrated, floor) = calibration(cfg);
+    sound(cfg, opts, floor, &mut rows);
+    rows.push(calibrated);
     library(cfg, robot.as_deref(), &mut rows);
     machine(cfg, &mut rows);
     ros2(cfg, &mut rows);
@@ -439,7 +442,7 @@ pub fn rate_verdict(frames: u64, elapsed_s: f64, want_hz: u32) -> (Status, f64) 
     (status, got)
 }
 
-fn sound(cfg: &Config, opts: &DoctorOptions, rows: &mut Vec<Row>) {
+fn sound(cfg: &Config, opts: &DoctorOptions, floor: Option<[f64; 2]>, rows: &mut Vec<Row>) {
     let device = match &cfg.ears.source {
         EarsSource::Cpal(d) => d.clone(),
         other => {
@@ -561,11 +564,17 @@ fn sound(cfg: &Config, opts: &DoctorOptions, rows: &mut Vec<Row>) {
             "the reader fell behind: a loaded machine, or a device faster than its rate"
         },
     ));
-    listen_levels(cfg, rate, &all, rows);
+    listen_levels(cfg, rate, &all, floor, rows);
 }
 
 /// The band's levels over what was heard, against the calibration's noise floor.
-fn listen_levels(cfg: &Config, rate: u32, pcm: &[f32], rows: &mut Vec<Row>) {
+fn listen_levels(
+    cfg: &Config,
+    rate: u32,
+    pcm: &[f32],
+    floor: Option<[f64; 2]>,
+    rows: &mut Vec<Row>,
+) {
     let band = cfg.ears.band_hz;
     let Ok(mut cues) = crate::core::hearing::cues::CueMeter::new(
         rate,
@@ -594,13 +603,6 @@ fn listen_levels(cfg: &Config, rate: u32, pcm: &[f32], rows: &mut Vec<Row>) {
         return;
     }
     let (l, r) = (l / f64::from(n), r / f64::from(n));
-    let floor = cfg
-        .ears
-        .calibration
-        .as_deref()
-        .and_then(|p| std::fs::read_to_string(p).ok())
-        .and_then(|t| toml::from_str::<crate::store::calibration::Calibration>(&t).ok())
-        .map(|c| c.noise_floor_db);
     let seen = format!(
         "band {:.0}..{:.0} Hz: left {l:.1} dB, right {r:.1} dB",
         band.0, band.1
@@ -631,7 +633,9 @@ fn listen_levels(cfg: &Config, rate: u32, pcm: &[f32], rows: &mut Vec<Row>) {
 
 // ---- calibration, library, machine, ROS 2 ------------------------------------------------
 
-fn calibration(cfg: &Config, rows: &mut Vec<Row>) {
+/// The calibration's row, and the profile's noise floor when it loads for this device,
+/// rate and signal.
+fn calibration(cfg: &Config) -> (Row, Option<[f64; 2]>) {
     let Some(path) = &cfg.ears.calibration else {
         let (status, seen) = match (&cfg.ears.source, cfg.ears.ref_db) {
             (EarsSource::Cpal(_), Some(db)) => (
@@ -640,18 +644,13 @@ fn calibration(cfg: &Config, rows: &mut Vec<Row>) {
             ),
             _ => (Status::Ok, "none needed (simulated ears)".to_string()),
         };
-        rows.push(row(
-            "calibration",
-            status,
-            seen,
-            if status == Status::Ok {
-                ""
-            } else {
-                "calibrate the ears (`earshot calibrate`): the gains, wiring and levels are \
-                 the robot's own"
-            },
-        ));
-        return;
+        let fix = if status == Status::Ok {
+            ""
+        } else {
+            "calibrate the ears (`earshot calibrate`): the gains, wiring and levels are the \
+             robot's own"
+        };
+        return (row("calibration", status, seen, fix), None);
     };
     let device = crate::config::settings::ears_device(cfg);
     match crate::store::calibration::Calibration::load_for(
@@ -663,7 +662,7 @@ fn calibration(cfg: &Config, rows: &mut Vec<Row>) {
         Ok(c) => {
             let days = crate::store::unix_now().saturating_sub(c.created_unix_s) / 86_400;
             let weak = c.fit_r2 < 0.8;
-            rows.push(row(
+            let r = row(
                 "calibration",
                 if weak { Status::Warn } else { Status::Ok },
                 format!(
@@ -685,14 +684,18 @@ fn calibration(cfg: &Config, rows: &mut Vec<Row>) {
                 } else {
                     ""
                 },
-            ));
+            );
+            (r, Some(c.noise_floor_db))
         }
-        Err(e) => rows.push(row(
-            "calibration",
-            Status::Fail,
-            format!("{:#}", anyhow::Error::from(e)),
-            "`earshot calibrate` on the robot, with the leader 1.5 m ahead (docs/robot.md)",
-        )),
+        Err(e) => (
+            row(
+                "calibration",
+                Status::Fail,
+                format!("{:#}", anyhow::Error::from(e)),
+                "`earshot calibrate` on the robot, with the leader 1.5 m ahead (docs/robot.md)",
+            ),
+            None,
+        ),
     }
 }
 
