@@ -80,9 +80,9 @@ struct Rig {
     device: String,
     rate: u32,
     tick: Duration,
-    /// While set, every tick's cues are heard too, with the robot's yaw.
-    cue_meter: Option<crate::core::hearing::cues::CueMeter>,
-    cue_log: Vec<(f64, crate::core::hearing::cues::TickCues)>,
+    /// While set, every tick's cues are logged too, with the robot's yaw.
+    log_cues: bool,
+    cue_log: Vec<(f64, earshot_ears::TickCues)>,
 }
 
 /// Passes samples through, keeping the largest |sample| seen: clipping makes every level
@@ -137,7 +137,7 @@ impl Rig {
         while let Event::Tick { .. } = ticker.next().await {
             bar.inc(1);
             self.client.set_velocity(v, w).await?;
-            self.ears.poll().context("the ears failed")?;
+            let cues = self.ears.poll().context("the ears failed")?.cues;
             let bin = self.ears.meter().bin_hz(1);
             let Some((l, r, _)) = self.ears.meter_mut().take_mean_spectrum() else {
                 continue;
@@ -154,11 +154,8 @@ impl Rig {
             };
             let yaw = self.client.status().robot.pose.yaw_rad;
             out.push((yaw, sum(&l), sum(&r)));
-            if let Some(meter) = &mut self.cue_meter {
-                if self.ears.pcm_gapped() {
-                    meter.restart()?;
-                }
-                self.cue_log.push((yaw, meter.tick(self.ears.pcm())));
+            if self.log_cues {
+                self.cue_log.push((yaw, cues));
             }
         }
         bar.finish_and_clear();
@@ -276,11 +273,10 @@ fn fit_harmonic(pts: &[(f64, f64)]) -> (f64, f64, f64, f64) {
 /// what the levels say of the wiring.
 fn cue_fits(
     wanted: &[crate::core::action::Cue],
-    log: &[(f64, crate::core::hearing::cues::TickCues)],
+    log: &[(f64, earshot_ears::TickCues)],
     yaw0: f64,
     swapped: bool,
 ) -> std::collections::BTreeMap<String, CueFit> {
-    use crate::core::action::Cue;
     wanted
         .iter()
         .map(|&cue| {
@@ -288,12 +284,9 @@ fn cue_fits(
                 .iter()
                 .filter(|(y, _)| (y - yaw0).abs() < 2.0 * std::f64::consts::PI)
                 .filter_map(|(y, t)| {
-                    let v = match cue {
-                        Cue::Subband => Some(t.subband_balance_db),
-                        Cue::Itd => t.itd_s.map(|s| s * 1e3),
-                        Cue::Onset => t.onset_balance_db,
-                    };
-                    v.filter(|v| v.is_finite()).map(|v| (-(y - yaw0), v))
+                    cue.value(t)
+                        .filter(|v| v.is_finite())
+                        .map(|v| (-(y - yaw0), v))
                 })
                 .collect();
             let (_, _, s, r2) = fit_harmonic(&pts);
@@ -419,7 +412,7 @@ async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
         device,
         rate: 48_000,
         tick: cfg.run.tick,
-        cue_meter: None,
+        log_cues: false,
         cue_log: Vec::new(),
     })
 }
@@ -447,7 +440,7 @@ async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
         device: device.clone().unwrap_or_else(|| "default".into()),
         rate,
         tick: cfg.run.tick,
-        cue_meter: None,
+        log_cues: false,
         cue_log: Vec::new(),
     })
 }
@@ -570,22 +563,19 @@ pub async fn calibrate(
     let turn_s = 2.0 * std::f64::consts::PI / TURN_RAD_S + 1.0;
     // The cues the config uses are heard over the turn too, in the band just found.
     if !cfg.ears.cues.is_empty() {
-        let tick_frames = (f64::from(rig.rate) * rig.tick.as_secs_f64()).round() as usize;
-        rig.cue_meter = Some(
-            crate::core::hearing::cues::CueMeter::new(
-                rig.rate,
-                band,
-                crate::core::hearing::cues::EAR_SPACING_M,
-                tick_frames.max(64),
-            )
-            .context("the cue meters")?
-            .only(&cfg.ears.cues),
-        );
-        rig.ears.keep_pcm(true);
+        rig.ears
+            .retune(BandConfig {
+                band_low_hz: band.0,
+                band_high_hz: band.1,
+                ..BandConfig::around(rig.rate, (band.0 + band.1) / 2.0)
+            })
+            .and_then(|()| rig.ears.listen_for(&cfg.ears.cues))
+            .context("the cue meters")?;
+        rig.ears.meter_mut().keep_spectrum_mean(true);
+        rig.log_cues = true;
     }
     let turn = rig.listen(turn_s, band, 0.0, TURN_RAD_S).await?;
-    rig.cue_meter = None;
-    rig.ears.keep_pcm(false);
+    rig.log_cues = false;
     let cue_log = std::mem::take(&mut rig.cue_log);
     rig.listen(1.0, band, 0.0, 0.0).await?;
     let turned = rig.client.status().robot.pose.yaw_rad - yaw0;

@@ -576,11 +576,13 @@ fn listen_levels(
     rows: &mut Vec<Row>,
 ) {
     let band = cfg.ears.band_hz;
-    let Ok(mut cues) = crate::core::hearing::cues::CueMeter::new(
-        rate,
-        band,
-        crate::core::hearing::cues::EAR_SPACING_M,
-        rate as usize / 10,
+    let Ok(mut cues) = earshot_ears::Hearing::new(
+        earshot_ears::BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..earshot_ears::BandConfig::around(rate, (band.0 + band.1) / 2.0)
+        },
+        earshot_ears::EAR_SPACING_M,
     ) else {
         return;
     };

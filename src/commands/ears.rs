@@ -5,7 +5,10 @@ use std::io::IsTerminal;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use earshot_ears::{band::peak_hz, list_input_devices, Capture, CaptureConfig, PcmSource};
+use earshot_ears::{
+    band::peak_hz, list_input_devices, BandConfig, Capture, CaptureConfig, Cue, Ears, PcmSource,
+    READINGS,
+};
 use earshot_sim::{World, WorldConfig};
 use serde::Serialize;
 use tokio::time::Instant;
@@ -118,16 +121,11 @@ pub struct ListenUpdate {
     pub left_db: f64,
     /// Right band level, dB.
     pub right_db: f64,
-    /// Left minus right, dB.
-    pub balance_db: f64,
-    /// The median of the sub-bands' balances, dB.
-    pub subband_balance_db: f64,
-    /// Interaural time difference by GCC-PHAT over the update, ms (positive: left first).
-    pub itd_ms: Option<f64>,
-    /// Level difference after the latest onset (a beacon's burst), dB.
-    pub onset_balance_db: Option<f64>,
-    /// Time difference after the latest onset, ms.
-    pub onset_itd_ms: Option<f64>,
+    /// Every reading of the hearing ([`earshot_ears::READINGS`]) under its field:
+    /// `balance_db`, `subband_balance_db`, `itd_ms` (GCC-PHAT over the update's frames,
+    /// positive: left first), `onset_balance_db`, `onset_itd_ms` (after the latest onset).
+    #[serde(flatten)]
+    pub readings: std::collections::BTreeMap<&'static str, Option<f64>>,
     /// Onsets heard in this update.
     pub onsets: usize,
     /// Strongest frequency in the search range, Hz.
@@ -165,16 +163,18 @@ pub async fn listen(
             (Box::new(world.ears()), Some(world))
         }
     };
-    let mut pcm = pcm;
     let rate = pcm.sample_rate_hz();
     let name = pcm.name();
     // Every cue the controllers could use, over each update's samples (~100 ms).
-    let mut cues = crate::core::hearing::cues::CueMeter::new(
-        rate,
-        band,
-        crate::core::hearing::cues::EAR_SPACING_M,
-        rate as usize / 10,
+    let mut ears = Ears::new(
+        pcm,
+        BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(rate, (band.0 + band.1) / 2.0)
+        },
     )?;
+    ears.listen_for(&Cue::ALL)?;
     let search = (100.0, (f64::from(rate) / 2.0).min(10_000.0));
     if !json {
         crate::errln!(
@@ -191,7 +191,6 @@ pub async fn listen(
     let interrupt = crate::daemon::event::shutdown_signal();
     tokio::pin!(interrupt);
     let mut last_audio = Instant::now();
-    let mut block = Vec::with_capacity(2 * rate as usize);
     loop {
         tokio::select! {
             _ = tick.tick() => {}
@@ -200,25 +199,8 @@ pub async fn listen(
         if end.is_some_and(|e| Instant::now() >= e) {
             break;
         }
-        // What the source has now, at most a second of it.
-        block.clear();
-        while block.len() < 2 * rate as usize {
-            let want = rate as usize - block.len() / 2;
-            let before = block.len();
-            if pcm.pull(want.min(8192), &mut block)? == 0 {
-                break;
-            }
-            // Frames were lost: keep only what came after the last gap, and start afresh.
-            let mut last = None;
-            while let Some(at) = pcm.take_gap() {
-                last = Some(at);
-            }
-            if let Some(at) = last {
-                block.drain(..(before + 2 * at).min(block.len()));
-                cues.restart()?;
-            }
-        }
-        let c = cues.tick(&block);
+        // What the source has now, at most a second of it; the hearing restarts at a gap.
+        let c = ears.poll()?.cues;
         if c.frames == 0 {
             let quiet = last_audio.elapsed();
             if quiet > Duration::from_secs(1) && !json {
@@ -228,42 +210,41 @@ pub async fn listen(
             continue;
         }
         last_audio = Instant::now();
-        let peak = cues.meter().spectrum().and_then(|(sl, sr)| {
+        let peak = ears.meter().spectrum().and_then(|(sl, sr)| {
             let sum: Vec<f32> = sl.iter().zip(sr).map(|(a, b)| a + b).collect();
-            peak_hz(&sum, cues.meter().bin_hz(1), search.0, search.1)
+            peak_hz(&sum, ears.meter().bin_hz(1), search.0, search.1)
         });
         let u = ListenUpdate {
             t: t0.elapsed().as_secs_f64(),
             left_db: c.left_db,
             right_db: c.right_db,
-            balance_db: c.balance_db,
-            subband_balance_db: c.subband_balance_db,
-            itd_ms: c.itd_s.map(|s| s * 1e3),
-            onset_balance_db: c.onset_balance_db,
-            onset_itd_ms: c.onset_itd_s.map(|s| s * 1e3),
+            readings: READINGS.iter().map(|r| (r.field, (r.get)(&c))).collect(),
             onsets: c.onsets,
             peak_hz: peak,
             frames: c.frames,
-            overruns: pcm.overruns(),
+            overruns: ears.overruns(),
         };
         if json {
             crate::outln!("{}", serde_json::to_string(&u)?)?;
         } else {
-            let opt = |v: Option<f64>, unit: &str| {
-                v.map_or_else(|| format!("    - {unit}"), |v| format!("{v:+5.2} {unit}"))
-            };
+            let readings: Vec<String> = READINGS
+                .iter()
+                .map(|r| {
+                    let (label, unit) = r.label.split_once(' ').unwrap_or((r.label, ""));
+                    match u.readings.get(r.field).copied().flatten() {
+                        Some(v) => format!("{label} {v:+5.2} {unit}"),
+                        None => format!("{label}     - {unit}"),
+                    }
+                })
+                .collect();
             let line = format!(
-                "t {:6.1} s  L {:6.1} dB {}  R {:6.1} dB {}  bal {:+5.1} dB  sub {:+5.1} dB  itd {}  onset {} {}  peak {}  overruns {}",
+                "t {:6.1} s  L {:6.1} dB {}  R {:6.1} dB {}  {}  peak {}  overruns {}",
                 u.t,
                 u.left_db,
                 bar(u.left_db, -90.0),
                 u.right_db,
                 bar(u.right_db, -90.0),
-                u.balance_db,
-                u.subband_balance_db,
-                opt(u.itd_ms, "ms"),
-                opt(u.onset_balance_db, "dB"),
-                opt(u.onset_itd_ms, "ms"),
+                readings.join("  "),
                 u.peak_hz
                     .map(|p| format!("{p:7.1} Hz"))
                     .unwrap_or_else(|| "      - Hz".into()),

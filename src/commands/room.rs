@@ -9,8 +9,10 @@ use anyhow::Result;
 use earshot_base::Pose2;
 use earshot_sim::{AcousticConfig, Acoustics, RoomConfig, Signal};
 
-pub use crate::core::hearing::cues::{median, CueMeter, TickCues};
+pub use earshot_ears::{median, TickCues};
+use earshot_ears::{BandConfig, Cue, Hearing, READINGS};
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 /// The control tick the cues are judged on, s.
 pub const TICK_S: f64 = 0.1;
@@ -61,7 +63,15 @@ pub fn hear(
     let fs = acoustics.sample_rate_hz;
     let band = acoustics.signal.band_hz(acoustics.tone_hz);
     let tick = (TICK_S * f64::from(fs)).round() as usize;
-    let mut cues = CueMeter::new(fs, band, acoustics.ear_spacing_m, tick)?;
+    let mut cues = Hearing::new(
+        BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(fs, (band.0 + band.1) / 2.0)
+        },
+        acoustics.ear_spacing_m,
+    )?;
+    cues.listen_for(&Cue::ALL)?;
     let mut world = Acoustics::new(acoustics.clone());
     let lp = Pose2 {
         x_m: leader.0,
@@ -96,31 +106,16 @@ pub struct BearingRow {
     pub left_db: f64,
     /// Median right band level, dB.
     pub right_db: f64,
-    /// Median balance (left − right), dB.
-    pub balance_db: f64,
-    /// Median sub-band balance, dB.
-    pub subband_balance_db: f64,
-    /// Median whole-tick GCC-PHAT ITD, ms.
-    pub itd_ms: Option<f64>,
-    /// Median onset balance, dB.
-    pub onset_balance_db: Option<f64>,
-    /// Median onset ITD, ms.
-    pub onset_itd_ms: Option<f64>,
     /// Onsets heard per tick.
     pub onsets_per_tick: f64,
     /// Share of ticks whose default cue — the band balance the controllers hear — points
     /// to the leader's side; null at 0°.
     pub right_sign_share: Option<f64>,
-    /// The same share for each cue.
-    pub balance_sign_share: Option<f64>,
-    /// Sub-band balance.
-    pub subband_sign_share: Option<f64>,
-    /// Whole-tick ITD.
-    pub itd_sign_share: Option<f64>,
-    /// Onset balance.
-    pub onset_balance_sign_share: Option<f64>,
-    /// Onset ITD.
-    pub onset_itd_sign_share: Option<f64>,
+    /// Every reading of the hearing ([`READINGS`]): its median over the ticks under its
+    /// field (`balance_db`, `itd_ms`, …), and the share of ticks pointing to the leader's
+    /// side under its share's field (`itd_sign_share`, …; null at 0°).
+    #[serde(flatten)]
+    pub readings: BTreeMap<&'static str, Option<f64>>,
     /// Ticks heard.
     pub ticks: usize,
 }
@@ -146,7 +141,11 @@ pub fn summarize(opts: &RoomOptions, bearing_deg: f64, ticks: &[TickCues]) -> Be
         let v: Vec<f64> = ticks.iter().filter_map(f).collect();
         (!v.is_empty()).then(|| median(v.into_iter()))
     };
-    let balance_share = share(bearing_deg, ticks.iter().map(|t| Some(t.balance_db)));
+    let mut readings = BTreeMap::new();
+    for r in READINGS {
+        readings.insert(r.field, med(&|t| (r.get)(t)));
+        readings.insert(r.share_field, share(bearing_deg, ticks.iter().map(r.get)));
+    }
     BearingRow {
         room: opts.room_name.clone(),
         signal: opts.signal_name.clone(),
@@ -159,23 +158,18 @@ pub fn summarize(opts: &RoomOptions, bearing_deg: f64, ticks: &[TickCues]) -> Be
         distance_m: opts.distance_m,
         left_db: med(&|t| Some(t.left_db)).unwrap_or(f64::NAN),
         right_db: med(&|t| Some(t.right_db)).unwrap_or(f64::NAN),
-        balance_db: med(&|t| Some(t.balance_db)).unwrap_or(f64::NAN),
-        subband_balance_db: med(&|t| Some(t.subband_balance_db)).unwrap_or(f64::NAN),
-        itd_ms: med(&|t| t.itd_s).map(|s| s * 1e3),
-        onset_balance_db: med(&|t| t.onset_balance_db),
-        onset_itd_ms: med(&|t| t.onset_itd_s).map(|s| s * 1e3),
         onsets_per_tick: ticks.iter().map(|t| t.onsets).sum::<usize>() as f64
             / ticks.len().max(1) as f64,
-        right_sign_share: balance_share,
-        balance_sign_share: balance_share,
-        subband_sign_share: share(
-            bearing_deg,
-            ticks.iter().map(|t| Some(t.subband_balance_db)),
-        ),
-        itd_sign_share: share(bearing_deg, ticks.iter().map(|t| t.itd_s)),
-        onset_balance_sign_share: share(bearing_deg, ticks.iter().map(|t| t.onset_balance_db)),
-        onset_itd_sign_share: share(bearing_deg, ticks.iter().map(|t| t.onset_itd_s)),
+        right_sign_share: share(bearing_deg, ticks.iter().map(|t| Some(t.balance_db))),
+        readings,
         ticks: ticks.len(),
+    }
+}
+
+impl BearingRow {
+    /// A reading's median or share by its field (`itd_ms`, `itd_sign_share`).
+    pub fn reading(&self, field: &str) -> Option<f64> {
+        self.readings.get(field).copied().flatten()
     }
 }
 
@@ -197,10 +191,18 @@ pub fn room(opts: &RoomOptions) -> Result<()> {
             opts.distance_m,
             opts.seconds
         )?;
+        let labels: Vec<String> = READINGS.iter().map(|r| format!("{:>8}", r.label)).collect();
+        let shares: Vec<String> = READINGS
+            .iter()
+            .map(|r| format!("{:>8}", r.label.split(' ').next().unwrap_or("")))
+            .collect();
         crate::outln!(
-            "{:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} | right-sign share: {:>5} {:>5} {:>5} {:>5} {:>5}",
-            "bearing", "left dB", "right dB", "bal dB", "sub dB", "itd ms", "on dB", "on ms",
-            "bal", "sub", "itd", "on dB", "on ms"
+            "{:>8} {:>8} {:>8} {} | right-sign share: {}",
+            "bearing",
+            "left dB",
+            "right dB",
+            labels.join(" "),
+            shares.join(" ")
         )?;
     }
     if let Some(path) = &opts.plot {
@@ -213,21 +215,22 @@ pub fn room(opts: &RoomOptions) -> Result<()> {
         if opts.json {
             crate::outln!("{}", serde_json::to_string(&row)?)?;
         } else {
+            let values: Vec<String> = READINGS
+                .iter()
+                .map(|r| format!("{:>8}", fmt_opt(row.reading(r.field), r.digits)))
+                .collect();
+            let shares: Vec<String> = READINGS
+                .iter()
+                .map(|r| format!("{:>8}", fmt_opt(row.reading(r.share_field), 2)))
+                .collect();
             crate::outln!(
-                "{:>8.1} {:>8.1} {:>8.1} {:>8.2} {:>8.2} {:>8} {:>8} {:>8} | {:>23} {:>5} {:>5} {:>5} {:>5}",
+                "{:>8.1} {:>8.1} {:>8.1} {} | {:>17} {}",
                 b,
                 row.left_db,
                 row.right_db,
-                row.balance_db,
-                row.subband_balance_db,
-                fmt_opt(row.itd_ms, 3),
-                fmt_opt(row.onset_balance_db, 2),
-                fmt_opt(row.onset_itd_ms, 3),
-                fmt_opt(row.balance_sign_share, 2),
-                fmt_opt(row.subband_sign_share, 2),
-                fmt_opt(row.itd_sign_share, 2),
-                fmt_opt(row.onset_balance_sign_share, 2),
-                fmt_opt(row.onset_itd_sign_share, 2),
+                values.join(" "),
+                "",
+                shares.join(" ")
             )?;
         }
     }
@@ -423,17 +426,16 @@ mod tests {
             };
             let row = summarize(&opts, b, &ticks);
             // Onset cues start with the first onset; the first tick may precede it.
-            for (name, s) in [
-                ("balance", row.balance_sign_share),
-                ("sub-band", row.subband_sign_share),
-                ("itd", row.itd_sign_share),
-            ] {
-                assert_eq!(s, Some(1.0), "{name} at {b}°: {row:?}");
+            for name in ["balance_sign_share", "subband_sign_share", "itd_sign_share"] {
+                assert_eq!(row.reading(name), Some(1.0), "{name} at {b}°: {row:?}");
             }
-            assert!(row.onset_itd_sign_share.unwrap() >= 0.9, "{row:?}");
+            assert!(
+                row.reading("onset_itd_sign_share").unwrap() >= 0.9,
+                "{row:?}"
+            );
             // ITD against the far-field closed form d·sin(θ)/c.
             let want = 0.3 * b.to_radians().sin() / 343.0 * 1e3;
-            let got = row.itd_ms.unwrap();
+            let got = row.reading("itd_ms").unwrap();
             assert!(
                 (got - want).abs() < 0.05,
                 "{b}°: ITD {got} ms, d·sinθ/c {want} ms"

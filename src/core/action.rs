@@ -62,45 +62,9 @@ impl Action {
     }
 }
 
-/// A direction cue the hearing can give the controllers beside the paper's ML, MR
-/// (`[ears] cues`). Each is carried on [0, 1]: 0.5 balanced, above it the leader to the left.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Cue {
-    /// The median over sub-bands of each sub-band's balance, 0.5 + dB/(2·span).
-    Subband,
-    /// The interaural time difference by GCC-PHAT over the tick, 0.5 + ITD/(2·max ITD).
-    Itd,
-    /// The level difference in the first milliseconds after a pulse's onset (the
-    /// precedence effect; a pulsed beacon only), 0.5 + dB/(2·span).
-    Onset,
-}
-
-impl Cue {
-    /// Every cue, in the order the names list them.
-    pub const ALL: [Cue; 3] = [Cue::Subband, Cue::Itd, Cue::Onset];
-
-    /// Its name, as in config files and controller files.
-    pub fn name(self) -> &'static str {
-        match self {
-            Cue::Subband => "subband",
-            Cue::Itd => "itd",
-            Cue::Onset => "onset",
-        }
-    }
-}
-
-impl std::str::FromStr for Cue {
-    type Err = String;
-
-    /// The cue by name, as flags give it.
-    fn from_str(s: &str) -> Result<Cue, String> {
-        Cue::ALL
-            .into_iter()
-            .find(|c| c.name() == s)
-            .ok_or_else(|| format!("unknown cue {s:?}: subband, itd or onset"))
-    }
-}
+/// A direction cue the hearing can give the controllers beside ML, MR: it lives in the
+/// hearing front end, which computes it (`earshot_ears::hearing`).
+pub use earshot_ears::Cue;
 
 /// Most direction cues a tick carries beside ML, MR (each cue once).
 pub const MAX_CUES: usize = Cue::ALL.len();

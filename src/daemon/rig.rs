@@ -349,7 +349,7 @@ fn simulated_loop(
     // reverberant field.
     let level_at = move |r: f64| norm.level(acoustics.level_ahead_db(r));
     let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
-    assemble(lcfg, ocfg, ears, norm, client, clock).hear_cues(&settings.config.ears.cues, band)
+    assemble(lcfg, ocfg, ears, norm, client, clock).hear_cues(&settings.config.ears.cues)
 }
 
 fn assemble(
@@ -387,8 +387,7 @@ pub async fn hardware(settings: &Settings) -> Result<(Runtime, Option<PtyServer>
     let base = connect_base(&cfg.base, &cfg.emulator).await?;
     let pty = base.emulator.map(|(_, pty)| pty);
     Ok((
-        assemble(lcfg, ocfg, ears, norm, base.client, Clock::Real)
-            .hear_cues(&cfg.ears.cues, settings.band_hz)?,
+        assemble(lcfg, ocfg, ears, norm, base.client, Clock::Real).hear_cues(&cfg.ears.cues)?,
         pty,
     ))
 }

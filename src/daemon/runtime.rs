@@ -15,7 +15,6 @@ use super::event::{Event, Stop, Teleop, Ticker};
 use super::trainer::{Policy, Trainer};
 use crate::core::action::{Action, Cue, Sense};
 use crate::core::control::{Controller, SpeedGovernor};
-use crate::core::hearing::cues::{CueMeter, EAR_SPACING_M};
 use crate::core::hearing::earwatch::{EarWatch, EarWatchConfig};
 use crate::core::hearing::inaudible::{Change, Hearing, HearingConfig};
 use crate::core::hearing::Normalizer;
@@ -102,7 +101,8 @@ pub struct Runtime {
     /// SIPs the sink has been told of.
     odometry_sips: u64,
     /// The cue meters and the cues they give, when `[ears] cues` asks for any.
-    cue_tap: Option<(CueMeter, Vec<Cue>)>,
+    /// The direction cues the controllers take beside ML, MR, in their order.
+    cues: Vec<Cue>,
     client: Client,
     controller: Box<dyn Controller>,
     observer: Observer,
@@ -164,7 +164,7 @@ impl Runtime {
             cfg,
             ears,
             normalizer,
-            cue_tap: None,
+            cues: Vec::new(),
             odometry_sink: None,
             odometry_sips: 0,
             client,
@@ -204,23 +204,13 @@ impl Runtime {
         self
     }
 
-    /// Hears `cues` beside the band levels every tick, in `band_hz`, and gives them to the
-    /// controllers and the memory (none: the paper's ML, MR alone, as before).
-    pub fn hear_cues(mut self, cues: &[Cue], band_hz: (f64, f64)) -> Result<Self> {
-        if cues.is_empty() {
-            self.cue_tap = None;
-            self.ears.keep_pcm(false);
-            self.ear_watch.set_cues(&[]);
-            return Ok(self);
-        }
-        let rate = self.ears.meter().config().sample_rate_hz;
-        let tick_frames = (f64::from(rate) * self.cfg.tick.as_secs_f64()).round() as usize;
-        let meter = CueMeter::new(rate, band_hz, EAR_SPACING_M, tick_frames.max(64))
-            .context("the cue meters")?
-            .only(cues);
-        self.ears.keep_pcm(true);
+    /// Hears `cues` beside the band levels every tick and gives them to the controllers
+    /// and the memory (none: the paper's ML, MR alone, as before). The ears' own front end
+    /// computes them from the frames the levels come from.
+    pub fn hear_cues(mut self, cues: &[Cue]) -> Result<Self> {
+        self.ears.listen_for(cues).context("the cue meters")?;
         self.ear_watch.set_cues(cues);
-        self.cue_tap = Some((meter, cues.to_vec()));
+        self.cues = cues.to_vec();
         Ok(self)
     }
 
@@ -657,15 +647,11 @@ impl Runtime {
                 sink(status.robot.pose, status.sessions);
             }
         }
-        let frames = self.ears.poll().context("the ears failed")?;
-        let mut sense = self.normalizer.sense(frames);
-        if let Some((meter, wanted)) = &mut self.cue_tap {
-            if self.ears.pcm_gapped() {
-                meter.restart()?;
-            }
-            let tick = meter.tick(self.ears.pcm());
-            if let Some(s) = &mut sense {
-                s.cues = self.normalizer.cues(&tick, wanted);
+        let heard = self.ears.poll().context("the ears failed")?;
+        let mut sense = self.normalizer.sense(heard.frames);
+        if let Some(s) = &mut sense {
+            if !self.cues.is_empty() {
+                s.cues = self.normalizer.cues(&heard.cues, &self.cues);
             }
         }
         self.handle(Event::Ears(sense)).await?;

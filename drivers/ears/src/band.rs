@@ -135,6 +135,14 @@ pub struct BandMeter {
     sum_spectrum: bool,
     /// Frames in the channels' `spectrum_sum`.
     summed: usize,
+    /// Sum conj(L)·R per bin over frames, for a time difference from the same FFTs.
+    cross: bool,
+    /// The left channel's complex spectrum of the frame in progress.
+    left_spec: Vec<Complex<f32>>,
+    /// conj(L)·R summed since the last [`BandMeter::take_cross_spectrum`].
+    cross_sum: Vec<Complex<f64>>,
+    /// Frames in `cross_sum`.
+    crossed: usize,
 }
 
 impl BandMeter {
@@ -187,6 +195,10 @@ impl BandMeter {
             keep_spectrum: false,
             sum_spectrum: false,
             summed: 0,
+            cross: false,
+            left_spec: Vec::new(),
+            cross_sum: Vec::new(),
+            crossed: 0,
             cfg,
         })
     }
@@ -213,6 +225,36 @@ impl BandMeter {
     pub fn keep_spectrum_mean(&mut self, on: bool) {
         self.keep_spectrum |= on;
         self.sum_spectrum = on;
+    }
+
+    /// Sum every frame's cross-spectrum conj(L)·R (unscaled, windowed) for
+    /// [`BandMeter::take_cross_spectrum`]: the interaural time difference then comes from
+    /// the FFTs the levels already paid for.
+    pub fn keep_cross_spectrum(&mut self, on: bool) {
+        self.cross = on;
+        let bins = self.cfg.fft_size / 2 + 1;
+        self.left_spec = if on {
+            vec![Complex::default(); bins]
+        } else {
+            Vec::new()
+        };
+        self.cross_sum = if on {
+            vec![Complex::default(); bins]
+        } else {
+            Vec::new()
+        };
+        self.crossed = 0;
+    }
+
+    /// The cross-spectrum conj(L)·R summed over the frames since the last call (bin k at
+    /// k·fs/N Hz), with how many frames it sums; `None` when none came or it is not kept.
+    /// The next sum starts empty.
+    pub fn take_cross_spectrum(&mut self) -> Option<(&[Complex<f64>], usize)> {
+        let n = std::mem::take(&mut self.crossed);
+        if !self.cross || n == 0 {
+            return None;
+        }
+        Some((&self.cross_sum[..], n))
     }
 
     /// The last frame's one-sided power spectrum per channel (mean-square per bin), when
@@ -271,7 +313,26 @@ impl BandMeter {
             self.samples += take as u64;
             if self.len == n {
                 let left = self.channel_power(0);
+                if self.cross {
+                    self.left_spec.copy_from_slice(&self.output);
+                }
                 let right = self.channel_power(1);
+                if self.cross {
+                    if self.crossed == 0 {
+                        self.cross_sum.fill(Complex::default());
+                    }
+                    for ((acc, l), r) in self
+                        .cross_sum
+                        .iter_mut()
+                        .zip(&self.left_spec)
+                        .zip(&self.output)
+                    {
+                        let g = l.conj() * r;
+                        acc.re += f64::from(g.re);
+                        acc.im += f64::from(g.im);
+                    }
+                    self.crossed += 1;
+                }
                 if self.sum_spectrum {
                     self.summed += 1;
                 }

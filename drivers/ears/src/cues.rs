@@ -21,92 +21,53 @@ use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 use crate::band::power_db;
 use crate::error::EarsError;
 
-/// The interaural time difference of two equal-length segments, by GCC-PHAT over a band.
-pub struct GccPhat {
+/// The whitened correlation's peak from a cross-spectrum conj(L)·R of `n` points (bins
+/// 0..=n/2): the part of GCC-PHAT after the forward FFTs, shared by a segment's
+/// ([`GccPhat`]) and a tick's frames' summed cross-spectrum ([`CrossItd`]).
+struct PhatPeak {
     n: usize,
-    fwd: Arc<dyn RealToComplex<f32>>,
     inv: Arc<dyn ComplexToReal<f32>>,
     bins: (usize, usize),
     max_lag: usize,
     fs: f64,
-    a: Vec<f32>,
-    b: Vec<f32>,
-    sa: Vec<Complex<f32>>,
-    sb: Vec<Complex<f32>>,
+    spec: Vec<Complex<f32>>,
     corr: Vec<f32>,
 }
 
-/// What GCC-PHAT found.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Itd {
-    /// The right ear's lag behind the left, s (positive: the source is to the left).
-    pub itd_s: f64,
-    /// Height of the whitened correlation peak, 0…1 (1: one clean path).
-    pub peak: f64,
-}
-
-impl GccPhat {
-    /// For segments up to `len` samples at `sample_rate_hz`, over `band_hz`, searching lags
-    /// up to `max_lag_s`.
-    pub fn new(
-        len: usize,
-        sample_rate_hz: u32,
-        band_hz: (f64, f64),
-        max_lag_s: f64,
-    ) -> Result<Self, EarsError> {
-        let fs = f64::from(sample_rate_hz);
-        let max_lag = (max_lag_s * fs).ceil() as usize;
-        if len < 8 || !(band_hz.0 >= 0.0 && band_hz.0 < band_hz.1 && band_hz.1 <= fs / 2.0) {
-            return Err(EarsError::Config(format!(
-                "GCC-PHAT needs a segment of at least 8 samples and a band inside 0..{} Hz \
-                 (got {len} samples, {:?} Hz)",
-                fs / 2.0,
-                band_hz
-            )));
-        }
-        // Zero-padded to twice the segment: the correlation is linear, not circular.
-        let n = (2 * len.max(max_lag + 1)).next_power_of_two();
-        let mut planner = RealFftPlanner::<f32>::new();
-        let fwd = planner.plan_fft_forward(n);
-        let inv = planner.plan_fft_inverse(n);
+impl PhatPeak {
+    fn new(n: usize, fs: f64, band_hz: (f64, f64), max_lag: usize) -> Self {
+        let inv = RealFftPlanner::<f32>::new().plan_fft_inverse(n);
         let bin = |hz: f64| ((hz * n as f64 / fs).round() as usize).min(n / 2);
-        Ok(Self {
-            a: fwd.make_input_vec(),
-            b: fwd.make_input_vec(),
-            sa: fwd.make_output_vec(),
-            sb: fwd.make_output_vec(),
+        Self {
+            spec: inv.make_input_vec(),
             corr: inv.make_output_vec(),
             bins: (bin(band_hz.0).max(1), bin(band_hz.1)),
             n,
-            fwd,
             inv,
-            max_lag,
+            max_lag: max_lag.min(n / 2 - 1),
             fs,
-        })
+        }
     }
 
-    /// The ITD of `left` and `right` (the same length, at most the planned one); `None` for
-    /// silence.
-    pub fn itd(&mut self, left: &[f32], right: &[f32]) -> Option<Itd> {
-        let len = left.len().min(right.len()).min(self.n / 2);
-        self.a.fill(0.0);
-        self.b.fill(0.0);
-        self.a[..len].copy_from_slice(&left[..len]);
-        self.b[..len].copy_from_slice(&right[..len]);
-        // Lengths are fixed at construction, so the FFTs cannot fail.
-        let _ = self.fwd.process(&mut self.a, &mut self.sa);
-        let _ = self.fwd.process(&mut self.b, &mut self.sb);
+    /// The lag of the whitened correlation's peak over the band; `None` for silence. A bin
+    /// weaker than `floor` times the band's strongest is whitened as if it were that
+    /// strong (0: full whitening).
+    fn peak(&mut self, cross: impl Iterator<Item = Complex<f32>>, floor: f32) -> Option<Itd> {
         let mut used = 0usize;
-        for (k, (x, y)) in self.sa.iter_mut().zip(&self.sb).enumerate() {
-            if k < self.bins.0 || k > self.bins.1 {
-                *x = Complex::new(0.0, 0.0);
-                continue;
-            }
-            // conj(L)·R peaks at the right ear's lag.
-            let g = x.conj() * y;
-            let m = g.norm();
+        let mut top = 0.0f32;
+        for (k, (x, g)) in self.spec.iter_mut().zip(cross).enumerate() {
+            *x = if k < self.bins.0 || k > self.bins.1 {
+                Complex::new(0.0, 0.0)
+            } else {
+                top = top.max(g.norm());
+                g
+            };
+        }
+        let least = (top * floor).max(1e-30);
+        for x in self.spec.iter_mut() {
+            let m = x.norm();
             if m > 1e-30 {
-                *x = g / m;
+                *x /= m.max(least);
                 used += 1;
             } else {
                 *x = Complex::new(0.0, 0.0);
@@ -115,13 +76,18 @@ impl GccPhat {
         if used == 0 {
             return None;
         }
-        if let Some(dc) = self.sa.first_mut() {
+        self.finish(used)
+    }
+
+    fn finish(&mut self, used: usize) -> Option<Itd> {
+        if let Some(dc) = self.spec.first_mut() {
             dc.im = 0.0;
         }
-        if let Some(ny) = self.sa.last_mut() {
+        if let Some(ny) = self.spec.last_mut() {
             ny.im = 0.0;
         }
-        let _ = self.inv.process(&mut self.sa, &mut self.corr);
+        // Lengths are fixed at construction, so the FFT cannot fail.
+        let _ = self.inv.process(&mut self.spec, &mut self.corr);
         let n = self.n;
         let at = |m: i64| self.corr[m.rem_euclid(n as i64) as usize];
         let lim = self.max_lag as i64;
@@ -139,6 +105,126 @@ impl GccPhat {
             // A single clean path gives 2·used at its lag (both spectrum halves).
             peak: (f64::from(y1) / (2.0 * used as f64)).clamp(0.0, 1.0),
         })
+    }
+}
+
+/// The interaural time difference of two equal-length segments, by GCC-PHAT over a band.
+pub struct GccPhat {
+    n: usize,
+    fwd: Arc<dyn RealToComplex<f32>>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    sa: Vec<Complex<f32>>,
+    sb: Vec<Complex<f32>>,
+    phat: PhatPeak,
+}
+
+/// What GCC-PHAT found.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Itd {
+    /// The right ear's lag behind the left, s (positive: the source is to the left).
+    pub itd_s: f64,
+    /// Height of the whitened correlation peak, 0…1 (1: one clean path).
+    pub peak: f64,
+}
+
+fn check_band(fs: f64, band_hz: (f64, f64)) -> bool {
+    band_hz.0 >= 0.0 && band_hz.0 < band_hz.1 && band_hz.1 <= fs / 2.0
+}
+
+impl GccPhat {
+    /// For segments up to `len` samples at `sample_rate_hz`, over `band_hz`, searching lags
+    /// up to `max_lag_s`.
+    pub fn new(
+        len: usize,
+        sample_rate_hz: u32,
+        band_hz: (f64, f64),
+        max_lag_s: f64,
+    ) -> Result<Self, EarsError> {
+        let fs = f64::from(sample_rate_hz);
+        let max_lag = (max_lag_s * fs).ceil() as usize;
+        if len < 8 || !check_band(fs, band_hz) {
+            return Err(EarsError::Config(format!(
+                "GCC-PHAT needs a segment of at least 8 samples and a band inside 0..{} Hz \
+                 (got {len} samples, {:?} Hz)",
+                fs / 2.0,
+                band_hz
+            )));
+        }
+        // Zero-padded to twice the segment: the correlation is linear, not circular.
+        let n = (2 * len.max(max_lag + 1)).next_power_of_two();
+        let fwd = RealFftPlanner::<f32>::new().plan_fft_forward(n);
+        Ok(Self {
+            a: fwd.make_input_vec(),
+            b: fwd.make_input_vec(),
+            sa: fwd.make_output_vec(),
+            sb: fwd.make_output_vec(),
+            phat: PhatPeak::new(n, fs, band_hz, max_lag),
+            n,
+            fwd,
+        })
+    }
+
+    /// The ITD of `left` and `right` (the same length, at most the planned one); `None` for
+    /// silence.
+    pub fn itd(&mut self, left: &[f32], right: &[f32]) -> Option<Itd> {
+        let len = left.len().min(right.len()).min(self.n / 2);
+        self.a.fill(0.0);
+        self.b.fill(0.0);
+        self.a[..len].copy_from_slice(&left[..len]);
+        self.b[..len].copy_from_slice(&right[..len]);
+        // Lengths are fixed at construction, so the FFTs cannot fail.
+        let _ = self.fwd.process(&mut self.a, &mut self.sa);
+        let _ = self.fwd.process(&mut self.b, &mut self.sb);
+        // conj(L)·R peaks at the right ear's lag.
+        let cross = self.sa.iter().zip(&self.sb).map(|(x, y)| x.conj() * y);
+        self.phat.peak(cross, 0.0)
+    }
+}
+
+/// Bins this far below the band's strongest (in cross-power, 30 dB) are not whitened up to
+/// full weight: full whitening of a frame's Hann-windowed spectrum would give a tone's
+/// empty bins — noise only — the weight of the tone's own, and the lag would be the noise's.
+const CROSS_FLOOR: f32 = 1e-3;
+
+/// GCC-PHAT from a cross-spectrum summed over a band meter's frames
+/// ([`crate::BandMeter::take_cross_spectrum`]): the same whitening, over the FFTs the band
+/// levels already took. Summing before whitening averages the frames' phase (Welch's
+/// estimate of the cross-power spectrum, Knapp & Carter §II), so a tick of several
+/// frames weighs each by its energy. The correlation is circular over the frame, which
+/// is harmless while the lags searched are far below the window (±42 of 2048 samples).
+pub struct CrossItd {
+    phat: PhatPeak,
+}
+
+impl CrossItd {
+    /// For a meter of `fft_size` points at `sample_rate_hz`, over `band_hz`, lags up to
+    /// `max_lag_s`.
+    pub fn new(
+        fft_size: usize,
+        sample_rate_hz: u32,
+        band_hz: (f64, f64),
+        max_lag_s: f64,
+    ) -> Result<Self, EarsError> {
+        let fs = f64::from(sample_rate_hz);
+        let max_lag = (max_lag_s * fs).ceil() as usize;
+        if fft_size < 4 * (max_lag + 1) || !check_band(fs, band_hz) {
+            return Err(EarsError::Config(format!(
+                "a time difference from {fft_size}-point frames needs lags ({max_lag} \
+                 samples) below a quarter of the frame and a band inside 0..{} Hz (got {:?} Hz)",
+                fs / 2.0,
+                band_hz
+            )));
+        }
+        Ok(Self {
+            phat: PhatPeak::new(fft_size, fs, band_hz, max_lag),
+        })
+    }
+
+    /// The ITD of a summed cross-spectrum conj(L)·R (bins 0..=N/2); `None` for silence.
+    pub fn itd(&mut self, cross: &[Complex<f64>]) -> Option<Itd> {
+        let cross = cross.iter().map(|c| Complex::new(c.re as f32, c.im as f32));
+        self.phat.peak(cross, CROSS_FLOOR)
     }
 }
 
@@ -383,6 +469,44 @@ mod tests {
         let back = g.itd(&r, &l).unwrap();
         assert!((back.itd_s * 48_000.0 + 17.0).abs() < 0.2, "{back:?}");
         assert!(g.itd(&[0.0; 2000], &[0.0; 2000]).is_none());
+    }
+
+    /// The frames' summed cross-spectrum gives the delay a whole segment's GCC-PHAT
+    /// gives, to a fraction of a sample, echo and sign included: the band meter's FFTs
+    /// serve the time difference as well.
+    #[test]
+    fn frame_cross_spectra_find_the_delay_a_segment_finds() {
+        let x = noise(12_000, 4);
+        for delay in [-23i64, -5, 0, 9, 31] {
+            let at = |i: usize, d: i64| x[(1000 + i as i64 - d) as usize];
+            let l: Vec<f32> = (0..9600).map(|i| at(i, 0)).collect();
+            let r: Vec<f32> = (0..9600)
+                .map(|i| at(i, delay) + 0.5 * at(i, delay + 60))
+                .collect();
+            let mut seg = GccPhat::new(9600, 48_000, (1000.0, 4000.0), 1e-3).unwrap();
+            let whole = seg.itd(&l, &r).unwrap().itd_s * 48_000.0;
+            let mut meter = crate::BandMeter::new(crate::BandConfig {
+                band_low_hz: 1000.0,
+                band_high_hz: 4000.0,
+                ..crate::BandConfig::around(48_000, 2500.0)
+            })
+            .unwrap();
+            meter.keep_cross_spectrum(true);
+            let pcm: Vec<f32> = l.iter().zip(&r).flat_map(|(&a, &b)| [a, b]).collect();
+            let mut frames = Vec::new();
+            meter.process(&pcm, &mut frames);
+            let (cross, n) = meter.take_cross_spectrum().unwrap();
+            assert_eq!(n, frames.len());
+            let mut g = CrossItd::new(2048, 48_000, (1000.0, 4000.0), 1e-3).unwrap();
+            let framed = g.itd(cross).unwrap().itd_s * 48_000.0;
+            assert!((framed - delay as f64).abs() < 0.25, "{delay}: {framed}");
+            assert!(
+                (framed - whole).abs() < 0.25,
+                "{delay}: {framed} vs {whole}"
+            );
+            // Taken: the next sum starts empty.
+            assert!(meter.take_cross_spectrum().is_none());
+        }
     }
 
     #[test]

@@ -3,12 +3,14 @@
 //! - [`band`]: the sans-IO band meter — Hann window, real FFT, band power per ear, smoothing;
 //! - [`cues`]: direction cues that survive a room — GCC-PHAT time differences and the
 //!   precedence effect's onset cues of a pulsed beacon;
+//! - [`hearing`]: the front end — every cue of a tick from one FFT per frame, and the
+//!   [`Cue`] type that names them;
 //! - [`source`]: the PCM seam ([`PcmSource`]), free of any audio backend;
 //! - `capture` (feature `cpal`, on by default): its real side, a cpal input stream into a
 //!   lock-free ring;
 //! - `playback` (feature `cpal`): a cpal output stream fed by a signal generator (the
 //!   leader's beacon);
-//! - [`Ears`]: a source and a meter together, polled once per control tick.
+//! - [`Ears`]: a source and the hearing together, polled once per control tick.
 //!
 //! The crate knows nothing of robots.
 
@@ -17,6 +19,7 @@ pub mod band;
 pub mod capture;
 pub mod cues;
 pub mod error;
+pub mod hearing;
 #[cfg(feature = "cpal")]
 pub mod playback;
 pub mod source;
@@ -29,26 +32,37 @@ pub use capture::{
 /// The audio backend, re-exported so callers pick hosts without a direct dependency.
 #[cfg(feature = "cpal")]
 pub use cpal;
-pub use cues::{GccPhat, Itd, Onset, OnsetConfig, OnsetCues};
+pub use cues::{CrossItd, GccPhat, Itd, Onset, OnsetConfig, OnsetCues};
 pub use error::EarsError;
+pub use hearing::{
+    median, Cue, CueScale, Hearing, Measure, Reading, TickCues, EAR_SPACING_M, READINGS,
+    SPEED_OF_SOUND_M_S,
+};
 #[cfg(feature = "cpal")]
 pub use playback::{list_output_devices, Playback, PlaybackConfig};
 pub use source::PcmSource;
 
-/// A PCM source feeding a band meter: whatever produced the samples, the same FFT path runs.
+/// A PCM source feeding the hearing: whatever produced the samples, the same FFT path runs.
 pub struct Ears {
     source: Box<dyn PcmSource>,
-    meter: BandMeter,
+    hearing: Hearing,
     block: Vec<f32>,
-    frames: Vec<EarFrame>,
     gaps: u64,
-    /// Keep each poll's samples for cues that need the waveform (`None`: not kept).
-    pcm: Option<Vec<f32>>,
-    pcm_gapped: bool,
+}
+
+/// What one poll heard: the band meter's frames and the tick's cues from them.
+#[derive(Debug, Clone, Copy)]
+pub struct Heard<'a> {
+    /// The frames, oldest first (none: the source had too little).
+    pub frames: &'a [EarFrame],
+    /// Every cue of the poll's samples ([`Hearing::listen_for`] says which beyond the
+    /// levels and the sub-band balance).
+    pub cues: TickCues,
 }
 
 impl Ears {
-    /// Ears on `source` with `band` (whose rate must be the source's).
+    /// Ears on `source` with `band` (whose rate must be the source's), for earshot's ear
+    /// spacing ([`EAR_SPACING_M`]).
     pub fn new(source: Box<dyn PcmSource>, band: BandConfig) -> Result<Self, EarsError> {
         if band.sample_rate_hz != source.sample_rate_hz() {
             return Err(EarsError::Config(format!(
@@ -60,40 +74,46 @@ impl Ears {
         }
         Ok(Self {
             source,
-            meter: BandMeter::new(band)?,
+            hearing: Hearing::new(band, EAR_SPACING_M)?,
             block: Vec::with_capacity(1 << 15),
-            frames: Vec::new(),
             gaps: 0,
-            pcm: None,
-            pcm_gapped: false,
         })
     }
 
-    /// The meter (for spectra and settings).
+    /// Hears `cues` beside the levels and the sub-band balance from the next poll on.
+    pub fn listen_for(&mut self, cues: &[Cue]) -> Result<(), EarsError> {
+        self.hearing.listen_for(cues)
+    }
+
+    /// Hears in another band from the next poll on (the calibration, once it has found
+    /// the leader's): a fresh front end on the same source, levels and sub-band balance
+    /// only until [`Ears::listen_for`], spectra not kept.
+    pub fn retune(&mut self, band: BandConfig) -> Result<(), EarsError> {
+        if band.sample_rate_hz != self.source.sample_rate_hz() {
+            return Err(EarsError::Config(format!(
+                "band meter set for {} Hz but {} delivers {} Hz",
+                band.sample_rate_hz,
+                self.source.name(),
+                self.source.sample_rate_hz()
+            )));
+        }
+        self.hearing = Hearing::new(band, EAR_SPACING_M)?;
+        Ok(())
+    }
+
+    /// The front end.
+    pub fn hearing(&self) -> &Hearing {
+        &self.hearing
+    }
+
+    /// The band meter (for spectra and settings).
     pub fn meter(&self) -> &BandMeter {
-        &self.meter
+        self.hearing.meter()
     }
 
     /// Mutable meter (to keep spectra).
     pub fn meter_mut(&mut self) -> &mut BandMeter {
-        &mut self.meter
-    }
-
-    /// Keeps every poll's samples (interleaved stereo) for [`Ears::pcm`]: the cues beside
-    /// the band levels (time differences, onsets) need the waveform itself.
-    pub fn keep_pcm(&mut self, on: bool) {
-        self.pcm = on.then(Vec::new);
-    }
-
-    /// The last poll's samples after its latest gap (empty unless [`Ears::keep_pcm`]).
-    pub fn pcm(&self) -> &[f32] {
-        self.pcm.as_deref().unwrap_or(&[])
-    }
-
-    /// The last poll's stream had a gap: whatever follows [`Ears::pcm`] must not join
-    /// audio across it (the samples before the gap were dropped).
-    pub fn pcm_gapped(&self) -> bool {
-        self.pcm_gapped
+        self.hearing.meter_mut()
     }
 
     /// Frames the source lost (its overruns).
@@ -101,7 +121,7 @@ impl Ears {
         self.source.overruns()
     }
 
-    /// Gaps in the stream the meter restarted at.
+    /// Gaps in the stream the hearing restarted at.
     pub fn gaps(&self) -> u64 {
         self.gaps
     }
@@ -111,15 +131,9 @@ impl Ears {
         self.source.name()
     }
 
-    /// Takes what the source has now through the meter, at most one second of audio per
-    /// call (a source faster than real time must not hold up the control loop); returns the
-    /// frames produced (possibly none).
-    pub fn poll(&mut self) -> Result<&[EarFrame], EarsError> {
-        self.frames.clear();
-        self.pcm_gapped = false;
-        if let Some(p) = &mut self.pcm {
-            p.clear();
-        }
+    /// Takes what the source has now through the hearing, at most one second of audio per
+    /// call (a source faster than real time must not hold up the control loop): one tick.
+    pub fn poll(&mut self) -> Result<Heard<'_>, EarsError> {
         let budget = self.source.sample_rate_hz() as usize;
         let mut taken = 0;
         while taken < budget {
@@ -131,25 +145,23 @@ impl Ears {
                 break;
             }
             taken += n;
-            // Frames were lost at each gap: the window restarts there, so no frame spans one.
+            // Frames were lost at each gap: the hearing restarts there, so no frame and no
+            // onset window spans one.
             let mut from = 0;
             while let Some(at) = self.source.take_gap() {
                 let at = (2 * at).clamp(from, self.block.len());
-                self.meter.process(&self.block[from..at], &mut self.frames);
-                self.meter.restart();
+                self.hearing.feed(&self.block[from..at]);
+                self.hearing.restart();
                 self.gaps += 1;
                 from = at;
-                if let Some(p) = &mut self.pcm {
-                    p.clear();
-                    self.pcm_gapped = true;
-                }
             }
-            self.meter.process(&self.block[from..], &mut self.frames);
-            if let Some(p) = &mut self.pcm {
-                p.extend_from_slice(&self.block[from..]);
-            }
+            self.hearing.feed(&self.block[from..]);
         }
-        Ok(&self.frames)
+        let cues = self.hearing.finish();
+        Ok(Heard {
+            frames: self.hearing.frames(),
+            cues,
+        })
     }
 }
 
@@ -208,7 +220,7 @@ mod tests {
             end: 48_000,
         };
         let mut ears = Ears::new(Box::new(src), BandConfig::around(48_000, 2000.0)).unwrap();
-        let frames = ears.poll().unwrap().to_vec();
+        let frames = ears.poll().unwrap().frames.to_vec();
         // A sine of peak 0.5: mean square 0.125, −9.03 dB.
         let want = power_db(0.125);
         let worst = frames
@@ -232,10 +244,10 @@ mod tests {
         assert!(silent > 0.2, "a spliced frame is only {silent} dB off");
     }
 
-    /// Kept samples are the poll's after its latest gap, so a waveform cue never joins
-    /// audio across one; without a gap they are all the poll took.
+    /// A poll's cues come from its own frames (one FFT per frame serves both), and the
+    /// hearing restarts at a reported gap: no frame joins audio across it.
     #[test]
-    fn kept_pcm_starts_after_the_latest_gap() {
+    fn a_polls_cues_are_its_frames_and_restart_at_a_gap() {
         let src = |tell| Gappy {
             next: 0,
             gap: 1000,
@@ -244,19 +256,23 @@ mod tests {
             told: None,
             end: 5000,
         };
-        let mut ears = Ears::new(Box::new(src(true)), BandConfig::around(48_000, 2000.0)).unwrap();
-        assert!(!ears.poll().unwrap().is_empty());
-        assert!(ears.pcm().is_empty(), "not kept unless asked");
-        let mut ears = Ears::new(Box::new(src(true)), BandConfig::around(48_000, 2000.0)).unwrap();
-        ears.keep_pcm(true);
-        ears.poll().unwrap();
-        assert!(ears.pcm_gapped());
-        // 5000 source frames, 300 lost at frame 1000: 4700 pulled, 1000 before the gap.
-        assert_eq!(ears.pcm().len(), 2 * 3700);
-        let mut ears = Ears::new(Box::new(src(false)), BandConfig::around(48_000, 2000.0)).unwrap();
-        ears.keep_pcm(true);
-        ears.poll().unwrap();
-        assert!(!ears.pcm_gapped());
-        assert_eq!(ears.pcm().len(), 2 * 4700);
+        let frames_and_cues = |tell| {
+            let mut ears =
+                Ears::new(Box::new(src(tell)), BandConfig::around(48_000, 2000.0)).unwrap();
+            ears.listen_for(&[Cue::Itd]).unwrap();
+            let heard = ears.poll().unwrap();
+            (heard.frames.to_vec(), heard.cues)
+        };
+        // 4700 frames pulled; with the gap reported the 1000 before it make no frame and
+        // 3700 after it make frames at 2048 and 3072; without, at 2048, 3072 and 4096.
+        for (tell, want) in [(true, 2), (false, 3)] {
+            let (frames, cues) = frames_and_cues(tell);
+            assert_eq!(frames.len(), want, "gap reported: {tell}");
+            assert_eq!(cues.frames, want);
+            let mean = frames.iter().map(|f| f.left).sum::<f64>() / want as f64;
+            assert!((cues.left_db - power_db(mean)).abs() < 1e-9);
+            // The same tone in both ears: no time difference.
+            assert!(cues.itd_s.unwrap().abs() < 1e-5, "{:?}", cues.itd_s);
+        }
     }
 }

@@ -142,7 +142,7 @@ fn overruns_are_gaps_no_frame_spans() {
     let end = Instant::now() + Duration::from_secs(10);
     // Read until the reader has come past a gap (it lies where the ring was full).
     while (ears.gaps() == 0 || frames.len() < 200) && Instant::now() < end {
-        let got = ears.poll().unwrap().to_vec();
+        let got = ears.poll().unwrap().frames.to_vec();
         if got.is_empty() {
             std::thread::sleep(Duration::from_millis(5));
         }

@@ -608,7 +608,7 @@ mod tests {
         let w = world(WorldConfig::default());
         let mut ears = Ears::new(Box::new(w.ears()), BandConfig::around(48_000, 2000.0)).unwrap();
         tokio::time::sleep(std::time::Duration::from_millis(500)).await;
-        let n = ears.poll().unwrap().len();
+        let n = ears.poll().unwrap().frames.len();
         // 0.5 s at 48 kHz: (24000 − 2048)/1024 + 1 frames.
         assert_eq!(n, 22);
         assert!((w.time_s() - 0.5).abs() < 1e-9);

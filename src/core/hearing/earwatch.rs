@@ -94,7 +94,7 @@ impl EarWatch {
     /// The cues the ticks carry, in order: the level differences among them are corrected
     /// with the levels.
     pub fn set_cues(&mut self, cues: &[Cue]) {
-        self.level_cues = cues.iter().map(|c| *c != Cue::Itd).collect();
+        self.level_cues = cues.iter().map(|c| c.is_level_difference()).collect();
     }
 
     /// The corrections applied (left, right), normalized.

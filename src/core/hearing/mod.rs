@@ -1,8 +1,7 @@
-//! Hearing features, after the FFT path and before any controller: the normaliser
-//! (dB → [0, 1]), the online ear-balance watch, the out-of-earshot stand, and every
-//! direction cue per tick (`cues`).
+//! Hearing features, after the front end (`earshot_ears::hearing`, which computes every
+//! cue) and before any controller: the normaliser (dB → [0, 1]), the online ear-balance
+//! watch and the out-of-earshot stand.
 
-pub mod cues;
 pub mod earwatch;
 pub mod inaudible;
 pub mod normalizer;

@@ -1,13 +1,9 @@
 //! The one normaliser: calibrated band levels (dB) onto the [0, 1] scale that
 //! controllers, memories and the observer share.
 
-use earshot_ears::{power_db, EarFrame};
+use earshot_ears::{power_db, CueScale, EarFrame, TickCues, EAR_SPACING_M, SPEED_OF_SOUND_M_S};
 
-use super::cues::{TickCues, EAR_SPACING_M};
 use crate::core::action::{Cue, Cues, Sense};
-
-/// The speed of sound the time-difference cue's scale assumes, m/s (20 °C).
-const SPEED_OF_SOUND_M_S: f64 = 343.0;
 
 /// Maps calibrated band levels (dB) onto the [0, 1] scale controllers and memories share:
 /// n = (dB + gain − ref + span)/span, clamped, with `ref_db` the level that reads 1.
@@ -44,25 +40,15 @@ impl Normalizer {
     }
 
     /// The direction cues `wanted` of a tick, on [0, 1] (0.5 balanced, above: the leader
-    /// to the left), through the same wiring and gains as the levels: a balance in dB maps
-    /// as 0.5 + dB/(2·span), so 2c − 1 is in ML − MR's units; the time difference as
-    /// 0.5 + ITD/(2·max ITD). A cue the tick lacks (no onset heard yet) reads balanced.
+    /// to the left), through the same wiring and gains as the levels ([`Cue::unit`]).
     pub fn cues(&self, tick: &TickCues, wanted: &[Cue]) -> Cues {
-        let sign = if self.swap { -1.0 } else { 1.0 };
-        let gain = self.gain_db.0 - self.gain_db.1;
-        let balance = |db: f64| 0.5 + (sign * db + gain) / (2.0 * self.span_db);
-        let max_itd = EAR_SPACING_M / SPEED_OF_SOUND_M_S;
-        let values: Vec<f32> = wanted
-            .iter()
-            .map(|c| {
-                let v = match c {
-                    Cue::Subband => Some(balance(tick.subband_balance_db)),
-                    Cue::Onset => tick.onset_balance_db.map(balance),
-                    Cue::Itd => tick.itd_s.map(|t| 0.5 + sign * t / (2.0 * max_itd)),
-                };
-                v.filter(|x| x.is_finite()).unwrap_or(0.5).clamp(0.0, 1.0) as f32
-            })
-            .collect();
+        let scale = CueScale {
+            sign: if self.swap { -1.0 } else { 1.0 },
+            gain_db: self.gain_db.0 - self.gain_db.1,
+            span_db: self.span_db,
+            max_itd_s: EAR_SPACING_M / SPEED_OF_SOUND_M_S,
+        };
+        let values: Vec<f32> = wanted.iter().map(|c| c.unit(tick, &scale) as f32).collect();
         Cues::new(&values)
     }
 
