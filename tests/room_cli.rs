@@ -182,3 +182,59 @@ fn the_map_is_a_png_of_the_room_and_counts_the_wrong_side() {
     assert!(m > 300.0 && n / m > 0.1 && n / m < 0.6, "{err}");
     std::fs::remove_file(&path).ok();
 }
+
+/// Issue 25, the baseline: a fan as loud in the band as the leader (here −16.6 dB at 1 m,
+/// 2.5 m to the robot's right, against the wide-noise leader's −20 dB at 3 m) pulls the
+/// level cues its way — the leader at +15° is heard on the fan's side on most ticks — where
+/// without it every tick points to the leader. The fan passes the room as the leader does.
+#[test]
+fn a_fan_as_loud_as_the_leader_pulls_the_level_cues_its_way() {
+    let args = |fan: bool| {
+        let mut a = vec![
+            "room",
+            "--room",
+            "lab",
+            "--robot=5,3.5,0",
+            "--bearings",
+            "15:15:1",
+            "--seconds",
+            "2",
+            "--json",
+        ];
+        if fan {
+            a.extend(["--source", "5,1.0,-16.6,fan"]);
+        }
+        a
+    };
+    let quiet = rows(&args(false));
+    let loud = rows(&args(true));
+    assert_eq!(f(&quiet[0], "balance_sign_share"), 1.0, "{}", quiet[0]);
+    assert!(f(&loud[0], "balance_sign_share") < 0.2, "{}", loud[0]);
+    assert!(f(&loud[0], "subband_sign_share") < 0.2, "{}", loud[0]);
+    // The fan adds power at both ears, more at the right (the nearer, facing it).
+    assert!(f(&loud[0], "right_db") > f(&quiet[0], "right_db") + 1.0);
+}
+
+/// Bad sources exit 2 naming the flag, the value and the range, before any synthesis.
+#[test]
+fn bad_sources_exit_2_naming_the_value() {
+    for (flag, want) in [
+        ("2,1,-20,hum", "fan, voice, radio"),
+        ("0.1,1,-20,fan", "at least 0.25 m from each wall"),
+        ("2,1,90,fan", "-120..=40 dB"),
+        ("2,1,fan", "X,Y,LEVEL_DB,SIGNAL"),
+    ] {
+        let (code, _, err) = earshot(&["room", "--room", "lab", "--source", flag]);
+        assert_eq!(code, 2, "{flag}: {err}");
+        assert!(
+            err.contains("--source") && err.contains(want),
+            "{flag}: {err}"
+        );
+    }
+    let (code, _, err) = earshot(&["room", "--ego-noise-db", "10"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--ego-noise-db") && err.contains("..=0 dB"),
+        "{err}"
+    );
+}

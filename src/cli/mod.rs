@@ -428,6 +428,16 @@ pub struct RoomArgs {
     /// World seed (the ambient noise and the beacon's noise).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Another sound X,Y,LEVEL_DB,SIGNAL, repeatable: at X,Y m in the room (≥ 0.25 m from
+    /// each wall), LEVEL_DB at 1 m, playing fan, voice, radio or a leader's signal; beside
+    /// the config's `[[world.sources]]`.
+    #[arg(long = "source", allow_hyphen_values = true)]
+    pub sources: Vec<String>,
+    /// The follower's own drive, dB at each ear at full wheel speed: the robot stands, but
+    /// is heard as if driving at full speed (default: the config's `[world] ego_noise_db`,
+    /// else silent).
+    #[arg(long, allow_negative_numbers = true)]
+    pub ego_noise_db: Option<f64>,
     /// One JSON object per bearing.
     #[arg(long)]
     pub json: bool,

@@ -114,6 +114,16 @@ fn usage(text: impl Into<String>) -> ConfigError {
     ConfigError::Usage(text.into())
 }
 
+/// A config check's range error, said of the flag that gave the value.
+fn flag_error(flag: &str, e: ConfigError) -> ConfigError {
+    match e {
+        ConfigError::Range { value, allowed, .. } => usage(format!(
+            "{flag}: {value} is out of range; allowed: {allowed}"
+        )),
+        other => other,
+    }
+}
+
 /// The base a base command talks to, from a config file and/or flags (flags win).
 fn base_config(args: &BaseArgs, need_port: bool) -> Result<BaseConfig, ConfigError> {
     let mut cfg = match &args.config {
@@ -770,6 +780,64 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
         r.validate().map_err(|e| usage(format!("the room: {e}")))?;
     }
     acoustics.room = room;
+    // The config's sources in the room's own frame (apply_world_knobs moved them with a
+    // course), then the flags'.
+    acoustics.sources = cfg.world.sources.clone();
+    let mut flagged = Vec::new();
+    for text in &f.sources {
+        let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+        let num = |s: &str| s.parse::<f64>().ok();
+        match parts.as_slice() {
+            [x, y, level, signal] => match (num(x), num(y), num(level)) {
+                (Some(x), Some(y), Some(level_db)) => flagged.push(crate::config::raw::RawSource {
+                    signal: Some((*signal).to_string()),
+                    level_db: Some(level_db),
+                    position_m: Some((x, y)),
+                    ..Default::default()
+                }),
+                _ => {
+                    return Err(usage(format!(
+                        "--source {text}: X,Y,LEVEL_DB must be numbers"
+                    )))
+                }
+            },
+            _ => {
+                return Err(usage(format!(
+                    "--source {text}: expected X,Y,LEVEL_DB,SIGNAL (e.g. 2,3,-20,fan)"
+                )))
+            }
+        }
+    }
+    let raw = crate::config::raw::RawWorld {
+        sources: Some(flagged),
+        ..Default::default()
+    };
+    let extra = crate::config::sources::world_sources(
+        &raw,
+        acoustics.room.as_ref(),
+        acoustics.tone_hz,
+        f.seed.wrapping_add(100),
+        std::path::Path::new("--source"),
+    )
+    .map_err(|e| flag_error("--source", e))?;
+    acoustics.sources.extend(extra);
+    if let Some(db) = f.ego_noise_db {
+        let raw = crate::config::raw::RawWorld {
+            ego_noise_db: Some(db),
+            ..Default::default()
+        };
+        acoustics.ego_noise = crate::config::sources::ego_noise(
+            &raw,
+            acoustics.tone_hz,
+            f.seed,
+            std::path::Path::new("--ego-noise-db"),
+        )
+        .map_err(|e| flag_error("--ego-noise-db", e))?;
+    }
+    // The robot stands: its drive is heard as at full speed.
+    if let Some(e) = &mut acoustics.ego_noise {
+        e.at_speed_m_s = Some(e.full_speed_m_s);
+    }
     // The flag, else the file's `[leader] signal`, else the room-proof wide band.
     let signal_name = f
         .signal

@@ -4,6 +4,7 @@
 
 pub mod raw;
 pub mod settings;
+pub mod sources;
 pub mod validate;
 
 pub use raw::{RawConfig, RawLeader, RawRoom};

@@ -155,6 +155,30 @@ pub struct RawWorld {
     pub estop_pressed: Option<bool>,
     /// The room around the world (absent: the open, anechoic world).
     pub room: Option<RawRoom>,
+    /// Other sounds in the world (`[[world.sources]]`).
+    pub sources: Option<Vec<RawSource>>,
+    /// The follower's own drive at the wheels' full speed, dB (absent: silent).
+    pub ego_noise_db: Option<f64>,
+    /// The ego-noise's spectrum, a source signal's name (default `fan`: pink noise).
+    pub ego_noise_signal: Option<String>,
+}
+
+/// One `[[world.sources]]` table: another sound in the world.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSource {
+    /// `fan`, `voice`, `radio`, or a leader's signal.
+    pub signal: Option<String>,
+    /// Level at 1 m, dB (mean square re full scale, as `source_level_db`).
+    pub level_db: Option<f64>,
+    /// Where it stands, m (in the room's frame: its corner at the origin).
+    pub position_m: Option<(f64, f64)>,
+    /// The path it walks there and back, m (instead of `position_m`).
+    pub path_m: Option<Vec<(f64, f64)>>,
+    /// Its walking speed along `path_m`, m/s.
+    pub speed_m_s: Option<f64>,
+    /// Seed of its signal (default: the world's seed plus its number).
+    pub seed: Option<u64>,
 }
 
 /// The `[world.room]` table: a preset, or a size and a reverberation time.

@@ -152,6 +152,21 @@ pub fn apply_world_knobs(
             }
         }
     }
+    // The sources stand in the room's frame: they move with it.
+    let origin = world_cfg.acoustics.room.map_or((0.0, 0.0), |r| r.origin_m);
+    world_cfg.acoustics.sources = w
+        .sources
+        .iter()
+        .map(|s| earshot_sim::WorldSource {
+            path_m: s
+                .path_m
+                .iter()
+                .map(|&(x, y)| (x + origin.0, y + origin.1))
+                .collect(),
+            ..s.clone()
+        })
+        .collect();
+    world_cfg.acoustics.ego_noise = w.ego_noise;
     if w.ear_gain_db != (0.0, 0.0) {
         world_cfg.acoustics.ear_gain_db = w.ear_gain_db;
     }

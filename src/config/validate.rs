@@ -132,6 +132,11 @@ pub struct SimWorldConfig {
     pub room: Option<earshot_sim::RoomConfig>,
     /// The room's name (a preset's, `custom`, or `anechoic`).
     pub room_name: String,
+    /// Other sounds, in the room's frame (its corner at the origin) until a course is
+    /// placed in it.
+    pub sources: Vec<earshot_sim::WorldSource>,
+    /// The follower's own drive (`None`: silent).
+    pub ego_noise: Option<earshot_sim::EgoNoise>,
 }
 
 /// The validated `[leader]` settings.
@@ -1313,6 +1318,19 @@ impl Config {
                 "dB at 1 m",
             )?,
             estop_pressed: w.estop_pressed.unwrap_or(false),
+            sources: super::sources::world_sources(
+                &w,
+                room.as_ref(),
+                w.tone_hz.unwrap_or(2000.0),
+                w.seed.unwrap_or(1),
+                path,
+            )?,
+            ego_noise: super::sources::ego_noise(
+                &w,
+                w.tone_hz.unwrap_or(2000.0),
+                w.seed.unwrap_or(1),
+                path,
+            )?,
             room,
             room_name,
         };
@@ -1686,6 +1704,61 @@ mod tests {
         );
         let e = err("[ears]\ncues = [\"ild\"]");
         assert!(e.contains("ild") && e.contains("subband"), "{e}");
+    }
+
+    /// Issue 25: `[[world.sources]]` and the ego-noise are read in the room's frame; a bad
+    /// signal, a source at a wall or outside, a level out of range, and a table naming
+    /// neither a position nor a path each name the key, the value and the range.
+    #[test]
+    fn world_sources_are_checked_and_kept() {
+        let room = "[world.room]\npreset = \"lab\"\n";
+        let ok = parse(&format!(
+            "{room}[world]\nego_noise_db = -40\n[[world.sources]]\nsignal = \"fan\"\nlevel_db = -20\nposition_m = [2.0, 1.0]\n[[world.sources]]\nsignal = \"voice\"\nlevel_db = -25\npath_m = [[1.0, 1.0], [8.0, 5.0]]\n"
+        ))
+        .unwrap();
+        let s = &ok.world.sources;
+        assert_eq!(s.len(), 2);
+        assert_eq!(s[0].signal, earshot_sim::Signal::Fan);
+        assert_eq!(s[0].path_m, vec![(2.0, 1.0)]);
+        assert_eq!(s[1].speed_m_s, 1.0, "a path is walked at 1 m/s by default");
+        assert_ne!(s[0].seed, s[1].seed);
+        assert_eq!(ok.world.ego_noise.map(|e| e.level_db), Some(-40.0));
+        let check_err = |text: &str, needles: &[&str]| {
+            let msg = parse(&format!("{room}{text}")).unwrap_err().to_string();
+            for n in needles {
+                assert!(msg.contains(n), "{msg:?} lacks {n:?}");
+            }
+        };
+        let src = |body: &str| format!("[[world.sources]]\n{body}\n");
+        check_err(
+            &src("signal = \"hum\"\nlevel_db = -20\nposition_m = [2, 1]"),
+            &["world.sources", "hum", "fan, voice, radio"],
+        );
+        check_err(
+            &src("level_db = -20\nposition_m = [0.1, 1]"),
+            &["sources[0]", "0.25 m from each wall"],
+        );
+        check_err(
+            &src("level_db = -20\nposition_m = [12, 1]"),
+            &["(12, 1)", "x in 0.25..=9.75 m"],
+        );
+        check_err(
+            &src("level_db = 60\nposition_m = [2, 1]"),
+            &["sources[0].level_db = 60", "-120..=40 dB"],
+        );
+        check_err(&src("level_db = -20"), &["position_m", "exactly one of"]);
+        check_err(
+            &src("level_db = -20\nposition_m = [2, 1]\ncolour = 3"),
+            &["colour"],
+        );
+        check_err(
+            "[world]\nego_noise_db = 5\n",
+            &["world.ego_noise_db", "..=0 dB"],
+        );
+        check_err(
+            "[world]\nego_noise_db = -40\nego_noise_signal = \"hum\"\n",
+            &["world.ego_noise_signal", "fan"],
+        );
     }
 
     #[test]

@@ -72,6 +72,83 @@ pub struct Distractor {
     pub level_db: f64,
 }
 
+/// Another sound in the world — a fan, a voice, a radio, another robot's leader: it passes
+/// through the room exactly as the leader does (images, tail, the ears' directivity), at
+/// the ears' height.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldSource {
+    /// What it plays (unit mean square).
+    pub signal: Signal,
+    /// Its level at 1 m (mean square, dB re full scale), as the leader's `source_level_db`.
+    pub level_db: f64,
+    /// Where it stands (one point) or the path it walks (two or more), m.
+    pub path_m: Vec<(f64, f64)>,
+    /// Its walking speed along the path, m/s (back and forth, end to end).
+    pub speed_m_s: f64,
+    /// Seed of its signal.
+    pub seed: u64,
+}
+
+impl WorldSource {
+    /// Where it is `t_s` after the start: walking the path there and back at its speed.
+    pub fn position(&self, t_s: f64) -> (f64, f64) {
+        let Some(&first) = self.path_m.first() else {
+            return (0.0, 0.0);
+        };
+        let legs: Vec<f64> = self
+            .path_m
+            .windows(2)
+            .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+            .collect();
+        let total: f64 = legs.iter().sum();
+        if total <= 0.0 || self.speed_m_s <= 0.0 {
+            return first;
+        }
+        let mut d = (self.speed_m_s * t_s.max(0.0)).rem_euclid(2.0 * total);
+        if d > total {
+            d = 2.0 * total - d;
+        }
+        for (w, &len) in self.path_m.windows(2).zip(&legs) {
+            if d <= len && len > 0.0 {
+                let k = d / len;
+                return (
+                    w[0].0 + (w[1].0 - w[0].0) * k,
+                    w[0].1 + (w[1].1 - w[0].1) * k,
+                );
+            }
+            d -= len;
+        }
+        *self.path_m.last().unwrap_or(&first)
+    }
+}
+
+/// The follower's own drive heard from its body: near-field, nearly the same at both ears,
+/// its amplitude in proportion to the wheels' mean speed (so silent when the robot stands,
+/// and heard when it turns in place).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EgoNoise {
+    /// Its level at each ear at `full_speed_m_s` (mean square, dB re full scale).
+    pub level_db: f64,
+    /// Its spectrum (a fan's pink noise by default: a motor's and gearbox's broadband
+    /// whirr).
+    pub signal: Signal,
+    /// The wheels' mean speed at which it reads `level_db`, m/s.
+    pub full_speed_m_s: f64,
+    /// The distance between the wheels, m (turning in place turns them at ω·track/2).
+    pub track_m: f64,
+    /// Heard as if the wheels turned at this speed, whatever the robot does (`earshot
+    /// room`, whose robot stands); `None`: the robot's own motion.
+    pub at_speed_m_s: Option<f64>,
+    /// Seed of its signal.
+    pub seed: u64,
+}
+
+/// The part of the ego-noise's power each ear hears on its own (the rest is common to both:
+/// the body carries it to both microphones alike), −13 dB.
+const EGO_OWN_SHARE: f64 = 0.05;
+
 /// The acoustic settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -100,6 +177,10 @@ pub struct AcousticConfig {
     pub signal: Signal,
     /// The room around the world (`None`: anechoic).
     pub room: Option<RoomConfig>,
+    /// Other sounds in the world.
+    pub sources: Vec<WorldSource>,
+    /// The follower's own drive (`None`: silent, the paper's world).
+    pub ego_noise: Option<EgoNoise>,
 }
 
 impl Default for AcousticConfig {
@@ -117,6 +198,8 @@ impl Default for AcousticConfig {
             seed: 1,
             signal: Signal::Tone,
             room: None,
+            sources: Vec::new(),
+            ego_noise: None,
         }
     }
 }
@@ -144,7 +227,7 @@ impl AcousticConfig {
 
     /// Whether the exact phasor path synthesizes this world (no room, the steady tone).
     pub fn is_phasor(&self) -> bool {
-        self.room.is_none() && self.signal == Signal::Tone
+        self.room.is_none() && self.signal == Signal::Tone && self.sources.is_empty()
     }
 }
 
@@ -178,20 +261,27 @@ struct TailState {
     amp: f64,
 }
 
-/// The ring path's state: the leader's signal as played, the tail, scratch.
-struct Propagation {
-    /// What it was built for: rebuilt when the room, signal or rate changes.
-    built_for: (Option<RoomConfig>, Signal, u32),
+/// One sound source on the ring path: the leader (first) or another.
+struct Emitter {
     gen: SignalGen,
     /// The signal as played: `reach` past samples, then the piece being synthesized (f32:
     /// the output's precision, and twice the lanes).
     hist: Vec<f32>,
-    reach: usize,
-    tail: Option<TailState>,
-    /// The leader's images at the piece's start and end.
+    /// Its images at the piece's start and end.
     images: (Vec<Image>, Vec<Image>),
     arrivals: [Vec<(f64, f64)>; 2],
     ends: [Vec<(f64, f64)>; 2],
+}
+
+/// The ring path's state: every source's signal as played, the tail, scratch.
+struct Propagation {
+    /// What it was built for: rebuilt when the room, signal, rate or sources change.
+    built_for: (Option<RoomConfig>, Signal, u32),
+    built_sources: Vec<WorldSource>,
+    /// The leader, then each other source in the config's order.
+    emitters: Vec<Emitter>,
+    reach: usize,
+    tail: Option<TailState>,
     acc: [Vec<f32>; 2],
     /// Arrival-samples dropped because their delay exceeded the history (a leader farther
     /// than the room's reach), counted.
@@ -223,19 +313,26 @@ impl Propagation {
         });
         let pre = tail.as_ref().map_or(0, |t| t.pre);
         let reach = ((reach_m / c * fs).ceil() as usize).max(pre) + 8;
-        let mut p = Self {
-            built_for: (cfg.room, cfg.signal, cfg.sample_rate_hz),
-            gen: SignalGen::new(cfg.signal, cfg.sample_rate_hz, cfg.seed),
+        let emitter = |signal: Signal, seed: u64| Emitter {
+            gen: SignalGen::new(signal, cfg.sample_rate_hz, seed),
             // Silence before the first sample played.
             hist: vec![0.0; reach + CHUNK],
-            reach,
-            tail,
             images: (Vec::new(), Vec::new()),
             arrivals: [Vec::new(), Vec::new()],
             ends: [Vec::new(), Vec::new()],
+        };
+        let mut emitters = vec![emitter(cfg.signal, cfg.seed)];
+        emitters.extend(cfg.sources.iter().map(|s| emitter(s.signal, s.seed)));
+        let mut p = Self {
+            built_for: (cfg.room, cfg.signal, cfg.sample_rate_hz),
+            built_sources: cfg.sources.clone(),
+            emitters,
+            reach,
+            tail,
             acc: [Vec::new(), Vec::new()],
             beyond: 0,
         };
+        let weights = vec![1.0; cfg.sources.len()];
         // Pre-roll: the leader has been playing for a while (the history full, the tail in
         // its steady state) when the world starts — except an impulse, which plays at 0.
         if cfg.signal != Signal::Impulse {
@@ -246,7 +343,7 @@ impl Propagation {
             let mut done = 0;
             while done < roll {
                 let n = CHUNK.min(roll - done);
-                p.play(n, cfg.tone_hz, None);
+                p.play(n, cfg.tone_hz, None, &weights);
                 p.advance(n);
                 done += n;
             }
@@ -254,18 +351,28 @@ impl Propagation {
         p
     }
 
-    /// Plays `n` samples into the history after the past, and runs the tail over them (it
-    /// hears the signal `pre` samples late), adding it to the accumulators at `gains`
-    /// (left, right), or dropping it (the pre-roll).
-    fn play(&mut self, n: usize, tone_hz: f64, gains: Option<(f64, f64)>) {
+    /// Plays `n` samples of every source into its history after the past, and runs the
+    /// tail over them (it hears the signals `pre` samples late; the room is linear, so one
+    /// tail hears their sum, each other source at `weights` — its amplitude over the
+    /// leader's), adding it to the accumulators at `gains` (left, right), or dropping it
+    /// (the pre-roll).
+    fn play(&mut self, n: usize, tone_hz: f64, gains: Option<(f64, f64)>, weights: &[f64]) {
         let r = self.reach;
-        for i in 0..n {
-            self.hist[r + i] = self.gen.next(tone_hz) as f32;
+        for e in &mut self.emitters {
+            for i in 0..n {
+                e.hist[r + i] = e.gen.next(tone_hz) as f32;
+            }
         }
         if let Some(t) = &mut self.tail {
             let [acc_l, acc_r] = &mut self.acc;
+            let (leader, others) = self.emitters.split_at(1);
             for i in 0..n {
-                let (l, rt) = t.tail.run(f64::from(self.hist[r + i - t.pre]));
+                let at = r + i - t.pre;
+                let mut x = f64::from(leader[0].hist[at]);
+                for (e, w) in others.iter().zip(weights) {
+                    x += w * f64::from(e.hist[at]);
+                }
+                let (l, rt) = t.tail.run(x);
                 if let Some((gl, gr)) = gains {
                     acc_l[i] += (gl * l) as f32;
                     acc_r[i] += (gr * rt) as f32;
@@ -276,7 +383,9 @@ impl Propagation {
 
     /// Moves the piece into the past.
     fn advance(&mut self, n: usize) {
-        self.hist.copy_within(n..self.reach + n, 0);
+        for e in &mut self.emitters {
+            e.hist.copy_within(n..self.reach + n, 0);
+        }
     }
 
     /// Adds one arrival to `acc`: the signal read `t0` samples late at the piece's start
@@ -320,10 +429,62 @@ impl Propagation {
     }
 }
 
+/// The ego-noise's generators: one common to both ears, one each ear's own.
+struct EgoState {
+    built_for: EgoNoise,
+    common: SignalGen,
+    own: [SignalGen; 2],
+    /// The amplitude at the end of the last span (each span ramps from it).
+    amp: f64,
+}
+
+impl EgoState {
+    fn new(ego: EgoNoise, sample_rate_hz: u32) -> Self {
+        let gen = |k: u64| SignalGen::new(ego.signal, sample_rate_hz, ego.seed.wrapping_add(k));
+        Self {
+            built_for: ego,
+            common: gen(0),
+            own: [gen(1), gen(2)],
+            amp: 0.0,
+        }
+    }
+
+    /// The wheels' mean speed as the follower moves from `a` to `b` over `span_s`, m/s.
+    fn wheel_speed(ego: &EgoNoise, a: &Pose2, b: &Pose2, span_s: f64) -> f64 {
+        if let Some(v) = ego.at_speed_m_s {
+            return v;
+        }
+        let v = (b.x_m - a.x_m).hypot(b.y_m - a.y_m) / span_s;
+        let w = earshot_base::state::wrap_pi(b.yaw_rad - a.yaw_rad) / span_s;
+        let half = w * ego.track_m / 2.0;
+        // Both wheels' magnitudes: a turn in place turns them at ±ω·track/2.
+        0.5 * ((v - half).abs() + (v + half).abs())
+    }
+
+    /// Adds `frames` of the ego-noise to `block` for a follower moving `a` → `b`.
+    fn add(&mut self, fs: f64, a: &Pose2, b: &Pose2, frames: usize, block: &mut [f32]) {
+        let ego = self.built_for;
+        let speed = Self::wheel_speed(&ego, a, b, frames as f64 / fs);
+        let full = 10f64.powf(ego.level_db / 20.0);
+        let to = full * (speed / ego.full_speed_m_s.max(1e-9)).min(2.0);
+        let from = self.amp;
+        let (c, o) = ((1.0 - EGO_OWN_SHARE).sqrt(), EGO_OWN_SHARE.sqrt());
+        for (i, frame) in block.chunks_exact_mut(2).enumerate() {
+            let amp = from + (to - from) * (i + 1) as f64 / frames as f64;
+            let m = c * self.common.next(0.0);
+            for (ear, gen) in self.own.iter_mut().enumerate() {
+                frame[ear] += (amp * (m + o * gen.next(0.0))) as f32;
+            }
+        }
+        self.amp = to;
+    }
+}
+
 /// Synthesizes what the two ears hear.
 pub struct Acoustics {
     cfg: AcousticConfig,
     prop: Option<Propagation>,
+    ego: Option<EgoState>,
     rng: ChaCha8Rng,
     /// Seconds of audio synthesized so far (the synthesis clock).
     t: f64,
@@ -348,6 +509,7 @@ impl Acoustics {
         Self {
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             prop: None,
+            ego: None,
             cfg,
             t: 0.0,
             frames: 0,
@@ -435,7 +597,8 @@ impl Acoustics {
         }
     }
 
-    /// The ring path over one piece (≤ [`CHUNK`] frames) into `block` (zeroed).
+    /// The ring path over one piece (≤ [`CHUNK`] frames) into `block` (zeroed); the piece
+    /// spans `times` (s since the start), where the other sources stand on their paths.
     #[allow(clippy::too_many_arguments)]
     fn propagate(
         &mut self,
@@ -443,17 +606,31 @@ impl Acoustics {
         leader1: Pose2,
         follower0: Pose2,
         follower1: Pose2,
+        times: (f64, f64),
         frames: usize,
         block: &mut [f32],
     ) {
         let built_for = (self.cfg.room, self.cfg.signal, self.cfg.sample_rate_hz);
-        if self.prop.as_ref().map(|p| p.built_for) != Some(built_for) {
+        let stale = self
+            .prop
+            .as_ref()
+            .is_none_or(|p| p.built_for != built_for || p.built_sources != self.cfg.sources);
+        if stale {
             self.prop = Some(Propagation::new(&self.cfg));
         }
         let mut p = self.prop.take().expect("built above");
         let fs = f64::from(self.cfg.sample_rate_hz);
         let c = self.cfg.speed_of_sound_m_s;
         let src_amp = 10f64.powf(self.cfg.source_level_db / 20.0);
+        // Each source's amplitude at 1 m: the leader's, then the others'.
+        let mut amps = vec![src_amp];
+        amps.extend(
+            self.cfg
+                .sources
+                .iter()
+                .map(|s| 10f64.powf(s.level_db / 20.0)),
+        );
+        let weights: Vec<f64> = amps[1..].iter().map(|a| a / src_amp).collect();
         for acc in &mut p.acc {
             acc.clear();
             acc.resize(frames, 0.0);
@@ -464,35 +641,41 @@ impl Acoustics {
         let dir = self.cfg.directivity.diffuse_power();
         let tail_amp = p.tail.as_ref().map_or(0.0, |t| t.amp);
         let g = |ear| src_amp * tail_amp * dir.sqrt() * self.ear_gain(ear);
-        p.play(frames, self.cfg.tone_hz, Some((g(0), g(1))));
-        // The images move with the leader only: found once per end, heard by both ears.
-        self.images_of((leader0.x_m, leader0.y_m), &mut p.images.0);
-        self.images_of((leader1.x_m, leader1.y_m), &mut p.images.1);
-        for ear in 0..2 {
-            let mut starts = std::mem::take(&mut p.arrivals[ear]);
-            let mut ends = std::mem::take(&mut p.ends[ear]);
-            self.arrivals(ear, &follower0, &p.images.0, &mut starts);
-            self.arrivals(ear, &follower1, &p.images.1, &mut ends);
-            let limit = (p.reach - 4) as f64;
-            for (&(d0, a0), &(d1, a1)) in starts.iter().zip(&ends) {
-                // A source nearer an ear than MIN_RANGE_M is heard from there, in time as
-                // in level (the robots pass through each other in the world): a delay under
-                // the FIR's two samples of look-ahead would read past the history.
-                let (t0, t1) = (d0.max(MIN_RANGE_M) / c * fs, d1.max(MIN_RANGE_M) / c * fs);
-                if t0.max(t1) > limit {
-                    p.beyond += frames as u64;
-                    continue;
+        p.play(frames, self.cfg.tone_hz, Some((g(0), g(1))), &weights);
+        // The images move with their source only: found once per end, heard by both ears.
+        let limit = (p.reach - 4) as f64;
+        for (k, (e, amp)) in p.emitters.iter_mut().zip(&amps).enumerate() {
+            let (a, b) = match k {
+                0 => ((leader0.x_m, leader0.y_m), (leader1.x_m, leader1.y_m)),
+                _ => {
+                    let s = &self.cfg.sources[k - 1];
+                    (s.position(times.0), s.position(times.1))
                 }
-                Propagation::add_arrival(
-                    &p.hist,
-                    p.reach,
-                    &mut p.acc[ear],
-                    (t0, t1),
-                    (a0 * src_amp, a1 * src_amp),
-                );
+            };
+            self.images_of(a, &mut e.images.0);
+            self.images_of(b, &mut e.images.1);
+            for ear in 0..2 {
+                self.arrivals(ear, &follower0, &e.images.0, &mut e.arrivals[ear]);
+                self.arrivals(ear, &follower1, &e.images.1, &mut e.ends[ear]);
+                for (&(d0, a0), &(d1, a1)) in e.arrivals[ear].iter().zip(&e.ends[ear]) {
+                    // A source nearer an ear than MIN_RANGE_M is heard from there, in time
+                    // as in level (the robots pass through each other in the world): a
+                    // delay under the FIR's two samples of look-ahead would read past the
+                    // history.
+                    let (t0, t1) = (d0.max(MIN_RANGE_M) / c * fs, d1.max(MIN_RANGE_M) / c * fs);
+                    if t0.max(t1) > limit {
+                        p.beyond += frames as u64;
+                        continue;
+                    }
+                    Propagation::add_arrival(
+                        &e.hist,
+                        p.reach,
+                        &mut p.acc[ear],
+                        (t0, t1),
+                        (a0 * amp, a1 * amp),
+                    );
+                }
             }
-            p.arrivals[ear] = starts;
-            p.ends[ear] = ends;
         }
         for (i, frame) in block.chunks_exact_mut(2).enumerate() {
             frame[0] += p.acc[0][i];
@@ -590,6 +773,7 @@ impl Acoustics {
                     lerp(leader0, leader1, kb),
                     lerp(follower0, follower1, ka),
                     lerp(follower0, follower1, kb),
+                    (t0 + span * ka, t0 + span * kb),
                     n,
                     piece,
                 );
@@ -619,6 +803,17 @@ impl Acoustics {
                     a += da;
                 }
             }
+        }
+        match self.cfg.ego_noise {
+            Some(ego) => {
+                if self.ego.as_ref().map(|e| e.built_for) != Some(ego) {
+                    self.ego = Some(EgoState::new(ego, self.cfg.sample_rate_hz));
+                }
+                if let Some(e) = &mut self.ego {
+                    e.add(fs, &follower0, &follower1, frames, block);
+                }
+            }
+            None => self.ego = None,
         }
         let sigma = 10f64.powf(self.cfg.noise_db / 20.0);
         for x in block.iter_mut() {
@@ -1038,5 +1233,151 @@ mod tests {
         let ms = |x: &[f32]| x.iter().map(|&s| f64::from(s) * f64::from(s)).sum::<f64>();
         let (l, r): (Vec<f32>, Vec<f32>) = v[9600..].chunks(2).map(|p| (p[0], p[1])).unzip();
         assert!(ms(&l) > ms(&r), "the ear it stands on hears it louder");
+    }
+
+    fn band_db(pcm: &[f32], band: (f64, f64)) -> (f64, f64) {
+        let mut m = BandMeter::new(BandConfig {
+            band_low_hz: band.0,
+            band_high_hz: band.1,
+            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
+        })
+        .unwrap();
+        let mut frames = Vec::new();
+        m.process(pcm, &mut frames);
+        let n = frames.len() as f64;
+        (
+            power_db(frames.iter().map(|f| f.left).sum::<f64>() / n),
+            power_db(frames.iter().map(|f| f.right).sum::<f64>() / n),
+        )
+    }
+
+    fn fan_at(x: f64, y: f64, level_db: f64) -> WorldSource {
+        WorldSource {
+            signal: Signal::Fan,
+            level_db,
+            path_m: vec![(x, y)],
+            speed_m_s: 0.0,
+            seed: 9,
+        }
+    }
+
+    /// Issue 25: a second, uncorrelated source adds in power to the leader at each ear, in
+    /// a room as in the open (images, tail and all): L = 10·log10(10^(L1/10) + 10^(L2/10)).
+    #[test]
+    fn two_uncorrelated_sources_add_in_power() {
+        for room in [None, Some(lab())] {
+            // Omni ears: a cardioid's back would hide the fan behind the robot by 35 dB.
+            let base = AcousticConfig {
+                signal: Signal::named("wide-noise", 2000.0).unwrap(),
+                room,
+                ..quiet_omni()
+            };
+            let (robot, leader) = (at(5.0, 3.5, 0.0), at(7.0, 4.5, 0.0));
+            let hear = |cfg: AcousticConfig| {
+                let mut a = Acoustics::new(cfg);
+                let mut pcm = Vec::new();
+                a.synthesize(leader, leader, robot, robot, 96_000, &mut pcm);
+                band_db(&pcm, (1000.0, 4000.0))
+            };
+            let alone = hear(base.clone());
+            let fan = AcousticConfig {
+                source_level_db: -200.0,
+                sources: vec![fan_at(3.5, 2.0, -14.0)],
+                ..base.clone()
+            };
+            let fan_alone = hear(fan.clone());
+            let both = hear(AcousticConfig {
+                source_level_db: base.source_level_db,
+                ..fan
+            });
+            for (ear, (a, f, b)) in [
+                (alone.0, fan_alone.0, both.0),
+                (alone.1, fan_alone.1, both.1),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let want = 10.0 * (10f64.powf(a / 10.0) + 10f64.powf(f / 10.0)).log10();
+                assert!(
+                    (b - want).abs() < 0.3,
+                    "room {}, ear {ear}: {a} ⊕ {f} = {want}, heard {b}",
+                    room.is_some()
+                );
+                assert!((a - f).abs() < 12.0, "comparable levels: {a} {f}");
+            }
+        }
+    }
+
+    /// A source stands where its path says, walking it there and back.
+    #[test]
+    fn a_source_walks_its_path_back_and_forth() {
+        let s = WorldSource {
+            path_m: vec![(0.0, 0.0), (3.0, 0.0), (3.0, 4.0)],
+            speed_m_s: 1.0,
+            ..fan_at(0.0, 0.0, -20.0)
+        };
+        let close = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1) < 1e-9;
+        assert!(close(s.position(0.0), (0.0, 0.0)));
+        assert!(close(s.position(1.5), (1.5, 0.0)));
+        assert!(close(s.position(5.0), (3.0, 2.0)));
+        assert!(close(s.position(7.0), (3.0, 4.0)));
+        assert!(close(s.position(9.0), (3.0, 2.0)), "{:?}", s.position(9.0));
+        assert!(close(s.position(14.0), (0.0, 0.0)));
+        assert!(close(fan_at(1.0, 2.0, 0.0).position(30.0), (1.0, 2.0)));
+    }
+
+    /// The ego-noise: nearly the same at both ears (|ILD| under 0.5 dB at any speed), its
+    /// level following the wheels' speed (−6 dB at half speed), heard when the robot turns
+    /// in place, and gone when it stands.
+    #[test]
+    fn ego_noise_follows_the_wheels_and_is_the_same_at_both_ears() {
+        let ego = EgoNoise {
+            level_db: -30.0,
+            signal: Signal::Fan,
+            full_speed_m_s: 0.5,
+            track_m: 0.33,
+            at_speed_m_s: None,
+            seed: 4,
+        };
+        let cfg = AcousticConfig {
+            noise_db: -120.0,
+            source_level_db: -200.0,
+            ego_noise: Some(ego),
+            ..quiet_omni()
+        };
+        let leader = at(50.0, 0.0, 0.0);
+        // One second of driving at `v` m/s turning at `w` rad/s, heard after a first second.
+        let drive = |v: f64, w: f64| {
+            let mut a = Acoustics::new(cfg.clone());
+            let mut pose = Pose2::default();
+            let mut pcm = Vec::new();
+            for i in 0..20 {
+                let next = Pose2 {
+                    x_m: pose.x_m + v * 0.1 * pose.yaw_rad.cos(),
+                    y_m: pose.y_m + v * 0.1 * pose.yaw_rad.sin(),
+                    yaw_rad: pose.yaw_rad + w * 0.1,
+                };
+                if i == 10 {
+                    pcm.clear();
+                }
+                a.synthesize(leader, leader, pose, next, 4800, &mut pcm);
+                pose = next;
+            }
+            band_db(&pcm, (1000.0, 4000.0))
+        };
+        let full = drive(0.5, 0.0);
+        let half = drive(0.25, 0.0);
+        let spin = drive(0.0, 0.5 / 0.165);
+        let still = drive(0.0, 0.0);
+        for (l, r) in [full, half, spin] {
+            assert!((l - r).abs() < 0.5, "ILD {} dB", l - r);
+        }
+        assert!(
+            (full.0 - half.0 - 6.02).abs() < 0.5,
+            "full {full:?} half {half:?}"
+        );
+        // Turning in place at ω = v/(track/2) turns the wheels at ±0.5 m/s: full speed.
+        assert!((spin.0 - full.0).abs() < 0.5, "spin {spin:?} full {full:?}");
+        assert!(still.0 < full.0 - 60.0, "standing: {still:?}");
     }
 }

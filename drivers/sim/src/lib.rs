@@ -18,7 +18,7 @@ pub mod room;
 pub mod signal;
 pub mod world;
 
-pub use acoustics::{AcousticConfig, Acoustics, Directivity, Distractor};
+pub use acoustics::{AcousticConfig, Acoustics, Directivity, Distractor, EgoNoise, WorldSource};
 pub use course::{bounds, Leader, LeaderPath};
 pub use emulator::{Emulator, Faults, LinkStats, PtyServer, TcpServer};
 pub use robot::{Conditions, Robot, RobotConfig, RobotSnapshot, Session};

@@ -52,11 +52,51 @@ pub enum Signal {
     },
     /// One unit sample at t = 0, then silence: for measuring a room's impulse response.
     Impulse,
+    /// A ventilation fan: steady pink noise (−3 dB per octave), 100 Hz–8 kHz.
+    Fan,
+    /// A person talking: band noise 200 Hz–4 kHz (pink), its level modulated at a
+    /// syllable rate (3–6 Hz, drawn per phrase), phrases of 1.5–3 s whose levels differ by
+    /// up to ±3 dB, and pauses of 0.3–1 s between them. Unit mean square over the long run.
+    Voice,
+    /// A radio: pink noise 150 Hz–6 kHz whose level drifts slowly (two sines of 3 dB at
+    /// 0.07 and 0.17 Hz, random phases).
+    Radio,
 }
 
 impl Signal {
     /// The names `[leader] signal` and `--signal` accept.
     pub const NAMES: [&'static str; 5] = ["tone", "noise", "wide-noise", "chirp", "beacon"];
+
+    /// The names another source in the world may play (`[[world.sources]] signal`): the
+    /// leader's, and the room's own sounds.
+    pub const SOURCE_NAMES: [&'static str; 8] = [
+        "fan",
+        "voice",
+        "radio",
+        "tone",
+        "noise",
+        "wide-noise",
+        "chirp",
+        "beacon",
+    ];
+
+    /// A source's signal by name ([`Signal::SOURCE_NAMES`]).
+    pub fn source_named(name: &str, tone_hz: f64) -> Option<Signal> {
+        match name {
+            "fan" => Some(Signal::Fan),
+            "voice" => Some(Signal::Voice),
+            "radio" => Some(Signal::Radio),
+            _ => Signal::named(name, tone_hz),
+        }
+    }
+
+    /// Its name, as [`Signal::source_named`] takes it (`None`: a band or timing no name
+    /// gives, or the impulse).
+    pub fn name(&self, tone_hz: f64) -> Option<&'static str> {
+        Signal::SOURCE_NAMES
+            .into_iter()
+            .find(|n| Signal::source_named(n, tone_hz).as_ref() == Some(self))
+    }
 
     /// A named signal around the tone frequency `tone_hz`: `tone` (the paper's), `noise`
     /// (±10 % band noise), `wide-noise` (1–4 kHz), `chirp` (1–4 kHz sweeps of 20 ms every
@@ -92,6 +132,9 @@ impl Signal {
     pub fn band_hz(&self, tone_hz: f64) -> (f64, f64) {
         match *self {
             Signal::Tone | Signal::Impulse => (0.9 * tone_hz, 1.1 * tone_hz),
+            Signal::Fan => (100.0, 8000.0),
+            Signal::Voice => (200.0, 4000.0),
+            Signal::Radio => (150.0, 6000.0),
             Signal::Noise { low_hz, high_hz }
             | Signal::Chirp {
                 low_hz, high_hz, ..
@@ -116,6 +159,10 @@ impl Signal {
         };
         match *self {
             Signal::Tone | Signal::Impulse => Ok(()),
+            Signal::Fan | Signal::Voice | Signal::Radio => {
+                let (lo, hi) = self.band_hz(0.0);
+                band(lo, hi)
+            }
             Signal::Noise { low_hz, high_hz } => band(low_hz, high_hz),
             Signal::Chirp {
                 low_hz,
@@ -162,6 +209,8 @@ struct BandNoise {
     hop: Vec<f64>,
     at: usize,
     scale: f64,
+    /// Each bin's amplitude (none: flat).
+    shape: Option<Vec<f64>>,
     spectrum: Vec<Complex<f64>>,
     frame: Vec<f64>,
 }
@@ -170,11 +219,25 @@ impl BandNoise {
     /// A generator already in its steady state (one frame overlap-added before the first
     /// sample, so the start is not a fade-in).
     fn new(fs: f64, low_hz: f64, high_hz: f64, rng: &mut ChaCha8Rng) -> Self {
+        Self::shaped(fs, low_hz, high_hz, false, rng)
+    }
+
+    /// Band noise, pink (power ∝ 1/f: −3 dB per octave) when `pink`, else flat.
+    fn shaped(fs: f64, low_hz: f64, high_hz: f64, pink: bool, rng: &mut ChaCha8Rng) -> Self {
         let n = NOISE_FRAME;
         let ifft = RealFftPlanner::<f64>::new().plan_fft_inverse(n);
         let bin = |hz: f64| ((hz * n as f64 / fs).round() as usize).clamp(1, n / 2 - 1);
         let bins = (bin(low_hz), bin(high_hz).max(bin(low_hz)));
-        let k = (bins.1 - bins.0 + 1) as f64;
+        let shape: Option<Vec<f64>> = pink.then(|| {
+            (0..=n / 2)
+                .map(|k| 1.0 / (k.max(1) as f64).sqrt())
+                .collect()
+        });
+        // Σ of the bins' squared amplitudes (each 1 when flat).
+        let k = match &shape {
+            None => (bins.1 - bins.0 + 1) as f64,
+            Some(a) => a[bins.0..=bins.1].iter().map(|x| x * x).sum(),
+        };
         let mut noise = Self {
             spectrum: ifft.make_input_vec(),
             frame: ifft.make_output_vec(),
@@ -189,6 +252,7 @@ impl BandNoise {
             // Each bin's unit-variance real and imaginary parts give a sample variance of 4
             // per bin after the (unnormalized) inverse: scale to unit mean square.
             scale: 1.0 / (4.0 * k).sqrt(),
+            shape,
         };
         for _ in 0..n / 2 {
             let _ = noise.next(rng);
@@ -204,7 +268,10 @@ impl BandNoise {
             for k in self.bins.0..=self.bins.1 {
                 let re: f64 = StandardNormal.sample(rng);
                 let im: f64 = StandardNormal.sample(rng);
-                self.spectrum[k] = Complex::new(re, im);
+                self.spectrum[k] = match &self.shape {
+                    None => Complex::new(re, im),
+                    Some(a) => Complex::new(re * a[k], im * a[k]),
+                };
             }
             self.ifft
                 .process(&mut self.spectrum, &mut self.frame)
@@ -235,6 +302,99 @@ pub struct SignalGen {
     noise: Option<BandNoise>,
     /// Scale that gives unit mean square (the chirp's duty).
     scale: f64,
+    /// A voice's or a radio's level over time.
+    envelope: Option<Envelope>,
+}
+
+/// A voice's phrases and syllables, or a radio's slow drift: the level a room sound's
+/// noise is played at, sample by sample, from its own seeded draws.
+#[derive(Clone)]
+enum Envelope {
+    Voice {
+        rng: Box<ChaCha8Rng>,
+        /// Samples left in the current phrase (speaking) or pause.
+        left: u64,
+        speaking: bool,
+        /// The phrase's syllable rate, rad per sample, its phase, and its level.
+        rate: f64,
+        phase: f64,
+        gain: f64,
+    },
+    Radio {
+        /// Phases of the two drifts at sample 0.
+        phases: (f64, f64),
+    },
+}
+
+/// The radio's drift: two sines, 3 dB each, at these rates, Hz.
+const RADIO_DRIFT_HZ: (f64, f64) = (0.07, 0.17);
+
+impl Envelope {
+    fn radio_db(phases: (f64, f64), t: f64) -> f64 {
+        let tau = std::f64::consts::TAU;
+        3.0 * ((tau * RADIO_DRIFT_HZ.0 * t + phases.0).sin()
+            + (tau * RADIO_DRIFT_HZ.1 * t + phases.1).sin())
+    }
+
+    /// The voice's expected mean square: speaking 2.25 s of every 2.9 s on average, a
+    /// raised cosine's 3/8, and phrase levels of ±3 dB uniform in dB
+    /// (E[10^(u/10)] = (10^0.3 − 10^−0.3)/(0.6·ln 10)).
+    fn voice_mean_square() -> f64 {
+        let speaking = 2.25 / (2.25 + 0.65);
+        let levels = (10f64.powf(0.3) - 10f64.powf(-0.3)) / (0.6 * std::f64::consts::LN_10);
+        speaking * 3.0 / 8.0 * levels
+    }
+
+    /// The radio's mean square over a long run (the two drifts' incommensurate rates fill
+    /// their torus): the mean of 10^(dB/10) over both phases.
+    fn radio_mean_square() -> f64 {
+        let n = 256;
+        let tau = std::f64::consts::TAU;
+        let mut sum = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                let db =
+                    3.0 * ((tau * i as f64 / n as f64).sin() + (tau * j as f64 / n as f64).sin());
+                sum += 10f64.powf(db / 10.0);
+            }
+        }
+        sum / (n * n) as f64
+    }
+
+    /// The amplitude at sample `n` (rate `fs`).
+    fn next(&mut self, fs: f64, n: u64) -> f64 {
+        match self {
+            Envelope::Voice {
+                rng,
+                left,
+                speaking,
+                rate,
+                phase,
+                gain,
+            } => {
+                use rand::Rng;
+                if *left == 0 {
+                    *speaking = !*speaking;
+                    if *speaking {
+                        *left = (rng.gen_range(1.5..3.0) * fs) as u64;
+                        *rate = std::f64::consts::TAU * rng.gen_range(3.0..6.0) / fs;
+                        *phase = 0.0;
+                        *gain = 10f64.powf(rng.gen_range(-3.0..3.0) / 20.0);
+                    } else {
+                        *left = (rng.gen_range(0.3..1.0) * fs) as u64;
+                    }
+                }
+                *left -= 1;
+                if !*speaking {
+                    return 0.0;
+                }
+                let v = 0.5 - 0.5 * phase.cos();
+                *phase += *rate;
+                *gain * v
+            }
+            Envelope::Radio { phases } => 10f64.powf(Self::radio_db(*phases, n as f64 / fs) / 20.0),
+        }
+    }
 }
 
 impl SignalGen {
@@ -244,6 +404,7 @@ impl SignalGen {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5167_4e41_4c00_0000);
         let mut noise = None;
         let mut scale = 1.0;
+        let mut envelope = None;
         match signal {
             Signal::Noise { low_hz, high_hz } => {
                 noise = Some(BandNoise::new(fs, low_hz, high_hz, &mut rng))
@@ -268,6 +429,28 @@ impl SignalGen {
                     / period as f64;
                 scale = 1.0 / ms.sqrt();
             }
+            Signal::Fan => noise = Some(BandNoise::shaped(fs, 100.0, 8000.0, true, &mut rng)),
+            Signal::Voice => {
+                noise = Some(BandNoise::shaped(fs, 200.0, 4000.0, true, &mut rng));
+                envelope = Some(Envelope::Voice {
+                    rng: Box::new(ChaCha8Rng::seed_from_u64(seed ^ 0x766f_6963_6500_0000)),
+                    left: 0,
+                    speaking: false,
+                    rate: 0.0,
+                    phase: 0.0,
+                    gain: 1.0,
+                });
+                scale = 1.0 / Envelope::voice_mean_square().sqrt();
+            }
+            Signal::Radio => {
+                use rand::Rng;
+                noise = Some(BandNoise::shaped(fs, 150.0, 6000.0, true, &mut rng));
+                let tau = std::f64::consts::TAU;
+                envelope = Some(Envelope::Radio {
+                    phases: (rng.gen_range(0.0..tau), rng.gen_range(0.0..tau)),
+                });
+                scale = 1.0 / Envelope::radio_mean_square().sqrt();
+            }
             Signal::Tone | Signal::Impulse => {}
         }
         Self {
@@ -278,6 +461,7 @@ impl SignalGen {
             rng,
             noise,
             scale,
+            envelope,
         }
     }
 
@@ -372,6 +556,14 @@ impl SignalGen {
                     0.0
                 }
             }
+            Signal::Fan | Signal::Voice | Signal::Radio => {
+                let v = match &mut self.noise {
+                    Some(noise) => noise.next(&mut self.rng),
+                    None => 0.0,
+                };
+                let env = self.envelope.as_mut().map_or(1.0, |e| e.next(self.fs, n));
+                v * env * self.scale
+            }
         }
     }
 }
@@ -392,6 +584,55 @@ mod tests {
             let ms = mean_square(s, 96_000);
             assert!((ms - 1.0).abs() < 0.05, "{name}: {ms}");
         }
+        // The room's sounds: the fan steady; the voice and the radio over a long run
+        // (60 s: ~20 phrases, and most of the radio's slower drift).
+        assert!((mean_square(Signal::Fan, 96_000) - 1.0).abs() < 0.05);
+        for s in [Signal::Voice, Signal::Radio] {
+            let ms = mean_square(s, 48_000 * 60);
+            assert!((ms - 1.0).abs() < 0.2, "{s:?}: {ms}");
+        }
+    }
+
+    /// A fan's noise is pink: each octave holds the same power (power ∝ 1/f), measured by
+    /// a naive DFT, not the generator's own FFT.
+    #[test]
+    fn a_fan_is_pink_in_its_band() {
+        let mut g = SignalGen::new(Signal::Fan, 48_000, 5);
+        let x: Vec<f64> = (0..8192).map(|_| g.next(2000.0)).collect();
+        let band = |lo: f64, hi: f64| -> f64 {
+            let df = 48_000.0 / x.len() as f64;
+            let (a, b) = ((lo / df).ceil() as usize, (hi / df).floor() as usize);
+            (a..=b)
+                .map(|k| {
+                    let w = std::f64::consts::TAU * k as f64 / x.len() as f64;
+                    let (mut re, mut im) = (0.0, 0.0);
+                    for (i, v) in x.iter().enumerate() {
+                        re += v * (w * i as f64).cos();
+                        im -= v * (w * i as f64).sin();
+                    }
+                    re * re + im * im
+                })
+                .sum()
+        };
+        let (low, high) = (band(500.0, 1000.0), band(2000.0, 4000.0));
+        let db = 10.0 * (low / high).log10();
+        assert!(db.abs() < 1.5, "octaves differ by {db} dB");
+        // Above the band, next to nothing.
+        assert!(band(9000.0, 10_000.0) < 1e-3 * high);
+    }
+
+    /// A voice pauses: some 100 ms stretches are silent, and while it speaks its level
+    /// swings at a syllable rate.
+    #[test]
+    fn a_voice_speaks_in_phrases_with_pauses() {
+        let mut g = SignalGen::new(Signal::Voice, 48_000, 7);
+        let blocks: Vec<f64> = (0..300)
+            .map(|_| (0..4800).map(|_| g.next(2000.0).powi(2)).sum::<f64>() / 4800.0)
+            .collect();
+        let silent = blocks.iter().filter(|&&p| p < 1e-6).count();
+        assert!((10..150).contains(&silent), "{silent} of 300 blocks silent");
+        let loud = blocks.iter().filter(|&&p| p > 1.0).count();
+        assert!(loud > 50, "{loud}");
     }
 
     #[test]

@@ -1,0 +1,155 @@
+//! `[[world.sources]]` and the ego-noise: the other sounds of the simulated world,
+//! checked before anything opens (each bad value exits 2 naming the key, the value and the
+//! range).
+
+use std::path::Path;
+
+use earshot_sim::{EgoNoise, RoomConfig, Signal, WorldSource};
+
+use super::raw::RawWorld;
+use super::ConfigError;
+
+/// Nearest a source may stand to a wall, m (the room's image model places it inside).
+pub const SOURCE_WALL_MARGIN_M: f64 = 0.25;
+
+/// Quietest and loudest level a source may have at 1 m, dB.
+pub const SOURCE_LEVEL_DB: (f64, f64) = (-120.0, 40.0);
+
+/// Fastest a source may walk, m/s.
+pub const SOURCE_SPEED_M_S: f64 = 3.0;
+
+/// The wheels' mean speed at which the ego-noise reads `ego_noise_db`, m/s.
+pub const EGO_FULL_SPEED_M_S: f64 = 0.5;
+
+/// A Pioneer's wheel track, m (a turn in place turns the wheels at ω·track/2).
+pub const EGO_TRACK_M: f64 = 0.33;
+
+/// The other sources of `[world]`, in the room's frame (corner at the origin) when there
+/// is a room, else in the world's.
+pub fn world_sources(
+    w: &RawWorld,
+    room: Option<&RoomConfig>,
+    tone_hz: f64,
+    seed: u64,
+    path: &Path,
+) -> Result<Vec<WorldSource>, ConfigError> {
+    let range = |value: String, allowed: String| ConfigError::Range {
+        path: path.to_path_buf(),
+        key: "world.sources",
+        value,
+        allowed,
+    };
+    let mut out = Vec::new();
+    for (i, s) in w.sources.iter().flatten().enumerate() {
+        let at = |key: &str| format!("sources[{i}].{key}");
+        let name = s.signal.as_deref().unwrap_or("fan");
+        let signal = Signal::source_named(name, tone_hz).ok_or_else(|| {
+            range(
+                format!("{} = {name:?}", at("signal")),
+                Signal::SOURCE_NAMES.join(", "),
+            )
+        })?;
+        let level_db = s.level_db.ok_or_else(|| {
+            range(
+                format!("{} missing", at("level_db")),
+                "a level at 1 m in dB".into(),
+            )
+        })?;
+        if !(SOURCE_LEVEL_DB.0..=SOURCE_LEVEL_DB.1).contains(&level_db) {
+            return Err(range(
+                format!("{} = {level_db}", at("level_db")),
+                format!("{}..={} dB at 1 m", SOURCE_LEVEL_DB.0, SOURCE_LEVEL_DB.1),
+            ));
+        }
+        let path_m = match (s.position_m, &s.path_m) {
+            (Some(p), None) => vec![p],
+            (None, Some(p)) if !p.is_empty() => p.clone(),
+            _ => {
+                return Err(range(
+                    format!("{} / {}", at("position_m"), at("path_m")),
+                    "exactly one of position_m = [x, y] and path_m = [[x, y], …]".into(),
+                ))
+            }
+        };
+        for &(x, y) in &path_m {
+            let inside = match room {
+                Some(r) => {
+                    let (sx, sy, _) = r.size_m;
+                    x.is_finite()
+                        && y.is_finite()
+                        && x >= SOURCE_WALL_MARGIN_M
+                        && y >= SOURCE_WALL_MARGIN_M
+                        && x <= sx - SOURCE_WALL_MARGIN_M
+                        && y <= sy - SOURCE_WALL_MARGIN_M
+                }
+                None => x.is_finite() && y.is_finite() && x.abs() <= 1000.0 && y.abs() <= 1000.0,
+            };
+            if !inside {
+                return Err(range(
+                    format!("{} point ({x}, {y})", at("position")),
+                    match room {
+                        Some(r) => format!(
+                            "inside the room, at least {SOURCE_WALL_MARGIN_M} m from each wall: \
+                             x in {SOURCE_WALL_MARGIN_M}..={} m, y in {SOURCE_WALL_MARGIN_M}..={} m",
+                            r.size_m.0 - SOURCE_WALL_MARGIN_M,
+                            r.size_m.1 - SOURCE_WALL_MARGIN_M
+                        ),
+                        None => "finite, within 1000 m of the origin".into(),
+                    },
+                ));
+            }
+        }
+        let speed_m_s = s
+            .speed_m_s
+            .unwrap_or(if path_m.len() > 1 { 1.0 } else { 0.0 });
+        if !(0.0..=SOURCE_SPEED_M_S).contains(&speed_m_s) {
+            return Err(range(
+                format!("{} = {speed_m_s}", at("speed_m_s")),
+                format!("0..={SOURCE_SPEED_M_S} m/s"),
+            ));
+        }
+        out.push(WorldSource {
+            signal,
+            level_db,
+            path_m,
+            speed_m_s,
+            seed: s.seed.unwrap_or(seed.wrapping_add(1 + i as u64)),
+        });
+    }
+    Ok(out)
+}
+
+/// The ego-noise `[world] ego_noise_db` asks for (`None`: silent).
+pub fn ego_noise(
+    w: &RawWorld,
+    tone_hz: f64,
+    seed: u64,
+    path: &Path,
+) -> Result<Option<EgoNoise>, ConfigError> {
+    let Some(level_db) = w.ego_noise_db else {
+        return Ok(None);
+    };
+    if !(SOURCE_LEVEL_DB.0..=0.0).contains(&level_db) {
+        return Err(ConfigError::Range {
+            path: path.to_path_buf(),
+            key: "world.ego_noise_db",
+            value: level_db.to_string(),
+            allowed: format!("{}..=0 dB", SOURCE_LEVEL_DB.0),
+        });
+    }
+    let name = w.ego_noise_signal.as_deref().unwrap_or("fan");
+    let signal = Signal::source_named(name, tone_hz).ok_or_else(|| ConfigError::Range {
+        path: path.to_path_buf(),
+        key: "world.ego_noise_signal",
+        value: format!("{name:?}"),
+        allowed: Signal::SOURCE_NAMES.join(", "),
+    })?;
+    Ok(Some(EgoNoise {
+        level_db,
+        signal,
+        full_speed_m_s: EGO_FULL_SPEED_M_S,
+        track_m: EGO_TRACK_M,
+        at_speed_m_s: None,
+        seed: seed ^ 0x6567_6f00,
+    }))
+}
