@@ -152,9 +152,14 @@ pub enum Cmd {
         /// Listen to the simulated world instead of a device.
         #[arg(long)]
         sim: bool,
-        /// The band, Hz.
-        #[arg(long, default_value = "1800..2200")]
-        band: String,
+        /// The band, Hz (default: the code's band with --code, 1000..4000; else the
+        /// paper's tone's, 1800..2200).
+        #[arg(long)]
+        band: Option<String>,
+        /// Listen for the leader's code N by its matched filter too (its direct arrival's
+        /// levels, balance, time difference and how clearly it stands out); needs 48 kHz.
+        #[arg(long)]
+        code: Option<u16>,
         /// Stop after this long (default: until Ctrl-C).
         #[arg(long)]
         seconds: Option<f64>,
@@ -419,6 +424,10 @@ pub struct RoomArgs {
     /// `[leader] signal`, else wide-noise).
     #[arg(long)]
     pub signal: Option<String>,
+    /// With `--signal code`: which code the leader plays, and the hearing listens for
+    /// (default: the config's `[leader] code`, else 1).
+    #[arg(long)]
+    pub code: Option<u16>,
     /// Listening time per bearing, s.
     #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     pub seconds: f64,

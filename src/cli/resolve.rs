@@ -304,6 +304,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             device,
             sim,
             band,
+            code,
             seconds,
             rate,
             format,
@@ -311,8 +312,22 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             right_channel,
             json,
         } => {
-            let band = crate::commands::ears::parse_band(&band)
-                .map_err(|e| usage(format!("--band: {e}")))?;
+            if let Some(n) = code {
+                earshot_ears::code::check_code(n).map_err(|e| usage(format!("--code: {e}")))?;
+                if rate.is_some_and(|r| r != earshot_ears::code::CODE_RATE_HZ) {
+                    return Err(usage(format!(
+                        "--code needs --rate {} (the codes' rate)",
+                        earshot_ears::code::CODE_RATE_HZ
+                    )));
+                }
+            }
+            // The band follows what is listened for: a code fills 1–4 kHz.
+            let band = match (&band, code) {
+                (Some(b), _) => crate::commands::ears::parse_band(b)
+                    .map_err(|e| usage(format!("--band: {e}")))?,
+                (None, Some(_)) => earshot_ears::code::CODE_BAND_HZ,
+                (None, None) => (1800.0, 2200.0),
+            };
             let source = if sim {
                 // The simulated world has its own rate, format and wiring: a device's flags
                 // would be ignored, and an ignored flag is a mistake to name.
@@ -355,6 +370,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             Resolved::Listen {
                 source,
                 band,
+                code,
                 seconds,
                 json,
             }
@@ -846,6 +862,15 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
         .unwrap_or_else(|| "wide-noise".into());
     acoustics.signal = cmd::signal_named(&signal_name, acoustics.tone_hz)
         .map_err(|e| usage(format!("--signal: {e}")))?;
+    if let earshot_sim::Signal::Code { code } = &mut acoustics.signal {
+        let file_code = match cfg.leader.signal {
+            earshot_sim::Signal::Code { code } => Some(code),
+            _ => None,
+        };
+        *code = f.code.or(file_code).unwrap_or(1);
+    } else if f.code.is_some() {
+        return Err(usage("--code needs --signal code"));
+    }
     acoustics
         .signal
         .validate(acoustics.sample_rate_hz)
@@ -885,7 +910,12 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
     let bearings_deg =
         cmd::parse_bearings(&f.bearings).map_err(|e| usage(format!("--bearings: {e}")))?;
     cmd::check_placement(room.as_ref(), &robot, f.distance, &bearings_deg).map_err(usage)?;
+    let code = match acoustics.signal {
+        earshot_sim::Signal::Code { code } => Some(code),
+        _ => None,
+    };
     Ok(cmd::RoomOptions {
+        code,
         acoustics,
         room_name,
         signal_name,

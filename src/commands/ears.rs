@@ -146,6 +146,7 @@ fn bar(db: f64, floor: f64) -> String {
 pub async fn listen(
     source: ListenSource,
     band: (f64, f64),
+    code: Option<u16>,
     seconds: Option<f64>,
     json: bool,
 ) -> Result<()> {
@@ -155,8 +156,13 @@ pub async fn listen(
             (Box::new(Capture::open(&host, &cfg)?), None)
         }
         ListenSource::Sim => {
+            let mut cfg = WorldConfig::default();
+            // Listening for a code, the simulated leader plays it.
+            if let Some(code) = code {
+                cfg.acoustics.signal = earshot_sim::Signal::Code { code };
+            }
             let world = World::new(
-                WorldConfig::default(),
+                cfg,
                 earshot_base::profile::by_key("p3dx").context("p3dx profile")?,
                 0,
             )?;
@@ -174,7 +180,12 @@ pub async fn listen(
             ..BandConfig::around(rate, (band.0 + band.1) / 2.0)
         },
     )?;
-    ears.listen_for(&Cue::ALL)?;
+    ears.listen_for_code(code)?;
+    let all: Vec<Cue> = Cue::ALL
+        .into_iter()
+        .filter(|c| code.is_some() || !c.needs_code())
+        .collect();
+    ears.listen_for(&all)?;
     let search = (100.0, (f64::from(rate) / 2.0).min(10_000.0));
     if !json {
         crate::errln!(

@@ -88,6 +88,8 @@ pub enum Resolved {
         source: ListenSource,
         /// Band, Hz.
         band: (f64, f64),
+        /// The leader's code listened for too.
+        code: Option<u16>,
         /// Stop after, s.
         seconds: Option<f64>,
         /// JSON output.
@@ -293,9 +295,10 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
         Resolved::Listen {
             source,
             band,
+            code,
             seconds,
             json,
-        } => block_on(false, 2, ears::listen(source, band, seconds, json)),
+        } => block_on(false, 2, ears::listen(source, band, code, seconds, json)),
         Resolved::Train {
             cues_given,
             memory,

@@ -41,6 +41,8 @@ pub struct RoomOptions {
     pub json: bool,
     /// A map of the wrong-side cue over the room.
     pub plot: Option<PathBuf>,
+    /// The leader's code the hearing listens for (the leader plays `code`).
+    pub code: Option<u16>,
 }
 
 /// The leader's position at `bearing_deg` and `distance_m` from the robot.
@@ -71,7 +73,16 @@ pub fn hear(
         },
         acoustics.ear_spacing_m,
     )?;
-    cues.listen_for(&Cue::ALL)?;
+    let code = match acoustics.signal {
+        Signal::Code { code } => Some(code),
+        _ => None,
+    };
+    cues.listen_for_code(code)?;
+    let all: Vec<Cue> = Cue::ALL
+        .into_iter()
+        .filter(|c| code.is_some() || !c.needs_code())
+        .collect();
+    cues.listen_for(&all)?;
     let mut world = Acoustics::new(acoustics.clone());
     let lp = Pose2 {
         x_m: leader.0,
@@ -160,7 +171,15 @@ pub fn summarize(opts: &RoomOptions, bearing_deg: f64, ticks: &[TickCues]) -> Be
         right_db: med(&|t| Some(t.right_db)).unwrap_or(f64::NAN),
         onsets_per_tick: ticks.iter().map(|t| t.onsets).sum::<usize>() as f64
             / ticks.len().max(1) as f64,
-        right_sign_share: share(bearing_deg, ticks.iter().map(|t| Some(t.balance_db))),
+        // Listening for a code, ML − MR is its balance.
+        right_sign_share: share(
+            bearing_deg,
+            ticks.iter().map(|t| match &t.code {
+                Some(c) => Some(c.left_db - c.right_db),
+                None if opts.code.is_some() => None,
+                None => Some(t.balance_db),
+            }),
+        ),
         readings,
         ticks: ticks.len(),
     }
@@ -423,6 +442,7 @@ mod tests {
                 seconds: 1.0,
                 json: true,
                 plot: None,
+                code: None,
             };
             let row = summarize(&opts, b, &ticks);
             // Onset cues start with the first onset; the first tick may precede it.

@@ -57,8 +57,11 @@ pub struct RawEars {
     pub span_db: Option<f64>,
     /// No fresh frame for this long stops the robot, ms.
     pub stale_ms: Option<u64>,
-    /// Direction cues the controllers take beside ML, MR: `subband`, `itd`, `onset`.
+    /// Direction cues the controllers take beside ML, MR: `subband`, `itd`, `onset`,
+    /// `code_itd`.
     pub cues: Option<Vec<crate::core::action::Cue>>,
+    /// Listen for the leader's code N: ML and MR become its direct arrival's levels.
+    pub listen_for: Option<u16>,
 }
 
 /// The `[learning]` table as written.
@@ -199,9 +202,11 @@ pub struct RawRoom {
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawLeader {
-    /// `tone`, `noise`, `wide-noise`, `chirp` or `beacon` (default: tone in the open,
-    /// wide-noise in a room).
+    /// `tone`, `noise`, `wide-noise`, `chirp`, `beacon` or `code` (default: tone in the
+    /// open, wide-noise in a room).
     pub signal: Option<String>,
+    /// With `signal = "code"`: which code, 1..=999 (default 1).
+    pub code: Option<u16>,
     /// Its course's corners, m, in the frame the robot starts in: the robot at the
     /// origin facing +x, the leader starting `formation` ahead (default: the paper's).
     pub waypoints_m: Option<Vec<[f64; 2]>>,

@@ -44,6 +44,8 @@ pub struct EarsConfig {
     pub stale: Duration,
     /// Direction cues the controllers take beside ML, MR, in order (none: the paper's).
     pub cues: Vec<Cue>,
+    /// The leader's code listened for (`None`: the band levels are ML, MR).
+    pub listen_for: Option<u16>,
 }
 
 /// The validated `[learning]` settings.
@@ -962,13 +964,30 @@ impl Config {
             .as_ref()
             .and_then(|l| l.signal.clone())
             .unwrap_or_else(|| if room.is_some() { "wide-noise" } else { "tone" }.into());
-        let signal = earshot_sim::Signal::named(&signal_name, tone_hz).ok_or_else(|| {
+        let mut signal = earshot_sim::Signal::named(&signal_name, tone_hz).ok_or_else(|| {
             range(
                 "leader.signal",
                 format!("{signal_name:?}"),
                 &earshot_sim::Signal::NAMES.join(", "),
             )
         })?;
+        if let Some(code) = raw.leader.as_ref().and_then(|l| l.code) {
+            if !matches!(signal, earshot_sim::Signal::Code { .. }) {
+                return Err(range(
+                    "leader.code",
+                    code.to_string(),
+                    "only with leader.signal = \"code\"",
+                ));
+            }
+            earshot_ears::code::check_code(code).map_err(|_| {
+                range(
+                    "leader.code",
+                    code.to_string(),
+                    &format!("1..={}", earshot_ears::code::MAX_CODE),
+                )
+            })?;
+            signal = earshot_sim::Signal::Code { code };
+        }
         // Heard in its own band unless `[ears]` says otherwise (the tone: ±10 %, 1800–2200).
         let band_default = match signal {
             earshot_sim::Signal::Tone => (1800.0, 2200.0),
@@ -1049,9 +1068,12 @@ impl Config {
             // A signal with a band to split gets the sub-band balance beside ML, MR (what
             // kept the learners in formation in the rooms, docs/experiments.md, "Following in a room");
             // the paper's tone, and the paper's rules, keep the paper's inputs.
+            listen_for: e.listen_for,
             cues: e.cues.clone().unwrap_or_else(|| {
                 let paper = raw.learning.as_ref().and_then(|l| l.rules) == Some(Rules::Paper);
-                if signal == earshot_sim::Signal::Tone || paper {
+                // Listening for a code, ML and MR are the leader's own: the band's
+                // sub-band balance would bring every other sound back in.
+                if signal == earshot_sim::Signal::Tone || paper || e.listen_for.is_some() {
                     Vec::new()
                 } else {
                     vec![Cue::Subband]
@@ -1066,7 +1088,47 @@ impl Config {
                         "{:?}",
                         ears.cues.iter().map(|c| c.name()).collect::<Vec<_>>()
                     ),
-                    "each cue once: subband, itd, onset",
+                    &format!("each cue once: {}", Cue::names()),
+                ));
+            }
+        }
+        if let Some(n) = ears.listen_for {
+            earshot_ears::code::check_code(n).map_err(|_| {
+                range(
+                    "ears.listen_for",
+                    n.to_string(),
+                    &format!("a code number, 1..={}", earshot_ears::code::MAX_CODE),
+                )
+            })?;
+            if ears.sample_rate_hz != earshot_ears::code::CODE_RATE_HZ {
+                return Err(range(
+                    "ears.sample_rate_hz",
+                    ears.sample_rate_hz.to_string(),
+                    &format!(
+                        "{} Hz with ears.listen_for (the codes' rate)",
+                        earshot_ears::code::CODE_RATE_HZ
+                    ),
+                ));
+            }
+            if matches!(source, EarsSource::Sim | EarsSource::Virtual)
+                && signal != (earshot_sim::Signal::Code { code: n })
+            {
+                return Err(range(
+                    "ears.listen_for",
+                    n.to_string(),
+                    &format!(
+                        "the code the simulated leader plays: set [leader] signal = \"code\" \
+                         and code = {n}"
+                    ),
+                ));
+            }
+        }
+        if let Some(c) = ears.cues.iter().find(|c| c.needs_code()) {
+            if ears.listen_for.is_none() {
+                return Err(range(
+                    "ears.cues",
+                    format!("{:?}", c.name()),
+                    "code cues only with ears.listen_for = N",
                 ));
             }
         }
@@ -1704,6 +1766,52 @@ mod tests {
         );
         let e = err("[ears]\ncues = [\"ild\"]");
         assert!(e.contains("ild") && e.contains("subband"), "{e}");
+    }
+
+    /// Issue 25: a leader's code and the hearing that listens for it. Listening for a code
+    /// drops the default sub-band cue (ML, MR are the code's own); a code out of range, a
+    /// `code` without the code signal, `listen_for` while the simulated leader plays
+    /// another code or none, a rate other than the codes', and a code cue without
+    /// `listen_for` each exit 2 naming the key.
+    #[test]
+    fn a_leader_code_and_the_hearing_that_listens_for_it() {
+        let ok = parse("[leader]\nsignal = \"code\"\ncode = 7\n[ears]\nlisten_for = 7\ncues = [\"code_itd\"]\n").unwrap();
+        assert_eq!(ok.leader.signal, earshot_sim::Signal::Code { code: 7 });
+        assert_eq!(ok.ears.listen_for, Some(7));
+        assert_eq!(ok.ears.band_hz, (1000.0, 4000.0));
+        let plain = parse("[world.room]\npreset = \"lab\"\n[leader]\nsignal = \"code\"\ncode = 7\n[ears]\nlisten_for = 7\n").unwrap();
+        assert!(plain.ears.cues.is_empty(), "{:?}", plain.ears.cues);
+        let check_err = |text: &str, needles: &[&str]| {
+            let msg = parse(text).unwrap_err().to_string();
+            for n in needles {
+                assert!(msg.contains(n), "{msg:?} lacks {n:?}");
+            }
+        };
+        check_err(
+            "[leader]\nsignal = \"code\"\ncode = 1000\n",
+            &["leader.code", "1..=999"],
+        );
+        check_err(
+            "[leader]\nsignal = \"tone\"\ncode = 3\n",
+            &["leader.code", "signal = \"code\""],
+        );
+        check_err(
+            "[leader]\nsignal = \"code\"\ncode = 3\n[ears]\nlisten_for = 4\n",
+            &["ears.listen_for", "code = 4"],
+        );
+        check_err(
+            "[ears]\nlisten_for = 4\n",
+            &["ears.listen_for", "signal = \"code\""],
+        );
+        check_err("[ears]\nlisten_for = 0\n", &["ears.listen_for", "1..=999"]);
+        check_err(
+            "[leader]\nsignal = \"code\"\n[ears]\nlisten_for = 1\nsample_rate_hz = 44100\n",
+            &["ears.sample_rate_hz", "48000"],
+        );
+        check_err(
+            "[leader]\nsignal = \"code\"\n[ears]\ncues = [\"code_itd\"]\n",
+            &["ears.cues", "listen_for"],
+        );
     }
 
     /// Issue 25: `[[world.sources]]` and the ego-noise are read in the room's frame; a bad

@@ -364,14 +364,14 @@ mod tests {
         let text = serde_json::to_string(&c).unwrap();
         assert_eq!(text, r#"{"left":0.5,"right":0.25,"cues":[0.5,0.75]}"#);
         assert_eq!(serde_json::from_str::<Sense>(&text).unwrap(), c);
-        let four = r#"{"left":0.5,"right":0.25,"cues":[0.5,0.5,0.5,0.5]}"#;
-        let e = serde_json::from_str::<Sense>(four).unwrap_err().to_string();
-        assert!(e.contains("at most 3"), "{e}");
+        let five = r#"{"left":0.5,"right":0.25,"cues":[0.5,0.5,0.5,0.5,0.5]}"#;
+        let e = serde_json::from_str::<Sense>(five).unwrap_err().to_string();
+        assert!(e.contains("at most 4"), "{e}");
         assert_eq!("onset".parse::<Cue>(), Ok(Cue::Onset));
         assert!("ild"
             .parse::<Cue>()
             .unwrap_err()
-            .contains("subband, itd or onset"));
+            .contains("subband, itd, onset or code_itd"));
     }
 
     /// Mirroring a window swaps each tick's levels and flips its cues; shifting moves

@@ -347,9 +347,18 @@ fn simulated_loop(
     // are set from it, so they must know the ears' own pattern (omni ears hear 2.5 dB more
     // than cardioids aimed ±60°, and would otherwise stop 1.3 m short) and the room's
     // reverberant field.
-    let level_at = move |r: f64| norm.level(acoustics.level_ahead_db(r));
+    // Listening for the leader's code, the ears hear its direct sound alone.
+    let code = settings.config.ears.listen_for.is_some();
+    let level_at = move |r: f64| {
+        norm.level(if code {
+            acoustics.level_ahead_direct_db(r)
+        } else {
+            acoustics.level_ahead_db(r)
+        })
+    };
     let (lcfg, ocfg) = loop_parts(settings, Some(&level_at))?;
-    assemble(lcfg, ocfg, ears, norm, client, clock).hear_cues(&settings.config.ears.cues)
+    assemble(lcfg, ocfg, ears, norm, client, clock)
+        .hear_cues(&settings.config.ears.cues, settings.config.ears.listen_for)
 }
 
 fn assemble(
@@ -387,7 +396,8 @@ pub async fn hardware(settings: &Settings) -> Result<(Runtime, Option<PtyServer>
     let base = connect_base(&cfg.base, &cfg.emulator).await?;
     let pty = base.emulator.map(|(_, pty)| pty);
     Ok((
-        assemble(lcfg, ocfg, ears, norm, base.client, Clock::Real).hear_cues(&cfg.ears.cues)?,
+        assemble(lcfg, ocfg, ears, norm, base.client, Clock::Real)
+            .hear_cues(&cfg.ears.cues, cfg.ears.listen_for)?,
         pty,
     ))
 }

@@ -206,8 +206,12 @@ impl Runtime {
 
     /// Hears `cues` beside the band levels every tick and gives them to the controllers
     /// and the memory (none: the paper's ML, MR alone, as before). The ears' own front end
-    /// computes them from the frames the levels come from.
-    pub fn hear_cues(mut self, cues: &[Cue]) -> Result<Self> {
+    /// computes them from the frames the levels come from. Listening for the leader's
+    /// `code`, ML and MR are its direct arrival's levels.
+    pub fn hear_cues(mut self, cues: &[Cue], code: Option<u16>) -> Result<Self> {
+        self.ears
+            .listen_for_code(code)
+            .context("the code's matched filter")?;
         self.ears.listen_for(cues).context("the cue meters")?;
         self.ear_watch.set_cues(cues);
         self.cues = cues.to_vec();
@@ -647,8 +651,17 @@ impl Runtime {
                 sink(status.robot.pose, status.sessions);
             }
         }
+        let listening_for_code = self.ears.hearing().code().is_some();
         let heard = self.ears.poll().context("the ears failed")?;
-        let mut sense = self.normalizer.sense(heard.frames);
+        // Listening for the leader's code, ML and MR are its direct arrival's levels.
+        let mut sense = if listening_for_code {
+            heard
+                .cues
+                .code
+                .map(|c| self.normalizer.sense_db(c.left_db, c.right_db))
+        } else {
+            self.normalizer.sense(heard.frames)
+        };
         if let Some(s) = &mut sense {
             if !self.cues.is_empty() {
                 s.cues = self.normalizer.cues(&heard.cues, &self.cues);

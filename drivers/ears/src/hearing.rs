@@ -13,6 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::band::{power_db, BandConfig, BandMeter, EarFrame};
+use crate::code::{CodeHeard, CodeListener};
 use crate::cues::{CrossItd, Onset, OnsetConfig, OnsetCues};
 use crate::error::EarsError;
 
@@ -39,6 +40,10 @@ pub enum Cue {
     /// The level difference in the first milliseconds after a pulse's onset (the
     /// precedence effect; a pulsed beacon only), 0.5 + dB/(2·span).
     Onset,
+    /// The time difference of the leader's code's direct arrival, by its matched filter
+    /// (`[ears] listen_for` only), 0.5 + ITD/(2·max ITD).
+    #[serde(rename = "code_itd")]
+    CodeItd,
 }
 
 /// What a cue measures, which decides its [0, 1] map and whether the ears' gain
@@ -66,7 +71,7 @@ pub struct CueScale {
 
 impl Cue {
     /// Every cue, in the order the names list them.
-    pub const ALL: [Cue; 3] = [Cue::Subband, Cue::Itd, Cue::Onset];
+    pub const ALL: [Cue; 4] = [Cue::Subband, Cue::Itd, Cue::Onset, Cue::CodeItd];
 
     /// Its name, as in config files and controller files.
     pub fn name(self) -> &'static str {
@@ -74,6 +79,7 @@ impl Cue {
             Cue::Subband => "subband",
             Cue::Itd => "itd",
             Cue::Onset => "onset",
+            Cue::CodeItd => "code_itd",
         }
     }
 
@@ -81,7 +87,7 @@ impl Cue {
     pub fn measure(self) -> Measure {
         match self {
             Cue::Subband | Cue::Onset => Measure::LevelDifference,
-            Cue::Itd => Measure::TimeDifference,
+            Cue::Itd | Cue::CodeItd => Measure::TimeDifference,
         }
     }
 
@@ -97,7 +103,13 @@ impl Cue {
             Cue::Subband => Some(tick.subband_balance_db),
             Cue::Itd => tick.itd_s,
             Cue::Onset => tick.onset_balance_db,
+            Cue::CodeItd => tick.code.map(|c| c.itd_s),
         }
+    }
+
+    /// It needs the hearing to listen for a leader's code.
+    pub fn needs_code(self) -> bool {
+        matches!(self, Cue::CodeItd)
     }
 
     /// Its value in a tick on [0, 1] (0.5 balanced, above: to the left). A level
@@ -156,6 +168,9 @@ pub struct TickCues {
     pub onsets: usize,
     /// Band-meter frames in this tick (none: no levels this tick).
     pub frames: usize,
+    /// What the matched filter heard of the leader's code over the last period (`None`:
+    /// not listening for one, or not a whole period heard yet).
+    pub code: Option<CodeHeard>,
 }
 
 /// One of a tick's direction readings as reports show it (`room`, `listen`): its JSON
@@ -176,7 +191,7 @@ pub struct Reading {
 
 /// Every direction reading of a tick, in report order: the whole band's balance, then
 /// each cue's (the onset cue's level and time differences apart).
-pub const READINGS: [Reading; 5] = [
+pub const READINGS: [Reading; 8] = [
     Reading {
         field: "balance_db",
         label: "bal dB",
@@ -212,6 +227,27 @@ pub const READINGS: [Reading; 5] = [
         share_field: "onset_itd_sign_share",
         get: |t| t.onset_itd_s.map(|s| s * 1e3),
     },
+    Reading {
+        field: "code_balance_db",
+        label: "code dB",
+        digits: 2,
+        share_field: "code_balance_sign_share",
+        get: |t| t.code.map(|c| c.left_db - c.right_db),
+    },
+    Reading {
+        field: "code_itd_ms",
+        label: "code ms",
+        digits: 3,
+        share_field: "code_itd_sign_share",
+        get: |t| t.code.map(|c| c.itd_s * 1e3),
+    },
+    Reading {
+        field: "code_snr_db",
+        label: "snr dB",
+        digits: 1,
+        share_field: "code_snr_positive_share",
+        get: |t| t.code.map(|c| c.snr_db),
+    },
 ];
 
 /// The front end: a band meter whose frames also give the sub-band balance and the time
@@ -225,6 +261,8 @@ pub struct Hearing {
     itd: Option<CrossItd>,
     /// The onset detector (`None`: not asked for).
     onsets: Option<OnsetCues>,
+    /// The leader's code's matched filter (`None`: not listening for one).
+    code: Option<CodeListener>,
     sub: Vec<(usize, usize)>,
     held: (Option<f64>, Option<f64>),
     frames: Vec<EarFrame>,
@@ -254,6 +292,7 @@ impl Hearing {
             band_hz,
             itd: None,
             onsets: None,
+            code: None,
             held: (None, None),
             frames: Vec::new(),
             found: Vec::new(),
@@ -277,6 +316,15 @@ impl Hearing {
                 Cue::Subband => {}
                 Cue::Itd => itd = true,
                 Cue::Onset => onset = true,
+                Cue::CodeItd => {
+                    if self.code.is_none() {
+                        return Err(EarsError::Config(
+                            "the code_itd cue needs the hearing to listen for a code \
+                             ([ears] listen_for)"
+                                .into(),
+                        ));
+                    }
+                }
             }
         }
         self.itd = if itd {
@@ -293,10 +341,32 @@ impl Hearing {
         Ok(())
     }
 
+    /// Listens for the leader's code `code` by its matched filter (`None`: for none): its
+    /// cues fill [`TickCues::code`].
+    pub fn listen_for_code(&mut self, code: Option<u16>) -> Result<(), EarsError> {
+        self.code = match code {
+            Some(n) => Some(CodeListener::new(
+                n,
+                self.meter.config().sample_rate_hz,
+                self.max_itd_s,
+            )?),
+            None => None,
+        };
+        Ok(())
+    }
+
+    /// The code listened for.
+    pub fn code(&self) -> Option<u16> {
+        self.code.as_ref().map(CodeListener::code)
+    }
+
     /// Forgets the samples gathered toward the next frame and the onset detector's
     /// history: after a gap in the stream, no cue joins audio across it.
     pub fn restart(&mut self) {
         self.meter.restart();
+        if let Some(c) = &mut self.code {
+            c.restart();
+        }
         if self.onsets.is_some() {
             // The configuration was accepted when the detector was made.
             self.onsets = OnsetCues::new(self.onset_cfg.clone()).ok();
@@ -345,6 +415,9 @@ impl Hearing {
                 }
             }
         }
+        if let Some(c) = &mut self.code {
+            c.feed(interleaved);
+        }
         if let Some(o) = &mut self.onsets {
             self.found.clear();
             o.process(interleaved, &mut self.found);
@@ -387,6 +460,7 @@ impl Hearing {
             onset_itd_s: self.held.1,
             onsets: self.onsets_heard,
             frames,
+            code: self.code.as_mut().and_then(CodeListener::hear),
         }
     }
 

@@ -17,6 +17,7 @@
 pub mod band;
 #[cfg(feature = "cpal")]
 pub mod capture;
+pub mod code;
 pub mod cues;
 pub mod error;
 pub mod hearing;
@@ -29,6 +30,7 @@ pub use band::{power_db, BandConfig, BandMeter, EarFrame};
 pub use capture::{
     is_sample_format, list_input_devices, Capture, CaptureConfig, DeviceInfo, SAMPLE_FORMATS,
 };
+pub use code::{CodeHeard, CodeListener};
 /// The audio backend, re-exported so callers pick hosts without a direct dependency.
 #[cfg(feature = "cpal")]
 pub use cpal;
@@ -78,6 +80,11 @@ impl Ears {
             block: Vec::with_capacity(1 << 15),
             gaps: 0,
         })
+    }
+
+    /// Listens for the leader's code (`None`: for none) from the next poll on.
+    pub fn listen_for_code(&mut self, code: Option<u16>) -> Result<(), EarsError> {
+        self.hearing.listen_for_code(code)
     }
 
     /// Hears `cues` beside the levels and the sub-band balance from the next poll on.

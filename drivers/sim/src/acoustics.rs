@@ -225,6 +225,12 @@ impl AcousticConfig {
         }
     }
 
+    /// The level of the direct sound alone of a leader dead ahead at `r_m`, dB: what a
+    /// matched filter that takes the earliest arrival hears of it, in a room as in the open.
+    pub fn level_ahead_direct_db(&self, r_m: f64) -> f64 {
+        self.source_level_db - 20.0 * r_m.log10() + 20.0 * self.directivity.front_gain().log10()
+    }
+
     /// Whether the exact phasor path synthesizes this world (no room, the steady tone).
     pub fn is_phasor(&self) -> bool {
         self.room.is_none() && self.signal == Signal::Tone && self.sources.is_empty()

@@ -61,15 +61,22 @@ pub enum Signal {
     /// A radio: pink noise 150 Hz–6 kHz whose level drifts slowly (two sines of 3 dB at
     /// 0.07 and 0.17 Hz, random phases).
     Radio,
+    /// The leader's signature: pseudo-random code `code` (`earshot_ears::code`), a
+    /// random-phase multisine over 1–4 kHz repeated every 85.3 ms without gaps. Codes of
+    /// other numbers are nearly orthogonal to it, so a follower can hear its own leader.
+    Code {
+        /// The code's number, 1..=999.
+        code: u16,
+    },
 }
 
 impl Signal {
     /// The names `[leader] signal` and `--signal` accept.
-    pub const NAMES: [&'static str; 5] = ["tone", "noise", "wide-noise", "chirp", "beacon"];
+    pub const NAMES: [&'static str; 6] = ["tone", "noise", "wide-noise", "chirp", "beacon", "code"];
 
     /// The names another source in the world may play (`[[world.sources]] signal`): the
     /// leader's, and the room's own sounds.
-    pub const SOURCE_NAMES: [&'static str; 8] = [
+    pub const SOURCE_NAMES: [&'static str; 9] = [
         "fan",
         "voice",
         "radio",
@@ -78,10 +85,17 @@ impl Signal {
         "wide-noise",
         "chirp",
         "beacon",
+        "code",
     ];
 
-    /// A source's signal by name ([`Signal::SOURCE_NAMES`]).
+    /// A source's signal by name ([`Signal::SOURCE_NAMES`]; `code:N` for code N).
     pub fn source_named(name: &str, tone_hz: f64) -> Option<Signal> {
+        if let Some(n) = name.strip_prefix("code:") {
+            let code = n.parse().ok()?;
+            return earshot_ears::code::check_code(code)
+                .is_ok()
+                .then_some(Signal::Code { code });
+        }
         match name {
             "fan" => Some(Signal::Fan),
             "voice" => Some(Signal::Voice),
@@ -93,6 +107,9 @@ impl Signal {
     /// Its name, as [`Signal::source_named`] takes it (`None`: a band or timing no name
     /// gives, or the impulse).
     pub fn name(&self, tone_hz: f64) -> Option<&'static str> {
+        if let Signal::Code { .. } = self {
+            return Some("code");
+        }
         Signal::SOURCE_NAMES
             .into_iter()
             .find(|n| Signal::source_named(n, tone_hz).as_ref() == Some(self))
@@ -124,6 +141,8 @@ impl Signal {
                 burst_ms: 20.0,
                 period_ms: 100.0,
             },
+            // Code 1 unless a `code` key or flag says which.
+            "code" => Signal::Code { code: 1 },
             _ => return None,
         })
     }
@@ -135,6 +154,7 @@ impl Signal {
             Signal::Fan => (100.0, 8000.0),
             Signal::Voice => (200.0, 4000.0),
             Signal::Radio => (150.0, 6000.0),
+            Signal::Code { .. } => earshot_ears::code::CODE_BAND_HZ,
             Signal::Noise { low_hz, high_hz }
             | Signal::Chirp {
                 low_hz, high_hz, ..
@@ -162,6 +182,9 @@ impl Signal {
             Signal::Fan | Signal::Voice | Signal::Radio => {
                 let (lo, hi) = self.band_hz(0.0);
                 band(lo, hi)
+            }
+            Signal::Code { code } => {
+                earshot_ears::code::check_code(code).map_err(|e| e.to_string())
             }
             Signal::Noise { low_hz, high_hz } => band(low_hz, high_hz),
             Signal::Chirp {
@@ -304,6 +327,8 @@ pub struct SignalGen {
     scale: f64,
     /// A voice's or a radio's level over time.
     envelope: Option<Envelope>,
+    /// A code's period at the codes' own rate.
+    code: Option<Vec<f64>>,
 }
 
 /// A voice's phrases and syllables, or a radio's slow drift: the level a room sound's
@@ -405,6 +430,7 @@ impl SignalGen {
         let mut noise = None;
         let mut scale = 1.0;
         let mut envelope = None;
+        let mut code = None;
         match signal {
             Signal::Noise { low_hz, high_hz } => {
                 noise = Some(BandNoise::new(fs, low_hz, high_hz, &mut rng))
@@ -451,6 +477,11 @@ impl SignalGen {
                 });
                 scale = 1.0 / Envelope::radio_mean_square().sqrt();
             }
+            Signal::Code { code: n } => {
+                code = earshot_ears::code::check_code(n)
+                    .is_ok()
+                    .then(|| earshot_ears::code::code_period(n));
+            }
             Signal::Tone | Signal::Impulse => {}
         }
         Self {
@@ -462,6 +493,7 @@ impl SignalGen {
             noise,
             scale,
             envelope,
+            code,
         }
     }
 
@@ -556,6 +588,21 @@ impl SignalGen {
                     0.0
                 }
             }
+            Signal::Code { .. } => match &self.code {
+                // At the codes' own rate, sample by sample; at another, read between its
+                // samples (the band is far below either Nyquist).
+                Some(p) => {
+                    let rate = f64::from(earshot_ears::code::CODE_RATE_HZ);
+                    if (self.fs - rate).abs() < 1e-9 {
+                        p[(n % p.len() as u64) as usize]
+                    } else {
+                        let t = (n as f64 * rate / self.fs) % p.len() as f64;
+                        let (k, f) = (t.floor() as usize, t - t.floor());
+                        p[k % p.len()] * (1.0 - f) + p[(k + 1) % p.len()] * f
+                    }
+                }
+                None => 0.0,
+            },
             Signal::Fan | Signal::Voice | Signal::Radio => {
                 let v = match &mut self.noise {
                     Some(noise) => noise.next(&mut self.rng),

@@ -39,6 +39,20 @@ impl Normalizer {
         ))
     }
 
+    /// The ears' values from levels already measured (dB per ear): the leader's code's
+    /// direct arrival when listening for a code, so the paper's method runs on the leader
+    /// alone.
+    pub fn sense_db(&self, left_db: f64, right_db: f64) -> Sense {
+        let (mut l, mut r) = (left_db, right_db);
+        if self.swap {
+            std::mem::swap(&mut l, &mut r);
+        }
+        Sense::new(
+            self.level(l + self.gain_db.0),
+            self.level(r + self.gain_db.1),
+        )
+    }
+
     /// The direction cues `wanted` of a tick, on [0, 1] (0.5 balanced, above: the leader
     /// to the left), through the same wiring and gains as the levels ([`Cue::unit`]).
     pub fn cues(&self, tick: &TickCues, wanted: &[Cue]) -> Cues {
@@ -79,6 +93,7 @@ mod tests {
             onset_itd_s: None,
             onsets: 0,
             frames: 4,
+            code: None,
         }
     }
 

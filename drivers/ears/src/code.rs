@@ -1,0 +1,415 @@
+//! A leader's signature, sans-IO: pseudo-random codes spread over the band, and the
+//! matched filter that finds a code's earliest strong arrival at each ear.
+//!
+//! Code N is a random-phase multisine: every bin of a [`CODE_PERIOD`]-point spectrum inside
+//! [`CODE_BAND_HZ`] at unit magnitude, its phase drawn from a ChaCha stream seeded by N, made
+//! real by an inverse FFT and scaled to unit mean square, played period after period
+//! without gaps. Its spectrum is flat over the band (the whole band carries it), its
+//! periodic autocorrelation is the band's own pulse (no sidelobes but the band-limit's),
+//! and two codes' phases are independent, so their cross-correlation is a sum of K unit
+//! phasors of random phase: about 1/√K of the peak at any lag (K = 257 bins: −24 dB; the
+//! largest over all lags is measured by the tests).
+//!
+//! The matched filter ([`CodeListener`]) correlates the last period heard at each ear with
+//! the code by FFT. Because the code is periodic, any period-long window of its steady
+//! sound is a circular shift of it, and the circular correlation is the exact matched
+//! filter: the analytic correlation's magnitude at the arrival's lag is the arrival's
+//! amplitude, with a processing gain of K (bandwidth × period) over sounds uncorrelated
+//! with the code. The direct sound arrives first (the precedence effect), so the listener
+//! takes the earliest arrival within [`EARLY_DB`] of the strongest.
+
+use std::sync::Arc;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use realfft::num_complex::Complex;
+use realfft::{RealFftPlanner, RealToComplex};
+use rustfft::{Fft, FftPlanner};
+
+use crate::band::power_db;
+use crate::error::EarsError;
+
+/// A code's period, samples (at [`CODE_RATE_HZ`]: 85.3 ms, 29 m of sound).
+pub const CODE_PERIOD: usize = 4096;
+
+/// The rate codes are defined at, Hz: a player and a listener must both run at it.
+pub const CODE_RATE_HZ: u32 = 48_000;
+
+/// The band a code fills, Hz.
+pub const CODE_BAND_HZ: (f64, f64) = (1000.0, 4000.0);
+
+/// Code numbers: 1 ..= this.
+pub const MAX_CODE: u16 = 999;
+
+/// The earliest arrival within this many dB of the strongest is the direct sound's. A
+/// reflection rarely beats the direct sound by more (a cardioid's back, −12 dB at 180°,
+/// against a wall's path loss and absorption); another code's worst cross-correlation
+/// (−16.5 dB, measured in the tests) must stay below it, so a louder code up to 6 dB above
+/// the one listened for is not taken for its direct sound.
+pub const EARLY_DB: f64 = 10.0;
+
+/// How far before the strongest arrival the direct sound is looked for, s (a reflection
+/// stronger than the direct sound comes from a wall at most a few metres farther).
+pub const EARLY_WINDOW_S: f64 = 0.03;
+
+/// The band's bins in a period's spectrum.
+fn bins() -> (usize, usize) {
+    let df = f64::from(CODE_RATE_HZ) / CODE_PERIOD as f64;
+    (
+        (CODE_BAND_HZ.0 / df).ceil() as usize,
+        (CODE_BAND_HZ.1 / df).floor() as usize,
+    )
+}
+
+/// Checks a code number.
+pub fn check_code(code: u16) -> Result<(), EarsError> {
+    if (1..=MAX_CODE).contains(&code) {
+        Ok(())
+    } else {
+        Err(EarsError::Config(format!(
+            "code {code} is out of range; allowed: 1..={MAX_CODE}"
+        )))
+    }
+}
+
+/// Code `code`'s one-sided spectrum over a period: unit magnitude in the band's bins,
+/// zero elsewhere (scaled so that the period has unit mean square).
+pub fn code_spectrum(code: u16) -> Vec<Complex<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(0xc0de_0000_0000_0000 ^ u64::from(code));
+    let (lo, hi) = bins();
+    let mut spec = vec![Complex::new(0.0, 0.0); CODE_PERIOD / 2 + 1];
+    // Mean square of the inverse FFT (unnormalized) of unit bins k in lo..=hi:
+    // (2/N²)·Σ|X_k|²·N²/N... = 2K/N² per sample times N² → scale so it is 1.
+    let k = (hi - lo + 1) as f64;
+    let amp = (CODE_PERIOD as f64) / (2.0 * k).sqrt();
+    for s in &mut spec[lo..=hi] {
+        let phase: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+        *s = Complex::from_polar(amp, phase);
+    }
+    spec
+}
+
+/// One period of code `code`, unit mean square, at [`CODE_RATE_HZ`].
+pub fn code_period(code: u16) -> Vec<f64> {
+    let mut spec = code_spectrum(code);
+    let inv = RealFftPlanner::<f64>::new().plan_fft_inverse(CODE_PERIOD);
+    let mut out = inv.make_output_vec();
+    // Fixed lengths; DC and Nyquist are zero, so the inverse cannot fail.
+    let _ = inv.process(&mut spec, &mut out);
+    // The unnormalized inverse sums N terms: divide by N.
+    for v in &mut out {
+        *v /= CODE_PERIOD as f64;
+    }
+    out
+}
+
+/// What the matched filter heard of the code in a tick.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct CodeHeard {
+    /// The direct arrival's level at the left ear (its mean square, dB): the leader's
+    /// own sound, nothing else's.
+    pub left_db: f64,
+    /// At the right ear, dB.
+    pub right_db: f64,
+    /// The right ear's lag behind the left, s (positive: the leader to the left).
+    pub itd_s: f64,
+    /// The direct arrival's power over the correlation's median, dB: how clearly the code
+    /// stands out of everything else heard.
+    pub snr_db: f64,
+    /// How much earlier than the strongest arrival the direct one came, s (0: it was the
+    /// strongest).
+    pub early_s: f64,
+}
+
+/// The matched filter for one code, fed both ears' samples.
+pub struct CodeListener {
+    code: u16,
+    /// conj(C_k) over the band's bins, scaled so that an arrival of amplitude a reads a.
+    reference: Vec<Complex<f32>>,
+    bins: (usize, usize),
+    fwd: Arc<dyn RealToComplex<f32>>,
+    inv: Arc<dyn Fft<f32>>,
+    /// The last period of each ear, a ring.
+    ring: [Vec<f32>; 2],
+    at: usize,
+    filled: usize,
+    frame: Vec<f32>,
+    spec: Vec<Complex<f32>>,
+    corr: [Vec<Complex<f32>>; 2],
+    scratch: Vec<Complex<f32>>,
+    max_lag: usize,
+    early: usize,
+}
+
+impl CodeListener {
+    /// Listens for `code` at `sample_rate_hz` (which must be [`CODE_RATE_HZ`]), the ears'
+    /// time difference searched up to `max_itd_s`.
+    pub fn new(code: u16, sample_rate_hz: u32, max_itd_s: f64) -> Result<Self, EarsError> {
+        check_code(code)?;
+        if sample_rate_hz != CODE_RATE_HZ {
+            return Err(EarsError::Config(format!(
+                "listening for a code needs ears at {CODE_RATE_HZ} Hz (the codes' rate), not \
+                 {sample_rate_hz} Hz: set [ears] sample_rate_hz = {CODE_RATE_HZ}"
+            )));
+        }
+        let n = CODE_PERIOD;
+        let (lo, hi) = bins();
+        // Y_k = X_k·conj(C_k); with X = a·C·shift, Σ_k |C_k|² = N²/2 (unit mean square), and
+        // the complex inverse's N-term sum at the arrival's lag is a·N²/2: scale by 2/N².
+        let scale = 2.0 / (n as f64 * n as f64);
+        let reference = code_spectrum(code)
+            .iter()
+            .map(|c| {
+                let r = c.conj() * scale;
+                Complex::new(r.re as f32, r.im as f32)
+            })
+            .collect();
+        let fwd = RealFftPlanner::<f32>::new().plan_fft_forward(n);
+        let inv = FftPlanner::<f32>::new().plan_fft_inverse(n);
+        Ok(Self {
+            code,
+            reference,
+            bins: (lo, hi),
+            frame: fwd.make_input_vec(),
+            spec: fwd.make_output_vec(),
+            scratch: vec![Complex::default(); inv.get_inplace_scratch_len()],
+            fwd,
+            inv,
+            ring: [vec![0.0; n], vec![0.0; n]],
+            at: 0,
+            filled: 0,
+            corr: [vec![Complex::default(); n], vec![Complex::default(); n]],
+            max_lag: (max_itd_s * f64::from(sample_rate_hz)).ceil() as usize + 1,
+            early: (EARLY_WINDOW_S * f64::from(sample_rate_hz)).round() as usize,
+        })
+    }
+
+    /// The code listened for.
+    pub fn code(&self) -> u16 {
+        self.code
+    }
+
+    /// Forgets what was heard (after a gap: no period may join audio across it).
+    pub fn restart(&mut self) {
+        self.filled = 0;
+        self.at = 0;
+    }
+
+    /// Takes interleaved stereo samples.
+    pub fn feed(&mut self, interleaved: &[f32]) {
+        let n = CODE_PERIOD;
+        for f in interleaved.chunks_exact(2) {
+            self.ring[0][self.at] = f[0];
+            self.ring[1][self.at] = f[1];
+            self.at = (self.at + 1) % n;
+        }
+        self.filled = (self.filled + interleaved.len() / 2).min(n);
+    }
+
+    /// The analytic correlation of ear `ear`'s last period with the code, into `corr`.
+    fn correlate(&mut self, ear: usize) {
+        let n = CODE_PERIOD;
+        // Oldest first: the ring from `at` on, then its start.
+        let ring = &self.ring[ear];
+        self.frame[..n - self.at].copy_from_slice(&ring[self.at..]);
+        self.frame[n - self.at..].copy_from_slice(&ring[..self.at]);
+        // Fixed lengths: the FFTs cannot fail.
+        let _ = self.fwd.process(&mut self.frame, &mut self.spec);
+        let corr = &mut self.corr[ear];
+        corr.fill(Complex::default());
+        // Positive frequencies only: the inverse is the analytic correlation, whose
+        // magnitude is the envelope.
+        let (lo, hi) = self.bins;
+        for ((c, x), r) in corr[lo..=hi]
+            .iter_mut()
+            .zip(&self.spec[lo..=hi])
+            .zip(&self.reference[lo..=hi])
+        {
+            *c = x * r;
+        }
+        self.inv.process_with_scratch(corr, &mut self.scratch);
+    }
+
+    /// What the last period says of the code; `None` until a whole period is heard, or
+    /// when nothing correlates.
+    pub fn hear(&mut self) -> Option<CodeHeard> {
+        if self.filled < CODE_PERIOD {
+            return None;
+        }
+        self.correlate(0);
+        self.correlate(1);
+        let n = CODE_PERIOD;
+        let [l, r] = &self.corr;
+        let power = |i: usize| l[i].norm_sqr() + r[i].norm_sqr();
+        let (strongest, top) = (0..n)
+            .map(|i| (i, power(i)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))?;
+        if top <= 0.0 {
+            return None;
+        }
+        // The earliest local peak within EARLY_DB of the strongest, up to `early` before it
+        // (lags wrap: the code is periodic).
+        let floor = top * 10f32.powf(-(EARLY_DB as f32) / 10.0);
+        let wrap = |i: isize| i.rem_euclid(n as isize) as usize;
+        let mut direct = strongest;
+        for back in (1..=self.early as isize).rev() {
+            let i = wrap(strongest as isize - back);
+            let p = power(i);
+            if p >= floor && p >= power(wrap(i as isize - 1)) && p >= power(wrap(i as isize + 1)) {
+                direct = i;
+                break;
+            }
+        }
+        // Each ear's own peak near the direct arrival, refined by a parabola.
+        let peak = |c: &[Complex<f32>]| -> (f64, f64) {
+            let lim = self.max_lag as isize;
+            let (best, _) = (-lim..=lim)
+                .map(|d| (d, c[wrap(direct as isize + d)].norm()))
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or((0, 0.0));
+            let at = |d: isize| f64::from(c[wrap(direct as isize + d)].norm());
+            let (y0, y1, y2) = (at(best - 1), at(best), at(best + 1));
+            let den = y0 - 2.0 * y1 + y2;
+            let frac = if den.abs() > 1e-20 {
+                (0.5 * (y0 - y2) / den).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
+            let height = y1 - 0.25 * (y0 - y2) * frac;
+            (best as f64 + frac, height)
+        };
+        let (lag_l, amp_l) = peak(l);
+        let (lag_r, amp_r) = peak(r);
+        let mut all: Vec<f32> = (0..n).map(power).collect();
+        all.sort_by(f32::total_cmp);
+        let median = f64::from(all[n / 2]).max(1e-30);
+        let fs = f64::from(CODE_RATE_HZ);
+        let back = (strongest + n - direct) % n;
+        Some(CodeHeard {
+            left_db: power_db(amp_l * amp_l),
+            right_db: power_db(amp_r * amp_r),
+            itd_s: (lag_r - lag_l) / fs,
+            snr_db: power_db(f64::from(power(direct)) / median),
+            early_s: back as f64 / fs,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The envelope of the periodic correlation of code `a` with code `b` at every lag,
+    /// relative to a code's own peak, by the definition: r[τ] = (1/N)·Σ x[i]·y[i+τ] and
+    /// the same with y's Hilbert pair (its phases turned by 90°, synthesized bin by bin),
+    /// no FFT.
+    fn envelope(a: u16, b: u16) -> Vec<f64> {
+        let (x, y) = (code_period(a), code_period(b));
+        let n = x.len();
+        let spec = code_spectrum(b);
+        let (lo, hi) = bins();
+        let yh: Vec<f64> = (0..n)
+            .map(|i| {
+                (lo..=hi)
+                    .map(|k| {
+                        let w = std::f64::consts::TAU * (k * i % n) as f64 / n as f64;
+                        let c = spec[k];
+                        // Re(c·e^{iw}) turned by −90°: Im(c·e^{iw}).
+                        2.0 * (c.re * w.sin() + c.im * w.cos()) / n as f64
+                    })
+                    .sum()
+            })
+            .collect();
+        (0..n)
+            .map(|lag| {
+                let (mut re, mut im) = (0.0, 0.0);
+                for i in 0..n {
+                    re += x[i] * y[(i + lag) % n];
+                    im += x[i] * yh[(i + lag) % n];
+                }
+                (re * re + im * im).sqrt() / n as f64
+            })
+            .collect()
+    }
+
+    /// Codes are nearly orthogonal: a code's own envelope is 1 at lag 0 and its sidelobes
+    /// the band's; another code's stays below 0.25 (−12 dB) at every lag, and its typical
+    /// (median) lag near 1/√K, K = 257 bins.
+    #[test]
+    fn codes_are_nearly_orthogonal() {
+        let own = envelope(1, 1);
+        assert!((own[0] - 1.0).abs() < 1e-9, "{}", own[0]);
+        let cross = envelope(1, 2);
+        let worst = cross.iter().cloned().fold(0.0, f64::max);
+        let mut sorted = cross.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        assert!(worst < 0.25, "worst cross-correlation {worst}");
+        assert!(median < 2.0 / 257f64.sqrt(), "median {median}");
+        eprintln!(
+            "codes 1 and 2: worst cross-correlation {worst:.3} ({:.1} dB), median {median:.3}",
+            20.0 * worst.log10()
+        );
+    }
+
+    #[test]
+    fn a_code_has_unit_mean_square_and_fills_its_band() {
+        for code in [1, 2, 999] {
+            let x = code_period(code);
+            let ms = x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64;
+            assert!((ms - 1.0).abs() < 1e-9, "{code}: {ms}");
+        }
+        assert!(check_code(0).is_err() && check_code(1000).is_err() && check_code(7).is_ok());
+    }
+
+    /// x[i] of a periodic signal read `d` samples late (fractional by linear
+    /// interpolation: the band is far below Nyquist).
+    fn late(x: &[f64], i: usize, d: f64) -> f64 {
+        let n = x.len() as f64;
+        let t = (i as f64 - d).rem_euclid(n);
+        let (k, f) = (t.floor() as usize, t - t.floor());
+        x[k % x.len()] * (1.0 - f) + x[(k + 1) % x.len()] * f
+    }
+
+    /// The matched filter finds its own code's direct arrival — level, time difference, how
+    /// far ahead of a louder reflection — among another code as loud, a later echo louder
+    /// than the direct sound, and noise as loud as the code in its band.
+    #[test]
+    fn the_listener_hears_its_codes_direct_arrival_among_others() {
+        let (me, other) = (code_period(5), code_period(6));
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let n = 3 * CODE_PERIOD;
+        // Direct: left at 400.0 samples, right 12.4 later and 6 dB weaker; an echo from the
+        // right 5 ms later, twice as loud at the right ear; the other code on the right.
+        let (a, d) = (0.1, 400.0);
+        let mut pcm = Vec::with_capacity(2 * n);
+        for i in 0..n {
+            let noise =
+                |rng: &mut ChaCha8Rng| 0.1 * 2.0 * rng.gen_range(-1.0f64..1.0) * 3f64.sqrt() / 2.0;
+            let l =
+                a * late(&me, i, d) + 0.15 * late(&me, i, d + 240.0) + 0.1 * late(&other, i, 77.0);
+            let r = 0.5 * a * late(&me, i, d + 12.4)
+                + 0.2 * late(&me, i, d + 240.0)
+                + 0.1 * late(&other, i, 70.0);
+            pcm.push((l + noise(&mut rng)) as f32);
+            pcm.push((r + noise(&mut rng)) as f32);
+        }
+        let mut c = CodeListener::new(5, 48_000, 0.001).unwrap();
+        c.feed(&pcm[..2 * 1000]);
+        assert!(c.hear().is_none(), "not a whole period yet");
+        c.feed(&pcm[2 * 1000..]);
+        let h = c.hear().unwrap();
+        assert!((h.left_db - 20.0 * 0.1f64.log10()).abs() < 1.0, "{h:?}");
+        assert!((h.left_db - h.right_db - 6.02).abs() < 1.0, "{h:?}");
+        assert!((h.itd_s * 48_000.0 - 12.4).abs() < 1.0, "{h:?}");
+        assert!((h.early_s * 48_000.0 - 240.0).abs() < 2.0, "{h:?}");
+        assert!(h.snr_db > 15.0, "{h:?}");
+        // The other code's listener hears the other code, not this one.
+        let mut o = CodeListener::new(6, 48_000, 0.001).unwrap();
+        o.feed(&pcm);
+        let h = o.hear().unwrap();
+        assert!((h.left_db - 20.0 * 0.1f64.log10()).abs() < 1.0, "{h:?}");
+        assert!((h.itd_s * 48_000.0 + 7.0).abs() < 1.0, "{h:?}");
+        assert!(CodeListener::new(5, 44_100, 0.001).is_err());
+    }
+}
