@@ -257,3 +257,83 @@ fn a_bad_beacon_exits_2_and_a_missing_speaker_1_naming_it() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// Issue 25: `beacon --signal code` plays code N through a real sound-card path (an ALSA
+/// file PCM), and `listen --code N` hears it back through another: what was played repeats
+/// every 4096 samples, has the level asked for and fills 1–4 kHz (properties read off the
+/// file, not the generator), and its own matched filter finds it far above everything
+/// else while another code's does not.
+#[test]
+fn a_played_code_is_heard_by_its_own_matched_filter_and_not_by_anothers() {
+    let dir = std::env::temp_dir().join(format!("earshot-code-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("code.raw");
+    let conf = format!(
+        "pcm.code_raw {{ type file slave.pcm \"null\" file \"{o}\" format \"raw\" }}\n\
+         pcm.code_spk {{ type plug slave {{ pcm \"code_raw\" format S16_LE rate 48000 channels 2 }} }}\n\
+         pcm.code_in {{ type file slave.pcm \"null\" file \"/dev/null\" infile \"{o}\" format \"raw\" }}\n\
+         pcm.code_mic {{ type plug slave {{ pcm \"code_in\" format S16_LE rate 48000 channels 2 }} }}\n",
+        o = out.display()
+    );
+    std::fs::write(dir.join("code.conf"), conf).unwrap();
+    let alsa = format!(
+        "/usr/share/alsa/alsa.conf:{}",
+        dir.join("code.conf").display()
+    );
+    let o = earshot()
+        .args([
+            "beacon", "--device", "code_spk", "--signal", "code", "--code", "5",
+        ])
+        .args(["--level-db", "-20", "--seconds", "1", "--json"])
+        .env("ALSA_CONFIG_PATH", &alsa)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(&out).unwrap();
+    let l: Vec<f64> = bytes
+        .chunks_exact(4)
+        .map(|b| f64::from(i16::from_le_bytes([b[0], b[1]])) / 32768.0)
+        .take(48_000)
+        .collect();
+    assert_eq!(l.len(), 48_000);
+    let worst = (0..48_000 - 4096)
+        .map(|i| (l[i] - l[i + 4096]).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 3.0 / 32768.0, "not periodic: {worst}");
+    let ms = 10.0 * (l.iter().map(|v| v * v).sum::<f64>() / l.len() as f64).log10();
+    assert!((ms + 20.0).abs() < 0.1, "{ms} dB");
+    let (share, _) = spectrum_share(&l[..4096], 48_000.0, 1000.0, 4000.0);
+    assert!(share > 0.99, "{share} of the power in 1–4 kHz");
+    let heard = |code: &str| {
+        let o = earshot()
+            .args([
+                "listen", "--device", "code_mic", "--rate", "48000", "--format", "i16",
+            ])
+            .args(["--code", code, "--seconds", "0.6", "--json"])
+            .env("ALSA_CONFIG_PATH", &alsa)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        // The file is read faster than real time: its second is all in the first update
+        // (the silence after it, with overruns, in the later ones).
+        let u = updates(&o.stdout);
+        assert!(!u.is_empty());
+        u[0].clone()
+    };
+    let own = heard("5");
+    assert!(own["code_snr_db"].as_f64().unwrap() > 25.0, "{own}");
+    assert!(
+        own["code_balance_db"].as_f64().unwrap().abs() < 0.1,
+        "{own}"
+    );
+    assert!(own["code_itd_ms"].as_f64().unwrap().abs() < 0.01, "{own}");
+    // The band's own level: the code is all there is, so the matched filter reads it too.
+    let band = own["left_db"].as_f64().unwrap();
+    assert!((band + 20.0).abs() < 0.5, "{own}");
+    let other = heard("6");
+    assert!(
+        other["code_snr_db"].as_f64().unwrap() < own["code_snr_db"].as_f64().unwrap() - 15.0,
+        "{other} vs {own}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -122,9 +122,14 @@ pub enum Cmd {
         /// Output device (id such as alsa:hw:1,0, or its description); default: the default output.
         #[arg(long)]
         device: Option<String>,
-        /// tone, noise, wide-noise, chirp or beacon (default: the config's, else wide-noise).
+        /// tone, noise, wide-noise, chirp, beacon or code (default: the config's, else
+        /// wide-noise).
         #[arg(long)]
         signal: Option<String>,
+        /// With `--signal code`: which code, 1..=999 (default: the config's `[leader]
+        /// code`, else 1). Play it at 48 kHz, the codes' rate, for a follower to hear it.
+        #[arg(long)]
+        code: Option<u16>,
         /// Mean-square level, dB re full scale.
         #[arg(long, default_value_t = -20.0, allow_negative_numbers = true)]
         level_db: f64,

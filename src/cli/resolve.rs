@@ -257,6 +257,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             config,
             device,
             signal,
+            code,
             level_db,
             seconds,
             rate,
@@ -270,8 +271,21 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             let name = signal
                 .or(file_signal)
                 .unwrap_or_else(|| "wide-noise".into());
-            let sig = crate::commands::room::signal_named(&name, cfg.world.tone_hz)
+            let mut sig = crate::commands::room::signal_named(&name, cfg.world.tone_hz)
                 .map_err(|e| usage(format!("--signal: {e}")))?;
+            match (&mut sig, code) {
+                (earshot_sim::Signal::Code { code: n }, given) => {
+                    let file = match cfg.leader.signal {
+                        earshot_sim::Signal::Code { code } => Some(code),
+                        _ => None,
+                    };
+                    *n = given.or(file).unwrap_or(1);
+                    earshot_ears::code::check_code(*n)
+                        .map_err(|e| usage(format!("--code: {e}")))?;
+                }
+                (_, Some(_)) => return Err(usage("--code needs --signal code")),
+                _ => {}
+            }
             let (lo, hi) = crate::commands::beacon::LEVEL_RANGE_DB;
             if !(level_db.is_finite() && (lo..=hi).contains(&level_db)) {
                 return Err(usage(format!(
