@@ -213,6 +213,16 @@ fn a_fan_as_loud_as_the_leader_pulls_the_level_cues_its_way() {
     assert!(f(&loud[0], "subband_sign_share") < 0.2, "{}", loud[0]);
     // The fan adds power at both ears, more at the right (the nearer, facing it).
     assert!(f(&loud[0], "right_db") > f(&quiet[0], "right_db") + 1.0);
+    // The leader playing its code, heard by its matched filter: the same fan, and the
+    // leader's side on every tick, the code's balance near the direct sound's ~3 dB.
+    let mut a = args(true);
+    a.extend(["--signal", "code", "--code", "4"]);
+    let code = rows(&a);
+    assert_eq!(f(&code[0], "right_sign_share"), 1.0, "{}", code[0]);
+    assert_eq!(f(&code[0], "code_balance_sign_share"), 1.0, "{}", code[0]);
+    let bal = f(&code[0], "code_balance_db");
+    assert!((1.5..5.0).contains(&bal), "{}", code[0]);
+    assert!(f(&code[0], "code_snr_db") > 13.0, "{}", code[0]);
 }
 
 /// Bad sources exit 2 naming the flag, the value and the range, before any synthesis.

@@ -117,6 +117,11 @@ pub struct BearingRow {
     pub left_db: f64,
     /// Median right band level, dB.
     pub right_db: f64,
+    /// Median level of the leader's code's direct arrival at the left ear, dB (listening
+    /// for a code; else null).
+    pub code_left_db: Option<f64>,
+    /// ... at the right ear, dB.
+    pub code_right_db: Option<f64>,
     /// Onsets heard per tick.
     pub onsets_per_tick: f64,
     /// Share of ticks whose default cue — the band balance the controllers hear — points
@@ -169,6 +174,8 @@ pub fn summarize(opts: &RoomOptions, bearing_deg: f64, ticks: &[TickCues]) -> Be
         distance_m: opts.distance_m,
         left_db: med(&|t| Some(t.left_db)).unwrap_or(f64::NAN),
         right_db: med(&|t| Some(t.right_db)).unwrap_or(f64::NAN),
+        code_left_db: med(&|t| t.code.map(|c| c.left_db)),
+        code_right_db: med(&|t| t.code.map(|c| c.right_db)),
         onsets_per_tick: ticks.iter().map(|t| t.onsets).sum::<usize>() as f64
             / ticks.len().max(1) as f64,
         // Listening for a code, ML − MR is its balance.

@@ -48,6 +48,21 @@ pub const MAX_CODE: u16 = 999;
 /// the one listened for is not taken for its direct sound.
 pub const EARLY_DB: f64 = 10.0;
 
+/// An arrival counts only this far above the correlation's median, dB: the median is the
+/// floor of every other sound after the processing gain, and the largest of ~1,400 lags
+/// of that floor (complex Gaussian: exponential powers) stands about 10 dB above it.
+pub const ARRIVAL_OVER_FLOOR_DB: f64 = 13.0;
+
+/// The direct sound's level is the correlation's energy from this long before each ear's
+/// peak to [`DIRECT_AFTER_S`] after it, s: the band-limited pulse's main lobe (±1/B).
+pub const DIRECT_BEFORE_S: f64 = 0.000_35;
+
+/// ... to this long after it, s: the floor's reflection (0.3 ms behind the direct sound at
+/// 3 m with speaker and ears 0.4 m up, from the same direction) is taken with it, so that
+/// their interference — a comb over the band that moves with every centimetre — averages
+/// out of the level instead of making it jump; a wall's reflection (several ms) is not.
+pub const DIRECT_AFTER_S: f64 = 0.001;
+
 /// How far before the strongest arrival the direct sound is looked for, s (a reflection
 /// stronger than the direct sound comes from a wall at most a few metres farther).
 pub const EARLY_WINDOW_S: f64 = 0.03;
@@ -139,6 +154,10 @@ pub struct CodeListener {
     scratch: Vec<Complex<f32>>,
     max_lag: usize,
     early: usize,
+    /// The direct sound's window, samples before and after each ear's peak.
+    window: (usize, usize),
+    /// The energy of a unit arrival's correlation over that window.
+    unit_energy: f64,
 }
 
 impl CodeListener {
@@ -181,7 +200,28 @@ impl CodeListener {
             corr: [vec![Complex::default(); n], vec![Complex::default(); n]],
             max_lag: (max_itd_s * f64::from(sample_rate_hz)).ceil() as usize + 1,
             early: (EARLY_WINDOW_S * f64::from(sample_rate_hz)).round() as usize,
-        })
+            window: (
+                (DIRECT_BEFORE_S * f64::from(sample_rate_hz)).round() as usize,
+                (DIRECT_AFTER_S * f64::from(sample_rate_hz)).round() as usize,
+            ),
+            unit_energy: 1.0,
+        }
+        .calibrated())
+    }
+
+    /// Measures the window's energy for the code itself at unit amplitude, peak at lag 0.
+    fn calibrated(mut self) -> Self {
+        let x: Vec<f32> = code_period(self.code).iter().map(|&v| v as f32).collect();
+        let n = CODE_PERIOD;
+        self.ring[0].copy_from_slice(&x);
+        self.at = 0;
+        self.correlate(0);
+        let (b, a) = (self.window.0 as isize, self.window.1 as isize);
+        self.unit_energy = (-b..=a)
+            .map(|d| f64::from(self.corr[0][d.rem_euclid(n as isize) as usize].norm_sqr()))
+            .sum();
+        self.ring[0].fill(0.0);
+        self
     }
 
     /// The code listened for.
@@ -231,7 +271,8 @@ impl CodeListener {
     }
 
     /// What the last period says of the code; `None` until a whole period is heard, or
-    /// when nothing correlates.
+    /// when no arrival stands [`ARRIVAL_OVER_FLOOR_DB`] over the floor (the leader is not
+    /// heard: its levels would be another sound's).
     pub fn hear(&mut self) -> Option<CodeHeard> {
         if self.filled < CODE_PERIOD {
             return None;
@@ -244,12 +285,17 @@ impl CodeListener {
         let (strongest, top) = (0..n)
             .map(|i| (i, power(i)))
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
-        if top <= 0.0 {
+        let mut all: Vec<f32> = (0..n).map(power).collect();
+        all.sort_by(f32::total_cmp);
+        let median = all[n / 2].max(1e-30);
+        let over = 10f32.powf(ARRIVAL_OVER_FLOOR_DB as f32 / 10.0);
+        // Not heard: the strongest lag is no arrival, only the floor's largest.
+        if top <= median * over {
             return None;
         }
-        // The earliest local peak within EARLY_DB of the strongest, up to `early` before it
-        // (lags wrap: the code is periodic).
-        let floor = top * 10f32.powf(-(EARLY_DB as f32) / 10.0);
+        // The earliest local peak within EARLY_DB of the strongest and clear of the floor,
+        // up to `early` before it (lags wrap: the code is periodic).
+        let floor = (top * 10f32.powf(-(EARLY_DB as f32) / 10.0)).max(median * over);
         let wrap = |i: isize| i.rem_euclid(n as isize) as usize;
         let mut direct = strongest;
         for back in (1..=self.early as isize).rev() {
@@ -278,11 +324,33 @@ impl CodeListener {
             let height = y1 - 0.25 * (y0 - y2) * frac;
             (best as f64 + frac, height)
         };
-        let (lag_l, amp_l) = peak(l);
-        let (lag_r, amp_r) = peak(r);
-        let mut all: Vec<f32> = (0..n).map(power).collect();
-        all.sort_by(f32::total_cmp);
-        let median = f64::from(all[n / 2]).max(1e-30);
+        // Each ear's direct sound: its correlation's energy over the window at its peak.
+        let (b, a) = (self.window.0 as f64, self.window.1 as f64);
+        let energy = |c: &[Complex<f32>], lag: f64| -> f64 {
+            let from = (direct as f64 + lag - b).round() as isize;
+            let to = (direct as f64 + lag + a).round() as isize;
+            (from..=to)
+                .map(|i| f64::from(c[wrap(i)].norm_sqr()))
+                .sum::<f64>()
+        };
+        // Every other sound leaves a floor in the correlation, the same at every lag: its
+        // mean (an exponential's: the median over ln 2) over the window is taken off, so a
+        // voice or a fan does not raise the leader's level.
+        let noise = |c: &[Complex<f32>]| -> f64 {
+            let mut p: Vec<f32> = c.iter().map(|z| z.norm_sqr()).collect();
+            p.sort_by(f32::total_cmp);
+            f64::from(p[n / 2]) / std::f64::consts::LN_2
+        };
+        let width = (b + a + 1.0).round();
+        let (lag_l, _) = peak(l);
+        let (lag_r, _) = peak(r);
+        let direct_energy = |c: &[Complex<f32>], lag: f64| {
+            let e = energy(c, lag);
+            (e - width * noise(c)).max(e * 1e-3)
+        };
+        let amp_l = (direct_energy(l, lag_l) / self.unit_energy).sqrt();
+        let amp_r = (direct_energy(r, lag_r) / self.unit_energy).sqrt();
+        let median = f64::from(median);
         let fs = f64::from(CODE_RATE_HZ);
         let back = (strongest + n - direct) % n;
         Some(CodeHeard {
