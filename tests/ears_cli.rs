@@ -258,11 +258,11 @@ fn a_bad_beacon_exits_2_and_a_missing_speaker_1_naming_it() {
     }
 }
 
-/// Issue 25: `beacon --signal code` plays code N through a real sound-card path (an ALSA
+/// `beacon --signal code` plays code N through a real sound-card path (an ALSA
 /// file PCM), and `listen --code N` hears it back through another: what was played repeats
 /// every 4096 samples, has the level asked for and fills 1–4 kHz (properties read off the
 /// file, not the generator), and its own matched filter finds it far above everything
-/// else while another code's does not.
+/// else while another code's hears nothing.
 #[test]
 fn a_played_code_is_heard_by_its_own_matched_filter_and_not_by_anothers() {
     let dir = std::env::temp_dir().join(format!("earshot-code-{}", std::process::id()));
@@ -330,10 +330,10 @@ fn a_played_code_is_heard_by_its_own_matched_filter_and_not_by_anothers() {
     // The band's own level: the code is all there is, so the matched filter reads it too.
     let band = own["left_db"].as_f64().unwrap();
     assert!((band + 20.0).abs() < 0.5, "{own}");
+    // Another code's filter finds no arrival 13 dB over its floor: it does not hear
+    // this leader at all.
     let other = heard("6");
-    assert!(
-        other["code_snr_db"].as_f64().unwrap() < own["code_snr_db"].as_f64().unwrap() - 15.0,
-        "{other} vs {own}"
-    );
+    assert!(other["code_snr_db"].is_null(), "{other}");
+    assert!(other["code_balance_db"].is_null(), "{other}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -183,7 +183,7 @@ fn the_map_is_a_png_of_the_room_and_counts_the_wrong_side() {
     std::fs::remove_file(&path).ok();
 }
 
-/// Issue 25, the baseline: a fan as loud in the band as the leader (here −16.6 dB at 1 m,
+/// The other sounds' baseline: a fan as loud in the band as the leader (here −16.6 dB at 1 m,
 /// 2.5 m to the robot's right, against the wide-noise leader's −20 dB at 3 m) pulls the
 /// level cues its way — the leader at +15° is heard on the fan's side on most ticks — where
 /// without it every tick points to the leader. The fan passes the room as the leader does.

@@ -1771,7 +1771,7 @@ mod tests {
         assert!(e.contains("ild") && e.contains("subband"), "{e}");
     }
 
-    /// Issue 25: a leader's code and the hearing that listens for it. Listening for a code
+    /// A leader's code and the hearing that listens for it. Listening for a code
     /// drops the default sub-band cue (ML, MR are the code's own); a code out of range, a
     /// `code` without the code signal, `listen_for` while the simulated leader plays
     /// another code or none, a rate other than the codes', and a code cue without
@@ -1817,7 +1817,7 @@ mod tests {
         );
     }
 
-    /// Issue 25: `[[world.sources]]` and the ego-noise are read in the room's frame; a bad
+    /// `[[world.sources]]` and the ego-noise are read in the room's frame; a bad
     /// signal, a source at a wall or outside, a level out of range, and a table naming
     /// neither a position nor a path each name the key, the value and the range.
     #[test]

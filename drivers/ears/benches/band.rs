@@ -46,5 +46,39 @@ fn band(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, band);
+/// The hearing front end a second at a time, in 100 ms ticks: the levels and sub-band
+/// balance alone, and with the leader's code's matched filter (two 4096-point forward FFTs
+/// and two inverse per tick). Throughput in frames: divide by 48 000 for the real-time
+/// factor; the two side by side give the matched filter's own cost.
+fn hearing(c: &mut Criterion) {
+    use earshot_ears::{Hearing, EAR_SPACING_M};
+    let code = earshot_ears::code::code_period(3);
+    let pcm: Vec<f32> = (0..48_000)
+        .flat_map(|i| {
+            let v = code[i % code.len()] as f32 * 0.1;
+            [v, 0.7 * v]
+        })
+        .collect();
+    let band = BandConfig {
+        band_low_hz: 1000.0,
+        band_high_hz: 4000.0,
+        ..BandConfig::around(48_000, 2500.0)
+    };
+    let mut g = c.benchmark_group("hearing front end");
+    g.throughput(Throughput::Elements(48_000));
+    for (name, listen) in [("levels", None), ("levels+code", Some(3u16))] {
+        let mut h = Hearing::new(band.clone(), EAR_SPACING_M).unwrap();
+        h.listen_for_code(listen).unwrap();
+        g.bench_function(format!("{name}, 1 s in 100 ms ticks"), |b| {
+            b.iter(|| {
+                for tick in pcm.chunks(2 * 4800) {
+                    std::hint::black_box(h.tick(tick));
+                }
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, band, hearing);
 criterion_main!(benches);

@@ -1267,7 +1267,7 @@ mod tests {
         }
     }
 
-    /// Issue 25: a second, uncorrelated source adds in power to the leader at each ear, in
+    /// A second, uncorrelated source adds in power to the leader at each ear, in
     /// a room as in the open (images, tail and all): L = 10·log10(10^(L1/10) + 10^(L2/10)).
     #[test]
     fn two_uncorrelated_sources_add_in_power() {
