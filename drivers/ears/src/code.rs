@@ -286,8 +286,10 @@ impl CodeListener {
             .map(|i| (i, power(i)))
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
         let mut all: Vec<f32> = (0..n).map(power).collect();
-        all.sort_by(f32::total_cmp);
-        let median = all[n / 2].max(1e-30);
+        let median = all
+            .select_nth_unstable_by(n / 2, f32::total_cmp)
+            .1
+            .max(1e-30);
         let over = 10f32.powf(ARRIVAL_OVER_FLOOR_DB as f32 / 10.0);
         // Not heard: the strongest lag is no arrival, only the floor's largest.
         if top <= median * over {
@@ -338,8 +340,7 @@ impl CodeListener {
         // voice or a fan does not raise the leader's level.
         let noise = |c: &[Complex<f32>]| -> f64 {
             let mut p: Vec<f32> = c.iter().map(|z| z.norm_sqr()).collect();
-            p.sort_by(f32::total_cmp);
-            f64::from(p[n / 2]) / std::f64::consts::LN_2
+            f64::from(*p.select_nth_unstable_by(n / 2, f32::total_cmp).1) / std::f64::consts::LN_2
         };
         let width = (b + a + 1.0).round();
         let (lag_l, _) = peak(l);
