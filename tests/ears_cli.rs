@@ -335,5 +335,29 @@ fn a_played_code_is_heard_by_its_own_matched_filter_and_not_by_anothers() {
     let other = heard("6");
     assert!(other["code_snr_db"].is_null(), "{other}");
     assert!(other["code_balance_db"].is_null(), "{other}");
+    // `listen --config`: the device, rate and code the config's [ears] name, no flags.
+    let cfg = dir.join("robot.toml");
+    std::fs::write(
+        &cfg,
+        "[ears]\nsource = \"cpal\"\ndevice = \"code_mic\"\nsample_rate_hz = 48000\n\
+         ref_db = -20.0\nlisten_for = 5\n[leader]\nsignal = \"code\"\ncode = 5\n\
+         [run]\nfar_level = 0.5\nstop_level = 0.8\nobserver_band = [0.6, 0.9]\n",
+    )
+    .unwrap();
+    let o = earshot()
+        .args([
+            "listen",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--format",
+            "i16",
+        ])
+        .args(["--seconds", "0.6", "--json"])
+        .env("ALSA_CONFIG_PATH", &alsa)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let first = updates(&o.stdout)[0].clone();
+    assert!(first["code_snr_db"].as_f64().unwrap() > 25.0, "{first}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -151,6 +151,10 @@ pub enum Cmd {
     },
     /// A live meter of the two ears: band level per ear, balance and peak frequency.
     Listen {
+        /// Config file whose `[ears]` (device, rate, channels, band, `listen_for`) and
+        /// `[leader]` set the defaults; flags win.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Audio input device (id such as alsa:hw:1,0, or its description); default: the default input.
         #[arg(long, conflicts_with = "sim")]
         device: Option<String>,

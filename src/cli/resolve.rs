@@ -315,6 +315,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             })
         }
         Cmd::Listen {
+            config,
             device,
             sim,
             band,
@@ -326,6 +327,24 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             right_channel,
             json,
         } => {
+            // A config's ears and leader are the defaults; each flag wins over its key.
+            let file = match &config {
+                Some(_) => Some(Overridden::load(config.as_deref())?.validate()?),
+                None => None,
+            };
+            let ears = file.as_ref().map(|c| &c.ears);
+            let code = code.or(ears.and_then(|e| e.listen_for));
+            let sim = sim
+                || (device.is_none() && ears.is_some_and(|e| matches!(e.source, EarsSource::Sim)));
+            let from_card = ears.filter(|e| matches!(e.source, EarsSource::Cpal(_)));
+            let device = device.or(from_card.and_then(|e| match &e.source {
+                EarsSource::Cpal(d) => d.clone(),
+                _ => None,
+            }));
+            let rate = rate.or(from_card.map(|e| e.sample_rate_hz));
+            let left_channel = left_channel.or(from_card.map(|e| e.channels.0));
+            let right_channel = right_channel.or(from_card.map(|e| e.channels.1));
+            let band = band.or(ears.map(|e| format!("{}..{}", e.band_hz.0, e.band_hz.1)));
             if let Some(n) = code {
                 earshot_ears::code::check_code(n).map_err(|e| usage(format!("--code: {e}")))?;
                 if rate.is_some_and(|r| r != earshot_ears::code::CODE_RATE_HZ) {
