@@ -49,9 +49,11 @@ pub const MAX_CODE: u16 = 999;
 pub const EARLY_DB: f64 = 10.0;
 
 /// An arrival counts only this far above the correlation's median, dB: the median is the
-/// floor of every other sound after the processing gain, and the largest of ~1,400 lags
-/// of that floor (complex Gaussian: exponential powers) stands about 10 dB above it.
-pub const ARRIVAL_OVER_FLOOR_DB: f64 = 13.0;
+/// floor of every other sound after the processing gain. Another code's correlation peaks
+/// about 10 dB over its own median (measured: 10.1 dB, `tests/ears_cli.rs`), so 12 dB keeps
+/// another leader from being heard as ours; at 13 dB a learner near a fan lost its leader
+/// in stretches of "not heard" (seed 1 of the lab course with a fan and a voice).
+pub const ARRIVAL_OVER_FLOOR_DB: f64 = 12.0;
 
 /// The direct sound's level is the correlation's energy from this long before each ear's
 /// peak to [`DIRECT_AFTER_S`] after it, s: the band-limited pulse's main lobe (±1/B).
