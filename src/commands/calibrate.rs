@@ -564,11 +564,7 @@ pub async fn calibrate(
     // The cues the config uses are heard over the turn too, in the band just found.
     if !cfg.ears.cues.is_empty() {
         rig.ears
-            .retune(BandConfig {
-                band_low_hz: band.0,
-                band_high_hz: band.1,
-                ..BandConfig::around(rig.rate, (band.0 + band.1) / 2.0)
-            })
+            .retune(BandConfig::for_band(rig.rate, band))
             .and_then(|()| rig.ears.listen_for(&cfg.ears.cues))
             .context("the cue meters")?;
         rig.ears.meter_mut().keep_spectrum_mean(true);

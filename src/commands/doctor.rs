@@ -577,11 +577,7 @@ fn listen_levels(
 ) {
     let band = cfg.ears.band_hz;
     let Ok(mut cues) = earshot_ears::Hearing::new(
-        earshot_ears::BandConfig {
-            band_low_hz: band.0,
-            band_high_hz: band.1,
-            ..earshot_ears::BandConfig::around(rate, (band.0 + band.1) / 2.0)
-        },
+        earshot_ears::BandConfig::for_band(rate, band),
         earshot_ears::EAR_SPACING_M,
     ) else {
         return;

@@ -172,14 +172,7 @@ pub async fn listen(
     let rate = pcm.sample_rate_hz();
     let name = pcm.name();
     // Every cue the controllers could use, over each update's samples (~100 ms).
-    let mut ears = Ears::new(
-        pcm,
-        BandConfig {
-            band_low_hz: band.0,
-            band_high_hz: band.1,
-            ..BandConfig::around(rate, (band.0 + band.1) / 2.0)
-        },
-    )?;
+    let mut ears = Ears::new(pcm, BandConfig::for_band(rate, band))?;
     ears.listen_for_code(code)?;
     let all: Vec<Cue> = Cue::ALL
         .into_iter()

@@ -65,14 +65,7 @@ pub fn hear(
     let fs = acoustics.sample_rate_hz;
     let band = acoustics.signal.band_hz(acoustics.tone_hz);
     let tick = (TICK_S * f64::from(fs)).round() as usize;
-    let mut cues = Hearing::new(
-        BandConfig {
-            band_low_hz: band.0,
-            band_high_hz: band.1,
-            ..BandConfig::around(fs, (band.0 + band.1) / 2.0)
-        },
-        acoustics.ear_spacing_m,
-    )?;
+    let mut cues = Hearing::new(BandConfig::for_band(fs, band), acoustics.ear_spacing_m)?;
     let code = match acoustics.signal {
         Signal::Code { code } => Some(code),
         _ => None,

@@ -335,14 +335,7 @@ fn simulated_loop(
     // The simulated ears' own scale: 1.0 at the on-axis level 0.5 m from the leader.
     let norm = settings.normalizer(acoustics.source_level_db + 6.02);
     let band = settings.band_hz;
-    let ears = Ears::new(
-        pcm,
-        BandConfig {
-            band_low_hz: band.0,
-            band_high_hz: band.1,
-            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
-        },
-    )?;
+    let ears = Ears::new(pcm, BandConfig::for_band(48_000, band))?;
     // What the ears hear of a leader dead ahead at range r: the governor and the observer
     // are set from it, so they must know the ears' own pattern (omni ears hear 2.5 dB more
     // than cardioids aimed ±60°, and would otherwise stop 1.3 m short) and the room's
@@ -386,11 +379,7 @@ pub async fn hardware(settings: &Settings) -> Result<(Runtime, Option<PtyServer>
     let band = settings.band_hz;
     let ears = Ears::new(
         Box::new(capture),
-        BandConfig {
-            band_low_hz: band.0,
-            band_high_hz: band.1,
-            ..BandConfig::around(cfg.ears.sample_rate_hz, (band.0 + band.1) / 2.0)
-        },
+        BandConfig::for_band(cfg.ears.sample_rate_hz, band),
     )?;
     let (lcfg, ocfg) = loop_parts(settings, None)?;
     let base = connect_base(&cfg.base, &cfg.emulator).await?;

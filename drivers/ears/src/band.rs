@@ -44,6 +44,16 @@ impl BandConfig {
         }
     }
 
+    /// The defaults with the band `band_hz` (low, high) instead of ±10 % around a tone:
+    /// the window and hop of [`BandConfig::around`] its centre.
+    pub fn for_band(sample_rate_hz: u32, band_hz: (f64, f64)) -> Self {
+        Self {
+            band_low_hz: band_hz.0,
+            band_high_hz: band_hz.1,
+            ..Self::around(sample_rate_hz, (band_hz.0 + band_hz.1) / 2.0)
+        }
+    }
+
     /// Checks the settings against each other and against Nyquist.
     pub fn validate(&self) -> Result<(), EarsError> {
         let nyquist = f64::from(self.sample_rate_hz) / 2.0;

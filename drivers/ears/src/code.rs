@@ -310,14 +310,13 @@ impl CodeListener {
                 break;
             }
         }
-        // Each ear's own peak near the direct arrival, refined by a parabola.
-        let peak = |c: &[Complex<f32>]| -> (f64, f64) {
+        // Each ear's own peak near the direct arrival, its lag refined by a parabola.
+        let peak = |c: &[Complex<f32>]| -> f64 {
             let lim = self.max_lag as isize;
-            let (best, _) = (-lim..=lim)
-                .map(|d| (d, c[wrap(direct as isize + d)].norm()))
-                .max_by(|a, b| a.1.total_cmp(&b.1))
-                .unwrap_or((0, 0.0));
             let at = |d: isize| f64::from(c[wrap(direct as isize + d)].norm());
+            let best = (-lim..=lim)
+                .max_by(|&p, &q| at(p).total_cmp(&at(q)))
+                .unwrap_or(0);
             let (y0, y1, y2) = (at(best - 1), at(best), at(best + 1));
             let den = y0 - 2.0 * y1 + y2;
             let frac = if den.abs() > 1e-20 {
@@ -325,8 +324,7 @@ impl CodeListener {
             } else {
                 0.0
             };
-            let height = y1 - 0.25 * (y0 - y2) * frac;
-            (best as f64 + frac, height)
+            best as f64 + frac
         };
         // Each ear's direct sound: its correlation's energy over the window at its peak.
         let (b, a) = (self.window.0 as f64, self.window.1 as f64);
@@ -345,8 +343,7 @@ impl CodeListener {
             f64::from(*p.select_nth_unstable_by(n / 2, f32::total_cmp).1) / std::f64::consts::LN_2
         };
         let width = (b + a + 1.0).round();
-        let (lag_l, _) = peak(l);
-        let (lag_r, _) = peak(r);
+        let (lag_l, lag_r) = (peak(l), peak(r));
         let direct_energy = |c: &[Complex<f32>], lag: f64| {
             let e = energy(c, lag);
             (e - width * noise(c)).max(e * 1e-3)

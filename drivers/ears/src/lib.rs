@@ -44,6 +44,19 @@ pub use hearing::{
 pub use playback::{list_output_devices, Playback, PlaybackConfig};
 pub use source::PcmSource;
 
+/// A band meter must run at its source's rate.
+fn same_rate(band: &BandConfig, source: &dyn PcmSource) -> Result<(), EarsError> {
+    if band.sample_rate_hz == source.sample_rate_hz() {
+        return Ok(());
+    }
+    Err(EarsError::Config(format!(
+        "band meter set for {} Hz but {} delivers {} Hz",
+        band.sample_rate_hz,
+        source.name(),
+        source.sample_rate_hz()
+    )))
+}
+
 /// A PCM source feeding the hearing: whatever produced the samples, the same FFT path runs.
 pub struct Ears {
     source: Box<dyn PcmSource>,
@@ -66,14 +79,7 @@ impl Ears {
     /// Ears on `source` with `band` (whose rate must be the source's), for earshot's ear
     /// spacing ([`EAR_SPACING_M`]).
     pub fn new(source: Box<dyn PcmSource>, band: BandConfig) -> Result<Self, EarsError> {
-        if band.sample_rate_hz != source.sample_rate_hz() {
-            return Err(EarsError::Config(format!(
-                "band meter set for {} Hz but {} delivers {} Hz",
-                band.sample_rate_hz,
-                source.name(),
-                source.sample_rate_hz()
-            )));
-        }
+        same_rate(&band, source.as_ref())?;
         Ok(Self {
             source,
             hearing: Hearing::new(band, EAR_SPACING_M)?,
@@ -96,14 +102,7 @@ impl Ears {
     /// the leader's): a fresh front end on the same source, levels and sub-band balance
     /// only until [`Ears::listen_for`], spectra not kept.
     pub fn retune(&mut self, band: BandConfig) -> Result<(), EarsError> {
-        if band.sample_rate_hz != self.source.sample_rate_hz() {
-            return Err(EarsError::Config(format!(
-                "band meter set for {} Hz but {} delivers {} Hz",
-                band.sample_rate_hz,
-                self.source.name(),
-                self.source.sample_rate_hz()
-            )));
-        }
+        same_rate(&band, self.source.as_ref())?;
         self.hearing = Hearing::new(band, EAR_SPACING_M)?;
         Ok(())
     }

@@ -1242,12 +1242,7 @@ mod tests {
     }
 
     fn band_db(pcm: &[f32], band: (f64, f64)) -> (f64, f64) {
-        let mut m = BandMeter::new(BandConfig {
-            band_low_hz: band.0,
-            band_high_hz: band.1,
-            ..BandConfig::around(48_000, (band.0 + band.1) / 2.0)
-        })
-        .unwrap();
+        let mut m = BandMeter::new(BandConfig::for_band(48_000, band)).unwrap();
         let mut frames = Vec::new();
         m.process(pcm, &mut frames);
         let n = frames.len() as f64;
