@@ -248,3 +248,103 @@ fn bad_sources_exit_2_naming_the_value() {
         "{err}"
     );
 }
+
+#[path = "peers/mod.rs"]
+mod peers;
+
+/// The rooms' sizes and reverberation times, as the presets hold them.
+fn preset(name: &str) -> ([f64; 3], f64) {
+    match name {
+        "lab" => ([10.0, 7.0, 3.0], 0.4),
+        "hall" => ([18.0, 12.0, 5.0], 0.9),
+        "office" => ([4.5, 3.6, 2.7], 0.5),
+        "corridor" => ([24.0, 2.4, 2.7], 1.2),
+        _ => unreachable!(),
+    }
+}
+
+/// earshot's room against an independent one: pyroomacoustics' image-source method at
+/// order 30 (tests/py/room_reference.py), the same walls, ears and band, at poses that
+/// include the lab's weak one (1.5 m from a wall facing away, the leader at +15° at 3 m),
+/// robots within 1.5 m of a wall, the small live office and the corridor. The median
+/// balance of 100 ms ticks of `wide-noise` agrees within 0.75 dB at every pose, and on
+/// average within 0.3 dB. (The previous room — two image orders and a tail at the
+/// diffuse field's level — read +1.54 dB at the weak pose where the reference reads
+/// +1.10, and +5.55 against +4.09 at 60°.)
+#[test]
+fn the_room_agrees_with_an_independent_full_order_image_source_room() {
+    let cases: [(&str, (f64, f64, f64), f64, f64); 14] = [
+        ("lab", (1.5, 3.5, 0.0), 3.0, 15.0),
+        ("lab", (1.5, 3.5, 0.0), 3.0, 60.0),
+        ("lab", (5.0, 1.3, 90.0), 3.0, -30.0),
+        ("lab", (3.5, 5.5, -90.0), 3.0, 15.0),
+        ("lab", (3.5, 5.5, -90.0), 1.5, 30.0),
+        ("lab", (5.0, 3.5, 0.0), 3.0, 30.0),
+        ("hall", (9.0, 6.0, 0.0), 3.0, 60.0),
+        ("hall", (9.0, 1.2, 90.0), 3.0, -30.0),
+        ("hall", (1.3, 6.3, 0.0), 1.5, 15.0),
+        ("office", (1.0, 1.8, 0.0), 3.0, 15.0),
+        ("office", (2.2, 0.8, 90.0), 1.5, 15.0),
+        ("office", (1.0, 1.8, 0.0), 1.5, 60.0),
+        ("corridor", (6.0, 0.7, 0.0), 3.0, 15.0),
+        ("corridor", (3.0, 1.2, 0.0), 1.5, 30.0),
+    ];
+    let dir = std::env::temp_dir().join(format!("earshot-room-ref-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut errors = Vec::new();
+    for room in ["lab", "hall", "office", "corridor"] {
+        let (size, rt60) = preset(room);
+        let mine: Vec<_> = cases.iter().filter(|c| c.0 == room).collect();
+        let poses: Vec<serde_json::Value> = mine
+            .iter()
+            .map(|&&(_, (x, y, h), d, b)| {
+                let a = (h + b).to_radians();
+                serde_json::json!({"robot": [x, y, h], "leader": [x + d * a.cos(), y + d * a.sin()]})
+            })
+            .collect();
+        let query = dir.join(format!("{room}.json"));
+        std::fs::write(
+            &query,
+            serde_json::json!({
+                "size_m": size, "rt60_s": rt60, "height_m": 0.4, "ear_spacing_m": 0.3,
+                "aim_deg": 60.0, "band_hz": [1000.0, 4000.0], "c_m_s": 343.0,
+                "max_order": 30, "poses": poses,
+            })
+            .to_string(),
+        )
+        .unwrap();
+        let reference = peers::run_json("room_reference.py", &[&query]);
+        for (k, &&(_, (x, y, h), d, b)) in mine.iter().enumerate() {
+            let want = reference["balance_db"][k].as_f64().unwrap();
+            let robot = format!("--robot={x},{y},{h}");
+            let bearings = format!("{b}:{b}:1");
+            let r = rows(&[
+                "room",
+                "--room",
+                room,
+                &robot,
+                "--distance",
+                &d.to_string(),
+                "--bearings",
+                &bearings,
+                "--signal",
+                "wide-noise",
+                "--seconds",
+                "2",
+                "--json",
+            ]);
+            let got = f(&r[0], "balance_db");
+            errors.push((room, (x, y, h), d, b, got, want));
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+    let worst = errors
+        .iter()
+        .map(|e| (e.4 - e.5).abs())
+        .fold(0.0f64, f64::max);
+    let mean = errors.iter().map(|e| (e.4 - e.5).abs()).sum::<f64>() / errors.len() as f64;
+    assert!(
+        worst <= 0.75 && mean <= 0.3,
+        "worst {worst:.2} dB, mean {mean:.2} dB (room, pose, distance, bearing, earshot, reference): {errors:#?}"
+    );
+}

@@ -37,8 +37,10 @@ pub struct RoomConfig {
 /// An image source: its position (world frame, m) and its reflection count.
 pub type Image = ([f64; 3], u32);
 
-/// The named rooms.
-pub const PRESETS: [&str; 3] = ["anechoic", "lab", "hall"];
+/// The named rooms: `lab` (10 × 7 × 3 m, 0.4 s), `hall` (18 × 12 × 5 m, 0.9 s), `office`
+/// (small and live: 4.5 × 3.6 × 2.7 m, 0.5 s) and `corridor` (long and narrow: 24 × 2.4 ×
+/// 2.7 m, 1.2 s), the last two inside what such rooms measure (0.3–0.5 s, 0.8–1.5 s).
+pub const PRESETS: [&str; 5] = ["anechoic", "lab", "hall", "office", "corridor"];
 
 /// Nearest a leader's course and the follower's start come to a wall when placed, m.
 pub const COURSE_WALL_MARGIN_M: f64 = 1.0;
@@ -47,23 +49,27 @@ pub const COURSE_WALL_MARGIN_M: f64 = 1.0;
 pub const RT60_RANGE_S: (f64, f64) = (0.1, 3.0);
 
 /// Allowed image orders.
-pub const MAX_IMAGE_ORDER: u32 = 6;
+pub const MAX_IMAGE_ORDER: u32 = 8;
 
 impl RoomConfig {
     /// A named room, its corner at `origin_m`; `anechoic` is no room (`None`).
     pub fn preset(name: &str) -> Option<Option<RoomConfig>> {
-        let room = |size_m, rt60_s| RoomConfig {
+        let room = |size_m, rt60_s, image_order| RoomConfig {
             size_m,
             origin_m: (0.0, 0.0),
             rt60_s,
-            image_order: 2,
+            image_order,
             diffuse_tail: true,
             height_m: 0.4,
         };
         match name {
             "anechoic" => Some(None),
-            "lab" => Some(Some(room((10.0, 7.0, 3.0), 0.4))),
-            "hall" => Some(Some(room((18.0, 12.0, 5.0), 0.9))),
+            // Each image order is the lowest at which the room agrees with a full-order
+            // reference (tests/room_reference.rs): smaller, livelier rooms need more.
+            "lab" => Some(Some(room((10.0, 7.0, 3.0), 0.4, 4))),
+            "hall" => Some(Some(room((18.0, 12.0, 5.0), 0.9, 3))),
+            "office" => Some(Some(room((4.5, 3.6, 2.7), 0.5, 6))),
+            "corridor" => Some(Some(room((24.0, 2.4, 2.7), 1.2, 6))),
             _ => None,
         }
     }
@@ -268,14 +274,146 @@ impl RoomConfig {
         f64::from(self.image_order + 1) * self.mean_free_path_m() / speed_of_sound_m_s
     }
 
-    /// The tail's energy relative to the direct sound's at 1 m (omni): the diffuse field's
-    /// 16π/R, of which the share after [`Self::tail_start_s`].
+    /// The tail's energy relative to the direct sound's at 1 m (omni): what the room's own
+    /// images beyond the synthesized order bring to an ear, as band energy in
+    /// [`LATE_BAND_HZ`] (see [`Self::late_energy`]).
     pub fn tail_energy(&self, speed_of_sound_m_s: f64) -> f64 {
-        16.0 * std::f64::consts::PI / self.room_constant_m2()
-            * (-6.0 * std::f64::consts::LN_10 * self.tail_start_s(speed_of_sound_m_s) / self.rt60_s)
-                .exp()
+        self.late_energy(speed_of_sound_m_s, self.image_order)
+    }
+
+    /// The band energy (in [`LATE_BAND_HZ`], per unit direct energy at 1 m, omni) of every
+    /// image of order above `order`, averaged over [`LATE_PLACEMENTS`].
+    ///
+    /// The energy is the band's mean of |H(f)|², H = Σᵢ aᵢ·e^(−j2πfτᵢ), not Σᵢ aᵢ²: far
+    /// images come in floor–ceiling columns whose delays differ by less than a period, so
+    /// they add in pressure. Summing them in power (or using the diffuse field's
+    /// 16π/R·e^(−13.8·t/T60)) gave a late field 2.3× (3.6 dB) weaker than a full-order
+    /// reference's, and a room that kept too much of the direct sound's level difference
+    /// at small bearings. Orders up to [`LATE_COHERENT_ORDERS`] past `order` are summed in
+    /// pressure; the rest, whose energy is under 1 % of it in the presets, in power scaled
+    /// by the same ratio. The placements stand off the room's symmetry planes, where
+    /// images of a source on the plane coincide and add further.
+    pub fn late_energy(&self, speed_of_sound_m_s: f64, order: u32) -> f64 {
+        let c = speed_of_sound_m_s;
+        let beta = self.reflection();
+        let (ox, oy) = self.origin_m;
+        let (lx, ly, _) = self.size_m;
+        let exact_to = order + LATE_COHERENT_ORDERS;
+        let (lo, hi) = LATE_BAND_HZ;
+        let df = (hi - lo) / (LATE_FREQUENCIES - 1) as f64;
+        let mut total = 0.0;
+        let mut images = Vec::new();
+        let mut h = vec![(0.0f64, 0.0f64); LATE_FREQUENCIES];
+        for &((sx, sy), (rx, ry)) in &LATE_PLACEMENTS {
+            let src = [ox + sx * lx, oy + sy * ly, self.height_m];
+            let rcv = [ox + rx * lx, oy + ry * ly, self.height_m];
+            let far = RoomConfig {
+                image_order: exact_to,
+                ..*self
+            };
+            far.images(src, &mut images);
+            h.iter_mut().for_each(|z| *z = (0.0, 0.0));
+            let mut power = 0.0;
+            for (img, o) in &images {
+                if *o <= order {
+                    continue;
+                }
+                let d = ((img[0] - rcv[0]).powi(2)
+                    + (img[1] - rcv[1]).powi(2)
+                    + (img[2] - rcv[2]).powi(2))
+                .sqrt();
+                let a = beta.powi(*o as i32) / d;
+                power += a * a;
+                // e^(−j2πfτ) at f = lo, then rotated by e^(−j2π·df·τ) per step.
+                let tau = d / c;
+                let (s0, c0) = (-std::f64::consts::TAU * lo * tau).sin_cos();
+                let (sd, cd) = (-std::f64::consts::TAU * df * tau).sin_cos();
+                let (mut re, mut im) = (a * c0, a * s0);
+                for z in h.iter_mut() {
+                    z.0 += re;
+                    z.1 += im;
+                    let nre = re * cd - im * sd;
+                    im = re * sd + im * cd;
+                    re = nre;
+                }
+            }
+            let coherent = h.iter().map(|z| z.0 * z.0 + z.1 * z.1).sum::<f64>() / h.len() as f64;
+            let beyond = self.power_beyond(src, rcv, exact_to);
+            let ratio = if power > 0.0 { coherent / power } else { 1.0 };
+            total += coherent + ratio * beyond;
+        }
+        total / LATE_PLACEMENTS.len() as f64
+    }
+
+    /// Σ β^(2·order)/d² over the images of orders above `order` until a shell holds under
+    /// 10⁻⁴ of the sum (at most [`LATE_MAX_ORDER`]): the far field summed in power.
+    fn power_beyond(&self, src: [f64; 3], rcv: [f64; 3], order: u32) -> f64 {
+        let b2 = 1.0 - self.absorption();
+        let (ox, oy) = self.origin_m;
+        let rel = [src[0] - ox, src[1] - oy, src[2]];
+        let len = [self.size_m.0, self.size_m.1, self.size_m.2];
+        let at = [rcv[0] - ox, rcv[1] - oy, rcv[2]];
+        let axis = |m: i64, k: usize| -> f64 {
+            let p = if m.rem_euclid(2) == 0 {
+                m as f64 * len[k] + rel[k]
+            } else {
+                (m + 1) as f64 * len[k] - rel[k]
+            };
+            p - at[k]
+        };
+        let mut sum = 0.0;
+        for n in (order + 1) as i64..=LATE_MAX_ORDER as i64 {
+            // The shell of order n: |mx| + |my| + |mz| = n.
+            let mut shell = 0.0;
+            for mx in -n..=n {
+                let dx = axis(mx, 0);
+                let rest = n - mx.abs();
+                for my in -rest..=rest {
+                    let dy = axis(my, 1);
+                    let mz_abs = rest - my.abs();
+                    let mzs: &[i64] = if mz_abs == 0 {
+                        &[0]
+                    } else {
+                        &[-mz_abs, mz_abs]
+                    };
+                    for &mz in mzs {
+                        let dz = axis(mz, 2);
+                        shell += 1.0 / (dx * dx + dy * dy + dz * dz);
+                    }
+                }
+            }
+            shell *= b2.powi(n as i32);
+            sum += shell;
+            if shell < 1e-4 * sum {
+                break;
+            }
+        }
+        sum
     }
 }
+
+/// The band the late field's energy is taken in, Hz: the hearing's (the code's and
+/// `wide-noise`'s band, and the tone's within it).
+pub const LATE_BAND_HZ: (f64, f64) = (1000.0, 4000.0);
+
+/// Frequencies the band is sampled at (2.9 Hz apart: finer than 1/τ for the late images'
+/// spread of delays, ~0.15 s in the lab).
+const LATE_FREQUENCIES: usize = 1024;
+
+/// Orders past the synthesized ones whose images are summed in pressure.
+pub const LATE_COHERENT_ORDERS: u32 = 10;
+
+/// Highest order the far field is summed to in power.
+const LATE_MAX_ORDER: u32 = 80;
+
+/// Source and receiver placements, as fractions of the room's length and width (at the
+/// ears' height), that the late field is averaged over.
+pub const LATE_PLACEMENTS: [((f64, f64), (f64, f64)); 4] = [
+    ((0.37, 0.41), (0.56, 0.56)),
+    ((0.62, 0.66), (0.33, 0.30)),
+    ((0.23, 0.73), (0.49, 0.37)),
+    ((0.71, 0.28), (0.44, 0.62)),
+];
 
 /// Lines of the feedback delay network.
 const LINES: usize = 8;
