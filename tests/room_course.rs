@@ -70,7 +70,7 @@ fn a_seed_repeats_exactly_even_against_a_wall() {
         "--controller",
         "classic",
         "--seed",
-        "1",
+        "5",
     ];
     let strip = |mut rows: Vec<Value>| {
         for r in &mut rows {
@@ -92,7 +92,10 @@ fn a_seed_repeats_exactly_even_against_a_wall() {
 #[test]
 fn unknown_rooms_signals_and_a_toneless_tone_shift_exit_2() {
     for (args, needle) in [
-        (vec!["--room", "gym"], "allowed: anechoic, lab, hall"),
+        (
+            vec!["--room", "gym"],
+            "allowed: anechoic, lab, hall, office, corridor",
+        ),
         (
             vec!["--room", "lab", "--signal", "whistle"],
             "--signal (key `leader.signal`)",

@@ -411,7 +411,7 @@ pub struct RoomArgs {
     /// Config file whose `[world]` sets the ears and the leader (default: the embedded sim).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Room preset: anechoic, lab, hall (default: the config's `[world.room]`, else lab).
+    /// Room preset: anechoic, lab, hall, office, corridor (default: the config's `[world.room]`, else lab).
     #[arg(long, conflicts_with_all = ["room_size", "rt60"])]
     pub room: Option<String>,
     /// A custom room's size X,Y,Z, m (with --rt60).
