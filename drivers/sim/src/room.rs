@@ -66,8 +66,8 @@ impl RoomConfig {
             "anechoic" => Some(None),
             // Each image order is the lowest at which the room agrees with a full-order
             // reference (tests/room_reference.rs): smaller, livelier rooms need more.
-            "lab" => Some(Some(room((10.0, 7.0, 3.0), 0.4, 4))),
-            "hall" => Some(Some(room((18.0, 12.0, 5.0), 0.9, 3))),
+            "lab" => Some(Some(room((10.0, 7.0, 3.0), 0.4, 3))),
+            "hall" => Some(Some(room((18.0, 12.0, 5.0), 0.9, 2))),
             "office" => Some(Some(room((4.5, 3.6, 2.7), 0.5, 6))),
             "corridor" => Some(Some(room((24.0, 2.4, 2.7), 1.2, 6))),
             _ => None,
