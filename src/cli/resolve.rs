@@ -763,6 +763,10 @@ fn room_and_signal(o: &mut Overridden, room: Option<String>, signal: Option<Stri
     }
     if let Some(preset) = o.set("--room", "world.room.preset", room) {
         let w = o.raw.world.get_or_insert_with(Default::default);
+        // A room's course hears the robot's own drive unless the config says otherwise.
+        if preset != "anechoic" && w.ego_noise_db.is_none() {
+            w.ego_noise_db = Some(crate::config::sources::ROOM_COURSE_EGO_NOISE_DB);
+        }
         w.room = Some(crate::config::RawRoom {
             preset: Some(preset),
             ..Default::default()

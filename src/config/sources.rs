@@ -18,6 +18,14 @@ pub const SOURCE_LEVEL_DB: (f64, f64) = (-120.0, 40.0);
 /// Fastest a source may walk, m/s.
 pub const SOURCE_SPEED_M_S: f64 = 3.0;
 
+/// The ego-noise `course --room` hears unless its config sets `[world] ego_noise_db`, dB at
+/// each ear at full wheel speed. With the leader's speaker at −20 dB re full scale at 1 m
+/// standing for ~80 dB SPL, a Pioneer-class base's drive (~60 dB SPL at its own body at
+/// full speed) is −40 dB; its pink spectrum puts −45 dB in the 1–4 kHz band, 16.5 dB under
+/// the direct sound of a leader 2 m ahead (−28.5 dB through the cardioid) at full speed,
+/// 21 dB at a follower's usual 0.3 m/s.
+pub const ROOM_COURSE_EGO_NOISE_DB: f64 = -40.0;
+
 /// The wheels' mean speed at which the ego-noise reads `ego_noise_db`, m/s.
 pub const EGO_FULL_SPEED_M_S: f64 = 0.5;
 
