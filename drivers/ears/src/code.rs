@@ -35,6 +35,27 @@ pub const CODE_PERIOD: usize = 4096;
 /// The rate codes are defined at, Hz: a player and a listener must both run at it.
 pub const CODE_RATE_HZ: u32 = 48_000;
 
+/// How far over the correlation's floor an arrival must stand where the leader was just
+/// heard, dB: within [`TRACK_WINDOW_S`] of where the last tick's direct arrival now falls.
+/// Searching 49 lags instead of 4096, noise alone (both ears' power, a χ² of 4 degrees)
+/// stands 8 dB over its median on 1.4 % of ticks; the leader's code does so at −6 dB of
+/// interference on 96 % where the whole-period search at 12 dB takes 26 %.
+pub const TRACK_OVER_FLOOR_DB: f64 = 8.0;
+
+/// Half the window the track searches, s: the direct sound moves under 0.1 m (0.3 ms) a
+/// tick at a metre a second between the robots.
+pub const TRACK_WINDOW_S: f64 = 0.000_5;
+
+/// Ticks in a row without the code before the track is dropped (and only the whole-period
+/// search at [`ARRIVAL_OVER_FLOOR_DB`] can find it again).
+pub const TRACK_MISSES: u32 = 10;
+
+/// Periods the matched filter integrates over: the last ones heard, summed sample by sample
+/// before the correlation (the code is periodic, so this is the matched filter over all of
+/// them). Each doubling gains 3 dB over sounds that are not the code; three periods, 256 ms,
+/// keep the leader's arrival still to within a sample or two while a follower follows.
+pub const CODE_PERIODS: usize = 3;
+
 /// The band a code fills, Hz.
 pub const CODE_BAND_HZ: (f64, f64) = (1000.0, 4000.0);
 
@@ -146,7 +167,7 @@ pub struct CodeListener {
     bins: (usize, usize),
     fwd: Arc<dyn RealToComplex<f32>>,
     inv: Arc<dyn Fft<f32>>,
-    /// The last period of each ear, a ring.
+    /// The last [`CODE_PERIODS`] periods of each ear, a ring.
     ring: [Vec<f32>; 2],
     at: usize,
     filled: usize,
@@ -160,6 +181,11 @@ pub struct CodeListener {
     window: (usize, usize),
     /// The energy of a unit arrival's correlation over that window.
     unit_energy: f64,
+    /// Samples fed since the start (or a restart).
+    fed: u64,
+    /// Where the direct arrival was last heard: its phase in the code's period relative to
+    /// the stream (sample index mod the period), and the ticks missed since.
+    track: Option<(usize, u32)>,
 }
 
 impl CodeListener {
@@ -196,7 +222,7 @@ impl CodeListener {
             scratch: vec![Complex::default(); inv.get_inplace_scratch_len()],
             fwd,
             inv,
-            ring: [vec![0.0; n], vec![0.0; n]],
+            ring: [vec![0.0; n * CODE_PERIODS], vec![0.0; n * CODE_PERIODS]],
             at: 0,
             filled: 0,
             corr: [vec![Complex::default(); n], vec![Complex::default(); n]],
@@ -207,6 +233,8 @@ impl CodeListener {
                 (DIRECT_AFTER_S * f64::from(sample_rate_hz)).round() as usize,
             ),
             unit_energy: 1.0,
+            fed: 0,
+            track: None,
         }
         .calibrated())
     }
@@ -215,14 +243,16 @@ impl CodeListener {
     fn calibrated(mut self) -> Self {
         let x: Vec<f32> = code_period(self.code).iter().map(|&v| v as f32).collect();
         let n = CODE_PERIOD;
-        self.ring[0].copy_from_slice(&x);
-        self.at = 0;
+        self.ring[0][..n].copy_from_slice(&x);
+        self.at = n;
+        self.filled = n;
         self.correlate(0);
         let (b, a) = (self.window.0 as isize, self.window.1 as isize);
         self.unit_energy = (-b..=a)
             .map(|d| f64::from(self.corr[0][d.rem_euclid(n as isize) as usize].norm_sqr()))
             .sum();
         self.ring[0].fill(0.0);
+        self.restart();
         self
     }
 
@@ -235,26 +265,48 @@ impl CodeListener {
     pub fn restart(&mut self) {
         self.filled = 0;
         self.at = 0;
+        self.fed = 0;
+        self.track = None;
     }
 
     /// Takes interleaved stereo samples.
     pub fn feed(&mut self, interleaved: &[f32]) {
-        let n = CODE_PERIOD;
+        let m = self.ring[0].len();
         for f in interleaved.chunks_exact(2) {
             self.ring[0][self.at] = f[0];
             self.ring[1][self.at] = f[1];
-            self.at = (self.at + 1) % n;
+            self.at = (self.at + 1) % m;
         }
-        self.filled = (self.filled + interleaved.len() / 2).min(n);
+        self.filled = (self.filled + interleaved.len() / 2).min(m);
+        self.fed += (interleaved.len() / 2) as u64;
     }
 
-    /// The analytic correlation of ear `ear`'s last period with the code, into `corr`.
+    /// The analytic correlation of ear `ear`'s last whole periods (up to
+    /// [`CODE_PERIODS`]) with the code, into `corr`: the periods' mean, sample by sample,
+    /// correlated once.
     fn correlate(&mut self, ear: usize) {
         let n = CODE_PERIOD;
-        // Oldest first: the ring from `at` on, then its start.
         let ring = &self.ring[ear];
-        self.frame[..n - self.at].copy_from_slice(&ring[self.at..]);
-        self.frame[n - self.at..].copy_from_slice(&ring[..self.at]);
+        let m = ring.len();
+        let periods = (self.filled / n).clamp(1, CODE_PERIODS);
+        // The oldest sample of the periods taken, then each period in turn.
+        let start = (self.at + m - periods * n) % m;
+        self.frame.fill(0.0);
+        for k in 0..periods {
+            let from = (start + k * n) % m;
+            let first = (m - from).min(n);
+            for (o, x) in self.frame[..first]
+                .iter_mut()
+                .zip(&ring[from..from + first])
+            {
+                *o += x;
+            }
+            for (o, x) in self.frame[first..].iter_mut().zip(&ring[..n - first]) {
+                *o += x;
+            }
+        }
+        let w = 1.0 / periods as f32;
+        self.frame.iter_mut().for_each(|x| *x *= w);
         // Fixed lengths: the FFTs cannot fail.
         let _ = self.fwd.process(&mut self.frame, &mut self.spec);
         let corr = &mut self.corr[ear];
@@ -293,14 +345,39 @@ impl CodeListener {
             .1
             .max(1e-30);
         let over = 10f32.powf(ARRIVAL_OVER_FLOOR_DB as f32 / 10.0);
-        // Not heard: the strongest lag is no arrival, only the floor's largest.
-        if top <= median * over {
+        let wrap = |i: isize| i.rem_euclid(n as isize) as usize;
+        // Lag 0 of the correlation is the stream's sample `fed − N` (mod N): the periods are
+        // folded onto the last one.
+        let origin = (self.fed % n as u64) as usize;
+        let tracked = self.track.and_then(|(phase, _)| {
+            let expect = wrap(phase as isize - origin as isize);
+            let w = (TRACK_WINDOW_S * f64::from(CODE_RATE_HZ)).round() as isize;
+            let (at, p) = (-w..=w)
+                .map(|d| {
+                    let i = wrap(expect as isize + d);
+                    (i, power(i))
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1))?;
+            (p > median * 10f32.powf(TRACK_OVER_FLOOR_DB as f32 / 10.0)).then_some(at)
+        });
+        // Not heard: the strongest lag is no arrival, only the floor's largest, and nothing
+        // stands out where the leader just was.
+        let searched = top > median * over;
+        if !searched && tracked.is_none() {
+            self.track = match self.track {
+                Some((phase, missed)) if missed + 1 < TRACK_MISSES => Some((phase, missed + 1)),
+                _ => None,
+            };
             return None;
         }
+        // The whole period's strongest when it stands clear; else the tracked arrival's.
+        let (strongest, top) = match (searched, tracked) {
+            (true, _) | (false, None) => (strongest, top),
+            (false, Some(at)) => (at, power(at)),
+        };
         // The earliest local peak within EARLY_DB of the strongest and clear of the floor,
         // up to `early` before it (lags wrap: the code is periodic).
         let floor = (top * 10f32.powf(-(EARLY_DB as f32) / 10.0)).max(median * over);
-        let wrap = |i: isize| i.rem_euclid(n as isize) as usize;
         let mut direct = strongest;
         for back in (1..=self.early as isize).rev() {
             let i = wrap(strongest as isize - back);
@@ -353,6 +430,7 @@ impl CodeListener {
         let median = f64::from(median);
         let fs = f64::from(CODE_RATE_HZ);
         let back = (strongest + n - direct) % n;
+        self.track = Some(((direct + origin) % n, 0));
         Some(CodeHeard {
             left_db: power_db(amp_l * amp_l),
             right_db: power_db(amp_r * amp_r),
@@ -479,5 +557,69 @@ mod tests {
         assert!((h.left_db - 20.0 * 0.1f64.log10()).abs() < 1.0, "{h:?}");
         assert!((h.itd_s * 48_000.0 + 7.0).abs() < 1.0, "{h:?}");
         assert!(CodeListener::new(5, 44_100, 0.001).is_err());
+    }
+
+    /// Tracking: a code found once is kept where the whole-period search at 12 dB would
+    /// lose it (noise 19 dB over it in its band), the time difference still its own; noise
+    /// alone never starts a track, and once the code stops the track is dropped after
+    /// [`TRACK_MISSES`] ticks and noise is not heard as it over 300 ticks.
+    #[test]
+    fn a_found_code_is_tracked_through_noise_that_hides_it_from_the_search() {
+        let me = code_period(4);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let tick = 4800;
+        let mut c = CodeListener::new(4, 48_000, 0.001).unwrap();
+        let mut heard = Vec::new();
+        let mut at = 0usize;
+        // Ticks 0–9 clean, 10–99 the noise raised (the code at −19 dB in its band), 100 on
+        // the code gone.
+        for t in 0..400 {
+            let sigma = if t < 10 { 0.02 } else { 1.3 };
+            let a = if t < 100 { 0.05 } else { 0.0 };
+            let mut pcm = Vec::with_capacity(2 * tick);
+            for _ in 0..tick {
+                let g = |rng: &mut ChaCha8Rng| sigma * 3f64.sqrt() * rng.gen_range(-1.0f64..1.0);
+                pcm.push((a * late(&me, at, 300.0) + g(&mut rng)) as f32);
+                pcm.push((a * late(&me, at, 306.0) + g(&mut rng)) as f32);
+                at += 1;
+            }
+            c.feed(&pcm);
+            heard.push(c.hear());
+        }
+        let tracked = heard[10..100].iter().flatten().count();
+        assert!(tracked >= 80, "tracked on {tracked} of 90 ticks");
+        let mut itd: Vec<f64> = heard[10..100]
+            .iter()
+            .flatten()
+            .map(|h| h.itd_s * 48_000.0)
+            .collect();
+        itd.sort_by(f64::total_cmp);
+        // At 10 dB over the floor each ear's peak wanders by a few samples.
+        let close = itd.iter().filter(|d| (*d - 6.0).abs() < 5.0).count();
+        assert!(
+            (itd[itd.len() / 2] - 6.0).abs() < 1.5 && close * 10 >= itd.len() * 8,
+            "{itd:?}"
+        );
+        // The band's own SNR: most of these ticks would not be found afresh.
+        let fresh = heard[10..100]
+            .iter()
+            .flatten()
+            .filter(|h| h.snr_db > ARRIVAL_OVER_FLOOR_DB)
+            .count();
+        assert!(fresh < 45, "{fresh} of them over the search's threshold");
+        // The periods folded still hold the code a few ticks; then nothing.
+        let after = heard[110..].iter().flatten().count();
+        assert_eq!(after, 0, "noise heard as the code on {after} ticks");
+        // Noise alone from the start never starts a track.
+        let mut quiet = CodeListener::new(4, 48_000, 0.001).unwrap();
+        let mut false_alarms = 0;
+        for _ in 0..300 {
+            let pcm: Vec<f32> = (0..2 * tick)
+                .map(|_| (1.3 * 3f64.sqrt() * rng.gen_range(-1.0f64..1.0)) as f32)
+                .collect();
+            quiet.feed(&pcm);
+            false_alarms += usize::from(quiet.hear().is_some());
+        }
+        assert_eq!(false_alarms, 0);
     }
 }
