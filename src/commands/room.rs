@@ -54,8 +54,13 @@ pub fn leader_at(robot: &Pose2, bearing_deg: f64, distance_m: f64) -> (f64, f64)
     )
 }
 
+/// Ticks heard before a bearing's count starts, 1 s: the hearing's longest integration
+/// (the code's [`earshot_ears::code::CODE_PERIODS`] periods, 256 ms) filled and the code
+/// found, as a running robot's long have been. The shares are the steady state's.
+pub const WARMUP_TICKS: usize = 10;
+
 /// The cues of `seconds` of the leader standing at `leader`, heard by the robot at
-/// `robot`, tick by tick.
+/// `robot`, tick by tick (after [`WARMUP_TICKS`]).
 pub fn hear(
     acoustics: &AcousticConfig,
     robot: Pose2,
@@ -85,10 +90,13 @@ pub fn hear(
     let ticks = (seconds / TICK_S).round().max(1.0) as usize;
     let mut pcm = Vec::with_capacity(2 * tick);
     let mut out = Vec::with_capacity(ticks);
-    for _ in 0..ticks {
+    for k in 0..WARMUP_TICKS + ticks {
         pcm.clear();
         world.synthesize(lp, lp, robot, robot, tick, &mut pcm);
-        out.push(cues.tick(&pcm));
+        let heard = cues.tick(&pcm);
+        if k >= WARMUP_TICKS {
+            out.push(heard);
+        }
     }
     Ok(out)
 }
