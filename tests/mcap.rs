@@ -158,6 +158,30 @@ fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_eve
     }
 }
 
+/// Listening for the leader's code, every tick the matched filter heard it carries the
+/// code's levels, balance, time difference and clearness on `/earshot/ears` and in
+/// telemetry.csv, the same in both (read back by the independent reader).
+#[test]
+fn a_run_listening_for_a_code_records_what_the_matched_filter_heard() {
+    let dir = tmp("code");
+    let text = std::fs::read_to_string("configs/sim.toml").unwrap();
+    let text = text.replacen("[ears]\n", "[ears]\nlisten_for = 3\n", 1)
+        + "\n[leader]\nsignal = \"code\"\ncode = 3\n";
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("config.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.join("run");
+    let summary = run_fast(&dir, &cfg, &["--duration", "40", "--leader-wait-s", "30"]);
+    let report = peers::run_json("check_mcap.py", &[out.as_path()]);
+    let ticks = summary["ticks"].as_u64().unwrap();
+    let heard = report["code_ticks"].as_u64().unwrap();
+    assert_eq!(report["ticks"], summary["ticks"]);
+    assert!(
+        heard * 10 >= ticks * 9,
+        "the code heard on {heard} of {ticks} ticks"
+    );
+}
+
 #[test]
 fn kill_9_leaves_an_mcap_whose_chunks_hold_all_but_the_last_second() {
     // The reader's Python before the run it reads, as in every peer test.

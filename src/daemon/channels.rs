@@ -89,6 +89,8 @@ pub struct Frame<'a> {
     pub overruns: u64,
     /// How late the tick came, ms.
     pub late_ms: f64,
+    /// The leader's code as the matched filter heard it (listening for a code).
+    pub code: Option<earshot_ears::code::CodeHeard>,
 }
 
 /// What `/earshot/ears` carries.
@@ -99,6 +101,29 @@ struct EarsMsg {
     left: Option<f64>,
     right: Option<f64>,
     cues: BTreeMap<&'static str, f64>,
+    code: Option<CodeMsg>,
+}
+
+/// The leader's code as `/earshot/ears` carries it: its direct arrival at each ear.
+#[derive(Debug, Serialize)]
+struct CodeMsg {
+    left_db: f64,
+    right_db: f64,
+    balance_db: f64,
+    itd_ms: f64,
+    snr_db: f64,
+}
+
+impl CodeMsg {
+    fn of(c: &earshot_ears::code::CodeHeard) -> CodeMsg {
+        CodeMsg {
+            left_db: c.left_db,
+            right_db: c.right_db,
+            balance_db: c.left_db - c.right_db,
+            itd_ms: c.itd_s * 1e3,
+            snr_db: c.snr_db,
+        }
+    }
 }
 
 /// What `/earshot/state` carries.
@@ -157,7 +182,7 @@ trait JsonSchema {
 
 impl JsonSchema for EarsMsg {
     const NAME: &'static str = "earshot.Ears";
-    const SCHEMA: &'static str = r#"{"type":"object","title":"earshot.Ears","properties":{"t_s":{"type":"number","description":"loop time, s"},"fresh":{"type":"boolean","description":"the ears were fresh this tick"},"left":{"type":["number","null"],"description":"left ear level, normalized"},"right":{"type":["number","null"],"description":"right ear level, normalized"},"cues":{"type":"object","description":"each cue on [0, 1], 0.5 balanced, above it the leader to the left","additionalProperties":{"type":"number"}}}}"#;
+    const SCHEMA: &'static str = r#"{"type":"object","title":"earshot.Ears","properties":{"t_s":{"type":"number","description":"loop time, s"},"fresh":{"type":"boolean","description":"the ears were fresh this tick"},"left":{"type":["number","null"],"description":"left ear level, normalized"},"right":{"type":["number","null"],"description":"right ear level, normalized"},"cues":{"type":"object","description":"each cue on [0, 1], 0.5 balanced, above it the leader to the left","additionalProperties":{"type":"number"}},"code":{"type":["object","null"],"description":"the leader's code's direct arrival (listening for a code and heard; else null)","properties":{"left_db":{"type":"number","description":"its level at the left ear, dB"},"right_db":{"type":"number","description":"at the right ear, dB"},"balance_db":{"type":"number","description":"left − right, dB"},"itd_ms":{"type":"number","description":"the right ear's lag behind the left, ms"},"snr_db":{"type":"number","description":"its power over the correlation's median, dB"}}}}}"#;
 }
 
 impl JsonSchema for StateMsg {
@@ -682,6 +707,7 @@ impl Channels {
             left: f.sense.map(|s| s.left),
             right: f.sense.map(|s| s.right),
             cues,
+            code: f.code.as_ref().map(CodeMsg::of),
         };
         self.ears.log_with_meta(&Json(ears), meta);
         self.state.log_with_meta(&Json(StateMsg::of(f)), meta);

@@ -64,6 +64,9 @@ pub struct TickRecord {
     pub stopped: bool,
     /// How late the tick came, ms (0 in virtual time).
     pub late_ms: f64,
+    /// The leader's code as the matched filter heard it this tick (listening for a code
+    /// and the code heard; else `None`).
+    pub code: Option<earshot_ears::code::CodeHeard>,
 }
 
 /// Where teleop commands come from, polled once a tick.
@@ -329,6 +332,7 @@ impl Runtime {
             observer: self.observer.score(),
             stopped,
             late_ms,
+            code: None,
         }
     }
 
@@ -540,6 +544,7 @@ impl Runtime {
             observer: score,
             stopped: false,
             late_ms,
+            code: None,
         })
     }
 
@@ -604,6 +609,7 @@ impl Runtime {
             observer: self.observer.score(),
             stopped: false,
             late_ms,
+            code: None,
         }))
     }
 
@@ -653,6 +659,7 @@ impl Runtime {
         }
         let listening_for_code = self.ears.hearing().code().is_some();
         let heard = self.ears.poll().context("the ears failed")?;
+        let code = heard.cues.code;
         // Listening for the leader's code, ML and MR are its direct arrival's levels.
         let mut sense = if listening_for_code {
             heard
@@ -677,10 +684,11 @@ impl Runtime {
         }
         let status = self.client.status();
         self.handle(Event::Link(Box::new(status))).await?;
-        let rec = self
+        let mut rec = self
             .handle(Event::Tick { late_ms })
             .await?
             .context("a tick returns its record")?;
+        rec.code = code;
         if let Some(done) = self.trainer.poll() {
             self.handle(Event::Trained(Box::new(done))).await?;
         }

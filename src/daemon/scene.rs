@@ -128,6 +128,7 @@ impl Scene {
             heading_diff_deg: k.map(|k| k.heading_diff_deg()),
             overruns: rt.ear_losses().0,
             late_ms: rec.late_ms,
+            code: rec.code,
         }
     }
 }

@@ -281,11 +281,12 @@ mod tests {
 }
 
 /// telemetry.csv's columns (every tick one row: [`telemetry_row`]).
-pub const TELEMETRY_HEADER: &str = "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns,odom_x_m,odom_y_m,odom_yaw_rad,sips,true_x_m,true_y_m,true_yaw_rad";
+pub const TELEMETRY_HEADER: &str = "t_s,leader_x_m,leader_y_m,leader_yaw_rad,follower_x_m,follower_y_m,follower_yaw_rad,left,right,action,speed_m_s,controller,observer_score,distance_m,heading_diff_deg,training,overruns,odom_x_m,odom_y_m,odom_yaw_rad,sips,true_x_m,true_y_m,true_yaw_rad,code_left_db,code_right_db,code_itd_ms,code_snr_db";
 
 /// One telemetry.csv row: the tick's record and frame (poses in the scene's frame, the
 /// ears, truth), its figures `k`, whether a job trains, the capture's losses so far, and the
-/// base's own odometry and SIP count. Empty cells where a value is not known.
+/// base's own odometry and SIP count, and the leader's code as heard (listening for one).
+/// Empty cells where a value is not known.
 pub fn telemetry_row(
     rec: &super::runtime::TickRecord,
     frame: &super::channels::Frame,
@@ -302,7 +303,7 @@ pub fn telemetry_row(
     let (lp, fp) = (frame.scene.map(|p| p.0), frame.scene.map(|p| p.1));
     let truth = frame.truth;
     format!(
-        "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{},{:.4},{:.4},{:.5},{},{},{},{}",
+        "{:.3},{},{},{},{},{},{},{le},{ri},{},{:.3},{},{:.3},{},{},{},{},{:.4},{:.4},{:.5},{},{},{},{},{},{},{},{}",
         rec.t,
         opt(lp.map(|p| p.x_m), 4),
         opt(lp.map(|p| p.y_m), 4),
@@ -325,6 +326,10 @@ pub fn telemetry_row(
         opt(truth.map(|p| p.x_m), 4),
         opt(truth.map(|p| p.y_m), 4),
         opt(truth.map(|p| p.yaw_rad), 5),
+        opt(rec.code.map(|c| c.left_db), 2),
+        opt(rec.code.map(|c| c.right_db), 2),
+        opt(rec.code.map(|c| c.itd_s * 1e3), 4),
+        opt(rec.code.map(|c| c.snr_db), 2),
     )
 }
 

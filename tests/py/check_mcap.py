@@ -188,6 +188,7 @@ def main(run_dir, layout=None):
         want = sum(1 for r in rows if r[col] != "")
         if len(by_topic[t]) != want:
             fail(f"{t}: {len(by_topic[t])} messages, telemetry has {want} rows with {col}")
+    code_ticks = 0
     for i, r in enumerate(rows):
         t_ns = by_topic["/earshot/state"][i][0]
         if origin is not None and abs(t_ns - round(float(r["t_s"]) * 1e9)) > 600_000:
@@ -219,6 +220,19 @@ def main(run_dir, layout=None):
                 fail(f"tick {i}: telemetry has no ears, /earshot/ears {ears}")
         elif abs(ears["left"] - float(r["left"])) > 6e-6 or abs(ears["right"] - float(r["right"])) > 6e-6:
             fail(f"tick {i}: ears {ears} vs telemetry {r['left']}, {r['right']}")
+        # The leader's code as heard: in both, or in neither.
+        code = ears.get("code")
+        if (r.get("code_left_db", "") == "") != (code is None):
+            fail(f"tick {i}: code {code} vs telemetry {r.get('code_left_db')!r}")
+        if code is not None:
+            code_ticks += 1
+            for k in ("left_db", "right_db", "snr_db"):
+                if abs(code[k] - float(r["code_" + k])) > 6e-3:
+                    fail(f"tick {i}: code {k} {code[k]} vs telemetry {r['code_' + k]}")
+            if abs(code["balance_db"] - (code["left_db"] - code["right_db"])) > 1e-9:
+                fail(f"tick {i}: code balance {code['balance_db']} is not left − right")
+            if abs(code["itd_ms"] - float(r["code_itd_ms"])) > 6e-5:
+                fail(f"tick {i}: code itd {code['itd_ms']} vs telemetry {r['code_itd_ms']}")
         st = by_topic["/earshot/state"][i][1]
         if st["action"] != r["action"] or st["controller"] != r["controller"]:
             fail(f"tick {i}: state {st} vs telemetry {r['action']}, {r['controller']}")
@@ -257,7 +271,7 @@ def main(run_dir, layout=None):
     frames = {x.parent_frame_id for _, m in by_topic["/tf"] for x in m.transforms}
     frames |= {x.child_frame_id for _, m in by_topic["/tf"] for x in m.transforms}
     layout_refs = check_layout(layout, topics, by_topic, frames) if layout else None
-    print(json.dumps({"ticks": n, "channels": len(topics), "events": len(logs), "attachments": len(attachments), "memory_matched": matched, "cues": names, "counts": counts, "trail_points": trail_points, "layout_refs": layout_refs}))
+    print(json.dumps({"ticks": n, "channels": len(topics), "events": len(logs), "attachments": len(attachments), "memory_matched": matched, "cues": names, "counts": counts, "trail_points": trail_points, "layout_refs": layout_refs, "code_ticks": code_ticks}))
 
 
 if __name__ == "__main__":
