@@ -352,3 +352,71 @@ fn the_room_agrees_with_an_independent_full_order_image_source_room() {
         "worst {worst:.2} dB, mean {mean:.2} dB (room, pose, distance, bearing, earshot, reference): {errors:#?}"
     );
 }
+
+/// A room whose surfaces differ — plaster walls, a carpeted floor, an acoustic-tile ceiling
+/// (`--materials`, each absorbing its 1–4 kHz octaves' mean: 0.04, 0.54, 0.633) — against
+/// the same reference given the same six absorptions: the images each surface reflects
+/// are weighted by that surface alone. Within 0.6 dB (measured: 0.43); the uniform lab
+/// misses the same reference by up to 1.8 dB.
+#[test]
+fn a_room_of_materials_agrees_with_the_reference_given_the_same_surfaces() {
+    let cases: [Case; 5] = [
+        ("lab", (1.5, 3.5, 0.0), 3.0, 15.0),
+        ("lab", (1.5, 3.5, 0.0), 3.0, 60.0),
+        ("lab", (5.0, 1.3, 90.0), 3.0, -30.0),
+        ("lab", (3.5, 5.5, -90.0), 1.5, 30.0),
+        ("lab", (5.0, 3.5, 0.0), 3.0, 30.0),
+    ];
+    let (w, f_, c) = (0.04, 0.54, (0.70 + 0.70 + 0.50) / 3.0);
+    let poses: Vec<serde_json::Value> = cases
+        .iter()
+        .map(|&(_, (x, y, h), d, b)| {
+            let a = (h + b).to_radians();
+            serde_json::json!({"robot": [x, y, h], "leader": [x + d * a.cos(), y + d * a.sin()]})
+        })
+        .collect();
+    let dir = std::env::temp_dir().join(format!("earshot-room-mat-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let query = dir.join("lab.json");
+    std::fs::write(
+        &query,
+        serde_json::json!({
+            "size_m": [10.0, 7.0, 3.0], "rt60_s": 0.4, "height_m": 0.4, "ear_spacing_m": 0.3,
+            "aim_deg": 60.0, "band_hz": [1000.0, 4000.0], "c_m_s": 343.0, "max_order": 30,
+            "alpha_by_surface": [w, w, w, w, f_, c], "poses": poses,
+        })
+        .to_string(),
+    )
+    .unwrap();
+    let reference = peers::run_json("room_reference.py", &[&query]);
+    std::fs::remove_dir_all(&dir).ok();
+    let mut errors = Vec::new();
+    for (k, &(_, (x, y, h), d, b)) in cases.iter().enumerate() {
+        let want = reference["balance_db"][k].as_f64().unwrap();
+        let robot = format!("--robot={x},{y},{h}");
+        let bearings = format!("{b}:{b}:1");
+        let r = rows(&[
+            "room",
+            "--room",
+            "lab",
+            "--materials",
+            "plaster,carpet,acoustic-tile",
+            &robot,
+            "--distance",
+            &d.to_string(),
+            "--bearings",
+            &bearings,
+            "--signal",
+            "wide-noise",
+            "--seconds",
+            "5",
+            "--json",
+        ]);
+        errors.push(((x, y, h), d, b, f(&r[0], "balance_db"), want));
+    }
+    let worst = errors
+        .iter()
+        .map(|e| (e.3 - e.4).abs())
+        .fold(0.0f64, f64::max);
+    assert!(worst <= 0.6, "worst {worst:.2} dB: {errors:#?}");
+}

@@ -126,6 +126,14 @@ fn the_room_and_the_signal_come_from_the_config_file_too() {
     assert_eq!(code, 0, "{err}");
     assert_eq!(rows[0]["room"], "hall");
     assert_eq!(rows[0]["signal"], "wide-noise");
+    // The hall's surfaces of materials: the course runs in it.
+    let dressed = file(
+        "dressed.toml",
+        "[world.room]\npreset = \"hall\"\nwalls = \"plaster\"\nfloor = \"carpet\"\nceiling = \"acoustic-tile\"\n",
+    );
+    let (code, rows, err) = course(&["--config", &dressed, "--controller", "oracle"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(rows[0]["formation_fraction"], 1.0, "{}", rows[0]);
     for (text, needle) in [
         ("[world.room]\npreset = \"gym\"\n", "`world.room.preset`"),
         (
@@ -141,6 +149,14 @@ fn the_room_and_the_signal_come_from_the_config_file_too() {
             "`preset` alone, or `size_m` and `rt60_s`",
         ),
         ("[leader]\nsignal = \"whistle\"\n", "`leader.signal`"),
+        (
+            "[world.room]\npreset = \"hall\"\nwalls = \"wool\"\n",
+            "\"wool\" is not a material",
+        ),
+        (
+            "[world.room]\npreset = \"hall\"\nrt60_s = 0.9\nfloor = \"carpet\"\n",
+            "`world.room.rt60_s`",
+        ),
     ] {
         let f = file("bad.toml", text);
         let (code, _, err) = course(&["--config", &f, "--controller", "oracle"]);

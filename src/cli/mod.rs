@@ -443,6 +443,11 @@ pub struct RoomArgs {
     /// Image-source order (default: the preset's).
     #[arg(long)]
     pub image_order: Option<u32>,
+    /// The surfaces' materials WALLS,FLOOR,CEILING (carpet, plaster, glass, acoustic-tile,
+    /// concrete): each surface absorbs as its material does in 1–4 kHz, and the
+    /// reverberation time is theirs (instead of the room's RT60).
+    #[arg(long)]
+    pub materials: Option<String>,
     /// World seed (the ambient noise and the beacon's noise).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

@@ -829,6 +829,21 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
             None => return Err(usage("--image-order needs a room (not anechoic)")),
         }
     }
+    if let Some(text) = &f.materials {
+        let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+        let [walls, floor, ceiling] = parts.as_slice() else {
+            return Err(usage(format!(
+                "--materials {text}: give WALLS,FLOOR,CEILING, three of {}",
+                earshot_sim::room::material_names().join(", ")
+            )));
+        };
+        let surfaces = earshot_sim::room::surfaces_of(walls, floor, ceiling)
+            .map_err(|e| usage(format!("--materials: {e}")))?;
+        match room.as_mut() {
+            Some(r) => *r = r.with_surfaces(surfaces),
+            None => return Err(usage("--materials needs a room (not anechoic)")),
+        }
+    }
     if let Some(r) = &room {
         r.validate().map_err(|e| usage(format!("the room: {e}")))?;
     }

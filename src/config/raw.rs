@@ -194,8 +194,15 @@ pub struct RawRoom {
     pub size_m: Option<(f64, f64, f64)>,
     /// Reverberation time, s.
     pub rt60_s: Option<f64>,
-    /// Image-source order (default: the preset's, 2).
+    /// Image-source order (default: the preset's).
     pub image_order: Option<u32>,
+    /// The walls' material (see `earshot_sim::room::MATERIALS`): with `floor` and
+    /// `ceiling`, sets each surface's absorption and the reverberation time.
+    pub walls: Option<String>,
+    /// The floor's material.
+    pub floor: Option<String>,
+    /// The ceiling's material.
+    pub ceiling: Option<String>,
 }
 
 /// The `[leader]` table: what the leader plays (the simulated leader, and `earshot beacon`).

@@ -908,8 +908,19 @@ impl Config {
         let (room, room_name) = match raw.world.as_ref().and_then(|w| w.room.as_ref()) {
             None => (None, "anechoic".to_string()),
             Some(r) => {
-                let (room, name) = match (&r.preset, r.size_m, r.rt60_s) {
-                    (Some(p), None, None) => (
+                let materials = r.walls.is_some() || r.floor.is_some() || r.ceiling.is_some();
+                if materials && r.rt60_s.is_some() {
+                    return Err(range(
+                        "world.room.rt60_s",
+                        format!("{}", r.rt60_s.unwrap_or_default()),
+                        "nothing beside `walls`, `floor` or `ceiling`: the materials set the \
+                         reverberation time; give one or the other",
+                    ));
+                }
+                // With materials a custom room's reverberation time is theirs.
+                let rt60 = if materials { Some(0.5) } else { r.rt60_s };
+                let (room, name) = match (&r.preset, r.size_m, rt60) {
+                    (Some(p), None, _) if r.rt60_s.is_none() => (
                         earshot_sim::RoomConfig::preset(p).ok_or_else(|| {
                             range(
                                 "world.room.preset",
@@ -943,6 +954,26 @@ impl Config {
                         ..room
                     }),
                     (room, _) => room,
+                };
+                let room = match (room, materials) {
+                    (Some(room), true) => {
+                        let (walls, floor, ceiling) = (
+                            r.walls.as_deref().unwrap_or("plaster"),
+                            r.floor.as_deref().unwrap_or("concrete"),
+                            r.ceiling.as_deref().unwrap_or("plaster"),
+                        );
+                        let surfaces = earshot_sim::room::surfaces_of(walls, floor, ceiling)
+                            .map_err(|m| range("world.room.walls", "the materials".into(), &m))?;
+                        Some(room.with_surfaces(surfaces))
+                    }
+                    (None, true) => {
+                        return Err(range(
+                            "world.room.walls",
+                            "materials".into(),
+                            "a room (not `anechoic`)",
+                        ))
+                    }
+                    (room, false) => room,
                 };
                 if let Some(room) = &room {
                     room.validate()

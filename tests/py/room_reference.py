@@ -2,6 +2,7 @@
 
 Reads one JSON object from the file named by its argument:
   {"size_m": [x, y, z], "rt60_s": T, "height_m": h, "ear_spacing_m": s, "aim_deg": a,
+   "alpha_by_surface": [x0, xL, y0, yW, floor, ceiling] (optional: instead of T),
    "band_hz": [lo, hi], "c_m_s": c, "max_order": n,
    "poses": [{"robot": [x, y, heading_deg], "leader": [x, y]}, ...]}
 and writes one JSON object: {"balance_db": [...], "direct_balance_db": [...]}, per pose.
@@ -9,7 +10,7 @@ and writes one JSON object: {"balance_db": [...], "direct_balance_db": [...]}, p
 The balance is the one a band meter's median converges to for steady band noise: each ear's
 band energy of its impulse response, ∫_band |H(f)|² df, left over right in dB. Walls absorb
 uniformly, α from Eyring's formula (the same inversion as earshot's; what is compared is
-the field, not the inversion). The ears are cardioids (0.5 + 0.5·cos θ in 3-D) aimed at
+the field, not the inversion), or each surface as `alpha_by_surface` says. The ears are cardioids (0.5 + 0.5·cos θ in 3-D) aimed at
 ±aim_deg from the heading, as earshot's.
 """
 
@@ -29,6 +30,13 @@ def main():
     x, y, z = q["size_m"]
     vol, surf = x * y * z, 2 * (x * y + x * z + y * z)
     alpha = 1 - math.exp(-0.161 * vol / (surf * q["rt60_s"]))
+    # Each surface its own (x = 0, x = L, y = 0, y = W, floor, ceiling), when given.
+    by_surface = q.get("alpha_by_surface")
+    if by_surface:
+        names = ["west", "east", "south", "north", "floor", "ceiling"]
+        materials = {n: pra.Material(energy_absorption=a) for n, a in zip(names, by_surface)}
+    else:
+        materials = pra.Material(energy_absorption=alpha)
     pra.constants.set("c", float(q["c_m_s"]))
     h, half, aim = q["height_m"], q["ear_spacing_m"] / 2, q["aim_deg"]
     lo, hi = q["band_hz"]
@@ -47,7 +55,7 @@ def main():
             room = pra.ShoeBox(
                 [x, y, z],
                 fs=fs,
-                materials=pra.Material(energy_absorption=alpha),
+                materials=materials,
                 max_order=order,
                 air_absorption=False,
             )

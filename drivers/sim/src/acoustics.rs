@@ -627,7 +627,7 @@ impl Acoustics {
             Some(room) => room.images([src.0, src.1, room.height_m], images),
             None => {
                 images.clear();
-                images.push(([src.0, src.1, 0.0], 0));
+                images.push(([src.0, src.1, 0.0], 0, 1.0));
             }
         }
     }
@@ -638,10 +638,7 @@ impl Acoustics {
         out.clear();
         let (l, r) = ears(pose, self.cfg.ear_spacing_m);
         let pos = if ear == 0 { l } else { r };
-        let (h, beta) = self
-            .cfg
-            .room
-            .map_or((0.0, 1.0), |r| (r.height_m, r.reflection()));
+        let h = self.cfg.room.map_or(0.0, |r| r.height_m);
         let aim = match self.cfg.directivity {
             Directivity::Omni => None,
             Directivity::Cardioid { aim_deg } => {
@@ -650,7 +647,7 @@ impl Acoustics {
             }
         };
         let ear_gain = self.ear_gain(ear);
-        for (img, order) in images {
+        for (img, _, refl) in images {
             let d = [img[0] - pos.0, img[1] - pos.1, img[2] - h];
             let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let g = match aim {
@@ -658,7 +655,7 @@ impl Acoustics {
                 // The cardioid at this arrival's own direction: cos θ = u·axis.
                 Some((s, c)) => 0.5 * (1.0 + (d[0] * c + d[1] * s) / dist.max(1e-12)),
             };
-            let amp = beta.powi(*order as i32) * g * ear_gain / dist.max(MIN_RANGE_M);
+            let amp = refl * g * ear_gain / dist.max(MIN_RANGE_M);
             out.push((dist, amp));
         }
     }

@@ -32,10 +32,57 @@ pub struct RoomConfig {
     pub diffuse_tail: bool,
     /// Height of the ears and of the leader's speaker, m.
     pub height_m: f64,
+    /// Each surface's own energy absorption — walls at x = 0, x = L, y = 0, y = W, the
+    /// floor, the ceiling — from their materials ([`MATERIALS`]); `None`: every surface
+    /// alike, at what `rt60_s` asks (Eyring). With them `rt60_s` is theirs (see
+    /// [`RoomConfig::with_surfaces`]).
+    #[serde(default)]
+    pub surfaces: Option<[f64; 6]>,
 }
 
-/// An image source: its position (world frame, m) and its reflection count.
-pub type Image = ([f64; 3], u32);
+/// Wall materials' energy absorption per octave band (125, 250, 500, 1000, 2000, 4000 Hz),
+/// typical published values: heavy carpet on concrete, smooth plaster, window glass,
+/// suspended acoustic tile, painted concrete.
+pub const MATERIALS: [(&str, [f64; 6]); 5] = [
+    ("carpet", [0.02, 0.06, 0.14, 0.37, 0.60, 0.65]),
+    ("plaster", [0.013, 0.015, 0.02, 0.03, 0.04, 0.05]),
+    ("glass", [0.35, 0.25, 0.18, 0.12, 0.07, 0.04]),
+    ("acoustic-tile", [0.50, 0.70, 0.60, 0.70, 0.70, 0.50]),
+    ("concrete", [0.10, 0.05, 0.06, 0.07, 0.09, 0.08]),
+];
+
+/// A material's absorption in the hearing's band: the mean of its 1, 2 and 4 kHz octaves
+/// (the synthesis is frequency-flat: each surface takes one coefficient, the band's).
+pub fn material_absorption(name: &str) -> Option<f64> {
+    MATERIALS
+        .iter()
+        .find(|m| m.0 == name)
+        .map(|m| (m.1[3] + m.1[4] + m.1[5]) / 3.0)
+}
+
+/// The materials' names.
+pub fn material_names() -> Vec<&'static str> {
+    MATERIALS.iter().map(|m| m.0).collect()
+}
+
+/// Each surface's absorption from the materials of the walls, the floor and the ceiling
+/// (in [`RoomConfig::surfaces`]' order); an unknown name is refused, naming the allowed.
+pub fn surfaces_of(walls: &str, floor: &str, ceiling: &str) -> Result<[f64; 6], String> {
+    let a = |name: &str| {
+        material_absorption(name).ok_or_else(|| {
+            format!(
+                "{name:?} is not a material; allowed: {}",
+                material_names().join(", ")
+            )
+        })
+    };
+    let (w, f, c) = (a(walls)?, a(floor)?, a(ceiling)?);
+    Ok([w, w, w, w, f, c])
+}
+
+/// An image source: its position (world frame, m), its reflection count and the product of
+/// the pressure reflection coefficients of the surfaces it reflected from.
+pub type Image = ([f64; 3], u32, f64);
 
 /// The named rooms: `lab` (10 × 7 × 3 m, 0.4 s), `hall` (18 × 12 × 5 m, 0.9 s), `office`
 /// (small and live: 4.5 × 3.6 × 2.7 m, 0.5 s) and `corridor` (long and narrow: 24 × 2.4 ×
@@ -61,6 +108,7 @@ impl RoomConfig {
             image_order,
             diffuse_tail: true,
             height_m: 0.4,
+            surfaces: None,
         };
         match name {
             "anechoic" => Some(None),
@@ -134,9 +182,43 @@ impl RoomConfig {
         2.0 * (x * y + x * z + y * z)
     }
 
-    /// The walls' energy absorption α from Eyring: α = 1 − exp(−0.161·V / (S·T60)).
+    /// The walls' energy absorption α from Eyring: α = 1 − exp(−0.161·V / (S·T60)); with
+    /// materials, their area-weighted mean.
     pub fn absorption(&self) -> f64 {
-        1.0 - (-0.161 * self.volume_m3() / (self.surface_m2() * self.rt60_s)).exp()
+        match self.surfaces {
+            Some(a) => {
+                let areas = self.areas_m2();
+                a.iter().zip(areas).map(|(a, s)| a * s).sum::<f64>() / self.surface_m2()
+            }
+            None => 1.0 - (-0.161 * self.volume_m3() / (self.surface_m2() * self.rt60_s)).exp(),
+        }
+    }
+
+    /// The six surfaces' areas, m², in [`RoomConfig::surfaces`]' order.
+    pub fn areas_m2(&self) -> [f64; 6] {
+        let (x, y, z) = self.size_m;
+        [y * z, y * z, x * z, x * z, x * y, x * y]
+    }
+
+    /// The room with each surface's absorption, and the reverberation time Eyring's
+    /// formula gives for their area-weighted mean, T60 = 0.161·V / (−S·ln(1 − ᾱ)).
+    pub fn with_surfaces(self, absorption: [f64; 6]) -> Self {
+        let mut r = RoomConfig {
+            surfaces: Some(absorption),
+            ..self
+        };
+        let mean = r.absorption().min(0.999);
+        r.rt60_s = 0.161 * r.volume_m3() / (-r.surface_m2() * (1.0 - mean).ln());
+        r
+    }
+
+    /// Each surface's pressure reflection coefficient √(1 − α), in
+    /// [`RoomConfig::surfaces`]' order.
+    pub fn reflections(&self) -> [f64; 6] {
+        match self.surfaces {
+            Some(a) => a.map(|a| (1.0 - a).max(0.0).sqrt()),
+            None => [self.reflection(); 6],
+        }
     }
 
     /// The walls' pressure reflection coefficient β = √(1 − α).
@@ -171,31 +253,49 @@ impl RoomConfig {
     }
 
     /// Every image of a source at `src` (world frame, z included) up to the configured
-    /// order: its position and its reflection count. Along one axis of length L with the
-    /// source at s (from the wall at 0), image m sits at m·L + s for even m and
-    /// (m + 1)·L − s for odd m, after |m| reflections; an image's order is the sum over
-    /// the three axes (Allen & Berkley's lattice, enumerated by index).
+    /// order: its position, its reflection count and its reflections' product. Along one
+    /// axis of length L with the source at s (from the wall at 0), image m sits at m·L + s
+    /// for even m and (m + 1)·L − s for odd m, after |m| reflections: ⌈m/2⌉ off the wall at
+    /// L and ⌊m/2⌋ off the wall at 0 for m > 0, the other way round for m < 0; an image's
+    /// order is the sum over the three axes (Allen & Berkley's lattice, enumerated by
+    /// index).
     pub fn images(&self, src: [f64; 3], out: &mut Vec<Image>) {
         out.clear();
         let n = self.image_order as i64;
         let (ox, oy) = self.origin_m;
-        let rel = [src[0] - ox, src[1] - oy, src[2]];
-        let len = [self.size_m.0, self.size_m.1, self.size_m.2];
-        let axis = |m: i64, k: usize| -> f64 {
-            if m.rem_euclid(2) == 0 {
-                m as f64 * len[k] + rel[k]
-            } else {
-                (m + 1) as f64 * len[k] - rel[k]
-            }
-        };
+        let axis = self.axis_images(src);
         for mx in -n..=n {
             for my in -(n - mx.abs())..=(n - mx.abs()) {
                 let rest = n - mx.abs() - my.abs();
                 for mz in -rest..=rest {
                     let order = (mx.abs() + my.abs() + mz.abs()) as u32;
-                    out.push(([axis(mx, 0) + ox, axis(my, 1) + oy, axis(mz, 2)], order));
+                    let ((x, ax), (y, ay), (z, az)) = (axis(mx, 0), axis(my, 1), axis(mz, 2));
+                    out.push(([x + ox, y + oy, z], order, ax * ay * az));
                 }
             }
+        }
+    }
+
+    /// Image `m` along axis `k` of a source at `src`: its coordinate in the room's frame and
+    /// the product of that axis's reflections.
+    fn axis_images(&self, src: [f64; 3]) -> impl Fn(i64, usize) -> (f64, f64) {
+        let (ox, oy) = self.origin_m;
+        let rel = [src[0] - ox, src[1] - oy, src[2]];
+        let len = [self.size_m.0, self.size_m.1, self.size_m.2];
+        let beta = self.reflections();
+        move |m: i64, k: usize| {
+            let p = if m.rem_euclid(2) == 0 {
+                m as f64 * len[k] + rel[k]
+            } else {
+                (m + 1) as f64 * len[k] - rel[k]
+            };
+            let (hi, lo) = if m >= 0 {
+                ((m + 1) / 2, m / 2)
+            } else {
+                (-m / 2, (-m + 1) / 2)
+            };
+            let (b_lo, b_hi) = (beta[2 * k], beta[2 * k + 1]);
+            (p, b_lo.powi(lo as i32) * b_hi.powi(hi as i32))
         }
     }
 
@@ -295,7 +395,6 @@ impl RoomConfig {
     /// images of a source on the plane coincide and add further.
     pub fn late_energy(&self, speed_of_sound_m_s: f64, order: u32) -> f64 {
         let c = speed_of_sound_m_s;
-        let beta = self.reflection();
         let (ox, oy) = self.origin_m;
         let (lx, ly, _) = self.size_m;
         let exact_to = order + LATE_COHERENT_ORDERS;
@@ -314,7 +413,7 @@ impl RoomConfig {
             far.images(src, &mut images);
             h.iter_mut().for_each(|z| *z = (0.0, 0.0));
             let mut power = 0.0;
-            for (img, o) in &images {
+            for (img, o, refl) in &images {
                 if *o <= order {
                     continue;
                 }
@@ -322,7 +421,7 @@ impl RoomConfig {
                     + (img[1] - rcv[1]).powi(2)
                     + (img[2] - rcv[2]).powi(2))
                 .sqrt();
-                let a = beta.powi(*o as i32) / d;
+                let a = refl / d;
                 power += a * a;
                 // e^(−j2πfτ) at f = lo, then rotated by e^(−j2π·df·τ) per step.
                 let tau = d / c;
@@ -348,28 +447,22 @@ impl RoomConfig {
     /// Σ β^(2·order)/d² over the images of orders above `order` until a shell holds under
     /// 10⁻⁴ of the sum (at most [`LATE_MAX_ORDER`]): the far field summed in power.
     fn power_beyond(&self, src: [f64; 3], rcv: [f64; 3], order: u32) -> f64 {
-        let b2 = 1.0 - self.absorption();
         let (ox, oy) = self.origin_m;
-        let rel = [src[0] - ox, src[1] - oy, src[2]];
-        let len = [self.size_m.0, self.size_m.1, self.size_m.2];
         let at = [rcv[0] - ox, rcv[1] - oy, rcv[2]];
-        let axis = |m: i64, k: usize| -> f64 {
-            let p = if m.rem_euclid(2) == 0 {
-                m as f64 * len[k] + rel[k]
-            } else {
-                (m + 1) as f64 * len[k] - rel[k]
-            };
-            p - at[k]
+        let images = self.axis_images(src);
+        let axis = |m: i64, k: usize| -> (f64, f64) {
+            let (p, b) = images(m, k);
+            (p - at[k], b * b)
         };
         let mut sum = 0.0;
         for n in (order + 1) as i64..=LATE_MAX_ORDER as i64 {
             // The shell of order n: |mx| + |my| + |mz| = n.
             let mut shell = 0.0;
             for mx in -n..=n {
-                let dx = axis(mx, 0);
+                let (dx, bx) = axis(mx, 0);
                 let rest = n - mx.abs();
                 for my in -rest..=rest {
-                    let dy = axis(my, 1);
+                    let (dy, by) = axis(my, 1);
                     let mz_abs = rest - my.abs();
                     let mzs: &[i64] = if mz_abs == 0 {
                         &[0]
@@ -377,12 +470,11 @@ impl RoomConfig {
                         &[-mz_abs, mz_abs]
                     };
                     for &mz in mzs {
-                        let dz = axis(mz, 2);
-                        shell += 1.0 / (dx * dx + dy * dy + dz * dz);
+                        let (dz, bz) = axis(mz, 2);
+                        shell += bx * by * bz / (dx * dx + dy * dy + dz * dz);
                     }
                 }
             }
-            shell *= b2.powi(n as i32);
             sum += shell;
             if shell < 1e-4 * sum {
                 break;
@@ -541,6 +633,59 @@ mod tests {
             r.images([2.0, 3.0, 0.4], &mut v);
             assert_eq!(v.len(), count);
         }
+    }
+
+    #[test]
+    fn each_surface_weights_only_the_images_it_reflects() {
+        let uniform = RoomConfig {
+            image_order: 3,
+            ..lab()
+        };
+        let a = uniform.absorption();
+        // Six surfaces all at the uniform room's absorption: the same images, the same
+        // reverberation time.
+        let same = uniform.with_surfaces([a; 6]);
+        assert!(
+            (same.rt60_s - uniform.rt60_s).abs() < 1e-9,
+            "{}",
+            same.rt60_s
+        );
+        let (mut u, mut v) = (Vec::new(), Vec::new());
+        uniform.images([2.0, 3.0, 0.4], &mut u);
+        same.images([2.0, 3.0, 0.4], &mut v);
+        for (p, q) in u.iter().zip(&v) {
+            assert!(p.0 == q.0 && p.1 == q.1 && (p.2 - q.2).abs() < 1e-12);
+        }
+        // Only the floor absorbs: an image is weighted by √(1 − α) per floor reflection
+        // and by nothing else. Along z, image m reflects off the floor ⌈|m|/2⌉ times for
+        // m < 0 and ⌊m/2⌋ for m > 0.
+        let floor = uniform.with_surfaces([0.0, 0.0, 0.0, 0.0, 0.75, 0.0]);
+        floor.images([2.0, 3.0, 0.4], &mut v);
+        for (img, order, refl) in &v {
+            // Recover mz from the height: images at 2kH ± 0.4.
+            let z = img[2];
+            let h = 3.0;
+            let mz = (0..=3)
+                .flat_map(|m: i64| [m, -m])
+                .find(|&m| {
+                    let p = if m.rem_euclid(2) == 0 {
+                        m as f64 * h + 0.4
+                    } else {
+                        (m + 1) as f64 * h - 0.4
+                    };
+                    (p - z).abs() < 1e-9
+                })
+                .unwrap();
+            let floors = if mz < 0 { (-mz + 1) / 2 } else { mz / 2 };
+            let want = 0.5f64.powi(floors as i32);
+            assert!(
+                (refl - want).abs() < 1e-12,
+                "mz {mz} order {order}: {refl} vs {want}"
+            );
+        }
+        assert!(surfaces_of("plaster", "carpet", "wool")
+            .unwrap_err()
+            .contains("acoustic-tile"));
     }
 
     #[test]
