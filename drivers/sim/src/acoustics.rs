@@ -258,61 +258,13 @@ const MAX_DELAY_ERROR: f64 = 0.02;
 /// Longest sub-block, samples (a still scene).
 const MAX_SUB_BLOCK: usize = 256;
 
-/// Length of the tail's input diffuser, s.
-const DIFFUSER_S: f64 = 0.02;
-
-/// Its taps: one per this many samples (velvet noise, 2000 a second at 48 kHz).
-const DIFFUSER_SPACING: usize = 24;
-
 /// The diffuse tail and how it is fed.
 struct TailState {
     tail: Tail,
-    /// Samples the tail hears the signal late (its start less the FDN's own latency and
-    /// half the diffuser's length).
+    /// Samples the tail hears the signal late (its start less the FDN's own latency).
     pre: usize,
     /// Its amplitude relative to the direct sound at 1 m.
     amp: f64,
-    /// The input's diffuser: (delay, weight) taps of a velvet-noise filter of unit energy.
-    /// Without it each of the FDN's first echoes is an exact copy of the signal, and a
-    /// matched filter finds them as strong, discrete arrivals 20–60 ms late that no room's
-    /// dense late field has (a code heard 12 dB under its level, from a "direct" sound
-    /// 26 ms early); with it the late field is noise-like at every lag.
-    diffuser: Vec<(usize, f32)>,
-}
-
-/// A velvet-noise diffuser at `fs`: one ±1 pulse at a random place in each segment of
-/// [`DIFFUSER_SPACING`] samples over [`DIFFUSER_S`], scaled to unit energy in
-/// [`crate::room::LATE_BAND_HZ`] (seeded: the same for every world).
-fn diffuser(fs: f64) -> Vec<(usize, f32)> {
-    use rand::Rng;
-    let mut rng = ChaCha8Rng::seed_from_u64(0x7a11);
-    let len = (DIFFUSER_S * fs).round() as usize;
-    let taps = (len / DIFFUSER_SPACING).max(1);
-    let w = 1.0 / (taps as f32).sqrt();
-    let mut taps: Vec<(usize, f32)> = (0..taps)
-        .map(|k| {
-            let at = k * DIFFUSER_SPACING + rng.gen_range(0..DIFFUSER_SPACING);
-            (at, if rng.gen_bool(0.5) { w } else { -w })
-        })
-        .collect();
-    // Unit energy in the band the late field is reckoned in (a 40-tap filter's response
-    // wanders by ±0.5 dB over it), so the tail keeps the level the room gives it.
-    let (lo, hi) = crate::room::LATE_BAND_HZ;
-    let steps = 600;
-    let mut e = 0.0;
-    for k in 0..steps {
-        let f = lo + (hi - lo) * (k as f64 + 0.5) / steps as f64;
-        let (mut re, mut im) = (0.0, 0.0);
-        for &(d, w) in &taps {
-            let ph = -std::f64::consts::TAU * f * d as f64 / fs;
-            re += f64::from(w) * ph.cos();
-            im += f64::from(w) * ph.sin();
-        }
-        e += re * re + im * im;
-    }
-    let g = (steps as f64 / e).sqrt() as f32;
-    taps.iter_mut().for_each(|t| t.1 *= g);
-    taps
 }
 
 /// One sound source on the ring path: the leader (first) or another.
@@ -358,20 +310,14 @@ impl Propagation {
         let tail = cfg.room.filter(|r| r.diffuse_tail).map(|r| {
             let t = Tail::new(r.rt60_s, cfg.sample_rate_hz);
             let start = (r.tail_start_s(c) * fs).round() as usize;
-            let d = diffuser(fs);
-            let half = d.last().map_or(0, |t| t.0 / 2);
-            let pre = start.saturating_sub(t.latency_samples() + half).max(1);
+            let pre = start.saturating_sub(t.latency_samples()).max(1);
             TailState {
                 tail: t,
                 pre,
                 amp: r.tail_energy(c).sqrt(),
-                diffuser: d,
             }
         });
-        // The tail reads the history `pre` late, and its diffuser as far again.
-        let pre = tail
-            .as_ref()
-            .map_or(0, |t| t.pre + t.diffuser.last().map_or(0, |d| d.0));
+        let pre = tail.as_ref().map_or(0, |t| t.pre);
         let reach = ((reach_m / c * fs).ceil() as usize).max(pre) + 8;
         let emitter = |signal: Signal, seed: u64| Emitter {
             gen: SignalGen::new(signal, cfg.sample_rate_hz, seed),
@@ -428,15 +374,9 @@ impl Propagation {
             let (leader, others) = self.emitters.split_at(1);
             for i in 0..n {
                 let at = r + i - t.pre;
-                let diffused = |h: &[f32]| -> f64 {
-                    t.diffuser
-                        .iter()
-                        .map(|&(d, w)| f64::from(w * h[at - d]))
-                        .sum()
-                };
-                let mut x = diffused(&leader[0].hist);
+                let mut x = f64::from(leader[0].hist[at]);
                 for (e, w) in others.iter().zip(weights) {
-                    x += w * diffused(&e.hist);
+                    x += w * f64::from(e.hist[at]);
                 }
                 let (l, rt) = t.tail.run(x);
                 if let Some((gl, gr)) = gains {
