@@ -347,6 +347,7 @@ fn the_room_agrees_with_an_independent_full_order_image_source_room() {
         .map(|e| (e.4 - e.5).abs())
         .fold(0.0f64, f64::max);
     let mean = errors.iter().map(|e| (e.4 - e.5).abs()).sum::<f64>() / errors.len() as f64;
+    eprintln!("against the reference: worst {worst:.2} dB, mean {mean:.2} dB");
     assert!(
         worst <= 0.8 && mean <= 0.4,
         "worst {worst:.2} dB, mean {mean:.2} dB (room, pose, distance, bearing, earshot, reference): {errors:#?}"

@@ -86,9 +86,13 @@ pub const DIRECT_BEFORE_S: f64 = 0.000_35;
 /// out of the level instead of making it jump; a wall's reflection (several ms) is not.
 pub const DIRECT_AFTER_S: f64 = 0.001;
 
-/// How far before the strongest arrival the direct sound is looked for, s (a reflection
-/// stronger than the direct sound comes from a wall at most a few metres farther).
-pub const EARLY_WINDOW_S: f64 = 0.03;
+/// How far before the strongest arrival the direct sound is looked for, s: a reflection
+/// stronger than the direct sound (the leader behind the robot, its cardioids' backs
+/// −12 dB, a wall ahead) comes from a wall within ~1.7 m. At 30 ms the simulated room's
+/// late field (its delay network's first echoes are copies of the signal, 30–85 ms late,
+/// wrapped by the period to before the direct sound) once passed for the direct sound:
+/// code 4 in the lab at 3 m, +15°, heard at −42 / −40 dB instead of −29 / −32.
+pub const EARLY_WINDOW_S: f64 = 0.01;
 
 /// The band's bins in a period's spectrum.
 fn bins() -> (usize, usize) {
