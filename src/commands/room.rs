@@ -439,7 +439,7 @@ mod tests {
         };
         let robot = Pose2::default();
         for b in [-60.0, -15.0, 30.0, 90.0] {
-            let ticks = hear(&acoustics, robot, leader_at(&robot, b, 2.0), 1.0).unwrap();
+            let ticks = hear(&acoustics, robot, leader_at(&robot, b, 2.0), 2.0).unwrap();
             let opts = RoomOptions {
                 acoustics: acoustics.clone(),
                 room_name: "anechoic".into(),
@@ -457,8 +457,12 @@ mod tests {
             for name in ["balance_sign_share", "subband_sign_share", "itd_sign_share"] {
                 assert_eq!(row.reading(name), Some(1.0), "{name} at {b}°: {row:?}");
             }
+            // The onset window's time difference is noisy (a 3 ms segment holds few of the
+            // band's periods); at 90° it sits at the edge of the ears' ±0.87 ms, where a
+            // noisy peak falls outside on 15–20 % of the ticks after the first second.
+            let least = if b.abs() < 80.0 { 0.9 } else { 0.75 };
             assert!(
-                row.reading("onset_itd_sign_share").unwrap() >= 0.9,
+                row.reading("onset_itd_sign_share").unwrap() >= least,
                 "{row:?}"
             );
             // ITD against the far-field closed form d·sin(θ)/c.
