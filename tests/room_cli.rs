@@ -266,13 +266,67 @@ fn preset(name: &str) -> ([f64; 3], f64) {
     }
 }
 
+/// The reference's median-converged balance, dB, at each case of one room (all `cases`
+/// in `room`), its walls at the preset's RT60 or at `surfaces`' absorptions.
+fn reference_balances(room: &str, cases: &[&Case], surfaces: Option<[f64; 6]>) -> Vec<f64> {
+    let (size, rt60) = preset(room);
+    let poses: Vec<serde_json::Value> = cases
+        .iter()
+        .map(|&&(_, (x, y, h), d, b)| {
+            let a = (h + b).to_radians();
+            serde_json::json!({"robot": [x, y, h], "leader": [x + d * a.cos(), y + d * a.sin()]})
+        })
+        .collect();
+    let mut query = serde_json::json!({
+        "size_m": size, "rt60_s": rt60, "height_m": 0.4, "ear_spacing_m": 0.3,
+        "aim_deg": 60.0, "band_hz": [1000.0, 4000.0], "c_m_s": 343.0,
+        "max_order": 30, "poses": poses,
+    });
+    if let Some(a) = surfaces {
+        query["alpha_by_surface"] = serde_json::json!(a);
+    }
+    let dir = std::env::temp_dir().join(format!("earshot-room-ref-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join(format!("{room}-{}.json", surfaces.is_some()));
+    std::fs::write(&file, query.to_string()).unwrap();
+    let reference = peers::run_json("room_reference.py", &[&file]);
+    std::fs::remove_file(&file).ok();
+    (0..cases.len())
+        .map(|k| reference["balance_db"][k].as_f64().unwrap())
+        .collect()
+}
+
+/// earshot's median balance of 5 s of `wide-noise` at one case, with `extra` flags.
+fn earshot_balance(&(room, (x, y, h), d, b): &Case, extra: &[&str]) -> f64 {
+    let robot = format!("--robot={x},{y},{h}");
+    let bearings = format!("{b}:{b}:1");
+    let distance = d.to_string();
+    let mut args = vec![
+        "room",
+        "--room",
+        room,
+        &robot,
+        "--distance",
+        &distance,
+        "--bearings",
+        &bearings,
+        "--signal",
+        "wide-noise",
+        "--seconds",
+        "5",
+        "--json",
+    ];
+    args.extend(extra);
+    f(&rows(&args)[0], "balance_db")
+}
+
 /// earshot's room against an independent one: pyroomacoustics' image-source method at
 /// order 30 (tests/py/room_reference.py), the same walls, ears and band, at poses that
 /// include the lab's weak one (1.5 m from a wall facing away, the leader at +15° at 3 m),
 /// robots within 1.5 m of a wall, the small live office and the corridor — the hardest of
 /// 59 poses swept (there: worst 0.60 dB, mean 0.16). The median balance of 100 ms ticks of
 /// `wide-noise` agrees within 0.8 dB at every pose, and on average within 0.4 dB (measured
-/// 0.70 and 0.35). (The previous room — two image orders and a tail at the
+/// 0.50 and 0.29). (The previous room — two image orders and a tail at the
 /// diffuse field's level — read +1.54 dB at the weak pose where the reference reads
 /// +1.10, and +5.55 against +4.09 at 60°.)
 #[test]
@@ -293,64 +347,23 @@ fn the_room_agrees_with_an_independent_full_order_image_source_room() {
         ("corridor", (6.0, 0.7, 0.0), 3.0, 15.0),
         ("corridor", (3.0, 1.2, 0.0), 1.5, 30.0),
     ];
-    let dir = std::env::temp_dir().join(format!("earshot-room-ref-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
     let mut errors = Vec::new();
     for room in ["lab", "hall", "office", "corridor"] {
-        let (size, rt60) = preset(room);
-        let mine: Vec<_> = cases.iter().filter(|c| c.0 == room).collect();
-        let poses: Vec<serde_json::Value> = mine
-            .iter()
-            .map(|&&(_, (x, y, h), d, b)| {
-                let a = (h + b).to_radians();
-                serde_json::json!({"robot": [x, y, h], "leader": [x + d * a.cos(), y + d * a.sin()]})
-            })
-            .collect();
-        let query = dir.join(format!("{room}.json"));
-        std::fs::write(
-            &query,
-            serde_json::json!({
-                "size_m": size, "rt60_s": rt60, "height_m": 0.4, "ear_spacing_m": 0.3,
-                "aim_deg": 60.0, "band_hz": [1000.0, 4000.0], "c_m_s": 343.0,
-                "max_order": 30, "poses": poses,
-            })
-            .to_string(),
-        )
-        .unwrap();
-        let reference = peers::run_json("room_reference.py", &[&query]);
-        for (k, &&(_, (x, y, h), d, b)) in mine.iter().enumerate() {
-            let want = reference["balance_db"][k].as_f64().unwrap();
-            let robot = format!("--robot={x},{y},{h}");
-            let bearings = format!("{b}:{b}:1");
-            let r = rows(&[
-                "room",
-                "--room",
-                room,
-                &robot,
-                "--distance",
-                &d.to_string(),
-                "--bearings",
-                &bearings,
-                "--signal",
-                "wide-noise",
-                "--seconds",
-                "5",
-                "--json",
-            ]);
-            let got = f(&r[0], "balance_db");
-            errors.push((room, (x, y, h), d, b, got, want));
+        let mine: Vec<&Case> = cases.iter().filter(|c| c.0 == room).collect();
+        let want = reference_balances(room, &mine, None);
+        for (case, want) in mine.into_iter().zip(want) {
+            errors.push((*case, earshot_balance(case, &[]), want));
         }
     }
-    std::fs::remove_dir_all(&dir).ok();
     let worst = errors
         .iter()
-        .map(|e| (e.4 - e.5).abs())
+        .map(|e| (e.1 - e.2).abs())
         .fold(0.0f64, f64::max);
-    let mean = errors.iter().map(|e| (e.4 - e.5).abs()).sum::<f64>() / errors.len() as f64;
+    let mean = errors.iter().map(|e| (e.1 - e.2).abs()).sum::<f64>() / errors.len() as f64;
     eprintln!("against the reference: worst {worst:.2} dB, mean {mean:.2} dB");
     assert!(
         worst <= 0.8 && mean <= 0.4,
-        "worst {worst:.2} dB, mean {mean:.2} dB (room, pose, distance, bearing, earshot, reference): {errors:#?}"
+        "worst {worst:.2} dB, mean {mean:.2} dB ((room, pose, distance, bearing), earshot, reference): {errors:#?}"
     );
 }
 
@@ -368,56 +381,18 @@ fn a_room_of_materials_agrees_with_the_reference_given_the_same_surfaces() {
         ("lab", (3.5, 5.5, -90.0), 1.5, 30.0),
         ("lab", (5.0, 3.5, 0.0), 3.0, 30.0),
     ];
-    let (w, f_, c) = (0.04, 0.54, (0.70 + 0.70 + 0.50) / 3.0);
-    let poses: Vec<serde_json::Value> = cases
+    let (w, fl, c) = (0.04, 0.54, (0.70 + 0.70 + 0.50) / 3.0);
+    let all: Vec<&Case> = cases.iter().collect();
+    let want = reference_balances("lab", &all, Some([w, w, w, w, fl, c]));
+    let materials = ["--materials", "plaster,carpet,acoustic-tile"];
+    let errors: Vec<(Case, f64, f64)> = cases
         .iter()
-        .map(|&(_, (x, y, h), d, b)| {
-            let a = (h + b).to_radians();
-            serde_json::json!({"robot": [x, y, h], "leader": [x + d * a.cos(), y + d * a.sin()]})
-        })
+        .zip(want)
+        .map(|(case, want)| (*case, earshot_balance(case, &materials), want))
         .collect();
-    let dir = std::env::temp_dir().join(format!("earshot-room-mat-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let query = dir.join("lab.json");
-    std::fs::write(
-        &query,
-        serde_json::json!({
-            "size_m": [10.0, 7.0, 3.0], "rt60_s": 0.4, "height_m": 0.4, "ear_spacing_m": 0.3,
-            "aim_deg": 60.0, "band_hz": [1000.0, 4000.0], "c_m_s": 343.0, "max_order": 30,
-            "alpha_by_surface": [w, w, w, w, f_, c], "poses": poses,
-        })
-        .to_string(),
-    )
-    .unwrap();
-    let reference = peers::run_json("room_reference.py", &[&query]);
-    std::fs::remove_dir_all(&dir).ok();
-    let mut errors = Vec::new();
-    for (k, &(_, (x, y, h), d, b)) in cases.iter().enumerate() {
-        let want = reference["balance_db"][k].as_f64().unwrap();
-        let robot = format!("--robot={x},{y},{h}");
-        let bearings = format!("{b}:{b}:1");
-        let r = rows(&[
-            "room",
-            "--room",
-            "lab",
-            "--materials",
-            "plaster,carpet,acoustic-tile",
-            &robot,
-            "--distance",
-            &d.to_string(),
-            "--bearings",
-            &bearings,
-            "--signal",
-            "wide-noise",
-            "--seconds",
-            "5",
-            "--json",
-        ]);
-        errors.push(((x, y, h), d, b, f(&r[0], "balance_db"), want));
-    }
     let worst = errors
         .iter()
-        .map(|e| (e.3 - e.4).abs())
+        .map(|e| (e.1 - e.2).abs())
         .fold(0.0f64, f64::max);
     assert!(worst <= 0.6, "worst {worst:.2} dB: {errors:#?}");
 }
