@@ -4,21 +4,25 @@
 # inside the room, a fan and a voice elsewhere in the room, each as loud at the robot's ears
 # as the leader less the signal-to-interference ratio (0 or −6 dB: each alone, its 1–4 kHz
 # band level in the room's total field, the two ears' mean, against the leader's at 0°,
-# each measured by `earshot room` with the other silent), and the robot's own drive at the
-# shipped −40 dB heard as at full speed. A row per room, distance, SIR and hearing: min / mean over the poses and
-# bearings of the share of 100 ms ticks whose default cue points to the leader's side —
+# each measured by `earshot room` with the other silent, as its mean power over 30 s), and
+# the robot's own drive at the shipped −40 dB heard as at full speed. A row per room,
+# distance, SIR and hearing: min / mean over the poses and bearings of the share of 100 ms ticks whose default cue points to the leader's side —
 # the leader playing code 3 and the hearing listening for it, beside the baseline
 # (`wide-noise` and the band levels).
 #   scripts/other-sounds-table.sh [SECONDS] [code|baseline|both]
+# EARSHOT=path runs that binary (a copy, while the tree is rebuilt) instead of building.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -q
+if [ -z "${EARSHOT:-}" ]; then
+    cargo build --release -q
+    EARSHOT=target/release/earshot
+fi
 secs=${1:-3}
 which=${2:-both}
 silent=$(mktemp)
 trap 'rm -f "$silent"' EXIT
 printf '[world]\nsource_level_db = -120.0\n' > "$silent"
-python3 - target/release/earshot "$secs" "$which" "$silent" <<'PY'
+python3 - "$EARSHOT" "$secs" "$which" "$silent" <<'PY'
 import json, math, subprocess, sys
 earshot, secs, which, silent = sys.argv[1:5]
 # Room size (x, y); robot poses (x, y, heading°); the fan's and the voice's places.
@@ -35,11 +39,13 @@ rooms = {
 
 
 def band_db(args):
-    """The two ears' mean band level of one `earshot room` run, dB."""
+    """The band's mean power at the ears over one `earshot room` run, dB: in energy, so
+    that a voice's pauses do not understate it (the median tick of a second can fall in
+    one, and set the voice 10 dB louder than its SIR says)."""
     out = subprocess.run([earshot, "room", "--json", *args], capture_output=True, text=True,
                          check=True, env={"RUST_LOG": "error"})
     row = json.loads(out.stdout.splitlines()[-1])
-    return 10 * math.log10((10 ** (row["left_db"] / 10) + 10 ** (row["right_db"] / 10)) / 2)
+    return row["band_power_db"]
 
 print("| room | distance m | SIR dB | hearing | right-sign share min / mean | bearing-poses |")
 print("|---|---|---|---|---|---|")
@@ -66,7 +72,7 @@ for name, ((lx, ly), poses, fan, voice) in rooms.items():
                     # Calibrated where the leader can stand: ahead, else the nearest bearing.
                     at = min((b for b in range(-90, 91, 15) if inside(b)), key=abs)
                     where = ["--room", name, f"--robot={pose}", "--distance", str(d),
-                             "--seconds", "1", "--bearings", f"{at}:{at}:1", *signal]
+                             "--seconds", "30", "--bearings", f"{at}:{at}:1", *signal]
                     lead = band_db(where)
                     srcs = []
                     for (sx, sy), sig in ((fan, "fan"), (voice, "voice")):

@@ -3,16 +3,20 @@
 # room, one markdown row per controller (ranges over the seeds).
 #   scripts/room-course.sh ROOM SCENARIO [COURSE FLAGS…]
 #   e.g. scripts/room-course.sh lab ear-fault      scripts/room-course.sh lab plain --signal tone
+# EARSHOT=path runs that binary (a copy, while the tree is rebuilt) instead of building.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -q
+if [ -z "${EARSHOT:-}" ]; then
+    cargo build --release -q
+    EARSHOT=target/release/earshot
+fi
 room=${1:?room}
 scenario=${2:?scenario}
 shift 2
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 for seed in 1 2 3 4 5; do
-  RUST_LOG=error target/release/earshot course --controller all --room "$room" \
+  RUST_LOG=error "$EARSHOT" course --controller all --room "$room" \
     --scenario "$scenario" --seed "$seed" --json "$@" >> "$tmp/rows.jsonl"
 done
 python3 - "$tmp/rows.jsonl" <<'PY'

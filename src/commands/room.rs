@@ -10,7 +10,7 @@ use earshot_base::Pose2;
 use earshot_sim::{AcousticConfig, Acoustics, RoomConfig, Signal};
 
 pub use earshot_ears::{median, TickCues};
-use earshot_ears::{BandConfig, Cue, Hearing, READINGS};
+use earshot_ears::{power_db, BandConfig, Cue, Hearing, READINGS};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -118,6 +118,9 @@ pub struct BearingRow {
     pub left_db: f64,
     /// Median right band level, dB.
     pub right_db: f64,
+    /// The band's mean power over the ticks and both ears, dB: a pulsed sound's (a voice's,
+    /// with its pauses) level in energy, which the median tick's level understates.
+    pub band_power_db: f64,
     /// Median level of the leader's code's direct arrival at the left ear, dB (listening
     /// for a code; else null).
     pub code_left_db: Option<f64>,
@@ -175,6 +178,13 @@ pub fn summarize(opts: &RoomOptions, bearing_deg: f64, ticks: &[TickCues]) -> Be
         distance_m: opts.distance_m,
         left_db: med(&|t| Some(t.left_db)).unwrap_or(f64::NAN),
         right_db: med(&|t| Some(t.right_db)).unwrap_or(f64::NAN),
+        band_power_db: power_db(
+            ticks
+                .iter()
+                .map(|t| (10f64.powf(t.left_db / 10.0) + 10f64.powf(t.right_db / 10.0)) / 2.0)
+                .sum::<f64>()
+                / ticks.len().max(1) as f64,
+        ),
         code_left_db: med(&|t| t.code.map(|c| c.left_db)),
         code_right_db: med(&|t| t.code.map(|c| c.right_db)),
         onsets_per_tick: ticks.iter().map(|t| t.onsets).sum::<usize>() as f64

@@ -56,6 +56,11 @@ pub const TRACK_MISSES: u32 = 10;
 /// keep the leader's arrival still to within a sample or two while a follower follows.
 pub const CODE_PERIODS: usize = 3;
 
+/// The stretch over which the loudness of everything heard is measured to weigh the periods
+/// folded, s: a voice's syllables (3–6 Hz) rise and fall within a period, so each 10 ms of a
+/// period is weighed on its own.
+pub const WEIGH_BLOCK_S: f64 = 0.01;
+
 /// The band a code fills, Hz.
 pub const CODE_BAND_HZ: (f64, f64) = (1000.0, 4000.0);
 
@@ -145,6 +150,42 @@ pub fn code_period(code: u16) -> Vec<f64> {
     out
 }
 
+/// A band-pass over [`CODE_BAND_HZ`] (RBJ's biquad, centred at the band's geometric mean,
+/// its bandwidth the band's): it measures how loud the ears are where the code is.
+#[derive(Debug, Clone, Copy)]
+struct BandPass {
+    b: [f32; 3],
+    a: [f32; 2],
+    x: [f32; 2],
+    y: [f32; 2],
+}
+
+impl BandPass {
+    fn new(sample_rate_hz: u32) -> Self {
+        let (lo, hi) = CODE_BAND_HZ;
+        let f0 = (lo * hi).sqrt();
+        let q = f0 / (hi - lo);
+        let w0 = std::f64::consts::TAU * f0 / f64::from(sample_rate_hz);
+        let alpha = w0.sin() / (2.0 * q);
+        let a0 = 1.0 + alpha;
+        Self {
+            b: [(alpha / a0) as f32, 0.0, (-alpha / a0) as f32],
+            a: [(-2.0 * w0.cos() / a0) as f32, ((1.0 - alpha) / a0) as f32],
+            x: [0.0; 2],
+            y: [0.0; 2],
+        }
+    }
+
+    fn step(&mut self, x: f32) -> f32 {
+        let y = self.b[0] * x + self.b[1] * self.x[0] + self.b[2] * self.x[1]
+            - self.a[0] * self.y[0]
+            - self.a[1] * self.y[1];
+        self.x = [x, self.x[0]];
+        self.y = [y, self.y[0]];
+        y
+    }
+}
+
 /// What the matched filter heard of the code in a tick.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct CodeHeard {
@@ -173,9 +214,17 @@ pub struct CodeListener {
     inv: Arc<dyn Fft<f32>>,
     /// The last [`CODE_PERIODS`] periods of each ear, a ring.
     ring: [Vec<f32>; 2],
+    /// Both ears' band power, sample by sample, beside `ring`: what weighs the periods.
+    loud: Vec<f32>,
+    /// The band-pass that measures `loud`, one per ear.
+    band: [BandPass; 2],
+    /// Each folded sample's weight, oldest first (computed once per [`CodeListener::hear`]).
+    weights: Vec<f32>,
     at: usize,
     filled: usize,
     frame: Vec<f32>,
+    /// The weights' sum at each sample of the folded period.
+    norm: Vec<f32>,
     spec: Vec<Complex<f32>>,
     corr: [Vec<Complex<f32>>; 2],
     scratch: Vec<Complex<f32>>,
@@ -222,11 +271,15 @@ impl CodeListener {
             reference,
             bins: (lo, hi),
             frame: fwd.make_input_vec(),
+            norm: vec![0.0; n],
             spec: fwd.make_output_vec(),
             scratch: vec![Complex::default(); inv.get_inplace_scratch_len()],
             fwd,
             inv,
             ring: [vec![0.0; n * CODE_PERIODS], vec![0.0; n * CODE_PERIODS]],
+            loud: vec![0.0; n * CODE_PERIODS],
+            band: [BandPass::new(sample_rate_hz), BandPass::new(sample_rate_hz)],
+            weights: vec![1.0; n * CODE_PERIODS],
             at: 0,
             filled: 0,
             corr: [vec![Complex::default(); n], vec![Complex::default(); n]],
@@ -250,6 +303,7 @@ impl CodeListener {
         self.ring[0][..n].copy_from_slice(&x);
         self.at = n;
         self.filled = n;
+        self.weigh();
         self.correlate(0);
         let (b, a) = (self.window.0 as isize, self.window.1 as isize);
         self.unit_energy = (-b..=a)
@@ -271,6 +325,8 @@ impl CodeListener {
         self.at = 0;
         self.fed = 0;
         self.track = None;
+        self.loud.fill(0.0);
+        self.band = [BandPass::new(CODE_RATE_HZ), BandPass::new(CODE_RATE_HZ)];
     }
 
     /// Takes interleaved stereo samples.
@@ -279,38 +335,66 @@ impl CodeListener {
         for f in interleaved.chunks_exact(2) {
             self.ring[0][self.at] = f[0];
             self.ring[1][self.at] = f[1];
+            let (l, r) = (self.band[0].step(f[0]), self.band[1].step(f[1]));
+            self.loud[self.at] = l * l + r * r;
             self.at = (self.at + 1) % m;
         }
         self.filled = (self.filled + interleaved.len() / 2).min(m);
         self.fed += (interleaved.len() / 2) as u64;
     }
 
+    /// The periods folded ([`CODE_PERIODS`] at most, the whole ones heard).
+    fn periods(&self) -> usize {
+        (self.filled / CODE_PERIOD).clamp(1, CODE_PERIODS)
+    }
+
+    /// Weighs every sample of the periods to be folded by the inverse of how loud the ears
+    /// were around it ([`WEIGH_BLOCK_S`]), so that a period the leader shares with a voice's
+    /// syllable counts less than one it shares with the voice's pause. The leader's own
+    /// sound is the same in every period, so any weights leave it whole; the other sounds'
+    /// residue is least when each period's weight is the inverse of its noise power (the
+    /// inverse-variance mean), which the band power measures where other sounds dominate and
+    /// which is the same in every period (no weighing at all) where the leader does.
+    fn weigh(&mut self) {
+        let m = self.loud.len();
+        let len = self.periods() * CODE_PERIOD;
+        let start = (self.at + m - len) % m;
+        let block = (WEIGH_BLOCK_S * f64::from(CODE_RATE_HZ)).round() as usize;
+        let mut i = 0;
+        while i < len {
+            let end = (i + block).min(len);
+            let power = (i..end)
+                .map(|j| f64::from(self.loud[(start + j) % m]))
+                .sum::<f64>()
+                / (end - i) as f64;
+            let w = (1.0 / power.max(1e-20)) as f32;
+            self.weights[i..end].fill(w);
+            i = end;
+        }
+    }
+
     /// The analytic correlation of ear `ear`'s last whole periods (up to
-    /// [`CODE_PERIODS`]) with the code, into `corr`: the periods' mean, sample by sample,
-    /// correlated once.
+    /// [`CODE_PERIODS`]) with the code, into `corr`: the periods' weighted mean, sample by
+    /// sample ([`CodeListener::weigh`]), correlated once.
     fn correlate(&mut self, ear: usize) {
         let n = CODE_PERIOD;
         let ring = &self.ring[ear];
         let m = ring.len();
-        let periods = (self.filled / n).clamp(1, CODE_PERIODS);
+        let periods = self.periods();
         // The oldest sample of the periods taken, then each period in turn.
         let start = (self.at + m - periods * n) % m;
         self.frame.fill(0.0);
+        self.norm.fill(0.0);
         for k in 0..periods {
-            let from = (start + k * n) % m;
-            let first = (m - from).min(n);
-            for (o, x) in self.frame[..first]
-                .iter_mut()
-                .zip(&ring[from..from + first])
-            {
-                *o += x;
-            }
-            for (o, x) in self.frame[first..].iter_mut().zip(&ring[..n - first]) {
-                *o += x;
+            let w = &self.weights[k * n..(k + 1) * n];
+            for (j, (o, s)) in self.frame.iter_mut().zip(self.norm.iter_mut()).enumerate() {
+                *o += w[j] * ring[(start + k * n + j) % m];
+                *s += w[j];
             }
         }
-        let w = 1.0 / periods as f32;
-        self.frame.iter_mut().for_each(|x| *x *= w);
+        for (o, s) in self.frame.iter_mut().zip(&self.norm) {
+            *o /= s.max(f32::MIN_POSITIVE);
+        }
         // Fixed lengths: the FFTs cannot fail.
         let _ = self.fwd.process(&mut self.frame, &mut self.spec);
         let corr = &mut self.corr[ear];
@@ -335,6 +419,7 @@ impl CodeListener {
         if self.filled < CODE_PERIOD {
             return None;
         }
+        self.weigh();
         self.correlate(0);
         self.correlate(1);
         let n = CODE_PERIOD;
@@ -625,5 +710,30 @@ mod tests {
             false_alarms += usize::from(quiet.hear().is_some());
         }
         assert_eq!(false_alarms, 0);
+    }
+
+    /// The periods are weighed by how loud they were: a code under a burst of noise 35 dB
+    /// over it in one period of three, and quiet noise in the other two, is heard at the
+    /// quiet periods' clarity and at its own level — where their plain mean would leave it
+    /// under the burst's residue (about 2 dB over the floor, not heard).
+    #[test]
+    fn a_burst_in_one_period_does_not_hide_the_code_heard_in_the_others() {
+        let me = code_period(7);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let a = 0.05;
+        let mut pcm = Vec::with_capacity(6 * CODE_PERIOD);
+        for i in 0..3 * CODE_PERIOD {
+            let sigma = if i < CODE_PERIOD { 3.0 } else { 0.05 };
+            for d in [200.0, 203.0] {
+                let g = sigma * 3f64.sqrt() * rng.gen_range(-1.0f64..1.0);
+                pcm.push((a * late(&me, i, d) + g) as f32);
+            }
+        }
+        let mut c = CodeListener::new(7, 48_000, 0.001).unwrap();
+        c.feed(&pcm);
+        let h = c.hear().expect("the code is heard");
+        assert!(h.snr_db > 20.0, "{h:?}");
+        assert!((h.left_db - 20.0 * a.log10()).abs() < 1.0, "{h:?}");
+        assert!((h.itd_s * 48_000.0 - 3.0).abs() < 1.0, "{h:?}");
     }
 }
