@@ -1332,11 +1332,10 @@ impl Config {
                 "files",
             )?
             .unwrap_or(16),
-            // A code's direct-sound levels step in one ear as the robot passes a wall or
-            // turns its cardioid from the leader (no reverberant field evens the ears out),
-            // so the watch's premise — one ear alone steps only by a fault — fails there.
+            // Listening for a code, the watch looks for steps in the total field's band
+            // levels, not in the direct sound's (see `EarWatch::observe`).
             ear_step_db: check(path, "run.ear_step_db", r.ear_step_db, 0.0, 20.0, "dB")?
-                .unwrap_or(if ears.listen_for.is_some() { 0.0 } else { 3.0 }),
+                .unwrap_or(3.0),
             inaudible_below_band_db: check(
                 path,
                 "run.inaudible_below_band_db",

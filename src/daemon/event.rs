@@ -37,8 +37,15 @@ pub enum Stop {
 /// Something the loop reacts to.
 #[derive(Debug)]
 pub enum Event {
-    /// The ears since the last tick, normalized (`None`: no frame came).
-    Ears(Option<Sense>),
+    /// The ears since the last tick, normalized.
+    Ears {
+        /// What the controllers hear (`None`: no frame came, or the leader's code went
+        /// unheard).
+        sense: Option<Sense>,
+        /// Listening for the leader's code: the room's total field at each ear (its band
+        /// levels, normalized), in which the ear-fault watch looks for a one-ear step.
+        witness: Option<(f64, f64)>,
+    },
     /// The base's link as the client sees it (boxed: it carries identities).
     Link(Box<Status>),
     /// A tick is due; it came this late, ms.

@@ -115,6 +115,8 @@ pub struct Runtime {
     history: Vec<Sense>,
     action: Action,
     sense: Option<Sense>,
+    /// The total field's levels beside `sense` while listening for a code.
+    witness: Option<(f64, f64)>,
     last_sense_at: Option<Instant>,
     epoch: Instant,
     /// Ticks the robot was held stopped because its ears went stale.
@@ -177,6 +179,7 @@ impl Runtime {
             history: Vec::new(),
             action: Action::Straight,
             sense: None,
+            witness: None,
             last_sense_at: None,
             epoch: Instant::now(),
             stale_stops: 0,
@@ -339,8 +342,9 @@ impl Runtime {
     /// Reacts to one event; a tick returns its record.
     pub async fn handle(&mut self, event: Event) -> Result<Option<TickRecord>> {
         match event {
-            Event::Ears(sense) => {
+            Event::Ears { sense, witness } => {
                 self.sense = sense;
+                self.witness = witness;
                 if sense.is_some() {
                     self.last_sense_at = Some(Instant::now());
                 }
@@ -456,7 +460,7 @@ impl Runtime {
             }
             return Ok(self.held(t, !fresh, late_ms));
         };
-        let (s, step) = self.ear_watch.observe(s);
+        let (s, step) = self.ear_watch.observe(s, self.witness);
         if let Some(st) = step {
             let span = self.normalizer.span_db;
             let ear = if st.left { "left" } else { "right" };
@@ -661,20 +665,22 @@ impl Runtime {
         let heard = self.ears.poll().context("the ears failed")?;
         let code = heard.cues.code;
         // Listening for the leader's code, ML and MR are its direct arrival's levels.
-        let mut sense = if listening_for_code {
-            heard
+        let band = self.normalizer.sense(heard.frames);
+        let (mut sense, witness) = if listening_for_code {
+            let code = heard
                 .cues
                 .code
-                .map(|c| self.normalizer.sense_db(c.left_db, c.right_db))
+                .map(|c| self.normalizer.sense_db(c.left_db, c.right_db));
+            (code, band.map(|b| (b.left, b.right)))
         } else {
-            self.normalizer.sense(heard.frames)
+            (band, None)
         };
         if let Some(s) = &mut sense {
             if !self.cues.is_empty() {
                 s.cues = self.normalizer.cues(&heard.cues, &self.cues);
             }
         }
-        self.handle(Event::Ears(sense)).await?;
+        self.handle(Event::Ears { sense, witness }).await?;
         let commands: Vec<Teleop> = match &mut self.teleop_source {
             Some((source, _)) => std::iter::from_fn(source).collect(),
             None => Vec::new(),

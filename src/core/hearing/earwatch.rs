@@ -67,13 +67,85 @@ struct Candidate {
     ticks: usize,
 }
 
+/// Looks for one-ear steps in one stream of levels.
+#[derive(Debug, Clone, Default)]
+struct Detector {
+    raw: VecDeque<Sense>,
+    candidate: Option<Candidate>,
+}
+
+impl Detector {
+    /// Takes a tick's levels; a step confirmed at this tick: (the left ear?, the step).
+    /// `correction` is what is applied already (the leader must have been ahead, the
+    /// corrected ears balanced, before the step).
+    fn see(
+        &mut self,
+        raw: Sense,
+        cfg: &EarWatchConfig,
+        correction: (f64, f64),
+    ) -> Option<(bool, f64)> {
+        self.raw.push_back(raw);
+        if self.raw.len() > 8 {
+            self.raw.pop_front();
+        }
+        if let Some(mut c) = self.candidate.take() {
+            c.ticks += 1;
+            if c.ticks < cfg.confirm_ticks {
+                self.candidate = Some(c);
+                return None;
+            }
+            // The mean over the confirmation ticks against the level before the step.
+            let n = cfg.confirm_ticks.min(self.raw.len()).max(1);
+            let (mut l, mut r) = (0.0, 0.0);
+            for s in self.raw.iter().rev().take(n) {
+                l += s.left / n as f64;
+                r += s.right / n as f64;
+            }
+            let (dl, dr) = (l - c.before.left, r - c.before.right);
+            let (mine, other) = if c.left { (dl, dr) } else { (dr, dl) };
+            // Held (most of the step still there), and the other ear still (allowing for
+            // the controller turning a little meanwhile).
+            return (mine.abs() >= 0.7 * cfg.min_step && other.abs() <= 2.0 * cfg.max_other)
+                .then_some((c.left, mine));
+        }
+        if self.raw.len() >= 3 {
+            // Over two ticks: a step that falls inside a tick is split across two.
+            let before = self.raw[self.raw.len() - 3];
+            let (dl, dr) = (raw.left - before.left, raw.right - before.right);
+            let was = (before.left + correction.0) - (before.right + correction.1);
+            let ahead = was.abs() <= cfg.max_imbalance;
+            let one =
+                |mine: f64, other: f64| mine.abs() >= cfg.min_step && other.abs() <= cfg.max_other;
+            if ahead && (one(dl, dr) || one(dr, dl)) {
+                self.candidate = Some(Candidate {
+                    left: one(dl, dr),
+                    before,
+                    ticks: 0,
+                });
+            }
+        }
+        None
+    }
+}
+
+/// Ticks one stream's confirmed step waits for the other's (with a witness).
+const AGREE_TICKS: u32 = 2;
+
+/// How far the two streams' steps may differ, as a share of the larger.
+const AGREE_SHARE: f64 = 0.35;
+
 /// The watch's state.
 #[derive(Debug, Clone)]
 pub struct EarWatch {
     cfg: EarWatchConfig,
-    raw: VecDeque<Sense>,
+    /// Steps in the levels the controllers take.
+    levels: Detector,
+    /// Steps in the witness (with one).
+    field: Detector,
+    /// A step one stream confirmed that the other has not yet: (from the witness?, the
+    /// left ear?, the step, ticks waited).
+    pending: Option<(bool, bool, f64, u32)>,
     correction: (f64, f64),
-    candidate: Option<Candidate>,
     /// Which of the tick's cues are level differences (a gain fault shifts them as it
     /// shifts ML − MR); the time difference is not.
     level_cues: Vec<bool>,
@@ -84,9 +156,10 @@ impl EarWatch {
     pub fn new(cfg: EarWatchConfig) -> Self {
         Self {
             cfg,
-            raw: VecDeque::with_capacity(8),
+            levels: Detector::default(),
+            field: Detector::default(),
+            pending: None,
             correction: (0.0, 0.0),
-            candidate: None,
             level_cues: Vec::new(),
         }
     }
@@ -128,63 +201,65 @@ impl EarWatch {
 
     /// Takes one tick's raw ears; returns them corrected, and the step if one was
     /// confirmed at this tick.
-    pub fn observe(&mut self, raw: Sense) -> (Sense, Option<EarStep>) {
+    ///
+    /// `witness`, when given, is a second view of the same ears: the room's total field
+    /// at each (its band levels) while `raw` is the leader's direct sound alone. Each view
+    /// alone breaks the premise that one ear never steps by itself — the direct sound
+    /// steps as a wall or the cardioid's back comes between one ear and the leader, the
+    /// total field as a voice starts on one side — but a gain fault steps both, in the
+    /// same ear, by the same dB, within a tick or two. Only that is taken as a fault.
+    pub fn observe(&mut self, raw: Sense, witness: Option<(f64, f64)>) -> (Sense, Option<EarStep>) {
         if self.cfg.min_step <= 0.0 {
             return (raw, None);
         }
-        self.raw.push_back(raw);
-        if self.raw.len() > 8 {
-            self.raw.pop_front();
-        }
-        let mut found = None;
-        if let Some(mut c) = self.candidate.take() {
-            c.ticks += 1;
-            if c.ticks < self.cfg.confirm_ticks {
-                self.candidate = Some(c);
+        let mine = self.levels.see(raw, &self.cfg, self.correction);
+        let step = match witness {
+            None => mine,
+            Some((l, r)) => {
+                let theirs = self.field.see(Sense::new(l, r), &self.cfg, self.correction);
+                self.agreed(mine, theirs)
+            }
+        };
+        let found = step.map(|(left, step)| {
+            if left {
+                self.correction.0 -= step;
             } else {
-                // The mean over the confirmation ticks against the level before the step.
-                let n = self.cfg.confirm_ticks.min(self.raw.len()).max(1);
-                let (mut l, mut r) = (0.0, 0.0);
-                for s in self.raw.iter().rev().take(n) {
-                    l += s.left / n as f64;
-                    r += s.right / n as f64;
-                }
-                let (dl, dr) = (l - c.before.left, r - c.before.right);
-                let (mine, other) = if c.left { (dl, dr) } else { (dr, dl) };
-                // Held (most of the step still there), and the other ear still (allowing
-                // for the controller turning a little meanwhile).
-                if mine.abs() >= 0.7 * self.cfg.min_step && other.abs() <= 2.0 * self.cfg.max_other
-                {
-                    if c.left {
-                        self.correction.0 -= mine;
-                    } else {
-                        self.correction.1 -= mine;
-                    }
-                    found = Some(EarStep {
-                        left: c.left,
-                        step: mine,
-                        correction: self.correction,
-                    });
-                }
+                self.correction.1 -= step;
             }
-        } else if self.raw.len() >= 3 {
-            // Over two ticks: a step that falls inside a tick is split across two.
-            let before = self.raw[self.raw.len() - 3];
-            let (dl, dr) = (raw.left - before.left, raw.right - before.right);
-            let was = self.corrected(before);
-            let ahead = (was.left - was.right).abs() <= self.cfg.max_imbalance;
-            let one = |mine: f64, other: f64| {
-                mine.abs() >= self.cfg.min_step && other.abs() <= self.cfg.max_other
-            };
-            if ahead && (one(dl, dr) || one(dr, dl)) {
-                self.candidate = Some(Candidate {
-                    left: one(dl, dr),
-                    before,
-                    ticks: 0,
-                });
+            EarStep {
+                left,
+                step,
+                correction: self.correction,
             }
-        }
+        });
         (self.corrected(raw), found)
+    }
+
+    /// The levels' step when the witness confirmed the same one within [`AGREE_TICKS`].
+    fn agreed(
+        &mut self,
+        mine: Option<(bool, f64)>,
+        theirs: Option<(bool, f64)>,
+    ) -> Option<(bool, f64)> {
+        let same = |a: (bool, f64), b: (bool, f64)| {
+            a.0 == b.0 && (a.1 - b.1).abs() <= AGREE_SHARE * a.1.abs().max(b.1.abs())
+        };
+        let waiting = self.pending.take().filter(|p| p.3 <= AGREE_TICKS);
+        let matched = match (mine, theirs, waiting) {
+            (Some(a), Some(b), _) if same(a, b) => Some(a),
+            (Some(a), None, Some((true, l, s, _))) if same(a, (l, s)) => Some(a),
+            (None, Some(b), Some((false, l, s, _))) if same((l, s), b) => Some((l, s)),
+            _ => None,
+        };
+        if matched.is_some() {
+            return matched;
+        }
+        self.pending = match (mine, theirs) {
+            (Some((l, s)), _) => Some((false, l, s, 0)),
+            (None, Some((l, s))) => Some((true, l, s, 0)),
+            (None, None) => waiting.map(|(w, l, s, t)| (w, l, s, t + 1)),
+        };
+        None
     }
 }
 
@@ -204,7 +279,7 @@ mod tests {
     fn a_one_ear_step_is_confirmed_and_corrected() {
         let mut w = EarWatch::new(cfg());
         for _ in 0..5 {
-            assert_eq!(w.observe(s(0.70, 0.70)).1, None);
+            assert_eq!(w.observe(s(0.70, 0.70), None).1, None);
         }
         // −6 dB on the left, split across two ticks as it falls inside one.
         let mut steps = Vec::new();
@@ -216,7 +291,7 @@ mod tests {
             s(0.60, 0.70),
             s(0.60, 0.701),
         ] {
-            let (c, st) = w.observe(x);
+            let (c, st) = w.observe(x, None);
             last = c;
             steps.extend(st);
         }
@@ -225,7 +300,7 @@ mod tests {
         assert!((steps[0].step + 0.1).abs() < 1e-3, "{steps:?}");
         assert!((last.left - 0.70).abs() < 1e-3 && (last.right - 0.701).abs() < 1e-9);
         // And it stays corrected.
-        assert!((w.observe(s(0.61, 0.71)).0.left - 0.71).abs() < 1e-3);
+        assert!((w.observe(s(0.61, 0.71), None).0.left - 0.71).abs() < 1e-3);
     }
 
     /// A gain fault shifts every level difference as it shifts ML − MR: the corrected
@@ -240,12 +315,12 @@ mod tests {
             ..s(l, r)
         };
         for _ in 0..5 {
-            w.observe(with(0.70, 0.70, 0.5));
+            w.observe(with(0.70, 0.70, 0.5), None);
         }
         // The left ear 6 dB down: ML − MR and the sub-band balance both fall.
         let mut last = with(0.0, 0.0, 0.0);
         for _ in 0..5 {
-            last = w.observe(with(0.60, 0.70, 0.45)).0;
+            last = w.observe(with(0.60, 0.70, 0.45), None).0;
         }
         assert!((last.left - 0.70).abs() < 1e-3, "{last:?}");
         let c = last.cues.values();
@@ -270,7 +345,7 @@ mod tests {
             } else {
                 s(x.left + 0.02, x.right + 0.02)
             };
-            assert_eq!(w.observe(x).1, None, "tick {k}");
+            assert_eq!(w.observe(x, None).1, None, "tick {k}");
         }
         // A one-tick dropout of the left ear comes back before it is confirmed.
         let mut w = EarWatch::new(cfg());
@@ -284,7 +359,7 @@ mod tests {
             s(0.7, 0.7),
         ];
         for x in seq {
-            assert_eq!(w.observe(x).1, None);
+            assert_eq!(w.observe(x, None).1, None);
         }
         assert_eq!(w.correction(), (0.0, 0.0));
     }
@@ -300,10 +375,10 @@ mod tests {
             s(0.2, 0.8),
             s(0.2, 0.8),
         ] {
-            w.observe(x);
+            w.observe(x, None);
         }
         for _ in 0..4 {
-            assert_eq!(w.observe(s(0.2, 0.8)).1, None);
+            assert_eq!(w.observe(s(0.2, 0.8), None).1, None);
         }
         assert_eq!(w.correction(), (0.0, 0.0));
         let mut off = EarWatch::new(EarWatchConfig::from_db(0.0, 60.0));
@@ -314,7 +389,50 @@ mod tests {
             s(0.6, 0.7),
             s(0.6, 0.7),
         ] {
-            assert_eq!(off.observe(x), (x, None));
+            assert_eq!(off.observe(x, None), (x, None));
         }
+    }
+
+    /// With a witness (the total field, while the ears take the leader's direct sound),
+    /// the steps are looked for in it: the direct sound stepping in one ear alone (a wall
+    /// between that ear and the leader) is no fault, and a gain fault, which steps both,
+    /// is corrected in the levels the controllers take.
+    #[test]
+    fn a_witness_decides_what_is_a_fault() {
+        let mut w = EarWatch::new(cfg());
+        let field = Some((0.70, 0.70));
+        for _ in 0..3 {
+            w.observe(s(0.60, 0.60), field);
+        }
+        // The direct sound drops 6 dB at the left ear; the field holds.
+        for _ in 0..5 {
+            let (c, st) = w.observe(s(0.50, 0.60), field);
+            assert_eq!(st, None);
+            assert_eq!(c, s(0.50, 0.60));
+        }
+        // A voice starts on the right: the field's right ear rises 6 dB, the direct holds.
+        for _ in 0..5 {
+            let (c, st) = w.observe(s(0.50, 0.60), Some((0.70, 0.80)));
+            assert_eq!(st, None);
+            assert_eq!(c, s(0.50, 0.60));
+        }
+        for _ in 0..3 {
+            w.observe(s(0.50, 0.60), field);
+        }
+        // A 6 dB gain fault in the left ear: both drop.
+        let mut steps = Vec::new();
+        let mut last = s(0.0, 0.0);
+        for _ in 0..6 {
+            let (c, st) = w.observe(s(0.40, 0.60), Some((0.60, 0.70)));
+            // (the voice gone again)
+            steps.extend(st);
+            last = c;
+        }
+        assert_eq!(steps.len(), 1, "{steps:?}");
+        assert!(
+            steps[0].left && (steps[0].step + 0.1).abs() < 1e-3,
+            "{steps:?}"
+        );
+        assert!((last.left - 0.50).abs() < 1e-3, "{last:?}");
     }
 }
