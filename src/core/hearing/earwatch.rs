@@ -134,6 +134,9 @@ const AGREE_TICKS: u32 = 2;
 /// How far the two streams' steps may differ, as a share of the larger.
 const AGREE_SHARE: f64 = 0.35;
 
+/// How much looser each stream's own test is with a witness.
+const WITNESS_SLACK: f64 = 2.0;
+
 /// The watch's state.
 #[derive(Debug, Clone)]
 pub struct EarWatch {
@@ -212,11 +215,20 @@ impl EarWatch {
         if self.cfg.min_step <= 0.0 {
             return (raw, None);
         }
-        let mine = self.levels.see(raw, &self.cfg, self.correction);
         let step = match witness {
-            None => mine,
+            None => self.levels.see(raw, &self.cfg, self.correction),
             Some((l, r)) => {
-                let theirs = self.field.see(Sense::new(l, r), &self.cfg, self.correction);
+                // Each view is noisier than the band levels of a room with one sound, and
+                // the agreement guards against what either does alone: each may let the
+                // other ear move WITNESS_SLACK times as far, the leader stand that much
+                // further off balance.
+                let loose = EarWatchConfig {
+                    max_other: self.cfg.max_other * WITNESS_SLACK,
+                    max_imbalance: self.cfg.max_imbalance * WITNESS_SLACK,
+                    ..self.cfg
+                };
+                let mine = self.levels.see(raw, &loose, self.correction);
+                let theirs = self.field.see(Sense::new(l, r), &loose, self.correction);
                 self.agreed(mine, theirs)
             }
         };
