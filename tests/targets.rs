@@ -192,3 +192,47 @@ fn in_a_room_the_learners_follow_and_the_tone_loses_them() {
         "the tone lost the reactive learner on {lost}/5 seeds"
     );
 }
+
+/// The embedded sim config listening for the leader's code 3 (the leader playing it), in a
+/// room with a fan (−20 dB at 1 m, at (1, 1) m) and a voice walking (1, 6) ↔ (9, 6) m: as
+/// `scripts/other-sounds-course.sh` writes it. The config keeps `sim.toml`'s explicit
+/// `run.ear_step_db = 3.0`.
+fn other_sounds_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let sim =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/sim.toml")).unwrap();
+    assert!(sim.contains("\near_step_db = 3.0"), "sim.toml's ear watch");
+    let mut cfg = sim.replacen("\n[ears]\n", "\n[ears]\nlisten_for = 3\n", 1);
+    cfg.push_str(concat!(
+        "\n[leader]\nsignal = \"code\"\ncode = 3\n",
+        "\n[[world.sources]]\nsignal = \"fan\"\nlevel_db = -20.0\nposition_m = [1.0, 1.0]\n",
+        "\n[[world.sources]]\nsignal = \"voice\"\nlevel_db = -20.0\n",
+        "path_m = [[1.0, 6.0], [9.0, 6.0]]\nspeed_m_s = 1.0\n",
+    ));
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("other-sounds.toml");
+    std::fs::write(&path, cfg).unwrap();
+    path
+}
+
+/// Issue 25: listening for the leader's code, the ear watch took the direct sound's own
+/// one-ear steps (a wall or the cardioid's back between one ear and the leader, the
+/// total field of a voice on one side) for ear faults and "corrected" them by up to
+/// 58 dB: the reactive learner in the lab with a fan and a voice fell to formation 0.024
+/// (seed 2). A fault now needs both views — the direct sound and the total field — to
+/// step in the same ear by about as much: the plain course keeps formation, and the ear
+/// fault is still found and corrected (the memory-based learner 0.851 without it).
+#[test]
+fn among_other_sounds_the_ear_watch_corrects_faults_not_the_direct_sound() {
+    let dir = std::env::temp_dir().join(format!("earshot-targets-{}", std::process::id()));
+    let cfg = other_sounds_config(&dir);
+    let cfg = cfg.to_str().unwrap();
+    let flags = ["--room", "lab", "--signal", "code", "--config", cfg];
+    let plain = rows_with("reactive", "plain", 2, &flags).remove(0);
+    assert_eq!(plain["lost"], false, "{plain}");
+    assert!(f(&plain, "formation_fraction") >= 0.9, "{plain}");
+    let fault = rows_with("memory", "ear-fault", 1, &flags).remove(0);
+    assert_eq!(fault["lost"], false, "{fault}");
+    assert!(f(&fault, "formation_fraction") >= 0.9, "{fault}");
+    assert!(f(&fault, "formation_after_event") >= 0.9, "{fault}");
+    std::fs::remove_dir_all(&dir).ok();
+}
