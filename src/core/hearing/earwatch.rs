@@ -131,8 +131,10 @@ impl Detector {
 /// Ticks one stream's confirmed step waits for the other's (with a witness).
 const AGREE_TICKS: u32 = 2;
 
-/// How far the two streams' steps may differ, as a share of the larger.
-const AGREE_SHARE: f64 = 0.35;
+/// How far the two streams' steps may differ, as a share of the larger: each view hears the
+/// step through its own noise (measured at one fault: −7.3 dB in the direct sound, −4.6 dB
+/// in the total field).
+const AGREE_SHARE: f64 = 0.5;
 
 /// How much looser each stream's own test is with a witness.
 const WITNESS_SLACK: f64 = 2.0;
