@@ -220,6 +220,8 @@ pub struct CodeListener {
     band: [BandPass; 2],
     /// Each folded sample's weight, oldest first (computed once per [`CodeListener::hear`]).
     weights: Vec<f32>,
+    /// The periods to be folded, oldest first: the ears' samples and their band power.
+    ordered: [Vec<f32>; 3],
     at: usize,
     filled: usize,
     frame: Vec<f32>,
@@ -280,6 +282,11 @@ impl CodeListener {
             loud: vec![0.0; n * CODE_PERIODS],
             band: [BandPass::new(sample_rate_hz), BandPass::new(sample_rate_hz)],
             weights: vec![1.0; n * CODE_PERIODS],
+            ordered: [
+                vec![0.0; n * CODE_PERIODS],
+                vec![0.0; n * CODE_PERIODS],
+                vec![0.0; n * CODE_PERIODS],
+            ],
             at: 0,
             filled: 0,
             corr: [vec![Complex::default(); n], vec![Complex::default(); n]],
@@ -303,6 +310,7 @@ impl CodeListener {
         self.ring[0][..n].copy_from_slice(&x);
         self.at = n;
         self.filled = n;
+        self.order();
         self.weigh();
         self.correlate(0);
         let (b, a) = (self.window.0 as isize, self.window.1 as isize);
@@ -348,6 +356,23 @@ impl CodeListener {
         (self.filled / CODE_PERIOD).clamp(1, CODE_PERIODS)
     }
 
+    /// Copies the periods to be folded out of the rings, oldest first (two slices each, so
+    /// the passes over them need no index arithmetic).
+    fn order(&mut self) {
+        let m = self.loud.len();
+        let len = self.periods() * CODE_PERIOD;
+        let start = (self.at + m - len) % m;
+        let first = (m - start).min(len);
+        for (out, ring) in self
+            .ordered
+            .iter_mut()
+            .zip([&self.ring[0], &self.ring[1], &self.loud])
+        {
+            out[..first].copy_from_slice(&ring[start..start + first]);
+            out[first..len].copy_from_slice(&ring[..len - first]);
+        }
+    }
+
     /// Weighs every sample of the periods to be folded by the inverse of how loud the ears
     /// were around it ([`WEIGH_BLOCK_S`]), so that a period the leader shares with a voice's
     /// syllable counts less than one it shares with the voice's pause. The leader's own
@@ -356,17 +381,13 @@ impl CodeListener {
     /// inverse-variance mean), which the band power measures where other sounds dominate and
     /// which is the same in every period (no weighing at all) where the leader does.
     fn weigh(&mut self) {
-        let m = self.loud.len();
         let len = self.periods() * CODE_PERIOD;
-        let start = (self.at + m - len) % m;
+        let loud = &self.ordered[2];
         let block = (WEIGH_BLOCK_S * f64::from(CODE_RATE_HZ)).round() as usize;
         let mut i = 0;
         while i < len {
             let end = (i + block).min(len);
-            let power = (i..end)
-                .map(|j| f64::from(self.loud[(start + j) % m]))
-                .sum::<f64>()
-                / (end - i) as f64;
+            let power = loud[i..end].iter().map(|&p| f64::from(p)).sum::<f64>() / (end - i) as f64;
             let w = (1.0 / power.max(1e-20)) as f32;
             self.weights[i..end].fill(w);
             i = end;
@@ -378,18 +399,21 @@ impl CodeListener {
     /// sample ([`CodeListener::weigh`]), correlated once.
     fn correlate(&mut self, ear: usize) {
         let n = CODE_PERIOD;
-        let ring = &self.ring[ear];
-        let m = ring.len();
         let periods = self.periods();
-        // The oldest sample of the periods taken, then each period in turn.
-        let start = (self.at + m - periods * n) % m;
         self.frame.fill(0.0);
         self.norm.fill(0.0);
         for k in 0..periods {
             let w = &self.weights[k * n..(k + 1) * n];
-            for (j, (o, s)) in self.frame.iter_mut().zip(self.norm.iter_mut()).enumerate() {
-                *o += w[j] * ring[(start + k * n + j) % m];
-                *s += w[j];
+            let x = &self.ordered[ear][k * n..(k + 1) * n];
+            for (((o, s), w), x) in self
+                .frame
+                .iter_mut()
+                .zip(self.norm.iter_mut())
+                .zip(w)
+                .zip(x)
+            {
+                *o += w * x;
+                *s += w;
             }
         }
         for (o, s) in self.frame.iter_mut().zip(&self.norm) {
@@ -419,6 +443,7 @@ impl CodeListener {
         if self.filled < CODE_PERIOD {
             return None;
         }
+        self.order();
         self.weigh();
         self.correlate(0);
         self.correlate(1);
