@@ -10,13 +10,10 @@
 # the leader playing code 3 and the hearing listening for it, beside the baseline
 # (`wide-noise` and the band levels).
 #   scripts/other-sounds-table.sh [SECONDS] [code|baseline|both]
-# EARSHOT=path runs that binary (a copy, while the tree is rebuilt) instead of building.
+# EARSHOT=path runs that binary instead of building (scripts/earshot-bin).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-if [ -z "${EARSHOT:-}" ]; then
-    cargo build --release -q
-    EARSHOT=target/release/earshot
-fi
+EARSHOT=$(scripts/earshot-bin)
 secs=${1:-3}
 which=${2:-both}
 silent=$(mktemp)

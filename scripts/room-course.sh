@@ -3,13 +3,10 @@
 # room, one markdown row per controller (ranges over the seeds).
 #   scripts/room-course.sh ROOM SCENARIO [COURSE FLAGS…]
 #   e.g. scripts/room-course.sh lab ear-fault      scripts/room-course.sh lab plain --signal tone
-# EARSHOT=path runs that binary (a copy, while the tree is rebuilt) instead of building.
+# EARSHOT=path runs that binary instead of building (scripts/earshot-bin).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-if [ -z "${EARSHOT:-}" ]; then
-    cargo build --release -q
-    EARSHOT=target/release/earshot
-fi
+EARSHOT=$(scripts/earshot-bin)
 room=${1:?room}
 scenario=${2:?scenario}
 shift 2

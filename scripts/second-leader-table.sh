@@ -6,13 +6,10 @@
 # A row per distance and hearing: min / mean over the bearing-poses of the share of 100 ms
 # ticks pointing to the leader's side, beside the band levels of the same sound.
 #   scripts/second-leader-table.sh [SECONDS]
-# EARSHOT=path runs that binary (a copy, while the tree is rebuilt) instead of building.
+# EARSHOT=path runs that binary instead of building (scripts/earshot-bin).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-if [ -z "${EARSHOT:-}" ]; then
-    cargo build --release -q
-    EARSHOT=target/release/earshot
-fi
+EARSHOT=$(scripts/earshot-bin)
 secs=${1:-4}
 cfg=$(mktemp)
 trap 'rm -f "$cfg"' EXIT
