@@ -402,3 +402,42 @@ fn each_signal_is_calibrated_in_its_own_band_and_a_profile_for_another_is_refuse
     assert!(!out.exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Listening for the leader's code, the daemon's ML and MR are its direct sound's levels, so
+/// the calibration measures the turn and the range's ends in them. In the lab the band's
+/// power is the room's total field, which at 3 m stands well over the direct sound: the far
+/// end calibrated on it (0.816 normalized, measured) reads 5 dB over the code's (0.734), and
+/// a code-hearing follower would take its leader for nearer than it is. The gain fault is
+/// measured alike in both.
+#[test]
+fn listening_for_a_code_the_range_is_calibrated_on_the_codes_direct_sound() {
+    let dir = tmp("code");
+    let leader = "\n[leader]\nsignal = \"code\"\ncode = 3\n\n[world.room]\npreset = \"lab\"\n";
+    let with = |name: &str, ears: &str| {
+        let p = config(&dir, name, "left_ear_gain_db = -4.5", ears);
+        let mut text = std::fs::read_to_string(&p).unwrap();
+        text.push_str(leader);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let (ok, code, err) = calibrate(&with("code.toml", "listen_for = 3"), &dir.join("c.toml"));
+    assert!(ok, "{err}");
+    let (ok, band, err) = calibrate(&with("band.toml", ""), &dir.join("b.toml"));
+    assert!(ok, "{err}");
+    assert_eq!(code["levels"], "code 3", "{code}");
+    assert_eq!(band["levels"], "band", "{band}");
+    for r in [&code, &band] {
+        let gain = r["gain_db"][0].as_f64().unwrap() - r["gain_db"][1].as_f64().unwrap();
+        assert!(
+            (gain - 4.5).abs() <= 0.5,
+            "left raised by {gain:.2} dB: {r}"
+        );
+        assert_eq!(r["swapped"], false, "{r}");
+    }
+    let far = |r: &serde_json::Value| r["range_levels"][1].as_f64().unwrap();
+    // 2 dB on the default 60 dB span.
+    assert!(
+        far(&band) - far(&code) >= 2.0 / 60.0,
+        "code {code}\nband {band}"
+    );
+}

@@ -47,6 +47,10 @@ pub struct Report {
     pub fit_r2: f64,
     /// Normalized levels at the near and far ends of the following band.
     pub range_levels: [f64; 2],
+    /// What the turn's and the range's levels are: `band` (the band's power, the room's
+    /// total field), or `code N` (listening for the leader's code N: its direct sound's, as
+    /// the daemon will hear ML and MR).
+    pub levels: String,
     /// Each cue the config uses (`[ears] cues`), fitted over the 360° turn as the levels'
     /// balance is.
     pub cues: std::collections::BTreeMap<String, CueFit>,
@@ -82,6 +86,9 @@ struct Rig {
     tick: Duration,
     /// While set, every tick's cues are logged too, with the robot's yaw.
     log_cues: bool,
+    /// While set, the levels are the leader's code's direct sound (ticks it is not heard
+    /// are left out), not the band's power.
+    code_levels: bool,
     cue_log: Vec<(f64, earshot_ears::TickCues)>,
 }
 
@@ -153,7 +160,15 @@ impl Rig {
                     .sum()
             };
             let yaw = self.client.status().robot.pose.yaw_rad;
-            out.push((yaw, sum(&l), sum(&r)));
+            match (self.code_levels, cues.code) {
+                (false, _) => out.push((yaw, sum(&l), sum(&r))),
+                (true, Some(c)) => out.push((
+                    yaw,
+                    10f64.powf(c.left_db / 10.0),
+                    10f64.powf(c.right_db / 10.0),
+                )),
+                (true, None) => {}
+            }
             if self.log_cues {
                 self.cue_log.push((yaw, cues));
             }
@@ -413,6 +428,7 @@ async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
         rate: 48_000,
         tick: cfg.run.tick,
         log_cues: false,
+        code_levels: false,
         cue_log: Vec::new(),
     })
 }
@@ -441,6 +457,7 @@ async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
         rate,
         tick: cfg.run.tick,
         log_cues: false,
+        code_levels: false,
         cue_log: Vec::new(),
     })
 }
@@ -570,7 +587,24 @@ pub async fn calibrate(
         rig.ears.meter_mut().keep_spectrum_mean(true);
         rig.log_cues = true;
     }
+    // Listening for the leader's code, the daemon's ML and MR are its direct sound's levels:
+    // the turn and the range are measured in them (the band's power, the room's total
+    // field, reads louder than the direct sound by the room's reverberation, and a fan's
+    // or a voice's sound counts in it).
+    if let Some(code) = cfg.ears.listen_for {
+        rig.ears
+            .listen_for_code(Some(code))
+            .context("the code's matched filter")?;
+        rig.code_levels = true;
+    }
     let turn = rig.listen(turn_s, band, 0.0, TURN_RAD_S).await?;
+    let expected = (turn_s / rig.tick.as_secs_f64()) as usize;
+    if let (Some(code), true) = (cfg.ears.listen_for, turn.len() < expected / 2) {
+        bail!(
+            "the leader's code {code} was heard on only {} of the turn's {expected} ticks: does              the leader play code {code} (`earshot beacon --signal code --code {code}`), 1.5 m              ahead?",
+            turn.len()
+        );
+    }
     rig.log_cues = false;
     let cue_log = std::mem::take(&mut rig.cue_log);
     rig.listen(1.0, band, 0.0, 0.0).await?;
@@ -644,11 +678,27 @@ pub async fn calibrate(
     ask(yes, "Step 4/4, range: the robot backs away to the far end of the following band and comes back.")?;
     say(json, "step 4/4: the levels at 1 m and 3 m");
     // The leader is 1.5 m ahead: back off 1.5 m (to 3 m), listen, come forward 2 m (to 1 m).
+    // The band's levels are taken over the last ticks of each move; the code's once the
+    // robot stands at each end: its matched filter folds 256 ms, over which a range
+    // changing at 0.3 m/s moves the arrival by 11 samples and the fold loses its top band.
+    let tail = |pts: &[(f64, f64, f64)]| -> Vec<f64> {
+        pts.iter().rev().take(5).map(|p| p.1.max(p.2)).collect()
+    };
     let far = rig.listen(5.0, band, -0.3, 0.0).await?;
-    let far_tail: Vec<f64> = far.iter().rev().take(5).map(|p| p.1.max(p.2)).collect();
-    rig.listen(1.0, band, 0.0, 0.0).await?;
+    let far_still = rig.listen(1.0, band, 0.0, 0.0).await?;
     let near = rig.listen(6.667, band, 0.3, 0.0).await?;
-    let near_tail: Vec<f64> = near.iter().rev().take(5).map(|p| p.1.max(p.2)).collect();
+    let (far_tail, near_tail) = if rig.code_levels {
+        let near_still = rig.listen(1.0, band, 0.0, 0.0).await?;
+        (tail(&far_still), tail(&near_still))
+    } else {
+        (tail(&far), tail(&near))
+    };
+    if far_tail.is_empty() || near_tail.is_empty() {
+        bail!(
+            "the leader's code was not heard at the {} end of the range: keep it playing, in              line with the robot, until the calibration ends",
+            if far_tail.is_empty() { "far" } else { "near" }
+        );
+    }
     rig.client.stop().await?;
     rig.check_clipping()?;
     let (far_db, near_db) = (mean_db(&far_tail), mean_db(&near_tail));
@@ -704,6 +754,10 @@ pub async fn calibrate(
         balance_heading_deg: balance_heading,
         fit_r2: r2,
         range_levels: cal.range_levels,
+        levels: cfg
+            .ears
+            .listen_for
+            .map_or_else(|| "band".to_string(), |n| format!("code {n}")),
         cues,
         out: out.display().to_string(),
     })
