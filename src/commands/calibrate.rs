@@ -86,9 +86,6 @@ struct Rig {
     tick: Duration,
     /// While set, every tick's cues are logged too, with the robot's yaw.
     log_cues: bool,
-    /// While set, the levels are the leader's code's direct sound (ticks it is not heard
-    /// are left out), not the band's power.
-    code_levels: bool,
     cue_log: Vec<(f64, earshot_ears::TickCues)>,
 }
 
@@ -126,6 +123,11 @@ impl earshot_ears::PcmSource for PeakTap {
 const TURN_RAD_S: f64 = 0.5;
 
 impl Rig {
+    /// The ears listen for the leader's code (from the turn on, when the config says so).
+    fn code_levels(&self) -> bool {
+        self.ears.hearing().code().is_some()
+    }
+
     /// Per-ear band power (mean square) over `secs`, from the spectrum, with the robot
     /// commanded to (`v`, `w`) every tick; also the poses seen and the loudest sample.
     async fn listen(
@@ -160,7 +162,9 @@ impl Rig {
                     .sum()
             };
             let yaw = self.client.status().robot.pose.yaw_rad;
-            match (self.code_levels, cues.code) {
+            // Listening for the leader's code, the levels are its direct sound's (ticks it
+            // is not heard are left out), not the band's power.
+            match (self.code_levels(), cues.code) {
                 (false, _) => out.push((yaw, sum(&l), sum(&r))),
                 (true, Some(c)) => out.push((
                     yaw,
@@ -428,7 +432,6 @@ async fn sim_rig(cfg: &Config, quiet_s: f64, fast: bool) -> Result<Rig> {
         rate: 48_000,
         tick: cfg.run.tick,
         log_cues: false,
-        code_levels: false,
         cue_log: Vec::new(),
     })
 }
@@ -457,7 +460,6 @@ async fn hw_rig(cfg: &Config, device: &Option<String>) -> Result<Rig> {
         rate,
         tick: cfg.run.tick,
         log_cues: false,
-        code_levels: false,
         cue_log: Vec::new(),
     })
 }
@@ -595,7 +597,6 @@ pub async fn calibrate(
         rig.ears
             .listen_for_code(Some(code))
             .context("the code's matched filter")?;
-        rig.code_levels = true;
     }
     let turn = rig.listen(turn_s, band, 0.0, TURN_RAD_S).await?;
     let expected = (turn_s / rig.tick.as_secs_f64()) as usize;
@@ -687,7 +688,7 @@ pub async fn calibrate(
     let far = rig.listen(5.0, band, -0.3, 0.0).await?;
     let far_still = rig.listen(1.0, band, 0.0, 0.0).await?;
     let near = rig.listen(6.667, band, 0.3, 0.0).await?;
-    let (far_tail, near_tail) = if rig.code_levels {
+    let (far_tail, near_tail) = if rig.code_levels() {
         let near_still = rig.listen(1.0, band, 0.0, 0.0).await?;
         (tail(&far_still), tail(&near_still))
     } else {
