@@ -173,6 +173,25 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
         (30..=40).contains(&ticks),
         "{ticks} teleop ticks for 3 s and a 0.5 s timeout"
     );
+    // Issue 24: teleop's ticks are not the controller's. None is remembered (each of the
+    // memory's ticks once: the file repeated the last sample on every teleop tick), and the
+    // telemetry names teleop as who drove them.
+    let memory = std::fs::read_to_string(a.join("run/memory.jsonl")).unwrap();
+    let times: Vec<f64> = memory
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["t"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    assert!(
+        times.windows(2).all(|w| w[1] > w[0]),
+        "a tick remembered twice"
+    );
+    let telemetry = std::fs::read_to_string(a.join("run/telemetry.csv")).unwrap();
+    let by_teleop = telemetry.lines().filter(|l| l.contains(",teleop,")).count();
+    assert_eq!(by_teleop as u64, ticks, "telemetry rows driven by teleop");
     assert!(
         s1["ros2"]["cmd_vel_received"].as_u64().unwrap() >= 25,
         "{s1}"

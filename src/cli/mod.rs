@@ -244,6 +244,23 @@ pub enum Cmd {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+    /// Feed a recorded run, tick by tick, to a controller (the run's own trained ones, or
+    /// another) and report where its actions differ from the recorded ones.
+    Replay {
+        /// A run folder (`earshot run --out DIR`) or its MCAP log (run.mcap).
+        input: PathBuf,
+        /// Judge this controller file on every tick the run decided, instead of the run's
+        /// own trained controllers on theirs.
+        #[arg(long)]
+        controller: Option<PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Write replay.png (both actions over time, and the share that agree) into this
+        /// folder.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
     /// The daemon: hear the leader, drive the base, learn to follow (default: the embedded
     /// simulated world, configs/sim.toml).
     Run {

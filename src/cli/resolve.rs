@@ -484,6 +484,17 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 plot,
             }
         }
+        Cmd::Replay {
+            input,
+            controller,
+            json,
+            plot,
+        } => Resolved::Replay(crate::commands::replay::ReplayArgs {
+            input,
+            controller,
+            json,
+            plot,
+        }),
         Cmd::Run {
             config,
             duration,

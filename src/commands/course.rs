@@ -428,7 +428,7 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
     let mut ticker = Ticker::new(cfg.run.tick).until(duration);
     rt.drive(&mut ticker, |rt, rec| {
         if let Some(ch) = &mut channels {
-            ch.tick(&scene.frame(rt, rec, &rt.controller_name()))?;
+            ch.tick(&scene.frame(rt, rec, &rt.decided_by()))?;
             ch.catch_up(rec.t, &rt.events, rt.trained())?;
         }
         if rt.phase() == Phase::Exploring && rt.trained().is_empty() && who.learns() {

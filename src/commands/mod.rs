@@ -9,6 +9,7 @@ pub mod doctor;
 pub mod ears;
 pub mod learn;
 pub mod out;
+pub mod replay;
 pub mod room;
 pub mod run;
 
@@ -125,6 +126,8 @@ pub enum Resolved {
         /// PNG heat map.
         plot: Option<PathBuf>,
     },
+    /// `replay`.
+    Replay(replay::ReplayArgs),
     /// `run`.
     Run {
         /// The settings.
@@ -327,6 +330,7 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             json,
             plot,
         } => learn::run_inspect(&controller, grid, json, plot.as_deref()),
+        Resolved::Replay(args) => replay::run_replay(&args),
         Resolved::Run { settings, opts } => {
             let fast = opts.fast;
             block_on(fast, if fast { 0 } else { 2 }, async move {

@@ -570,13 +570,20 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             tally.late.add(rec.late_ms);
             notify.tick();
             tally.ticks += 1;
-            if rec.sense.is_some() {
+            // A teleop tick hears but remembers nothing: its latest sample is the last
+            // tick's, already written.
+            if rec.sense.is_some() && !rec.teleop {
                 if let Some(m) = rt.memory().latest() {
                     memory_log.append(&serde_json::to_string(&m)?)?;
                 }
             }
             // The one frame of this tick: the poses, truth and figures below are its.
-            let name = rt.controller_name();
+            // On a teleop tick the controller did not drive: the record says who did.
+            let name = if rec.teleop {
+                "teleop".to_string()
+            } else {
+                rt.decided_by()
+            };
             let frame = world.frame(rt, rec, &name);
             let poses = frame.scene;
             let k = crate::daemon::scene::metrics_tick(poses, rec);

@@ -67,6 +67,8 @@ pub struct TickRecord {
     /// The leader's code as the matched filter heard it this tick (listening for a code
     /// and the code heard; else `None`).
     pub code: Option<earshot_ears::code::CodeHeard>,
+    /// Teleop drove this tick, not the controller (nothing was remembered).
+    pub teleop: bool,
 }
 
 /// Where teleop commands come from, polled once a tick.
@@ -142,6 +144,8 @@ pub struct Runtime {
     teleop_source: Option<(TeleopSource, TeleopLimits)>,
     /// The latest teleop command and when it came.
     teleop: Option<(Teleop, Instant)>,
+    /// The controller a finished job replaced after this step's tick had been decided.
+    replaced: Option<String>,
     /// Ticks driven by teleop.
     pub teleop_ticks: u64,
     /// Teleop commands beyond teleop's top speed or turn rate, driven at it.
@@ -196,6 +200,7 @@ impl Runtime {
             events: Vec::new(),
             teleop_source: None,
             teleop: None,
+            replaced: None,
             teleop_ticks: 0,
             teleop_clamped: 0,
             teleop_refused: 0,
@@ -292,6 +297,14 @@ impl Runtime {
         self.controller.name()
     }
 
+    /// Who decided the last tick: the controller, unless a job finished after the tick and
+    /// replaced it (then the one it replaced). A record names who decided, not who will.
+    pub fn decided_by(&self) -> String {
+        self.replaced
+            .clone()
+            .unwrap_or_else(|| self.controller.name())
+    }
+
     /// Whether a training job is in flight.
     pub fn training(&self) -> bool {
         self.trainer.busy()
@@ -336,6 +349,7 @@ impl Runtime {
             stopped,
             late_ms,
             code: None,
+            teleop: false,
         }
     }
 
@@ -549,6 +563,7 @@ impl Runtime {
             stopped: false,
             late_ms,
             code: None,
+            teleop: false,
         })
     }
 
@@ -614,6 +629,7 @@ impl Runtime {
             stopped: false,
             late_ms,
             code: None,
+            teleop: true,
         }))
     }
 
@@ -625,6 +641,9 @@ impl Runtime {
         let from = self.events.len();
         let swap = lc.on_trained(t, done, &mut self.events);
         if let Some(c) = swap.controller {
+            if self.replaced.is_none() {
+                self.replaced = Some(self.controller.name());
+            }
             self.controller = c;
         }
         if let (Some(c), Some(lib)) = (&swap.trained, &self.library) {
@@ -654,6 +673,7 @@ impl Runtime {
     /// One tick's worth of events, in their fixed order, through [`Runtime::handle`]:
     /// the ears, the link, the tick, then a job that finished.
     async fn step(&mut self, late_ms: f64) -> Result<TickRecord> {
+        self.replaced = None;
         if let Some(sink) = &mut self.odometry_sink {
             let status = self.client.status();
             if status.robot.sips != self.odometry_sips {

@@ -9,6 +9,7 @@ pub mod error;
 pub mod library;
 pub mod memory;
 pub mod plots;
+pub mod recording;
 
 pub use atomic::{check_writable_file, read_regular, write_atomic, write_new_atomic};
 pub use error::StoreError;

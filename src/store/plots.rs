@@ -652,6 +652,107 @@ pub fn write_plots(
     Ok(vec![p1, p2])
 }
 
+/// One tick of a replay: the recorded action's turn sign (+1 left, 0, −1 right) and the
+/// replayed one (`None`: not replayed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplayPoint {
+    /// Loop time, s.
+    pub t: f64,
+    /// The recorded action's turn sign.
+    pub recorded: f64,
+    /// The replayed controller's.
+    pub replayed: Option<f64>,
+}
+
+/// Writes `replay.png` into `dir`: both actions over time (recorded a little above its
+/// level, replayed a little below, so both show where they agree) and the share that agree
+/// over the last `window_s`. Returns its path.
+pub fn write_replay_plot(
+    dir: &Path,
+    title: &str,
+    points: &[ReplayPoint],
+    window_s: f64,
+) -> Result<PathBuf> {
+    let t0 = points.first().map_or(0.0, |p| p.t);
+    let t_end = points.last().map_or(1.0, |p| p.t).max(t0 + 1.0);
+    let mut c = Canvas::new(900, 560);
+    let top = Panel {
+        x0: 70.0,
+        y0: 30.0,
+        w: 800.0,
+        h: 200.0,
+        xr: (t0, t_end),
+        yr: (-1.5, 1.5),
+    };
+    top.axes(
+        &mut c,
+        &format!("{title}action, recorded (blue) and replayed (orange), 1 left, -1 right"),
+        "time s",
+        "turn",
+    );
+    // Unbroken only across consecutive ticks: a gap (not replayed, or not recorded) is
+    // left open, not bridged by a line.
+    let tick = points
+        .windows(2)
+        .map(|w| w[1].t - w[0].t)
+        .fold(f64::INFINITY, f64::min)
+        .clamp(1e-3, 10.0);
+    let segments = |pts: Vec<(f64, f64)>| -> Vec<Vec<(f64, f64)>> {
+        let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+        for p in pts {
+            match out.last_mut() {
+                Some(seg) if seg.last().is_some_and(|q| p.0 - q.0 <= 1.5 * tick) => seg.push(p),
+                _ => out.push(vec![p]),
+            }
+        }
+        out
+    };
+    let replayed: Vec<(f64, f64)> = points
+        .iter()
+        .filter_map(|p| p.replayed.map(|r| (p.t, r - 0.12)))
+        .collect();
+    for seg in segments(replayed) {
+        top.series(&mut c, seg.into_iter(), ORANGE);
+    }
+    for seg in segments(points.iter().map(|p| (p.t, p.recorded + 0.12)).collect()) {
+        top.series(&mut c, seg.into_iter(), BLUE);
+    }
+    let bottom = Panel {
+        x0: 70.0,
+        y0: 300.0,
+        w: 800.0,
+        h: 200.0,
+        xr: (t0, t_end),
+        yr: (0.0, 1.05),
+    };
+    bottom.axes(
+        &mut c,
+        &format!("share that agree over the last {window_s:.0} s"),
+        "time s",
+        "share",
+    );
+    let mut window: std::collections::VecDeque<(f64, bool)> = Default::default();
+    let mut agree = 0usize;
+    let mut share = Vec::new();
+    for p in points {
+        let Some(r) = p.replayed else { continue };
+        let same = r == p.recorded;
+        window.push_back((p.t, same));
+        agree += usize::from(same);
+        while window.front().is_some_and(|f| p.t - f.0 > window_s) {
+            let (_, s) = window.pop_front().unwrap_or_default();
+            agree -= usize::from(s);
+        }
+        share.push((p.t, agree as f64 / window.len().max(1) as f64));
+    }
+    for seg in segments(share) {
+        bottom.series(&mut c, seg.into_iter(), BLUE);
+    }
+    let path = dir.join("replay.png");
+    c.png(&path)?;
+    Ok(path)
+}
+
 /// One cell of a room map: a leader standing at its centre, and the share of ticks its
 /// cue pointed the right way (`None`: dead ahead or behind, no side to point to).
 #[derive(Debug, Clone, Copy)]
