@@ -4,7 +4,6 @@
 //! ends or a shutdown signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT); then STOP, CLOSE, and the
 //! run folder is completed.
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -13,13 +12,13 @@ use earshot_sim::WorldConfig;
 use serde::Serialize;
 
 use crate::config::{BasePort, EarsSource, Settings};
-use crate::core::action::Action;
-use crate::core::lifecycle::{LifeEvent, Phase};
+
+use crate::core::lifecycle::LifeEvent;
 use crate::daemon::event::Ticker;
 use crate::daemon::rig::{self, Clock};
 use crate::daemon::runtime::Flow;
 use crate::daemon::scene::Scene;
-use crate::daemon::sinks::{max_rss_mb, Lateness, Notify, RotatingLog};
+use crate::daemon::sinks::{max_rss_mb, Notify};
 use crate::daemon::trainer::spawn_train_load;
 use crate::store::library::Library;
 
@@ -96,122 +95,8 @@ pub struct Summary {
     pub ros2: Option<Ros2Summary>,
 }
 
-/// The ROS 2 side of a run, in the summary.
-#[derive(Debug, Serialize)]
-pub struct Ros2Summary {
-    /// The node's namespace.
-    pub namespace: String,
-    /// The DDS domain.
-    pub domain_id: u16,
-    /// `cmd_vel` commands received.
-    pub cmd_vel_received: u64,
-    /// Publishes that failed (a full send window: the tick never waits).
-    pub publish_errors: u64,
-    /// The SROS 2 enclave the node joined with (`None`: no DDS Security).
-    pub enclave: Option<String>,
-    /// Remote participants DDS Security authenticated.
-    pub participants_authenticated: u64,
-    /// Remote participants DDS Security refused.
-    pub participants_rejected: u64,
-}
-
-/// The ROS 2 node of a run when `[ros2] enabled` (nothing without the `ros2` feature,
-/// whose absence the config check already refused).
-struct Ros {
-    #[cfg(feature = "ros2")]
-    node: Option<crate::daemon::ros2::Ros2>,
-    namespace: String,
-    domain_id: u16,
-    enclave: Option<String>,
-}
-
-impl Ros {
-    fn start(settings: &Settings, origin_ns: u64) -> Result<Ros> {
-        let c = &settings.config.ros2;
-        let mut ros = Ros {
-            #[cfg(feature = "ros2")]
-            node: None,
-            namespace: c.namespace.clone(),
-            domain_id: c.domain_id,
-            enclave: c.security.as_ref().map(|s| s.enclave.clone()),
-        };
-        #[cfg(feature = "ros2")]
-        if c.enabled {
-            ros.node = Some(crate::daemon::ros2::Ros2::start(
-                c,
-                &settings.config.ears.cues,
-                origin_ns,
-            )?);
-            tracing::info!(
-                "ROS 2: node {}{}{} on DDS domain {}: odom, tf, earshot/ears, earshot/state; {}",
-                c.namespace,
-                if c.namespace == "/" { "" } else { "/" },
-                c.node_name,
-                c.domain_id,
-                if c.teleop {
-                    format!("cmd_vel overrides for {} ms", c.cmd_vel_timeout.as_millis())
-                } else {
-                    "no teleop (ros2.teleop = false: cmd_vel is not subscribed)".to_string()
-                }
-            );
-            match &c.security {
-                Some(s) => tracing::info!(
-                    "DDS Security: joined as enclave {} (keystore {}): only participants \
-                     the permissions CA's documents allow are heard or answered",
-                    s.enclave,
-                    s.keystore.display()
-                ),
-                None => tracing::info!(
-                    "no DDS Security (ros2.security unset): any participant on domain {} \
-                     can read the topics",
-                    c.domain_id
-                ),
-            }
-            if c.teleop_is_open_to_the_network() {
-                tracing::warn!(
-                    "teleop on domain {}, not localhost-only, no DDS security: anyone on this \
-                     network can drive the robot",
-                    c.domain_id
-                );
-            }
-        }
-        #[cfg(not(feature = "ros2"))]
-        let _ = (&mut ros, origin_ns);
-        Ok(ros)
-    }
-
-    fn teleop_source(&self) -> Option<crate::daemon::runtime::TeleopSource> {
-        #[cfg(feature = "ros2")]
-        return self.node.as_ref().and_then(|n| n.teleop_source());
-        #[cfg(not(feature = "ros2"))]
-        None
-    }
-
-    fn publish(&mut self, _frame: &crate::daemon::channels::Frame) {
-        #[cfg(feature = "ros2")]
-        if let Some(n) = &mut self.node {
-            n.publish(_frame);
-        }
-    }
-
-    fn summary(&self) -> Option<Ros2Summary> {
-        #[cfg(feature = "ros2")]
-        return self.node.as_ref().map(|n| Ros2Summary {
-            namespace: self.namespace.clone(),
-            domain_id: self.domain_id,
-            cmd_vel_received: n.teleop_received(),
-            publish_errors: n.send_errors,
-            enclave: self.enclave.clone(),
-            participants_authenticated: n.participants_authenticated,
-            participants_rejected: n.participants_rejected,
-        });
-        #[cfg(not(feature = "ros2"))]
-        {
-            let _ = (&self.namespace, self.domain_id, &self.enclave);
-            None
-        }
-    }
-}
+pub use crate::daemon::recorder::Ros2Summary;
+use crate::daemon::recorder::{Recorder, Ros};
 
 /// What `earshot run` was asked for on the command line.
 #[derive(Debug, Clone, Default)]
@@ -235,27 +120,6 @@ pub struct RunOptions {
     pub live: Option<std::net::SocketAddr>,
     /// No controller, no learning: the robot stands unless teleoperated.
     pub no_controller: bool,
-}
-
-/// What the loop keeps of a run while it goes.
-struct Tally {
-    ticks: u64,
-    sum_distance: f64,
-    max_distance: f64,
-    late: Lateness,
-    late_training: Lateness,
-    training_before: bool,
-    plot_rows: crate::store::plots::Series,
-    logged_events: usize,
-    last_phase: Phase,
-    /// Capture frames lost, as last warned about.
-    overruns: u64,
-    /// Live viewers connected at the last tick, and the most at once.
-    viewers: (usize, usize),
-    /// Ticks following once the leader drove, and those in formation.
-    following: (u64, u64),
-    /// A virtual leader's guard against a base that reports no odometry.
-    frozen: crate::daemon::sinks::FrozenOdometry,
 }
 
 /// The run's MCAP log (`run.mcap`) and, when asked for, the live view.
@@ -334,7 +198,6 @@ pub fn world_config(settings: &Settings) -> WorldConfig {
 }
 
 /// Rows the run's plots keep at most (the series thins itself beyond: `plots::Series`).
-const PLOT_ROWS_MAX: usize = 20_000;
 
 /// The run folder, created here and now, exclusively: `--out`'s (which must not exist), or
 /// a new one under `run.out_dir` — `-2`, `-3`, … appended when a run of the same seed
@@ -467,17 +330,6 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             path: e.path.display().to_string(),
         });
     }
-    let mut telemetry = RotatingLog::telemetry(
-        &dir,
-        crate::daemon::sinks::TELEMETRY_HEADER,
-        cfg.run.telemetry_file_max_bytes,
-        cfg.run.rotated_files_keep,
-    )?;
-    let mut memory_log = RotatingLog::memory(
-        &dir,
-        cfg.run.memory_file_max_bytes,
-        cfg.run.rotated_files_keep,
-    )?;
     let duration = opts.duration_s.unwrap_or_else(|| match world.leader() {
         Some(l) => cfg.world.leader_wait_s + l.course_time_s() + 10.0,
         None => f64::INFINITY,
@@ -512,8 +364,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64)
     };
-    let mut channels = open_channels(settings, opts, (&dir, origin_ns), &robot, &world)?;
-    let mut ros = Ros::start(settings, origin_ns)?;
+    let channels = open_channels(settings, opts, (&dir, origin_ns), &robot, &world)?;
+    let ros = Ros::start(settings, origin_ns)?;
     if let Some(source) = ros.teleop_source() {
         let limits = crate::daemon::runtime::TeleopLimits {
             timeout: cfg.ros2.cmd_vel_timeout,
@@ -535,25 +387,14 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             crate::errln!("live view: ws://{a}");
         }
     }
-    let events_path = dir.join("events.jsonl");
-    let mut events_file = std::io::BufWriter::new(crate::daemon::sinks::create_new(&events_path)?);
-    let mut tally = Tally {
-        ticks: 0,
-        sum_distance: 0.0,
-        max_distance: 0.0,
-        late: Lateness::new(),
-        late_training: Lateness::new(),
-        training_before: false,
-        plot_rows: crate::store::plots::Series::new(PLOT_ROWS_MAX),
-        logged_events: 0,
-        last_phase: rt.phase(),
-        overruns: 0,
-        viewers: (0, 0),
-        following: (0, 0),
-        frozen: Default::default(),
-    };
-    let criteria = crate::core::metrics::Criteria::default();
-    let start = tokio::time::Instant::now();
+    let mut recorder = Recorder::open(
+        settings,
+        &dir,
+        (channels, ros),
+        rt.phase(),
+        opts.json,
+        load.is_some(),
+    )?;
     let mut ticker = Ticker::new(cfg.run.tick).on_signal();
     if !opts.fast {
         ticker = ticker.precise();
@@ -564,98 +405,8 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     }
     let outcome = rt
         .drive(&mut ticker, |rt, rec| {
-            if tally.training_before || load.is_some() {
-                tally.late_training.add(rec.late_ms);
-            }
-            tally.late.add(rec.late_ms);
             notify.tick();
-            tally.ticks += 1;
-            // A teleop tick hears but remembers nothing: its latest sample is the last
-            // tick's, already written.
-            if rec.sense.is_some() && !rec.teleop {
-                if let Some(m) = rt.memory().latest() {
-                    memory_log.append(&serde_json::to_string(&m)?)?;
-                }
-            }
-            // The one frame of this tick: the poses, truth and figures below are its.
-            // On a teleop tick the controller did not drive: the record says who did.
-            let name = if rec.teleop {
-                "teleop".to_string()
-            } else {
-                rt.decided_by()
-            };
-            let frame = world.frame(rt, rec, &name);
-            let poses = frame.scene;
-            let k = crate::daemon::scene::metrics_tick(poses, rec);
-            if let Some(k) = &k {
-                let d = k.distance_m();
-                tally.sum_distance += d;
-                tally.max_distance = tally.max_distance.max(d);
-                tally.plot_rows.push(crate::store::plots::Row::from(k));
-                if rt.phase() == Phase::Following && rec.t > cfg.world.leader_wait_s {
-                    tally.following.0 += 1;
-                    tally.following.1 += u64::from(criteria.in_formation(k));
-                }
-            }
-            let robot = rt.client().status().robot;
-            if matches!(world, Scene::Virtual(..)) {
-                let motion = rec.speed_m_s > 0.02 || rec.action != Action::Straight;
-                if let Some(n) = tally.frozen.observe(robot.pose, robot.sips, motion) {
-                    anyhow::bail!(
-                        "the base reports no odometry: its SIPs' pose has not moved in {:.0} s \
-                         of motion commands, and a virtual leader is heard at the odometry; \
-                         check the wheels and encoders (`earshot probe`, `earshot drive`) or \
-                         use ears.source = \"sim\"",
-                        n as f64 * cfg.run.tick.as_secs_f64()
-                    );
-                }
-            }
-            telemetry.append(&crate::daemon::sinks::telemetry_row(
-                rec,
-                &frame,
-                k.as_ref(),
-                rt.training(),
-                rt.ear_losses().0,
-                &robot,
-            ))?;
-            channels.tick(&frame)?;
-            ros.publish(&frame);
-            channels.catch_up(rec.t, &rt.events, rt.trained())?;
-            let viewers = channels.live_clients();
-            if viewers != tally.viewers.0 {
-                tracing::info!("live view: {viewers} viewer(s) connected");
-            }
-            tally.viewers = (viewers, tally.viewers.1.max(viewers));
-            let (lost, gaps) = rt.ear_losses();
-            if lost > tally.overruns {
-                tracing::warn!(
-                    "t={:.1} s: the capture lost {} frames ({} so far, {gaps} gaps): the loop \
-                     fell behind the sound card; the meter restarted after the gap",
-                    rec.t,
-                    lost - tally.overruns,
-                    lost
-                );
-                tally.overruns = lost;
-            }
-            for e in &rt.events[tally.logged_events..] {
-                writeln!(events_file, "{}", serde_json::to_string(e)?)?;
-                tracing::info!("event: {}", serde_json::to_string(e)?);
-            }
-            if rt.events.len() > tally.logged_events {
-                events_file.flush()?;
-            }
-            tally.logged_events = rt.events.len();
-            if rt.phase() != tally.last_phase && !opts.json {
-                crate::errln!(
-                    "t {:6.1} s: {:?} → {:?} ({})",
-                    start.elapsed().as_secs_f64(),
-                    tally.last_phase,
-                    rt.phase(),
-                    rt.controller_name()
-                );
-                tally.last_phase = rt.phase();
-            }
-            tally.training_before = rt.training();
+            recorder.tick(rt, rec, &world)?;
             Ok(Flow::Go)
         })
         .await;
@@ -678,17 +429,10 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     rt.finish_training();
     let end_t = rt.now_s();
     rt.events.push(LifeEvent::Shutdown { t: end_t, reason });
-    for e in &rt.events[tally.logged_events..] {
-        writeln!(events_file, "{}", serde_json::to_string(e)?)?;
-    }
-    channels.catch_up(end_t, &rt.events, rt.trained())?;
-    let mcap = channels.mcap_path().map(|p| p.display().to_string());
-    let live = channels.live_addr().map(|a| format!("ws://{a}"));
-    let live_refused = channels.live_refused();
-    channels.finish()?;
-    events_file.flush()?;
-    events_file.get_ref().sync_all()?;
-    memory_log.finish()?;
+    let sim_s = recorder.elapsed_s();
+    let lost_m = recorder.criteria().lost_m;
+    let closed = recorder.close(&rt, end_t)?;
+    let tally = &closed.tally;
     let summary = Summary {
         ticks: tally.ticks,
         retrains: rt.trained().len(),
@@ -725,30 +469,31 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
         formation_following: (tally.following.0 > 0)
             .then(|| tally.following.1 as f64 / tally.following.0 as f64),
         following_ticks: tally.following.0,
-        lost: world.leader().map(|_| tally.max_distance > criteria.lost_m),
+        lost: world.leader().map(|_| tally.max_distance > lost_m),
         odometry_drift_m: world.truth().map(|t| {
             let o = rt.client().status().robot.pose;
             (t.x_m - o.x_m).hypot(t.y_m - o.y_m)
         }),
-        sim_s: start.elapsed().as_secs_f64(),
+        sim_s,
         wall_s: wall.elapsed().as_secs_f64(),
         max_rss_mb: max_rss_mb(),
         overruns: rt.ear_losses().0,
         run_dir: dir.display().to_string(),
-        mcap,
-        live,
+        mcap: closed.mcap.clone(),
+        live: closed.live.clone(),
         live_viewers_max: tally.viewers.1,
-        live_refused,
+        live_refused: closed.live_refused,
         teleop_ticks: rt.teleop_ticks,
         teleop_clamped: rt.teleop_clamped,
         teleop_refused: rt.teleop_refused,
         store_failed: rt.store_failures,
-        ros2: ros.summary(),
+        ros2: closed.ros.summary(),
     };
     for (i, c) in rt.trained().iter().enumerate() {
         c.save(&dir.join(format!("controller-{}.json", i + 1)))?;
     }
-    telemetry.finish()?;
+    let plot_rows = closed.tally.plot_rows.clone();
+    closed.telemetry.finish()?;
     let timeline = crate::store::plots::Timeline::from_events(&rt.events, end_t);
     let closed = rt.shutdown().await;
     if let Some(emu) = world.emulator() {
@@ -771,10 +516,10 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             .collect();
         crate::store::write_atomic(&dir.join("robot-commands.txt"), log.as_bytes())?;
     }
-    let plots = if tally.plot_rows.rows().is_empty() {
+    let plots = if plot_rows.rows().is_empty() {
         Vec::new()
     } else {
-        crate::store::plots::write_run_plots(&dir, tally.plot_rows.rows(), &timeline)?
+        crate::store::plots::write_run_plots(&dir, plot_rows.rows(), &timeline)?
     };
     crate::store::write_atomic(
         &dir.join("summary.json"),

@@ -6,6 +6,7 @@
 pub mod channels;
 pub mod event;
 pub mod live_gate;
+pub mod recorder;
 pub mod rig;
 #[cfg(feature = "ros2")]
 pub mod ros2;
