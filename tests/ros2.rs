@@ -189,8 +189,11 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
         times.windows(2).all(|w| w[1] > w[0]),
         "a tick remembered twice"
     );
-    let telemetry = std::fs::read_to_string(a.join("run/telemetry.csv")).unwrap();
-    let by_teleop = telemetry.lines().filter(|l| l.contains(",teleop,")).count();
+    let telemetry_text = std::fs::read_to_string(a.join("run/telemetry.csv")).unwrap();
+    let by_teleop = telemetry_text
+        .lines()
+        .filter(|l| l.contains(",teleop,"))
+        .count();
     assert_eq!(by_teleop as u64, ticks, "telemetry rows driven by teleop");
     assert!(
         s1["ros2"]["cmd_vel_received"].as_u64().unwrap() >= 25,

@@ -197,8 +197,6 @@ pub fn world_config(settings: &Settings) -> WorldConfig {
     w
 }
 
-/// Rows the run's plots keep at most (the series thins itself beyond: `plots::Series`).
-
 /// The run folder, created here and now, exclusively: `--out`'s (which must not exist), or
 /// a new one under `run.out_dir` — `-2`, `-3`, … appended when a run of the same seed
 /// started in the same second. A run never writes into another run's folder (a restart

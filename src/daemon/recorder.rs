@@ -16,7 +16,7 @@ use crate::daemon::runtime::{Runtime, TickRecord};
 use crate::daemon::scene::Scene;
 use crate::daemon::sinks::{Lateness, RotatingLog};
 
-/// Most rows the run's plots keep (evenly spread over the whole run).
+/// Rows the run's plots keep at most (the series thins itself beyond: `plots::Series`).
 pub const PLOT_ROWS_MAX: usize = 20_000;
 
 /// The ROS 2 side of a run, in the summary.
