@@ -201,12 +201,12 @@ fn a_cyclone_dds_peer_hears_odom_at_the_tick_rate_and_drives_the_robot_by_cmd_ve
     );
     assert_eq!(s1["ros2"]["namespace"], "/follower1");
     assert_eq!(s1["ros2"]["publish_errors"], 0);
-    // The state and the ears came through too.
-    assert!(r["state"]
-        .as_array()
-        .unwrap()
+    // The state and the ears came through too: no controller drove, teleop did for a while.
+    let states = r["state"].as_array().unwrap();
+    assert!(states
         .iter()
-        .all(|s| s["controller"] == "none"));
+        .all(|s| s["controller"] == "none" || s["controller"] == "teleop"));
+    assert!(states.iter().any(|s| s["controller"] == "teleop"));
     assert!(!r["state"].as_array().unwrap().is_empty());
     let ears = &r["ears"][0];
     assert_eq!(ears["labels"], "left,right");
