@@ -214,10 +214,10 @@ pub enum Cmd {
         /// GA restarts, keeping the one that validates best (3, as the runtime trains).
         #[arg(long, default_value_t = 3)]
         restarts: usize,
-        /// Train on at most N ticks of the memory (the daemon's own span, 2000 s at 10 Hz, by
-        /// default): a longer one is sampled as 10 stretches spread over it; 0: all of it.
-        #[arg(long, default_value_t = 20_000)]
-        max_ticks: usize,
+        /// Train on at most this many seconds of the memory (the daemon's own span, 2000 s,
+        /// by default): a longer one is sampled as 10 stretches spread over it; 0: all of it.
+        #[arg(long, default_value_t = 2000.0)]
+        max_s: f64,
         /// The cues the memory's ticks carry beside ML, MR, as the run's `[ears] cues`
         /// named them (comma-separated: subband, itd, onset), or `none` to train on ML, MR
         /// alone; required for a memory that carries cues.

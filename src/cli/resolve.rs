@@ -417,7 +417,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             rules,
             no_mirror,
             restarts,
-            max_ticks,
+            max_s,
             cues,
             out,
             json,
@@ -464,7 +464,7 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                 seed,
                 out,
                 json,
-                max_ticks,
+                max_s,
                 cfg,
             }
         }
@@ -988,5 +988,6 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
         seconds: f.seconds,
         json: f.json,
         plot: f.plot,
+        tick: cfg.run.tick,
     })
 }

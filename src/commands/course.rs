@@ -403,7 +403,7 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         Who::Classic => rt.with_controller(Box::new(crate::core::control::Classic {
             dead_zone: opts.classic_dead_zone,
         })),
-        Who::Explore => rt.with_controller(Box::new(Explorer::new(1.05, opts.seed))),
+        Who::Explore => rt.with_controller(Box::new(Explorer::new(1.05, opts.seed, cfg.run.tick))),
         Who::Oracle => rt.with_controller(Box::new(Oracle::new(
             world.clone(),
             cfg.run.max_forward_m_s,

@@ -49,8 +49,8 @@ pub struct TrainReport {
 pub struct TrainArgs<'a> {
     /// The memory file.
     pub memory: &'a Path,
-    /// Train on at most this many ticks (0: all), sampled by [`bounded_sample`].
-    pub max_ticks: usize,
+    /// Train on at most this many seconds of memory (0: all), sampled by [`bounded_sample`].
+    pub max_s: f64,
     /// Network kind.
     pub kind: NetKind,
     /// Seed.
@@ -84,6 +84,9 @@ pub fn bounded_sample(all: &[Sample], max: usize) -> Vec<Sample> {
         })
         .collect()
 }
+
+/// The tick of a memory too short to tell its own: the paper's 10 Hz.
+const DEFAULT_TICK: std::time::Duration = std::time::Duration::from_millis(100);
 
 /// `earshot train`.
 pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> {
@@ -125,11 +128,14 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
             args.memory.display()
         );
     }
-    let samples = bounded_sample(all, args.max_ticks);
+    // The memory's own tick: the seconds of every knob become its ticks.
+    let tick = crate::core::tick_of(all.iter().map(|s| s.t)).unwrap_or(DEFAULT_TICK);
+    let cfg = &cfg.clone().at_tick(tick);
+    let samples = bounded_sample(all, crate::core::ticks(args.max_s, tick));
     if samples.len() < all.len() && !args.json {
         crate::errln!(
             "memory: training on {} of its {} ticks, {} stretches of {} spread evenly over it \
-             (--max-ticks; 0 for all)",
+             (--max-s; 0 for all)",
             samples.len(),
             all.len(),
             STRETCHES,
@@ -206,6 +212,9 @@ pub fn run_train(args: TrainArgs<'_>, cfg: &TrainConfig) -> Result<TrainReport> 
     let train_ms = started.elapsed().as_secs_f64() * 1000.0;
     bar.finish_and_clear();
     c.created_unix_s = crate::store::unix_now();
+    // The library passes over a controller trained at another tick than its run's.
+    c.conditions
+        .insert("tick_ms".into(), tick.as_millis().to_string());
     let c = &c;
     c.save(args.out)?;
     let report = TrainReport {
@@ -280,7 +289,7 @@ pub struct InspectReport {
 /// sees the ears hold those levels over its whole history, and a network with cues sees
 /// each cue agree with the levels' balance.
 pub fn grid(c: &ControllerFile, n: usize) -> Vec<Cell> {
-    let mut net = Neural::new(c.network.clone(), c.kind, "inspect");
+    let mut net = Neural::of(c, "inspect");
     let n = n.max(2);
     let mut cells = Vec::with_capacity(n * n);
     for i in 0..n {

@@ -111,7 +111,7 @@ pub enum Resolved {
         /// JSON output.
         json: bool,
         /// Train on the latest this many ticks (0: all).
-        max_ticks: usize,
+        max_s: f64,
         /// Training settings.
         cfg: TrainConfig,
     },
@@ -309,12 +309,12 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             seed,
             out,
             json,
-            max_ticks,
+            max_s,
             cfg,
         } => learn::run_train(
             learn::TrainArgs {
                 memory: &memory,
-                max_ticks,
+                max_s,
                 kind,
                 seed,
                 out: &out,

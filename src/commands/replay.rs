@@ -115,18 +115,6 @@ fn own_file(name: &str) -> Option<String> {
     }
 }
 
-/// The loop's period as the record shows it: the most common spacing of its ticks, ms.
-fn tick_ms(ticks: &[RecordedTick]) -> Option<u64> {
-    let mut counts: BTreeMap<u64, usize> = BTreeMap::new();
-    for w in ticks.windows(2) {
-        let d = ((w[1].t - w[0].t) * 1000.0).round();
-        if d > 0.0 {
-            *counts.entry(d as u64).or_default() += 1;
-        }
-    }
-    counts.into_iter().max_by_key(|(_, n)| *n).map(|(d, _)| d)
-}
-
 /// Whether `c` reads what the record's ticks carry (the cues after ML, MR).
 fn check_fits(c: &ControllerFile, what: &str, rec: &Recording) -> Result<()> {
     let carried = rec.ticks.first().map_or(0, |t| t.sense.cues.len());
@@ -266,7 +254,8 @@ pub fn run_replay(args: &ReplayArgs) -> Result<()> {
             args.input.display()
         );
     }
-    let recorded_ms = tick_ms(&rec.ticks);
+    let recorded_ms =
+        crate::core::tick_of(rec.ticks.iter().map(|t| t.t)).map(|d| d.as_millis() as u64);
     let mut warnings = Vec::new();
     let mut fits = |c: &ControllerFile, what: &str| -> Result<()> {
         check_fits(c, what, &rec)?;
@@ -288,11 +277,7 @@ pub fn run_replay(args: &ReplayArgs) -> Result<()> {
         let c = ControllerFile::load(path)?;
         let what = path.display().to_string();
         fits(&c, &what)?;
-        let mut nets: Vec<Box<dyn Controller>> = vec![Box::new(Neural::new(
-            c.network.clone(),
-            c.kind,
-            what.clone(),
-        ))];
+        let mut nets: Vec<Box<dyn Controller>> = vec![Box::new(Neural::of(&c, what.clone()))];
         replay(&rec, &what, |_| Some(0), &mut nets)
     } else {
         let mut index: BTreeMap<String, usize> = BTreeMap::new();
@@ -300,11 +285,7 @@ pub fn run_replay(args: &ReplayArgs) -> Result<()> {
         for (file, c) in &rec.controllers {
             fits(c, file)?;
             index.insert(file.clone(), nets.len());
-            nets.push(Box::new(Neural::new(
-                c.network.clone(),
-                c.kind,
-                file.clone(),
-            )));
+            nets.push(Box::new(Neural::of(c, file.clone())));
         }
         // The library controller it started from, where the run's folder still finds it.
         if let Some(p) = &rec.started_from {
@@ -313,7 +294,7 @@ pub fn run_replay(args: &ReplayArgs) -> Result<()> {
                     let what = p.display().to_string();
                     fits(&c, &what)?;
                     index.insert(STORED.into(), nets.len());
-                    nets.push(Box::new(Neural::new(c.network.clone(), c.kind, what)));
+                    nets.push(Box::new(Neural::of(&c, what)));
                 }
                 Err(e) => warnings.push(format!(
                     "the run started from {}, which cannot be read here ({e}): its ticks \
@@ -502,10 +483,11 @@ mod tests {
 
     #[test]
     fn the_tick_is_the_records_most_common_spacing() {
-        let ticks: Vec<RecordedTick> = [0.0, 0.05, 0.10, 0.15, 0.4, 0.45]
-            .iter()
-            .map(|&t| tick(t, 0.5, 0.5, Action::Straight, "x"))
-            .collect();
-        assert_eq!(tick_ms(&ticks), Some(50));
+        let times = [0.0, 0.05, 0.10, 0.15, 0.4, 0.45];
+        assert_eq!(
+            crate::core::tick_of(times.into_iter()),
+            Some(std::time::Duration::from_millis(50))
+        );
+        assert_eq!(crate::core::tick_of([1.0].into_iter()), None);
     }
 }

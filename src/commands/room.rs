@@ -14,9 +14,6 @@ use earshot_ears::{power_db, BandConfig, Cue, Hearing, READINGS};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
-/// The control tick the cues are judged on, s.
-pub const TICK_S: f64 = 0.1;
-
 /// Nearest a robot or the leader may stand to a wall, m.
 pub const WALL_MARGIN_M: f64 = 0.25;
 
@@ -43,6 +40,8 @@ pub struct RoomOptions {
     pub plot: Option<PathBuf>,
     /// The leader's code the hearing listens for (the leader plays `code`).
     pub code: Option<u16>,
+    /// The control tick the cues are judged on (the config's `[run] tick_ms`).
+    pub tick: std::time::Duration,
 }
 
 /// The leader's position at `bearing_deg` and `distance_m` from the robot.
@@ -54,22 +53,24 @@ pub fn leader_at(robot: &Pose2, bearing_deg: f64, distance_m: f64) -> (f64, f64)
     )
 }
 
-/// Ticks heard before a bearing's count starts, 1 s: the hearing's longest integration
-/// (the code's [`earshot_ears::code::CODE_PERIODS`] periods, 256 ms) filled and the code
-/// found, as a running robot's long have been. The shares are the steady state's.
-pub const WARMUP_TICKS: usize = 10;
+/// Heard before a bearing's count starts, s: the hearing's longest integration (the
+/// code's [`earshot_ears::code::CODE_PERIODS`] periods, 256 ms) filled and the code found,
+/// as a running robot's long have been. The shares are the steady state's.
+pub const WARMUP_S: f64 = 1.0;
 
 /// The cues of `seconds` of the leader standing at `leader`, heard by the robot at
-/// `robot`, tick by tick (after [`WARMUP_TICKS`]).
+/// `robot`, tick by tick of `tick` (after [`WARMUP_S`]).
 pub fn hear(
     acoustics: &AcousticConfig,
     robot: Pose2,
     leader: (f64, f64),
     seconds: f64,
+    tick_len: std::time::Duration,
 ) -> Result<Vec<TickCues>> {
     let fs = acoustics.sample_rate_hz;
     let band = acoustics.signal.band_hz(acoustics.tone_hz);
-    let tick = (TICK_S * f64::from(fs)).round() as usize;
+    let tick = (tick_len.as_secs_f64() * f64::from(fs)).round() as usize;
+    let warmup = crate::core::ticks(WARMUP_S, tick_len);
     let mut cues = Hearing::new(BandConfig::for_band(fs, band), acoustics.ear_spacing_m)?;
     let code = match acoustics.signal {
         Signal::Code { code } => Some(code),
@@ -87,14 +88,14 @@ pub fn hear(
         y_m: leader.1,
         yaw_rad: 0.0,
     };
-    let ticks = (seconds / TICK_S).round().max(1.0) as usize;
+    let ticks = crate::core::ticks(seconds, tick_len).max(1);
     let mut pcm = Vec::with_capacity(2 * tick);
     let mut out = Vec::with_capacity(ticks);
-    for k in 0..WARMUP_TICKS + ticks {
+    for k in 0..warmup + ticks {
         pcm.clear();
         world.synthesize(lp, lp, robot, robot, tick, &mut pcm);
         let heard = cues.tick(&pcm);
-        if k >= WARMUP_TICKS {
+        if k >= warmup {
             out.push(heard);
         }
     }
@@ -247,7 +248,7 @@ pub fn room(opts: &RoomOptions) -> Result<()> {
     }
     for &b in &opts.bearings_deg {
         let leader = leader_at(&opts.robot, b, opts.distance_m);
-        let ticks = hear(&opts.acoustics, opts.robot, leader, opts.seconds)?;
+        let ticks = hear(&opts.acoustics, opts.robot, leader, opts.seconds, opts.tick)?;
         let row = summarize(opts, b, &ticks);
         if opts.json {
             crate::outln!("{}", serde_json::to_string(&row)?)?;
@@ -298,7 +299,7 @@ fn write_map(opts: &RoomOptions, path: &std::path::Path) -> Result<()> {
             if dx.hypot(dy) >= 0.5 {
                 let bearing =
                     earshot_base::state::wrap_pi(dy.atan2(dx) - opts.robot.yaw_rad).to_degrees();
-                let ticks = hear(&opts.acoustics, opts.robot, (x, y), MAP_SECONDS)?;
+                let ticks = hear(&opts.acoustics, opts.robot, (x, y), MAP_SECONDS, opts.tick)?;
                 // Within 5° of the nose or the tail there is no side to point to.
                 let sided = bearing.abs() > 5.0 && bearing.abs() < 175.0;
                 cells.push(crate::store::plots::MapCell {
@@ -449,7 +450,14 @@ mod tests {
         };
         let robot = Pose2::default();
         for b in [-60.0, -15.0, 30.0, 90.0] {
-            let ticks = hear(&acoustics, robot, leader_at(&robot, b, 2.0), 2.0).unwrap();
+            let ticks = hear(
+                &acoustics,
+                robot,
+                leader_at(&robot, b, 2.0),
+                2.0,
+                std::time::Duration::from_millis(100),
+            )
+            .unwrap();
             let opts = RoomOptions {
                 acoustics: acoustics.clone(),
                 room_name: "anechoic".into(),
@@ -461,6 +469,7 @@ mod tests {
                 json: true,
                 plot: None,
                 code: None,
+                tick: std::time::Duration::from_millis(100),
             };
             let row = summarize(&opts, b, &ticks);
             // Onset cues start with the first onset; the first tick may precede it.

@@ -244,12 +244,14 @@ impl Layout {
 pub enum NetKind {
     /// Current ML, MR only (§8.5): 2 inputs.
     Reactive,
-    /// The last 4 ticks (§8.6): 8 inputs, oldest first.
+    /// The last 4 readings (§8.6; [`crate::core::READING_S`] apart): 8 inputs, oldest
+    /// first.
     Memory,
 }
 
 impl NetKind {
-    /// Ticks of history the network reads.
+    /// Readings of history the network reads (a reading every
+    /// [`crate::core::reading_stride`] ticks).
     pub fn window(self) -> usize {
         match self {
             NetKind::Reactive => 1,
@@ -283,10 +285,11 @@ impl NetKind {
         }
     }
 
-    /// The network inputs for a history (oldest first), `out.len() / window` values a
-    /// tick (ML, MR, then as many cues as fit; a tick short of cues reads them balanced);
-    /// a short history repeats its oldest tick, as if the ears had held it.
-    pub fn inputs_from(self, history: &[Sense], out: &mut [f32]) {
+    /// The network inputs for a history (oldest first) read every `stride` ticks back from
+    /// the latest, `out.len() / window` values a reading (ML, MR, then as many cues as fit;
+    /// a tick short of cues reads them balanced); a short history repeats its oldest tick,
+    /// as if the ears had held it.
+    pub fn inputs_from(self, history: &[Sense], stride: usize, out: &mut [f32]) {
         let w = self.window();
         let width = out.len() / w;
         for k in 0..w {
@@ -297,7 +300,7 @@ impl NetKind {
             } else {
                 history[history
                     .len()
-                    .saturating_sub(1 + back)
+                    .saturating_sub(1 + back * stride.max(1))
                     .min(history.len() - 1)]
             };
             let tick = &mut out[width * k..width * (k + 1)];
@@ -337,7 +340,7 @@ mod tests {
         };
         let b = Sense::new(0.6, 0.1);
         let mut out = [0f32; 12];
-        NetKind::Memory.inputs_from(&[a, b], &mut out);
+        NetKind::Memory.inputs_from(&[a, b], 1, &mut out);
         assert_eq!(
             out,
             [0.2, 0.4, 0.75, 0.2, 0.4, 0.75, 0.2, 0.4, 0.75, 0.6, 0.1, 0.5]

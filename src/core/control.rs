@@ -102,20 +102,31 @@ pub struct Explorer {
     /// tick, as the paper's explorer does.
     pub hold_ticks: usize,
     holding: usize,
-    /// Blocked by a wall: the next pick is a turn, held [`WALL_TURN_TICKS`].
+    /// Blocked by a wall: the next pick is a turn, held [`WALL_TURN_S`].
     turn_away: bool,
+    /// [`WALL_TURN_S`] in ticks.
+    wall_turn_ticks: usize,
     /// Ticks left of a turn away from a wall, and which.
     wall_turn: (usize, Action),
     rng: ChaCha8Rng,
 }
 
-/// Ticks a blocked explorer holds its turn away from the wall (3 s at the paper's 30 °/s:
-/// 90°, enough to drive along the wall instead of into it).
-pub const WALL_TURN_TICKS: usize = 30;
+/// How long a blocked explorer holds its turn away from the wall, s (at the paper's
+/// 30 °/s: 90°, enough to drive along the wall instead of into it).
+pub const WALL_TURN_S: f64 = 3.0;
+
+/// The robust explorer holds a random pick for up to this long, s: with omni ears every
+/// bearing is "close" and each tick a fresh pick, so turns never lasted the horizon that
+/// judges them, and no turn was ever learned.
+pub const ROBUST_HOLD_S: f64 = 0.8;
+
+/// The robust explorer stands while the intensity is below what it was this long ago, s.
+pub const ROBUST_STAND_AFTER_FALLING_S: f64 = 0.5;
 
 impl Explorer {
-    /// The paper's explorer with factor `f`, seeded.
-    pub fn new(f: f64, seed: u64) -> Self {
+    /// The paper's explorer with factor `f`, seeded, in a loop ticking every `tick`: it
+    /// picks afresh every tick, as the paper's does.
+    pub fn new(f: f64, seed: u64, tick: std::time::Duration) -> Self {
         Self {
             f,
             pick_when_close: false,
@@ -124,21 +135,25 @@ impl Explorer {
             hold_ticks: 1,
             holding: 0,
             turn_away: false,
+            wall_turn_ticks: crate::core::ticks(WALL_TURN_S, tick).max(1),
             wall_turn: (0, Action::Straight),
             rng: ChaCha8Rng::seed_from_u64(seed),
         }
     }
 
-    /// The robust variant: see [`Explorer::pick_when_close`].
-    pub fn robust(f: f64, seed: u64) -> Self {
+    /// The robust variant (see [`Explorer::pick_when_close`]), its holds in seconds.
+    pub fn robust(f: f64, seed: u64, tick: std::time::Duration) -> Self {
         Self {
             pick_when_close: true,
-            stand_after_falling: 5,
-            // With omni ears every bearing is "close" and each tick a fresh pick: turns then
-            // never last the horizon that judges them, and no turn was ever learned.
-            hold_ticks: 8,
-            ..Self::new(f, seed)
+            stand_after_falling: crate::core::ticks(ROBUST_STAND_AFTER_FALLING_S, tick),
+            hold_ticks: crate::core::ticks(ROBUST_HOLD_S, tick).max(1),
+            ..Self::new(f, seed, tick)
         }
+    }
+
+    /// Ticks a blocked explorer holds its turn away from the wall.
+    pub fn wall_turn_ticks(&self) -> usize {
+        self.wall_turn_ticks
     }
 }
 
@@ -146,7 +161,7 @@ impl Controller for Explorer {
     fn decide(&mut self, history: &[Sense], previous: Action) -> Action {
         if std::mem::take(&mut self.turn_away) {
             let side = [Action::Left, Action::Right][self.rng.gen_range(0..2)];
-            self.wall_turn = (WALL_TURN_TICKS, side);
+            self.wall_turn = (self.wall_turn_ticks, side);
         }
         if self.wall_turn.0 > 0 {
             self.wall_turn.0 -= 1;
@@ -221,24 +236,41 @@ pub struct Neural {
     pub kind: NetKind,
     /// A name (controller id) for telemetry.
     pub id: String,
+    /// Ticks between the readings it reads (its training's `reading_stride`).
+    pub stride: usize,
     buf: Vec<f32>,
 }
 
 impl Neural {
-    /// Wraps a network.
+    /// Wraps a network that reads every tick (trained at 100 ms).
     pub fn new(net: Ffnn, kind: NetKind, id: impl Into<String>) -> Self {
         Self {
             buf: vec![0.0; net.inputs],
             net,
             kind,
             id: id.into(),
+            stride: 1,
         }
+    }
+
+    /// A trained controller's network, reading the history as it was trained to.
+    pub fn of(c: &crate::core::learn::train::ControllerFile, id: impl Into<String>) -> Self {
+        Self {
+            stride: c.options.reading_stride.max(1),
+            ..Self::new(c.network.clone(), c.kind, id)
+        }
+    }
+
+    /// The same network reading every `stride` ticks.
+    pub fn reading_every(mut self, stride: usize) -> Self {
+        self.stride = stride.max(1);
+        self
     }
 }
 
 impl Controller for Neural {
     fn decide(&mut self, history: &[Sense], _previous: Action) -> Action {
-        self.kind.inputs_from(history, &mut self.buf);
+        self.kind.inputs_from(history, self.stride, &mut self.buf);
         self.net.decide(&self.buf)
     }
 
@@ -247,7 +279,7 @@ impl Controller for Neural {
     }
 
     fn history_len(&self) -> usize {
-        self.kind.window()
+        (self.kind.window() - 1) * self.stride + 1
     }
 }
 
@@ -279,13 +311,15 @@ impl SpeedGovernor {
 mod tests {
     use super::*;
 
+    const TICK: std::time::Duration = std::time::Duration::from_millis(100);
+
     fn s(left: f64, right: f64) -> Sense {
         Sense::new(left, right)
     }
 
     #[test]
     fn explorer_rule_8_1_at_its_f_boundary() {
-        let mut e = Explorer::new(1.05, 1);
+        let mut e = Explorer::new(1.05, 1, TICK);
         // Both rise; Little·f = 0.50·1.05 = 0.525 ≥ Big 0.525: straight.
         assert_eq!(
             e.decide(&[s(0.4, 0.4), s(0.525, 0.5)], Action::Left),
@@ -300,7 +334,7 @@ mod tests {
 
     #[test]
     fn explorer_rule_8_2_keeps_the_action_while_either_ear_rises() {
-        let mut e = Explorer::new(1.05, 1);
+        let mut e = Explorer::new(1.05, 1, TICK);
         assert_eq!(
             e.decide(&[s(0.5, 0.5), s(0.6, 0.4)], Action::Right),
             Action::Right
@@ -316,9 +350,9 @@ mod tests {
         // Close ears (0.80/0.79 < f = 1.05), the left rising: the paper keeps turning right
         // by (8.2); the robust one picks at random instead, and holds each pick a while.
         let h = [s(0.78, 0.79), s(0.80, 0.79)];
-        let mut paper = Explorer::new(1.05, 5);
+        let mut paper = Explorer::new(1.05, 5, TICK);
         assert!((0..50).all(|_| paper.decide(&h, Action::Right) == Action::Right));
-        let mut robust = Explorer::robust(1.05, 5);
+        let mut robust = Explorer::robust(1.05, 5, TICK);
         let mut prev = Action::Right;
         let mut picks = Vec::new();
         for _ in 0..300 {
@@ -347,7 +381,7 @@ mod tests {
     #[test]
     fn explorer_otherwise_picks_at_random_and_is_seeded() {
         let run = |seed| {
-            let mut e = Explorer::new(1.05, seed);
+            let mut e = Explorer::new(1.05, seed, TICK);
             (0..300)
                 .map(|_| e.decide(&[s(0.5, 0.5), s(0.4, 0.4)], Action::Straight))
                 .collect::<Vec<_>>()
@@ -388,10 +422,10 @@ mod tests {
     #[test]
     fn memory_inputs_are_oldest_first_and_padded() {
         let mut buf = [0f32; 8];
-        NetKind::Memory.inputs_from(&[s(0.1, 0.2), s(0.3, 0.4)], &mut buf);
+        NetKind::Memory.inputs_from(&[s(0.1, 0.2), s(0.3, 0.4)], 1, &mut buf);
         assert_eq!(buf, [0.1, 0.2, 0.1, 0.2, 0.1, 0.2, 0.3, 0.4]);
         let mut buf = [0f32; 2];
-        NetKind::Reactive.inputs_from(&[s(0.1, 0.2), s(0.3, 0.4)], &mut buf);
+        NetKind::Reactive.inputs_from(&[s(0.1, 0.2), s(0.3, 0.4)], 1, &mut buf);
         assert_eq!(buf, [0.3, 0.4]);
     }
 }

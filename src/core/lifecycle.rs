@@ -76,11 +76,11 @@ impl LearningConfig {
         self
     }
 
-    /// The explorer its rules ask for.
-    pub fn explorer(&self, seed: u64) -> Explorer {
+    /// The explorer its rules ask for, in a loop ticking every `tick`.
+    pub fn explorer(&self, seed: u64, tick: Duration) -> Explorer {
         match self.explore_rules {
-            Rules::Paper => Explorer::new(self.explore_f, seed),
-            Rules::Robust => Explorer::robust(self.explore_f, seed),
+            Rules::Paper => Explorer::new(self.explore_f, seed, tick),
+            Rules::Robust => Explorer::robust(self.explore_f, seed, tick),
         }
     }
 }
@@ -413,6 +413,8 @@ pub struct Swap {
 /// The lifecycle's state.
 pub struct Lifecycle {
     cfg: LearningConfig,
+    /// The loop's tick.
+    tick: Duration,
     explore_min_ticks: usize,
     recent_ticks: usize,
     retrain_explore_ticks: usize,
@@ -434,7 +436,9 @@ impl Lifecycle {
     /// stored one (following at once), else the explorer.
     pub fn new(mut cfg: LearningConfig, tick: Duration) -> (Self, Box<dyn Controller>) {
         let t = |s: f64| crate::core::ticks(s, tick);
+        cfg.train = cfg.train.at_tick(tick);
         let mut me = Self {
+            tick,
             explore_min_ticks: t(cfg.explore_s),
             recent_ticks: t(cfg.recent_s),
             retrain_explore_ticks: t(cfg.retrain_explore_s),
@@ -452,14 +456,10 @@ impl Lifecycle {
             cfg.train.options.ear_span = cfg.train.options.ear_span.or(c.options.ear_span);
             me.current_net = Some(c.network.clone());
             me.phase = Phase::Following;
-            Box::new(Neural::new(
-                c.network.clone(),
-                cfg.kind,
-                format!("{}-stored", cfg.kind.name()),
-            ))
+            Box::new(Neural::of(c, format!("{}-stored", cfg.kind.name())))
         } else {
             me.explore_ticks = me.explore_min_ticks;
-            Box::new(cfg.explorer(cfg.seed))
+            Box::new(cfg.explorer(cfg.seed, tick))
         };
         me.cfg = cfg;
         (me, controller)
@@ -555,11 +555,14 @@ impl Lifecycle {
     fn follow_with(&mut self, net: Ffnn) -> Box<dyn Controller> {
         self.phase = Phase::Following;
         self.ticks_in_phase = 0;
-        Box::new(Neural::new(
-            net,
-            self.cfg.kind,
-            format!("{}-{}", self.cfg.kind.name(), self.trained.len()),
-        ))
+        Box::new(
+            Neural::new(
+                net,
+                self.cfg.kind,
+                format!("{}-{}", self.cfg.kind.name(), self.trained.len()),
+            )
+            .reading_every(self.cfg.train.options.reading_stride),
+        )
     }
 
     /// A finished job, at the tick boundary `t`: what changes.
@@ -614,7 +617,7 @@ impl Lifecycle {
                     // The recent memory lacks an action: explore briefly, then try again.
                     swap.controller = Some(Box::new(
                         self.cfg
-                            .explorer(self.cfg.seed.wrapping_add(log.len() as u64)),
+                            .explorer(self.cfg.seed.wrapping_add(log.len() as u64), self.tick),
                     ));
                     self.phase = Phase::Exploring;
                     self.ticks_in_phase = 0;

@@ -222,7 +222,7 @@ impl Recorder {
                 overruns: 0,
                 viewers: (0, 0),
                 following: (0, 0),
-                frozen: Default::default(),
+                frozen: crate::daemon::sinks::FrozenOdometry::new(cfg.run.tick),
             },
             criteria: crate::core::metrics::Criteria::default(),
             leader_wait_s: cfg.world.leader_wait_s,

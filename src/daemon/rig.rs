@@ -172,7 +172,7 @@ pub fn loop_parts(
             ears_stale: cfg.ears.stale,
             memory_ticks: crate::core::ticks(MEMORY_S, r.tick),
             link_hold: Duration::from_secs(2),
-            ear_watch: EarWatchConfig::from_db(r.ear_step_db, settings.span_db),
+            ear_watch: EarWatchConfig::from_db(r.ear_step_db, settings.span_db, r.tick),
             hearing: HearingConfig::from_db(
                 band.0,
                 r.inaudible_below_band_db,

@@ -333,25 +333,41 @@ pub fn telemetry_row(
     )
 }
 
-/// Ticks of motion commands with the odometry frozen after which a virtual leader's run
+/// Seconds of motion commands with the odometry frozen after which a virtual leader's run
 /// stops: the base reports no odometry, and the world would hear the follower stand still.
-pub const FROZEN_ODOMETRY_TICKS: u64 = 50;
+pub const FROZEN_ODOMETRY_S: f64 = 5.0;
 
 /// A virtual leader is heard at the base's odometry: a base whose SIPs' pose never moves
 /// while it is told to would leave the robot deaf to its own motion. The guard counts the
 /// ticks of motion commands since the first odometry seen while the pose stays on it;
 /// once the pose moves, it never trips.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct FrozenOdometry {
     first: Option<earshot_base::Pose2>,
     ticks: u64,
+    limit: u64,
     moved: bool,
 }
 
 impl FrozenOdometry {
+    /// The guard of a loop ticking every `tick`: it trips after [`FROZEN_ODOMETRY_S`].
+    pub fn new(tick: std::time::Duration) -> Self {
+        Self {
+            first: None,
+            ticks: 0,
+            limit: crate::core::ticks(FROZEN_ODOMETRY_S, tick).max(1) as u64,
+            moved: false,
+        }
+    }
+
+    /// Ticks of motion with the pose frozen that trip it.
+    pub fn limit_ticks(&self) -> u64 {
+        self.limit
+    }
+
     /// One tick: the base's pose and SIP count, and whether the tick commanded motion.
-    /// Returns the ticks of motion with the pose frozen once they reach
-    /// [`FROZEN_ODOMETRY_TICKS`] (the run must stop), else `None`.
+    /// Returns the ticks of motion with the pose frozen once they reach its limit (the run
+    /// must stop), else `None`.
     pub fn observe(&mut self, pose: earshot_base::Pose2, sips: u64, motion: bool) -> Option<u64> {
         if self.moved || sips == 0 {
             return None;
@@ -364,7 +380,7 @@ impl FrozenOdometry {
         if motion {
             self.ticks += 1;
         }
-        (self.ticks >= FROZEN_ODOMETRY_TICKS).then_some(self.ticks)
+        (self.ticks >= self.limit).then_some(self.ticks)
     }
 }
 
@@ -382,19 +398,21 @@ mod frozen_tests {
 
     #[test]
     fn frozen_odometry_trips_after_its_ticks_of_motion_and_never_once_it_moved() {
-        let mut g = FrozenOdometry::default();
+        let tick = std::time::Duration::from_millis(100);
+        let mut g = FrozenOdometry::new(tick);
+        assert_eq!(g.limit_ticks(), 50);
         // No SIP yet: nothing to judge.
         assert_eq!(g.observe(at(0.0), 0, true), None);
         // Standing still while told to stand is no fault.
         for _ in 0..1000 {
             assert_eq!(g.observe(at(0.0), 5, false), None);
         }
-        for _ in 0..FROZEN_ODOMETRY_TICKS - 1 {
+        for _ in 0..49 {
             assert_eq!(g.observe(at(0.0), 5, true), None);
         }
-        assert_eq!(g.observe(at(0.0), 5, true), Some(FROZEN_ODOMETRY_TICKS));
+        assert_eq!(g.observe(at(0.0), 5, true), Some(50));
         // Once the pose has moved, it never trips, even if it freezes after.
-        let mut g = FrozenOdometry::default();
+        let mut g = FrozenOdometry::new(tick);
         g.observe(at(0.0), 1, true);
         g.observe(at(0.01), 2, true);
         for _ in 0..1000 {

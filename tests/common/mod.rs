@@ -33,7 +33,7 @@ fn ear(range: f64, off_axis: f64) -> f64 {
 pub fn explore(ticks: usize, noise_db: f64, seed: u64) -> Vec<Tick> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, noise_db / 60.0).unwrap();
-    let mut explorer = Explorer::new(1.05, seed);
+    let mut explorer = Explorer::new(1.05, seed, std::time::Duration::from_millis(100));
     let governor = SpeedGovernor {
         max_speed_m_s: 0.3,
         far: ear(2.5, 0.0),

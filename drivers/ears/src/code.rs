@@ -46,9 +46,10 @@ pub const TRACK_OVER_FLOOR_DB: f64 = 8.0;
 /// tick at a metre a second between the robots.
 pub const TRACK_WINDOW_S: f64 = 0.000_5;
 
-/// Ticks in a row without the code before the track is dropped (and only the whole-period
-/// search at [`ARRIVAL_OVER_FLOOR_DB`] can find it again).
-pub const TRACK_MISSES: u32 = 10;
+/// How long without the code before the track is dropped, s (and only the whole-period
+/// search at [`ARRIVAL_OVER_FLOOR_DB`] can find it again): counted in the samples fed, so
+/// it means the same at any tick.
+pub const TRACK_LOST_S: f64 = 1.0;
 
 /// Periods the matched filter integrates over: the last ones heard, summed sample by sample
 /// before the correlation (the code is periodic, so this is the matched filter over all of
@@ -239,8 +240,8 @@ pub struct CodeListener {
     /// Samples fed since the start (or a restart).
     fed: u64,
     /// Where the direct arrival was last heard: its phase in the code's period relative to
-    /// the stream (sample index mod the period), and the ticks missed since.
-    track: Option<(usize, u32)>,
+    /// the stream (sample index mod the period), and the samples fed when it was.
+    track: Option<(usize, u64)>,
 }
 
 impl CodeListener {
@@ -478,10 +479,10 @@ impl CodeListener {
         // stands out where the leader just was.
         let searched = top > median * over;
         if !searched && tracked.is_none() {
-            self.track = match self.track {
-                Some((phase, missed)) if missed + 1 < TRACK_MISSES => Some((phase, missed + 1)),
-                _ => None,
-            };
+            let lost = (TRACK_LOST_S * f64::from(CODE_RATE_HZ)).round() as u64;
+            self.track = self
+                .track
+                .filter(|&(_, heard_at)| self.fed.saturating_sub(heard_at) < lost);
             return None;
         }
         // The whole period's strongest when it stands clear; else the tracked arrival's.
@@ -544,7 +545,7 @@ impl CodeListener {
         let median = f64::from(median);
         let fs = f64::from(CODE_RATE_HZ);
         let back = (strongest + n - direct) % n;
-        self.track = Some(((direct + origin) % n, 0));
+        self.track = Some(((direct + origin) % n, self.fed));
         Some(CodeHeard {
             left_db: power_db(amp_l * amp_l),
             right_db: power_db(amp_r * amp_r),
@@ -676,7 +677,7 @@ mod tests {
     /// Tracking: a code found once is kept where the whole-period search at 12 dB would
     /// lose it (noise 19 dB over it in its band), the time difference still its own; noise
     /// alone never starts a track, and once the code stops the track is dropped after
-    /// [`TRACK_MISSES`] ticks and noise is not heard as it over 300 ticks.
+    /// [`TRACK_LOST_S`] and noise is not heard as it over 300 ticks.
     #[test]
     fn a_found_code_is_tracked_through_noise_that_hides_it_from_the_search() {
         let me = code_period(4);

@@ -24,17 +24,27 @@ pub struct EarWatchConfig {
     pub min_step: f64,
     /// The other ear may move at most this much meanwhile.
     pub max_other: f64,
-    /// Ticks the new level must hold before the correction is made.
+    /// Ticks the new level must hold before the correction is made ([`CONFIRM_S`]).
     pub confirm_ticks: usize,
+    /// Ticks one stream's confirmed step waits for the other's, with a witness
+    /// ([`AGREE_S`]).
+    pub agree_ticks: u32,
     /// Only while the ears were within this of balance before the step (the leader ahead,
     /// far from the cardioid nulls where one ear alone can swing steeply).
     pub max_imbalance: f64,
 }
 
+/// How long a step's new level must hold before it is corrected, s.
+pub const CONFIRM_S: f64 = 0.3;
+
+/// How long one stream's confirmed step waits for the other's (with a witness), s.
+pub const AGREE_S: f64 = 0.2;
+
 impl EarWatchConfig {
-    /// From a step in dB on a scale whose 1.0 spans `span_db`: the other ear may move a
-    /// quarter of that, three ticks confirm it, the leader must be within 0.1 of balance.
-    pub fn from_db(min_step_db: f64, span_db: f64) -> Self {
+    /// From a step in dB on a scale whose 1.0 spans `span_db`, in a loop ticking every
+    /// `tick`: the other ear may move a quarter of that, [`CONFIRM_S`] confirm it, the
+    /// leader must be within 0.1 of balance.
+    pub fn from_db(min_step_db: f64, span_db: f64, tick: std::time::Duration) -> Self {
         let step = if span_db > 0.0 {
             min_step_db / span_db
         } else {
@@ -43,7 +53,8 @@ impl EarWatchConfig {
         Self {
             min_step: step,
             max_other: step / 4.0,
-            confirm_ticks: 3,
+            confirm_ticks: crate::core::ticks(CONFIRM_S, tick).max(1),
+            agree_ticks: crate::core::ticks(AGREE_S, tick) as u32,
             max_imbalance: 0.1,
         }
     }
@@ -127,9 +138,6 @@ impl Detector {
         None
     }
 }
-
-/// Ticks one stream's confirmed step waits for the other's (with a witness).
-const AGREE_TICKS: u32 = 2;
 
 /// How far the two streams' steps may differ, as a share of the larger: each view hears the
 /// step through its own noise (measured at one fault: −7.3 dB in the direct sound, −4.6 dB
@@ -249,7 +257,7 @@ impl EarWatch {
         (self.corrected(raw), found)
     }
 
-    /// The levels' step when the witness confirmed the same one within [`AGREE_TICKS`].
+    /// The levels' step when the witness confirmed the same one within its agree ticks.
     fn agreed(
         &mut self,
         mine: Option<(bool, f64)>,
@@ -258,7 +266,8 @@ impl EarWatch {
         let same = |a: (bool, f64), b: (bool, f64)| {
             a.0 == b.0 && (a.1 - b.1).abs() <= AGREE_SHARE * a.1.abs().max(b.1.abs())
         };
-        let waiting = self.pending.take().filter(|p| p.3 <= AGREE_TICKS);
+        let agree = self.cfg.agree_ticks;
+        let waiting = self.pending.take().filter(|p| p.3 <= agree);
         let matched = match (mine, theirs, waiting) {
             (Some(a), Some(b), _) if same(a, b) => Some(a),
             (Some(a), None, Some((true, l, s, _))) if same(a, (l, s)) => Some(a),
@@ -286,7 +295,7 @@ mod tests {
     }
 
     fn cfg() -> EarWatchConfig {
-        EarWatchConfig::from_db(3.0, 60.0)
+        EarWatchConfig::from_db(3.0, 60.0, std::time::Duration::from_millis(100))
     }
 
     #[test]
@@ -395,7 +404,11 @@ mod tests {
             assert_eq!(w.observe(s(0.2, 0.8), None).1, None);
         }
         assert_eq!(w.correction(), (0.0, 0.0));
-        let mut off = EarWatch::new(EarWatchConfig::from_db(0.0, 60.0));
+        let mut off = EarWatch::new(EarWatchConfig::from_db(
+            0.0,
+            60.0,
+            std::time::Duration::from_millis(100),
+        ));
         for x in [
             s(0.7, 0.7),
             s(0.7, 0.7),

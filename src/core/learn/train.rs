@@ -27,9 +27,22 @@ pub struct TrainConfig {
     pub validation_share: f64,
     /// Fewest positive examples of each action the set must hold (assumption 3).
     pub min_per_action: usize,
-    /// Fewest ticks of memory to learn from: fewer hold a moment, not a strategy (a wrong
-    /// controller's first 10 s trained a network that fit them and drove off).
+    /// Fewest ticks of memory to learn from ([`MIN_MEMORY_S`] at the loop's tick).
     pub min_ticks: usize,
+}
+
+/// Least memory to learn from, s: less holds a moment, not a strategy (a wrong controller's
+/// first 10 s trained a network that fit them and drove off).
+pub const MIN_MEMORY_S: f64 = 30.0;
+
+impl TrainConfig {
+    /// The settings for a memory recorded at `tick`: its least memory in ticks, and the
+    /// stride of the readings its rules judge and its network reads.
+    pub fn at_tick(mut self, tick: std::time::Duration) -> Self {
+        self.min_ticks = crate::core::ticks(MIN_MEMORY_S, tick).max(1);
+        self.options.reading_stride = crate::core::reading_stride(tick);
+        self
+    }
 }
 
 impl Default for TrainConfig {
@@ -44,6 +57,7 @@ impl Default for TrainConfig {
             // (8.1)); with 10 required, one of three seeds of tests/follow_sim.rs was still
             // exploring when the leader left, with 4 all three trained in time and followed.
             min_per_action: 4,
+            // MIN_MEMORY_S at 100 ms; `at_tick` converts for another.
             min_ticks: 300,
         }
     }
@@ -124,12 +138,31 @@ pub enum TrainError {
     Config(String),
 }
 
-/// The training set for `kind`.
+/// The training set for `kind`. At a stride of readings above 1 (a tick under 100 ms)
+/// each phase of the stride is a memory of readings [`crate::core::READING_S`] apart,
+/// judged as one; their sets are joined.
 pub fn training_set(memory: &[Sample], kind: NetKind, opts: &TrainOptions) -> TrainingSet {
-    match kind {
-        NetKind::Reactive => reactive(memory, opts),
-        NetKind::Memory => principal_parts(memory, opts),
+    let of = |m: &[Sample]| match kind {
+        NetKind::Reactive => reactive(m, opts),
+        NetKind::Memory => principal_parts(m, opts),
+    };
+    let stride = opts.reading_stride.max(1);
+    if stride == 1 {
+        return of(memory);
     }
+    let mut all: Option<TrainingSet> = None;
+    for phase in 0..stride {
+        let readings: Vec<Sample> = memory.iter().skip(phase).step_by(stride).copied().collect();
+        let set = of(&readings);
+        match &mut all {
+            None => all = Some(set),
+            Some(a) => {
+                a.stats.add(&set.stats);
+                a.examples.extend(set.examples);
+            }
+        }
+    }
+    all.unwrap_or_else(|| of(&[]))
 }
 
 /// Trains a controller of `kind` from `memory`. `seed_net` (the current best) seeds the

@@ -119,6 +119,16 @@ pub struct TrainOptions {
     /// to the energy and the balance; the cues are what the network is shown.
     #[serde(default)]
     pub cues: Vec<Cue>,
+    /// Ticks between the readings the rules judge and a memory-based network reads
+    /// ([`crate::core::reading_stride`] of the loop's tick: 1 at 100 ms, 2 at 50 ms). The
+    /// horizons above count readings, [`crate::core::READING_S`] apart, so they mean the
+    /// same seconds at any tick.
+    #[serde(default = "one")]
+    pub reading_stride: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl TrainOptions {
@@ -142,6 +152,7 @@ impl TrainOptions {
             ear_span: None,
             reversed_approaches: false,
             cues: Vec::new(),
+            reading_stride: 1,
         }
     }
 
@@ -182,6 +193,7 @@ impl TrainOptions {
             ear_span: None,
             reversed_approaches: true,
             cues: Vec::new(),
+            reading_stride: 1,
         }
     }
 }
@@ -199,6 +211,34 @@ impl TrainOptions {
 impl Default for TrainOptions {
     fn default() -> Self {
         Self::robust()
+    }
+}
+
+impl Stats {
+    /// Adds another set's counts (the sets of a memory's reading phases, joined).
+    pub fn add(&mut self, o: &Stats) {
+        self.ticks += o.ticks;
+        self.examples += o.examples;
+        for a in 0..3 {
+            self.positives[a] += o.positives[a];
+            self.negatives[a] += o.negatives[a];
+        }
+        self.mirrored += o.mirrored;
+        self.shifted += o.shifted;
+        self.filtered_out += o.filtered_out;
+        self.ambiguous += o.ambiguous;
+        self.categories = match (self.categories, o.categories) {
+            (Some(a), Some(b)) => Some(Categories {
+                rising: a.rising + b.rising,
+                stable: a.stable + b.stable,
+                dropping_labelled: a.dropping_labelled + b.dropping_labelled,
+                dropping_discarded: a.dropping_discarded + b.dropping_discarded,
+                fluctuating: a.fluctuating + b.fluctuating,
+                windowed: a.windowed + b.windowed,
+                reversed: a.reversed + b.reversed,
+            }),
+            (a, b) => a.or(b),
+        };
     }
 }
 
