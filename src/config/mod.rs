@@ -1,7 +1,9 @@
 //! Configuration, in three steps: the file as written ([`raw`]), validated per table and
 //! across tables ([`validate`]), and the run's [`Settings`] derived from it once (the
-//! calibration applied, the band and scale actually heard, the loop's parts).
+//! calibration applied, the band and scale actually heard, the loop's parts). Every key's
+//! range, unit, default and doc is defined once, in [`keys`].
 
+pub mod keys;
 pub mod raw;
 pub mod settings;
 pub mod sources;
