@@ -98,6 +98,84 @@ pub struct Summary {
 pub use crate::daemon::recorder::Ros2Summary;
 use crate::daemon::recorder::{Recorder, Ros};
 
+/// What the summary needs beyond the runtime, the scene and the closed record.
+struct Figures {
+    fast: bool,
+    lost_m: f64,
+    sim_s: f64,
+    wall_s: f64,
+    started_from: Option<String>,
+    run_dir: String,
+}
+
+impl Summary {
+    /// The run's summary from its runtime, its scene and its closed record.
+    fn of(
+        rt: &crate::daemon::runtime::Runtime,
+        world: &Scene,
+        closed: &crate::daemon::recorder::Closed,
+        f: Figures,
+    ) -> Summary {
+        let tally = &closed.tally;
+        Summary {
+            ticks: tally.ticks,
+            retrains: rt.trained().len(),
+            controller: rt.controller_name(),
+            state: format!("{:?}", rt.phase()).to_lowercase(),
+            tick_jitter_p99_ms: if f.fast {
+                0.0
+            } else {
+                tally.late.p99().unwrap_or(0.0)
+            },
+            tick_jitter_p99_training_ms: if f.fast {
+                None
+            } else {
+                tally.late_training.p99()
+            },
+            max_train_ms: rt
+                .events
+                .iter()
+                .filter_map(|e| match e {
+                    LifeEvent::Trained { train_ms, .. } => Some(*train_ms),
+                    _ => None,
+                })
+                .fold(0.0, f64::max),
+            stale_stops: rt.stale_stops,
+            link_stops: rt.link_stops,
+            inaudible_stops: rt.inaudible_stops,
+            alarms: rt.alarms(),
+            started_from: f.started_from,
+            laps: world.leader().map(|l| l.laps_completed()),
+            mean_distance_m: world
+                .leader()
+                .map(|_| tally.sum_distance / tally.ticks.max(1) as f64),
+            max_distance_m: world.leader().map(|_| tally.max_distance),
+            formation_following: (tally.following.0 > 0)
+                .then(|| tally.following.1 as f64 / tally.following.0 as f64),
+            following_ticks: tally.following.0,
+            lost: world.leader().map(|_| tally.max_distance > f.lost_m),
+            odometry_drift_m: world.truth().map(|t| {
+                let o = rt.client().status().robot.pose;
+                (t.x_m - o.x_m).hypot(t.y_m - o.y_m)
+            }),
+            sim_s: f.sim_s,
+            wall_s: f.wall_s,
+            max_rss_mb: max_rss_mb(),
+            overruns: rt.ear_losses().0,
+            run_dir: f.run_dir,
+            mcap: closed.mcap.clone(),
+            live: closed.live.clone(),
+            live_viewers_max: tally.viewers.1,
+            live_refused: closed.live_refused,
+            teleop_ticks: rt.teleop_ticks,
+            teleop_clamped: rt.teleop_clamped,
+            teleop_refused: rt.teleop_refused,
+            store_failed: rt.store_failures,
+            ros2: closed.ros.summary(),
+        }
+    }
+}
+
 /// What `earshot run` was asked for on the command line.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
@@ -273,34 +351,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     } else {
         Clock::Real
     };
-    let base_key = || match &cfg.base.port {
-        BasePort::Emulator(k) => k.clone(),
-        BasePort::Link(_) => cfg.base.profile.clone().unwrap_or_else(|| "robot".into()),
-    };
-    let (world, runtime, _pty, robot_default) = match cfg.ears.source {
-        EarsSource::Sim => {
-            let s = rig::sim(settings, world_config(settings), cfg.world.seed, clock).await?;
-            (
-                Scene::Sim(s.world),
-                s.runtime,
-                s.pty,
-                "sim-p3dx".to_string(),
-            )
-        }
-        EarsSource::Virtual => {
-            let v = rig::virtual_leader(settings, world_config(settings), clock).await?;
-            (
-                Scene::Virtual(v.world, v.emulator),
-                v.runtime,
-                v.pty,
-                base_key(),
-            )
-        }
-        EarsSource::Cpal(_) => {
-            let (rt, pty) = rig::hardware(settings).await?;
-            (Scene::Robot, rt, pty, base_key())
-        }
-    };
+    let (world, runtime, _pty, robot_default) = open_rig(settings, clock).await?;
     let robot = cfg.learning.robot.clone().unwrap_or(robot_default);
     let library = Library::new(&cfg.learning.library, &robot);
     let kind = cfg.learning.kind;
@@ -365,19 +416,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let channels = open_channels(settings, opts, (&dir, origin_ns), &robot, &world)?;
     let ros = Ros::start(settings, origin_ns)?;
     if let Some(source) = ros.teleop_source() {
-        let limits = crate::daemon::runtime::TeleopLimits {
-            timeout: cfg.ros2.cmd_vel_timeout,
-            max_speed_m_s: cfg
-                .ros2
-                .teleop_max_speed_m_s
-                .unwrap_or(cfg.run.max_forward_m_s),
-            max_turn_rad_s: cfg
-                .ros2
-                .teleop_max_turn_deg_s
-                .unwrap_or(cfg.run.turn_rate_deg_s)
-                .to_radians(),
-        };
-        rt = rt.teleop_from(source, limits);
+        rt = rt.teleop_from(source, teleop_limits(cfg));
     }
     if let Some(a) = channels.live_addr() {
         tracing::info!("live view on ws://{a} (Foxglove: Open connection → Foxglove WebSocket)");
@@ -430,63 +469,19 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let sim_s = recorder.elapsed_s();
     let lost_m = recorder.criteria().lost_m;
     let closed = recorder.close(&rt, end_t)?;
-    let tally = &closed.tally;
-    let summary = Summary {
-        ticks: tally.ticks,
-        retrains: rt.trained().len(),
-        controller: rt.controller_name(),
-        state: format!("{:?}", rt.phase()).to_lowercase(),
-        tick_jitter_p99_ms: if opts.fast {
-            0.0
-        } else {
-            tally.late.p99().unwrap_or(0.0)
+    let summary = Summary::of(
+        &rt,
+        &world,
+        &closed,
+        Figures {
+            fast: opts.fast,
+            lost_m,
+            sim_s,
+            wall_s: wall.elapsed().as_secs_f64(),
+            started_from: start_from.as_ref().map(|e| e.path.display().to_string()),
+            run_dir: dir.display().to_string(),
         },
-        tick_jitter_p99_training_ms: if opts.fast {
-            None
-        } else {
-            tally.late_training.p99()
-        },
-        max_train_ms: rt
-            .events
-            .iter()
-            .filter_map(|e| match e {
-                LifeEvent::Trained { train_ms, .. } => Some(*train_ms),
-                _ => None,
-            })
-            .fold(0.0, f64::max),
-        stale_stops: rt.stale_stops,
-        link_stops: rt.link_stops,
-        inaudible_stops: rt.inaudible_stops,
-        alarms: rt.alarms(),
-        started_from: start_from.as_ref().map(|e| e.path.display().to_string()),
-        laps: world.leader().map(|l| l.laps_completed()),
-        mean_distance_m: world
-            .leader()
-            .map(|_| tally.sum_distance / tally.ticks.max(1) as f64),
-        max_distance_m: world.leader().map(|_| tally.max_distance),
-        formation_following: (tally.following.0 > 0)
-            .then(|| tally.following.1 as f64 / tally.following.0 as f64),
-        following_ticks: tally.following.0,
-        lost: world.leader().map(|_| tally.max_distance > lost_m),
-        odometry_drift_m: world.truth().map(|t| {
-            let o = rt.client().status().robot.pose;
-            (t.x_m - o.x_m).hypot(t.y_m - o.y_m)
-        }),
-        sim_s,
-        wall_s: wall.elapsed().as_secs_f64(),
-        max_rss_mb: max_rss_mb(),
-        overruns: rt.ear_losses().0,
-        run_dir: dir.display().to_string(),
-        mcap: closed.mcap.clone(),
-        live: closed.live.clone(),
-        live_viewers_max: tally.viewers.1,
-        live_refused: closed.live_refused,
-        teleop_ticks: rt.teleop_ticks,
-        teleop_clamped: rt.teleop_clamped,
-        teleop_refused: rt.teleop_refused,
-        store_failed: rt.store_failures,
-        ros2: closed.ros.summary(),
-    };
+    );
     for (i, c) in rt.trained().iter().enumerate() {
         c.save(&dir.join(format!("controller-{}.json", i + 1)))?;
     }
@@ -495,24 +490,7 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     let timeline = crate::store::plots::Timeline::from_events(&rt.events, end_t);
     let closed = rt.shutdown().await;
     if let Some(emu) = world.emulator() {
-        // The CLOSE is on its way through the pseudo-terminal: let the emulator take it
-        // (a second at most) so its log ends with the session's end.
-        let until = std::time::Instant::now() + Duration::from_secs(1);
-        while emu.snapshot().session == earshot_sim::Session::Open
-            && std::time::Instant::now() < until
-        {
-            tokio::time::sleep(Duration::from_millis(5)).await;
-        }
-        // What the robot heard last, for the operator and the tests: the emulator's view.
-        let log: String = emu
-            .command_log()
-            .iter()
-            .rev()
-            .take(50)
-            .rev()
-            .map(|c| format!("{c:?}\n"))
-            .collect();
-        crate::store::write_atomic(&dir.join("robot-commands.txt"), log.as_bytes())?;
+        write_robot_log(emu, &dir).await?;
     }
     let plots = if plot_rows.rows().is_empty() {
         Vec::new()
@@ -528,8 +506,52 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     }
     stopped.context("STOP at shutdown")?;
     closed.context("CLOSE at shutdown")?;
-    if opts.json {
-        crate::outln!("{}", serde_json::to_string(&summary)?)?;
+    print_summary(&summary, opts.json, &dir, &plots)?;
+    if summary.store_failed > 0 {
+        anyhow::bail!(
+            "{} trained controller(s) could not be stored in the library {} (events.jsonl: \
+             store_failed); they are in the run folder {} as controller-N.json",
+            summary.store_failed,
+            library.dir().display(),
+            dir.display()
+        );
+    }
+    Ok(summary)
+}
+
+/// Waits (a second at most) for the emulator to take the CLOSE on its way through the
+/// pseudo-terminal, so its log ends with the session's end, and writes what the robot
+/// heard last (`robot-commands.txt`), for the operator and the tests.
+async fn write_robot_log(emu: &earshot_sim::Emulator, dir: &std::path::Path) -> Result<()> {
+    // The CLOSE is on its way through the pseudo-terminal: let the emulator take it
+    // (a second at most) so its log ends with the session's end.
+    let until = std::time::Instant::now() + Duration::from_secs(1);
+    while emu.snapshot().session == earshot_sim::Session::Open && std::time::Instant::now() < until
+    {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    // What the robot heard last, for the operator and the tests: the emulator's view.
+    let log: String = emu
+        .command_log()
+        .iter()
+        .rev()
+        .take(50)
+        .rev()
+        .map(|c| format!("{c:?}\n"))
+        .collect();
+    crate::store::write_atomic(&dir.join("robot-commands.txt"), log.as_bytes())?;
+    Ok(())
+}
+
+/// The summary on stdout: one JSON object, or two lines and the files written.
+fn print_summary(
+    summary: &Summary,
+    json: bool,
+    dir: &std::path::Path,
+    plots: &[PathBuf],
+) -> Result<()> {
+    if json {
+        crate::outln!("{}", serde_json::to_string(summary)?)?;
     } else {
         let laps = summary
             .laps
@@ -560,14 +582,63 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             crate::outln!("plot: {}", p.display())?;
         }
     }
-    if summary.store_failed > 0 {
-        anyhow::bail!(
-            "{} trained controller(s) could not be stored in the library {} (events.jsonl: \
-             store_failed); they are in the run folder {} as controller-N.json",
-            summary.store_failed,
-            library.dir().display(),
-            dir.display()
-        );
+    Ok(())
+}
+
+/// The parts a run drives: the scene, the runtime, the emulator's pseudo-terminal (kept
+/// open for the run) and the robot's default name in the library.
+async fn open_rig(
+    settings: &Settings,
+    clock: Clock,
+) -> Result<(
+    Scene,
+    crate::daemon::runtime::Runtime,
+    Option<earshot_sim::PtyServer>,
+    String,
+)> {
+    let cfg = &settings.config;
+    let base_key = || match &cfg.base.port {
+        BasePort::Emulator(k) => k.clone(),
+        BasePort::Link(_) => cfg.base.profile.clone().unwrap_or_else(|| "robot".into()),
+    };
+    Ok(match cfg.ears.source {
+        EarsSource::Sim => {
+            let s = rig::sim(settings, world_config(settings), cfg.world.seed, clock).await?;
+            (
+                Scene::Sim(s.world),
+                s.runtime,
+                s.pty,
+                "sim-p3dx".to_string(),
+            )
+        }
+        EarsSource::Virtual => {
+            let v = rig::virtual_leader(settings, world_config(settings), clock).await?;
+            (
+                Scene::Virtual(v.world, v.emulator),
+                v.runtime,
+                v.pty,
+                base_key(),
+            )
+        }
+        EarsSource::Cpal(_) => {
+            let (rt, pty) = rig::hardware(settings).await?;
+            (Scene::Robot, rt, pty, base_key())
+        }
+    })
+}
+
+/// Teleop's limits from `[ros2]`, its caps defaulting to the loop's own.
+fn teleop_limits(cfg: &crate::config::Config) -> crate::daemon::runtime::TeleopLimits {
+    crate::daemon::runtime::TeleopLimits {
+        timeout: cfg.ros2.cmd_vel_timeout,
+        max_speed_m_s: cfg
+            .ros2
+            .teleop_max_speed_m_s
+            .unwrap_or(cfg.run.max_forward_m_s),
+        max_turn_rad_s: cfg
+            .ros2
+            .teleop_max_turn_deg_s
+            .unwrap_or(cfg.run.turn_rate_deg_s)
+            .to_radians(),
     }
-    Ok(summary)
 }
