@@ -2,14 +2,14 @@
 //! channels are found, the band follows the tone, a silent leader is refused, and a
 //! follower on calibrated imbalanced ears keeps formation as well as on perfect ears.
 
+#[path = "support/bin.rs"]
+mod bin;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-cal-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn tmp(name: &str) -> std::path::PathBuf {
+    bin::tmp("cal", name)
 }
 
 /// configs/sim.toml with `world` lines added to `[world]` and `ears` lines to `[ears]`.

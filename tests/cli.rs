@@ -1,17 +1,16 @@
 //! The `earshot` binary end to end: probe, drive and emulate against the emulator over a
 //! real pseudo-terminal, and the messages and exit codes of the failures a user can cause.
 
+#[path = "support/bin.rs"]
+mod bin;
+
+use bin::earshot;
+
 #[path = "support/devices.rs"]
 mod devices;
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
-
-fn earshot() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
-    c.env_remove("RUST_LOG");
-    c
-}
 
 fn run(args: &[&str]) -> (i32, String, String) {
     let out = earshot().args(args).output().expect("earshot runs");

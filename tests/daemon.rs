@@ -2,20 +2,19 @@
 //! time, the real-time run over the pseudo-terminal ended by SIGTERM, the safety stops, the
 //! systemd handshake, and bad configs.
 
+#[path = "support/bin.rs"]
+mod bin;
+
+use bin::earshot;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use earshot_sim::WorldConfig;
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-daemon-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-fn earshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_earshot"))
+fn tmp(name: &str) -> std::path::PathBuf {
+    bin::fresh("daemon", name)
 }
 
 /// `earshot run --fast --json` with these extra arguments; the summary.

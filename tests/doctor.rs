@@ -3,6 +3,11 @@
 //! another process, and — as a user other than the port's and the library's owner — a port
 //! without permission and a read-only library.
 
+#[path = "support/bin.rs"]
+mod bin;
+
+use bin::earshot;
+
 #[path = "support/devices.rs"]
 mod devices;
 
@@ -16,17 +21,8 @@ fn alsa_device(dir: &Path) -> String {
     devices::tone_device(dir, "doctor_mic", (-6.0, -12.0))
 }
 
-fn earshot() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
-    c.env_remove("RUST_LOG");
-    c
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-doctor-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn tmp(name: &str) -> std::path::PathBuf {
+    bin::tmp("doctor", name)
 }
 
 /// configs/p3dx.toml with its port, sound card, calibration and state folders replaced.

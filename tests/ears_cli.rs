@@ -2,16 +2,13 @@
 //! FFT path, and a real ALSA device (defined in a config file, fed from a file this test
 //! writes) through cpal.
 
+#[path = "support/bin.rs"]
+mod bin;
+
+use bin::earshot;
+
 #[path = "support/devices.rs"]
 mod devices;
-
-use std::process::Command;
-
-fn earshot() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
-    c.env_remove("RUST_LOG");
-    c
-}
 
 fn updates(out: &[u8]) -> Vec<serde_json::Value> {
     String::from_utf8_lossy(out)

@@ -2,20 +2,18 @@
 //! mistake, found before anything opens; 1 for a failure at run time — and diagnostics that
 //! tell the truth. Each case is a row.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+#[path = "support/bin.rs"]
+mod bin;
+
+use bin::earshot;
+
+use std::path::Path;
+use std::process::Output;
 
 use earshot_sim::{Emulator, Faults};
 
-fn earshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_earshot"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-exit-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn tmp(name: &str) -> std::path::PathBuf {
+    bin::tmp("exit", name)
 }
 
 fn root() -> &'static Path {

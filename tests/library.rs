@@ -3,19 +3,17 @@
 //! controllers skipped without hanging, and runs storing at the same instant each keeping
 //! their own file. Each case is a row.
 
+#[path = "support/bin.rs"]
+mod bin;
+
+use bin::earshot;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-fn earshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_earshot"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-library-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn tmp(name: &str) -> std::path::PathBuf {
+    bin::tmp("library", name)
 }
 
 /// A short learning run in virtual time: explores 40 s, trains, follows.

@@ -3,6 +3,11 @@
 //! files; left recoverable by a kill -9; rotated into complete files; written by `course
 //! --plot` for each controller.
 
+#[path = "support/bin.rs"]
+mod bin;
+
+use bin::earshot;
+
 mod peers;
 
 use std::collections::BTreeMap;
@@ -13,14 +18,8 @@ use std::time::{Duration, Instant};
 use foxglove::messages::PoseInFrame;
 use prost::Message as _;
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-mcap-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-fn earshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_earshot"))
+fn tmp(name: &str) -> std::path::PathBuf {
+    bin::fresh("mcap", name)
 }
 
 /// configs/sim.toml with these lines added under their tables (`[table] key = value`).

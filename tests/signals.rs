@@ -4,6 +4,11 @@
 //! line, as a robot's serial port: what was written arrives in order), whose debug log is
 //! what the robot heard; each case is a row of the tables below.
 
+#[path = "support/bin.rs"]
+mod bin;
+
+use bin::earshot;
+
 mod common;
 
 use std::io::{BufRead, BufReader};
@@ -11,15 +16,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-fn earshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_earshot"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-signals-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn tmp(name: &str) -> std::path::PathBuf {
+    bin::tmp("signals", name)
 }
 
 /// Waits until `f` holds, polling; fails after `limit` naming `what`.

@@ -1,19 +1,16 @@
 //! `earshot train` and `earshot inspect` end to end on a memory recorded by the explorer.
 
-mod common;
+#[path = "support/bin.rs"]
+mod bin;
 
-use std::process::Command;
+use bin::earshot;
+
+mod common;
 
 use earshot::core::learn::memory::Memory;
 
-fn earshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_earshot"))
-}
-
 fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-train-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    bin::tmp("train", name)
 }
 
 #[test]

@@ -7,6 +7,9 @@
 //! real time each; the two run side by side). And the mistakes: `--fast` on a real base, a
 //! course larger than the space, no terminal to confirm on.
 
+#[path = "support/bin.rs"]
+mod bin;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -20,11 +23,8 @@ fn config() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/virtual-emulator.toml")
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("earshot-virtual-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn tmp(name: &str) -> std::path::PathBuf {
+    bin::tmp("virtual", name)
 }
 
 fn run(dir: &Path, config: &Path, extra: &[&str]) -> Output {

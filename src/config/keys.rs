@@ -64,7 +64,8 @@ pub struct Key {
     pub doc: &'static str,
 }
 
-const fn int(
+const fn ranged(
+    ty: Ty,
     path: &'static str,
     range: (f64, f64),
     unit: &'static str,
@@ -73,7 +74,7 @@ const fn int(
 ) -> Key {
     Key {
         path,
-        ty: Ty::Int,
+        ty,
         range: Some(range),
         unit,
         default,
@@ -81,21 +82,12 @@ const fn int(
     }
 }
 
-const fn float(
-    path: &'static str,
-    range: (f64, f64),
-    unit: &'static str,
-    default: Dflt,
-    doc: &'static str,
-) -> Key {
-    Key {
-        path,
-        ty: Ty::Float,
-        range: Some(range),
-        unit,
-        default,
-        doc,
-    }
+const fn int(p: &'static str, r: (f64, f64), u: &'static str, d: Dflt, doc: &'static str) -> Key {
+    ranged(Ty::Int, p, r, u, d, doc)
+}
+
+const fn float(p: &'static str, r: (f64, f64), u: &'static str, d: Dflt, doc: &'static str) -> Key {
+    ranged(Ty::Float, p, r, u, d, doc)
 }
 
 const fn flag(path: &'static str, default: bool, doc: &'static str) -> Key {

@@ -12,11 +12,12 @@ use super::ConfigError;
 /// Nearest a source may stand to a wall, m (the room's image model places it inside).
 pub const SOURCE_WALL_MARGIN_M: f64 = 0.25;
 
-/// Quietest and loudest level a source may have at 1 m, dB.
-pub const SOURCE_LEVEL_DB: (f64, f64) = (-120.0, 40.0);
-
-/// Fastest a source may walk, m/s.
-pub const SOURCE_SPEED_M_S: f64 = 3.0;
+/// The range `key` allows (a sources' or the ego-noise's number key of [`super::keys`]).
+fn range_of(key: &str) -> (f64, f64) {
+    super::keys::key(key)
+        .range
+        .unwrap_or((f64::NEG_INFINITY, f64::INFINITY))
+}
 
 /// The ego-noise `course --room` hears unless its config sets `[world] ego_noise_db`, dB at
 /// each ear at full wheel speed. With the leader's speaker at −20 dB re full scale at 1 m
@@ -63,10 +64,11 @@ pub fn world_sources(
                 "a level at 1 m in dB".into(),
             )
         })?;
-        if !(SOURCE_LEVEL_DB.0..=SOURCE_LEVEL_DB.1).contains(&level_db) {
+        let (lo, hi) = range_of("world.sources[].level_db");
+        if !(lo..=hi).contains(&level_db) {
             return Err(range(
                 format!("{} = {level_db}", at("level_db")),
-                format!("{}..={} dB at 1 m", SOURCE_LEVEL_DB.0, SOURCE_LEVEL_DB.1),
+                super::keys::key("world.sources[].level_db").allowed(),
             ));
         }
         let path_m = match (s.position_m, &s.path_m) {
@@ -107,13 +109,16 @@ pub fn world_sources(
                 ));
             }
         }
+        // A path is walked at the key's default; a source standing still does not walk.
+        let speed = super::keys::key("world.sources[].speed_m_s");
         let speed_m_s = s
             .speed_m_s
-            .unwrap_or(if path_m.len() > 1 { 1.0 } else { 0.0 });
-        if !(0.0..=SOURCE_SPEED_M_S).contains(&speed_m_s) {
+            .unwrap_or(if path_m.len() > 1 { speed.num() } else { 0.0 });
+        let (lo, hi) = range_of("world.sources[].speed_m_s");
+        if !(lo..=hi).contains(&speed_m_s) {
             return Err(range(
                 format!("{} = {speed_m_s}", at("speed_m_s")),
-                format!("0..={SOURCE_SPEED_M_S} m/s"),
+                speed.allowed(),
             ));
         }
         out.push(WorldSource {
@@ -137,15 +142,11 @@ pub fn ego_noise(
     let Some(level_db) = w.ego_noise_db else {
         return Ok(None);
     };
-    if !(SOURCE_LEVEL_DB.0..=0.0).contains(&level_db) {
-        return Err(ConfigError::Range {
-            path: path.to_path_buf(),
-            key: "world.ego_noise_db",
-            value: level_db.to_string(),
-            allowed: format!("{}..=0 dB", SOURCE_LEVEL_DB.0),
-        });
-    }
-    let name = w.ego_noise_signal.as_deref().unwrap_or("fan");
+    super::validate::check(path, "world.ego_noise_db", Some(level_db))?;
+    let name = w
+        .ego_noise_signal
+        .as_deref()
+        .unwrap_or(super::keys::key("world.ego_noise_signal").text());
     let signal = Signal::source_named(name, tone_hz).ok_or_else(|| ConfigError::Range {
         path: path.to_path_buf(),
         key: "world.ego_noise_signal",

@@ -6,16 +6,25 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// The binary under test.
+/// The binary under test, its log level its own default (the caller's `RUST_LOG` would
+/// change what it prints).
 pub fn earshot() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"));
+    c.env_remove("RUST_LOG");
+    c
 }
 
-/// A fresh scratch folder for this test process: `earshot-GROUP-PID-NAME` under the
-/// system's temporary folder, emptied first.
-pub fn tmp(group: &str, name: &str) -> PathBuf {
+/// A path for this test process that does not exist yet (for `--out`, which must not):
+/// `earshot-GROUP-PID-NAME` under the system's temporary folder.
+pub fn fresh(group: &str, name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("earshot-{group}-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A fresh, empty scratch folder for this test process (see [`fresh`]).
+pub fn tmp(group: &str, name: &str) -> PathBuf {
+    let d = fresh(group, name);
     std::fs::create_dir_all(&d).unwrap();
     d
 }

@@ -275,8 +275,8 @@ impl Ros2Config {
             None if namespace == "/" => String::new(),
             None => format!("{}/", &namespace[1..]),
         };
-        let topic = |key: &'static str, v: Option<String>, default: &str| {
-            let v = v.unwrap_or_else(|| default.into());
+        let topic = |key: &'static str, v: Option<String>| {
+            let v = v.unwrap_or_else(|| keys::key(key).text().into());
             resolve_ros_name(&namespace, &v).ok_or_else(|| {
                 range(
                     key,
@@ -286,31 +286,11 @@ impl Ros2Config {
             })
         };
         let topics = Ros2Topics {
-            odom: topic(
-                "ros2.odom_topic",
-                r.odom_topic,
-                keys::key("ros2.odom_topic").text(),
-            )?,
-            tf: topic(
-                "ros2.tf_topic",
-                r.tf_topic,
-                keys::key("ros2.tf_topic").text(),
-            )?,
-            ears: topic(
-                "ros2.ears_topic",
-                r.ears_topic,
-                keys::key("ros2.ears_topic").text(),
-            )?,
-            state: topic(
-                "ros2.state_topic",
-                r.state_topic,
-                keys::key("ros2.state_topic").text(),
-            )?,
-            cmd_vel: topic(
-                "ros2.cmd_vel_topic",
-                r.cmd_vel_topic,
-                keys::key("ros2.cmd_vel_topic").text(),
-            )?,
+            odom: topic("ros2.odom_topic", r.odom_topic)?,
+            tf: topic("ros2.tf_topic", r.tf_topic)?,
+            ears: topic("ros2.ears_topic", r.ears_topic)?,
+            state: topic("ros2.state_topic", r.state_topic)?,
+            cmd_vel: topic("ros2.cmd_vel_topic", r.cmd_vel_topic)?,
         };
         Ok(Ros2Config {
             topics,
