@@ -82,10 +82,8 @@ fn every_table_holds_exactly_the_keys_of_the_key_table() {
 fn every_key_a_validator_names_is_defined() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut named = BTreeSet::new();
-    for f in ["src/config/validate.rs", "src/config/sources.rs"] {
-        let Ok(text) = std::fs::read_to_string(root.join(f)) else {
-            continue;
-        };
+    for f in ["src/config/sources.rs"] {
+        let text = std::fs::read_to_string(root.join(f)).unwrap();
         for call in ["check(path, \"", "or_default(path, \"", "keys::key(\""] {
             for part in text.split(call).skip(1) {
                 named.insert(part.split('"').next().unwrap().to_string());
