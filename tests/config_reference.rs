@@ -154,3 +154,42 @@ fn the_kernels_defaults_are_the_key_tables() {
         assert!(!k.doc.is_empty(), "{} has no doc", k.path);
     }
 }
+
+/// The reference names every choice the code accepts, so a profile, signal, cue, preset or
+/// material added to the code cannot be missing from the page.
+#[test]
+fn each_key_names_every_choice_the_code_accepts() {
+    let has_all = |path: &str, names: Vec<String>| {
+        let doc = key(path).doc;
+        let missing: Vec<&String> = names
+            .iter()
+            .filter(|n| !doc.contains(&format!("`{n}`")))
+            .collect();
+        assert!(missing.is_empty(), "{path}'s doc lacks {missing:?}");
+    };
+    let own = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    has_all(
+        "base.profile",
+        earshot_base::profile::all()
+            .iter()
+            .map(|p| p.key.to_string())
+            .collect(),
+    );
+    has_all("leader.signal", own(&earshot_sim::Signal::NAMES));
+    has_all(
+        "world.sources[].signal",
+        own(&earshot_sim::Signal::SOURCE_NAMES[..3]),
+    );
+    has_all(
+        "ears.cues",
+        earshot::core::action::Cue::ALL
+            .iter()
+            .map(|c| c.name().to_string())
+            .collect(),
+    );
+    has_all("world.room.preset", own(&earshot_sim::room::PRESETS));
+    has_all(
+        "world.room.walls",
+        own(&earshot_sim::room::material_names()),
+    );
+}
