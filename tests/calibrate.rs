@@ -6,7 +6,6 @@
 mod bin;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn tmp(name: &str) -> std::path::PathBuf {
     bin::tmp("cal", name)
@@ -24,7 +23,7 @@ fn config(dir: &Path, name: &str, world: &str, ears: &str) -> PathBuf {
 }
 
 fn calibrate(cfg: &Path, out: &Path) -> (bool, serde_json::Value, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["calibrate", "--fast", "--yes", "--json", "--config"])
         .arg(cfg)
         .arg("--out")
@@ -123,7 +122,7 @@ fn imbalance_swap_and_tone_are_measured_and_a_silent_leader_is_refused() {
 }
 
 fn classic_course(cfg: &Path) -> serde_json::Value {
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args([
             "course",
             "--json",
@@ -218,7 +217,7 @@ fn a_missing_sound_card_fails_before_the_base_is_touched() {
 }
 
 fn calibrate_real_time(cfg: &Path, out: &Path) -> (bool, (), String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["calibrate", "--yes", "--config"])
         .arg(cfg)
         .arg("--out")
@@ -370,7 +369,7 @@ fn each_signal_is_calibrated_in_its_own_band_and_a_profile_for_another_is_refuse
         &profile("tone-open-cal.toml"),
         None,
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["run", "--fast", "--duration", "5", "--config"])
         .arg(&wide)
         .arg("--out")

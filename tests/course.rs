@@ -1,10 +1,11 @@
 //! `earshot course`: every controller runs the paper's two-lap course in virtual time, and
 //! a seed repeats its figures exactly.
 
-use std::process::Command;
+#[path = "support/bin.rs"]
+mod bin;
 
 fn course(args: &[&str]) -> Vec<serde_json::Value> {
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["course", "--json"])
         .args(args)
         .output()
@@ -71,14 +72,14 @@ fn every_controller_completes_the_course_and_a_seed_repeats() {
 
 #[test]
 fn unknown_controller_is_a_usage_error() {
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["course", "--controller", "pid"])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr)
         .contains("classic, reactive, memory, explore, oracle or all"));
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["course", "--rules", "fancy"])
         .output()
         .unwrap();
@@ -272,7 +273,7 @@ async fn backward_puts_the_follower_in_front_of_the_leader_facing_away() {
 fn plots_exist_and_their_series_match_the_figures() {
     let dir = std::env::temp_dir().join(format!("earshot-course-plot-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["course", "--json", "--controller", "classic", "--plot"])
         .arg(&dir)
         .output()

@@ -715,7 +715,7 @@ fn a_run_never_reuses_a_run_folder() {
     );
     std::fs::write(&cfg, text).unwrap();
     let run = |extra: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_earshot"))
+        bin::earshot()
             .args([
                 "run",
                 "--fast",
@@ -775,7 +775,7 @@ fn a_run_ended_by_a_signal_records_its_phase_and_the_reason() {
     use std::io::BufRead;
     let root = tmp("signal-events");
     let out = root.join("run");
-    let mut c = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let mut c = bin::earshot()
         .args(["run", "--blank", "--duration", "60", "--out"])
         .arg(&out)
         .arg("--library")

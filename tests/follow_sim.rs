@@ -2,6 +2,9 @@
 //! course), the emulated robot over P2OS on an in-memory pipe, the mock ears through the
 //! real FFT path, and the classic controller following by ear.
 
+#[path = "support/bin.rs"]
+mod bin;
+
 use std::time::Duration;
 
 use earshot::daemon::runtime::Runtime;
@@ -100,7 +103,7 @@ fn run_fast_json_summary_repeats_for_a_seed() {
     // Each run its own folder: a run never reuses one.
     let dir = root.join("a");
     let run = |out_dir: &std::path::Path| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_earshot"))
+        let out = bin::earshot()
             .args(["run", "--fast", "--json", "--seed", "2", "--blank", "--out"])
             .arg(out_dir)
             .arg("--library")

@@ -3,12 +3,14 @@
 //! rate, while a second viewer that subscribes and never reads leaves the loop's tick count
 //! and jitter where a run without a live view, beside it, has them.
 
+#[path = "support/bin.rs"]
+mod bin;
+
 #[path = "support/live_run.rs"]
 mod live_run;
 mod peers;
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Duration;
 
 use live_run::{spawn_run, summary, tmp};
@@ -142,7 +144,7 @@ fn a_live_address_in_use_is_a_runtime_failure_and_a_malformed_one_a_usage_error(
     let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = busy.local_addr().unwrap().to_string();
     let dir = tmp("busy");
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args([
             "run",
             "--fast",
@@ -170,7 +172,7 @@ fn a_live_address_in_use_is_a_runtime_failure_and_a_malformed_one_a_usage_error(
         !dir.join("run").exists(),
         "a partial run folder was left: {err}"
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["run", "--fast", "--live", "localhost-8765"])
         .output()
         .unwrap();

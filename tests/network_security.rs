@@ -4,6 +4,9 @@
 //! permissions CA vouches for read the topics or drive. The ROS 2 cases need the `ros2`
 //! feature (`./dev test` runs them in its second pass).
 
+#[path = "support/bin.rs"]
+mod bin;
+
 #[path = "support/live_run.rs"]
 mod live_run;
 mod peers;
@@ -98,7 +101,7 @@ mod ros2 {
             std::fs::read_to_string("configs/sim.toml").unwrap()
         );
         std::fs::write(dir.join("config.toml"), cfg).unwrap();
-        let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        let o = crate::bin::earshot()
             .args(["run", "--yes", "--duration", "5", "--config"])
             .arg(dir.join("config.toml"))
             .arg("--out")

@@ -10,6 +10,9 @@
 //! `./dev test` runs first). dpkg runs under fakeroot in chrootless mode (`DPKG_ROOT`), so
 //! the same scripts a robot runs act on the scratch root only, as root or not.
 
+#[path = "support/bin.rs"]
+mod bin;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -53,9 +56,7 @@ fn deb() -> &'static Path {
         std::fs::copy(env!("CARGO_BIN_EXE_earshot"), dir.join("earshot")).unwrap();
         let man = dir.join("man");
         let _ = std::fs::remove_dir_all(&man);
-        ok(Command::new(env!("CARGO_BIN_EXE_earshot"))
-            .args(["manpage", "--dir"])
-            .arg(&man));
+        ok(bin::earshot().args(["manpage", "--dir"]).arg(&man));
         let out = dir.join("out");
         let _ = std::fs::remove_dir_all(&out);
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());

@@ -1,14 +1,15 @@
 //! One test per bug story that lived only in a comment: each reproduces the measurement
 //! that chose a tuned constant, so changing the constant back makes its test fail.
 
-use std::process::Command;
+#[path = "support/bin.rs"]
+mod bin;
 
 use earshot::core::action::Action;
 use earshot::core::learn::memory::Sample;
 use earshot::core::learn::trainset::{principal_parts, TrainOptions};
 
 fn earshot(args: &[&str]) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let out = bin::earshot()
         .args(args)
         .env("RUST_LOG", "error")
         .output()

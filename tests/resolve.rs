@@ -4,11 +4,13 @@
 //! or a device is touched (the ports and devices named here do not exist: opening them
 //! would fail with exit 1 and their name).
 
+#[path = "support/bin.rs"]
+mod bin;
+
 use std::path::PathBuf;
-use std::process::Command;
 
 fn earshot(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let out = bin::earshot()
         .args(args)
         .env("RUST_LOG", "error")
         .output()

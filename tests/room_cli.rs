@@ -3,10 +3,11 @@
 //! lab the steady tone's balance points the wrong way at some bearings while the default
 //! beacon's does not; bad rooms, signals and placements exit 2 with the value and range.
 
-use std::process::Command;
+#[path = "support/bin.rs"]
+mod bin;
 
 fn earshot(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let out = bin::earshot()
         .args(args)
         .env("RUST_LOG", "error")
         .output()

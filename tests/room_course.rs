@@ -2,12 +2,13 @@
 //! signal's band, repeatable for a seed even when the follower meets a wall, and refused
 //! (exit 2) for an unknown room or signal or a tone-shift without the tone.
 
-use std::process::Command;
+#[path = "support/bin.rs"]
+mod bin;
 
 use serde_json::Value;
 
 fn course(args: &[&str]) -> (i32, Vec<Value>, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .arg("course")
         .arg("--json")
         .args(args)

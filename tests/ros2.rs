@@ -5,6 +5,9 @@
 //! commands time out. A second follower on the same domain, in another namespace, is not
 //! moved and not heard: the fleet case.
 
+#[path = "support/bin.rs"]
+mod bin;
+
 mod peers;
 #[path = "support/ros2_follower.rs"]
 mod ros2_follower;
@@ -240,7 +243,7 @@ fn doctor_sees_who_else_is_on_the_domain() {
         p
     };
     let doctor = |cfg: &std::path::Path| -> serde_json::Value {
-        let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+        let o = crate::bin::earshot()
             .args(["doctor", "--json", "--config"])
             .arg(cfg)
             .output()

@@ -2,7 +2,8 @@
 //! against the classic baseline and the oracle, on the plain course and in the scenarios.
 //! Run with `--nocapture` to see every row.
 
-use std::process::Command;
+#[path = "support/bin.rs"]
+mod bin;
 
 use serde_json::Value;
 
@@ -14,7 +15,7 @@ fn rows(controller: &str, scenario: &str, seed: u64) -> Vec<Value> {
 
 /// [`rows`] with more `course` arguments.
 fn rows_with(controller: &str, scenario: &str, seed: u64, extra: &[&str]) -> Vec<Value> {
-    let o = Command::new(env!("CARGO_BIN_EXE_earshot"))
+    let o = bin::earshot()
         .args(["course", "--json", "--controller", controller])
         .args(["--scenario", scenario, "--seed", &seed.to_string()])
         .args(extra)

@@ -11,7 +11,7 @@
 mod bin;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::Value;
 
@@ -28,7 +28,7 @@ fn tmp(name: &str) -> std::path::PathBuf {
 }
 
 fn run(dir: &Path, config: &Path, extra: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_earshot"))
+    bin::earshot()
         .current_dir(dir)
         .args(["run", "--config", config.to_str().unwrap(), "--json"])
         .args(["--out", dir.join("run").to_str().unwrap()])
