@@ -485,8 +485,11 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     for (i, c) in rt.trained().iter().enumerate() {
         c.save(&dir.join(format!("controller-{}.json", i + 1)))?;
     }
-    let plot_rows = closed.tally.plot_rows.clone();
-    closed.telemetry.finish()?;
+    let crate::daemon::recorder::Closed {
+        telemetry, tally, ..
+    } = closed;
+    let plot_rows = tally.plot_rows;
+    telemetry.finish()?;
     let timeline = crate::store::plots::Timeline::from_events(&rt.events, end_t);
     let closed = rt.shutdown().await;
     if let Some(emu) = world.emulator() {

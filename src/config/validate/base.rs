@@ -79,19 +79,10 @@ pub struct BaseConfig {
 }
 
 impl Default for BaseConfig {
+    /// The key table's defaults (`[base]` left out of the file).
     fn default() -> Self {
-        Self {
-            port: BasePort::Emulator("p3dx".into()),
-            baud: None,
-            profile: None,
-            max_speed_m_s: None,
-            max_turn_rate_deg_s: None,
-            sip_stale: Duration::from_millis(500),
-            link_timeout: Duration::from_millis(2000),
-            command_timeout: Some(Duration::from_millis(600)),
-            reconnect: true,
-            enable_motors: true,
-        }
+        base(RawBase::default(), Path::new("the defaults"))
+            .expect("the key table's [base] defaults are valid")
     }
 }
 
@@ -142,35 +133,28 @@ impl BaseConfig {
 
 /// The `[base]` table.
 pub(super) fn base(b: RawBase, path: &Path) -> Result<BaseConfig, ConfigError> {
-    let d = BaseConfig::default();
-    let port = match b.port.as_deref() {
-        None => d.port,
-        Some(p) => parse_port(p).map_err(|why| ConfigError::Range {
-            path: path.to_path_buf(),
-            key: "base.port",
-            value: format!("{p:?}"),
-            allowed: why,
-        })?,
-    };
+    let p = b.port.as_deref().unwrap_or(keys::key("base.port").text());
+    let port = parse_port(p)
+        .map_err(|why| super::range_error(path, "base.port", format!("{p:?}"), &why))?;
     if let Some(key) = &b.profile {
         if profile::by_key(key).is_none() {
-            return Err(ConfigError::Range {
-                path: path.to_path_buf(),
-                key: "base.profile",
-                value: format!("{key:?}"),
-                allowed: profile::keys(),
-            });
+            return Err(super::range_error(
+                path,
+                "base.profile",
+                format!("{key:?}"),
+                &profile::keys(),
+            ));
         }
     }
     let baud = match check(path, "base.baud", b.baud)? {
         Some(0) | None => None,
         Some(n) if n < 300 => {
-            return Err(ConfigError::Range {
-                path: path.to_path_buf(),
-                key: "base.baud",
-                value: n.to_string(),
-                allowed: "0 (autobaud) or 300..=4000000 baud".into(),
-            })
+            return Err(super::range_error(
+                path,
+                "base.baud",
+                n.to_string(),
+                "0 (autobaud) or 300..=4000000 baud",
+            ))
         }
         b => b,
     };

@@ -56,11 +56,8 @@ pub(super) fn leader_path(
     l: &crate::config::raw::RawLeader,
     path: &Path,
 ) -> Result<Option<earshot_sim::LeaderPath>, ConfigError> {
-    let range = |key: &'static str, value: String, allowed: &str| ConfigError::Range {
-        path: path.to_path_buf(),
-        key,
-        value,
-        allowed: allowed.into(),
+    let range = |key: &'static str, value: String, allowed: &str| {
+        super::range_error(path, key, value, allowed)
     };
     let speed = check(path, "leader.speed_m_s", l.speed_m_s)?;
     let turn = check(path, "leader.turn_rate_deg_s", l.turn_rate_deg_s)?;

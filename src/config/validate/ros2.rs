@@ -121,11 +121,8 @@ impl Ros2Security {
         path: &Path,
         check_files: bool,
     ) -> Result<Self, ConfigError> {
-        let range = |key: &'static str, value: String, allowed: &str| ConfigError::Range {
-            path: path.to_path_buf(),
-            key,
-            value,
-            allowed: allowed.into(),
+        let range = |key: &'static str, value: String, allowed: &str| {
+            super::range_error(path, key, value, allowed)
         };
         let keystore = match r.keystore {
             Some(k) if !k.is_empty() => k,
@@ -218,11 +215,8 @@ impl Ros2Config {
         r: Option<crate::config::raw::RawRos2>,
         path: &Path,
     ) -> Result<Self, ConfigError> {
-        let range = |key: &'static str, value: String, allowed: &str| ConfigError::Range {
-            path: path.to_path_buf(),
-            key,
-            value,
-            allowed: allowed.into(),
+        let range = |key: &'static str, value: String, allowed: &str| {
+            super::range_error(path, key, value, allowed)
         };
         let r = r.unwrap_or_default();
         let enabled = r.enabled.unwrap_or(keys::key("ros2.enabled").flag());
