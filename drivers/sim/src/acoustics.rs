@@ -277,6 +277,8 @@ struct Emitter {
     images: (Vec<Image>, Vec<Image>),
     arrivals: [Vec<(f64, f64)>; 2],
     ends: [Vec<(f64, f64)>; 2],
+    /// The piece as generated, before it is stored at the output's precision.
+    fresh: Vec<f64>,
 }
 
 /// The ring path's state: every source's signal as played, the tail, scratch.
@@ -289,6 +291,8 @@ struct Propagation {
     reach: usize,
     tail: Option<TailState>,
     acc: [Vec<f32>; 2],
+    /// Scratch for the tail: its input, and each ear's output, over one piece.
+    tail_scratch: [Vec<f64>; 3],
     /// Arrival-samples dropped because their delay exceeded the history (a leader farther
     /// than the room's reach), counted.
     beyond: u64,
@@ -326,6 +330,7 @@ impl Propagation {
             images: (Vec::new(), Vec::new()),
             arrivals: [Vec::new(), Vec::new()],
             ends: [Vec::new(), Vec::new()],
+            fresh: Vec::new(),
         };
         let mut emitters = vec![emitter(cfg.signal, cfg.seed)];
         emitters.extend(cfg.sources.iter().map(|s| emitter(s.signal, s.seed)));
@@ -336,6 +341,7 @@ impl Propagation {
             reach,
             tail,
             acc: [Vec::new(), Vec::new()],
+            tail_scratch: Default::default(),
             beyond: 0,
         };
         let weights = vec![1.0; cfg.sources.len()];
@@ -365,23 +371,31 @@ impl Propagation {
     fn play(&mut self, n: usize, tone_hz: f64, gains: Option<(f64, f64)>, weights: &[f64]) {
         let r = self.reach;
         for e in &mut self.emitters {
-            for i in 0..n {
-                e.hist[r + i] = e.gen.next(tone_hz) as f32;
+            e.fresh.resize(n, 0.0);
+            e.gen.fill(tone_hz, &mut e.fresh);
+            for (h, &v) in e.hist[r..r + n].iter_mut().zip(&e.fresh) {
+                *h = v as f32;
             }
         }
         if let Some(t) = &mut self.tail {
             let [acc_l, acc_r] = &mut self.acc;
             let (leader, others) = self.emitters.split_at(1);
-            for i in 0..n {
-                let at = r + i - t.pre;
-                let mut x = f64::from(leader[0].hist[at]);
-                for (e, w) in others.iter().zip(weights) {
-                    x += w * f64::from(e.hist[at]);
+            let [x, l, rt] = &mut self.tail_scratch;
+            x.clear();
+            let at = r - t.pre;
+            x.extend(leader[0].hist[at..at + n].iter().map(|&v| f64::from(v)));
+            for (e, w) in others.iter().zip(weights) {
+                for (x, &v) in x.iter_mut().zip(&e.hist[at..at + n]) {
+                    *x += w * f64::from(v);
                 }
-                let (l, rt) = t.tail.run(x);
-                if let Some((gl, gr)) = gains {
-                    acc_l[i] += (gl * l) as f32;
-                    acc_r[i] += (gr * rt) as f32;
+            }
+            l.resize(n, 0.0);
+            rt.resize(n, 0.0);
+            t.tail.run_block(x, l, rt);
+            if let Some((gl, gr)) = gains {
+                for i in 0..n {
+                    acc_l[i] += (gl * l[i]) as f32;
+                    acc_r[i] += (gr * rt[i]) as f32;
                 }
             }
         }
@@ -442,6 +456,8 @@ struct EgoState {
     own: [SignalGen; 2],
     /// The amplitude at the end of the last span (each span ramps from it).
     amp: f64,
+    /// Scratch: the common part and each ear's own, for one span.
+    pieces: [Vec<f64>; 3],
 }
 
 impl EgoState {
@@ -452,6 +468,7 @@ impl EgoState {
             common: gen(0),
             own: [gen(1), gen(2)],
             amp: 0.0,
+            pieces: Default::default(),
         }
     }
 
@@ -475,12 +492,19 @@ impl EgoState {
         let to = full * (speed / ego.full_speed_m_s.max(1e-9)).min(2.0);
         let from = self.amp;
         let (c, o) = ((1.0 - EGO_OWN_SHARE).sqrt(), EGO_OWN_SHARE.sqrt());
+        let [common, own_l, own_r] = &mut self.pieces;
+        for (buf, gen) in [&mut *common, &mut *own_l, &mut *own_r]
+            .into_iter()
+            .zip(std::iter::once(&mut self.common).chain(self.own.iter_mut()))
+        {
+            buf.resize(frames, 0.0);
+            gen.fill(0.0, buf);
+        }
         for (i, frame) in block.chunks_exact_mut(2).enumerate() {
             let amp = from + (to - from) * (i + 1) as f64 / frames as f64;
-            let m = c * self.common.next(0.0);
-            for (ear, gen) in self.own.iter_mut().enumerate() {
-                frame[ear] += (amp * (m + o * gen.next(0.0))) as f32;
-            }
+            let m = c * common[i];
+            frame[0] += (amp * (m + o * own_l[i])) as f32;
+            frame[1] += (amp * (m + o * own_r[i])) as f32;
         }
         self.amp = to;
     }

@@ -598,6 +598,77 @@ impl Tail {
         (l * self.norm[0], r * self.norm[1])
     }
 
+    /// [`Tail::run`] over `x`, a block at a time: each ear's tail samples into `left` and
+    /// `right` (as long as `x`). Bit for bit the same as sample by sample: a block no
+    /// longer than the shortest line reads only samples written before it, so all its
+    /// reads can come first, and each sample's arithmetic is the same, in the same order
+    /// — across the block's samples instead of one at a time, which the compiler
+    /// vectorizes.
+    pub fn run_block(&mut self, x: &[f64], left: &mut [f64], right: &mut [f64]) {
+        const BLOCK: usize = 256;
+        let step = BLOCK.min(self.lines.iter().map(Vec::len).min().unwrap_or(1));
+        let mut y = [[0.0f64; BLOCK]; LINES];
+        let mut done = 0;
+        while done < x.len() {
+            let n = step.min(x.len() - done);
+            for (k, yk) in y.iter_mut().enumerate() {
+                let (line, g, p) = (&self.lines[k], self.gain[k], self.pos[k]);
+                // The line's next n samples: up to its end, then from its start.
+                let first = (line.len() - p).min(n);
+                let (a, b) = yk[..n].split_at_mut(first);
+                for (v, &s) in a.iter_mut().zip(&line[p..p + first]) {
+                    *v = s * g;
+                }
+                for (v, &s) in b.iter_mut().zip(&line[..n - first]) {
+                    *v = s * g;
+                }
+            }
+            let (mut l, mut r) = ([0.0f64; BLOCK], [0.0f64; BLOCK]);
+            for (k, yk) in y.iter().enumerate() {
+                for ((l, r), &v) in l[..n].iter_mut().zip(&mut r[..n]).zip(&yk[..n]) {
+                    *l += OUT_LEFT[k] * v;
+                    *r += OUT_RIGHT[k] * v;
+                }
+            }
+            for i in 0..n {
+                left[done + i] = l[i] * self.norm[0];
+                right[done + i] = r[i] * self.norm[1];
+            }
+            let mut h = 1;
+            while h < LINES {
+                for a in (0..LINES).step_by(2 * h) {
+                    for j in a..a + h {
+                        let (lo, hi) = y.split_at_mut(j + h);
+                        for (u, w) in lo[j][..n].iter_mut().zip(&mut hi[0][..n]) {
+                            let (p, q) = (*u, *w);
+                            *u = p + q;
+                            *w = p - q;
+                        }
+                    }
+                }
+                h *= 2;
+            }
+            let s = 1.0 / (LINES as f64).sqrt();
+            let x = &x[done..done + n];
+            for (k, yk) in y.iter().enumerate() {
+                let line = &mut self.lines[k];
+                let (len, p) = (line.len(), self.pos[k]);
+                let first = (len - p).min(n);
+                let (head, tail) = line.split_at_mut(p);
+                let (ya, yb) = yk[..n].split_at(first);
+                let (xa, xb) = x.split_at(first);
+                for ((o, &v), &x) in tail[..first].iter_mut().zip(ya).zip(xa) {
+                    *o = v * s + INPUT[k] * x;
+                }
+                for ((o, &v), &x) in head[..n - first].iter_mut().zip(yb).zip(xb) {
+                    *o = v * s + INPUT[k] * x;
+                }
+                self.pos[k] = (p + n) % len;
+            }
+            done += n;
+        }
+    }
+
     /// Samples from input to first output (the shortest line).
     pub fn latency_samples(&self) -> usize {
         self.lines[0].len()
@@ -711,6 +782,36 @@ mod tests {
         for (a, b) in firsts.iter().zip(want) {
             for k in 0..3 {
                 assert!((a[k] - b[k]).abs() < 1e-12, "{firsts:?}");
+            }
+        }
+    }
+
+    /// The block tail is the sample-by-sample tail, bit for bit, over blocks longer and
+    /// shorter than its shortest line, at two rates.
+    #[test]
+    fn the_tail_by_blocks_is_the_tail_sample_by_sample() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        for (rt60, rate) in [(0.5, 48_000), (1.6, 44_100), (0.3, 8_000)] {
+            let mut one = Tail::new(rt60, rate);
+            let mut blocks = one.clone();
+            let x: Vec<f64> = (0..30_000).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let want: Vec<(f64, f64)> = x.iter().map(|&v| one.run(v)).collect();
+            let (mut l, mut r) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            let mut at = 0;
+            for len in [1usize, 255, 256, 257, 4800, 1031, 3000].iter().cycle() {
+                let n = (*len).min(x.len() - at);
+                blocks.run_block(&x[at..at + n], &mut l[at..at + n], &mut r[at..at + n]);
+                at += n;
+                if at == x.len() {
+                    break;
+                }
+            }
+            for (i, w) in want.iter().enumerate() {
+                assert!(
+                    w.0.to_bits() == l[i].to_bits() && w.1.to_bits() == r[i].to_bits(),
+                    "rt60 {rt60} at {rate} Hz, sample {i}"
+                );
             }
         }
     }

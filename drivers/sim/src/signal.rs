@@ -285,30 +285,52 @@ impl BandNoise {
 
     fn next(&mut self, rng: &mut ChaCha8Rng) -> f64 {
         if self.at == self.hop.len() {
-            for c in self.spectrum.iter_mut() {
-                *c = Complex::new(0.0, 0.0);
-            }
-            for k in self.bins.0..=self.bins.1 {
-                let re: f64 = StandardNormal.sample(rng);
-                let im: f64 = StandardNormal.sample(rng);
-                self.spectrum[k] = match &self.shape {
-                    None => Complex::new(re, im),
-                    Some(a) => Complex::new(re * a[k], im * a[k]),
-                };
-            }
-            self.ifft
-                .process(&mut self.spectrum, &mut self.frame)
-                .expect("lengths from the plan");
-            let half = self.hop.len();
-            for i in 0..half {
-                self.hop[i] = self.carry[i] + self.frame[i] * self.window[i] * self.scale;
-                self.carry[i] = self.frame[half + i] * self.window[half + i] * self.scale;
-            }
-            self.at = 0;
+            self.refill(rng);
         }
         let v = self.hop[self.at];
         self.at += 1;
         v
+    }
+
+    /// The next `out.len()` samples, each `scale`d: what as many [`BandNoise::next`] calls
+    /// give, a hop at a time.
+    fn fill(&mut self, rng: &mut ChaCha8Rng, scale: f64, out: &mut [f64]) {
+        let mut done = 0;
+        while done < out.len() {
+            if self.at == self.hop.len() {
+                self.refill(rng);
+            }
+            let n = (self.hop.len() - self.at).min(out.len() - done);
+            for (o, &v) in out[done..done + n].iter_mut().zip(&self.hop[self.at..]) {
+                *o = v * scale;
+            }
+            self.at += n;
+            done += n;
+        }
+    }
+
+    /// Draws the next frame and overlap-adds it into the hop.
+    fn refill(&mut self, rng: &mut ChaCha8Rng) {
+        for c in self.spectrum.iter_mut() {
+            *c = Complex::new(0.0, 0.0);
+        }
+        for k in self.bins.0..=self.bins.1 {
+            let re: f64 = StandardNormal.sample(rng);
+            let im: f64 = StandardNormal.sample(rng);
+            self.spectrum[k] = match &self.shape {
+                None => Complex::new(re, im),
+                Some(a) => Complex::new(re * a[k], im * a[k]),
+            };
+        }
+        self.ifft
+            .process(&mut self.spectrum, &mut self.frame)
+            .expect("lengths from the plan");
+        let half = self.hop.len();
+        for i in 0..half {
+            self.hop[i] = self.carry[i] + self.frame[i] * self.window[i] * self.scale;
+            self.carry[i] = self.frame[half + i] * self.window[half + i] * self.scale;
+        }
+        self.at = 0;
     }
 }
 
@@ -557,6 +579,44 @@ impl SignalGen {
         env * phase.sin()
     }
 
+    /// The next `out.len()` samples: exactly what as many [`SignalGen::next`] calls give, a
+    /// noise's hop or a code's period at a time (the world's synthesis plays every source
+    /// a piece at a time, and per-sample dispatch was a tenth of its cost).
+    pub fn fill(&mut self, tone_hz: f64, out: &mut [f64]) {
+        let rate = f64::from(earshot_ears::code::CODE_RATE_HZ);
+        match (self.signal, &mut self.noise, &self.code) {
+            (Signal::Noise { .. }, Some(noise), _) => noise.fill(&mut self.rng, 1.0, out),
+            (Signal::Fan | Signal::Voice | Signal::Radio, Some(noise), _) => {
+                match &mut self.envelope {
+                    None => noise.fill(&mut self.rng, self.scale, out),
+                    Some(env) => {
+                        noise.fill(&mut self.rng, 1.0, out);
+                        for (k, o) in out.iter_mut().enumerate() {
+                            *o = *o * env.next(self.fs, self.n + k as u64) * self.scale;
+                        }
+                    }
+                }
+            }
+            (Signal::Code { .. }, _, Some(p)) if (self.fs - rate).abs() < 1e-9 => {
+                let mut at = (self.n % p.len() as u64) as usize;
+                let mut done = 0;
+                while done < out.len() {
+                    let n = (p.len() - at).min(out.len() - done);
+                    out[done..done + n].copy_from_slice(&p[at..at + n]);
+                    done += n;
+                    at = 0;
+                }
+            }
+            _ => {
+                for o in out.iter_mut() {
+                    *o = self.next(tone_hz);
+                }
+                return;
+            }
+        }
+        self.n += out.len() as u64;
+    }
+
     /// The next sample; a tone plays at `tone_hz` now (phase-continuous when it changes).
     pub fn next(&mut self, tone_hz: f64) -> f64 {
         let n = self.n;
@@ -622,6 +682,45 @@ mod tests {
     fn mean_square(signal: Signal, n: usize) -> f64 {
         let mut g = SignalGen::new(signal, 48_000, 3);
         (0..n).map(|_| g.next(2000.0).powi(2)).sum::<f64>() / n as f64
+    }
+
+    /// `fill` is `next` a piece at a time, bit for bit, whatever the pieces' sizes (they
+    /// straddle noise hops, a code's period and a voice's pauses).
+    #[test]
+    fn fill_gives_exactly_what_next_gives() {
+        let mut signals: Vec<Signal> = Signal::NAMES
+            .iter()
+            .map(|n| Signal::named(n, 2000.0).unwrap())
+            .collect();
+        signals.extend([
+            Signal::Fan,
+            Signal::Voice,
+            Signal::Radio,
+            Signal::Code { code: 3 },
+            Signal::Impulse,
+        ]);
+        for s in signals {
+            for rate in [48_000, 44_100] {
+                let mut one = SignalGen::new(s, rate, 9);
+                let want: Vec<f64> = (0..100_000).map(|_| one.next(2000.0)).collect();
+                let mut piece = SignalGen::new(s, rate, 9);
+                let mut got = Vec::new();
+                let mut buf = vec![0.0; 4801];
+                for len in [1usize, 4800, 4801, 77, 2048, 2049].iter().cycle() {
+                    let n = (*len).min(want.len() - got.len());
+                    piece.fill(2000.0, &mut buf[..n]);
+                    got.extend_from_slice(&buf[..n]);
+                    if got.len() == want.len() {
+                        break;
+                    }
+                }
+                let same = want
+                    .iter()
+                    .zip(&got)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "{s:?} at {rate} Hz");
+            }
+        }
     }
 
     #[test]
