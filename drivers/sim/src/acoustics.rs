@@ -281,6 +281,17 @@ struct Emitter {
     fresh: Vec<f64>,
 }
 
+/// One arrival to add to an ear over the piece.
+struct Pending {
+    /// Whose signal (an index into the emitters).
+    emitter: usize,
+    ear: usize,
+    /// Its delay at the piece's start and end, samples.
+    delay: (f64, f64),
+    /// Its amplitude at the piece's start and end.
+    amp: (f64, f64),
+}
+
 /// The ring path's state: every source's signal as played, the tail, scratch.
 struct Propagation {
     /// What it was built for: rebuilt when the room, signal, rate or sources change.
@@ -293,6 +304,8 @@ struct Propagation {
     acc: [Vec<f32>; 2],
     /// Scratch for the tail: its input, and each ear's output, over one piece.
     tail_scratch: [Vec<f64>; 3],
+    /// The piece's arrivals, found before they are mixed.
+    pending: Vec<Pending>,
     /// Arrival-samples dropped because their delay exceeded the history (a leader farther
     /// than the room's reach), counted.
     beyond: u64,
@@ -342,6 +355,7 @@ impl Propagation {
             tail,
             acc: [Vec::new(), Vec::new()],
             tail_scratch: Default::default(),
+            pending: Vec::new(),
             beyond: 0,
         };
         let weights = vec![1.0; cfg.sources.len()];
@@ -401,6 +415,42 @@ impl Propagation {
         }
     }
 
+    /// Adds every pending arrival to its ear's accumulator, in the order they were found,
+    /// and clears them: with AVX2 where the CPU has it (eight lanes, not four; no fused
+    /// multiply-adds, so the sums are the same bits on every CPU).
+    fn mix(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU was just checked for AVX2, the one feature the function
+                // is compiled for; it is otherwise the safe generic code.
+                unsafe { self.mix_avx2() };
+                return;
+            }
+        }
+        self.mix_any();
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn mix_avx2(&mut self) {
+        self.mix_any();
+    }
+
+    #[inline(always)]
+    fn mix_any(&mut self) {
+        for a in &self.pending {
+            Self::add_arrival(
+                &self.emitters[a.emitter].hist,
+                self.reach,
+                &mut self.acc[a.ear],
+                a.delay,
+                a.amp,
+            );
+        }
+        self.pending.clear();
+    }
+
     /// Moves the piece into the past.
     fn advance(&mut self, n: usize) {
         for e in &mut self.emitters {
@@ -413,6 +463,7 @@ impl Propagation {
     /// its mid-point delay and gain, so its read is a 4-tap Lagrange FIR over contiguous
     /// samples; sub-blocks are short enough that the held delay errs by at most
     /// [`MAX_DELAY_ERROR`].
+    #[inline(always)]
     fn add_arrival(hist: &[f32], reach: usize, acc: &mut [f32], t: (f64, f64), a: (f64, f64)) {
         let n = acc.len();
         let slope = (t.1 - t.0) / n as f64;
@@ -422,29 +473,54 @@ impl Propagation {
         } else {
             ((2.0 * MAX_DELAY_ERROR / slope.abs()) as usize).clamp(1, MAX_SUB_BLOCK)
         };
+        // The sub-blocks' coefficients a batch at a time, computed across sub-blocks (in
+        // f64 lanes: the same arithmetic as one at a time, so the same bits), then each
+        // sub-block's FIR.
+        const BATCH: usize = 32;
+        const INDEX: [f64; BATCH] = {
+            let mut k = [0.0; BATCH];
+            let mut j = 0;
+            while j < BATCH {
+                k[j] = j as f64;
+                j += 1;
+            }
+            k
+        };
+        let (nf, lenf, reachf) = (n as f64, len as f64, reach as f64);
+        let mut floors = [0.0f64; BATCH];
+        let mut coef = [[0.0f32; 4]; BATCH];
         let mut i0 = 0;
         while i0 < n {
-            let m = len.min(n - i0);
-            let mid = i0 as f64 + (m as f64 - 1.0) / 2.0;
-            let delay = t.0 + slope * mid;
-            let gain = a.0 + gslope * mid;
-            // Output i reads position reach + i − delay = base + i + μ (positive: the
-            // delay is under `reach`, so truncation is the floor).
-            let at = reach as f64 + i0 as f64 - delay;
-            let base = at as usize;
-            let mu = at - base as f64;
-            let (p, q, r) = (mu + 1.0, mu - 1.0, mu - 2.0);
-            let c = [
-                (-gain * mu * q * r * (1.0 / 6.0)) as f32,
-                (gain * p * q * r * 0.5) as f32,
-                (-gain * p * mu * r * 0.5) as f32,
-                (gain * p * mu * q * (1.0 / 6.0)) as f32,
-            ];
-            let x = &hist[base - 1..base + m + 2];
-            for (o, w) in acc[i0..i0 + m].iter_mut().zip(x.windows(4)) {
-                *o += c[0] * w[0] + c[1] * w[1] + c[2] * w[2] + c[3] * w[3];
+            let count = (n - i0).div_ceil(len).min(BATCH);
+            let start = i0 as f64;
+            for j in 0..count {
+                let s = start + INDEX[j] * lenf;
+                let m = lenf.min(nf - s);
+                let mid = s + (m - 1.0) / 2.0;
+                let delay = t.0 + slope * mid;
+                let gain = a.0 + gslope * mid;
+                // Output i reads position reach + i − delay = base + i + μ (positive: the
+                // delay is under `reach`, so the floor is the truncation).
+                let at = reachf + s - delay;
+                let base = at.floor();
+                let mu = at - base;
+                let (p, q, r) = (mu + 1.0, mu - 1.0, mu - 2.0);
+                floors[j] = base;
+                coef[j] = [
+                    (-gain * mu * q * r * (1.0 / 6.0)) as f32,
+                    (gain * p * q * r * 0.5) as f32,
+                    (-gain * p * mu * r * 0.5) as f32,
+                    (gain * p * mu * q * (1.0 / 6.0)) as f32,
+                ];
             }
-            i0 += m;
+            for (c, &base) in coef[..count].iter().zip(&floors) {
+                let (base, m) = (base as usize, len.min(n - i0));
+                let x = &hist[base - 1..base + m + 2];
+                for (o, w) in acc[i0..i0 + m].iter_mut().zip(x.windows(4)) {
+                    *o += c[0] * w[0] + c[1] * w[1] + c[2] * w[2] + c[3] * w[3];
+                }
+                i0 += m;
+            }
         }
     }
 }
@@ -694,16 +770,16 @@ impl Acoustics {
                         p.beyond += frames as u64;
                         continue;
                     }
-                    Propagation::add_arrival(
-                        &e.hist,
-                        p.reach,
-                        &mut p.acc[ear],
-                        (t0, t1),
-                        (a0 * amp, a1 * amp),
-                    );
+                    p.pending.push(Pending {
+                        emitter: k,
+                        ear,
+                        delay: (t0, t1),
+                        amp: (a0 * amp, a1 * amp),
+                    });
                 }
             }
         }
+        p.mix();
         for (i, frame) in block.chunks_exact_mut(2).enumerate() {
             frame[0] += p.acc[0][i];
             frame[1] += p.acc[1][i];
@@ -894,6 +970,92 @@ mod tests {
             directivity: Directivity::Omni,
             noise_db: -120.0,
             ..AcousticConfig::default()
+        }
+    }
+
+    /// The arrival mixer as it was first written: one sub-block at a time, its
+    /// coefficients computed alone. The batched mixer must give its bits.
+    fn add_arrival_reference(
+        hist: &[f32],
+        reach: usize,
+        acc: &mut [f32],
+        t: (f64, f64),
+        a: (f64, f64),
+    ) {
+        let n = acc.len();
+        let slope = (t.1 - t.0) / n as f64;
+        let gslope = (a.1 - a.0) / n as f64;
+        let len = if slope == 0.0 {
+            MAX_SUB_BLOCK
+        } else {
+            ((2.0 * MAX_DELAY_ERROR / slope.abs()) as usize).clamp(1, MAX_SUB_BLOCK)
+        };
+        let mut i0 = 0;
+        while i0 < n {
+            let m = len.min(n - i0);
+            let mid = i0 as f64 + (m as f64 - 1.0) / 2.0;
+            let delay = t.0 + slope * mid;
+            let gain = a.0 + gslope * mid;
+            let at = reach as f64 + i0 as f64 - delay;
+            let base = at as usize;
+            let mu = at - base as f64;
+            let (p, q, r) = (mu + 1.0, mu - 1.0, mu - 2.0);
+            let c = [
+                (-gain * mu * q * r * (1.0 / 6.0)) as f32,
+                (gain * p * q * r * 0.5) as f32,
+                (-gain * p * mu * r * 0.5) as f32,
+                (gain * p * mu * q * (1.0 / 6.0)) as f32,
+            ];
+            for i in 0..m {
+                let x = &hist[base + i - 1..base + i + 3];
+                acc[i0 + i] += c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+            }
+            i0 += m;
+        }
+    }
+
+    /// Still, gliding slowly and fast (sub-blocks of 256 down to 1 sample), short and long
+    /// pieces: the batched mixer, with and without AVX2, is the reference bit for bit.
+    #[test]
+    fn the_arrival_mixer_is_the_one_sub_block_at_a_time_reference() {
+        use rand::Rng;
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let reach = 3000;
+        let hist: Vec<f32> = (0..reach + CHUNK)
+            .map(|_| rng.gen_range(-1.0..1.0))
+            .collect();
+        for n in [1usize, 31, 480, 4800] {
+            for (d0, dd) in [(700.3, 0.0), (12.5, 0.9), (2500.0, -4.0), (40.0, 300.0)] {
+                let (t, a) = ((d0, d0 + dd), (0.3, 0.3 + dd * 1e-3));
+                let mut want = vec![0.25f32; n];
+                add_arrival_reference(&hist, reach, &mut want, t, a);
+                add_arrival_reference(&hist, reach, &mut want, t, a);
+                let mut p = Propagation::new(&AcousticConfig::default());
+                p.reach = reach;
+                p.emitters[0].hist = hist.clone();
+                for generic in [false, true] {
+                    p.acc = [vec![0.25; n], vec![0.0; n]];
+                    for _ in 0..2 {
+                        p.pending.push(Pending {
+                            emitter: 0,
+                            ear: 0,
+                            delay: t,
+                            amp: a,
+                        });
+                    }
+                    if generic {
+                        p.mix_any();
+                    } else {
+                        p.mix();
+                    }
+                    let same = p.acc[0]
+                        .iter()
+                        .zip(&want)
+                        .all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(same, "n {n}, delay {t:?}, generic {generic}");
+                    assert!(p.pending.is_empty());
+                }
+            }
         }
     }
 

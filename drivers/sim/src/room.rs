@@ -377,8 +377,31 @@ impl RoomConfig {
     /// The tail's energy relative to the direct sound's at 1 m (omni): what the room's own
     /// images beyond the synthesized order bring to an ear, as band energy in
     /// [`LATE_BAND_HZ`] (see [`Self::late_energy`]).
+    ///
+    /// Remembered per room and speed of sound: it sums tens of thousands of images over
+    /// hundreds of frequencies (tens of ms), and every world built in the same room —
+    /// each bearing of `earshot room`, each controller's course — asks for it again.
     pub fn tail_energy(&self, speed_of_sound_m_s: f64) -> f64 {
-        self.late_energy(speed_of_sound_m_s, self.image_order)
+        type Memo = Vec<(RoomConfig, u64, f64)>;
+        static MEMO: std::sync::Mutex<Memo> = std::sync::Mutex::new(Vec::new());
+        let key = speed_of_sound_m_s.to_bits();
+        let found = MEMO.lock().ok().and_then(|m| {
+            m.iter()
+                .find(|(r, c, _)| r == self && *c == key)
+                .map(|&(_, _, e)| e)
+        });
+        if let Some(e) = found {
+            return e;
+        }
+        let e = self.late_energy(speed_of_sound_m_s, self.image_order);
+        if let Ok(mut m) = MEMO.lock() {
+            // A handful of rooms per process; the oldest goes first past that.
+            if m.len() >= 32 {
+                m.remove(0);
+            }
+            m.push((*self, key, e));
+        }
+        e
     }
 
     /// The band energy (in [`LATE_BAND_HZ`], per unit direct energy at 1 m, omni) of every
@@ -566,10 +589,19 @@ impl Tail {
         let mut probe = t.clone();
         let mut e = [0.0; 2];
         let n = (rt60_s * fs * 4.0 / 3.0) as usize + 4 * lens[LINES - 1];
-        for i in 0..n {
-            let (l, r) = probe.run(if i == 0 { 1.0 } else { 0.0 });
-            e[0] += l * l;
-            e[1] += r * r;
+        let mut x = vec![0.0; 4096.min(n)];
+        let (mut l, mut r) = (x.clone(), x.clone());
+        x[0] = 1.0;
+        let mut done = 0;
+        while done < n {
+            let m = x.len().min(n - done);
+            probe.run_block(&x[..m], &mut l[..m], &mut r[..m]);
+            for i in 0..m {
+                e[0] += l[i] * l[i];
+                e[1] += r[i] * r[i];
+            }
+            x[0] = 0.0;
+            done += m;
         }
         t.norm = [1.0 / e[0].sqrt(), 1.0 / e[1].sqrt()];
         t
@@ -605,6 +637,26 @@ impl Tail {
     /// — across the block's samples instead of one at a time, which the compiler
     /// vectorizes.
     pub fn run_block(&mut self, x: &[f64], left: &mut [f64], right: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU was just checked for AVX2, the one feature the function
+                // is compiled for (no fused multiply-adds: the same bits as without).
+                unsafe { self.run_block_avx2(x, left, right) };
+                return;
+            }
+        }
+        self.run_block_any(x, left, right);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn run_block_avx2(&mut self, x: &[f64], left: &mut [f64], right: &mut [f64]) {
+        self.run_block_any(x, left, right);
+    }
+
+    #[inline(always)]
+    fn run_block_any(&mut self, x: &[f64], left: &mut [f64], right: &mut [f64]) {
         const BLOCK: usize = 256;
         let step = BLOCK.min(self.lines.iter().map(Vec::len).min().unwrap_or(1));
         let mut y = [[0.0f64; BLOCK]; LINES];
@@ -794,24 +846,33 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         for (rt60, rate) in [(0.5, 48_000), (1.6, 44_100), (0.3, 8_000)] {
             let mut one = Tail::new(rt60, rate);
-            let mut blocks = one.clone();
+            let blocks = one.clone();
             let x: Vec<f64> = (0..30_000).map(|_| rng.gen_range(-1.0..1.0)).collect();
             let want: Vec<(f64, f64)> = x.iter().map(|&v| one.run(v)).collect();
-            let (mut l, mut r) = (vec![0.0; x.len()], vec![0.0; x.len()]);
-            let mut at = 0;
-            for len in [1usize, 255, 256, 257, 4800, 1031, 3000].iter().cycle() {
-                let n = (*len).min(x.len() - at);
-                blocks.run_block(&x[at..at + n], &mut l[at..at + n], &mut r[at..at + n]);
-                at += n;
-                if at == x.len() {
-                    break;
+            // The dispatched path (AVX2 where the CPU has it) and the generic one.
+            for generic in [false, true] {
+                let mut blocks = blocks.clone();
+                let (mut l, mut r) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+                let mut at = 0;
+                for len in [1usize, 255, 256, 257, 4800, 1031, 3000].iter().cycle() {
+                    let n = (*len).min(x.len() - at);
+                    let (xs, ls, rs) = (&x[at..at + n], &mut l[at..at + n], &mut r[at..at + n]);
+                    if generic {
+                        blocks.run_block_any(xs, ls, rs);
+                    } else {
+                        blocks.run_block(xs, ls, rs);
+                    }
+                    at += n;
+                    if at == x.len() {
+                        break;
+                    }
                 }
-            }
-            for (i, w) in want.iter().enumerate() {
-                assert!(
-                    w.0.to_bits() == l[i].to_bits() && w.1.to_bits() == r[i].to_bits(),
-                    "rt60 {rt60} at {rate} Hz, sample {i}"
-                );
+                for (i, w) in want.iter().enumerate() {
+                    assert!(
+                        w.0.to_bits() == l[i].to_bits() && w.1.to_bits() == r[i].to_bits(),
+                        "rt60 {rt60} at {rate} Hz, sample {i}, generic {generic}"
+                    );
+                }
             }
         }
     }
