@@ -421,8 +421,6 @@ impl RoomConfig {
         let (ox, oy) = self.origin_m;
         let (lx, ly, _) = self.size_m;
         let exact_to = order + LATE_COHERENT_ORDERS;
-        let (lo, hi) = LATE_BAND_HZ;
-        let df = (hi - lo) / (LATE_FREQUENCIES - 1) as f64;
         let mut total = 0.0;
         let mut images = Vec::new();
         let mut h = vec![(0.0f64, 0.0f64); LATE_FREQUENCIES];
@@ -434,32 +432,7 @@ impl RoomConfig {
                 ..*self
             };
             far.images(src, &mut images);
-            h.iter_mut().for_each(|z| *z = (0.0, 0.0));
-            let mut power = 0.0;
-            for (img, o, refl) in &images {
-                if *o <= order {
-                    continue;
-                }
-                let d = ((img[0] - rcv[0]).powi(2)
-                    + (img[1] - rcv[1]).powi(2)
-                    + (img[2] - rcv[2]).powi(2))
-                .sqrt();
-                let a = refl / d;
-                power += a * a;
-                // e^(−j2πfτ) at f = lo, then rotated by e^(−j2π·df·τ) per step.
-                let tau = d / c;
-                let (s0, c0) = (-std::f64::consts::TAU * lo * tau).sin_cos();
-                let (sd, cd) = (-std::f64::consts::TAU * df * tau).sin_cos();
-                let (mut re, mut im) = (a * c0, a * s0);
-                for z in h.iter_mut() {
-                    z.0 += re;
-                    z.1 += im;
-                    let nre = re * cd - im * sd;
-                    im = re * sd + im * cd;
-                    re = nre;
-                }
-            }
-            let coherent = h.iter().map(|z| z.0 * z.0 + z.1 * z.1).sum::<f64>() / h.len() as f64;
+            let (coherent, power) = late_band_energy(&images, order, rcv, c, &mut h);
             let beyond = self.power_beyond(src, rcv, exact_to);
             let ratio = if power > 0.0 { coherent / power } else { 1.0 };
             total += coherent + ratio * beyond;
@@ -510,6 +483,68 @@ impl RoomConfig {
 /// The band the late field's energy is taken in, Hz: the hearing's (the code's and
 /// `wide-noise`'s band, and the tone's within it).
 pub const LATE_BAND_HZ: (f64, f64) = (1000.0, 4000.0);
+
+/// The band's mean of |H(f)|² over [`LATE_FREQUENCIES`] in [`LATE_BAND_HZ`], H the sum of
+/// the images of order above `order` heard at `rcv` (each aᵢ·e^(−j2πfτᵢ)), and Σ aᵢ²;
+/// `h` is scratch.
+fn late_band_energy(
+    images: &[Image],
+    order: u32,
+    rcv: [f64; 3],
+    c: f64,
+    h: &mut [(f64, f64)],
+) -> (f64, f64) {
+    let (lo, hi) = LATE_BAND_HZ;
+    let df = (hi - lo) / (LATE_FREQUENCIES - 1) as f64;
+    h.iter_mut().for_each(|z| *z = (0.0, 0.0));
+    let mut power = 0.0;
+    // Each image's phasor: e^(−j2πfτ) at f = lo, then rotated by e^(−j2π·df·τ) per
+    // step. Four images' rotations run side by side (independent chains, so they
+    // overlap), each frequency still summing the images in their order: the same
+    // bits as one image after another.
+    let mut lanes = Vec::with_capacity(4);
+    let late = images.iter().filter(|(_, o, _)| *o > order);
+    let mut late = late.peekable();
+    while late.peek().is_some() {
+        lanes.clear();
+        for (img, _, refl) in late.by_ref().take(4) {
+            let d =
+                ((img[0] - rcv[0]).powi(2) + (img[1] - rcv[1]).powi(2) + (img[2] - rcv[2]).powi(2))
+                    .sqrt();
+            let a = refl / d;
+            power += a * a;
+            let tau = d / c;
+            let (s0, c0) = (-std::f64::consts::TAU * lo * tau).sin_cos();
+            let (sd, cd) = (-std::f64::consts::TAU * df * tau).sin_cos();
+            lanes.push((a * c0, a * s0, sd, cd));
+        }
+        if let [a, b, cc, d] = lanes[..] {
+            let (mut re, mut im) = ([a.0, b.0, cc.0, d.0], [a.1, b.1, cc.1, d.1]);
+            let (sd, cd) = ([a.2, b.2, cc.2, d.2], [a.3, b.3, cc.3, d.3]);
+            for z in h.iter_mut() {
+                for k in 0..4 {
+                    z.0 += re[k];
+                    z.1 += im[k];
+                    let nre = re[k] * cd[k] - im[k] * sd[k];
+                    im[k] = re[k] * sd[k] + im[k] * cd[k];
+                    re[k] = nre;
+                }
+            }
+        } else {
+            for &(mut re, mut im, sd, cd) in &lanes {
+                for z in h.iter_mut() {
+                    z.0 += re;
+                    z.1 += im;
+                    let nre = re * cd - im * sd;
+                    im = re * sd + im * cd;
+                    re = nre;
+                }
+            }
+        }
+    }
+    let coherent = h.iter().map(|z| z.0 * z.0 + z.1 * z.1).sum::<f64>() / h.len() as f64;
+    (coherent, power)
+}
 
 /// Frequencies the band is sampled at (2.9 Hz apart: finer than 1/τ for the late images'
 /// spread of delays, ~0.15 s in the lab).
@@ -835,6 +870,53 @@ mod tests {
             for k in 0..3 {
                 assert!((a[k] - b[k]).abs() < 1e-12, "{firsts:?}");
             }
+        }
+    }
+
+    /// The late band energy's interleaved images are the images one after another, bit
+    /// for bit (the first way it was written, kept here as the reference).
+    #[test]
+    fn the_late_band_energy_is_the_image_by_image_sum() {
+        for (name, order) in [("lab", 3), ("hall", 2), ("office", 6)] {
+            let room = RoomConfig::preset(name).unwrap().unwrap();
+            let far = RoomConfig {
+                image_order: order + 4,
+                ..room
+            };
+            let mut images = Vec::new();
+            far.images([1.3, 1.1, room.height_m], &mut images);
+            let rcv = [2.2, 1.9, room.height_m];
+            let mut h = vec![(0.0, 0.0); LATE_FREQUENCIES];
+            let got = late_band_energy(&images, order, rcv, 343.0, &mut h);
+            let (lo, hi) = LATE_BAND_HZ;
+            let df = (hi - lo) / (LATE_FREQUENCIES - 1) as f64;
+            let mut h = vec![(0.0f64, 0.0f64); LATE_FREQUENCIES];
+            let mut power = 0.0;
+            for (img, o, refl) in &images {
+                if *o <= order {
+                    continue;
+                }
+                let d = ((img[0] - rcv[0]).powi(2)
+                    + (img[1] - rcv[1]).powi(2)
+                    + (img[2] - rcv[2]).powi(2))
+                .sqrt();
+                let a = refl / d;
+                power += a * a;
+                let tau = d / 343.0;
+                let (s0, c0) = (-std::f64::consts::TAU * lo * tau).sin_cos();
+                let (sd, cd) = (-std::f64::consts::TAU * df * tau).sin_cos();
+                let (mut re, mut im) = (a * c0, a * s0);
+                for z in h.iter_mut() {
+                    z.0 += re;
+                    z.1 += im;
+                    let nre = re * cd - im * sd;
+                    im = re * sd + im * cd;
+                    re = nre;
+                }
+            }
+            let coherent = h.iter().map(|z| z.0 * z.0 + z.1 * z.1).sum::<f64>() / h.len() as f64;
+            assert_eq!(got.0.to_bits(), coherent.to_bits(), "{name}");
+            assert_eq!(got.1.to_bits(), power.to_bits(), "{name}");
         }
     }
 
