@@ -458,6 +458,19 @@ impl Propagation {
         }
     }
 
+    /// An arrival's delay and gain slopes over a piece of `n` samples, and its sub-blocks'
+    /// length: as long as keeps the held delay within [`MAX_DELAY_ERROR`].
+    fn sub_blocks(n: usize, t: (f64, f64), a: (f64, f64)) -> (f64, f64, usize) {
+        let slope = (t.1 - t.0) / n as f64;
+        let gslope = (a.1 - a.0) / n as f64;
+        let len = if slope == 0.0 {
+            MAX_SUB_BLOCK
+        } else {
+            ((2.0 * MAX_DELAY_ERROR / slope.abs()) as usize).clamp(1, MAX_SUB_BLOCK)
+        };
+        (slope, gslope, len)
+    }
+
     /// Adds one arrival to `acc`: the signal read `t0` samples late at the piece's start
     /// moving linearly to `t1` at its end, scaled from `a0` to `a1`. Each sub-block holds
     /// its mid-point delay and gain, so its read is a 4-tap Lagrange FIR over contiguous
@@ -466,13 +479,7 @@ impl Propagation {
     #[inline(always)]
     fn add_arrival(hist: &[f32], reach: usize, acc: &mut [f32], t: (f64, f64), a: (f64, f64)) {
         let n = acc.len();
-        let slope = (t.1 - t.0) / n as f64;
-        let gslope = (a.1 - a.0) / n as f64;
-        let len = if slope == 0.0 {
-            MAX_SUB_BLOCK
-        } else {
-            ((2.0 * MAX_DELAY_ERROR / slope.abs()) as usize).clamp(1, MAX_SUB_BLOCK)
-        };
+        let (slope, gslope, len) = Self::sub_blocks(n, t, a);
         // The sub-blocks' coefficients a batch at a time, computed across sub-blocks (in
         // f64 lanes: the same arithmetic as one at a time, so the same bits), then each
         // sub-block's FIR.
@@ -983,13 +990,7 @@ mod tests {
         a: (f64, f64),
     ) {
         let n = acc.len();
-        let slope = (t.1 - t.0) / n as f64;
-        let gslope = (a.1 - a.0) / n as f64;
-        let len = if slope == 0.0 {
-            MAX_SUB_BLOCK
-        } else {
-            ((2.0 * MAX_DELAY_ERROR / slope.abs()) as usize).clamp(1, MAX_SUB_BLOCK)
-        };
+        let (slope, gslope, len) = Propagation::sub_blocks(n, t, a);
         let mut i0 = 0;
         while i0 < n {
             let m = len.min(n - i0);
