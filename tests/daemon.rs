@@ -816,3 +816,66 @@ fn a_run_ended_by_a_signal_records_its_phase_and_the_reason() {
     assert_eq!(last["reason"], "signal", "{events}");
     std::fs::remove_dir_all(&root).ok();
 }
+
+/// Issue 25 (noticed): `configs/sim.toml` in the lab. The file named the tone's band,
+/// 1800–2200 Hz, so in a room the ears heard the room's wide-noise through a 400 Hz slit,
+/// which fades with position as a tone does: the daemon lost the leader on seeds 1, 2 and 4
+/// (formation 0.04–0.15). The band now follows the leader's signal; a narrow band or a tone
+/// in a room is cautioned at the start.
+#[test]
+fn in_a_room_the_sim_config_hears_the_wide_band_and_a_narrow_one_is_cautioned() {
+    let dir = tmp("room-band");
+    let sim = std::fs::read_to_string("configs/sim.toml").unwrap();
+    let room = "\n[world.room]\npreset = \"lab\"\n";
+    let lab = write(&dir, "lab.toml", &format!("{sim}{room}"));
+    let o = earshot()
+        .args([
+            "run", "--fast", "--blank", "--seed", "1", "--json", "--config",
+        ])
+        .arg(&lab)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .arg("--library")
+        .arg(dir.join("library"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(!err.contains("in a room ([world.room]"), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["lost"], false, "{v}");
+    assert!(v["formation_following"].as_f64().unwrap() >= 0.9, "{v}");
+    // The old file's slit, and the tone: each named, with its fix, before the run.
+    let slit = sim.replacen(
+        "\n[ears]\n",
+        "\n[ears]\nband_low_hz = 1800.0\nband_high_hz = 2200.0\n",
+        1,
+    );
+    for (name, text, says) in [
+        (
+            "slit.toml",
+            format!("{slit}{room}"),
+            "unset [ears] band_low_hz",
+        ),
+        (
+            "tone.toml",
+            format!("{sim}{room}\n[leader]\nsignal = \"tone\"\n"),
+            "standing waves",
+        ),
+    ] {
+        let cfg = write(&dir, name, &text);
+        let o = earshot()
+            .args(["run", "--fast", "--blank", "--duration", "1", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(dir.join(format!("run-{name}")))
+            .arg("--library")
+            .arg(dir.join("library"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{name}: {err}");
+        assert!(err.contains(says), "{name}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -577,6 +577,9 @@ fn write_series(dir: &std::path::Path, row: &Row, trace: &Trace) -> Result<()> {
 
 /// Runs every controller asked for; prints the table (or JSON lines) and returns the rows.
 pub async fn run(settings: &Settings, opts: &CourseOptions, json: bool) -> Result<Vec<Row>> {
+    for caution in settings.cautions() {
+        tracing::warn!("{caution}");
+    }
     let mut rows = Vec::new();
     for &who in &opts.who {
         let (row, trace) = run_one(settings, who, opts).await?;

@@ -334,6 +334,9 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
     if cfg.ears.source == EarsSource::Virtual {
         announce_virtual_leader(settings, opts)?;
     }
+    for caution in settings.cautions() {
+        tracing::warn!("{caution}");
+    }
     // Outputs first, then the work: a live view's port that is taken fails here, before
     // a run folder exists (the server binds it again below; a port taken in between still
     // fails there, naming it).

@@ -24,6 +24,10 @@ pub struct Settings {
     pub span_db: f64,
 }
 
+/// A band whose top is under this multiple of its bottom (an octave) is narrow enough to
+/// fade in a room as a tone does.
+const NARROW_BAND_RATIO: f64 = 2.0;
+
 impl Settings {
     /// Derives the settings of `config`, reading its calibration profile (checked against
     /// the capture device and rate it names) before anything is opened.
@@ -89,6 +93,57 @@ impl Settings {
         c.retrain_explore_s = l.retrain_explore_s;
         c.train.options.cues = self.config.ears.cues.clone();
         c
+    }
+
+    /// What the config asks for that is known not to work, each a sentence naming the keys
+    /// and the fix; the commands that run the world log them as warnings at the start.
+    ///
+    /// A steady tone in a room: the room's standing waves set its level at each ear, ±10 dB
+    /// and more within a wavelength (17 cm at 2 kHz). In the lab (`earshot room --room lab
+    /// --signal tone`) it reads −18.8 dB 1.5 m ahead and −22.0 dB 1 m ahead, and the far ear
+    /// is the louder at 1.5 m and ±60°. So the level says neither distance nor side: the
+    /// governor drives up to the leader, the controllers turn the wrong way, and the ear
+    /// watch takes the steps for faults. A band of noise or a code averages the waves out.
+    pub fn cautions(&self) -> Vec<String> {
+        let cfg = &self.config;
+        let plays = cfg.world.leader_plays.unwrap_or(cfg.leader.signal);
+        // Real ears hear whatever room they are in; only a simulated world's is known.
+        let simulated = !matches!(cfg.ears.source, EarsSource::Cpal(_));
+        let mut out = Vec::new();
+        if simulated && cfg.world.room.is_some() && plays == earshot_sim::Signal::Tone {
+            out.push(format!(
+                "the leader plays a steady tone in a room ([world.room] {}): the room's \
+                 standing waves set its level at each ear, so it measures neither the \
+                 leader's distance nor its side, and the follower will lose it; set [leader] \
+                 signal = \"wide-noise\" (or \"code\" with [ears] listen_for)",
+                cfg.world.room_name
+            ));
+        } else if simulated && cfg.world.room.is_some() {
+            // Not a tone, but a slit of it: a 400 Hz band of wide-noise in the lab lost the
+            // leader on seeds 1, 2 and 4 (formation 0.04–0.15; 1.00 with 1–4 kHz).
+            let (lo, hi) = self.band_hz;
+            if hi < NARROW_BAND_RATIO * lo {
+                let own = plays.band_hz(cfg.world.tone_hz);
+                let fix = if own.1 >= NARROW_BAND_RATIO * own.0 {
+                    format!(
+                        "unset [ears] band_low_hz and band_high_hz (the band then follows the \
+                         leader's {}: {:.0}–{:.0} Hz)",
+                        cfg.leader.signal_name, own.0, own.1
+                    )
+                } else {
+                    "set [leader] signal = \"wide-noise\" (or \"code\" with [ears] \
+                     listen_for) and unset [ears] band_low_hz and band_high_hz"
+                        .to_string()
+                };
+                out.push(format!(
+                    "the ears hear {lo:.0}–{hi:.0} Hz in a room ([world.room] {}): a band \
+                     under an octave fades with position as a tone does, so its level \
+                     misleads the follower; {fix}",
+                    cfg.world.room_name
+                ));
+            }
+        }
+        out
     }
 
     /// What a trained controller records of the conditions it was trained in: the robot,
@@ -178,4 +233,60 @@ pub fn apply_world_knobs(
         world_cfg.acoustics.source_level_db = -300.0;
     }
     world_cfg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The embedded sim config with `ears` lines in `[ears]` and `extra` appended, resolved.
+    fn sim_with_ears(ears: &str, extra: &str) -> Settings {
+        let text = super::super::SIM_TOML.replacen("\n[ears]\n", &format!("\n[ears]\n{ears}\n"), 1);
+        let cfg = Config::parse(
+            &format!("{text}\n{extra}"),
+            std::path::Path::new("sim.toml"),
+        )
+        .unwrap();
+        Settings::resolve(cfg).unwrap()
+    }
+
+    fn sim_with(extra: &str) -> Settings {
+        sim_with_ears("", extra)
+    }
+
+    #[test]
+    fn a_tone_or_a_narrow_band_in_a_room_is_cautioned_and_the_shipped_worlds_are_not() {
+        // The open world (the paper's tone), and a room with the band following its
+        // default wide-noise: nothing to say.
+        assert!(Settings::embedded_sim().cautions().is_empty());
+        let room = "[world.room]\npreset = \"lab\"\n";
+        let lab = sim_with(room);
+        assert_eq!(lab.band_hz, (1000.0, 4000.0), "the band follows wide-noise");
+        assert!(lab.cautions().is_empty(), "{:?}", lab.cautions());
+        // The tone in the room.
+        let tone = sim_with(&format!("{room}\n[leader]\nsignal = \"tone\"\n"));
+        let c = tone.cautions();
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert!(
+            c[0].contains("standing waves") && c[0].contains("wide-noise"),
+            "{c:?}"
+        );
+        // Wide-noise through the tone's slit: unset the band.
+        let slit = sim_with_ears("band_low_hz = 1800.0\nband_high_hz = 2200.0", room);
+        let c = slit.cautions();
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert!(
+            c[0].contains("1800–2200 Hz") && c[0].contains("unset"),
+            "{c:?}"
+        );
+        assert!(c[0].contains("1000–4000 Hz"), "{c:?}");
+        // Narrow band noise in its own narrow band: play a wider signal.
+        let noise = sim_with(&format!("{room}\n[leader]\nsignal = \"noise\"\n"));
+        let c = noise.cautions();
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert!(
+            c[0].contains("set [leader] signal = \"wide-noise\""),
+            "{c:?}"
+        );
+    }
 }
