@@ -335,7 +335,11 @@ fn bad_configs_fail_before_anything_moves_naming_file_key_and_range() {
         ),
         (
             "band.toml",
-            sim.replace("band_high_hz = 2200.0", "band_high_hz = 1700.0"),
+            sim.replacen(
+                "\n[ears]\n",
+                "\n[ears]\nband_low_hz = 1800.0\nband_high_hz = 1700.0\n",
+                1,
+            ),
             2,
             vec!["band.toml", "ears.band_high_hz", "above ears.band_low_hz"],
         ),
