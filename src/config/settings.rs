@@ -110,7 +110,10 @@ impl Settings {
         // Real ears hear whatever room they are in; only a simulated world's is known.
         let simulated = !matches!(cfg.ears.source, EarsSource::Cpal(_));
         let mut out = Vec::new();
-        if simulated && cfg.world.room.is_some() && plays == earshot_sim::Signal::Tone {
+        if !simulated || cfg.world.room.is_none() {
+            return out;
+        }
+        if plays == earshot_sim::Signal::Tone {
             out.push(format!(
                 "the leader plays a steady tone in a room ([world.room] {}): the room's \
                  standing waves set its level at each ear, so it measures neither the \
@@ -118,7 +121,7 @@ impl Settings {
                  signal = \"wide-noise\" (or \"code\" with [ears] listen_for)",
                 cfg.world.room_name
             ));
-        } else if simulated && cfg.world.room.is_some() {
+        } else {
             // Not a tone, but a slit of it: a 400 Hz band of wide-noise in the lab lost the
             // leader on seeds 1, 2 and 4 (formation 0.04–0.15; 1.00 with 1–4 kHz).
             let (lo, hi) = self.band_hz;
