@@ -52,7 +52,13 @@ fn check(out: &Output, dir: &Path, truth: bool) -> Value {
     assert_eq!(s["state"], "following", "{s}");
     assert_eq!(s["lost"], false, "{s}");
     assert!(s["following_ticks"].as_u64().unwrap() > 300, "{s}");
-    assert!(s["formation_following"].as_f64().unwrap() >= 0.9, "{s}");
+    // In real time the trained network takes over wherever the explorer points then: facing
+    // away, it turns round (6 s at 30°/s) and closes the gap before it is in formation, ~10 s
+    // of a lap's ~60 (formation_following 0.82 once in four runs). So the test asks how soon
+    // it settles and how well it follows from then on.
+    assert!(s["settle_s"].as_f64().unwrap() <= 15.0, "{s}");
+    assert!(s["formation_settled"].as_f64().unwrap() >= 0.9, "{s}");
+    assert!(s["formation_following"].as_f64().unwrap() >= 0.7, "{s}");
     assert_eq!(s["stale_stops"], 0, "{s}");
     let text = std::fs::read_to_string(dir.join("run/telemetry.csv")).unwrap();
     let mut lines = text.lines();

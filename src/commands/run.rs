@@ -60,6 +60,11 @@ pub struct Summary {
     pub formation_following: Option<f64>,
     /// Ticks those figures cover.
     pub following_ticks: u64,
+    /// Seconds from the first of those ticks until the follower was in formation for 5 s
+    /// unbroken (a follower that takes over facing away turns round first); null if never.
+    pub settle_s: Option<f64>,
+    /// The share of those ticks in formation from then on.
+    pub formation_settled: Option<f64>,
     /// The leader was ever farther than the course's lost distance (6 m).
     pub lost: Option<bool>,
     /// How far the odometry carried from the truth by the end, m, where the base reports
@@ -153,6 +158,8 @@ impl Summary {
             formation_following: (tally.following.0 > 0)
                 .then(|| tally.following.1 as f64 / tally.following.0 as f64),
             following_ticks: tally.following.0,
+            settle_s: tally.settling.settle_s(),
+            formation_settled: tally.settling.formation_after(),
             lost: world.leader().map(|_| tally.max_distance > f.lost_m),
             odometry_drift_m: world.truth().map(|t| {
                 let o = rt.client().status().robot.pose;

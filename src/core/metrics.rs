@@ -155,6 +155,54 @@ pub fn recovery_s(ticks: &[Tick], c: &Criteria, event_s: f64) -> Option<f64> {
     None
 }
 
+/// Settling, tick by tick: seconds from the first tick observed until the follower is in
+/// formation for `settle_s` unbroken (the start of that stretch, as [`recovery_s`] counts
+/// from an event), and the share of ticks in formation from then on. A daemon sees its
+/// ticks one at a time, so this keeps counts, not the ticks.
+#[derive(Debug, Clone, Default)]
+pub struct Settling {
+    start: Option<f64>,
+    /// The unbroken stretch in formation so far: its first tick's time and its ticks.
+    streak: Option<(f64, u64)>,
+    settled: Option<f64>,
+    /// Ticks from the settled stretch's start on, and those in formation.
+    after: (u64, u64),
+}
+
+impl Settling {
+    /// One tick at `t`, in formation or not.
+    pub fn observe(&mut self, t: f64, in_formation: bool, settle_s: f64) {
+        let start = *self.start.get_or_insert(t);
+        if self.settled.is_some() {
+            self.after.0 += 1;
+            self.after.1 += u64::from(in_formation);
+            return;
+        }
+        if !in_formation {
+            self.streak = None;
+            return;
+        }
+        let (since, n) = self.streak.get_or_insert((t, 0));
+        *n += 1;
+        if t - *since >= settle_s {
+            self.settled = Some(*since - start);
+            self.after = (*n, *n);
+        }
+    }
+
+    /// Seconds from the first tick to the settled stretch's start; `None` if it never
+    /// settled.
+    pub fn settle_s(&self) -> Option<f64> {
+        self.settled
+    }
+
+    /// The share of ticks in formation from the settled stretch's start on.
+    pub fn formation_after(&self) -> Option<f64> {
+        self.settled
+            .map(|_| self.after.1 as f64 / self.after.0.max(1) as f64)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -220,5 +268,43 @@ mod tests {
         let r = recovery_s(&ticks, &c, 5.0).unwrap();
         assert!((r - 2.1).abs() < 1e-9, "{r}");
         assert_eq!(recovery_s(&ticks[..100], &c, 5.0), None);
+    }
+
+    /// The tick-by-tick settling says what `recovery_s` and `figures` say over the same
+    /// ticks: a follower out of formation for 10 s, in for 3 s, out for 2 s, then in but for half a second.
+    #[test]
+    fn settling_tick_by_tick_agrees_with_the_recovery_over_all_ticks() {
+        let c = Criteria::default();
+        let (ahead, far) = ((2.0, 0.0, 0.0), (8.0, 0.0, 0.0));
+        let ticks: Vec<Tick> = (0..400)
+            .map(|i| {
+                let t = 10.0 + 0.1 * i as f64;
+                let out = t < 20.0 || (23.0..25.0).contains(&t) || (32.0..32.5).contains(&t);
+                tick(
+                    t,
+                    if out { far } else { ahead },
+                    (0.0, 0.0, 0.0),
+                    Action::Straight,
+                )
+            })
+            .collect();
+        let mut s = Settling::default();
+        for k in &ticks {
+            s.observe(k.t, c.in_formation(k), c.settle_s);
+        }
+        let want = recovery_s(&ticks, &c, 10.0).unwrap();
+        assert!((s.settle_s().unwrap() - want).abs() < 1e-9, "{s:?} {want}");
+        assert!((want - 15.0).abs() < 0.05, "{want}");
+        let after: Vec<Tick> = ticks
+            .iter()
+            .filter(|k| k.t >= 10.0 + want - 1e-9)
+            .cloned()
+            .collect();
+        let inside = after.iter().filter(|k| c.in_formation(k)).count() as f64 / after.len() as f64;
+        assert!((s.formation_after().unwrap() - inside).abs() < 1e-12);
+        assert!(inside < 1.0 && inside > 0.95, "{inside}");
+        let mut never = Settling::default();
+        never.observe(0.0, false, c.settle_s);
+        assert_eq!((never.settle_s(), never.formation_after()), (None, None));
     }
 }

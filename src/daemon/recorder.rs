@@ -153,6 +153,8 @@ pub struct Tally {
     pub viewers: (usize, usize),
     /// Ticks following once the leader drove, and those in formation.
     pub following: (u64, u64),
+    /// How long those ticks took to settle into formation, and their formation since.
+    pub settling: crate::core::metrics::Settling,
     /// A virtual leader's guard against a base that reports no odometry.
     pub frozen: crate::daemon::sinks::FrozenOdometry,
 }
@@ -222,6 +224,7 @@ impl Recorder {
                 overruns: 0,
                 viewers: (0, 0),
                 following: (0, 0),
+                settling: Default::default(),
                 frozen: crate::daemon::sinks::FrozenOdometry::new(cfg.run.tick),
             },
             criteria: crate::core::metrics::Criteria::default(),
@@ -277,6 +280,11 @@ impl Recorder {
             if rt.phase() == Phase::Following && rec.t > self.leader_wait_s {
                 self.tally.following.0 += 1;
                 self.tally.following.1 += u64::from(self.criteria.in_formation(k));
+                self.tally.settling.observe(
+                    rec.t,
+                    self.criteria.in_formation(k),
+                    self.criteria.settle_s,
+                );
             }
         }
         let robot = rt.client().status().robot;
