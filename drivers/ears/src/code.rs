@@ -215,14 +215,15 @@ pub struct CodeListener {
     inv: Arc<dyn Fft<f32>>,
     /// The last [`CODE_PERIODS`] periods of each ear, a ring.
     ring: [Vec<f32>; 2],
-    /// Both ears' band power, sample by sample, beside `ring`: what weighs the periods.
-    loud: Vec<f32>,
+    /// Each ear's band power, sample by sample, beside `ring`: what weighs its periods.
+    loud: [Vec<f32>; 2],
     /// The band-pass that measures `loud`, one per ear.
     band: [BandPass; 2],
-    /// Each folded sample's weight, oldest first (computed once per [`CodeListener::hear`]).
-    weights: Vec<f32>,
-    /// The periods to be folded, oldest first: the ears' samples and their band power.
-    ordered: [Vec<f32>; 3],
+    /// Each ear's folded samples' weights, oldest first (computed once per
+    /// [`CodeListener::hear`]).
+    weights: [Vec<f32>; 2],
+    /// The periods to be folded, oldest first: the ears' samples, then their band power.
+    ordered: [Vec<f32>; 4],
     at: usize,
     filled: usize,
     frame: Vec<f32>,
@@ -280,10 +281,11 @@ impl CodeListener {
             fwd,
             inv,
             ring: [vec![0.0; n * CODE_PERIODS], vec![0.0; n * CODE_PERIODS]],
-            loud: vec![0.0; n * CODE_PERIODS],
+            loud: [vec![0.0; n * CODE_PERIODS], vec![0.0; n * CODE_PERIODS]],
             band: [BandPass::new(sample_rate_hz), BandPass::new(sample_rate_hz)],
-            weights: vec![1.0; n * CODE_PERIODS],
+            weights: [vec![1.0; n * CODE_PERIODS], vec![1.0; n * CODE_PERIODS]],
             ordered: [
+                vec![0.0; n * CODE_PERIODS],
                 vec![0.0; n * CODE_PERIODS],
                 vec![0.0; n * CODE_PERIODS],
                 vec![0.0; n * CODE_PERIODS],
@@ -334,7 +336,7 @@ impl CodeListener {
         self.at = 0;
         self.fed = 0;
         self.track = None;
-        self.loud.fill(0.0);
+        self.loud.iter_mut().for_each(|l| l.fill(0.0));
         self.band = [BandPass::new(CODE_RATE_HZ), BandPass::new(CODE_RATE_HZ)];
     }
 
@@ -345,7 +347,8 @@ impl CodeListener {
             self.ring[0][self.at] = f[0];
             self.ring[1][self.at] = f[1];
             let (l, r) = (self.band[0].step(f[0]), self.band[1].step(f[1]));
-            self.loud[self.at] = l * l + r * r;
+            self.loud[0][self.at] = l * l;
+            self.loud[1][self.at] = r * r;
             self.at = (self.at + 1) % m;
         }
         self.filled = (self.filled + interleaved.len() / 2).min(m);
@@ -360,14 +363,14 @@ impl CodeListener {
     /// Copies the periods to be folded out of the rings, oldest first (two slices each, so
     /// the passes over them need no index arithmetic).
     fn order(&mut self) {
-        let m = self.loud.len();
+        let m = self.ring[0].len();
         let len = self.periods() * CODE_PERIOD;
         let start = (self.at + m - len) % m;
         let first = (m - start).min(len);
         for (out, ring) in self
             .ordered
             .iter_mut()
-            .zip([&self.ring[0], &self.ring[1], &self.loud])
+            .zip([&self.ring[0], &self.ring[1], &self.loud[0], &self.loud[1]])
         {
             out[..first].copy_from_slice(&ring[start..start + first]);
             out[first..len].copy_from_slice(&ring[..len - first]);
@@ -381,17 +384,24 @@ impl CodeListener {
     /// residue is least when each period's weight is the inverse of its noise power (the
     /// inverse-variance mean), which the band power measures where other sounds dominate and
     /// which is the same in every period (no weighing at all) where the leader does.
+    ///
+    /// Each ear by its own band power: a gain fault in one ear makes that ear's periods
+    /// after it count as much more as they are quieter, so the fold takes the new level
+    /// within a period rather than over the whole window, as the ear watch needs.
     fn weigh(&mut self) {
         let len = self.periods() * CODE_PERIOD;
-        let loud = &self.ordered[2];
         let block = (WEIGH_BLOCK_S * f64::from(CODE_RATE_HZ)).round() as usize;
-        let mut i = 0;
-        while i < len {
-            let end = (i + block).min(len);
-            let power = loud[i..end].iter().map(|&p| f64::from(p)).sum::<f64>() / (end - i) as f64;
-            let w = (1.0 / power.max(1e-20)) as f32;
-            self.weights[i..end].fill(w);
-            i = end;
+        for ear in 0..2 {
+            let loud = &self.ordered[2 + ear];
+            let mut i = 0;
+            while i < len {
+                let end = (i + block).min(len);
+                let power =
+                    loud[i..end].iter().map(|&p| f64::from(p)).sum::<f64>() / (end - i) as f64;
+                let w = (1.0 / power.max(1e-20)) as f32;
+                self.weights[ear][i..end].fill(w);
+                i = end;
+            }
         }
     }
 
@@ -404,7 +414,7 @@ impl CodeListener {
         self.frame.fill(0.0);
         self.norm.fill(0.0);
         for k in 0..periods {
-            let w = &self.weights[k * n..(k + 1) * n];
+            let w = &self.weights[ear][k * n..(k + 1) * n];
             let x = &self.ordered[ear][k * n..(k + 1) * n];
             for (((o, s), w), x) in self
                 .frame
