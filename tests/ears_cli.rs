@@ -257,7 +257,7 @@ fn a_bad_beacon_exits_2_and_a_missing_speaker_1_naming_it() {
 
 /// `beacon --signal code` plays code N through a real sound-card path (an ALSA
 /// file PCM), and `listen --code N` hears it back through another: what was played repeats
-/// every 4096 samples, has the level asked for and fills 1–4 kHz (properties read off the
+/// every period (6144 samples), has the level asked for and fills 1–4 kHz (properties read off the
 /// file, not the generator), and its own matched filter finds it far above everything
 /// else while another code's hears nothing.
 #[test]
@@ -293,13 +293,14 @@ fn a_played_code_is_heard_by_its_own_matched_filter_and_not_by_anothers() {
         .take(48_000)
         .collect();
     assert_eq!(l.len(), 48_000);
-    let worst = (0..48_000 - 4096)
-        .map(|i| (l[i] - l[i + 4096]).abs())
+    let period = earshot_ears::code::CODE_PERIOD;
+    let worst = (0..48_000 - period)
+        .map(|i| (l[i] - l[i + period]).abs())
         .fold(0.0, f64::max);
     assert!(worst < 3.0 / 32768.0, "not periodic: {worst}");
     let ms = 10.0 * (l.iter().map(|v| v * v).sum::<f64>() / l.len() as f64).log10();
     assert!((ms + 20.0).abs() < 0.1, "{ms} dB");
-    let (share, _) = spectrum_share(&l[..4096], 48_000.0, 1000.0, 4000.0);
+    let (share, _) = spectrum_share(&l[..period], 48_000.0, 1000.0, 4000.0);
     assert!(share > 0.99, "{share} of the power in 1–4 kHz");
     let heard = |code: &str| {
         let o = earshot()

@@ -44,7 +44,8 @@ pub const CODE_RATE_HZ: u32 = 48_000;
 /// heard, dB: within [`TRACK_WINDOW_S`] of where the last tick's direct arrival now falls.
 /// Searching 49 lags instead of 6144, noise alone (both ears' power, a χ² of 4 degrees)
 /// stands 8 dB over its median on 1.4 % of ticks; the leader's code does so at −6 dB of
-/// interference on 96 % where the whole-period search at 12 dB takes 26 %.
+/// interference on 96 % where the whole-period search at 12 dB takes 26 % (measured with
+/// the earlier 4096-sample period).
 pub const TRACK_OVER_FLOOR_DB: f64 = 8.0;
 
 /// Half the window the track searches, s: the direct sound moves under 0.1 m (0.3 ms) a
@@ -80,15 +81,17 @@ pub const MAX_CODE: u16 = 999;
 /// The earliest arrival within this many dB of the strongest is the direct sound's. A
 /// reflection rarely beats the direct sound by more (a cardioid's back, −12 dB at 180°,
 /// against a wall's path loss and absorption); another code's worst cross-correlation
-/// (−16.5 dB, measured in the tests) must stay below it, so a louder code up to 6 dB above
+/// (−16.7 dB, measured in the tests) must stay below it, so a louder code up to 6 dB above
 /// the one listened for is not taken for its direct sound.
 pub const EARLY_DB: f64 = 10.0;
 
 /// An arrival counts only this far above the correlation's median, dB: the median is the
 /// floor of every other sound after the processing gain. Another code's correlation peaks
-/// about 10 dB over its own median (measured: 10.1 dB, `tests/ears_cli.rs`), so 12 dB keeps
-/// another leader from being heard as ours; at 13 dB a learner near a fan lost its leader
-/// in stretches of "not heard" (seed 1 of the lab course with a fan and a voice).
+/// about 10 dB over its own median (measured: 10.1 dB, `tests/ears_cli.rs`, with the
+/// 4096-sample period; a period's largest lag over its median grows only as the log of its
+/// lags), so 12 dB keeps another leader from being heard as ours; at 13 dB a learner near
+/// a fan lost its leader in stretches of "not heard" (seed 1 of the lab course with a fan
+/// and a voice).
 pub const ARRIVAL_OVER_FLOOR_DB: f64 = 12.0;
 
 /// The direct sound's level is the correlation's energy from this long before each ear's
@@ -376,11 +379,12 @@ impl CodeListener {
         let len = self.periods() * CODE_PERIOD;
         let start = (self.at + m - len) % m;
         let first = (m - start).min(len);
-        for (out, ring) in self
-            .ordered
-            .iter_mut()
-            .zip([&self.ring[0], &self.ring[1], &self.loud[0], &self.loud[1]])
-        {
+        for (out, ring) in self.ordered.iter_mut().zip([
+            &self.ring[0],
+            &self.ring[1],
+            &self.loud[0],
+            &self.loud[1],
+        ]) {
             out[..first].copy_from_slice(&ring[start..start + first]);
             out[first..len].copy_from_slice(&ring[..len - first]);
         }
@@ -626,7 +630,10 @@ mod tests {
         let median = sorted[sorted.len() / 2];
         assert!(worst < 0.25, "worst cross-correlation {worst}");
         let (lo, hi) = bins();
-        assert!(median < 2.0 / ((hi - lo + 1) as f64).sqrt(), "median {median}");
+        assert!(
+            median < 2.0 / ((hi - lo + 1) as f64).sqrt(),
+            "median {median}"
+        );
         eprintln!(
             "codes 1 and 2: worst cross-correlation {worst:.3} ({:.1} dB), median {median:.3}",
             20.0 * worst.log10()
@@ -765,16 +772,16 @@ mod tests {
     }
 
     /// The periods are weighed by how loud they were: a code under a burst of noise 35 dB
-    /// over it in one period of three, and quiet noise in the other two, is heard at the
-    /// quiet periods' clarity and at its own level — where their plain mean would leave it
-    /// under the burst's residue (about 2 dB over the floor, not heard).
+    /// over it in the first period folded, and quiet noise in the other, is heard at the
+    /// quiet period's clarity and at its own level — where their plain mean would leave it
+    /// under the burst's residue (not heard).
     #[test]
     fn a_burst_in_one_period_does_not_hide_the_code_heard_in_the_others() {
         let me = code_period(7);
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let a = 0.05;
-        let mut pcm = Vec::with_capacity(6 * CODE_PERIOD);
-        for i in 0..3 * CODE_PERIOD {
+        let mut pcm = Vec::with_capacity(2 * CODE_PERIODS * CODE_PERIOD);
+        for i in 0..CODE_PERIODS * CODE_PERIOD {
             let sigma = if i < CODE_PERIOD { 3.0 } else { 0.05 };
             for d in [200.0, 203.0] {
                 let g = sigma * 3f64.sqrt() * rng.gen_range(-1.0f64..1.0);
@@ -787,5 +794,35 @@ mod tests {
         assert!(h.snr_db > 20.0, "{h:?}");
         assert!((h.left_db - 20.0 * a.log10()).abs() < 1.0, "{h:?}");
         assert!((h.itd_s * 48_000.0 - 3.0).abs() < 1.0, "{h:?}");
+    }
+
+    /// Each ear's periods are weighed by that ear's own loudness, so a gain step in one
+    /// ear reaches its folded level within a period: two periods, the left ear 6 dB down
+    /// in the second, weigh 1 and 4 (the inverse of its power), and the fold reads
+    /// (1 + 4·½)/5 = 0.6 of the amplitude, −4.4 dB (one weight for both ears, 1 and 0.8,
+    /// would read 0.78, −2.2 dB); the right ear, unchanged, reads its own level.
+    #[test]
+    fn a_gain_step_in_one_ear_reaches_its_level_within_a_period() {
+        assert_eq!(CODE_PERIODS, 2, "the closed form below is for two periods");
+        let me = code_period(8);
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let a = 0.1;
+        let mut pcm = Vec::with_capacity(2 * CODE_PERIODS * CODE_PERIOD);
+        for i in 0..CODE_PERIODS * CODE_PERIOD {
+            let gain = if i < CODE_PERIOD { 1.0 } else { 0.5 };
+            for (g, d) in [(gain, 300.0), (1.0, 304.0)] {
+                let noise = 1e-4 * rng.gen_range(-1.0f64..1.0);
+                pcm.push((g * a * late(&me, i, d) + noise) as f32);
+            }
+        }
+        let mut c = CodeListener::new(8, 48_000, 0.001).unwrap();
+        c.feed(&pcm);
+        let h = c.hear().expect("the code is heard");
+        let want = 20.0 * (0.6 * a).log10();
+        assert!(
+            (h.left_db - want).abs() < 0.3,
+            "{h:?}: left {want:.2} dB wanted"
+        );
+        assert!((h.right_db - 20.0 * a.log10()).abs() < 0.3, "{h:?}");
     }
 }
