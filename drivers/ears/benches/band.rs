@@ -47,7 +47,7 @@ fn band(c: &mut Criterion) {
 }
 
 /// The hearing front end a second at a time, in 100 ms ticks: the levels and sub-band
-/// balance alone, and with the leader's code's matched filter (two 4096-point forward FFTs
+/// balance alone, and with the leader's code's matched filter (two period-long forward FFTs
 /// and two inverse per tick). Throughput in frames: divide by 48 000 for the real-time
 /// factor; the two side by side give the matched filter's own cost.
 fn hearing(c: &mut Criterion) {

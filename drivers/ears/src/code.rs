@@ -239,6 +239,8 @@ pub struct CodeListener {
     at: usize,
     filled: usize,
     frame: Vec<f32>,
+    /// Lags' powers, for the medians (kept to spare an allocation per tick).
+    powers: Vec<f32>,
     /// The weights' sum at each sample of the folded period.
     norm: Vec<f32>,
     spec: Vec<Complex<f32>>,
@@ -287,6 +289,7 @@ impl CodeListener {
             reference,
             bins: (lo, hi),
             frame: fwd.make_input_vec(),
+            powers: Vec::with_capacity(n),
             norm: vec![0.0; n],
             spec: fwd.make_output_vec(),
             scratch: vec![Complex::default(); inv.get_inplace_scratch_len()],
@@ -355,14 +358,23 @@ impl CodeListener {
     /// Takes interleaved stereo samples.
     pub fn feed(&mut self, interleaved: &[f32]) {
         let m = self.ring[0].len();
+        // The filters' state in locals over the loop: through the struct, each sample's
+        // recursion waited on the last one's stores.
+        let [mut bl, mut br] = self.band;
+        let mut at = self.at;
         for f in interleaved.chunks_exact(2) {
-            self.ring[0][self.at] = f[0];
-            self.ring[1][self.at] = f[1];
-            let (l, r) = (self.band[0].step(f[0]), self.band[1].step(f[1]));
-            self.loud[0][self.at] = l * l;
-            self.loud[1][self.at] = r * r;
-            self.at = (self.at + 1) % m;
+            self.ring[0][at] = f[0];
+            self.ring[1][at] = f[1];
+            let (l, r) = (bl.step(f[0]), br.step(f[1]));
+            self.loud[0][at] = l * l;
+            self.loud[1][at] = r * r;
+            at += 1;
+            if at == m {
+                at = 0;
+            }
         }
+        self.band = [bl, br];
+        self.at = at;
         self.filled = (self.filled + interleaved.len() / 2).min(m);
         self.fed += (interleaved.len() / 2) as u64;
     }
@@ -404,17 +416,22 @@ impl CodeListener {
     fn weigh(&mut self) {
         let len = self.periods() * CODE_PERIOD;
         let block = (WEIGH_BLOCK_S * f64::from(CODE_RATE_HZ)).round() as usize;
-        for ear in 0..2 {
-            let loud = &self.ordered[2 + ear];
-            let mut i = 0;
-            while i < len {
-                let end = (i + block).min(len);
-                let power =
-                    loud[i..end].iter().map(|&p| f64::from(p)).sum::<f64>() / (end - i) as f64;
+        let (ll, lr) = (&self.ordered[2], &self.ordered[3]);
+        let mut i = 0;
+        while i < len {
+            let end = (i + block).min(len);
+            // Both ears' sums side by side (each in its own order): two chains, not one.
+            let (mut pl, mut pr) = (0.0f64, 0.0f64);
+            for (&a, &b) in ll[i..end].iter().zip(&lr[i..end]) {
+                pl += f64::from(a);
+                pr += f64::from(b);
+            }
+            let k = (end - i) as f64;
+            for (ear, power) in [(0, pl / k), (1, pr / k)] {
                 let w = (1.0 / power.max(1e-20)) as f32;
                 self.weights[ear][i..end].fill(w);
-                i = end;
             }
+            i = end;
         }
     }
 
@@ -477,7 +494,10 @@ impl CodeListener {
         let (strongest, top) = (0..n)
             .map(|i| (i, power(i)))
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
-        let mut all: Vec<f32> = (0..n).map(power).collect();
+        // One buffer for the three medians of a tick, kept between ticks.
+        let mut all = std::mem::take(&mut self.powers);
+        all.clear();
+        all.extend((0..n).map(power));
         let median = all
             .select_nth_unstable_by(n / 2, f32::total_cmp)
             .1
@@ -506,6 +526,7 @@ impl CodeListener {
             self.track = self
                 .track
                 .filter(|&(_, heard_at)| self.fed.saturating_sub(heard_at) < lost);
+            self.powers = all;
             return None;
         }
         // The whole period's strongest when it stands clear; else the tracked arrival's.
@@ -553,18 +574,21 @@ impl CodeListener {
         // Every other sound leaves a floor in the correlation, the same at every lag: its
         // mean (an exponential's: the median over ln 2) over the window is taken off, so a
         // voice or a fan does not raise the leader's level.
-        let noise = |c: &[Complex<f32>]| -> f64 {
-            let mut p: Vec<f32> = c.iter().map(|z| z.norm_sqr()).collect();
-            f64::from(*p.select_nth_unstable_by(n / 2, f32::total_cmp).1) / std::f64::consts::LN_2
+        let mut noise = |c: &[Complex<f32>]| -> f64 {
+            all.clear();
+            all.extend(c.iter().map(|z| z.norm_sqr()));
+            f64::from(*all.select_nth_unstable_by(n / 2, f32::total_cmp).1) / std::f64::consts::LN_2
         };
+        let (floor_l, floor_r) = (noise(l), noise(r));
         let width = (b + a + 1.0).round();
         let (lag_l, lag_r) = (peak(l), peak(r));
-        let direct_energy = |c: &[Complex<f32>], lag: f64| {
+        let direct_energy = |c: &[Complex<f32>], lag: f64, floor: f64| {
             let e = energy(c, lag);
-            (e - width * noise(c)).max(e * 1e-3)
+            (e - width * floor).max(e * 1e-3)
         };
-        let amp_l = (direct_energy(l, lag_l) / self.unit_energy).sqrt();
-        let amp_r = (direct_energy(r, lag_r) / self.unit_energy).sqrt();
+        let amp_l = (direct_energy(l, lag_l, floor_l) / self.unit_energy).sqrt();
+        let amp_r = (direct_energy(r, lag_r, floor_r) / self.unit_energy).sqrt();
+        self.powers = all;
         let median = f64::from(median);
         let fs = f64::from(CODE_RATE_HZ);
         let back = (strongest + n - direct) % n;

@@ -62,7 +62,7 @@ pub enum Signal {
     /// 0.07 and 0.17 Hz, random phases).
     Radio,
     /// The leader's signature: pseudo-random code `code` (`earshot_ears::code`), a
-    /// random-phase multisine over 1–4 kHz repeated every 85.3 ms without gaps. Codes of
+    /// random-phase multisine over 1–4 kHz repeated every 128 ms without gaps. Codes of
     /// other numbers are nearly orthogonal to it, so a follower can hear its own leader.
     Code {
         /// The code's number, 1..=999.
