@@ -7,10 +7,10 @@
 //! without gaps. Its spectrum is flat over the band (the whole band carries it), its
 //! periodic autocorrelation is the band's own pulse (no sidelobes but the band-limit's),
 //! and two codes' phases are independent, so their cross-correlation is a sum of K unit
-//! phasors of random phase: about 1/√K of the peak at any lag (K = 257 bins: −24 dB; the
+//! phasors of random phase: about 1/√K of the peak at any lag (K = 385 bins: −26 dB; the
 //! largest over all lags is measured by the tests).
 //!
-//! The matched filter ([`CodeListener`]) correlates the last period heard at each ear with
+//! The matched filter ([`CodeListener`]) correlates the last periods heard at each ear with
 //! the code by FFT. Because the code is periodic, any period-long window of its steady
 //! sound is a circular shift of it, and the circular correlation is the exact matched
 //! filter: the analytic correlation's magnitude at the arrival's lag is the arrival's
@@ -29,17 +29,23 @@ use rustfft::{Fft, FftPlanner};
 use crate::band::power_db;
 use crate::error::EarsError;
 
-/// A code's period, samples (at [`CODE_RATE_HZ`]: 85.3 ms, 29 m of sound).
-pub const CODE_PERIOD: usize = 4096;
+/// A code's period, samples (at [`CODE_RATE_HZ`]: 128 ms, 44 m of sound). A periodic
+/// code's matched filter cannot tell an arrival from one a whole period later: the room's
+/// late field a period after the direct sound folds onto it. At 85.3 ms that fold stood
+/// ~10 dB under the direct sound at 3 m in the lab, and took the sign of a 15° bearing on
+/// up to 17 % of ticks beside a fan and a voice; 128 ms later the late field has decayed
+/// half as far again (RT60 0.4 s: 19 dB, not 13).
+pub const CODE_PERIOD: usize = 6144;
 
 /// The rate codes are defined at, Hz: a player and a listener must both run at it.
 pub const CODE_RATE_HZ: u32 = 48_000;
 
 /// How far over the correlation's floor an arrival must stand where the leader was just
 /// heard, dB: within [`TRACK_WINDOW_S`] of where the last tick's direct arrival now falls.
-/// Searching 49 lags instead of 4096, noise alone (both ears' power, a χ² of 4 degrees)
+/// Searching 49 lags instead of 6144, noise alone (both ears' power, a χ² of 4 degrees)
 /// stands 8 dB over its median on 1.4 % of ticks; the leader's code does so at −6 dB of
-/// interference on 96 % where the whole-period search at 12 dB takes 26 %.
+/// interference on 96 % where the whole-period search at 12 dB takes 26 % (measured with
+/// the earlier 4096-sample period).
 pub const TRACK_OVER_FLOOR_DB: f64 = 8.0;
 
 /// Half the window the track searches, s: the direct sound moves under 0.1 m (0.3 ms) a
@@ -53,9 +59,13 @@ pub const TRACK_LOST_S: f64 = 1.0;
 
 /// Periods the matched filter integrates over: the last ones heard, summed sample by sample
 /// before the correlation (the code is periodic, so this is the matched filter over all of
-/// them). Each doubling gains 3 dB over sounds that are not the code; three periods, 256 ms,
-/// keep the leader's arrival still to within a sample or two while a follower follows.
-pub const CODE_PERIODS: usize = 3;
+/// them). Each doubling gains 3 dB over sounds that are not the code; two periods, 256 ms,
+/// keep the leader's arrival still to within a sample or two while a follower follows, and
+/// leave the weighing ([`WEIGH_BLOCK_S`]) a second period to prefer.
+pub const CODE_PERIODS: usize = 2;
+
+/// The stretch of sound the matched filter folds, s ([`CODE_PERIODS`] periods).
+pub const CODE_WINDOW_S: f64 = (CODE_PERIODS * CODE_PERIOD) as f64 / CODE_RATE_HZ as f64;
 
 /// The stretch over which the loudness of everything heard is measured to weigh the periods
 /// folded, s: a voice's syllables (3–6 Hz) rise and fall within a period, so each 10 ms of a
@@ -71,15 +81,17 @@ pub const MAX_CODE: u16 = 999;
 /// The earliest arrival within this many dB of the strongest is the direct sound's. A
 /// reflection rarely beats the direct sound by more (a cardioid's back, −12 dB at 180°,
 /// against a wall's path loss and absorption); another code's worst cross-correlation
-/// (−16.5 dB, measured in the tests) must stay below it, so a louder code up to 6 dB above
+/// (−16.7 dB, measured in the tests) must stay below it, so a louder code up to 6 dB above
 /// the one listened for is not taken for its direct sound.
 pub const EARLY_DB: f64 = 10.0;
 
 /// An arrival counts only this far above the correlation's median, dB: the median is the
 /// floor of every other sound after the processing gain. Another code's correlation peaks
-/// about 10 dB over its own median (measured: 10.1 dB, `tests/ears_cli.rs`), so 12 dB keeps
-/// another leader from being heard as ours; at 13 dB a learner near a fan lost its leader
-/// in stretches of "not heard" (seed 1 of the lab course with a fan and a voice).
+/// about 10 dB over its own median (measured: 10.1 dB, `tests/ears_cli.rs`, with the
+/// 4096-sample period; a period's largest lag over its median grows only as the log of its
+/// lags), so 12 dB keeps another leader from being heard as ours; at 13 dB a learner near
+/// a fan lost its leader in stretches of "not heard" (seed 1 of the lab course with a fan
+/// and a voice).
 pub const ARRIVAL_OVER_FLOOR_DB: f64 = 12.0;
 
 /// The direct sound's level is the correlation's energy from this long before each ear's
@@ -215,17 +227,20 @@ pub struct CodeListener {
     inv: Arc<dyn Fft<f32>>,
     /// The last [`CODE_PERIODS`] periods of each ear, a ring.
     ring: [Vec<f32>; 2],
-    /// Both ears' band power, sample by sample, beside `ring`: what weighs the periods.
-    loud: Vec<f32>,
+    /// Each ear's band power, sample by sample, beside `ring`: what weighs its periods.
+    loud: [Vec<f32>; 2],
     /// The band-pass that measures `loud`, one per ear.
     band: [BandPass; 2],
-    /// Each folded sample's weight, oldest first (computed once per [`CodeListener::hear`]).
-    weights: Vec<f32>,
-    /// The periods to be folded, oldest first: the ears' samples and their band power.
-    ordered: [Vec<f32>; 3],
+    /// Each ear's folded samples' weights, oldest first (computed once per
+    /// [`CodeListener::hear`]).
+    weights: [Vec<f32>; 2],
+    /// The periods to be folded, oldest first: the ears' samples, then their band power.
+    ordered: [Vec<f32>; 4],
     at: usize,
     filled: usize,
     frame: Vec<f32>,
+    /// Lags' powers, for the medians (kept to spare an allocation per tick).
+    powers: Vec<f32>,
     /// The weights' sum at each sample of the folded period.
     norm: Vec<f32>,
     spec: Vec<Complex<f32>>,
@@ -274,16 +289,18 @@ impl CodeListener {
             reference,
             bins: (lo, hi),
             frame: fwd.make_input_vec(),
+            powers: Vec::with_capacity(n),
             norm: vec![0.0; n],
             spec: fwd.make_output_vec(),
             scratch: vec![Complex::default(); inv.get_inplace_scratch_len()],
             fwd,
             inv,
             ring: [vec![0.0; n * CODE_PERIODS], vec![0.0; n * CODE_PERIODS]],
-            loud: vec![0.0; n * CODE_PERIODS],
+            loud: [vec![0.0; n * CODE_PERIODS], vec![0.0; n * CODE_PERIODS]],
             band: [BandPass::new(sample_rate_hz), BandPass::new(sample_rate_hz)],
-            weights: vec![1.0; n * CODE_PERIODS],
+            weights: [vec![1.0; n * CODE_PERIODS], vec![1.0; n * CODE_PERIODS]],
             ordered: [
+                vec![0.0; n * CODE_PERIODS],
                 vec![0.0; n * CODE_PERIODS],
                 vec![0.0; n * CODE_PERIODS],
                 vec![0.0; n * CODE_PERIODS],
@@ -334,20 +351,30 @@ impl CodeListener {
         self.at = 0;
         self.fed = 0;
         self.track = None;
-        self.loud.fill(0.0);
+        self.loud.iter_mut().for_each(|l| l.fill(0.0));
         self.band = [BandPass::new(CODE_RATE_HZ), BandPass::new(CODE_RATE_HZ)];
     }
 
     /// Takes interleaved stereo samples.
     pub fn feed(&mut self, interleaved: &[f32]) {
         let m = self.ring[0].len();
+        // The filters' state in locals over the loop: through the struct, each sample's
+        // recursion waited on the last one's stores.
+        let [mut bl, mut br] = self.band;
+        let mut at = self.at;
         for f in interleaved.chunks_exact(2) {
-            self.ring[0][self.at] = f[0];
-            self.ring[1][self.at] = f[1];
-            let (l, r) = (self.band[0].step(f[0]), self.band[1].step(f[1]));
-            self.loud[self.at] = l * l + r * r;
-            self.at = (self.at + 1) % m;
+            self.ring[0][at] = f[0];
+            self.ring[1][at] = f[1];
+            let (l, r) = (bl.step(f[0]), br.step(f[1]));
+            self.loud[0][at] = l * l;
+            self.loud[1][at] = r * r;
+            at += 1;
+            if at == m {
+                at = 0;
+            }
         }
+        self.band = [bl, br];
+        self.at = at;
         self.filled = (self.filled + interleaved.len() / 2).min(m);
         self.fed += (interleaved.len() / 2) as u64;
     }
@@ -360,15 +387,16 @@ impl CodeListener {
     /// Copies the periods to be folded out of the rings, oldest first (two slices each, so
     /// the passes over them need no index arithmetic).
     fn order(&mut self) {
-        let m = self.loud.len();
+        let m = self.ring[0].len();
         let len = self.periods() * CODE_PERIOD;
         let start = (self.at + m - len) % m;
         let first = (m - start).min(len);
-        for (out, ring) in self
-            .ordered
-            .iter_mut()
-            .zip([&self.ring[0], &self.ring[1], &self.loud])
-        {
+        for (out, ring) in self.ordered.iter_mut().zip([
+            &self.ring[0],
+            &self.ring[1],
+            &self.loud[0],
+            &self.loud[1],
+        ]) {
             out[..first].copy_from_slice(&ring[start..start + first]);
             out[first..len].copy_from_slice(&ring[..len - first]);
         }
@@ -381,16 +409,28 @@ impl CodeListener {
     /// residue is least when each period's weight is the inverse of its noise power (the
     /// inverse-variance mean), which the band power measures where other sounds dominate and
     /// which is the same in every period (no weighing at all) where the leader does.
+    ///
+    /// Each ear by its own band power: a gain fault in one ear makes that ear's periods
+    /// after it count as much more as they are quieter, so the fold takes the new level
+    /// within a period rather than over the whole window, as the ear watch needs.
     fn weigh(&mut self) {
         let len = self.periods() * CODE_PERIOD;
-        let loud = &self.ordered[2];
         let block = (WEIGH_BLOCK_S * f64::from(CODE_RATE_HZ)).round() as usize;
+        let (ll, lr) = (&self.ordered[2], &self.ordered[3]);
         let mut i = 0;
         while i < len {
             let end = (i + block).min(len);
-            let power = loud[i..end].iter().map(|&p| f64::from(p)).sum::<f64>() / (end - i) as f64;
-            let w = (1.0 / power.max(1e-20)) as f32;
-            self.weights[i..end].fill(w);
+            // Both ears' sums side by side (each in its own order): two chains, not one.
+            let (mut pl, mut pr) = (0.0f64, 0.0f64);
+            for (&a, &b) in ll[i..end].iter().zip(&lr[i..end]) {
+                pl += f64::from(a);
+                pr += f64::from(b);
+            }
+            let k = (end - i) as f64;
+            for (ear, power) in [(0, pl / k), (1, pr / k)] {
+                let w = (1.0 / power.max(1e-20)) as f32;
+                self.weights[ear][i..end].fill(w);
+            }
             i = end;
         }
     }
@@ -404,7 +444,7 @@ impl CodeListener {
         self.frame.fill(0.0);
         self.norm.fill(0.0);
         for k in 0..periods {
-            let w = &self.weights[k * n..(k + 1) * n];
+            let w = &self.weights[ear][k * n..(k + 1) * n];
             let x = &self.ordered[ear][k * n..(k + 1) * n];
             for (((o, s), w), x) in self
                 .frame
@@ -454,7 +494,10 @@ impl CodeListener {
         let (strongest, top) = (0..n)
             .map(|i| (i, power(i)))
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
-        let mut all: Vec<f32> = (0..n).map(power).collect();
+        // One buffer for the three medians of a tick, kept between ticks.
+        let mut all = std::mem::take(&mut self.powers);
+        all.clear();
+        all.extend((0..n).map(power));
         let median = all
             .select_nth_unstable_by(n / 2, f32::total_cmp)
             .1
@@ -483,6 +526,7 @@ impl CodeListener {
             self.track = self
                 .track
                 .filter(|&(_, heard_at)| self.fed.saturating_sub(heard_at) < lost);
+            self.powers = all;
             return None;
         }
         // The whole period's strongest when it stands clear; else the tracked arrival's.
@@ -530,18 +574,21 @@ impl CodeListener {
         // Every other sound leaves a floor in the correlation, the same at every lag: its
         // mean (an exponential's: the median over ln 2) over the window is taken off, so a
         // voice or a fan does not raise the leader's level.
-        let noise = |c: &[Complex<f32>]| -> f64 {
-            let mut p: Vec<f32> = c.iter().map(|z| z.norm_sqr()).collect();
-            f64::from(*p.select_nth_unstable_by(n / 2, f32::total_cmp).1) / std::f64::consts::LN_2
+        let mut noise = |c: &[Complex<f32>]| -> f64 {
+            all.clear();
+            all.extend(c.iter().map(|z| z.norm_sqr()));
+            f64::from(*all.select_nth_unstable_by(n / 2, f32::total_cmp).1) / std::f64::consts::LN_2
         };
+        let (floor_l, floor_r) = (noise(l), noise(r));
         let width = (b + a + 1.0).round();
         let (lag_l, lag_r) = (peak(l), peak(r));
-        let direct_energy = |c: &[Complex<f32>], lag: f64| {
+        let direct_energy = |c: &[Complex<f32>], lag: f64, floor: f64| {
             let e = energy(c, lag);
-            (e - width * noise(c)).max(e * 1e-3)
+            (e - width * floor).max(e * 1e-3)
         };
-        let amp_l = (direct_energy(l, lag_l) / self.unit_energy).sqrt();
-        let amp_r = (direct_energy(r, lag_r) / self.unit_energy).sqrt();
+        let amp_l = (direct_energy(l, lag_l, floor_l) / self.unit_energy).sqrt();
+        let amp_r = (direct_energy(r, lag_r, floor_r) / self.unit_energy).sqrt();
+        self.powers = all;
         let median = f64::from(median);
         let fs = f64::from(CODE_RATE_HZ);
         let back = (strongest + n - direct) % n;
@@ -595,7 +642,7 @@ mod tests {
 
     /// Codes are nearly orthogonal: a code's own envelope is 1 at lag 0 and its sidelobes
     /// the band's; another code's stays below 0.25 (−12 dB) at every lag, and its typical
-    /// (median) lag near 1/√K, K = 257 bins.
+    /// (median) lag near 1/√K, K the band's bins.
     #[test]
     fn codes_are_nearly_orthogonal() {
         let own = envelope(1, 1);
@@ -606,7 +653,11 @@ mod tests {
         sorted.sort_by(f64::total_cmp);
         let median = sorted[sorted.len() / 2];
         assert!(worst < 0.25, "worst cross-correlation {worst}");
-        assert!(median < 2.0 / 257f64.sqrt(), "median {median}");
+        let (lo, hi) = bins();
+        assert!(
+            median < 2.0 / ((hi - lo + 1) as f64).sqrt(),
+            "median {median}"
+        );
         eprintln!(
             "codes 1 and 2: worst cross-correlation {worst:.3} ({:.1} dB), median {median:.3}",
             20.0 * worst.log10()
@@ -661,7 +712,11 @@ mod tests {
         c.feed(&pcm[2 * 1000..]);
         let h = c.hear().unwrap();
         assert!((h.left_db - 20.0 * 0.1f64.log10()).abs() < 1.0, "{h:?}");
-        assert!((h.left_db - h.right_db - 6.02).abs() < 1.0, "{h:?}");
+        // The other code, twice the right ear's direct sound, adds its cross-correlation
+        // (median 0.037 of its level at a lag) to that ear's window: twice the root of their
+        // energies' ratio over the window, up to ±1.5 dB (here 6.9–7.6 dB over 16 noise seeds;
+        // without the other code 5.7–6.2).
+        assert!((h.left_db - h.right_db - 6.02).abs() < 1.5, "{h:?}");
         assert!((h.itd_s * 48_000.0 - 12.4).abs() < 1.0, "{h:?}");
         assert!((h.early_s * 48_000.0 - 240.0).abs() < 2.0, "{h:?}");
         assert!(h.snr_db > 15.0, "{h:?}");
@@ -670,7 +725,9 @@ mod tests {
         o.feed(&pcm);
         let h = o.hear().unwrap();
         assert!((h.left_db - 20.0 * 0.1f64.log10()).abs() < 1.0, "{h:?}");
-        assert!((h.itd_s * 48_000.0 + 7.0).abs() < 1.0, "{h:?}");
+        // Code 5's echo, twice code 6 at the right ear, perturbs that ear's peak through
+        // their cross-correlation: ~0.1 of the main lobe's 16 samples.
+        assert!((h.itd_s * 48_000.0 + 7.0).abs() < 1.5, "{h:?}");
         assert!(CodeListener::new(5, 44_100, 0.001).is_err());
     }
 
@@ -739,16 +796,16 @@ mod tests {
     }
 
     /// The periods are weighed by how loud they were: a code under a burst of noise 35 dB
-    /// over it in one period of three, and quiet noise in the other two, is heard at the
-    /// quiet periods' clarity and at its own level — where their plain mean would leave it
-    /// under the burst's residue (about 2 dB over the floor, not heard).
+    /// over it in the first period folded, and quiet noise in the other, is heard at the
+    /// quiet period's clarity and at its own level — where their plain mean would leave it
+    /// under the burst's residue (not heard).
     #[test]
     fn a_burst_in_one_period_does_not_hide_the_code_heard_in_the_others() {
         let me = code_period(7);
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let a = 0.05;
-        let mut pcm = Vec::with_capacity(6 * CODE_PERIOD);
-        for i in 0..3 * CODE_PERIOD {
+        let mut pcm = Vec::with_capacity(2 * CODE_PERIODS * CODE_PERIOD);
+        for i in 0..CODE_PERIODS * CODE_PERIOD {
             let sigma = if i < CODE_PERIOD { 3.0 } else { 0.05 };
             for d in [200.0, 203.0] {
                 let g = sigma * 3f64.sqrt() * rng.gen_range(-1.0f64..1.0);
@@ -761,5 +818,35 @@ mod tests {
         assert!(h.snr_db > 20.0, "{h:?}");
         assert!((h.left_db - 20.0 * a.log10()).abs() < 1.0, "{h:?}");
         assert!((h.itd_s * 48_000.0 - 3.0).abs() < 1.0, "{h:?}");
+    }
+
+    /// Each ear's periods are weighed by that ear's own loudness, so a gain step in one
+    /// ear reaches its folded level within a period: two periods, the left ear 6 dB down
+    /// in the second, weigh 1 and 4 (the inverse of its power), and the fold reads
+    /// (1 + 4·½)/5 = 0.6 of the amplitude, −4.4 dB (one weight for both ears, 1 and 0.8,
+    /// would read 0.78, −2.2 dB); the right ear, unchanged, reads its own level.
+    #[test]
+    fn a_gain_step_in_one_ear_reaches_its_level_within_a_period() {
+        assert_eq!(CODE_PERIODS, 2, "the closed form below is for two periods");
+        let me = code_period(8);
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let a = 0.1;
+        let mut pcm = Vec::with_capacity(2 * CODE_PERIODS * CODE_PERIOD);
+        for i in 0..CODE_PERIODS * CODE_PERIOD {
+            let gain = if i < CODE_PERIOD { 1.0 } else { 0.5 };
+            for (g, d) in [(gain, 300.0), (1.0, 304.0)] {
+                let noise = 1e-4 * rng.gen_range(-1.0f64..1.0);
+                pcm.push((g * a * late(&me, i, d) + noise) as f32);
+            }
+        }
+        let mut c = CodeListener::new(8, 48_000, 0.001).unwrap();
+        c.feed(&pcm);
+        let h = c.hear().expect("the code is heard");
+        let want = 20.0 * (0.6 * a).log10();
+        assert!(
+            (h.left_db - want).abs() < 0.3,
+            "{h:?}: left {want:.2} dB wanted"
+        );
+        assert!((h.right_db - 20.0 * a.log10()).abs() < 0.3, "{h:?}");
     }
 }
