@@ -17,9 +17,9 @@ fn tmp(name: &str) -> std::path::PathBuf {
     bin::fresh("daemon", name)
 }
 
-/// `earshot run --fast --json` with these extra arguments; the summary.
-fn run_fast(args: &[&str], out: &Path, library: &Path) -> serde_json::Value {
-    let o = earshot()
+/// `earshot run --fast --json` with these extra arguments, its output whatever it ends in.
+fn run_fast_output(args: &[&str], out: &Path, library: &Path) -> std::process::Output {
+    earshot()
         .args(["run", "--fast", "--json"])
         .args(args)
         .arg("--out")
@@ -27,7 +27,12 @@ fn run_fast(args: &[&str], out: &Path, library: &Path) -> serde_json::Value {
         .arg("--library")
         .arg(library)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+/// `earshot run --fast --json` with these extra arguments; the summary.
+fn run_fast(args: &[&str], out: &Path, library: &Path) -> serde_json::Value {
+    let o = run_fast_output(args, out, library);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&o.stdout).unwrap()
 }
@@ -832,17 +837,12 @@ fn in_a_room_the_sim_config_hears_the_wide_band_and_a_narrow_one_is_cautioned() 
     let sim = std::fs::read_to_string("configs/sim.toml").unwrap();
     let room = "\n[world.room]\npreset = \"lab\"\n";
     let lab = write(&dir, "lab.toml", &format!("{sim}{room}"));
-    let o = earshot()
-        .args([
-            "run", "--fast", "--blank", "--seed", "1", "--json", "--config",
-        ])
-        .arg(&lab)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .arg("--library")
-        .arg(dir.join("library"))
-        .output()
-        .unwrap();
+    let library = dir.join("library");
+    let o = run_fast_output(
+        &["--blank", "--seed", "1", "--config", bin::arg(&lab)],
+        &dir.join("run"),
+        &library,
+    );
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(!err.contains("in a room ([world.room]"), "{err}");
@@ -868,15 +868,11 @@ fn in_a_room_the_sim_config_hears_the_wide_band_and_a_narrow_one_is_cautioned() 
         ),
     ] {
         let cfg = write(&dir, name, &text);
-        let o = earshot()
-            .args(["run", "--fast", "--blank", "--duration", "1", "--config"])
-            .arg(&cfg)
-            .arg("--out")
-            .arg(dir.join(format!("run-{name}")))
-            .arg("--library")
-            .arg(dir.join("library"))
-            .output()
-            .unwrap();
+        let o = run_fast_output(
+            &["--blank", "--duration", "1", "--config", bin::arg(&cfg)],
+            &dir.join(format!("run-{name}")),
+            &library,
+        );
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(o.status.success(), "{name}: {err}");
         assert!(err.contains(says), "{name}: {err}");

@@ -64,9 +64,6 @@ pub const TRACK_LOST_S: f64 = 1.0;
 /// leave the weighing ([`WEIGH_BLOCK_S`]) a second period to prefer.
 pub const CODE_PERIODS: usize = 2;
 
-/// The stretch of sound the matched filter folds, s ([`CODE_PERIODS`] periods).
-pub const CODE_WINDOW_S: f64 = (CODE_PERIODS * CODE_PERIOD) as f64 / CODE_RATE_HZ as f64;
-
 /// The stretch over which the loudness of everything heard is measured to weigh the periods
 /// folded, s: a voice's syllables (3–6 Hz) rise and fall within a period, so each 10 ms of a
 /// period is weighed on its own.
