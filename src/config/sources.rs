@@ -127,6 +127,7 @@ pub fn world_sources(
             path_m,
             speed_m_s,
             seed: s.seed.unwrap_or(seed.wrapping_add(1 + i as u64)),
+            carried_by: None,
         });
     }
     Ok(out)

@@ -88,6 +88,34 @@ pub struct WorldSource {
     pub speed_m_s: f64,
     /// Seed of its signal.
     pub seed: u64,
+    /// The convoy robot whose speaker plays it: an index into the robots' poses passed to
+    /// [`Acoustics::synthesize_among`]. It then stands [`SPEAKER_BEHIND_M`] behind that
+    /// robot's centre and radiates as a cardioid aimed backward, and `path_m` is not used.
+    /// Not a config key: the convoy places it.
+    #[serde(skip)]
+    pub carried_by: Option<usize>,
+}
+
+/// A convoy robot's speaker stands this far behind its centre, at the ears' height, m.
+pub const SPEAKER_BEHIND_M: f64 = 0.2;
+
+/// A robot's speaker's amplitude toward a direction `cos_off` off its axis (a cardioid aimed
+/// backward, so the robot behind hears it on axis and its own ears, ahead of it, hear it
+/// from near its null).
+fn speaker_gain(cos_off: f64) -> f64 {
+    0.5 * (1.0 + cos_off)
+}
+
+/// Where a speaker carried by a robot at `pose` stands, and the way it faces (cos, sin).
+pub fn speaker_of(pose: &Pose2) -> ((f64, f64), (f64, f64)) {
+    let (s, c) = pose.yaw_rad.sin_cos();
+    (
+        (
+            pose.x_m - SPEAKER_BEHIND_M * c,
+            pose.y_m - SPEAKER_BEHIND_M * s,
+        ),
+        (-c, -s),
+    )
 }
 
 impl WorldSource {
@@ -309,6 +337,8 @@ struct Propagation {
     /// Arrival-samples dropped because their delay exceeded the history (a leader farther
     /// than the room's reach), counted.
     beyond: u64,
+    /// Each image's mirror signs ([`RoomConfig::image_signs`]; one image in the open).
+    signs: Vec<[f64; 3]>,
 }
 
 impl Propagation {
@@ -357,6 +387,7 @@ impl Propagation {
             tail_scratch: Default::default(),
             pending: Vec::new(),
             beyond: 0,
+            signs: cfg.room.map_or_else(|| vec![[1.0; 3]], |r| r.image_signs()),
         };
         let weights = vec![1.0; cfg.sources.len()];
         // Pre-roll: the leader has been playing for a while (the history full, the tail in
@@ -680,8 +711,18 @@ impl Acoustics {
     }
 
     /// Each arrival of `images` at one ear of the follower at `pose`: (distance m,
-    /// amplitude per unit source amplitude at 1 m), in the images' order.
-    fn arrivals(&self, ear: usize, pose: &Pose2, images: &[Image], out: &mut Vec<(f64, f64)>) {
+    /// amplitude per unit source amplitude at 1 m), in the images' order. A speaker's
+    /// `emit` is its axis (cos, sin, in the plane) and each image's mirror signs, so that each
+    /// arrival leaves the real source in its own direction (the image's ray, mirrored back);
+    /// None for an omni source.
+    fn arrivals(
+        &self,
+        ear: usize,
+        pose: &Pose2,
+        images: &[Image],
+        emit: Option<((f64, f64), &[[f64; 3]])>,
+        out: &mut Vec<(f64, f64)>,
+    ) {
         out.clear();
         let (l, r) = ears(pose, self.cfg.ear_spacing_m);
         let pos = if ear == 0 { l } else { r };
@@ -694,7 +735,7 @@ impl Acoustics {
             }
         };
         let ear_gain = self.ear_gain(ear);
-        for (img, _, refl) in images {
+        for (i, (img, _, refl)) in images.iter().enumerate() {
             let d = [img[0] - pos.0, img[1] - pos.1, img[2] - h];
             let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let g = match aim {
@@ -702,7 +743,16 @@ impl Acoustics {
                 // The cardioid at this arrival's own direction: cos θ = u·axis.
                 Some((s, c)) => 0.5 * (1.0 + (d[0] * c + d[1] * s) / dist.max(1e-12)),
             };
-            let amp = refl * g * ear_gain / dist.max(MIN_RANGE_M);
+            // The ray leaves the source toward the ear: −d, mirrored back on each axis the
+            // image is mirrored in.
+            let e = match emit {
+                None => 1.0,
+                Some(((c, s), signs)) => {
+                    let sg = signs.get(i).copied().unwrap_or([1.0; 3]);
+                    speaker_gain(-(sg[0] * d[0] * c + sg[1] * d[1] * s) / dist.max(1e-12))
+                }
+            };
+            let amp = refl * g * e * ear_gain / dist.max(MIN_RANGE_M);
             out.push((dist, amp));
         }
     }
@@ -716,6 +766,7 @@ impl Acoustics {
         leader1: Pose2,
         follower0: Pose2,
         follower1: Pose2,
+        robots: &[(Pose2, Pose2)],
         times: (f64, f64),
         frames: usize,
         block: &mut [f32],
@@ -740,7 +791,19 @@ impl Acoustics {
                 .iter()
                 .map(|s| 10f64.powf(s.level_db / 20.0)),
         );
-        let weights: Vec<f64> = amps[1..].iter().map(|a| a / src_amp).collect();
+        // A robot's speaker feeds the tail with its cardioid's mean power over the sphere.
+        let weights: Vec<f64> = amps[1..]
+            .iter()
+            .zip(&self.cfg.sources)
+            .map(|(a, s)| {
+                let spread = if s.carried_by.is_some() {
+                    (1.0f64 / 3.0).sqrt()
+                } else {
+                    1.0
+                };
+                a / src_amp * spread
+            })
+            .collect();
         for acc in &mut p.acc {
             acc.clear();
             acc.resize(frames, 0.0);
@@ -755,18 +818,32 @@ impl Acoustics {
         // The images move with their source only: found once per end, heard by both ears.
         let limit = (p.reach - 4) as f64;
         for (k, (e, amp)) in p.emitters.iter_mut().zip(&amps).enumerate() {
-            let (a, b) = match k {
-                0 => ((leader0.x_m, leader0.y_m), (leader1.x_m, leader1.y_m)),
+            // Where it stands at the piece's ends, and a speaker's axis there.
+            let (a, b, aims) = match k {
+                0 => ((leader0.x_m, leader0.y_m), (leader1.x_m, leader1.y_m), None),
                 _ => {
                     let s = &self.cfg.sources[k - 1];
-                    (s.position(times.0), s.position(times.1))
+                    match s.carried_by {
+                        None => (s.position(times.0), s.position(times.1), None),
+                        Some(j) => {
+                            // A robot the world did not place plays nothing.
+                            let Some((r0, r1)) = robots.get(j) else {
+                                continue;
+                            };
+                            let ((a, aim0), (b, aim1)) = (speaker_of(r0), speaker_of(r1));
+                            (a, b, Some((aim0, aim1)))
+                        }
+                    }
                 }
             };
             self.images_of(a, &mut e.images.0);
             self.images_of(b, &mut e.images.1);
+            let signs = &p.signs[..];
             for ear in 0..2 {
-                self.arrivals(ear, &follower0, &e.images.0, &mut e.arrivals[ear]);
-                self.arrivals(ear, &follower1, &e.images.1, &mut e.ends[ear]);
+                let emit =
+                    |end: usize| aims.map(|(a0, a1)| (if end == 0 { a0 } else { a1 }, signs));
+                self.arrivals(ear, &follower0, &e.images.0, emit(0), &mut e.arrivals[ear]);
+                self.arrivals(ear, &follower1, &e.images.1, emit(1), &mut e.ends[ear]);
                 for (&(d0, a0), &(d1, a1)) in e.arrivals[ear].iter().zip(&e.ends[ear]) {
                     // A source nearer an ear than MIN_RANGE_M is heard from there, in time
                     // as in level (the robots pass through each other in the world): a
@@ -829,6 +906,22 @@ impl Acoustics {
         frames: usize,
         out: &mut Vec<f32>,
     ) {
+        self.synthesize_among(leader0, leader1, follower0, follower1, &[], frames, out);
+    }
+
+    /// [`Acoustics::synthesize`] among a convoy's robots: `robots` holds each robot's pose at
+    /// the span's start and end, for the sources they carry (`WorldSource::carried_by`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn synthesize_among(
+        &mut self,
+        leader0: Pose2,
+        leader1: Pose2,
+        follower0: Pose2,
+        follower1: Pose2,
+        robots: &[(Pose2, Pose2)],
+        frames: usize,
+        out: &mut Vec<f32>,
+    ) {
         if frames == 0 {
             return;
         }
@@ -875,14 +968,22 @@ impl Acoustics {
             };
             let total = frames as f64;
             let mut done = 0;
+            let mut at = Vec::with_capacity(robots.len());
             for piece in block.chunks_mut(2 * CHUNK) {
                 let n = piece.len() / 2;
                 let (ka, kb) = (done as f64 / total, (done + n) as f64 / total);
+                at.clear();
+                at.extend(
+                    robots
+                        .iter()
+                        .map(|&(a, b)| (lerp(a, b, ka), lerp(a, b, kb))),
+                );
                 self.propagate(
                     lerp(leader0, leader1, ka),
                     lerp(leader0, leader1, kb),
                     lerp(follower0, follower1, ka),
                     lerp(follower0, follower1, kb),
+                    &at,
                     (t0 + span * ka, t0 + span * kb),
                     n,
                     piece,
@@ -1188,6 +1289,20 @@ mod tests {
     /// Allen & Berkley write it (mirror bits u, v, w and lattice n, l, m), not the way the
     /// room does.
     fn brute_force_db(cfg: &AcousticConfig, leader: (f64, f64), f: Pose2) -> (f64, f64) {
+        brute_force_speaker_db(cfg, leader, cfg.source_level_db, None, f)
+    }
+
+    /// [`brute_force_db`] for a source at `src` of `level_db` at 1 m that radiates as a
+    /// cardioid along `axis` (cos, sin) when given: each image's axis is the source's,
+    /// mirrored by its mirror bits (the room's images are found the other way round, by
+    /// mirroring each ray back).
+    fn brute_force_speaker_db(
+        cfg: &AcousticConfig,
+        leader: (f64, f64),
+        level_db: f64,
+        axis: Option<(f64, f64)>,
+        f: Pose2,
+    ) -> (f64, f64) {
         let room = cfg.room.unwrap();
         let (lx, ly, lz) = room.size_m;
         let (ox, oy) = room.origin_m;
@@ -1195,7 +1310,7 @@ mod tests {
         let beta = (1.0 - room.absorption()).sqrt();
         let k = std::f64::consts::TAU * cfg.tone_hz / cfg.speed_of_sound_m_s;
         let n = room.image_order as i64;
-        let amp0 = (2.0 * 10f64.powf(cfg.source_level_db / 10.0)).sqrt();
+        let amp0 = (2.0 * 10f64.powf(level_db / 10.0)).sqrt();
         let mut out = [0.0; 2];
         for (ear, aim_sign) in [(0, 1.0), (1, -1.0)] {
             let side = if ear == 0 { 1.0 } else { -1.0 };
@@ -1235,7 +1350,12 @@ mod tests {
                                             0.5 * (1.0 + (d[0] * ax.cos() + d[1] * ax.sin()) / r)
                                         }
                                     };
-                                    let a_k = amp0 * beta.powi(refl as i32) * g / r;
+                                    let emit = axis.map_or(1.0, |(c, s)| {
+                                        let (ic, is) =
+                                            ((1 - 2 * u) as f64 * c, (1 - 2 * v) as f64 * s);
+                                        0.5 * (1.0 - (d[0] * ic + d[1] * is) / r)
+                                    });
+                                    let a_k = amp0 * beta.powi(refl as i32) * g * emit / r;
                                     re += a_k * (k * r).cos();
                                     im -= a_k * (k * r).sin();
                                 }
@@ -1276,6 +1396,89 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A convoy robot's speaker (a cardioid aimed backward, [`SPEAKER_BEHIND_M`] behind its
+    /// centre): its tone in the room is the image sum with each image's axis mirrored, and in
+    /// the open it is on axis behind the robot, 6 dB down beside it and silent ahead.
+    #[test]
+    fn a_robots_speaker_is_a_backward_cardioid_through_the_room() {
+        let speaker = || WorldSource {
+            signal: Signal::Tone,
+            level_db: -20.0,
+            path_m: Vec::new(),
+            speed_m_s: 0.0,
+            seed: 1,
+            carried_by: Some(0),
+        };
+        let heard = |cfg: &AcousticConfig, robot: Pose2, f: Pose2| {
+            let cfg = AcousticConfig {
+                source_level_db: -200.0,
+                sources: vec![speaker()],
+                ..cfg.clone()
+            };
+            let rate = cfg.sample_rate_hz;
+            let mut a = Acoustics::new(cfg);
+            let mut pcm = Vec::new();
+            let l = at(50.0, 50.0, 0.0);
+            a.synthesize_among(l, l, f, f, &[(robot, robot)], rate as usize, &mut pcm);
+            band_db(&pcm, (1800.0, 2200.0))
+        };
+        for order in [1, 3] {
+            let room = RoomConfig {
+                image_order: order,
+                diffuse_tail: false,
+                origin_m: (-2.0, -1.0),
+                ..lab()
+            };
+            let cfg = room_tone(room, Directivity::Omni);
+            for (robot, follower) in [
+                (at(4.0, 2.5, 30.0), at(1.0, 2.0, 20.0)),
+                (at(0.5, 4.5, -100.0), at(2.5, 1.0, 120.0)),
+            ] {
+                let ((x, y), axis) = speaker_of(&robot);
+                let want = brute_force_speaker_db(&cfg, (x, y), -20.0, Some(axis), follower);
+                let got = heard(&cfg, robot, follower);
+                assert!(
+                    (got.0 - want.0).abs() < 0.1 && (got.1 - want.1).abs() < 0.1,
+                    "order {order}: synthesized {got:?}, image sum {want:?}"
+                );
+            }
+        }
+        // In the open, 3 m from the speaker, omni ears: behind the robot on its axis, then
+        // beside it (90° off the axis, −6.02 dB), then ahead of it (its null).
+        let open = AcousticConfig {
+            noise_db: -120.0,
+            ..AcousticConfig::default()
+        };
+        let robot = at(0.0, 0.0, 0.0);
+        let (sx, sy) = (-SPEAKER_BEHIND_M, 0.0);
+        let p = |db: f64| 10f64.powf(db / 10.0);
+        let mean = |v: (f64, f64)| power_db((p(v.0) + p(v.1)) / 2.0);
+        let behind = mean(heard(&open, robot, at(sx - 3.0, sy, 0.0)));
+        let beside = mean(heard(&open, robot, at(sx, sy + 3.0, -90.0)));
+        let ahead = mean(heard(&open, robot, at(sx + 3.0, sy, 180.0)));
+        // On its axis it is as loud as an omni source standing there.
+        let omni = {
+            let cfg = AcousticConfig {
+                source_level_db: -200.0,
+                sources: vec![WorldSource {
+                    path_m: vec![(sx, sy)],
+                    carried_by: None,
+                    ..speaker()
+                }],
+                ..open.clone()
+            };
+            let l = at(50.0, 50.0, 0.0);
+            let f = at(sx - 3.0, sy, 0.0);
+            let mut pcm = Vec::new();
+            Acoustics::new(cfg).synthesize(l, l, f, f, 48_000, &mut pcm);
+            let (ml, mr) = band_db(&pcm, (1800.0, 2200.0));
+            mean((ml, mr))
+        };
+        assert!((behind - omni).abs() < 0.05, "{behind} {omni}");
+        assert!((behind - beside - 6.02).abs() < 0.2, "{behind} {beside}");
+        assert!(ahead < behind - 40.0, "{ahead}");
     }
 
     #[test]
@@ -1443,6 +1646,7 @@ mod tests {
             path_m: vec![(x, y)],
             speed_m_s: 0.0,
             seed: 9,
+            carried_by: None,
         }
     }
 

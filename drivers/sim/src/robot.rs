@@ -33,6 +33,10 @@ pub struct RobotConfig {
     /// cannot drive its centre nearer to one than [`BODY_RADIUS_M`]; pushing against one
     /// stalls both wheels (the SIP says so) and presses the front or rear bumpers.
     pub walls: Option<((f64, f64), (f64, f64))>,
+    /// The other robots of its world (a convoy's), as bodies: it cannot drive its centre
+    /// nearer to another's than two [`BODY_RADIUS_M`]; pushing against one stalls and bumps
+    /// as a wall does.
+    pub bodies: Option<Bodies>,
     /// Harder dynamics than the firmware's, for bring-up against the emulator.
     pub dynamics: Dynamics,
 }
@@ -83,8 +87,55 @@ impl RobotConfig {
             signed_heading: false,
             start: Pose2::default(),
             walls: None,
+            bodies: None,
             dynamics: Dynamics::default(),
         }
+    }
+}
+
+/// Where every robot of one world stands, shared by their emulators: each robot writes its
+/// own centre after every integration step and reads the others' (at most one SIP cycle
+/// old, as each emulator advances when its link is served).
+#[derive(Debug, Clone)]
+pub struct Bodies {
+    centres: std::sync::Arc<std::sync::Mutex<Vec<(f64, f64)>>>,
+    me: usize,
+}
+
+impl Bodies {
+    /// One handle per robot for `starts.len()` robots standing at `starts` (x, y m).
+    pub fn new(starts: &[(f64, f64)]) -> Vec<Bodies> {
+        let centres = std::sync::Arc::new(std::sync::Mutex::new(starts.to_vec()));
+        (0..starts.len())
+            .map(|me| Bodies {
+                centres: centres.clone(),
+                me,
+            })
+            .collect()
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<(f64, f64)>> {
+        self.centres.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// How far a robot centred at (x, y) overlaps the others, m (summed): 0 when clear.
+    fn overlap(&self, x: f64, y: f64) -> f64 {
+        self.lock()
+            .iter()
+            .enumerate()
+            .filter(|&(k, _)| k != self.me)
+            .map(|(_, &(ox, oy))| (2.0 * BODY_RADIUS_M - (x - ox).hypot(y - oy)).max(0.0))
+            .sum()
+    }
+
+    fn set(&self, x: f64, y: f64) {
+        let me = self.me;
+        self.lock()[me] = (x, y);
+    }
+
+    /// Every robot's centre now, in the order given.
+    pub fn centres(&self) -> Vec<(f64, f64)> {
+        self.lock().clone()
     }
 }
 
@@ -125,6 +176,10 @@ pub struct RobotSnapshot {
     pub packets_received: u64,
     /// Pushing against a wall now (its wheels stalled).
     pub against_wall: bool,
+    /// Pushing against another robot now (its wheels stalled, its bumpers pressed).
+    pub against_body: bool,
+    /// Integration steps spent pushing against another robot so far.
+    pub body_steps: u64,
 }
 
 /// Fault and condition knobs a test or scenario may turn at any time.
@@ -192,6 +247,10 @@ pub struct Robot {
     against_wall: i8,
     /// Steps spent pushing against a wall.
     wall_steps: u64,
+    /// Pushing against another robot this step (one of `against_wall`'s kinds).
+    against_body: bool,
+    /// Steps spent pushing against another robot.
+    body_steps: u64,
     /// Held still (wheels blocked, silently) until this time, s.
     held_until_s: f64,
     log: VecDeque<Command>,
@@ -230,6 +289,8 @@ impl Robot {
             wheel_speeds: (0.0, 0.0),
             against_wall: 0,
             wall_steps: 0,
+            against_body: false,
+            body_steps: 0,
             held_until_s: 0.0,
             log: VecDeque::new(),
         }
@@ -308,7 +369,9 @@ impl Robot {
             watchdog_tripped: self.watchdog_tripped,
             sessions_opened: self.sessions_opened,
             packets_received: self.packets_received,
-            against_wall: self.against_wall != 0,
+            against_wall: self.against_wall != 0 && !self.against_body,
+            against_body: self.against_body,
+            body_steps: self.body_steps,
         }
     }
 
@@ -561,30 +624,43 @@ impl Robot {
         }
         let mut v_m = (l + r) / 2000.0;
         let w = (r - l) / (2.0 * half_track_mm);
-        // A wall stops the translation (the wheels stall against it; turning in place is
-        // free): the ground truth and the encoders both stay put.
+        // A wall or another robot stops the translation (the wheels stall against it;
+        // turning in place is free): the ground truth and the encoders both stay put.
         self.against_wall = 0;
-        if let Some(((x0, x1), (y0, y1))) = self.cfg.walls {
+        self.against_body = false;
+        if v_m != 0.0 && (self.cfg.walls.is_some() || self.cfg.bodies.is_some()) {
             let mid = self.truth.yaw_rad + w * dt / 2.0;
             let (nx, ny) = (
                 self.truth.x_m + v_m * mid.cos() * dt,
                 self.truth.y_m + v_m * mid.sin() * dt,
             );
             let rad = BODY_RADIUS_M;
-            let out = |x: f64, y: f64| {
-                (x0 + rad - x).max(0.0)
-                    + (x - x1 + rad).max(0.0)
-                    + (y0 + rad - y).max(0.0)
-                    + (y - y1 + rad).max(0.0)
+            let walls = |x: f64, y: f64| match self.cfg.walls {
+                Some(((x0, x1), (y0, y1))) => {
+                    (x0 + rad - x).max(0.0)
+                        + (x - x1 + rad).max(0.0)
+                        + (y0 + rad - y).max(0.0)
+                        + (y - y1 + rad).max(0.0)
+                }
+                None => 0.0,
             };
-            if v_m != 0.0 && out(nx, ny) > out(self.truth.x_m, self.truth.y_m) {
+            let bodies = |x: f64, y: f64| self.cfg.bodies.as_ref().map_or(0.0, |b| b.overlap(x, y));
+            let (tx, ty) = (self.truth.x_m, self.truth.y_m);
+            let wall = walls(nx, ny) > walls(tx, ty);
+            let body = bodies(nx, ny) > bodies(tx, ty);
+            if wall || body {
                 // The wheels do not turn: the actual speed is zero, whatever the setpoint.
                 self.against_wall = if v_m > 0.0 { 1 } else { -1 };
+                self.against_body = body && !wall;
                 v_m = 0.0;
                 self.v = 0.0;
                 l = -w * half_track_mm;
                 r = w * half_track_mm;
-                self.wall_steps += 1;
+                if self.against_body {
+                    self.body_steps += 1;
+                } else {
+                    self.wall_steps += 1;
+                }
             }
         }
         self.wheel_speeds = (l, r);
@@ -602,6 +678,9 @@ impl Robot {
             pose.x_m += v_m * mid.cos() * dt;
             pose.y_m += v_m * mid.sin() * dt;
             pose.yaw_rad += w * dt;
+        }
+        if let Some(b) = &self.cfg.bodies {
+            b.set(self.truth.x_m, self.truth.y_m);
         }
     }
 
@@ -835,6 +914,54 @@ mod tests {
         r.handle(&Command::Pulse.to_packet(), 10.0);
         assert!(r.snapshot().truth.x_m < 1.0 - BODY_RADIUS_M - 0.2);
         assert_eq!(r.sip().stall_and_bumpers, 0);
+    }
+
+    /// Two robots of one world: the one behind drives into the one standing 2 m ahead and
+    /// stops with their centres two body radii apart, its wheels stalled and its front
+    /// bumpers pressed; the one ahead is not pushed.
+    #[test]
+    fn a_robot_ahead_is_a_body_the_one_behind_stops_at() {
+        let bodies = Bodies::new(&[(0.0, 0.0), (2.0, 0.0)]);
+        let mut cfg = RobotConfig::new(profile::by_key("p3dx").unwrap());
+        cfg.bodies = Some(bodies[0].clone());
+        let mut r = Robot::new(cfg);
+        for n in 0..3 {
+            r.handle(&Packet::new(n, vec![]), 0.0);
+        }
+        r.handle(&Command::Open.to_packet(), 0.0);
+        r.handle(&Command::Enable(true).to_packet(), 0.0);
+        r.handle(&Command::Vel(300).to_packet(), 0.0);
+        for k in 1..=10 {
+            r.handle(&Command::Pulse.to_packet(), k as f64);
+        }
+        let s = r.snapshot();
+        assert!(
+            (s.truth.x_m - (2.0 - 2.0 * BODY_RADIUS_M)).abs() < 0.01,
+            "{:?}",
+            s.truth
+        );
+        assert!(s.against_body && !s.against_wall);
+        assert!(s.body_steps > 0);
+        assert_eq!(r.wall_steps(), 0);
+        let sip = r.sip();
+        assert_eq!(sip.stall_and_bumpers & 0x101, 0x101, "both wheels stalled");
+        assert_ne!(sip.stall_and_bumpers >> 9, 0, "front bumpers pressed");
+        assert_eq!(
+            bodies[1].centres()[1],
+            (2.0, 0.0),
+            "the one ahead stays put"
+        );
+        assert!((bodies[1].centres()[0].0 - s.truth.x_m).abs() < 1e-12);
+        // Turning away and driving on is free.
+        r.handle(&Command::Vel(0).to_packet(), 10.0);
+        r.handle(&Command::RotVel(45).to_packet(), 10.0);
+        r.handle(&Command::Pulse.to_packet(), 12.0);
+        r.handle(&Command::RotVel(0).to_packet(), 12.0);
+        r.handle(&Command::Vel(300).to_packet(), 12.0);
+        r.handle(&Command::Pulse.to_packet(), 14.0);
+        let s = r.snapshot();
+        assert!(!s.against_body, "{:?}", s.truth);
+        assert!(s.truth.y_m > 0.3, "{:?}", s.truth);
     }
 
     #[test]

@@ -276,6 +276,25 @@ impl RoomConfig {
         }
     }
 
+    /// Each image's signs, in [`RoomConfig::images`]' order: −1 on an axis the image is
+    /// mirrored in (an odd number of reflections there), else 1. A directional source's ray
+    /// toward an ear from an image leaves the real source in that ray's direction with these
+    /// components flipped.
+    pub fn image_signs(&self) -> Vec<[f64; 3]> {
+        let n = self.image_order as i64;
+        let sign = |m: i64| if m.rem_euclid(2) == 0 { 1.0 } else { -1.0 };
+        let mut out = Vec::new();
+        for mx in -n..=n {
+            for my in -(n - mx.abs())..=(n - mx.abs()) {
+                let rest = n - mx.abs() - my.abs();
+                for mz in -rest..=rest {
+                    out.push([sign(mx), sign(my), sign(mz)]);
+                }
+            }
+        }
+        out
+    }
+
     /// Image `m` along axis `k` of a source at `src`: its coordinate in the room's frame and
     /// the product of that axis's reflections.
     fn axis_images(&self, src: [f64; 3]) -> impl Fn(i64, usize) -> (f64, f64) {
