@@ -364,6 +364,14 @@ pub enum Cmd {
         /// itd, onset (default: the config's `[ears] cues`, else none).
         #[arg(long, value_delimiter = ',')]
         cues: Option<Vec<crate::core::action::Cue>>,
+        /// A convoy of N followers (1–5) in one world: the leader plays its code (the
+        /// config's `[leader] code`, else 1), follower k plays the leader's code + k and
+        /// listens for the robot ahead's; every controller asked for runs as every follower.
+        #[arg(long, value_name = "N")]
+        convoy: Option<usize>,
+        /// The convoy's speakers' level, dB at 1 m on axis (default: the leader's).
+        #[arg(long, value_name = "DB", allow_hyphen_values = true)]
+        speaker_db: Option<f64>,
     },
     /// Calibrate the ears once per robot: noise floor, the leader's tone, gains and wiring
     /// from a 360° turn in place, and the levels across the following band.

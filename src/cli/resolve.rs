@@ -613,10 +613,17 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
             room,
             signal,
             cues,
+            convoy,
+            speaker_db,
         } => {
             let mut o = Overridden::load(config.as_deref())?;
             let l = o.raw.learning.get_or_insert_with(Default::default);
             l.rules = rules.or(l.rules);
+            if let Some(n) = convoy {
+                convoy_codes(&mut o, n, signal.as_deref(), cues.is_some())?;
+            } else if speaker_db.is_some() {
+                return Err(usage("--speaker-db is the convoy's: give --convoy N"));
+            }
             room_and_signal(&mut o, room, signal);
             if let Some(c) = o.set("--cues", "ears.cues", cues) {
                 o.raw.ears.get_or_insert_with(Default::default).cues = Some(c);
@@ -662,6 +669,34 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                      (the signal is {})",
                     cfg.leader.signal_name
                 )));
+            }
+            if let Some(followers) = convoy {
+                if scenario != Scenario::Plain || pretrained.is_some() {
+                    return Err(usage(
+                        "--convoy runs the plain course with every follower learning from \
+                         blank: drop --scenario and --pretrained",
+                    ));
+                }
+                if let Some(db) = speaker_db {
+                    if !(-80.0..=0.0).contains(&db) {
+                        return Err(usage(format!(
+                            "--speaker-db {db}: allowed -80..=0 dB at 1 m"
+                        )));
+                    }
+                }
+                return Ok(Resolved::Convoy {
+                    settings: Settings::resolve(cfg)?,
+                    opts: crate::commands::convoy::ConvoyOptions {
+                        followers,
+                        who,
+                        laps,
+                        seed,
+                        plot_dir: plot,
+                        classic_dead_zone: dead_zone,
+                        speaker_level_db: speaker_db,
+                    },
+                    json,
+                });
             }
             Resolved::Course {
                 settings: Settings::resolve(cfg)?,
@@ -768,6 +803,54 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
 /// `--room` and `--signal` written into the raw config as `world.room.preset` and
 /// `leader.signal`, so they pass the file's checks (exit 2 naming the flag); either one
 /// lets the ears' band follow the signal (the validation's default for it).
+/// A convoy hears codes: the leader plays its own (the config's `[leader] code`, else 1),
+/// the first follower listens for it, and the codes the followers play must exist.
+fn convoy_codes(
+    o: &mut Overridden,
+    n: usize,
+    signal: Option<&str>,
+    cues_given: bool,
+) -> Result<(), ConfigError> {
+    let max = earshot_sim::MAX_CONVOY;
+    if !(1..=max).contains(&n) {
+        return Err(usage(format!(
+            "--convoy {n}: a convoy has 1 to {max} followers"
+        )));
+    }
+    let file_signal = o.raw.leader.as_ref().and_then(|l| l.signal.clone());
+    if let Some(s) = signal.map(str::to_string).or(file_signal) {
+        if s != "code" {
+            return Err(usage(format!(
+                "--convoy: every robot of a convoy plays a code, and the leader's signal is \
+                 {s:?}: drop --signal (or leader.signal), or give --signal code"
+            )));
+        }
+    }
+    let leader = o.raw.leader.get_or_insert_with(Default::default);
+    leader.signal = Some("code".into());
+    let code = *leader.code.get_or_insert(1);
+    let last = u32::from(code) + n as u32;
+    if last > u32::from(earshot_ears::code::MAX_CODE) {
+        return Err(usage(format!(
+            "--convoy {n} with leader.code = {code}: the last follower would play code {last}, \
+             past {}; a lower leader.code",
+            earshot_ears::code::MAX_CODE
+        )));
+    }
+    let ears = o.raw.ears.get_or_insert_with(Default::default);
+    if let Some(other) = ears.listen_for.filter(|&c| c != code) {
+        return Err(usage(format!(
+            "--convoy: ears.listen_for = {other}, but the first follower listens for the \
+             leader's code {code}: drop ears.listen_for, or set leader.code = {other}"
+        )));
+    }
+    ears.listen_for = Some(code);
+    if !cues_given && ears.cues.is_none() {
+        ears.cues = Some(Vec::new());
+    }
+    Ok(())
+}
+
 fn room_and_signal(o: &mut Overridden, room: Option<String>, signal: Option<String>) {
     if room.is_none() && signal.is_none() {
         return;

@@ -139,6 +139,25 @@ impl Scenario {
         placed_at_s: Option<f64>,
         room: Option<&RoomConfig>,
     ) -> Result<(WorldConfig, Option<f64>, f64)> {
+        self.world_behind(
+            wait_s,
+            laps,
+            placed_at_s,
+            room,
+            WorldConfig::default().formation_distance_m,
+        )
+    }
+
+    /// [`Scenario::world`] with the room placed so that a line `behind_m` long behind the
+    /// leader's start fits too (a convoy's).
+    pub fn world_behind(
+        self,
+        wait_s: f64,
+        laps: u32,
+        placed_at_s: Option<f64>,
+        room: Option<&RoomConfig>,
+        behind_m: f64,
+    ) -> Result<(WorldConfig, Option<f64>, f64)> {
         let mut leader = LeaderPath::paper_course();
         if let LeaderPath::Course { laps: l, .. } = &mut leader {
             *l = laps;
@@ -147,11 +166,7 @@ impl Scenario {
         let mut scale = 1.0;
         if let Some(room) = room {
             let (r, path, k) = room
-                .place_course(
-                    &leader,
-                    WorldConfig::default().formation_distance_m,
-                    earshot_sim::room::COURSE_WALL_MARGIN_M,
-                )
+                .place_course(&leader, behind_m, earshot_sim::room::COURSE_WALL_MARGIN_M)
                 .map_err(anyhow::Error::msg)?;
             (placed, leader, scale) = (Some(r), path, k);
         }
@@ -247,6 +262,8 @@ pub const CLASSIC_DEAD_ZONE: f64 = 0.001;
 /// governor's top speed scaled by how far beyond the formation distance it is.
 pub struct Oracle {
     world: World,
+    /// The robot it follows when not the leader (a convoy's predecessor).
+    ahead: Option<earshot_sim::Emulator>,
     max_speed_m_s: f64,
     speed: f64,
 }
@@ -256,15 +273,28 @@ impl Oracle {
     pub fn new(world: World, max_speed_m_s: f64) -> Self {
         Self {
             world,
+            ahead: None,
             max_speed_m_s,
             speed: 0.0,
+        }
+    }
+
+    /// Following the robot `ahead` (its true pose) instead of the leader.
+    pub fn behind(world: World, ahead: earshot_sim::Emulator, max_speed_m_s: f64) -> Self {
+        Self {
+            ahead: Some(ahead),
+            ..Self::new(world, max_speed_m_s)
         }
     }
 }
 
 impl Controller for Oracle {
     fn decide(&mut self, _history: &[Sense], _previous: Action) -> Action {
-        let (l, f) = (self.world.leader_pose(), self.world.follower_pose());
+        let l = match &self.ahead {
+            Some(e) => e.snapshot().truth,
+            None => self.world.leader_pose(),
+        };
+        let f = self.world.follower_pose();
         let k = Tick {
             t: 0.0,
             leader: (l.x_m, l.y_m, l.yaw_rad),

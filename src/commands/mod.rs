@@ -4,6 +4,7 @@
 pub mod base;
 pub mod beacon;
 pub mod calibrate;
+pub mod convoy;
 pub mod course;
 pub mod doctor;
 pub mod ears;
@@ -141,6 +142,15 @@ pub enum Resolved {
         settings: Settings,
         /// What to run.
         opts: CourseOptions,
+        /// JSON lines.
+        json: bool,
+    },
+    /// `course --convoy`.
+    Convoy {
+        /// The settings (the leader's code listened for by the first follower).
+        settings: Settings,
+        /// What to run.
+        opts: convoy::ConvoyOptions,
         /// JSON lines.
         json: bool,
     },
@@ -343,6 +353,13 @@ pub fn dispatch(cmd: Resolved) -> Result<()> {
             json,
         } => block_on(true, 0, async move {
             course::run(&settings, &opts, json).await.map(|_| ())
+        }),
+        Resolved::Convoy {
+            settings,
+            opts,
+            json,
+        } => block_on(true, 0, async move {
+            convoy::run(&settings, &opts, json).await.map(|_| ())
         }),
         Resolved::Calibrate {
             settings,

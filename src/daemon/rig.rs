@@ -256,6 +256,70 @@ pub async fn sim(
     })
 }
 
+/// One follower of a convoy in one simulated world: its world (its ears' view of it), its
+/// loop, and the codes it listens for and plays.
+pub struct ConvoyMember {
+    /// Its view of the world: its own ears, its own emulated base.
+    pub world: World,
+    /// Its loop, listening for the robot ahead.
+    pub runtime: Runtime,
+    /// Its settings (`[ears] listen_for` the robot ahead's code).
+    pub settings: Settings,
+    /// The code it listens for: the robot ahead's.
+    pub listens_for: u16,
+    /// The code its speaker plays.
+    pub plays: u16,
+}
+
+/// A convoy in the simulated world, on the virtual clock: `spec.followers` emulated bases,
+/// each reached over P2OS through its own in-memory pipe, each loop hearing its own ears
+/// through the FFT path and listening for the code of the robot ahead of it, with the
+/// classic controller until one is given.
+pub async fn convoy(
+    settings: &Settings,
+    world_cfg: WorldConfig,
+    seed: u64,
+    spec: earshot_sim::ConvoySpec,
+) -> Result<Vec<ConvoyMember>> {
+    let cfg = &settings.config;
+    let BasePort::Emulator(key) = &cfg.base.port else {
+        bail!("a convoy needs the simulated robot: base.port = \"emulator:p3dx\"");
+    };
+    let worlds = World::convoy(
+        crate::config::apply_world_knobs(cfg, world_cfg),
+        profile::by_key(key).context("emulator profile")?,
+        seed,
+        spec,
+    )?;
+    let mut out = Vec::with_capacity(worlds.len());
+    for (k, world) in worlds.into_iter().enumerate() {
+        cfg.emulator.apply(world.emulator());
+        let listens_for = spec.code_of(k);
+        let mut mine = settings.clone();
+        mine.config.ears.listen_for = Some(listens_for);
+        let endpoint = Endpoint::Pipe {
+            name: format!("simulated robot {}", k + 1),
+            connect: world.emulator().pipe_connector(),
+        };
+        let client = Client::connect(cfg.base.client_config(endpoint)).await?;
+        let runtime = simulated_loop(
+            &mine,
+            sim_pcm(cfg, &world),
+            world.acoustics(),
+            client,
+            Clock::Virtual,
+        )?;
+        out.push(ConvoyMember {
+            world,
+            runtime,
+            settings: mine,
+            listens_for,
+            plays: spec.code_of(k + 1),
+        });
+    }
+    Ok(out)
+}
+
 /// A virtual leader for whatever base `[base]` names: the simulated world (its leader,
 /// signal and room) heard through the real FFT path at the pose the base's odometry gives,
 /// fed to the world every tick from the latest SIP. The built-in emulator runs on a

@@ -652,6 +652,101 @@ pub fn write_plots(
     Ok(vec![p1, p2])
 }
 
+/// A convoy's two plots: `<prefix>trajectories.png`, the leader and every follower from
+/// above in one picture, and `<prefix>links.png`, a panel per follower of its distance to
+/// the robot ahead of it (`robots[k]`'s rows measure follower k + 1 against its
+/// predecessor).
+pub fn write_convoy_plots(
+    dir: &Path,
+    prefix: &str,
+    title: &str,
+    leader: &[(f64, f64)],
+    robots: &[Vec<Row>],
+) -> Result<Vec<PathBuf>> {
+    const COLOURS: [Rgb; 5] = [
+        BLUE,
+        [40, 150, 60],
+        [170, 30, 40],
+        [120, 60, 170],
+        [20, 140, 150],
+    ];
+    let colour = |k: usize| COLOURS[k % COLOURS.len()];
+    let all = || {
+        leader
+            .iter()
+            .copied()
+            .chain(robots.iter().flat_map(|r| r.iter().map(|r| r.follower)))
+    };
+    let xs = range(all().map(|p| p.0));
+    let ys = range(all().map(|p| p.1));
+    let span = (xs.1 - xs.0).max(ys.1 - ys.0).max(1.0) * 1.1;
+    let (cx, cy) = ((xs.0 + xs.1) / 2.0, (ys.0 + ys.1) / 2.0);
+    let mut c = Canvas::new(700, 720);
+    let p = Panel {
+        x0: 70.0,
+        y0: 40.0,
+        w: 600.0,
+        h: 600.0,
+        xr: (cx - span / 2.0, cx + span / 2.0),
+        yr: (cy - span / 2.0, cy + span / 2.0),
+    };
+    p.axes(
+        &mut c,
+        &format!("{title}trajectories from above"),
+        "x m",
+        "y m",
+    );
+    p.series(&mut c, leader.iter().copied(), ORANGE);
+    c.text(80, 652, "leader", ORANGE);
+    for (k, r) in robots.iter().enumerate() {
+        p.series(&mut c, r.iter().map(|r| r.follower), colour(k));
+        c.text(
+            150 + 90 * k as i64,
+            652,
+            &format!("follower {}", k + 1),
+            colour(k),
+        );
+    }
+    let p1 = dir.join(format!("{prefix}trajectories.png"));
+    c.png(&p1)?;
+
+    let t_end = robots
+        .iter()
+        .filter_map(|r| r.last())
+        .map(|r| r.t)
+        .fold(1.0, f64::max);
+    let dmax = range(robots.iter().flat_map(|r| r.iter().map(|r| r.distance_m)))
+        .1
+        .max(1.0);
+    let n = robots.len().max(1);
+    let mut c = Canvas::new(900, 60 + 170 * n);
+    for (k, r) in robots.iter().enumerate() {
+        let panel = Panel {
+            x0: 70.0,
+            y0: 30.0 + 170.0 * k as f64,
+            w: 800.0,
+            h: 120.0,
+            xr: (0.0, t_end),
+            yr: (0.0, dmax * 1.05),
+        };
+        let ahead = if k == 0 {
+            "the leader".to_string()
+        } else {
+            format!("follower {k}")
+        };
+        panel.axes(
+            &mut c,
+            &format!("{title}follower {} to {ahead}", k + 1),
+            "time s",
+            "m",
+        );
+        panel.series(&mut c, r.iter().map(|r| (r.t, r.distance_m)), colour(k));
+    }
+    let p2 = dir.join(format!("{prefix}links.png"));
+    c.png(&p2)?;
+    Ok(vec![p1, p2])
+}
+
 /// One tick of a replay: the recorded action's turn sign (+1 left, 0, −1 right) and the
 /// replayed one (`None`: not replayed).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -96,6 +96,9 @@ pub struct WorldSource {
     pub carried_by: Option<usize>,
 }
 
+/// A speaker's axis (cos, sin, in the plane) and each image's mirror signs.
+type Emit<'a> = ((f64, f64), &'a [[f64; 3]]);
+
 /// A convoy robot's speaker stands this far behind its centre, at the ears' height, m.
 pub const SPEAKER_BEHIND_M: f64 = 0.2;
 
@@ -720,7 +723,7 @@ impl Acoustics {
         ear: usize,
         pose: &Pose2,
         images: &[Image],
-        emit: Option<((f64, f64), &[[f64; 3]])>,
+        emit: Option<Emit<'_>>,
         out: &mut Vec<(f64, f64)>,
     ) {
         out.clear();

@@ -130,6 +130,9 @@ pub enum CourseError {
     /// A world that cannot be built around a real robot.
     #[error("{0}")]
     NotForARealRobot(String),
+    /// A convoy that cannot be built (its size, its start line).
+    #[error("{0}")]
+    Convoy(String),
 }
 
 /// The leader: where it is on its path at any time.

@@ -25,6 +25,6 @@ pub use robot::{Conditions, Robot, RobotConfig, RobotSnapshot, Session};
 pub use room::{RoomConfig, Tail};
 pub use signal::{Signal, SignalGen};
 pub use world::{
-    compose, relative, Change, Scheduled, SimEars, VirtualEars, VirtualWorld, World, WorldConfig,
-    SIM_EARS_NAME, VIRTUAL_EARS_NAME,
+    compose, relative, Change, ConvoySpec, Scheduled, SimEars, VirtualEars, VirtualWorld, World,
+    WorldConfig, MAX_CONVOY, SIM_EARS_NAME, VIRTUAL_EARS_NAME,
 };

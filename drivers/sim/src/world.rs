@@ -112,6 +112,8 @@ struct State {
     wait_s: f64,
     last_leader: Pose2,
     last_follower: Pose2,
+    /// A convoy's robots where they were last heard (empty for one follower).
+    last_robots: Vec<Pose2>,
     pending: VecDeque<Scheduled>,
     applied: Vec<Scheduled>,
 }
@@ -141,6 +143,7 @@ impl State {
             acoustics: Acoustics::new(cfg.acoustics.clone()),
             wait_s: cfg.leader_wait_s.max(0.0),
             last_follower: start,
+            last_robots: Vec::new(),
             pending: schedule.into(),
             applied: Vec::new(),
         }
@@ -152,6 +155,7 @@ impl State {
     fn synthesize(
         &mut self,
         follower_now: Pose2,
+        robots_now: &[Pose2],
         frames: usize,
         out: &mut Vec<f32>,
         apply: &mut dyn FnMut(&mut State, Scheduled),
@@ -160,11 +164,17 @@ impl State {
         let mut left = frames;
         let f0 = self.last_follower;
         let total = frames.max(1) as f64;
-        let lerp = |k: f64| Pose2 {
-            x_m: f0.x_m + (follower_now.x_m - f0.x_m) * k,
-            y_m: f0.y_m + (follower_now.y_m - f0.y_m) * k,
-            yaw_rad: f0.yaw_rad + (follower_now.yaw_rad - f0.yaw_rad) * k,
+        let glide = |a: Pose2, b: Pose2, k: f64| Pose2 {
+            x_m: a.x_m + (b.x_m - a.x_m) * k,
+            y_m: a.y_m + (b.y_m - a.y_m) * k,
+            yaw_rad: a.yaw_rad + (b.yaw_rad - a.yaw_rad) * k,
         };
+        let lerp = |k: f64| glide(f0, follower_now, k);
+        if self.last_robots.len() != robots_now.len() {
+            self.last_robots = robots_now.to_vec();
+        }
+        let r0 = self.last_robots.clone();
+        let mut robots = Vec::with_capacity(r0.len());
         while left > 0 {
             let t = self.acoustics.time_s();
             let mut n = left;
@@ -186,11 +196,20 @@ impl State {
             let drive = (t + dt - self.wait_s).max(0.0) - (t - self.wait_s).max(0.0);
             self.leader.advance(drive);
             let lb = self.leader.pose();
-            self.acoustics.synthesize(la, lb, fa, fb, n, out);
+            robots.clear();
+            robots.extend(r0.iter().zip(robots_now).map(|(&a, &b)| {
+                (
+                    glide(a, b, done / total),
+                    glide(a, b, (done + n as f64) / total),
+                )
+            }));
+            self.acoustics
+                .synthesize_among(la, lb, fa, fb, &robots, n, out);
             left -= n;
         }
         self.last_leader = self.leader.pose();
         self.last_follower = follower_now;
+        self.last_robots = robots_now.to_vec();
     }
 }
 
@@ -214,11 +233,35 @@ pub fn follower_start(cfg: &WorldConfig, leader: &Leader) -> Pose2 {
     }
 }
 
+/// The most followers a convoy has.
+pub const MAX_CONVOY: usize = 5;
+
+/// A convoy's line-up: how many followers, and what they play.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConvoySpec {
+    /// Followers, 1…[`MAX_CONVOY`].
+    pub followers: usize,
+    /// The code the leader plays: follower k (from 1) plays `leader_code + k` and listens
+    /// for `leader_code + k − 1`.
+    pub leader_code: u16,
+    /// Each follower's speaker level, dB at 1 m on its axis (as `source_level_db`).
+    pub speaker_level_db: f64,
+}
+
+impl ConvoySpec {
+    /// The code follower `k` (from 1) plays.
+    pub fn code_of(&self, k: usize) -> u16 {
+        self.leader_code + k as u16
+    }
+}
+
 /// The world, shared by the mock ears, the experiment and the tests.
 #[derive(Clone)]
 pub struct World {
     state: Arc<Mutex<State>>,
     emulator: Emulator,
+    /// A convoy's robots, in line order (this one among them), whose speakers it hears.
+    robots: Arc<Vec<Emulator>>,
     epoch: Instant,
     ears_stalled: Arc<std::sync::atomic::AtomicBool>,
 }
@@ -239,8 +282,105 @@ impl World {
             ears_stalled: Arc::default(),
             state: Arc::new(Mutex::new(state)),
             emulator,
+            robots: Arc::default(),
             epoch: Instant::now(),
         })
+    }
+
+    /// A convoy: `spec.followers` emulated robots in a line behind the leader's start, each
+    /// `formation_distance_m` behind the one ahead, facing the leader's way (or, in a room,
+    /// refused when the line does not fit). One world per follower, in line order: each
+    /// hears the same leader, the same other sources and every follower's speaker (its own
+    /// too) at its own ears, with its own ambient noise (seeded `seed + k`) and its own
+    /// drive's ego-noise; the robots are bodies for each other.
+    pub fn convoy(
+        cfg: WorldConfig,
+        profile: Profile,
+        seed: u64,
+        spec: ConvoySpec,
+    ) -> Result<Vec<World>, CourseError> {
+        let n = spec.followers;
+        if !(1..=MAX_CONVOY).contains(&n) {
+            return Err(CourseError::Convoy(format!(
+                "convoy.followers = {n}: a convoy has 1 to {MAX_CONVOY} followers"
+            )));
+        }
+        let leader = Leader::new(cfg.leader.clone())?;
+        let p = leader.pose();
+        let starts: Vec<Pose2> = (1..=n)
+            .map(|k| {
+                let d = k as f64 * cfg.formation_distance_m;
+                Pose2 {
+                    x_m: p.x_m - d * p.yaw_rad.cos(),
+                    y_m: p.y_m - d * p.yaw_rad.sin(),
+                    yaw_rad: p.yaw_rad,
+                }
+            })
+            .collect();
+        let walls = cfg.acoustics.room.map(|r| r.extent());
+        if let Some(((x0, x1), (y0, y1))) = walls {
+            let m = crate::robot::BODY_RADIUS_M;
+            if let Some((k, s)) = starts
+                .iter()
+                .enumerate()
+                .find(|(_, s)| s.x_m < x0 + m || s.x_m > x1 - m || s.y_m < y0 + m || s.y_m > y1 - m)
+            {
+                return Err(CourseError::Convoy(format!(
+                    "convoy.followers = {n}: follower {} would start at ({:.2}, {:.2}) m, \
+                     outside the room ({x0:.1}…{x1:.1}, {y0:.1}…{y1:.1}) m; fewer followers \
+                     or a larger room",
+                    k + 1,
+                    s.x_m,
+                    s.y_m
+                )));
+            }
+        }
+        let bodies =
+            crate::robot::Bodies::new(&starts.iter().map(|s| (s.x_m, s.y_m)).collect::<Vec<_>>());
+        let robots: Vec<Emulator> = starts
+            .iter()
+            .zip(bodies)
+            .enumerate()
+            .map(|(k, (&start, b))| {
+                let mut robot = RobotConfig::new(profile.clone());
+                robot.start = start;
+                robot.walls = walls;
+                robot.bodies = Some(b);
+                Emulator::new(robot, seed.wrapping_add(k as u64))
+            })
+            .collect();
+        let robots = Arc::new(robots);
+        let epoch = Instant::now();
+        let mut worlds = Vec::with_capacity(n);
+        for (k, &start) in starts.iter().enumerate() {
+            let mut c = cfg.clone();
+            c.acoustics.seed = cfg.acoustics.seed.wrapping_add(k as u64);
+            c.acoustics
+                .sources
+                .extend((0..n).map(|j| crate::WorldSource {
+                    signal: crate::Signal::Code {
+                        code: spec.code_of(j + 1),
+                    },
+                    level_db: spec.speaker_level_db,
+                    path_m: Vec::new(),
+                    speed_m_s: 0.0,
+                    seed: 0,
+                    carried_by: Some(j),
+                }));
+            worlds.push(World {
+                ears_stalled: Arc::default(),
+                state: Arc::new(Mutex::new(State::new(&c, leader.clone(), start))),
+                emulator: robots[k].clone(),
+                robots: robots.clone(),
+                epoch,
+            });
+        }
+        Ok(worlds)
+    }
+
+    /// A convoy's robots in line order (empty for one follower).
+    pub fn convoy_robots(&self) -> &[Emulator] {
+        &self.robots
     }
 
     fn lock(&self) -> MutexGuard<'_, State> {
@@ -330,8 +470,9 @@ impl World {
     /// applying scheduled changes at their exact sample.
     pub fn synthesize(&self, frames: usize, out: &mut Vec<f32>) {
         let follower_now = self.emulator.snapshot().truth;
+        let robots: Vec<Pose2> = self.robots.iter().map(|e| e.snapshot().truth).collect();
         let mut s = self.lock();
-        s.synthesize(follower_now, frames, out, &mut |s, sc| {
+        s.synthesize(follower_now, &robots, frames, out, &mut |s, sc| {
             self.apply_locked(s, sc)
         });
     }
@@ -509,7 +650,7 @@ impl VirtualWorld {
     pub fn synthesize(&self, frames: usize, out: &mut Vec<f32>) {
         let follower_now = self.follower_pose();
         let mut s = self.lock();
-        s.synthesize(follower_now, frames, out, &mut |s, sc| {
+        s.synthesize(follower_now, &[], frames, out, &mut |s, sc| {
             // The robot's changes are refused by `new`: only the world's own come here.
             s.apply_own(sc.change);
             tracing::info!("virtual world t={:.2} s: {:?}", sc.at_s, sc.change);

@@ -1,0 +1,408 @@
+//! `earshot course --convoy N`: a chain by ear in one simulated world. The leader plays its
+//! code and drives the course; follower k listens for the code of the robot ahead of it and
+//! plays its own from a speaker on its back, everyone hearing everyone through the room with
+//! every other source of the world and its own drive's ego-noise. Each follower has its own
+//! emulated base over P2OS, its own ears through the FFT path and its own controller (or
+//! learner, which explores, trains and retrains on its own memory); the robots are bodies
+//! for each other. Each link is measured as the course measures one follower, to its own
+//! predecessor.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use earshot_sim::{ConvoySpec, WorldConfig};
+use serde::Serialize;
+
+use super::course::{Oracle, Scenario, Who};
+use crate::config::Settings;
+use crate::core::action::NetKind;
+use crate::core::control::{Classic, Explorer};
+use crate::core::lifecycle::Phase;
+use crate::core::metrics::{figures, Criteria, Figures, Tick};
+use crate::daemon::event::Ticker;
+use crate::daemon::rig;
+use crate::daemon::runtime::Flow;
+
+/// What `earshot course --convoy` was asked for.
+#[derive(Debug, Clone)]
+pub struct ConvoyOptions {
+    /// Followers in the chain, 1…[`earshot_sim::MAX_CONVOY`].
+    pub followers: usize,
+    /// Controllers to run, each as every follower of its own convoy.
+    pub who: Vec<Who>,
+    /// Laps of the leader.
+    pub laps: u32,
+    /// Seed: the world's, and follower k's explorer and GA take `seed + k − 1`.
+    pub seed: u64,
+    /// Write each controller's convoy plots here.
+    pub plot_dir: Option<PathBuf>,
+    /// The classic controller's dead zone.
+    pub classic_dead_zone: f64,
+    /// Each follower's speaker level, dB at 1 m on its axis (None: the leader's level).
+    pub speaker_level_db: Option<f64>,
+}
+
+/// One link of the chain: a follower measured against the robot ahead of it.
+#[derive(Debug, Clone, Serialize)]
+pub struct LinkRow {
+    /// Its place in the line, from 1 (behind the leader).
+    pub follower: usize,
+    /// The code it listens for (the robot ahead's).
+    pub listens_for: u16,
+    /// The code its speaker plays.
+    pub plays: u16,
+    /// The figures to its predecessor, from the leader's departure.
+    #[serde(flatten)]
+    pub figures: Figures,
+    /// Controllers it trained.
+    pub retrains: usize,
+    /// Ticks it spent pushing against another robot (stalled, bumpers pressed).
+    pub bump_ticks: usize,
+    /// Ticks it spent pushing against a wall.
+    pub wall_ticks: usize,
+}
+
+/// One controller's convoy.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConvoyRow {
+    /// Every follower's controller.
+    pub controller: String,
+    /// The room (`anechoic`: the open world).
+    pub room: String,
+    /// Followers.
+    pub followers: usize,
+    /// The leader's code.
+    pub leader_code: u16,
+    /// The followers' speaker level, dB at 1 m on axis.
+    pub speaker_level_db: f64,
+    /// The course's scale to fit the room and the line.
+    pub course_scale: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Laps the leader completed.
+    pub laps_completed: u32,
+    /// Each link, front to back.
+    pub links: Vec<LinkRow>,
+    /// The line's length from the last follower to the leader along the chain (the sum of
+    /// the links' distances), mean over the course, m.
+    pub chain_mean_m: f64,
+    /// Its largest, m.
+    pub chain_max_m: f64,
+    /// The last follower's straight-line distance to the leader, mean, m.
+    pub last_to_leader_mean_m: f64,
+    /// The line's spread: the longest link less the shortest, mean over the course, m.
+    pub spread_mean_m: f64,
+    /// Every link in formation at once: the share of ticks.
+    pub all_in_formation: f64,
+    /// Simulated seconds.
+    pub sim_s: f64,
+    /// Wall seconds.
+    pub wall_s: f64,
+}
+
+/// What one follower's drive left behind.
+#[derive(Default)]
+struct Driven {
+    ticks: Vec<Tick>,
+    bump_ticks: usize,
+    wall_ticks: usize,
+    explore_ticks: usize,
+}
+
+/// Runs one controller's convoy; its row and each follower's ticks (its predecessor as the
+/// ticks' leader).
+pub async fn run_one(
+    settings: &Settings,
+    who: Who,
+    opts: &ConvoyOptions,
+) -> Result<(ConvoyRow, Vec<Vec<Tick>>)> {
+    let cfg = &settings.config;
+    let wall = std::time::Instant::now();
+    let leader_code = cfg
+        .ears
+        .listen_for
+        .context("a convoy listens for codes: [ears] listen_for and [leader] code")?;
+    // Learners explore around the waiting leader (every follower at once, each around the
+    // robot ahead of it), as `run` does; the others start at once.
+    let wait_s = if who.learns() {
+        cfg.world.leader_wait_s
+    } else {
+        5.0
+    };
+    let behind_m = opts.followers as f64 * WorldConfig::default().formation_distance_m;
+    let (mut world_cfg, _, scale) =
+        Scenario::Plain.world_behind(wait_s, opts.laps, None, cfg.world.room.as_ref(), behind_m)?;
+    world_cfg.acoustics.seed = opts.seed;
+    let leader_db = crate::config::apply_world_knobs(cfg, world_cfg.clone())
+        .acoustics
+        .source_level_db;
+    let spec = ConvoySpec {
+        followers: opts.followers,
+        leader_code,
+        speaker_level_db: opts.speaker_level_db.unwrap_or(leader_db),
+    };
+    let members = rig::convoy(settings, world_cfg, opts.seed, spec).await?;
+    let robots: Vec<_> = members.iter().map(|m| m.world.emulator().clone()).collect();
+    let course_s = opts.laps as f64 * members[0].world.leader().lap_length_m() / 0.3;
+    let duration = std::time::Duration::from_secs_f64(wait_s + course_s + 15.0);
+    let codes: Vec<(u16, u16)> = members.iter().map(|m| (m.listens_for, m.plays)).collect();
+    let world0 = members[0].world.clone();
+    let mut drives = Vec::with_capacity(members.len());
+    for (k, m) in members.into_iter().enumerate() {
+        let seed = opts.seed.wrapping_add(k as u64);
+        let world = m.world.clone();
+        let ahead = (k > 0).then(|| robots[k - 1].clone());
+        let kind = if who == Who::Memory {
+            NetKind::Memory
+        } else {
+            NetKind::Reactive
+        };
+        let mut rt = match who {
+            Who::Classic => m.runtime.with_controller(Box::new(Classic {
+                dead_zone: opts.classic_dead_zone,
+            })),
+            Who::Explore => {
+                m.runtime
+                    .with_controller(Box::new(Explorer::new(1.05, seed, cfg.run.tick)))
+            }
+            Who::Oracle => {
+                let max = cfg.run.max_forward_m_s;
+                m.runtime.with_controller(Box::new(match &ahead {
+                    Some(e) => Oracle::behind(world.clone(), e.clone(), max),
+                    None => Oracle::new(world.clone(), max),
+                }))
+            }
+            Who::Reactive | Who::Memory => m.runtime.learn(m.settings.learning(kind, seed)),
+        };
+        let learns = who.learns();
+        drives.push(async move {
+            let mut d = Driven::default();
+            let mut ticker = Ticker::new(cfg.run.tick).until(duration);
+            rt.drive(&mut ticker, |rt, rec| {
+                if learns && rt.phase() == Phase::Exploring && rt.trained().is_empty() {
+                    d.explore_ticks += 1;
+                }
+                let me = world.emulator().snapshot();
+                let l = match &ahead {
+                    Some(e) => e.snapshot().truth,
+                    None => world.leader_pose(),
+                };
+                let f = me.truth;
+                d.bump_ticks += usize::from(me.against_body);
+                d.wall_ticks += usize::from(me.against_wall);
+                d.ticks.push(Tick {
+                    t: rec.t,
+                    leader: (l.x_m, l.y_m, l.yaw_rad),
+                    follower: (f.x_m, f.y_m, f.yaw_rad),
+                    action: rec.action,
+                });
+                Ok(if world.leader().finished() && rec.t > wait_s + 5.0 {
+                    Flow::Stop
+                } else {
+                    Flow::Go
+                })
+            })
+            .await?;
+            anyhow::Ok((rt, d))
+        });
+    }
+    // Every follower's loop on the one virtual clock, polled in line order.
+    let driven = join_in_order(drives).await;
+    let c = Criteria::default();
+    let mut links = Vec::new();
+    let mut ticks = Vec::new();
+    let mut runtimes = Vec::new();
+    for (k, d) in driven.into_iter().enumerate() {
+        let (rt, d) = d.with_context(|| format!("follower {}", k + 1))?;
+        let mut fig = figures(&d.ticks, &c, wait_s);
+        fig.explore_ticks = d.explore_ticks;
+        links.push(LinkRow {
+            follower: k + 1,
+            listens_for: codes[k].0,
+            plays: codes[k].1,
+            figures: fig,
+            retrains: rt.trained().len(),
+            bump_ticks: d.bump_ticks,
+            wall_ticks: d.wall_ticks,
+        });
+        ticks.push(d.ticks);
+        runtimes.push(rt);
+    }
+    let chain = chain_figures(&ticks, &c, wait_s);
+    let row = ConvoyRow {
+        controller: who.name().into(),
+        room: cfg.world.room_name.clone(),
+        followers: opts.followers,
+        leader_code,
+        speaker_level_db: spec.speaker_level_db,
+        course_scale: scale,
+        seed: opts.seed,
+        laps_completed: world0.leader().laps_completed(),
+        links,
+        chain_mean_m: chain.0,
+        chain_max_m: chain.1,
+        last_to_leader_mean_m: chain.2,
+        spread_mean_m: chain.3,
+        all_in_formation: chain.4,
+        sim_s: ticks
+            .iter()
+            .filter_map(|t| t.last())
+            .map(|k| k.t)
+            .fold(0.0, f64::max),
+        wall_s: wall.elapsed().as_secs_f64(),
+    };
+    for rt in runtimes {
+        rt.shutdown().await.context("closing a simulated robot")?;
+    }
+    Ok((row, ticks))
+}
+
+/// Awaits every future, polling them in their order whenever any is woken (at most five,
+/// so polling all is cheap): on the current-thread virtual clock the followers' ticks
+/// interleave the same way on every run.
+async fn join_in_order<F: std::future::Future>(futs: Vec<F>) -> Vec<F::Output> {
+    use std::task::Poll;
+    let mut futs: Vec<_> = futs.into_iter().map(Box::pin).collect();
+    let mut outs: Vec<Option<F::Output>> = futs.iter().map(|_| None).collect();
+    std::future::poll_fn(|cx| {
+        let mut pending = false;
+        for (f, o) in futs.iter_mut().zip(outs.iter_mut()) {
+            if o.is_none() {
+                match f.as_mut().poll(cx) {
+                    Poll::Ready(v) => *o = Some(v),
+                    Poll::Pending => pending = true,
+                }
+            }
+        }
+        if pending {
+            Poll::Pending
+        } else {
+            Poll::Ready(())
+        }
+    })
+    .await;
+    outs.into_iter().flatten().collect()
+}
+
+/// The chain's figures over the ticks every follower shares from `from_s`: the line's mean
+/// and largest length along the chain, the last follower's mean straight-line distance to
+/// the leader, the mean spread of the links, and the share of ticks with every link in
+/// formation.
+fn chain_figures(ticks: &[Vec<Tick>], c: &Criteria, from_s: f64) -> (f64, f64, f64, f64, f64) {
+    let n = ticks.iter().map(Vec::len).min().unwrap_or(0);
+    let (mut sum, mut max, mut last, mut spread, mut all, mut count) =
+        (0.0, 0.0f64, 0.0, 0.0, 0usize, 0usize);
+    for i in 0..n {
+        if ticks[0][i].t < from_s {
+            continue;
+        }
+        let d: Vec<f64> = ticks.iter().map(|t| t[i].distance_m()).collect();
+        let length: f64 = d.iter().sum();
+        sum += length;
+        max = max.max(length);
+        let (l, f) = (ticks[0][i].leader, ticks[ticks.len() - 1][i].follower);
+        last += (l.0 - f.0).hypot(l.1 - f.1);
+        let hi = d.iter().copied().fold(f64::MIN, f64::max);
+        let lo = d.iter().copied().fold(f64::MAX, f64::min);
+        spread += hi - lo;
+        all += usize::from(ticks.iter().all(|t| c.in_formation(&t[i])));
+        count += 1;
+    }
+    let k = count.max(1) as f64;
+    (sum / k, max, last / k, spread / k, all as f64 / k)
+}
+
+/// Runs every controller's convoy; prints a table (or a JSON line per controller).
+pub async fn run(settings: &Settings, opts: &ConvoyOptions, json: bool) -> Result<Vec<ConvoyRow>> {
+    for caution in settings.cautions() {
+        tracing::warn!("{caution}");
+    }
+    let mut rows = Vec::new();
+    for &who in &opts.who {
+        let (row, ticks) = run_one(settings, who, opts).await?;
+        if let Some(dir) = &opts.plot_dir {
+            write_plots(dir, &row, &ticks)?;
+        }
+        if json {
+            crate::outln!("{}", serde_json::to_string(&row)?)?;
+        } else {
+            print_row(&row)?;
+        }
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+fn print_row(r: &ConvoyRow) -> Result<()> {
+    crate::outln!(
+        "{} convoy of {} in {} (leader code {}, speakers {:.1} dB):",
+        r.controller,
+        r.followers,
+        r.room,
+        r.leader_code,
+        r.speaker_level_db
+    )?;
+    crate::outln!(
+        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>5} {:>5}",
+        "follower",
+        "hears",
+        "plays",
+        "mean_m",
+        "max_m",
+        "form",
+        "lost",
+        "re",
+        "bumps",
+        "walls"
+    )?;
+    for l in &r.links {
+        let f = &l.figures;
+        crate::outln!(
+            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>5} {:>5}",
+            l.follower,
+            l.listens_for,
+            l.plays,
+            f.mean_distance_m,
+            f.max_distance_m,
+            f.formation_fraction,
+            f.lost,
+            l.retrains,
+            l.bump_ticks,
+            l.wall_ticks
+        )?;
+    }
+    crate::outln!(
+        "  chain: {:.2} m long on average (max {:.2}), the last follower {:.2} m from the \
+         leader, spread {:.2} m; every link in formation {:.3} of the time; {:.0} s in {:.1} s",
+        r.chain_mean_m,
+        r.chain_max_m,
+        r.last_to_leader_mean_m,
+        r.spread_mean_m,
+        r.all_in_formation,
+        r.sim_s,
+        r.wall_s
+    )?;
+    Ok(())
+}
+
+/// `<controller>-convoy-trajectories.png` (every robot from above) and
+/// `<controller>-convoy-links.png` (each follower's distance to the robot ahead).
+fn write_plots(dir: &std::path::Path, row: &ConvoyRow, ticks: &[Vec<Tick>]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let leader: Vec<(f64, f64)> = ticks
+        .first()
+        .map(|t| t.iter().map(|k| (k.leader.0, k.leader.1)).collect())
+        .unwrap_or_default();
+    let robots: Vec<Vec<crate::store::plots::Row>> = ticks
+        .iter()
+        .map(|t| t.iter().map(Into::into).collect())
+        .collect();
+    crate::store::plots::write_convoy_plots(
+        dir,
+        &format!("{}-convoy-", row.controller),
+        &format!("{} convoy of {}: ", row.controller, row.followers),
+        &leader,
+        &robots,
+    )?;
+    Ok(())
+}
