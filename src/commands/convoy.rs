@@ -10,7 +10,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use earshot_sim::{ConvoySpec, WorldConfig};
+use earshot_sim::ConvoySpec;
 use serde::Serialize;
 
 use super::course::{Oracle, Scenario, Who};
@@ -100,6 +100,9 @@ pub struct ConvoyRow {
     pub wall_s: f64,
 }
 
+/// The longest a convoy's leader waits past `leader_wait_s` for each follower to learn, s.
+pub const MAX_HOLD_S: f64 = 300.0;
+
 /// What one follower's drive left behind.
 #[derive(Default)]
 struct Driven {
@@ -122,17 +125,24 @@ pub async fn run_one(
         .ears
         .listen_for
         .context("a convoy listens for codes: [ears] listen_for and [leader] code")?;
-    // Learners explore around the waiting leader (every follower at once, each around the
-    // robot ahead of it), as `run` does; the others start at once.
-    let wait_s = if who.learns() {
-        cfg.world.leader_wait_s
+    // Learners explore one after another, each around the robot ahead of it standing (as
+    // `run` explores around a waiting leader): follower k stands by until follower k − 1
+    // has its first controller, and the leader leaves when the last has its own, with the
+    // margin `run`'s wait leaves after the exploration (at `leader_wait_s` at the soonest).
+    // The others start at once.
+    let learns = who.learns();
+    let wait_s = if learns { cfg.world.leader_wait_s } else { 5.0 };
+    let margin_s = (cfg.world.leader_wait_s - cfg.learning.explore_s).max(0.0);
+    let hold_s = if learns {
+        wait_s + opts.followers as f64 * MAX_HOLD_S
     } else {
-        5.0
+        wait_s
     };
-    let behind_m = opts.followers as f64 * WorldConfig::default().formation_distance_m;
+    // The line stands on the course's closing leg, inside the course's own footprint.
     let (mut world_cfg, _, scale) =
-        Scenario::Plain.world_behind(wait_s, opts.laps, None, cfg.world.room.as_ref(), behind_m)?;
+        Scenario::Plain.world_behind(wait_s, opts.laps, None, cfg.world.room.as_ref(), 0.0)?;
     world_cfg.acoustics.seed = opts.seed;
+    world_cfg.leader_wait_s = hold_s;
     let leader_db = crate::config::apply_world_knobs(cfg, world_cfg.clone())
         .acoustics
         .source_level_db;
@@ -144,7 +154,15 @@ pub async fn run_one(
     let members = rig::convoy(settings, world_cfg, opts.seed, spec).await?;
     let robots: Vec<_> = members.iter().map(|m| m.world.emulator().clone()).collect();
     let course_s = opts.laps as f64 * members[0].world.leader().lap_length_m() / 0.3;
-    let duration = std::time::Duration::from_secs_f64(wait_s + course_s + 15.0);
+    let duration = std::time::Duration::from_secs_f64(hold_s + course_s + 15.0);
+    let worlds: Vec<_> = members.iter().map(|m| m.world.clone()).collect();
+    // When the leader leaves; which followers have learned.
+    let release = std::rc::Rc::new(std::cell::Cell::new((!learns).then_some(wait_s)));
+    let ready = std::rc::Rc::new(std::cell::RefCell::new(vec![false; members.len()]));
+    let standby: Vec<_> = (0..members.len())
+        .map(|k| std::sync::Arc::new(std::sync::atomic::AtomicBool::new(learns && k > 0)))
+        .collect();
+
     let codes: Vec<(u16, u16)> = members.iter().map(|m| (m.listens_for, m.plays)).collect();
     let world0 = members[0].world.clone();
     let mut drives = Vec::with_capacity(members.len());
@@ -172,9 +190,13 @@ pub async fn run_one(
                     None => Oracle::new(world.clone(), max),
                 }))
             }
-            Who::Reactive | Who::Memory => m.runtime.learn(m.settings.learning(kind, seed)),
+            Who::Reactive | Who::Memory => m
+                .runtime
+                .learn(m.settings.learning(kind, seed))
+                .standby(standby[k].clone()),
         };
-        let learns = who.learns();
+        let next = standby.get(k + 1).cloned();
+        let (release, ready, worlds) = (release.clone(), ready.clone(), worlds.clone());
         drives.push(async move {
             let mut d = Driven::default();
             let mut ticker = Ticker::new(cfg.run.tick).until(duration);
@@ -196,7 +218,30 @@ pub async fn run_one(
                     follower: (f.x_m, f.y_m, f.yaw_rad),
                     action: rec.action,
                 });
-                Ok(if world.leader().finished() && rec.t > wait_s + 5.0 {
+                if release.get().is_none() {
+                    let learned = !rt.trained().is_empty();
+                    ready.borrow_mut()[k] = learned;
+                    if let Some(next) = next.as_ref().filter(|_| learned) {
+                        next.store(false, std::sync::atomic::Ordering::SeqCst);
+                    }
+                    let all = ready.borrow().iter().all(|&r| r);
+                    if all || rec.t >= hold_s {
+                        let at = (rec.t + margin_s).clamp(wait_s, hold_s);
+                        if !all {
+                            tracing::warn!(
+                                "convoy: not every follower has learned by {:.0} s; the leader \
+                                 leaves at {at:.0} s",
+                                rec.t
+                            );
+                        }
+                        release.set(Some(at));
+                        for w in &worlds {
+                            w.set_leader_wait_s(at);
+                        }
+                    }
+                }
+                let done = release.get().is_some_and(|r| rec.t > r + 5.0);
+                Ok(if world.leader().finished() && done {
                     Flow::Stop
                 } else {
                     Flow::Go
@@ -208,6 +253,7 @@ pub async fn run_one(
     }
     // Every follower's loop on the one virtual clock, polled in line order.
     let driven = join_in_order(drives).await;
+    let wait_s = release.get().unwrap_or(hold_s);
     let c = Criteria::default();
     let mut links = Vec::new();
     let mut ticks = Vec::new();

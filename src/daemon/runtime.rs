@@ -135,6 +135,10 @@ pub struct Runtime {
     seen: (Option<Phase>, Option<Link>, u64, bool),
     sessions_seen: u32,
     hold_until: Option<Instant>,
+    /// While set, the robot stands by: stopped, its controller and lifecycle not run.
+    standby: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Ticks it stood by.
+    pub standby_ticks: u64,
     lifecycle: Option<Lifecycle>,
     trainer: Trainer,
     library: Option<Library>,
@@ -194,6 +198,8 @@ impl Runtime {
             seen: (None, None, 0, false),
             sessions_seen: 0,
             hold_until: None,
+            standby: None,
+            standby_ticks: 0,
             lifecycle: None,
             trainer: Trainer::new(policy),
             library: None,
@@ -249,6 +255,14 @@ impl Runtime {
         let (lifecycle, controller) = Lifecycle::new(cfg, self.cfg.tick);
         self.controller = controller;
         self.lifecycle = Some(lifecycle);
+        self
+    }
+
+    /// Stands by while `flag` is set: the robot is stopped and neither its controller nor
+    /// its learning runs (nothing is remembered, its exploration has not begun), as a
+    /// convoy's follower waits for the robot ahead of it to learn.
+    pub fn standby(mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Self {
+        self.standby = Some(flag);
         self
     }
 
@@ -461,6 +475,15 @@ impl Runtime {
         }
         if let Some(rec) = self.on_teleop(now, t, late_ms).await? {
             return Ok(rec);
+        }
+        if self
+            .standby
+            .as_ref()
+            .is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst))
+        {
+            self.standby_ticks += 1;
+            self.client.set_velocity(0.0, 0.0).await?;
+            return Ok(self.held(t, false, late_ms));
         }
         if !fresh && !self.seen.3 {
             self.events.push(LifeEvent::EarsStale { t });

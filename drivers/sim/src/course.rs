@@ -280,6 +280,24 @@ impl Leader {
         self.pieces[0].pose_at(0.0)
     }
 
+    /// Where a robot `d_m` behind the leader's start along its path stands, facing along
+    /// it: on a course, back along the lap's closing leg (a convoy lines up on the path the
+    /// leader will drive); otherwise straight back from its start.
+    pub fn pose_behind(&self, d_m: f64) -> Pose2 {
+        let start = self.pose_at_s(0.0);
+        if self.pieces.is_empty() || d_m >= self.lap_len {
+            return Pose2 {
+                x_m: start.x_m - d_m * start.yaw_rad.cos(),
+                y_m: start.y_m - d_m * start.yaw_rad.sin(),
+                yaw_rad: start.yaw_rad,
+            };
+        }
+        let mut p = self.pose_at_s(self.lap_len - d_m);
+        // The lap before the first: its heading one lap's turn back.
+        p.yaw_rad -= self.turn_per_lap();
+        p
+    }
+
     fn turn_per_lap(&self) -> f64 {
         self.pieces
             .iter()

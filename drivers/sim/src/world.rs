@@ -287,9 +287,9 @@ impl World {
         })
     }
 
-    /// A convoy: `spec.followers` emulated robots in a line behind the leader's start, each
-    /// `formation_distance_m` behind the one ahead, facing the leader's way (or, in a room,
-    /// refused when the line does not fit). One world per follower, in line order: each
+    /// A convoy: `spec.followers` emulated robots in a line behind the leader's start along
+    /// its path ([`Leader::pose_behind`]), each `formation_distance_m` behind the one ahead
+    /// (in a room, refused when the line does not fit). One world per follower, in line order: each
     /// hears the same leader, the same other sources and every follower's speaker (its own
     /// too) at its own ears, with its own ambient noise (seeded `seed + k`) and its own
     /// drive's ego-noise; the robots are bodies for each other.
@@ -306,16 +306,8 @@ impl World {
             )));
         }
         let leader = Leader::new(cfg.leader.clone())?;
-        let p = leader.pose();
         let starts: Vec<Pose2> = (1..=n)
-            .map(|k| {
-                let d = k as f64 * cfg.formation_distance_m;
-                Pose2 {
-                    x_m: p.x_m - d * p.yaw_rad.cos(),
-                    y_m: p.y_m - d * p.yaw_rad.sin(),
-                    yaw_rad: p.yaw_rad,
-                }
-            })
+            .map(|k| leader.pose_behind(k as f64 * cfg.formation_distance_m))
             .collect();
         let walls = cfg.acoustics.room.map(|r| r.extent());
         if let Some(((x0, x1), (y0, y1))) = walls {
@@ -376,6 +368,13 @@ impl World {
             });
         }
         Ok(worlds)
+    }
+
+    /// Holds the leader at its start until `wait_s` of world time (a convoy's leader waits
+    /// until every follower has learned); it has not moved yet when this is called before
+    /// the old wait ran out.
+    pub fn set_leader_wait_s(&self, wait_s: f64) {
+        self.lock().wait_s = wait_s.max(0.0);
     }
 
     /// A convoy's robots in line order (empty for one follower).

@@ -1,0 +1,161 @@
+//! Issue 26.1: `earshot course --convoy N`, a chain by ear in one simulated world — each
+//! follower listens for the code of the robot ahead while its own speaker plays its own,
+//! every robot heard by every other through the room, each on its own emulated base.
+
+#[path = "support/bin.rs"]
+mod bin;
+
+use serde_json::Value;
+
+fn convoy(args: &[&str]) -> Vec<Value> {
+    let o = bin::earshot()
+        .args(["course", "--json"])
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| {
+            let mut v: Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("wall_s");
+            v
+        })
+        .collect()
+}
+
+fn f(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} missing in {v}"))
+}
+
+/// Every link of a chain of three classic followers in the hall keeps the robot ahead of
+/// it, hearing that robot's code among the leader's and the other followers' (each link
+/// is only as good as what it hears: the oracle's figures beside it bound the method).
+/// The line holds its spacing: the chain is three links long, each within the formation's
+/// band, and a seed repeats exactly.
+#[test]
+fn a_classic_convoy_of_three_keeps_every_link_in_the_hall() {
+    let args = [
+        "--convoy",
+        "3",
+        "--controller",
+        "classic",
+        "--room",
+        "hall",
+        "--laps",
+        "1",
+        "--seed",
+        "2",
+    ];
+    let rows = convoy(&args);
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    eprintln!("{r}");
+    assert_eq!(r["followers"], 3);
+    assert_eq!(r["laps_completed"], 1);
+    let links = r["links"].as_array().unwrap();
+    assert_eq!(links.len(), 3);
+    let lead = r["leader_code"].as_u64().unwrap();
+    for (k, l) in links.iter().enumerate() {
+        let k = k as u64;
+        assert_eq!(l["follower"], k + 1);
+        assert_eq!(l["listens_for"], lead + k, "{l}");
+        assert_eq!(l["plays"], lead + k + 1, "{l}");
+        assert_eq!(l["lost"], false, "{l}");
+        assert!(f(l, "formation_fraction") >= 0.9, "{l}");
+        // The formation band is 1–3 m: a link that closed onto the robot ahead or fell
+        // behind would show here, and in its bumps.
+        let mean = f(l, "mean_distance_m");
+        assert!((1.5..=3.0).contains(&mean), "{l}");
+        assert_eq!(l["bump_ticks"], 0, "{l}");
+    }
+    // The chain is its links, each mean over its own ticks (the chain's over the ticks all
+    // share): within a centimetre.
+    let chain = f(r, "chain_mean_m");
+    let sum: f64 = links.iter().map(|l| f(l, "mean_distance_m")).sum();
+    assert!(
+        (chain - sum).abs() < 0.01,
+        "the chain is its links: {chain} vs {sum}"
+    );
+    assert!(f(r, "last_to_leader_mean_m") <= chain + 1e-9);
+    assert!(f(r, "all_in_formation") >= 0.8, "{r}");
+    assert_eq!(convoy(&args), rows, "a seed repeats");
+}
+
+/// Three learners, one after another, each exploring around the robot ahead of it while
+/// that one stands in formation, training on its own memory and following by its own
+/// network: the leader leaves when the last of them has its first controller, and every
+/// link keeps its predecessor without a bump.
+#[test]
+fn a_convoy_of_learners_each_learns_and_keeps_the_robot_ahead() {
+    let rows = convoy(&[
+        "--convoy",
+        "3",
+        "--controller",
+        "reactive",
+        "--room",
+        "hall",
+        "--seed",
+        "2",
+    ]);
+    let r = &rows[0];
+    eprintln!("{r}");
+    for l in r["links"].as_array().unwrap() {
+        assert!(l["retrains"].as_u64().unwrap() >= 1, "{l}");
+        assert!(l["explore_ticks"].as_u64().unwrap() > 1000, "{l}");
+        assert_eq!(l["lost"], false, "{l}");
+        assert!(f(l, "formation_fraction") >= 0.9, "{l}");
+        assert_eq!(l["bump_ticks"], 0, "{l}");
+    }
+}
+
+/// A convoy's mistakes exit 2 naming the flag or key and the value, before anything opens.
+#[test]
+fn convoy_mistakes_exit_2_naming_the_flag_and_the_value() {
+    let dir = bin::tmp("convoy", "usage");
+    let high = dir.join("high.toml");
+    std::fs::write(
+        &high,
+        "[ears]\nsource = \"sim\"\n\n[leader]\nsignal = \"code\"\ncode = 998\n",
+    )
+    .unwrap();
+    let other = dir.join("other.toml");
+    std::fs::write(
+        &other,
+        "[ears]\nsource = \"sim\"\nlisten_for = 4\n\n[leader]\nsignal = \"code\"\ncode = 3\n",
+    )
+    .unwrap();
+    let (high, other) = (high.to_str().unwrap(), other.to_str().unwrap());
+    for (args, says) in [
+        (
+            vec!["--convoy", "6"],
+            "--convoy 6: a convoy has 1 to 5 followers",
+        ),
+        (vec!["--convoy", "0"], "--convoy 0"),
+        (
+            vec!["--convoy", "2", "--signal", "wide-noise"],
+            "every robot of a convoy plays a code",
+        ),
+        (
+            vec!["--convoy", "3", "--config", high],
+            "the last follower would play code 1001",
+        ),
+        (
+            vec!["--convoy", "2", "--config", other],
+            "ears.listen_for = 4",
+        ),
+        (
+            vec!["--convoy", "2", "--scenario", "ear-fault"],
+            "--scenario",
+        ),
+        (vec!["--speaker-db", "-20"], "give --convoy N"),
+        (vec!["--convoy", "2", "--speaker-db", "6"], "--speaker-db 6"),
+    ] {
+        let o = bin::earshot().arg("course").args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?} should say {says:?}: {err}");
+    }
+}
