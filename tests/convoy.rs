@@ -5,6 +5,8 @@
 #[path = "support/bin.rs"]
 mod bin;
 
+use foxglove::messages::PoseInFrame;
+use prost::Message as _;
 use serde_json::Value;
 
 fn convoy(args: &[&str]) -> Vec<Value> {
@@ -34,9 +36,12 @@ fn f(v: &Value, key: &str) -> f64 {
 /// it, hearing that robot's code among the leader's and the other followers' (each link
 /// is only as good as what it hears: the oracle's figures beside it bound the method).
 /// The line holds its spacing: the chain is three links long, each within the formation's
-/// band, and a seed repeats exactly.
+/// band, and a seed repeats exactly. `--plot` draws the convoy and logs each robot's run
+/// under its own namespace, so that the three files open together in Foxglove.
 #[test]
 fn a_classic_convoy_of_three_keeps_every_link_in_the_hall() {
+    let dir = bin::tmp("convoy", "plot");
+    let plot = dir.to_str().unwrap();
     let args = [
         "--convoy",
         "3",
@@ -48,6 +53,8 @@ fn a_classic_convoy_of_three_keeps_every_link_in_the_hall() {
         "1",
         "--seed",
         "2",
+        "--plot",
+        plot,
     ];
     let rows = convoy(&args);
     assert_eq!(rows.len(), 1);
@@ -81,6 +88,44 @@ fn a_classic_convoy_of_three_keeps_every_link_in_the_hall() {
     );
     assert!(f(r, "last_to_leader_mean_m") <= chain + 1e-9);
     assert!(f(r, "all_in_formation") >= 0.8, "{r}");
+    for png in ["trajectories", "links"] {
+        let p = dir.join(format!("classic-convoy-{png}.png"));
+        assert!(
+            std::fs::metadata(&p).unwrap().len() > 1000,
+            "{}",
+            p.display()
+        );
+    }
+    let ticks = f(r, "sim_s") * 10.0;
+    for k in 1..=3 {
+        let bytes = std::fs::read(dir.join(format!("classic-convoy-robot{k}.mcap"))).unwrap();
+        let mut odom = Vec::new();
+        let mut topics = std::collections::BTreeSet::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            topics.insert(m.channel.topic.clone());
+            if m.channel.topic == format!("/robot{k}/earshot/odom") {
+                odom.push(PoseInFrame::decode(&m.data[..]).unwrap());
+            }
+        }
+        for t in ["/tf", "/earshot/odom", "/earshot/truth", "/earshot/ears"] {
+            let want = if t == "/tf" {
+                t.to_string()
+            } else {
+                format!("/robot{k}{t}")
+            };
+            assert!(topics.contains(&want), "robot{k}: {want} not in {topics:?}");
+        }
+        assert!(topics
+            .iter()
+            .all(|t| t == "/tf" || t.starts_with(&format!("/robot{k}/"))));
+        assert!(
+            (odom.len() as f64 - ticks).abs() < 3.0,
+            "{} odom for {ticks}",
+            odom.len()
+        );
+        assert!(odom.iter().all(|p| p.frame_id == format!("robot{k}/odom")));
+    }
     assert_eq!(convoy(&args), rows, "a seed repeats");
 }
 

@@ -196,11 +196,20 @@ pub async fn run_one(
                 .standby(standby[k].clone()),
         };
         let next = standby.get(k + 1).cloned();
+        let mut channels = match &opts.plot_dir {
+            Some(dir) => Some(open_channels(&m.settings, dir, who, k + 1, opts.seed)?),
+            None => None,
+        };
+        let scene = crate::daemon::scene::Scene::Sim(world.clone());
         let (release, ready, worlds) = (release.clone(), ready.clone(), worlds.clone());
         drives.push(async move {
             let mut d = Driven::default();
             let mut ticker = Ticker::new(cfg.run.tick).until(duration);
             rt.drive(&mut ticker, |rt, rec| {
+                if let Some(ch) = &mut channels {
+                    ch.tick(&scene.frame(rt, rec, &rt.decided_by()))?;
+                    ch.catch_up(rec.t, &rt.events, rt.trained())?;
+                }
                 if learns && rt.phase() == Phase::Exploring && rt.trained().is_empty() {
                     d.explore_ticks += 1;
                 }
@@ -248,6 +257,9 @@ pub async fn run_one(
                 })
             })
             .await?;
+            if let Some(ch) = channels {
+                ch.finish()?;
+            }
             anyhow::Ok((rt, d))
         });
     }
@@ -301,6 +313,36 @@ pub async fn run_one(
         rt.shutdown().await.context("closing a simulated robot")?;
     }
     Ok((row, ticks))
+}
+
+/// `<controller>-convoy-robotK.mcap` in `dir`: follower K's run as `earshot run` records
+/// it, its topics and frames under the namespace `robotK`, so that the convoy's files open
+/// together in one Foxglove view (the world frame is shared).
+fn open_channels(
+    settings: &Settings,
+    dir: &std::path::Path,
+    who: Who,
+    k: usize,
+    seed: u64,
+) -> Result<crate::daemon::channels::Channels> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let stem = format!("{}-convoy-robot{k}", who.name());
+    let path = dir.join(format!("{stem}.mcap"));
+    if path.exists() {
+        std::fs::remove_file(&path)
+            .with_context(|| format!("cannot replace {}", path.display()))?;
+    }
+    let mut c = crate::daemon::channels::ChannelsConfig::for_run(
+        settings,
+        (dir, &stem),
+        ("sim-p3dx", who.name()),
+        crate::daemon::channels::WORLD_FRAME,
+        0,
+    );
+    c.namespace = Some(format!("robot{k}"));
+    c.metadata.insert("seed".into(), seed.to_string());
+    c.metadata.insert("convoy_follower".into(), k.to_string());
+    crate::daemon::channels::Channels::open(c)
 }
 
 /// Awaits every future, polling them in their order whenever any is woken (at most five,

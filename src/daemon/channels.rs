@@ -368,6 +368,8 @@ pub struct Channels {
     log: Channel<Log>,
     trails: Channel<SceneUpdate>,
     trail: Trail,
+    /// This robot's frames: odom, base_link, leader (each `NS/…` under a namespace).
+    frames: [String; 3],
     mcap: Option<McapLog>,
     live: Option<Live>,
     origin_ns: u64,
@@ -486,6 +488,11 @@ pub struct ChannelsConfig {
     pub cues: Vec<Cue>,
     /// Written as the MCAP metadata record `earshot`.
     pub metadata: BTreeMap<String, String>,
+    /// A robot's namespace among several (a convoy's `robot1`): its topics are
+    /// `/NS/earshot/…` and its frames `NS/odom`, `NS/base_link`, `NS/leader` (the tf
+    /// prefix), so that several robots' logs open together in one Foxglove view; `/tf`
+    /// and the world frame are shared.
+    pub namespace: Option<String>,
 }
 
 impl ChannelsConfig {
@@ -535,6 +542,7 @@ impl ChannelsConfig {
             origin_ns,
             cues: cfg.ears.cues.clone(),
             metadata,
+            namespace: None,
         }
     }
 }
@@ -582,9 +590,12 @@ impl Channels {
     /// Opens the MCAP log and starts the live view, as `cfg` asks.
     pub fn open(cfg: ChannelsConfig) -> Result<Channels> {
         let ctx = Context::new();
-        let b = |topic: &str| ctx.channel_builder(topic);
+        let ns = cfg.namespace.as_deref();
+        let topic = |t: &str| ns.map_or_else(|| t.to_string(), |n| format!("/{n}{t}"));
+        let frame = |f: &str| ns.map_or_else(|| f.to_string(), |n| format!("{n}/{f}"));
+        let b = |t: &str| ctx.channel_builder(topic(t));
         let mut ch = Channels {
-            tf: b("/tf").build(),
+            tf: ctx.channel_builder("/tf").build(),
             odom: b("/earshot/odom").build(),
             leader: b("/earshot/leader").build(),
             follower: b("/earshot/follower").build(),
@@ -594,6 +605,7 @@ impl Channels {
             log: b("/earshot/events").build(),
             trails: b("/earshot/trails").build(),
             trail: Trail::default(),
+            frames: [frame(ODOM_FRAME), frame(BASE_FRAME), frame(LEADER_FRAME)],
             ctx: ctx.clone(),
             mcap: None,
             live: None,
@@ -663,12 +675,13 @@ impl Channels {
         let ns = self.ns(f.t_s);
         let stamp = ts(ns);
         let meta = foxglove::PartialMetadata::with_log_time(ns);
-        let mut tf = vec![transform(stamp, ODOM_FRAME, BASE_FRAME, f.odom)];
+        let [odom, base, leader] = &self.frames;
+        let mut tf = vec![transform(stamp, odom, base, f.odom)];
         if let Some(l) = f.leader_odom {
-            tf.push(transform(stamp, ODOM_FRAME, LEADER_FRAME, l));
+            tf.push(transform(stamp, odom, leader, l));
         }
         if let Some(o) = f.odom_in_world {
-            tf.push(transform(stamp, WORLD_FRAME, ODOM_FRAME, o));
+            tf.push(transform(stamp, WORLD_FRAME, odom, o));
         }
         self.tf
             .log_with_meta(&FrameTransforms { transforms: tf }, meta);
@@ -677,14 +690,14 @@ impl Channels {
             frame_id: frame.into(),
             pose: Some(pose(p)),
         };
-        self.odom.log_with_meta(&in_frame(ODOM_FRAME, f.odom), meta);
+        self.odom.log_with_meta(&in_frame(odom, f.odom), meta);
         if let Some((l, fo)) = f.scene {
             self.leader.log_with_meta(&in_frame(f.scene_frame, l), meta);
             self.follower
                 .log_with_meta(&in_frame(f.scene_frame, fo), meta);
         }
         if let Some(t) = f.truth {
-            self.truth.log_with_meta(&in_frame(ODOM_FRAME, t), meta);
+            self.truth.log_with_meta(&in_frame(odom, t), meta);
         }
         if let Some((l, fo)) = f.scene {
             if let Some(update) = self.trail.push(f.t_s, stamp, f.scene_frame, l, fo) {
