@@ -196,6 +196,7 @@ pub async fn run_one(
                 .standby(standby[k].clone()),
         };
         let next = standby.get(k + 1).cloned();
+        let standby_all = standby.clone();
         let mut channels = match &opts.plot_dir {
             Some(dir) => Some(open_channels(&m.settings, dir, who, k + 1, opts.seed)?),
             None => None,
@@ -246,6 +247,11 @@ pub async fn run_one(
                         release.set(Some(at));
                         for w in &worlds {
                             w.set_leader_wait_s(at);
+                        }
+                        // Whoever still stands by starts now: standing forever follows
+                        // nobody.
+                        for s in &standby_all {
+                            s.store(false, std::sync::atomic::Ordering::SeqCst);
                         }
                     }
                 }
