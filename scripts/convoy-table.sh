@@ -21,23 +21,8 @@ case "$sounds" in
   plain) ;;
   sounds)
     sed 's/^\[ears\]$/[ears]\nlisten_for = 3/' configs/sim.toml > "$tmp/sounds.toml"
-    cat >> "$tmp/sounds.toml" <<'TOML'
-
-[leader]
-signal = "code"
-code = 3
-
-[[world.sources]]
-signal = "fan"
-level_db = -20.0
-position_m = [1.0, 1.0]
-
-[[world.sources]]
-signal = "voice"
-level_db = -20.0
-path_m = [[1.0, 6.0], [9.0, 6.0]]
-speed_m_s = 1.0
-TOML
+    printf '\n[leader]\nsignal = "code"\ncode = 3\n\n' >> "$tmp/sounds.toml"
+    cat scripts/other-sounds.toml >> "$tmp/sounds.toml"
     config=(--config "$tmp/sounds.toml") ;;
   *) echo "sounds: plain or sounds, not $sounds" >&2; exit 2 ;;
 esac

@@ -23,17 +23,5 @@ case "$hearing" in
     signal=wide-noise ;;
   *) echo "hearing: code or baseline, not $hearing" >&2; exit 2 ;;
 esac
-cat >> "$tmp/sounds.toml" <<'TOML'
-
-[[world.sources]]
-signal = "fan"
-level_db = -20.0
-position_m = [1.0, 1.0]
-
-[[world.sources]]
-signal = "voice"
-level_db = -20.0
-path_m = [[1.0, 6.0], [9.0, 6.0]]
-speed_m_s = 1.0
-TOML
+{ echo; cat scripts/other-sounds.toml; } >> "$tmp/sounds.toml"
 scripts/room-course.sh "$room" "$scenario" --signal "$signal" --config "$tmp/sounds.toml" "$@"

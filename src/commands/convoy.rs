@@ -198,7 +198,16 @@ pub async fn run_one(
         let next = standby.get(k + 1).cloned();
         let standby_all = standby.clone();
         let mut channels = match &opts.plot_dir {
-            Some(dir) => Some(open_channels(&m.settings, dir, who, k + 1, opts.seed)?),
+            // Follower K's run under the namespace `robotK`, so that the convoy's files
+            // open together in one Foxglove view (the world frame is shared).
+            Some(dir) => Some(super::course::open_sim_channels(
+                &m.settings,
+                dir,
+                &format!("{}-convoy-robot{}", who.name(), k + 1),
+                who,
+                opts.seed,
+                Some(format!("robot{}", k + 1)),
+            )?),
             None => None,
         };
         let scene = crate::daemon::scene::Scene::Sim(world.clone());
@@ -319,36 +328,6 @@ pub async fn run_one(
         rt.shutdown().await.context("closing a simulated robot")?;
     }
     Ok((row, ticks))
-}
-
-/// `<controller>-convoy-robotK.mcap` in `dir`: follower K's run as `earshot run` records
-/// it, its topics and frames under the namespace `robotK`, so that the convoy's files open
-/// together in one Foxglove view (the world frame is shared).
-fn open_channels(
-    settings: &Settings,
-    dir: &std::path::Path,
-    who: Who,
-    k: usize,
-    seed: u64,
-) -> Result<crate::daemon::channels::Channels> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let stem = format!("{}-convoy-robot{k}", who.name());
-    let path = dir.join(format!("{stem}.mcap"));
-    if path.exists() {
-        std::fs::remove_file(&path)
-            .with_context(|| format!("cannot replace {}", path.display()))?;
-    }
-    let mut c = crate::daemon::channels::ChannelsConfig::for_run(
-        settings,
-        (dir, &stem),
-        ("sim-p3dx", who.name()),
-        crate::daemon::channels::WORLD_FRAME,
-        0,
-    );
-    c.namespace = Some(format!("robot{k}"));
-    c.metadata.insert("seed".into(), seed.to_string());
-    c.metadata.insert("convoy_follower".into(), k.to_string());
-    crate::daemon::channels::Channels::open(c)
 }
 
 /// Awaits every future, polling them in their order whenever any is woken (at most five,

@@ -524,9 +524,28 @@ fn open_channels(
     who: Who,
     seed: u64,
 ) -> Result<crate::daemon::channels::Channels> {
+    open_sim_channels(
+        settings,
+        dir,
+        &format!("{}-run", who.name()),
+        who,
+        seed,
+        None,
+    )
+}
+
+/// `STEM.mcap` in `dir`, a simulated follower's channels in the world frame (its topics
+/// and frames under `namespace` when given), replacing a file of that name: a second
+/// course into the same folder replaces the file, as it does the plots.
+pub fn open_sim_channels(
+    settings: &Settings,
+    dir: &std::path::Path,
+    stem: &str,
+    who: Who,
+    seed: u64,
+    namespace: Option<String>,
+) -> Result<crate::daemon::channels::Channels> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let stem = format!("{}-run", who.name());
-    // A second course into the same folder replaces the file, as it does the plots.
     let path = dir.join(format!("{stem}.mcap"));
     if path.exists() {
         std::fs::remove_file(&path)
@@ -534,11 +553,12 @@ fn open_channels(
     }
     let mut c = crate::daemon::channels::ChannelsConfig::for_run(
         settings,
-        (dir, &stem),
+        (dir, stem),
         ("sim-p3dx", who.name()),
         crate::daemon::channels::WORLD_FRAME,
         0,
     );
+    c.namespace = namespace;
     c.metadata.insert("seed".into(), seed.to_string());
     crate::daemon::channels::Channels::open(c)
 }

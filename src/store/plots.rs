@@ -423,6 +423,23 @@ struct Panel {
 }
 
 impl Panel {
+    /// The 600 × 600 panel of a picture from above around `pts`, at one scale on both axes
+    /// so that a course keeps its shape.
+    fn from_above(pts: impl Iterator<Item = (f64, f64)> + Clone) -> Panel {
+        let xs = range(pts.clone().map(|p| p.0));
+        let ys = range(pts.map(|p| p.1));
+        let span = (xs.1 - xs.0).max(ys.1 - ys.0) * 1.1;
+        let (cx, cy) = ((xs.0 + xs.1) / 2.0, (ys.0 + ys.1) / 2.0);
+        Panel {
+            x0: 70.0,
+            y0: 40.0,
+            w: 600.0,
+            h: 600.0,
+            xr: (cx - span / 2.0, cx + span / 2.0),
+            yr: (cy - span / 2.0, cy + span / 2.0),
+        }
+    }
+
     fn map(&self, x: f64, y: f64) -> (f64, f64) {
         (
             self.x0 + (x - self.xr.0) / (self.xr.1 - self.xr.0) * self.w,
@@ -623,20 +640,8 @@ pub fn write_plots(
     let p1 = dir.join(format!("{prefix}distance-heading.png"));
     c.png(&p1)?;
 
-    let xs = range(rows.iter().flat_map(|r| [r.leader.0, r.follower.0]));
-    let ys = range(rows.iter().flat_map(|r| [r.leader.1, r.follower.1]));
-    // Equal scale on both axes, so the course keeps its shape.
-    let span = (xs.1 - xs.0).max(ys.1 - ys.0) * 1.1;
-    let (cx, cy) = ((xs.0 + xs.1) / 2.0, (ys.0 + ys.1) / 2.0);
     let mut c = Canvas::new(700, 700);
-    let p = Panel {
-        x0: 70.0,
-        y0: 40.0,
-        w: 600.0,
-        h: 600.0,
-        xr: (cx - span / 2.0, cx + span / 2.0),
-        yr: (cy - span / 2.0, cy + span / 2.0),
-    };
+    let p = Panel::from_above(rows.iter().flat_map(|r| [r.leader, r.follower]));
     p.axes(
         &mut c,
         &format!("{title}trajectories from above"),
@@ -677,19 +682,8 @@ pub fn write_convoy_plots(
             .copied()
             .chain(robots.iter().flat_map(|r| r.iter().map(|r| r.follower)))
     };
-    let xs = range(all().map(|p| p.0));
-    let ys = range(all().map(|p| p.1));
-    let span = (xs.1 - xs.0).max(ys.1 - ys.0).max(1.0) * 1.1;
-    let (cx, cy) = ((xs.0 + xs.1) / 2.0, (ys.0 + ys.1) / 2.0);
     let mut c = Canvas::new(700, 720);
-    let p = Panel {
-        x0: 70.0,
-        y0: 40.0,
-        w: 600.0,
-        h: 600.0,
-        xr: (cx - span / 2.0, cx + span / 2.0),
-        yr: (cy - span / 2.0, cy + span / 2.0),
-    };
+    let p = Panel::from_above(all());
     p.axes(
         &mut c,
         &format!("{title}trajectories from above"),
