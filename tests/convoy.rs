@@ -147,6 +147,16 @@ fn a_convoy_of_learners_each_learns_and_keeps_the_robot_ahead() {
     ]);
     let r = &rows[0];
     eprintln!("{r}");
+    // One after another: each learned after the one ahead of it had, and the leader left
+    // after the last.
+    let learned: Vec<f64> = r["links"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| f(l, "learned_at_s"))
+        .collect();
+    assert!(learned.windows(2).all(|w| w[0] < w[1]), "{learned:?}");
+    assert!(f(r, "leader_left_s") > learned[2], "{r}");
     for l in r["links"].as_array().unwrap() {
         assert!(l["retrains"].as_u64().unwrap() >= 1, "{l}");
         assert!(l["explore_ticks"].as_u64().unwrap() > 1000, "{l}");

@@ -60,6 +60,8 @@ pub struct LinkRow {
     pub bump_ticks: usize,
     /// Ticks it spent pushing against a wall.
     pub wall_ticks: usize,
+    /// When its first controller took over, s (null: it never learned, or does not learn).
+    pub learned_at_s: Option<f64>,
 }
 
 /// One controller's convoy.
@@ -73,6 +75,9 @@ pub struct ConvoyRow {
     pub followers: usize,
     /// The leader's code.
     pub leader_code: u16,
+    /// When the leader left its start, s (for learners: when the last follower had
+    /// learned, plus `run`'s margin).
+    pub leader_left_s: f64,
     /// The followers' speaker level, dB at 1 m on axis.
     pub speaker_level_db: f64,
     /// The course's scale to fit the room and the line.
@@ -106,6 +111,7 @@ pub const MAX_HOLD_S: f64 = 300.0;
 /// What one follower's drive left behind.
 #[derive(Default)]
 struct Driven {
+    learned_at_s: Option<f64>,
     ticks: Vec<Tick>,
     bump_ticks: usize,
     wall_ticks: usize,
@@ -237,6 +243,9 @@ pub async fn run_one(
                     follower: (f.x_m, f.y_m, f.yaw_rad),
                     action: rec.action,
                 });
+                if d.learned_at_s.is_none() && !rt.trained().is_empty() {
+                    d.learned_at_s = Some(rec.t);
+                }
                 if release.get().is_none() {
                     let learned = !rt.trained().is_empty();
                     ready.borrow_mut()[k] = learned;
@@ -297,6 +306,7 @@ pub async fn run_one(
             retrains: rt.trained().len(),
             bump_ticks: d.bump_ticks,
             wall_ticks: d.wall_ticks,
+            learned_at_s: d.learned_at_s,
         });
         ticks.push(d.ticks);
         runtimes.push(rt);
@@ -307,6 +317,7 @@ pub async fn run_one(
         room: cfg.world.room_name.clone(),
         followers: opts.followers,
         leader_code,
+        leader_left_s: wait_s,
         speaker_level_db: spec.speaker_level_db,
         course_scale: scale,
         seed: opts.seed,
@@ -416,7 +427,7 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
         r.speaker_level_db
     )?;
     crate::outln!(
-        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>5} {:>5}",
+        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>5} {:>5} {:>9}",
         "follower",
         "hears",
         "plays",
@@ -426,12 +437,13 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
         "lost",
         "re",
         "bumps",
-        "walls"
+        "walls",
+        "learned_s"
     )?;
     for l in &r.links {
         let f = &l.figures;
         crate::outln!(
-            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>5} {:>5}",
+            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>5} {:>5} {:>9}",
             l.follower,
             l.listens_for,
             l.plays,
@@ -441,12 +453,16 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
             f.lost,
             l.retrains,
             l.bump_ticks,
-            l.wall_ticks
+            l.wall_ticks,
+            l.learned_at_s
+                .map_or_else(|| "-".to_string(), |t| format!("{t:.1}"))
         )?;
     }
     crate::outln!(
-        "  chain: {:.2} m long on average (max {:.2}), the last follower {:.2} m from the \
-         leader, spread {:.2} m; every link in formation {:.3} of the time; {:.0} s in {:.1} s",
+        "  the leader left at {:.1} s; chain: {:.2} m long on average (max {:.2}), the last \
+         follower {:.2} m from the leader, spread {:.2} m; every link in formation {:.3} of \
+         the time; {:.0} s in {:.1} s",
+        r.leader_left_s,
         r.chain_mean_m,
         r.chain_max_m,
         r.last_to_leader_mean_m,
