@@ -166,6 +166,31 @@ fn a_convoy_of_learners_each_learns_and_keeps_the_robot_ahead() {
     }
 }
 
+/// Speakers 10 dB quieter than the leader: each follower behind the first sets its ears'
+/// scale and its governor from the level the robot ahead plays, and keeps its distance.
+#[test]
+fn a_quieter_speaker_is_followed_at_the_same_distance() {
+    let rows = convoy(&[
+        "--convoy",
+        "2",
+        "--controller",
+        "classic",
+        "--room",
+        "hall",
+        "--laps",
+        "1",
+        "--speaker-db",
+        "-30",
+    ]);
+    let r = &rows[0];
+    assert_eq!(f(r, "speaker_level_db"), -30.0);
+    for l in r["links"].as_array().unwrap() {
+        assert_eq!(l["lost"], false, "{l}");
+        assert!(f(l, "formation_fraction") >= 0.9, "{l}");
+        assert!((1.5..=3.0).contains(&f(l, "mean_distance_m")), "{l}");
+    }
+}
+
 /// A convoy's mistakes exit 2 naming the flag or key and the value, before anything opens.
 #[test]
 fn convoy_mistakes_exit_2_naming_the_flag_and_the_value() {

@@ -302,13 +302,13 @@ pub async fn convoy(
             connect: world.emulator().pipe_connector(),
         };
         let client = Client::connect(cfg.base.client_config(endpoint)).await?;
-        let runtime = simulated_loop(
-            &mine,
-            sim_pcm(cfg, &world),
-            world.acoustics(),
-            client,
-            Clock::Virtual,
-        )?;
+        // Behind the first, what is followed is a speaker at its own level: the ears' scale,
+        // the governor and the observer are set from it.
+        let mut heard = world.acoustics();
+        if k > 0 {
+            heard.source_level_db = spec.speaker_level_db;
+        }
+        let runtime = simulated_loop(&mine, sim_pcm(cfg, &world), heard, client, Clock::Virtual)?;
         out.push(ConvoyMember {
             world,
             runtime,
