@@ -158,8 +158,7 @@ pub async fn run_one(
         speaker_level_db: opts.speaker_level_db.unwrap_or(leader_db),
     };
     let members = rig::convoy(settings, world_cfg, opts.seed, spec).await?;
-    let robots: Vec<_> = members.iter().map(|m| m.world.emulator().clone()).collect();
-    let course_s = opts.laps as f64 * members[0].world.leader().lap_length_m() / 0.3;
+    let course_s = members[0].world.leader().course_time_s();
     let duration = std::time::Duration::from_secs_f64(hold_s + course_s + 15.0);
     let worlds: Vec<_> = members.iter().map(|m| m.world.clone()).collect();
     // When the leader leaves; which followers have learned.
@@ -168,14 +167,13 @@ pub async fn run_one(
     let standby: Vec<_> = (0..members.len())
         .map(|k| std::sync::Arc::new(std::sync::atomic::AtomicBool::new(learns && k > 0)))
         .collect();
-
     let codes: Vec<(u16, u16)> = members.iter().map(|m| (m.listens_for, m.plays)).collect();
     let world0 = members[0].world.clone();
     let mut drives = Vec::with_capacity(members.len());
     for (k, m) in members.into_iter().enumerate() {
         let seed = opts.seed.wrapping_add(k as u64);
         let world = m.world.clone();
-        let ahead = (k > 0).then(|| robots[k - 1].clone());
+        let ahead = (k > 0).then(|| world.convoy_robots()[k - 1].clone());
         let kind = if who == Who::Memory {
             NetKind::Memory
         } else {

@@ -799,7 +799,12 @@ mod tests {
     use earshot_base::profile;
 
     fn open_robot() -> Robot {
-        let mut r = Robot::new(RobotConfig::new(profile::by_key("p3dx").unwrap()));
+        open_robot_with(RobotConfig::new(profile::by_key("p3dx").unwrap()))
+    }
+
+    /// A robot of `cfg`, synced, open and its motors enabled.
+    fn open_robot_with(cfg: RobotConfig) -> Robot {
+        let mut r = Robot::new(cfg);
         for n in 0..3 {
             assert_eq!(r.handle(&Packet::new(n, vec![]), 0.0)[0].kind, n);
         }
@@ -887,12 +892,7 @@ mod tests {
     fn a_wall_stops_the_robot_stalls_its_wheels_and_lets_it_turn_away() {
         let mut cfg = RobotConfig::new(profile::by_key("p3dx").unwrap());
         cfg.walls = Some(((-5.0, 1.0), (-5.0, 5.0)));
-        let mut r = Robot::new(cfg);
-        for n in 0..3 {
-            r.handle(&Packet::new(n, vec![]), 0.0);
-        }
-        r.handle(&Command::Open.to_packet(), 0.0);
-        r.handle(&Command::Enable(true).to_packet(), 0.0);
+        let mut r = open_robot_with(cfg);
         r.handle(&Command::Vel(300).to_packet(), 0.0);
         for k in 1..=8 {
             r.handle(&Command::Pulse.to_packet(), k as f64);
@@ -924,12 +924,7 @@ mod tests {
         let bodies = Bodies::new(&[(0.0, 0.0), (2.0, 0.0)]);
         let mut cfg = RobotConfig::new(profile::by_key("p3dx").unwrap());
         cfg.bodies = Some(bodies[0].clone());
-        let mut r = Robot::new(cfg);
-        for n in 0..3 {
-            r.handle(&Packet::new(n, vec![]), 0.0);
-        }
-        r.handle(&Command::Open.to_packet(), 0.0);
-        r.handle(&Command::Enable(true).to_packet(), 0.0);
+        let mut r = open_robot_with(cfg);
         r.handle(&Command::Vel(300).to_packet(), 0.0);
         for k in 1..=10 {
             r.handle(&Command::Pulse.to_packet(), k as f64);
