@@ -799,10 +799,11 @@ impl Acoustics {
             .iter()
             .zip(&self.cfg.sources)
             .map(|(a, s)| {
-                let spread = if s.carried_by.is_some() {
-                    (1.0f64 / 3.0).sqrt()
-                } else {
-                    1.0
+                let spread = match s.carried_by {
+                    // Not placed: not in the room's field either.
+                    Some(j) if !robots.get(j).is_some_and(|(r, _)| r.x_m.is_finite()) => 0.0,
+                    Some(_) => (1.0f64 / 3.0).sqrt(),
+                    None => 1.0,
                 };
                 a / src_amp * spread
             })
@@ -829,8 +830,12 @@ impl Acoustics {
                     match s.carried_by {
                         None => (s.position(times.0), s.position(times.1), None),
                         Some(j) => {
-                            // A robot the world did not place plays nothing.
-                            let Some((r0, r1)) = robots.get(j) else {
+                            // A robot the world did not place (absent, or at a
+                            // non-finite pose: a peer not heard from) plays nothing.
+                            let Some((r0, r1)) = robots
+                                .get(j)
+                                .filter(|(a, b)| a.x_m.is_finite() && b.x_m.is_finite())
+                            else {
                                 continue;
                             };
                             let ((a, aim0), (b, aim1)) = (speaker_of(r0), speaker_of(r1));

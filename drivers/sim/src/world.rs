@@ -111,6 +111,9 @@ struct State {
     acoustics: Acoustics,
     wait_s: f64,
     last_leader: Pose2,
+    /// A leader whose pose comes from outside (a convoy's robot ahead, heard over ROS 2):
+    /// its path is not driven, the world glides it to this pose over each piece.
+    external_leader: Option<Pose2>,
     last_follower: Pose2,
     /// A convoy's robots where they were last heard (empty for one follower).
     last_robots: Vec<Pose2>,
@@ -119,6 +122,11 @@ struct State {
 }
 
 impl State {
+    /// The leader's pose now: the outside one when it is given, else its path's.
+    fn leader_now(&self) -> Pose2 {
+        self.external_leader.unwrap_or_else(|| self.leader.pose())
+    }
+
     /// Applies a change to the world's own parts (acoustics, leader); false for a change
     /// to the robot, which is the emulator's.
     fn apply_own(&mut self, change: Change) -> bool {
@@ -139,6 +147,7 @@ impl State {
         schedule.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         State {
             last_leader: leader.pose(),
+            external_leader: None,
             leader,
             acoustics: Acoustics::new(cfg.acoustics.clone()),
             wait_s: cfg.leader_wait_s.max(0.0),
@@ -175,6 +184,7 @@ impl State {
         }
         let r0 = self.last_robots.clone();
         let mut robots = Vec::with_capacity(r0.len());
+        let l0 = self.last_leader;
         while left > 0 {
             let t = self.acoustics.time_s();
             let mut n = left;
@@ -190,14 +200,24 @@ impl State {
             let done = (frames - left) as f64;
             let fa = lerp(done / total);
             let fb = lerp((done + n as f64) / total);
-            let la = self.leader.pose();
-            let dt = n as f64 / fs;
-            // The leader waits at its start, then drives.
-            let drive = (t + dt - self.wait_s).max(0.0) - (t - self.wait_s).max(0.0);
-            self.leader.advance(drive);
-            let lb = self.leader.pose();
+            let (la, lb) = match self.external_leader {
+                Some(to) => (
+                    glide(l0, to, done / total),
+                    glide(l0, to, (done + n as f64) / total),
+                ),
+                None => {
+                    let la = self.leader.pose();
+                    let dt = n as f64 / fs;
+                    // The leader waits at its start, then drives.
+                    let drive = (t + dt - self.wait_s).max(0.0) - (t - self.wait_s).max(0.0);
+                    self.leader.advance(drive);
+                    (la, self.leader.pose())
+                }
+            };
             robots.clear();
             robots.extend(r0.iter().zip(robots_now).map(|(&a, &b)| {
+                // A robot newly placed stands there at once (it glides from nowhere).
+                let a = if a.x_m.is_finite() { a } else { b };
                 (
                     glide(a, b, done / total),
                     glide(a, b, (done + n as f64) / total),
@@ -207,7 +227,7 @@ impl State {
                 .synthesize_among(la, lb, fa, fb, &robots, n, out);
             left -= n;
         }
-        self.last_leader = self.leader.pose();
+        self.last_leader = self.leader_now();
         self.last_follower = follower_now;
         self.last_robots = robots_now.to_vec();
     }
@@ -536,8 +556,24 @@ struct Odometry {
 pub struct VirtualWorld {
     state: Arc<Mutex<State>>,
     odom: Arc<Mutex<Odometry>>,
+    robots: Arc<Mutex<Robots>>,
     epoch: Instant,
 }
+
+/// A convoy's robots as a virtual world hears them: each one's pose in the world frame
+/// (`None` until heard, or once no longer heard), and which of them is this robot.
+#[derive(Default)]
+struct Robots {
+    poses: Vec<Option<Pose2>>,
+    own: Option<usize>,
+}
+
+/// Where a robot not heard from stands: nowhere (its speaker plays nothing).
+const NOT_PLACED: Pose2 = Pose2 {
+    x_m: f64::NAN,
+    y_m: f64::NAN,
+    yaw_rad: f64::NAN,
+};
 
 impl VirtualWorld {
     /// The leader on `cfg`'s path and the follower's start (robot changes in the schedule
@@ -566,6 +602,7 @@ impl VirtualWorld {
                 fed: 0,
                 session: None,
             })),
+            robots: Arc::default(),
             epoch: Instant::now(),
         })
     }
@@ -602,6 +639,42 @@ impl VirtualWorld {
         self.set_odometry(odom);
     }
 
+    /// A convoy of `robots` whose speakers the world's sources carried by `0..robots`
+    /// play (see [`crate::WorldSource::carried_by`]); this robot is number `own`, its
+    /// speaker where its odometry puts it. The others stand nowhere until
+    /// [`VirtualWorld::set_robot_pose`] places them.
+    pub fn set_convoy(&self, robots: usize, own: usize) {
+        let mut r = self.robots.lock().unwrap_or_else(|e| e.into_inner());
+        r.poses = vec![None; robots];
+        r.own = Some(own);
+    }
+
+    /// Convoy robot `j` is at `pose` in the world frame now (`None`: not heard from, so not
+    /// heard). Out-of-range numbers are ignored.
+    pub fn set_robot_pose(&self, j: usize, pose: Option<Pose2>) {
+        let mut r = self.robots.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(p) = r.poses.get_mut(j) {
+            *p = pose;
+        }
+    }
+
+    /// The leader is at `pose` in the world frame now: from here on its path is not driven,
+    /// and the world glides it from where it was to each pose given (a convoy's robot ahead,
+    /// known from its own daemon's transforms).
+    pub fn set_leader_pose(&self, pose: Pose2) {
+        self.lock().external_leader = Some(pose);
+    }
+
+    /// The odometry frame's origin in the world frame (`map → odom`), once the first
+    /// odometry anchored it.
+    pub fn odom_in_world(&self) -> Option<Pose2> {
+        let o = self.odometry();
+        o.first.map(|first| {
+            let inv = relative(first, Pose2::default());
+            compose(o.start, inv)
+        })
+    }
+
     /// Odometric poses fed so far.
     pub fn odometry_fed(&self) -> u64 {
         self.odometry().fed
@@ -622,7 +695,7 @@ impl VirtualWorld {
 
     /// The leader's pose at the current world time, world frame.
     pub fn leader_pose(&self) -> Pose2 {
-        self.lock().leader.pose()
+        self.lock().leader_now()
     }
 
     /// A copy of the leader (laps, speed, distance).
@@ -648,8 +721,20 @@ impl VirtualWorld {
     /// Synthesizes `frames` frames from the current world time at the odometric follower.
     pub fn synthesize(&self, frames: usize, out: &mut Vec<f32>) {
         let follower_now = self.follower_pose();
+        let robots: Vec<Pose2> = {
+            let r = self.robots.lock().unwrap_or_else(|e| e.into_inner());
+            r.poses
+                .iter()
+                .enumerate()
+                .map(|(j, p)| match (r.own == Some(j), p) {
+                    (true, _) => follower_now,
+                    (false, Some(p)) => *p,
+                    (false, None) => NOT_PLACED,
+                })
+                .collect()
+        };
         let mut s = self.lock();
-        s.synthesize(follower_now, &[], frames, out, &mut |s, sc| {
+        s.synthesize(follower_now, &robots, frames, out, &mut |s, sc| {
             // The robot's changes are refused by `new`: only the world's own come here.
             s.apply_own(sc.change);
             tracing::info!("virtual world t={:.2} s: {:?}", sc.at_s, sc.change);
@@ -965,5 +1050,75 @@ mod tests {
         };
         let e = VirtualWorld::new(cfg).err().unwrap().to_string();
         assert!(e.contains("real robot"), "{e}");
+    }
+
+    /// A virtual world in a convoy over ROS 2: a robot ahead is heard only once it is
+    /// placed, and then exactly as a source standing at its speaker (an omni source there,
+    /// in a world of its own: its speaker aims at us), at 1.5 and at 3 m; the leader is
+    /// wherever it is told, and `map → odom` composes with the odometry to the world pose.
+    #[tokio::test(start_paused = true)]
+    async fn a_convoy_robot_is_heard_where_it_is_placed_and_nowhere_before() {
+        let world = |source: crate::WorldSource| {
+            let mut cfg = WorldConfig {
+                leader: LeaderPath::Stationary {
+                    x_m: 2.0,
+                    y_m: 0.0,
+                    yaw_deg: 0.0,
+                },
+                follower_start: Some((0.0, 0.0, 0.0)),
+                ..WorldConfig::default()
+            };
+            cfg.acoustics.source_level_db = -300.0;
+            cfg.acoustics.noise_db = -300.0;
+            cfg.acoustics.sources.push(source);
+            let w = VirtualWorld::new(cfg).unwrap();
+            w.set_odometry(pose(10.0, 0.0, 0.0));
+            w
+        };
+        let source = |carried_by: Option<usize>, x: f64| crate::WorldSource {
+            signal: crate::Signal::Code { code: 4 },
+            level_db: -20.0,
+            path_m: vec![(x, 0.0)],
+            speed_m_s: 0.0,
+            seed: 0,
+            carried_by,
+        };
+        let power = |w: &VirtualWorld| {
+            let mut out = Vec::new();
+            w.synthesize(48_000, &mut out);
+            // The second half: any glide from the last pose is over.
+            let tail = &out[out.len() / 2..];
+            tail.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / tail.len() as f64
+        };
+        let w = world(source(Some(0), 0.0));
+        w.set_convoy(2, 1);
+        let silent = power(&w);
+        assert!(silent < 1e-20, "not placed, nothing plays: {silent:e}");
+        for d in [1.5, 3.0] {
+            // The robot ahead faces away: its speaker, 0.2 m behind its centre, aims at us.
+            w.set_robot_pose(
+                0,
+                Some(pose(d + crate::acoustics::SPEAKER_BEHIND_M, 0.0, 0.0)),
+            );
+            let _ = power(&w);
+            let heard = power(&w);
+            let omni = world(source(None, d));
+            let _ = power(&omni);
+            let db = 10.0 * (heard / power(&omni)).log10();
+            // On its axis but for the ears' half-spacing: the cardioid's 0.998 at 1.5 m.
+            assert!(db.abs() < 0.05, "{d} m: {db:.3} dB");
+        }
+        w.set_robot_pose(0, None);
+        let _ = power(&w);
+        assert!(power(&w) < 1e-20, "gone again when no longer heard");
+        // The leader is wherever it is told.
+        w.set_leader_pose(pose(4.0, 1.0, 30.0));
+        assert!(near(w.leader_pose(), pose(4.0, 1.0, 30.0)));
+        // The odometry started at (10, 0): map → odom puts odometry (11, 0) at x = 1.
+        let o = w.odom_in_world().unwrap();
+        assert!(
+            near(compose(o, pose(11.0, 0.0, 0.0)), pose(1.0, 0.0, 0.0)),
+            "{o:?}"
+        );
     }
 }
