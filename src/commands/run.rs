@@ -231,12 +231,33 @@ fn open_channels(
 /// is opened; on a real robot asks for a "yes" unless `--yes` gave it.
 fn announce_virtual_leader(settings: &Settings, opts: &RunOptions) -> Result<()> {
     let cfg = &settings.config;
+    if let Some(c) = &cfg.convoy {
+        let (x, y, deg) = c.start_in_map;
+        crate::errln!(
+            "convoy: {} of {} ({}), at ({x:.2}, {y:.2}) m facing {deg:.0}° in map, plays code {}; {}",
+            c.own + 1,
+            c.chain.len(),
+            c.chain[c.own],
+            c.code_of(c.own),
+            match c.ahead() {
+                Some(a) => format!(
+                    "follows {} (code {}) where its transforms place it, waiting up to {:.0} s for its first",
+                    c.chain[a],
+                    c.code_of(a),
+                    c.wait.as_secs_f64()
+                ),
+                None => "the head: follows its virtual course".into(),
+            }
+        );
+    }
     let w = world_config(settings);
     let leader = earshot_sim::Leader::new(w.leader.clone())?;
     let start = earshot_sim::world::follower_start(&w, &leader);
     let rel = earshot_sim::relative(start, leader.pose());
     let (nx, ny) = crate::config::space_needed(&w.leader);
-    crate::errln!(
+    let follower = cfg.convoy.as_ref().is_some_and(|c| c.ahead().is_some());
+    if !follower {
+        crate::errln!(
         "virtual leader: starts {:.2} m ahead and {:.2} m to the {} of the robot, facing {:+.0}° \
          from its heading; waits {:.0} s, then drives for {:.0} s; the course needs \
          {nx:.2} × {ny:.2} m of free space (x along the robot's heading){}",
@@ -250,7 +271,8 @@ fn announce_virtual_leader(settings: &Settings, opts: &RunOptions) -> Result<()>
             .space_m
             .map(|(x, y)| format!(", {x} × {y} m are configured"))
             .unwrap_or_default()
-    );
+        );
+    }
     if matches!(cfg.base.port, BasePort::Link(_)) && !opts.yes {
         crate::err!("the robot will drive on its own: is the space clear? type yes to start: ");
         let mut answer = String::new();
@@ -279,6 +301,9 @@ pub fn world_config(settings: &Settings) -> WorldConfig {
     }
     // The world's seed draws the ears' noise too, as in `course`.
     w.acoustics.seed = cfg.world.seed;
+    if let Some(c) = &cfg.convoy {
+        c.place(&mut w, cfg.world.room);
+    }
     w
 }
 
@@ -389,9 +414,11 @@ pub async fn run(settings: &Settings, opts: &RunOptions) -> Result<Summary> {
             path: e.path.display().to_string(),
         });
     }
+    // A convoy follower follows the robot ahead for as long as it drives: until stopped.
+    let follower = cfg.convoy.as_ref().is_some_and(|c| c.ahead().is_some());
     let duration = opts.duration_s.unwrap_or_else(|| match world.leader() {
-        Some(l) => cfg.world.leader_wait_s + l.course_time_s() + 10.0,
-        None => f64::INFINITY,
+        Some(l) if !follower => cfg.world.leader_wait_s + l.course_time_s() + 10.0,
+        _ => f64::INFINITY,
     });
     let load_stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let load = opts

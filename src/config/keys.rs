@@ -206,6 +206,7 @@ pub const KEYS: &[Key] = &[
     int("leader.laps", (1.0, 100.0), "", Said("the course's"), "laps it drives, then stands"),
     flag("leader.stand", false, "stand where it starts instead of driving a course"),
     other("leader.script", Ty::List, Said("none"), "or drive timed segments from 1.5 m ahead of the robot: `[[seconds, m/s, deg/s], …]`"),
+    other("leader.follow", Ty::Text, Said("the robot ahead in `convoy.chain`"), "a convoy follower's leader: the robot ahead, by its `[ros2] namespace`; must be this robot's predecessor in `convoy.chain` (the head follows its virtual course)"),
     other("leader.space_m", Ty::List, Said("none"), "`[x, y]`, 0.5–1000 m each: the free space around the robot's start (x along its heading); a virtual leader's course that does not fit is refused, and on a real robot it is required"),
     // [emulator]
     float("emulator.accel_cap_m_s2", (0.02, 10.0), "m/s²", Said("the profile's"), "translational acceleration cap of the built-in emulator (only with `base.port = \"emulator…\"`)"),
@@ -233,6 +234,11 @@ pub const KEYS: &[Key] = &[
     float("ros2.teleop_max_turn_deg_s", (0.0, 500.0), "deg/s", Said("`run.turn_rate_deg_s`"), "teleop's top turn rate"),
     flag("ros2.allow_insecure_teleop", false, "let teleop run unattended (`--yes`, no terminal) on a shared network without DDS Security: the operator says they mean it"),
     other("ros2.security", Ty::Table, Said("none"), "`{ keystore = \"DIR\", enclave = \"/earshot\" }`: join only with that SROS 2 enclave's credentials, the keystore relative to the config file; an enclave lacking one of its six files exits 2 naming it"),
+    other("convoy.chain", Ty::List, Said("none"), "the convoy's robots by their `[ros2] namespace`, the head first, 1 to 6, each once: robot k plays code `convoy.code + k` from its speaker (0.2 m behind its centre, aimed backward), hears every other robot's as they publish their poses, and follows robot k − 1 by its code. This robot is the entry that is its own namespace. Needs `ros2.enabled`, `ears.source = \"virtual\"` and `convoy.start_in_map`; a follower's `[leader]` is the robot ahead: `signal = \"code\"`, its code, and `ears.listen_for` the same, no course"),
+    int("convoy.code", (1.0, 999.0), "", Num(1.0), "the code the head plays; the last robot's, `code` + robots − 1, at most 999"),
+    float("convoy.speaker_level_db", (-80.0, 0.0), "dB", Said("`world.source_level_db`'s"), "each robot's speaker level at 1 m on its axis"),
+    other("convoy.start_in_map", Ty::List, Said("none"), "`[x m, y m, heading deg]`: where this robot starts in the shared `map` frame; its odometry is placed there, `map → <prefix>odom` is published on its tf, and its world (the head's course, the room) is in `map`. In a room it must stand 0.26 m inside the walls"),
+    float("convoy.wait_s", (1.0, 600.0), "s", Num(30.0), "a follower whose robot ahead has published no pose this long after the start fails (exit 1), naming the topic"),
     // [live]
     int("live.max_viewers", (1.0, 1000.0), "", Num(8.0), "viewers of `run --live` at once; the next is refused with 503 and counted in `live_refused`"),
     other("live.allowed_origins", Ty::List, Said("`[\"https://app.foxglove.dev\"]`"), "web origins whose pages may connect (403 otherwise); a client that sends no `Origin`, such as Foxglove's desktop app or a script, is always let in"),
@@ -350,6 +356,7 @@ const TABLES: &[(&str, &str)] = &[
     ("emulator", "harder dynamics for the built-in emulator (bring-up tests; only with `base.port = \"emulator…\"`)"),
     ("ros2", "the daemon on a ROS 2 network (the `ros2` cargo feature; see [ROS 2](robot.md#ros-2))"),
     ("live", "who may watch `run --live`"),
+    ("convoy", "a convoy of daemons over ROS 2, each robot following the one ahead by its code (see [A convoy over ROS 2](robot.md#a-convoy-over-ros-2))"),
 ];
 
 /// `docs/configuration.md`, generated from [`KEYS`].

@@ -12,7 +12,7 @@ pub mod validate;
 pub use raw::{RawConfig, RawLeader, RawRoom};
 pub use settings::{apply_world_knobs, Settings};
 pub use validate::{
-    parse_port, resolve_ros_name, space_needed, BaseConfig, BasePort, Config, ConfigError,
-    EarsConfig, EarsSource, EmulatorConfig, LearnConfig, Ros2Config, Ros2Topics, RunConfig,
-    SimWorldConfig, SIM_TOML,
+    default_frame_prefix, parse_port, resolve_ros_name, space_needed, BaseConfig, BasePort, Config,
+    ConfigError, ConvoyConfig, EarsConfig, EarsSource, EmulatorConfig, LearnConfig, Ros2Config,
+    Ros2Topics, RunConfig, SimWorldConfig, SIM_TOML,
 };

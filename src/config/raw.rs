@@ -230,6 +230,25 @@ pub struct RawLeader {
     /// The free space around the robot's start, m (x along its heading, y across): a
     /// course that does not fit is refused.
     pub space_m: Option<[f64; 2]>,
+    /// A convoy follower's leader: the robot ahead, by its `[ros2] namespace`.
+    pub follow: Option<String>,
+}
+
+/// The `[convoy]` table: a convoy of daemons over ROS 2, each robot playing its code for
+/// the one behind.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawConvoy {
+    /// The robots by their `[ros2] namespace`, the head first.
+    pub chain: Option<Vec<String>>,
+    /// The code the head plays (robot k plays code + k).
+    pub code: Option<u16>,
+    /// Each robot's speaker level, dB at 1 m on its axis.
+    pub speaker_level_db: Option<f64>,
+    /// Where this robot starts in `map`: [x m, y m, heading deg].
+    pub start_in_map: Option<[f64; 3]>,
+    /// How long a follower waits for the robot ahead's first transform, s.
+    pub wait_s: Option<f64>,
 }
 
 /// The `[emulator]` table: harder dynamics for the built-in emulator (bring-up tests).
@@ -337,6 +356,8 @@ pub struct RawConfig {
     pub ros2: Option<RawRos2>,
     /// The live view.
     pub live: Option<RawLive>,
+    /// A convoy over ROS 2.
+    pub convoy: Option<RawConvoy>,
 }
 
 impl RawConfig {

@@ -36,6 +36,21 @@ pub struct Ros2Summary {
     pub participants_authenticated: u64,
     /// Remote participants DDS Security refused.
     pub participants_rejected: u64,
+    /// A convoy's other robots as this one heard them (empty outside a convoy).
+    #[cfg(feature = "ros2")]
+    pub convoy: Vec<crate::daemon::ros2::PeerSummary>,
+    /// Times the robot ahead's pose went stale (it stood where last heard, unheard).
+    pub ahead_lost: u64,
+}
+
+/// A convoy follower's watch on the robot ahead: when it was first heard, and each time
+/// its pose went stale.
+#[derive(Debug, Default)]
+#[cfg_attr(not(feature = "ros2"), allow(dead_code))]
+struct AheadWatch {
+    heard_at: Option<f64>,
+    heard_now: bool,
+    lost: u64,
 }
 
 /// The ROS 2 node of a run when `[ros2] enabled` (nothing without the `ros2` feature,
@@ -46,6 +61,8 @@ pub struct Ros {
     namespace: String,
     domain_id: u16,
     enclave: Option<String>,
+    convoy: Option<crate::config::ConvoyConfig>,
+    ahead: AheadWatch,
 }
 
 impl Ros {
@@ -57,6 +74,8 @@ impl Ros {
             namespace: c.namespace.clone(),
             domain_id: c.domain_id,
             enclave: c.security.as_ref().map(|s| s.enclave.clone()),
+            convoy: settings.config.convoy.clone(),
+            ahead: AheadWatch::default(),
         };
         #[cfg(feature = "ros2")]
         if c.enabled {
@@ -64,6 +83,7 @@ impl Ros {
                 c,
                 &settings.config.ears.cues,
                 origin_ns,
+                settings.config.convoy.as_ref(),
             )?);
             tracing::info!(
                 "ROS 2: node {}{}{} on DDS domain {}: odom, tf, earshot/ears, earshot/state; {}",
@@ -110,6 +130,67 @@ impl Ros {
         None
     }
 
+    /// A convoy robot hears the others where their transforms place them: each one's
+    /// speaker, and for a follower the robot ahead as its leader. A follower whose robot
+    /// ahead has placed itself nowhere `[convoy] wait_s` after the start fails the run.
+    pub fn hear_convoy(&mut self, _world: &Scene, _t_s: f64) -> Result<()> {
+        #[cfg(feature = "ros2")]
+        {
+            let (Some(n), Some(c), Scene::Virtual(w, _)) = (&mut self.node, &self.convoy, _world)
+            else {
+                return Ok(());
+            };
+            let poses = n.convoy_poses();
+            for (j, p) in poses.iter().enumerate() {
+                if j != c.own {
+                    w.set_robot_pose(j, *p);
+                }
+            }
+            let Some(a) = c.ahead() else {
+                return Ok(());
+            };
+            let topic = n.convoy_topic(a).unwrap_or_default();
+            match poses.get(a).copied().flatten() {
+                Some(p) => {
+                    w.set_leader_pose(p);
+                    if self.ahead.heard_at.is_none() {
+                        tracing::info!(
+                            "t={_t_s:.1} s: convoy: the robot ahead, {}, is heard at ({:.2}, {:.2}) m in map (on {topic})",
+                            c.chain[a],
+                            p.x_m,
+                            p.y_m
+                        );
+                        self.ahead.heard_at = Some(_t_s);
+                    } else if !self.ahead.heard_now {
+                        tracing::info!("t={_t_s:.1} s: convoy: {} is heard again", c.chain[a]);
+                    }
+                    self.ahead.heard_now = true;
+                }
+                None if self.ahead.heard_at.is_none() && _t_s > c.wait.as_secs_f64() => {
+                    anyhow::bail!(
+                        "convoy: the robot ahead, {}, published no pose on {topic} in {:.0} s ([convoy] wait_s): is its daemon running, on DDS domain {}, with [convoy] start_in_map and the same chain?",
+                        c.chain[a],
+                        c.wait.as_secs_f64(),
+                        self.domain_id
+                    );
+                }
+                None => {
+                    if self.ahead.heard_now {
+                        self.ahead.lost += 1;
+                        tracing::warn!(
+                            "t={_t_s:.1} s: convoy: the robot ahead, {}, has published no pose on {topic} for {} ms: it stands where last heard and plays nothing, so this robot holds ({} times so far)",
+                            c.chain[a],
+                            crate::daemon::ros2::PEER_STALE.as_millis(),
+                            self.ahead.lost
+                        );
+                    }
+                    self.ahead.heard_now = false;
+                }
+            }
+        }
+        Ok(())
+    }
+
     pub fn publish(&mut self, _frame: &crate::daemon::channels::Frame) {
         #[cfg(feature = "ros2")]
         if let Some(n) = &mut self.node {
@@ -127,10 +208,22 @@ impl Ros {
             enclave: self.enclave.clone(),
             participants_authenticated: n.participants_authenticated,
             participants_rejected: n.participants_rejected,
+            convoy: self
+                .convoy
+                .as_ref()
+                .map(|c| n.convoy_summary(&c.chain))
+                .unwrap_or_default(),
+            ahead_lost: self.ahead.lost,
         });
         #[cfg(not(feature = "ros2"))]
         {
-            let _ = (&self.namespace, self.domain_id, &self.enclave);
+            let _ = (
+                &self.namespace,
+                self.domain_id,
+                &self.enclave,
+                &self.convoy,
+                &self.ahead,
+            );
             None
         }
     }
@@ -255,6 +348,7 @@ impl Recorder {
         }
         self.tally.late.add(rec.late_ms);
         self.tally.ticks += 1;
+        self.ros.hear_convoy(world, rec.t)?;
         // A teleop tick hears but remembers nothing: its latest sample is the last
         // tick's, already written.
         if rec.sense.is_some() && !rec.teleop {

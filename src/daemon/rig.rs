@@ -343,7 +343,38 @@ pub async fn virtual_leader(
     clock: Clock,
 ) -> Result<VirtualRig> {
     let cfg = &settings.config;
-    let world = earshot_sim::VirtualWorld::new(crate::config::apply_world_knobs(cfg, world_cfg))?;
+    let mut world_cfg = crate::config::apply_world_knobs(cfg, world_cfg);
+    // What the ears' scale, the governor and the observer are set from: the leader, or a
+    // convoy follower's robot ahead (a speaker at its own level).
+    let mut followed_level_db = None;
+    if let Some(c) = &cfg.convoy {
+        let level = c
+            .speaker_level_db
+            .unwrap_or(world_cfg.acoustics.source_level_db);
+        // Every robot's speaker (its own too), each carried by its robot where its
+        // transforms place it.
+        world_cfg
+            .acoustics
+            .sources
+            .extend((0..c.chain.len()).map(|j| earshot_sim::WorldSource {
+                signal: earshot_sim::Signal::Code { code: c.code_of(j) },
+                level_db: level,
+                path_m: Vec::new(),
+                speed_m_s: 0.0,
+                seed: 0,
+                carried_by: Some(j),
+            }));
+        if c.ahead().is_some() {
+            // The leader is the robot ahead: heard through its speaker, not as a source
+            // of its own.
+            world_cfg.acoustics.source_level_db = -300.0;
+            followed_level_db = Some(level);
+        }
+    }
+    let world = earshot_sim::VirtualWorld::new(world_cfg)?;
+    if let Some(c) = &cfg.convoy {
+        world.set_convoy(c.chain.len(), c.own);
+    }
     let (client, emulator, pty) = match (&cfg.base.port, clock) {
         (BasePort::Emulator(key), Clock::Virtual) => {
             let p = profile::by_key(key).with_context(|| format!("unknown profile {key}"))?;
@@ -368,16 +399,14 @@ pub async fn virtual_leader(
         }
     };
     let feed = world.clone();
-    let runtime = simulated_loop(
-        settings,
-        Box::new(world.ears()),
-        world.acoustics(),
-        client,
-        clock,
-    )?
-    .feed_odometry(Box::new(move |pose, session| {
-        feed.set_odometry_in_session(pose, session)
-    }));
+    let mut heard = world.acoustics();
+    if let Some(db) = followed_level_db {
+        heard.source_level_db = db;
+    }
+    let runtime = simulated_loop(settings, Box::new(world.ears()), heard, client, clock)?
+        .feed_odometry(Box::new(move |pose, session| {
+            feed.set_odometry_in_session(pose, session)
+        }));
     Ok(VirtualRig {
         world,
         runtime,

@@ -218,6 +218,105 @@ pub struct StringMsg {
     pub data: String,
 }
 
+/// The shared frame a convoy's robots place their odometry in.
+pub const MAP_FRAME: &str = "map";
+
+/// A convoy robot's pose is no longer known once its transform is this old.
+pub const PEER_STALE: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Another robot of the convoy as its published transforms give it.
+struct Peer {
+    /// Its frames' prefix (its namespace's default).
+    prefix: String,
+    /// Its tf topic.
+    topic: String,
+    /// `map → <prefix>odom`.
+    map_odom: Option<earshot_base::Pose2>,
+    /// `<prefix>odom → <prefix>base_link`, and when it came.
+    odom_base: Option<(earshot_base::Pose2, std::time::Instant)>,
+    /// Transforms of it received.
+    received: u64,
+}
+
+/// The convoy's other robots, heard on their tf topics.
+struct Peers {
+    subs: Vec<Subscription<TfMessage>>,
+    /// In chain order; `None` at this robot's own place.
+    robots: Vec<Option<Peer>>,
+    unreadable: u64,
+}
+
+/// What a convoy robot's daemon heard of another, for the summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct PeerSummary {
+    /// Its namespace.
+    pub namespace: String,
+    /// Its tf topic.
+    pub topic: String,
+    /// Its transforms received.
+    pub transforms: u64,
+    /// Its pose in `map`, last known.
+    pub last_in_map: Option<[f64; 3]>,
+}
+
+fn pose_of(t: &Transform) -> earshot_base::Pose2 {
+    let q = &t.rotation;
+    earshot_base::Pose2 {
+        x_m: t.translation.x,
+        y_m: t.translation.y,
+        yaw_rad: (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z)),
+    }
+}
+
+impl Peers {
+    /// Takes every transform that came; keeps the ones that place a convoy robot.
+    fn poll(&mut self) {
+        let now = std::time::Instant::now();
+        for sub in &self.subs {
+            loop {
+                match sub.take() {
+                    Ok(Some((m, _))) => {
+                        for t in &m.transforms {
+                            for p in self.robots.iter_mut().flatten() {
+                                let odom = format!("{}{ODOM_FRAME}", p.prefix);
+                                if t.header.frame_id == MAP_FRAME && t.child_frame_id == odom {
+                                    p.map_odom = Some(pose_of(&t.transform));
+                                    p.received += 1;
+                                } else if t.header.frame_id == odom
+                                    && t.child_frame_id == format!("{}{BASE_FRAME}", p.prefix)
+                                {
+                                    p.odom_base = Some((pose_of(&t.transform), now));
+                                    p.received += 1;
+                                }
+                            }
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        self.unreadable += 1;
+                        if self.unreadable <= 3 {
+                            tracing::warn!("ROS 2 tf: a sample was unreadable: {e:?}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Robot `j`'s pose in `map`, when both its transforms are known and the latest is
+    /// fresh.
+    fn in_map(&self, j: usize) -> Option<earshot_base::Pose2> {
+        let p = self.robots.get(j)?.as_ref()?;
+        let (base, at) = p.odom_base?;
+        (at.elapsed() <= PEER_STALE).then_some(earshot_sim::compose(p.map_odom?, base))
+    }
+
+    fn last_in_map(&self, j: usize) -> Option<earshot_base::Pose2> {
+        let p = self.robots.get(j)?.as_ref()?;
+        Some(earshot_sim::compose(p.map_odom?, p.odom_base?.0))
+    }
+}
+
 /// The node, its publishers, and the `cmd_vel` subscription.
 pub struct Ros2 {
     _node: Node,
@@ -242,6 +341,8 @@ pub struct Ros2 {
     /// Remote participants DDS Security refused: no credentials, or not from this
     /// keystore's CAs.
     pub participants_rejected: u64,
+    /// A convoy's other robots, heard on their tf topics.
+    peers: Option<Peers>,
 }
 
 fn yaw_q(yaw: f64) -> Quaternion {
@@ -323,6 +424,7 @@ impl Ros2 {
         cfg: &Ros2Config,
         cues: &[crate::core::action::Cue],
         origin_ns: u64,
+        convoy: Option<&crate::config::ConvoyConfig>,
     ) -> Result<Ros2> {
         let dp = participant(cfg)?;
         // Held here until the node is made: when the context or the node is refused (a
@@ -392,7 +494,59 @@ impl Ros2 {
         } else {
             None
         };
+        // A convoy's robots publish their transforms on their own tf topics: one
+        // subscription per topic (one for all when they share `/tf`), tf2's own QoS.
+        let peers = match convoy {
+            Some(c) => {
+                let tf_sub = QosProfile::subscription_default()
+                    .reliability(Reliability::Reliable {
+                        when_full: WhenFull::Fail,
+                    })
+                    .durability(Durability::Volatile)
+                    .history(History::KeepLast { depth: 100 });
+                let mut topics: Vec<String> = Vec::new();
+                let mut robots = Vec::new();
+                for (j, ns) in c.chain.iter().enumerate() {
+                    if j == c.own {
+                        robots.push(None);
+                        continue;
+                    }
+                    let topic = c.tf_topic_of(j, &t.tf_as_given);
+                    if !topics.contains(&topic) {
+                        topics.push(topic.clone());
+                    }
+                    robots.push(Some(Peer {
+                        prefix: crate::config::default_frame_prefix(ns),
+                        topic,
+                        map_odom: None,
+                        odom_base: None,
+                        received: 0,
+                    }));
+                }
+                let mut subs = Vec::new();
+                for topic in &topics {
+                    let tt = node
+                        .create_topic(
+                            &name(topic)?,
+                            MessageTypeName::new("tf2_msgs", "TFMessage"),
+                            &tf_sub,
+                        )
+                        .with_context(|| format!("ROS 2 topic {topic}"))?;
+                    subs.push(
+                        node.create_subscription(&tt, None)
+                            .with_context(|| format!("subscription {topic}"))?,
+                    );
+                }
+                Some(Peers {
+                    subs,
+                    robots,
+                    unreadable: 0,
+                })
+            }
+            None => None,
+        };
         Ok(Ros2 {
+            peers,
             _node: node,
             odom,
             tf,
@@ -469,6 +623,43 @@ impl Ros2 {
         }))
     }
 
+    /// Takes the convoy's transforms that came, and gives each other robot's pose in `map`
+    /// (`None` where not known or no longer fresh), in chain order (`None` at its own).
+    pub fn convoy_poses(&mut self) -> Vec<Option<earshot_base::Pose2>> {
+        let Some(p) = &mut self.peers else {
+            return Vec::new();
+        };
+        p.poll();
+        (0..p.robots.len()).map(|j| p.in_map(j)).collect()
+    }
+
+    /// The tf topic robot `j` of the convoy publishes on (`None` for this robot).
+    pub fn convoy_topic(&self, j: usize) -> Option<String> {
+        Some(self.peers.as_ref()?.robots.get(j)?.as_ref()?.topic.clone())
+    }
+
+    /// What was heard of each other robot, for the summary.
+    pub fn convoy_summary(&self, chain: &[String]) -> Vec<PeerSummary> {
+        let Some(p) = &self.peers else {
+            return Vec::new();
+        };
+        p.robots
+            .iter()
+            .enumerate()
+            .filter_map(|(j, r)| {
+                let r = r.as_ref()?;
+                Some(PeerSummary {
+                    namespace: chain.get(j).cloned().unwrap_or_default(),
+                    topic: r.topic.clone(),
+                    transforms: r.received,
+                    last_in_map: p
+                        .last_in_map(j)
+                        .map(|q| [q.x_m, q.y_m, q.yaw_rad.to_degrees()]),
+                })
+            })
+            .collect()
+    }
+
     fn frame(&self, name: &str) -> String {
         format!("{}{name}", self.prefix)
     }
@@ -525,6 +716,20 @@ impl Ros2 {
             },
         };
         let mut transforms = vec![tf(BASE_FRAME, f.odom)];
+        // Where the odometry lies in the shared map (a convoy's robots place themselves).
+        if let Some(o) = f.odom_in_world.filter(|_| self.peers.is_some()) {
+            transforms.push(TransformStamped {
+                header: Header {
+                    stamp,
+                    frame_id: MAP_FRAME.into(),
+                },
+                child_frame_id: self.frame(ODOM_FRAME),
+                transform: Transform {
+                    translation: pose(o).position,
+                    rotation: yaw_q(o.yaw_rad),
+                },
+            });
+        }
         if let Some(l) = f.leader_odom {
             transforms.push(tf(LEADER_FRAME, l));
         }

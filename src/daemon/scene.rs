@@ -63,6 +63,8 @@ impl Scene {
     pub fn odom_in_world(&self) -> Option<earshot_base::Pose2> {
         match self {
             Scene::Sim(w) => Some(w.emulator().with_robot(|r| r.config().start)),
+            // A convoy's robot: where its odometry lies in the shared map.
+            Scene::Virtual(w, _) if w.in_convoy() => w.odom_in_world(),
             _ => None,
         }
     }

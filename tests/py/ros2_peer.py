@@ -8,6 +8,9 @@ ROS type names (nav_msgs::msg::dds_::Odometry_ …) and decoded with ROS's field
 
 Usage: ros2_peer.py NAMESPACE DOMAIN LISTEN_S DRIVE_S AFTER_S LINEAR_M_S ANGULAR_RAD_S [RATE_HZ]
 (RATE_HZ: how often cmd_vel is published while driving, default 10; 1000 floods it)
+       ros2_peer.py --tf NAMESPACE[,NAMESPACE…] DOMAIN STOP_FILE
+(a convoy's transforms: every robot's tf until STOP_FILE exists, at most 600 s; reports
+each robot's map → odom and every odom → base_link it heard, as x, y, yaw)
        ros2_peer.py --uninvited NAMESPACE DOMAIN STOP_FILE LINEAR_M_S ANGULAR_RAD_S
 (a participant without DDS Security credentials: once its endpoints exist it writes
 STOP_FILE.started, then publishes cmd_vel at 10 Hz until STOP_FILE exists, at most 60 s,
@@ -16,6 +19,7 @@ Prints a JSON report; loopback only.
 """
 
 import json
+import math
 import os
 import sys
 import time
@@ -174,6 +178,35 @@ def uninvited(ns, domain, stop_file, v, w):
     print(json.dumps({"heard": heard, "published": published, "seconds": time.monotonic() - start}))
 
 
+def yaw_of(q):
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def convoy_tf(namespaces, domain, stop_file):
+    dp = DomainParticipant(domain)
+    reliable = Qos(Policy.Reliability.Reliable(0), Policy.History.KeepLast(100))
+    readers = {
+        ns: DataReader(dp, Topic(dp, "rt" + ns + "/tf", TFMessage), qos=reliable)
+        for ns in namespaces
+    }
+    heard = {ns: {"map_odom": None, "odom_base": []} for ns in namespaces}
+    start = time.monotonic()
+    while not os.path.exists(stop_file) and time.monotonic() - start < 600:
+        for ns, r in readers.items():
+            prefix = ns[1:] + "/"
+            for m in r.take(N=1000):
+                for t in m.transforms:
+                    p = [t.transform.translation.x, t.transform.translation.y,
+                         yaw_of(t.transform.rotation)]
+                    if t.header.frame_id == "map" and t.child_frame_id == prefix + "odom":
+                        heard[ns]["map_odom"] = p
+                    elif (t.header.frame_id == prefix + "odom"
+                          and t.child_frame_id == prefix + "base_link"):
+                        heard[ns]["odom_base"].append(p)
+        time.sleep(0.05)
+    print(json.dumps(heard))
+
+
 def main(ns, domain, listen_s, drive_s, after_s, v, w, rate_hz=10.0):
     dp, odom, tf, state, ears, cmd = endpoints(ns, domain)
     report = {"odom": [], "state": [], "tf_frames": [], "ears": [], "phases": {}}
@@ -224,6 +257,9 @@ def main(ns, domain, listen_s, drive_s, after_s, v, w, rate_hz=10.0):
 
 
 if __name__ == "__main__":
+    if len(sys.argv) == 5 and sys.argv[1] == "--tf":
+        convoy_tf(sys.argv[2].split(","), int(sys.argv[3]), sys.argv[4])
+        sys.exit(0)
     if len(sys.argv) == 7 and sys.argv[1] == "--uninvited":
         a = sys.argv
         uninvited(a[2], int(a[3]), a[4], float(a[5]), float(a[6]))

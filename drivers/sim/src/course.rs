@@ -40,6 +40,42 @@ pub enum LeaderPath {
 }
 
 impl LeaderPath {
+    /// The same path seen from a frame in which its own frame's origin lies at `at`
+    /// (every point and heading moved rigidly by `at`).
+    pub fn moved(&self, at: earshot_base::Pose2) -> LeaderPath {
+        let (s, c) = at.yaw_rad.sin_cos();
+        let point = |x: f64, y: f64| (at.x_m + c * x - s * y, at.y_m + s * x + c * y);
+        let turn = at.yaw_rad.to_degrees();
+        match self {
+            LeaderPath::Course {
+                waypoints,
+                speed_m_s,
+                turn_rate_deg_s,
+                laps,
+            } => LeaderPath::Course {
+                waypoints: waypoints.iter().map(|&(x, y)| point(x, y)).collect(),
+                speed_m_s: *speed_m_s,
+                turn_rate_deg_s: *turn_rate_deg_s,
+                laps: *laps,
+            },
+            LeaderPath::Stationary { x_m, y_m, yaw_deg } => {
+                let (x, y) = point(*x_m, *y_m);
+                LeaderPath::Stationary {
+                    x_m: x,
+                    y_m: y,
+                    yaw_deg: yaw_deg + turn,
+                }
+            }
+            LeaderPath::Script { start, segments } => {
+                let (x, y) = point(start.0, start.1);
+                LeaderPath::Script {
+                    start: (x, y, start.2 + turn),
+                    segments: segments.clone(),
+                }
+            }
+        }
+    }
+
     /// The paper's test: a 12 m × 6 m rectangle driven clockwise twice at 0.3 m/s with
     /// 30 °/s corners, starting at its upper-left corner heading along +x.
     pub fn paper_course() -> Self {

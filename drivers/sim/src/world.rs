@@ -649,6 +649,15 @@ impl VirtualWorld {
         r.own = Some(own);
     }
 
+    /// Whether [`VirtualWorld::set_convoy`] made it a convoy's.
+    pub fn in_convoy(&self) -> bool {
+        self.robots
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .own
+            .is_some()
+    }
+
     /// Convoy robot `j` is at `pose` in the world frame now (`None`: not heard from, so not
     /// heard). Out-of-range numbers are ignored.
     pub fn set_robot_pose(&self, j: usize, pose: Option<Pose2>) {

@@ -9,6 +9,7 @@ use super::raw::RawConfig;
 use crate::core::learn::trainset::Rules;
 
 mod base;
+mod convoy;
 mod ears;
 mod leader;
 mod learning;
@@ -18,11 +19,14 @@ mod run;
 mod world;
 
 pub use base::{parse_port, BaseConfig, BasePort, EmulatorConfig};
+pub use convoy::{ConvoyConfig, MAX_ROBOTS};
 pub use ears::{EarsConfig, EarsSource};
 pub use leader::{space_needed, LeaderConfig};
 pub use learning::LearnConfig;
 pub use live::LiveConfig;
-pub use ros2::{resolve_ros_name, Ros2Config, Ros2Security, Ros2Topics, ENCLAVE_FILES};
+pub use ros2::{
+    default_frame_prefix, resolve_ros_name, Ros2Config, Ros2Security, Ros2Topics, ENCLAVE_FILES,
+};
 pub use run::RunConfig;
 pub use world::SimWorldConfig;
 
@@ -47,6 +51,8 @@ pub struct Config {
     pub ros2: Ros2Config,
     /// The live view.
     pub live: LiveConfig,
+    /// A convoy over ROS 2, when `[convoy]` is given.
+    pub convoy: Option<ConvoyConfig>,
 }
 
 impl Default for Config {
@@ -239,7 +245,18 @@ impl Config {
         }
         let (leader_path, space_m) =
             leader::path_and_space(&raw.leader.clone().unwrap_or_default(), path)?;
-        if ears.source == EarsSource::Virtual {
+        // A convoy follower's leader is the robot ahead, not a course to make room for.
+        let follower = raw
+            .convoy
+            .as_ref()
+            .and_then(|c| c.chain.as_ref())
+            .is_some_and(|ch| {
+                let ns = raw.ros2.as_ref().and_then(|r| r.namespace.as_deref());
+                ch.iter()
+                    .position(|n| Some(n.as_str()) == ns)
+                    .is_some_and(|k| k > 0)
+            });
+        if ears.source == EarsSource::Virtual && !follower {
             let p = leader_path
                 .clone()
                 .unwrap_or_else(earshot_sim::LeaderPath::paper_course);
@@ -270,9 +287,23 @@ impl Config {
             }
         }
         let emulator = base::emulator(raw.emulator.as_ref(), &base.port, path)?;
+        let ros2 = Ros2Config::from_raw(raw.ros2.clone(), path)?;
+        let convoy = convoy::convoy(
+            raw.convoy.as_ref(),
+            convoy::Context {
+                ros2: &ros2,
+                source: &ears.source,
+                signal: &signal,
+                listen_for: ears.listen_for,
+                leader: &raw.leader.clone().unwrap_or_default(),
+                room: world.room,
+            },
+            path,
+        )?;
         Ok(Config {
             emulator,
-            ros2: Ros2Config::from_raw(raw.ros2.clone(), path)?,
+            ros2,
+            convoy,
             live: LiveConfig::from_raw(raw.live.clone(), path)?,
             leader: LeaderConfig {
                 signal,

@@ -175,6 +175,9 @@ pub struct Ros2Topics {
     pub odom: String,
     /// `tf2_msgs/TFMessage`.
     pub tf: String,
+    /// The tf topic as configured (relative names resolve under each robot's namespace:
+    /// a convoy's other robots publish theirs there).
+    pub tf_as_given: String,
     /// `std_msgs/Float64MultiArray`.
     pub ears: String,
     /// `std_msgs/String` (JSON).
@@ -199,6 +202,20 @@ pub fn resolve_ros_name(namespace: &str, name: &str) -> Option<String> {
     } else {
         format!("{namespace}/{rel}")
     })
+}
+
+/// A node namespace: `/`, or `/name[/name…]`.
+pub(super) fn valid_namespace(ns: &str) -> bool {
+    ns == "/" || (ns.starts_with('/') && !ns.ends_with('/') && ns[1..].split('/').all(ros_token))
+}
+
+/// The frame prefix a namespace gives by default: `robot1/` for `/robot1`, none for `/`.
+pub fn default_frame_prefix(ns: &str) -> String {
+    if ns == "/" {
+        String::new()
+    } else {
+        format!("{}/", &ns[1..])
+    }
 }
 
 /// A ROS name token: a letter or `_` first, then letters, digits, `_`, no `__`.
@@ -231,11 +248,7 @@ impl Ros2Config {
         let namespace = r
             .namespace
             .unwrap_or_else(|| keys::key("ros2.namespace").text().into());
-        let ok = namespace == "/"
-            || (namespace.starts_with('/')
-                && !namespace.ends_with('/')
-                && namespace[1..].split('/').all(ros_token));
-        if !ok {
+        if !valid_namespace(&namespace) {
             return Err(range(
                 "ros2.namespace",
                 format!("{namespace:?}"),
@@ -266,8 +279,7 @@ impl Ros2Config {
                     "\"\" or names ending in \"/\" (\"follower1/\")",
                 ))
             }
-            None if namespace == "/" => String::new(),
-            None => format!("{}/", &namespace[1..]),
+            None => default_frame_prefix(&namespace),
         };
         let topic = |key: &'static str, v: Option<String>| {
             let v = v.unwrap_or_else(|| keys::key(key).text().into());
@@ -281,7 +293,10 @@ impl Ros2Config {
         };
         let topics = Ros2Topics {
             odom: topic("ros2.odom_topic", r.odom_topic)?,
-            tf: topic("ros2.tf_topic", r.tf_topic)?,
+            tf: topic("ros2.tf_topic", r.tf_topic.clone())?,
+            tf_as_given: r
+                .tf_topic
+                .unwrap_or_else(|| keys::key("ros2.tf_topic").text().into()),
             ears: topic("ros2.ears_topic", r.ears_topic)?,
             state: topic("ros2.state_topic", r.state_topic)?,
             cmd_vel: topic("ros2.cmd_vel_topic", r.cmd_vel_topic)?,

@@ -300,6 +300,31 @@ mod shipped {
         }
         assert!(n >= 3);
     }
+
+    /// The convoy's configs: its training config everywhere; each robot's needs the
+    /// `ros2` feature and says so in a build without it (tests/ros2_convoy.rs loads them
+    /// in the feature's build).
+    #[test]
+    fn shipped_convoy_configs_are_valid_or_ask_for_ros2() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/convoy");
+        let mut robots = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            match Config::load(&path) {
+                Ok(c) => robots += usize::from(c.convoy.is_some()),
+                Err(e) if !cfg!(feature = "ros2") => {
+                    let m = e.to_string();
+                    assert!(
+                        m.contains("ros2.enabled") && m.contains("--features ros2"),
+                        "{m}"
+                    );
+                    robots += 1;
+                }
+                Err(e) => panic!("{}: {e}", path.display()),
+            }
+        }
+        assert_eq!(robots, 4);
+    }
 }
 
 mod ros_names {
