@@ -195,7 +195,8 @@ def convoy_tf(namespaces, domain, stop_file):
         for ns, r in readers.items():
             prefix = ns[1:] + "/"
             for m in r.take(N=1000):
-                for t in m.transforms:
+                # A writer that left (its daemon ended) is said as an invalid sample.
+                for t in getattr(m, "transforms", []):
                     p = [t.transform.translation.x, t.transform.translation.y,
                          yaw_of(t.transform.rotation)]
                     if t.header.frame_id == "map" and t.child_frame_id == prefix + "odom":

@@ -152,7 +152,9 @@ pub(super) fn ears(
                 ),
             ));
         }
+        // (A convoy's checks say which robot plays what: `convoy.rs`.)
         if matches!(source, EarsSource::Sim | EarsSource::Virtual)
+            && raw.convoy.is_none()
             && *signal != (earshot_sim::Signal::Code { code: n })
         {
             return Err(range(
