@@ -306,6 +306,35 @@ fn the_shipped_convoy_configs_are_valid_and_a_wrong_convoy_exits_2_naming_the_ke
             &["leader.follow", "/robot1"],
         ),
     ];
+    // Led by anyone on the network: a follower on a shared network without DDS Security,
+    // unattended, is refused unless the operator says they mean it.
+    let open = config("follower2", &dir, 0, |t| {
+        t.replace("localhost_only = true", "localhost_only = false")
+    });
+    for (allow, code) in [("", Some(2)), ("\nallow_insecure = true", None)] {
+        let text = std::fs::read_to_string(&open).unwrap();
+        let cfg = dir.join("open.toml");
+        std::fs::write(&cfg, format!("{text}{allow}\n")).unwrap();
+        let o = bin::earshot()
+            .args(["run", "--yes", "--duration", "0.1", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(dir.join(format!("open-run{}", allow.len())))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        match code {
+            Some(c) => {
+                assert_eq!(o.status.code(), Some(c), "{err}");
+                assert!(
+                    err.contains("lead the robot") && err.contains("/robot1's tf"),
+                    "{err}"
+                );
+            }
+            // Allowed, it starts (and warns), then ends at its duration.
+            None => assert!(err.contains("anyone on this network can lead"), "{err}"),
+        }
+    }
     for (i, (name, from, to, want)) in cases.iter().enumerate() {
         let cfg = config(name, &dir, 0, |t| {
             assert!(t.contains(from), "{from}");

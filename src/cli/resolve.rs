@@ -569,6 +569,22 @@ pub fn resolve(cmd: Cmd) -> Result<Resolved, ConfigError> {
                     cfg.ros2.domain_id
                 )));
             }
+            // Nor leads it: a convoy follower goes where the robot ahead's tf says.
+            if let Some(c) = cfg
+                .convoy
+                .as_ref()
+                .filter(|c| c.open_to_the_network(&cfg.ros2) && !c.allow_insecure && unattended)
+            {
+                let ahead = c.ahead().map_or("", |a| c.chain[a].as_str());
+                return Err(usage(format!(
+                    "a convoy follower on DDS domain {}, not localhost-only, with no DDS \
+                     security: anyone on this network could lead the robot by publishing \
+                     {ahead}'s tf, and this run is unattended (--yes, or no terminal); join \
+                     with ros2.security (SROS 2), set ros2.localhost_only = true, or \
+                     convoy.allow_insecure = true if that is meant",
+                    cfg.ros2.domain_id
+                )));
+            }
             if cfg.ros2.enabled && fast {
                 return Err(usage(
                     "--fast with [ros2] enabled: ROS 2 peers live in real time (stamps, the \

@@ -238,6 +238,7 @@ pub const KEYS: &[Key] = &[
     int("convoy.code", (1.0, 999.0), "", Num(1.0), "the code the head plays; the last robot's, `code` + robots − 1, at most 999"),
     float("convoy.speaker_level_db", (-80.0, 0.0), "dB", Said("`world.source_level_db`'s"), "each robot's speaker level at 1 m on its axis"),
     other("convoy.start_in_map", Ty::List, Said("none"), "`[x m, y m, heading deg]`: where this robot starts in the shared `map` frame; its odometry is placed there, `map → <prefix>odom` is published on its tf, and its world (the head's course, the room) is in `map`. In a room it must stand 0.26 m inside the walls"),
+    flag("convoy.allow_insecure", false, "let a follower run unattended (`--yes`, no terminal) on a network other than loopback without DDS Security, where anyone could lead it by publishing the robot ahead's tf: the operator says they mean it"),
     float("convoy.wait_s", (1.0, 600.0), "s", Num(30.0), "a follower whose robot ahead has published no pose this long after the start fails (exit 1), naming the topic"),
     // [live]
     int("live.max_viewers", (1.0, 1000.0), "", Num(8.0), "viewers of `run --live` at once; the next is refused with 503 and counted in `live_refused`"),

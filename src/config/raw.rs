@@ -249,6 +249,8 @@ pub struct RawConvoy {
     pub start_in_map: Option<[f64; 3]>,
     /// How long a follower waits for the robot ahead's first transform, s.
     pub wait_s: Option<f64>,
+    /// Let a follower run unattended on a shared network without DDS Security.
+    pub allow_insecure: Option<bool>,
 }
 
 /// The `[emulator]` table: harder dynamics for the built-in emulator (bring-up tests).

@@ -110,6 +110,19 @@ impl Ros {
                     c.domain_id
                 ),
             }
+            if let Some(cv) = settings
+                .config
+                .convoy
+                .as_ref()
+                .filter(|cv| cv.open_to_the_network(c))
+            {
+                tracing::warn!(
+                    "convoy on domain {}, not localhost-only, no DDS security: anyone on this \
+                     network can lead the robot by publishing {}'s tf",
+                    c.domain_id,
+                    cv.ahead().map_or("", |a| cv.chain[a].as_str())
+                );
+            }
             if c.teleop_is_open_to_the_network() {
                 tracing::warn!(
                     "teleop on domain {}, not localhost-only, no DDS security: anyone on this \

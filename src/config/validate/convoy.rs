@@ -29,6 +29,8 @@ pub struct ConvoyConfig {
     pub start_in_map: (f64, f64, f64),
     /// How long a follower waits for the robot ahead's first pose.
     pub wait: Duration,
+    /// A follower may run unattended on a shared network without DDS Security.
+    pub allow_insecure: bool,
 }
 
 impl ConvoyConfig {
@@ -86,6 +88,13 @@ impl ConvoyConfig {
             origin_m: (0.0, 0.0),
             ..r
         });
+    }
+
+    /// Whether anyone on the network could lead this robot: a follower on a network other
+    /// than loopback with no DDS Security, so any participant may publish the robot
+    /// ahead's transforms.
+    pub fn open_to_the_network(&self, ros2: &Ros2Config) -> bool {
+        self.ahead().is_some() && ros2.enabled && !ros2.localhost_only && ros2.security.is_none()
     }
 
     /// The tf topic robot `j` publishes on, when the robots name it as `tf_as_given`.
@@ -220,6 +229,9 @@ pub(super) fn convoy(
         speaker_level_db: check(path, "convoy.speaker_level_db", raw.speaker_level_db)?,
         start_in_map: (start[0], start[1], start[2]),
         wait: Duration::from_secs_f64(or_default(path, "convoy.wait_s", raw.wait_s)?),
+        allow_insecure: raw
+            .allow_insecure
+            .unwrap_or(super::super::keys::key("convoy.allow_insecure").flag()),
         own,
         chain,
     };
