@@ -307,29 +307,32 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
     lanes.iter().sum()
 }
 
-/// The reactive shape (two inputs, any hidden count) on [`LANES`] examples at a time: both
-/// input lanes loaded once per lane, then node by node its pre-activation, transfer and
-/// share of the outputs, so only the three output lanes stay live (the all-nodes-at-once
-/// layout of [`score_fixed`] spills at this shape and measured twice as slow).
+/// A few inputs (the reactive shapes: ML, MR, and a cue or not), any hidden count, on
+/// [`LANES`] examples at a time: the input lanes loaded once per lane, then node by node its
+/// pre-activation, transfer and share of the outputs, so only the three output lanes stay
+/// live (the all-nodes-at-once layout of [`score_fixed`] spills at these shapes: twice as
+/// slow at two inputs, four times at three). The sums run in the general kernel's order.
 #[inline(always)]
-fn score_pair<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
-    let (ih, ho) = net.weights.split_at(2 * net.hidden);
+#[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
+fn score_nodes<const I: usize, const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    let (ih, ho) = net.weights.split_at(I * net.hidden);
     let mut lanes = [0.0f32; LANES];
     let n = d.target.len();
     let mut base = 0;
     while base + LANES <= n {
-        let x0: &[f32; LANES] = d.cols[0][base..base + LANES]
-            .try_into()
-            .expect("columns are padded to whole lanes");
-        let x1: &[f32; LANES] = d.cols[1][base..base + LANES]
-            .try_into()
-            .expect("columns are padded to whole lanes");
+        let x: [&[f32; LANES]; I] = std::array::from_fn(|i| {
+            d.cols[i][base..base + LANES]
+                .try_into()
+                .expect("columns are padded to whole lanes")
+        });
         let mut out = [[0.0f32; LANES]; OUTPUTS];
         for (h, &t) in net.transfer.iter().enumerate() {
-            let (w0, w1) = (ih[2 * h], ih[2 * h + 1]);
+            let w = &ih[I * h..I * (h + 1)];
             let mut acc = [0.0f32; LANES];
-            for l in 0..LANES {
-                acc[l] = w1.mul_add(x1[l], w0.mul_add(x0[l], 0.0));
+            for i in 0..I {
+                for l in 0..LANES {
+                    acc[l] = w[i].mul_add(x[i][l], acc[l]);
+                }
             }
             apply_transfer(t, &mut acc, NEAR);
             add_node(&mut out, ho, net.hidden, h, &acc);
@@ -347,20 +350,16 @@ fn score_pair<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
 #[inline(always)]
 fn score_any(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     let near = net.near();
-    if net.inputs == 2 && d.inputs == 2 {
-        return if near {
-            score_pair::<true>(d, net, bound)
-        } else {
-            score_pair::<false>(d, net, bound)
-        };
-    }
     if net.inputs == d.inputs {
         match (net.inputs, net.hidden, near) {
+            (2, _, true) => return score_nodes::<2, true>(d, net, bound),
+            (2, _, false) => return score_nodes::<2, false>(d, net, bound),
+            // With a cue beside ML, MR (`[ears] cues`, a room's default: the sub-band
+            // balance).
+            (3, _, false) => return score_nodes::<3, false>(d, net, bound),
             (8, 8, false) => return score_fixed::<8, 8, false>(d, net, bound),
             (8, 6, false) => return score_fixed::<8, 6, false>(d, net, bound),
-            // With the sub-band cue beside ML, MR (`[ears] cues`, a room's default).
             (12, 8, false) => return score_fixed::<12, 8, false>(d, net, bound),
-            (3, 6, false) => return score_fixed::<3, 6, false>(d, net, bound),
             _ => {}
         }
     }
@@ -697,8 +696,9 @@ mod tests {
         }
     }
 
-    /// Every kernel — the 2-input pair, the fixed 8-8 and 8-6 shapes, the generic one (at
-    /// both sigmoids), and the dispatcher through the CPU's feature paths — against a plain
+    /// Every kernel — the node-by-node 2- and 3-input ones, the fixed 8-8, 8-6, 12-8 and 3-6
+    /// shapes, the generic one (at both sigmoids), and the dispatcher through the CPU's
+    /// feature paths — the same bits as the generic kernel's, and against a plain
     /// per-example forward pass ([`Ffnn::outputs`], argmax), on weighted positives and
     /// negatives. Examples whose two best outputs lie within 1e-4 may round either way
     /// (the kernels fuse multiply-adds); their weight is the only slack allowed.
@@ -755,12 +755,18 @@ mod tests {
                 ];
                 if inputs == 2 {
                     kernels.push((
-                        "pair",
+                        "nodes 2",
                         if near {
-                            score_pair::<true>(&d, &net, f32::NEG_INFINITY)
+                            score_nodes::<2, true>(&d, &net, f32::NEG_INFINITY)
                         } else {
-                            score_pair::<false>(&d, &net, f32::NEG_INFINITY)
+                            score_nodes::<2, false>(&d, &net, f32::NEG_INFINITY)
                         },
+                    ));
+                }
+                if inputs == 3 && !near {
+                    kernels.push((
+                        "nodes 3",
+                        score_nodes::<3, false>(&d, &net, f32::NEG_INFINITY),
                     ));
                 }
                 if !near && (inputs, hidden) == (8, 8) {
@@ -786,6 +792,15 @@ mod tests {
                         "fixed 3-6",
                         score_fixed::<3, 6, false>(&d, &net, f32::NEG_INFINITY),
                     ));
+                }
+                // Every kernel sums in the general kernel's order: the same bits.
+                let generic = kernels[1].1;
+                for &(name, got) in &kernels {
+                    assert_eq!(
+                        got.to_bits(),
+                        generic.to_bits(),
+                        "{name}, {inputs}-{hidden}"
+                    );
                 }
                 for (name, got) in kernels {
                     assert!(
