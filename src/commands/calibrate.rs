@@ -602,7 +602,7 @@ pub async fn calibrate(
     let expected = (turn_s / rig.tick.as_secs_f64()) as usize;
     if let (Some(code), true) = (cfg.ears.listen_for, turn.len() < expected / 2) {
         bail!(
-            "the leader's code {code} was heard on only {} of the turn's {expected} ticks: does              the leader play code {code} (`earshot beacon --signal code --code {code}`), 1.5 m              ahead?",
+            "the leader's code {code} was heard on only {} of the turn's {expected} ticks: does the leader play code {code} (`earshot beacon --signal code --code {code}`), 1.5 m ahead?",
             turn.len()
         );
     }
@@ -696,7 +696,7 @@ pub async fn calibrate(
     };
     if far_tail.is_empty() || near_tail.is_empty() {
         bail!(
-            "the leader's code was not heard at the {} end of the range: keep it playing, in              line with the robot, until the calibration ends",
+            "the leader's code was not heard at the {} end of the range: keep it playing, in line with the robot, until the calibration ends",
             if far_tail.is_empty() { "far" } else { "near" }
         );
     }

@@ -949,7 +949,11 @@ fn ros2_peers(c: &crate::config::Ros2Config, rows: &mut Vec<Row>) {
         Ok(names) => {
             let open = c.teleop && c.security.is_none();
             let seen = if names.is_empty() {
-                format!("nothing else on domain {} in {} s", c.domain_id, LISTEN.as_secs())
+                format!(
+                    "nothing else on domain {} in {} s",
+                    c.domain_id,
+                    LISTEN.as_secs()
+                )
             } else {
                 format!(
                     "{} other participants on domain {}: {}",
@@ -964,7 +968,7 @@ fn ros2_peers(c: &crate::config::Ros2Config, rows: &mut Vec<Row>) {
                 if warn { Status::Warn } else { Status::Ok },
                 seen,
                 if warn {
-                    "each of them could drive the robot through cmd_vel: enable DDS Security,                      or a domain of the robot's own ([ros2] domain_id)"
+                    "each of them could drive the robot through cmd_vel: enable DDS Security, or a domain of the robot's own ([ros2] domain_id)"
                 } else {
                     ""
                 },
@@ -974,7 +978,7 @@ fn ros2_peers(c: &crate::config::Ros2Config, rows: &mut Vec<Row>) {
             "ros2 peers",
             Status::Fail,
             format!("{e:#}"),
-            "the daemon could not join the domain either: check the network and the              enclave",
+            "the daemon could not join the domain either: check the network and the enclave",
         )),
     }
 }

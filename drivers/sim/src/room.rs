@@ -362,7 +362,7 @@ impl RoomConfig {
             k -= 0.01;
             if k < 0.25 {
                 return Err(format!(
-                    "the room ({} × {} m) is too small for the course: it would have to                      shrink below a quarter to keep {margin_m} m to the walls",
+                    "the room ({} × {} m) is too small for the course: it would have to shrink below a quarter to keep {margin_m} m to the walls",
                     self.size_m.0, self.size_m.1
                 ));
             }

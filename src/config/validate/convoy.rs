@@ -258,7 +258,7 @@ pub(super) fn convoy(
                 "convoy.start_in_map",
                 format!("{start:?}"),
                 &format!(
-                    "a start from which the head's course stays in the room ({x0:.2}…{x1:.2},                      {y0:.2}…{y1:.2}) m: it passes ({x:.2}, {y:.2}) m"
+                    "a start from which the head's course stays in the room ({x0:.2}…{x1:.2}, {y0:.2}…{y1:.2}) m: it passes ({x:.2}, {y:.2}) m"
                 ),
             ));
         }
