@@ -255,6 +255,31 @@ fn a_follower_whose_robot_ahead_never_publishes_exits_1_naming_the_topic() {
     );
     // It stopped the robot on the way out, as every exit does, and left its record.
     assert!(dir.join("run/summary.json").is_file(), "{err}");
+    // `doctor` says so beforehand: the robot ahead is not heard (a warning), the others
+    // not either (each its own row).
+    let o = bin::earshot()
+        .args(["doctor", "--json", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let report: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rows: Vec<&Value> = report["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["check"] == "convoy")
+        .collect();
+    assert_eq!(rows.len(), 3, "{report}");
+    let ahead = rows[0];
+    assert_eq!(ahead["status"], "warn", "{ahead}");
+    assert!(
+        ahead["seen"]
+            .as_str()
+            .unwrap()
+            .contains("nothing on /head/tf (the robot ahead)"),
+        "{ahead}"
+    );
+    assert!(rows[1..].iter().all(|r| r["status"] == "ok"), "{rows:?}");
 }
 
 #[test]

@@ -928,6 +928,21 @@ fn ros2(cfg: &Config, rows: &mut Vec<Row>) {
                 .to_string(),
             "give [ros2] security = { keystore, enclave } (docs/robot.md, \"DDS Security\")",
         ),
+        (None, false)
+            if cfg
+                .convoy
+                .as_ref()
+                .is_some_and(|cv| cv.open_to_the_network(c)) =>
+        {
+            (
+                Status::Warn,
+                "no DDS Security on a shared network, in a convoy: anyone on the domain may lead \
+             the robot by publishing the robot ahead's tf"
+                    .to_string(),
+                "give [ros2] security = { keystore, enclave } (docs/robot.md, \"A convoy over ROS \
+             2\"), or localhost_only",
+            )
+        }
         (None, false) => (
             Status::Ok,
             "no DDS Security (the topics are readable by anyone on the domain; nothing \
@@ -938,7 +953,77 @@ fn ros2(cfg: &Config, rows: &mut Vec<Row>) {
     };
     rows.push(row("ros2 security", status, seen, fix));
     ros2_peers(c, rows);
+    convoy(cfg, rows);
 }
+
+/// A convoy robot: whether each other robot's tf is heard, and where it places it in map —
+/// above all the robot ahead, which this one follows.
+#[cfg(feature = "ros2")]
+fn convoy(cfg: &Config, rows: &mut Vec<Row>) {
+    const LISTEN: Duration = Duration::from_secs(3);
+    let Some(cv) = &cfg.convoy else {
+        return;
+    };
+    let mut c = cfg.ros2.clone();
+    c.node_name = "earshot_doctor".into();
+    let mut node = match crate::daemon::ros2::Ros2::start(&c, &[], 0, Some(cv)) {
+        Ok(n) => n,
+        Err(e) => {
+            rows.push(row(
+                "convoy",
+                Status::Fail,
+                format!("{e:#}"),
+                "the daemon could not hear the convoy either: check the network and the enclave",
+            ));
+            return;
+        }
+    };
+    let until = std::time::Instant::now() + LISTEN;
+    let mut last = vec![None; cv.chain.len()];
+    while std::time::Instant::now() < until {
+        for (j, p) in node.convoy_poses().into_iter().enumerate() {
+            if p.is_some() {
+                last[j] = p;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    for (j, ns) in cv.chain.iter().enumerate() {
+        if j == cv.own {
+            continue;
+        }
+        let topic = node.convoy_topic(j).unwrap_or_default();
+        let ahead = cv.ahead() == Some(j);
+        let role = if ahead { " (the robot ahead)" } else { "" };
+        rows.push(match last[j] {
+            Some(p) => row(
+                "convoy",
+                Status::Ok,
+                format!(
+                    "{ns} heard on {topic}{role}: at ({:.2}, {:.2}) m, {:.0}° in map",
+                    p.x_m,
+                    p.y_m,
+                    p.yaw_rad.to_degrees()
+                ),
+                "",
+            ),
+            None => row(
+                "convoy",
+                if ahead { Status::Warn } else { Status::Ok },
+                format!("{ns}: nothing on {topic}{role} in {} s", LISTEN.as_secs()),
+                if ahead {
+                    "start its daemon (on this domain, with the same [convoy] chain), or check \
+                     the network: this robot follows it"
+                } else {
+                    ""
+                },
+            ),
+        });
+    }
+}
+
+#[cfg(not(feature = "ros2"))]
+fn convoy(_: &Config, _: &mut Vec<Row>) {}
 
 /// Who else is on the domain: listened for as a participant of it (DDS discovery announces
 /// every participant within a second or two).
