@@ -336,28 +336,39 @@ fn the_shipped_convoy_configs_are_valid_and_a_wrong_convoy_exits_2_naming_the_ke
     let open = config("follower2", &dir, 0, |t| {
         t.replace("localhost_only = true", "localhost_only = false")
     });
-    for (allow, code) in [("", Some(2)), ("\nallow_insecure = true", None)] {
+    for allow in [false, true] {
         let text = std::fs::read_to_string(&open).unwrap();
         let cfg = dir.join("open.toml");
-        std::fs::write(&cfg, format!("{text}{allow}\n")).unwrap();
+        let extra = if allow {
+            "\nallow_insecure = true\n"
+        } else {
+            "\n"
+        };
+        std::fs::write(&cfg, format!("{text}{extra}")).unwrap();
+        // An --out that exists: allowed, the run gets past the check and stops at the run
+        // folder, before the base or DDS opens (tests talk to loopback only).
+        let taken = dir.join("taken");
+        std::fs::create_dir_all(&taken).unwrap();
         let o = bin::earshot()
-            .args(["run", "--yes", "--duration", "0.1", "--config"])
+            .args(["run", "--yes", "--config"])
             .arg(&cfg)
             .arg("--out")
-            .arg(dir.join(format!("open-run{}", allow.len())))
+            .arg(&taken)
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
-        match code {
-            Some(c) => {
-                assert_eq!(o.status.code(), Some(c), "{err}");
-                assert!(
-                    err.contains("lead the robot") && err.contains("/robot1's tf"),
-                    "{err}"
-                );
-            }
-            // Allowed, it starts (and warns), then ends at its duration.
-            None => assert!(err.contains("anyone on this network can lead"), "{err}"),
+        if allow {
+            assert_eq!(o.status.code(), Some(1), "{err}");
+            assert!(
+                err.contains("run folder") && !err.contains("lead the robot"),
+                "{err}"
+            );
+        } else {
+            assert_eq!(o.status.code(), Some(2), "{err}");
+            assert!(
+                err.contains("lead the robot") && err.contains("/robot1's tf"),
+                "{err}"
+            );
         }
     }
     for (i, (name, from, to, want)) in cases.iter().enumerate() {
