@@ -12,10 +12,13 @@
 mod bin;
 
 mod peers;
+#[path = "support/ros2_follower.rs"]
+mod ros2_follower;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
+use ros2_follower::{f, telemetry};
 use serde_json::Value;
 
 /// Real seconds the head drives: its virtual leader waits 5 s, then drives one 6 × 4 m lap
@@ -60,6 +63,7 @@ fn config(name: &str, dir: &Path, domain: u16, edit: impl Fn(String) -> String) 
 }
 
 fn daemon(dir: &Path, cfg: &Path, name: &str, seconds: f64) -> Child {
+    std::fs::create_dir_all(dir.join(name)).unwrap();
     bin::earshot()
         .args([
             "run",
@@ -70,32 +74,14 @@ fn daemon(dir: &Path, cfg: &Path, name: &str, seconds: f64) -> Child {
         ])
         .arg(cfg)
         .arg("--out")
-        .arg(dir.join(format!("run-{name}")))
+        // `<dir>/<name>/run`, where `ros2_follower::telemetry` reads a run.
+        .arg(dir.join(name).join("run"))
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
         // A file, not a pipe nobody reads: a full pipe would stall the daemon's logging.
         .stderr(std::fs::File::create(dir.join(format!("{name}.err"))).unwrap())
         .spawn()
         .unwrap()
-}
-
-fn rows(dir: &Path, name: &str) -> Vec<std::collections::BTreeMap<String, f64>> {
-    let text = std::fs::read_to_string(dir.join(format!("run-{name}/telemetry.csv"))).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    lines
-        .map(|l| {
-            header
-                .iter()
-                .zip(l.split(','))
-                .filter_map(|(h, v)| v.parse().ok().map(|x| (h.to_string(), x)))
-                .collect()
-        })
-        .collect()
-}
-
-fn f(v: &Value, k: &str) -> f64 {
-    v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"))
 }
 
 #[test]
@@ -198,7 +184,7 @@ fn four_daemons_follow_each_other_over_dds_and_their_map_poses_are_the_truth() {
         );
         let published: Vec<Vec<f64>> = serde_json::from_value(h["odom_base"].clone()).unwrap();
         assert!(published.len() > 500, "{name}: {} poses", published.len());
-        let rows = rows(&dir, name);
+        let rows = telemetry(&dir.join(name));
         let mut matched = 0;
         let mut worst: f64 = 0.0;
         for p in published.iter().step_by(10) {

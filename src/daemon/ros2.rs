@@ -226,8 +226,10 @@ pub const PEER_STALE: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// Another robot of the convoy as its published transforms give it.
 struct Peer {
-    /// Its frames' prefix (its namespace's default).
-    prefix: String,
+    /// Its `odom` and `base_link` frame ids (its namespace's default prefix), made once:
+    /// every transform that comes is matched against them.
+    odom_frame: String,
+    base_frame: String,
     /// Its tf topic.
     topic: String,
     /// `map → <prefix>odom`.
@@ -278,12 +280,13 @@ impl Peers {
                     Ok(Some((m, _))) => {
                         for t in &m.transforms {
                             for p in self.robots.iter_mut().flatten() {
-                                let odom = format!("{}{ODOM_FRAME}", p.prefix);
-                                if t.header.frame_id == MAP_FRAME && t.child_frame_id == odom {
+                                if t.header.frame_id == MAP_FRAME
+                                    && t.child_frame_id == p.odom_frame
+                                {
                                     p.map_odom = Some(pose_of(&t.transform));
                                     p.received += 1;
-                                } else if t.header.frame_id == odom
-                                    && t.child_frame_id == format!("{}{BASE_FRAME}", p.prefix)
+                                } else if t.header.frame_id == p.odom_frame
+                                    && t.child_frame_id == p.base_frame
                                 {
                                     p.odom_base = Some((pose_of(&t.transform), now));
                                     p.received += 1;
@@ -516,7 +519,14 @@ impl Ros2 {
                         topics.push(topic.clone());
                     }
                     robots.push(Some(Peer {
-                        prefix: crate::config::default_frame_prefix(ns),
+                        odom_frame: format!(
+                            "{}{ODOM_FRAME}",
+                            crate::config::default_frame_prefix(ns)
+                        ),
+                        base_frame: format!(
+                            "{}{BASE_FRAME}",
+                            crate::config::default_frame_prefix(ns)
+                        ),
                         topic,
                         map_odom: None,
                         odom_base: None,
@@ -634,8 +644,8 @@ impl Ros2 {
     }
 
     /// The tf topic robot `j` of the convoy publishes on (`None` for this robot).
-    pub fn convoy_topic(&self, j: usize) -> Option<String> {
-        Some(self.peers.as_ref()?.robots.get(j)?.as_ref()?.topic.clone())
+    pub fn convoy_topic(&self, j: usize) -> Option<&str> {
+        Some(&self.peers.as_ref()?.robots.get(j)?.as_ref()?.topic)
     }
 
     /// What was heard of each other robot, for the summary.
