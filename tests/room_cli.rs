@@ -270,6 +270,16 @@ fn preset(name: &str) -> ([f64; 3], f64) {
 /// The reference's median-converged balance, dB, at each case of one room (all `cases`
 /// in `room`), its walls at the preset's RT60 or at `surfaces`' absorptions.
 fn reference_balances(room: &str, cases: &[&Case], surfaces: Option<[f64; 6]>) -> Vec<f64> {
+    let walls = surfaces.map_or(
+        serde_json::json!({}),
+        |a| serde_json::json!({"alpha_by_surface": a}),
+    );
+    reference_balances_with(room, cases, walls)
+}
+
+/// [`reference_balances`] with the walls as `walls` says (the reference's keys: none, or
+/// `alpha_by_surface`, or `alpha_by_octave` with `octave_centres_hz`).
+fn reference_balances_with(room: &str, cases: &[&Case], walls: serde_json::Value) -> Vec<f64> {
     let (size, rt60) = preset(room);
     let poses: Vec<serde_json::Value> = cases
         .iter()
@@ -283,12 +293,16 @@ fn reference_balances(room: &str, cases: &[&Case], surfaces: Option<[f64; 6]>) -
         "aim_deg": 60.0, "band_hz": [1000.0, 4000.0], "c_m_s": 343.0,
         "max_order": 30, "poses": poses,
     });
-    if let Some(a) = surfaces {
-        query["alpha_by_surface"] = serde_json::json!(a);
+    let tag = walls
+        .as_object()
+        .and_then(|o| o.keys().next().cloned())
+        .unwrap_or_default();
+    if let (Some(q), Some(w)) = (query.as_object_mut(), walls.as_object()) {
+        q.extend(w.clone());
     }
     let dir = std::env::temp_dir().join(format!("earshot-room-ref-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join(format!("{room}-{}.json", surfaces.is_some()));
+    let file = dir.join(format!("{room}-{tag}.json"));
     std::fs::write(&file, query.to_string()).unwrap();
     let reference = peers::run_json("room_reference.py", &[&file]);
     std::fs::remove_file(&file).ok();
@@ -369,12 +383,15 @@ fn the_room_agrees_with_an_independent_full_order_image_source_room() {
 }
 
 /// A room whose surfaces differ — plaster walls, a carpeted floor, an acoustic-tile ceiling
-/// (`--materials`, each absorbing its 1–4 kHz octaves' mean: 0.04, 0.54, 0.633) — against
-/// the same reference given the same six absorptions: the images each surface reflects
-/// are weighted by that surface alone. Within 0.6 dB (measured: 0.43); the uniform lab
-/// misses the same reference by up to 1.8 dB.
+/// (`--materials`), each absorbing per octave band — against the same reference given
+/// each surface's published coefficients per octave (125 Hz–4 kHz, 8 kHz held at 4 kHz's,
+/// typed here, not read from earshot), its own octave filter bank splitting the bands:
+/// the images each surface reflects are weighted by that surface in that band alone.
+/// Within 0.6 dB at every pose, 0.3 dB on average (measured: 0.36 and 0.18). Beside it,
+/// the same reference with each surface at its 1–4 kHz mean, frequency-flat, which
+/// earshot's room of materials was before it was synthesized per octave.
 #[test]
-fn a_room_of_materials_agrees_with_the_reference_given_the_same_surfaces() {
+fn a_room_of_materials_agrees_with_the_reference_given_the_same_octaves() {
     let cases: [Case; 5] = [
         ("lab", (1.5, 3.5, 0.0), 3.0, 15.0),
         ("lab", (1.5, 3.5, 0.0), 3.0, 60.0),
@@ -382,18 +399,46 @@ fn a_room_of_materials_agrees_with_the_reference_given_the_same_surfaces() {
         ("lab", (3.5, 5.5, -90.0), 1.5, 30.0),
         ("lab", (5.0, 3.5, 0.0), 3.0, 30.0),
     ];
-    let (w, fl, c) = (0.04, 0.54, (0.70 + 0.70 + 0.50) / 3.0);
+    // Smooth plaster, heavy carpet on concrete, suspended acoustic tile.
+    let plaster = [0.013, 0.015, 0.02, 0.03, 0.04, 0.05, 0.05];
+    let carpet = [0.02, 0.06, 0.14, 0.37, 0.60, 0.65, 0.65];
+    let tile = [0.50, 0.70, 0.60, 0.70, 0.70, 0.50, 0.50];
+    let centres = [125.0, 250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0];
     let all: Vec<&Case> = cases.iter().collect();
-    let want = reference_balances("lab", &all, Some([w, w, w, w, fl, c]));
+    let by_octave = serde_json::json!({
+        "alpha_by_octave": [plaster, plaster, plaster, plaster, carpet, tile],
+        "octave_centres_hz": centres,
+    });
+    let want = reference_balances_with("lab", &all, by_octave);
+    let mean = |a: &[f64; 7]| (a[3] + a[4] + a[5]) / 3.0;
+    let (w, fl, c) = (mean(&plaster), mean(&carpet), mean(&tile));
+    let flat = reference_balances("lab", &all, Some([w, w, w, w, fl, c]));
     let materials = ["--materials", "plaster,carpet,acoustic-tile"];
-    let errors: Vec<(Case, f64, f64)> = cases
+    let mine: Vec<f64> = cases
         .iter()
-        .zip(want)
-        .map(|(case, want)| (*case, earshot_balance(case, &materials), want))
+        .map(|case| earshot_balance(case, &materials))
+        .collect();
+    let errors: Vec<(Case, f64, f64, f64)> = cases
+        .iter()
+        .zip(&mine)
+        .zip(want.iter().zip(&flat))
+        .map(|((case, &m), (&w, &f))| (*case, m, w, f))
         .collect();
     let worst = errors
         .iter()
         .map(|e| (e.1 - e.2).abs())
         .fold(0.0f64, f64::max);
-    assert!(worst <= 0.6, "worst {worst:.2} dB: {errors:#?}");
+    let mean_err = errors.iter().map(|e| (e.1 - e.2).abs()).sum::<f64>() / errors.len() as f64;
+    let flat_worst = errors
+        .iter()
+        .map(|e| (e.1 - e.3).abs())
+        .fold(0.0f64, f64::max);
+    eprintln!(
+        "against the per-octave reference: worst {worst:.2} dB, mean {mean_err:.2} dB; \
+         against the flat one: worst {flat_worst:.2} dB"
+    );
+    assert!(
+        worst <= 0.6 && mean_err <= 0.3,
+        "worst {worst:.2} dB, mean {mean_err:.2} dB ((case), earshot, reference, flat reference): {errors:#?}"
+    );
 }

@@ -947,10 +947,10 @@ fn resolve_room(f: super::RoomArgs) -> Result<crate::commands::room::RoomOptions
                 earshot_sim::room::material_names().join(", ")
             )));
         };
-        let surfaces = earshot_sim::room::surfaces_of(walls, floor, ceiling)
+        let octaves = earshot_sim::room::octaves_of(walls, floor, ceiling)
             .map_err(|e| usage(format!("--materials: {e}")))?;
         match room.as_mut() {
-            Some(r) => *r = r.with_surfaces(surfaces),
+            Some(r) => *r = r.with_materials(octaves),
             None => return Err(usage("--materials needs a room (not anechoic)")),
         }
     }

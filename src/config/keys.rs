@@ -187,7 +187,7 @@ pub const KEYS: &[Key] = &[
     other("world.room.size_m", Ty::List, Said("none"), "`[X, Y, Z]`, 2–100 m across, 2–30 m high: a custom room, with `rt60_s`"),
     float("world.room.rt60_s", (0.1, 3.0), "s", Said("none"), "a custom room's reverberation time, no shorter than fully absorbent walls allow; not with materials"),
     int("world.room.image_order", (0.0, 8.0), "", Said("the preset's (lab 3, hall 2, office and corridor 6)"), "image-source order"),
-    other("world.room.walls", Ty::Text, Said("plaster, with `floor` or `ceiling` given"), "`carpet`, `plaster`, `glass`, `acoustic-tile`, `concrete`: each surface absorbs as its material does in 1–4 kHz (the mean of its 1, 2 and 4 kHz octave coefficients), and the reverberation time is theirs (Eyring, area-weighted)"),
+    other("world.room.walls", Ty::Text, Said("plaster, with `floor` or `ceiling` given"), "`carpet`, `plaster`, `glass`, `acoustic-tile`, `concrete`: each surface absorbs as its material does in each octave band (its 1, 2 and 4 kHz coefficients; below 1.41 kHz as at 1 kHz, above 2.83 kHz as at 4 kHz), and each band decays at its own reverberation time; the room's `rt60_s` as reported is the bands' mean absorption's (Eyring, area-weighted). Every sound in the room is heard 2.7 ms later (the band splitter's delay)"),
     other("world.room.floor", Ty::Text, Said("concrete, with `walls` or `ceiling` given"), "the floor's material"),
     other("world.room.ceiling", Ty::Text, Said("plaster, with `walls` or `floor` given"), "the ceiling's material"),
     // [[world.sources]]

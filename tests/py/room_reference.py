@@ -3,6 +3,8 @@
 Reads one JSON object from the file named by its argument:
   {"size_m": [x, y, z], "rt60_s": T, "height_m": h, "ear_spacing_m": s, "aim_deg": a,
    "alpha_by_surface": [x0, xL, y0, yW, floor, ceiling] (optional: instead of T),
+   "alpha_by_octave": [[...], ...], "octave_centres_hz": [...] (optional: each surface's
+   absorption at each centre, instead of T),
    "band_hz": [lo, hi], "c_m_s": c, "max_order": n,
    "poses": [{"robot": [x, y, heading_deg], "leader": [x, y]}, ...]}
 and writes one JSON object: {"balance_db": [...], "direct_balance_db": [...]}, per pose.
@@ -32,8 +34,17 @@ def main():
     alpha = 1 - math.exp(-0.161 * vol / (surf * q["rt60_s"]))
     # Each surface its own (x = 0, x = L, y = 0, y = W, floor, ceiling), when given.
     by_surface = q.get("alpha_by_surface")
-    if by_surface:
-        names = ["west", "east", "south", "north", "floor", "ceiling"]
+    names = ["west", "east", "south", "north", "floor", "ceiling"]
+    # Per octave: each surface's coefficients at "octave_centres_hz", pyroomacoustics'
+    # own octave filter bank between them, each band's images and decay its own.
+    by_octave = q.get("alpha_by_octave")
+    if by_octave:
+        centres = q["octave_centres_hz"]
+        materials = {
+            n: pra.Material(energy_absorption={"coeffs": a, "center_freqs": centres})
+            for n, a in zip(names, by_octave)
+        }
+    elif by_surface:
         materials = {n: pra.Material(energy_absorption=a) for n, a in zip(names, by_surface)}
     else:
         materials = pra.Material(energy_absorption=alpha)

@@ -21,7 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::room::{Image, RoomConfig, Tail};
+use crate::room::{Image, RoomConfig, Tail, OCTAVES, OCTAVE_SPLITS_HZ};
 use crate::signal::{Signal, SignalGen};
 
 /// How each ear's sensitivity depends on direction.
@@ -289,6 +289,116 @@ const MAX_DELAY_ERROR: f64 = 0.02;
 /// Longest sub-block, samples (a still scene).
 const MAX_SUB_BLOCK: usize = 256;
 
+/// Samples the octave bands of a room of materials come out late: half the splitter's
+/// lowpasses' length (they are linear-phase). Every arrival in such a room is heard this
+/// much later (2.7 ms at 48 kHz), the direct sound with it, so that they stay aligned.
+const SPLIT_DELAY: usize = 128;
+
+/// A room of materials' octave bands, split from each source's signal as it is played, and
+/// each image's reflections in each band.
+struct Octaves {
+    /// Two linear-phase lowpasses (Hann-windowed sincs of 2·[`SPLIT_DELAY`] + 1 taps, unit
+    /// gain at 0 Hz) cut at [`OCTAVE_SPLITS_HZ`]: the bands are the first's output, the
+    /// second's less the first's, and the signal [`SPLIT_DELAY`] late less the second's,
+    /// so they add up to the signal [`SPLIT_DELAY`] late (but for rounding) whatever the
+    /// filters' ripple. At 48 kHz each hand-over is 0.6 kHz wide (Hann's main lobe).
+    taps: [Vec<f32>; OCTAVES - 1],
+    /// Each image's reflections' product in each band, in [`RoomConfig::images`]' order
+    /// (it depends on the image's lattice index only, not on where the source stands).
+    refl: Vec<[f64; OCTAVES]>,
+    /// Scratch: each lowpass's output over one piece.
+    low: [Vec<f32>; OCTAVES - 1],
+}
+
+impl Octaves {
+    fn new(room: &RoomConfig, sample_rate_hz: u32) -> Option<Self> {
+        room.octaves?;
+        let fs = f64::from(sample_rate_hz);
+        let n = 2 * SPLIT_DELAY + 1;
+        let taps = OCTAVE_SPLITS_HZ.map(|fc| {
+            let wc = 2.0 * fc / fs;
+            let h: Vec<f64> = (0..n)
+                .map(|k| {
+                    let t = k as f64 - SPLIT_DELAY as f64;
+                    let sinc = if t == 0.0 {
+                        1.0
+                    } else {
+                        (std::f64::consts::PI * wc * t).sin() / (std::f64::consts::PI * wc * t)
+                    };
+                    let w = 0.5 - 0.5 * (std::f64::consts::TAU * k as f64 / (n - 1) as f64).cos();
+                    wc * sinc * w
+                })
+                .collect();
+            let dc: f64 = h.iter().sum();
+            h.iter().map(|v| (v / dc) as f32).collect()
+        });
+        let mut refl = Vec::new();
+        let mut images = Vec::new();
+        for b in 0..OCTAVES {
+            let band = room.octave(b)?;
+            band.images(
+                [room.origin_m.0, room.origin_m.1, room.height_m],
+                &mut images,
+            );
+            refl.resize(images.len(), [0.0; OCTAVES]);
+            for (r, (_, _, beta)) in refl.iter_mut().zip(&images) {
+                r[b] = *beta;
+            }
+        }
+        Some(Self {
+            taps,
+            refl,
+            low: Default::default(),
+        })
+    }
+
+    /// Splits `hist[from..from + n]` into `bands` at the same indices, each band
+    /// [`SPLIT_DELAY`] late (it reads up to 2·[`SPLIT_DELAY`] samples back).
+    fn split(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [Vec<f32>]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU was just checked for AVX2, the one feature the function
+                // is compiled for; it is otherwise the safe generic code.
+                unsafe { self.split_avx2(hist, from, n, bands) };
+                return;
+            }
+        }
+        self.split_any(hist, from, n, bands);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn split_avx2(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [Vec<f32>]) {
+        self.split_any(hist, from, n, bands);
+    }
+
+    #[inline(always)]
+    fn split_any(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [Vec<f32>]) {
+        for (low, taps) in self.low.iter_mut().zip(&self.taps) {
+            low.clear();
+            low.resize(n, 0.0);
+            // Tap by tap over the piece (an axpy each): long, contiguous, vectorized.
+            for (k, &h) in taps.iter().enumerate() {
+                let x = &hist[from - k..from - k + n];
+                for (o, &v) in low.iter_mut().zip(x) {
+                    *o += h * v;
+                }
+            }
+        }
+        let [l1, l2] = &self.low;
+        let late = &hist[from - SPLIT_DELAY..from - SPLIT_DELAY + n];
+        let [b0, b1, b2] = bands else {
+            return;
+        };
+        for i in 0..n {
+            b0[from + i] = l1[i];
+            b1[from + i] = l2[i] - l1[i];
+            b2[from + i] = late[i] - l2[i];
+        }
+    }
+}
+
 /// The diffuse tail and how it is fed.
 struct TailState {
     tail: Tail,
@@ -310,12 +420,17 @@ struct Emitter {
     ends: [Vec<(f64, f64)>; 2],
     /// The piece as generated, before it is stored at the output's precision.
     fresh: Vec<f64>,
+    /// In a room of materials, the signal's octave bands laid out as `hist` is, each
+    /// [`SPLIT_DELAY`] late; else empty.
+    bands: Vec<Vec<f32>>,
 }
 
 /// One arrival to add to an ear over the piece.
 struct Pending {
     /// Whose signal (an index into the emitters).
     emitter: usize,
+    /// Which of it: 0 the whole signal, 1 + b its octave band b.
+    band: usize,
     ear: usize,
     /// Its delay at the piece's start and end, samples.
     delay: (f64, f64),
@@ -331,7 +446,11 @@ struct Propagation {
     /// The leader, then each other source in the config's order.
     emitters: Vec<Emitter>,
     reach: usize,
-    tail: Option<TailState>,
+    /// The diffuse tail: none, one (a frequency-flat room), or one per octave band, each
+    /// fed that band.
+    tails: Vec<TailState>,
+    /// A room of materials' octave bands.
+    octaves: Option<Octaves>,
     acc: [Vec<f32>; 2],
     /// Scratch for the tail: its input, and each ear's output, over one piece.
     tail_scratch: [Vec<f64>; 3],
@@ -357,18 +476,36 @@ impl Propagation {
             }
             None => 100.0,
         };
-        let tail = cfg.room.filter(|r| r.diffuse_tail).map(|r| {
-            let t = Tail::new(r.rt60_s, cfg.sample_rate_hz);
-            let start = (r.tail_start_s(c) * fs).round() as usize;
-            let pre = start.saturating_sub(t.latency_samples()).max(1);
-            TailState {
-                tail: t,
-                pre,
-                amp: r.tail_energy(c).sqrt(),
-            }
-        });
-        let pre = tail.as_ref().map_or(0, |t| t.pre);
-        let reach = ((reach_m / c * fs).ceil() as usize).max(pre) + 8;
+        let octaves = cfg.room.and_then(|r| Octaves::new(&r, cfg.sample_rate_hz));
+        // A room of materials: a tail per octave band, at that band's reverberation time
+        // and late energy (each band a frequency-flat room of its own).
+        let tail_rooms: Vec<RoomConfig> = match cfg.room.filter(|r| r.diffuse_tail) {
+            None => Vec::new(),
+            Some(r) if octaves.is_some() => (0..OCTAVES).filter_map(|b| r.octave(b)).collect(),
+            Some(r) => vec![r],
+        };
+        let tails: Vec<TailState> = tail_rooms
+            .iter()
+            .map(|r| {
+                let t = Tail::new(r.rt60_s, cfg.sample_rate_hz);
+                let start = (r.tail_start_s(c) * fs).round() as usize;
+                let pre = start.saturating_sub(t.latency_samples()).max(1);
+                TailState {
+                    tail: t,
+                    pre,
+                    amp: r.tail_energy(c).sqrt(),
+                }
+            })
+            .collect();
+        let pre = tails.first().map_or(0, |t| t.pre);
+        // The bands' splitter reads 2·SPLIT_DELAY back, and every arrival is SPLIT_DELAY
+        // later.
+        let split = if octaves.is_some() {
+            2 * SPLIT_DELAY
+        } else {
+            0
+        };
+        let reach = ((reach_m / c * fs).ceil() as usize).max(pre).max(split) + 8 + split / 2;
         let emitter = |signal: Signal, seed: u64| Emitter {
             gen: SignalGen::new(signal, cfg.sample_rate_hz, seed),
             // Silence before the first sample played.
@@ -377,6 +514,11 @@ impl Propagation {
             arrivals: [Vec::new(), Vec::new()],
             ends: [Vec::new(), Vec::new()],
             fresh: Vec::new(),
+            bands: if octaves.is_some() {
+                vec![vec![0.0; reach + CHUNK]; OCTAVES]
+            } else {
+                Vec::new()
+            },
         };
         let mut emitters = vec![emitter(cfg.signal, cfg.seed)];
         emitters.extend(cfg.sources.iter().map(|s| emitter(s.signal, s.seed)));
@@ -385,7 +527,8 @@ impl Propagation {
             built_sources: cfg.sources.clone(),
             emitters,
             reach,
-            tail,
+            tails,
+            octaves,
             acc: [Vec::new(), Vec::new()],
             tail_scratch: Default::default(),
             pending: Vec::new(),
@@ -411,12 +554,20 @@ impl Propagation {
         p
     }
 
-    /// Plays `n` samples of every source into its history after the past, and runs the
-    /// tail over them (it hears the signals `pre` samples late; the room is linear, so one
-    /// tail hears their sum, each other source at `weights` — its amplitude over the
-    /// leader's), adding it to the accumulators at `gains` (left, right), or dropping it
-    /// (the pre-roll).
-    fn play(&mut self, n: usize, tone_hz: f64, gains: Option<(f64, f64)>, weights: &[f64]) {
+    /// Plays `n` samples of every source into its history after the past (and, in a room
+    /// of materials, into its octave bands), and runs the tail over them (it hears the
+    /// signals `pre` samples late; the room is linear, so one tail hears their sum, each
+    /// other source at `weights` — its amplitude over the leader's), adding it to the
+    /// accumulators at `gains` — the source's amplitude, the directivity's diffuse
+    /// amplitude and each ear's gain, times the tail's own amplitude — or dropping it (the
+    /// pre-roll).
+    fn play(
+        &mut self,
+        n: usize,
+        tone_hz: f64,
+        gains: Option<(f64, f64, [f64; 2])>,
+        weights: &[f64],
+    ) {
         let r = self.reach;
         for e in &mut self.emitters {
             e.fresh.resize(n, 0.0);
@@ -424,23 +575,36 @@ impl Propagation {
             for (h, &v) in e.hist[r..r + n].iter_mut().zip(&e.fresh) {
                 *h = v as f32;
             }
+            if let Some(o) = &mut self.octaves {
+                o.split(&e.hist, r, n, &mut e.bands);
+            }
         }
-        if let Some(t) = &mut self.tail {
+        let banded = self.octaves.is_some();
+        for (b, t) in self.tails.iter_mut().enumerate() {
             let [acc_l, acc_r] = &mut self.acc;
             let (leader, others) = self.emitters.split_at(1);
+            fn heard(e: &Emitter, band: Option<usize>) -> &[f32] {
+                band.map_or(&e.hist, |b| &e.bands[b])
+            }
+            let band = banded.then_some(b);
+            let signal = |e| heard(e, band);
             let [x, l, rt] = &mut self.tail_scratch;
             x.clear();
             let at = r - t.pre;
-            x.extend(leader[0].hist[at..at + n].iter().map(|&v| f64::from(v)));
+            x.extend(signal(&leader[0])[at..at + n].iter().map(|&v| f64::from(v)));
             for (e, w) in others.iter().zip(weights) {
-                for (x, &v) in x.iter_mut().zip(&e.hist[at..at + n]) {
+                for (x, &v) in x.iter_mut().zip(&signal(e)[at..at + n]) {
                     *x += w * f64::from(v);
                 }
             }
             l.resize(n, 0.0);
             rt.resize(n, 0.0);
             t.tail.run_block(x, l, rt);
-            if let Some((gl, gr)) = gains {
+            if let Some((src_amp, dir, ear)) = gains {
+                let (gl, gr) = (
+                    src_amp * t.amp * dir * ear[0],
+                    src_amp * t.amp * dir * ear[1],
+                );
                 for i in 0..n {
                     acc_l[i] += (gl * l[i]) as f32;
                     acc_r[i] += (gr * rt[i]) as f32;
@@ -474,8 +638,12 @@ impl Propagation {
     #[inline(always)]
     fn mix_any(&mut self) {
         for a in &self.pending {
+            let e = &self.emitters[a.emitter];
             Self::add_arrival(
-                &self.emitters[a.emitter].hist,
+                match a.band {
+                    0 => &e.hist,
+                    b => &e.bands[b - 1],
+                },
                 self.reach,
                 &mut self.acc[a.ear],
                 a.delay,
@@ -489,6 +657,9 @@ impl Propagation {
     fn advance(&mut self, n: usize) {
         for e in &mut self.emitters {
             e.hist.copy_within(n..self.reach + n, 0);
+            for b in &mut e.bands {
+                b.copy_within(n..self.reach + n, 0);
+            }
         }
     }
 
@@ -816,9 +987,13 @@ impl Acoustics {
         // direction shares: the directivity's mean power over the sphere, 1/3 for a
         // cardioid, and the ear's gain apply).
         let dir = self.cfg.directivity.diffuse_power();
-        let tail_amp = p.tail.as_ref().map_or(0.0, |t| t.amp);
-        let g = |ear| src_amp * tail_amp * dir.sqrt() * self.ear_gain(ear);
-        p.play(frames, self.cfg.tone_hz, Some((g(0), g(1))), &weights);
+        let ear_gains = [self.ear_gain(0), self.ear_gain(1)];
+        p.play(
+            frames,
+            self.cfg.tone_hz,
+            Some((src_amp, dir.sqrt(), ear_gains)),
+            &weights,
+        );
         // The images move with their source only: found once per end, heard by both ears.
         let limit = (p.reach - 4) as f64;
         for (k, (e, amp)) in p.emitters.iter_mut().zip(&amps).enumerate() {
@@ -846,28 +1021,65 @@ impl Acoustics {
             };
             self.images_of(a, &mut e.images.0);
             self.images_of(b, &mut e.images.1);
+            let octaves = p.octaves.as_ref();
+            if octaves.is_some() {
+                // Each band's reflections are applied per arrival below.
+                for img in e.images.0.iter_mut().chain(e.images.1.iter_mut()) {
+                    img.2 = 1.0;
+                }
+            }
             let signs = &p.signs[..];
             for ear in 0..2 {
                 let emit =
                     |end: usize| aims.map(|(a0, a1)| (if end == 0 { a0 } else { a1 }, signs));
                 self.arrivals(ear, &follower0, &e.images.0, emit(0), &mut e.arrivals[ear]);
                 self.arrivals(ear, &follower1, &e.images.1, emit(1), &mut e.ends[ear]);
-                for (&(d0, a0), &(d1, a1)) in e.arrivals[ear].iter().zip(&e.ends[ear]) {
+                for (i, (&(d0, a0), &(d1, a1))) in
+                    e.arrivals[ear].iter().zip(&e.ends[ear]).enumerate()
+                {
                     // A source nearer an ear than MIN_RANGE_M is heard from there, in time
                     // as in level (the robots pass through each other in the world): a
                     // delay under the FIR's two samples of look-ahead would read past the
                     // history.
                     let (t0, t1) = (d0.max(MIN_RANGE_M) / c * fs, d1.max(MIN_RANGE_M) / c * fs);
-                    if t0.max(t1) > limit {
+                    let late = if octaves.is_some() {
+                        SPLIT_DELAY as f64
+                    } else {
+                        0.0
+                    };
+                    if t0.max(t1) + late > limit {
                         p.beyond += frames as u64;
                         continue;
                     }
-                    p.pending.push(Pending {
-                        emitter: k,
-                        ear,
-                        delay: (t0, t1),
-                        amp: (a0 * amp, a1 * amp),
-                    });
+                    match octaves {
+                        // The direct sound reflects off nothing: the whole signal, as late
+                        // as the bands are.
+                        Some(_) if e.images.0[i].1 == 0 => p.pending.push(Pending {
+                            emitter: k,
+                            band: 0,
+                            ear,
+                            delay: (t0 + late, t1 + late),
+                            amp: (a0 * amp, a1 * amp),
+                        }),
+                        Some(o) => {
+                            for (b, &r) in o.refl[i].iter().enumerate() {
+                                p.pending.push(Pending {
+                                    emitter: k,
+                                    band: 1 + b,
+                                    ear,
+                                    delay: (t0, t1),
+                                    amp: (a0 * amp * r, a1 * amp * r),
+                                });
+                            }
+                        }
+                        None => p.pending.push(Pending {
+                            emitter: k,
+                            band: 0,
+                            ear,
+                            delay: (t0, t1),
+                            amp: (a0 * amp, a1 * amp),
+                        }),
+                    }
                 }
             }
         }
@@ -1148,6 +1360,7 @@ mod tests {
                     for _ in 0..2 {
                         p.pending.push(Pending {
                             emitter: 0,
+                            band: 0,
                             ear: 0,
                             delay: t,
                             amp: a,
@@ -1576,6 +1789,205 @@ mod tests {
                     "{name} ear {ear}: T30 {t30:.3} s, configured {} s",
                     room.rt60_s
                 );
+            }
+        }
+    }
+
+    /// Each ear's impulse response, `seconds` long, of a quiet omni world in `room`.
+    fn impulse_response(
+        room: RoomConfig,
+        leader: Pose2,
+        follower: Pose2,
+        seconds: f64,
+    ) -> [Vec<f64>; 2] {
+        let cfg = AcousticConfig {
+            directivity: Directivity::Omni,
+            noise_db: -300.0,
+            source_level_db: 0.0,
+            signal: Signal::Impulse,
+            room: Some(room),
+            ..AcousticConfig::default()
+        };
+        let n = (seconds * f64::from(cfg.sample_rate_hz)) as usize;
+        let mut pcm = Vec::new();
+        Acoustics::new(cfg).synthesize(leader, leader, follower, follower, n, &mut pcm);
+        [0, 1].map(|ear| {
+            pcm.iter()
+                .skip(ear)
+                .step_by(2)
+                .map(|&x| f64::from(x))
+                .collect()
+        })
+    }
+
+    /// The power spectrum of `h` zero-padded to `n`, and the bins' spacing, Hz.
+    fn power_spectrum(h: &[f64], n: usize, fs: f64) -> (Vec<f64>, f64) {
+        let mut x = h.to_vec();
+        x.resize(n, 0.0);
+        let fft = realfft::RealFftPlanner::<f64>::new().plan_fft_forward(n);
+        let mut spec = fft.make_output_vec();
+        fft.process(&mut x, &mut spec).unwrap();
+        (spec.iter().map(|z| z.norm_sqr()).collect(), fs / n as f64)
+    }
+
+    /// The mean of `p` over the bins in `band`, Hz.
+    fn band_mean(p: &[f64], df: f64, band: (f64, f64)) -> f64 {
+        let (lo, hi) = (
+            (band.0 / df).ceil() as usize,
+            (band.1 / df).floor() as usize,
+        );
+        p[lo..=hi].iter().sum::<f64>() / (hi - lo + 1) as f64
+    }
+
+    /// A room of materials reflects each octave as its surface absorbs in that octave: one
+    /// floor reflection (every other surface fully absorbing, ears and speaker 1.5 m up so
+    /// that it arrives 4.7 ms after the direct sound), its spectrum over the direct
+    /// sound's, against β² = 1 − α of each octave times the spreading (d₀/d₁)², within
+    /// 0.3 dB at the octaves' middles; between them it moves from one to the next without
+    /// a dip or a bump. A frequency-flat room (the bands' mean) misses by 2.6–7 dB.
+    #[test]
+    fn a_room_of_materials_reflects_each_octave_as_its_surface_absorbs_it() {
+        let floor = [0.1, 0.5, 0.9];
+        let room = |floor: [f64; OCTAVES]| {
+            RoomConfig {
+                image_order: 1,
+                diffuse_tail: false,
+                height_m: 1.5,
+                ..lab()
+            }
+            .with_materials(std::array::from_fn(|b| [1.0, 1.0, 1.0, 1.0, floor[b], 1.0]))
+        };
+        let (leader, follower) = (at(6.0, 3.5, 0.0), at(4.0, 3.5, 0.0));
+        let both = impulse_response(room(floor), leader, follower, 0.05);
+        let direct = impulse_response(room([1.0; OCTAVES]), leader, follower, 0.05);
+        let fs = 48_000.0;
+        let d0 = (4.0f64 + 0.15 * 0.15).sqrt();
+        let d1 = (d0 * d0 + 9.0).sqrt();
+        for ear in 0..2 {
+            let reflection: Vec<f64> = both[ear]
+                .iter()
+                .zip(&direct[ear])
+                .map(|(a, b)| a - b)
+                .collect();
+            // The reflection alone, nothing of it before the direct sound's arrival.
+            let arrive = direct[ear].iter().position(|v| v.abs() > 1e-3).unwrap();
+            assert!(reflection[..arrive].iter().all(|v| v.abs() < 1e-6));
+            let (pr, df) = power_spectrum(&reflection, 8192, fs);
+            let (pd, _) = power_spectrum(&direct[ear], 8192, fs);
+            let ratio_db = |band: (f64, f64)| {
+                10.0 * (band_mean(&pr, df, band) / band_mean(&pd, df, band)).log10()
+            };
+            for (b, band) in [(900.0, 1100.0), (1800.0, 2300.0), (3500.0, 4500.0)]
+                .into_iter()
+                .enumerate()
+            {
+                let want = 10.0 * ((1.0 - floor[b]) * (d0 / d1).powi(2)).log10();
+                let got = ratio_db(band);
+                assert!(
+                    (got - want).abs() < 0.3,
+                    "ear {ear}, octave {b}: {got:.2} dB, want {want:.2}"
+                );
+            }
+            // From one octave's level to the next's across each hand-over, 100 Hz at a time.
+            for (b, split) in OCTAVE_SPLITS_HZ.iter().enumerate() {
+                let lv = |b: usize| 10.0 * ((1.0 - floor[b]) * (d0 / d1).powi(2)).log10();
+                let (hi, lo) = (lv(b), lv(b + 1));
+                for k in -4..=4 {
+                    let f = split + 100.0 * f64::from(k);
+                    let got = ratio_db((f - 50.0, f + 50.0));
+                    assert!(
+                        got < hi + 0.3 && got > lo - 0.3,
+                        "ear {ear}, {f:.0} Hz: {got:.2} dB, outside {lo:.2}..{hi:.2}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// A room of materials whose every octave is alike is the frequency-flat room at that
+    /// absorption, 128 samples late (the splitter's delay): the bands add up to the signal,
+    /// the tails and the images alike, to within the samples' f32 rounding.
+    #[test]
+    fn octave_bands_alike_are_the_flat_room_late() {
+        let a = [0.2, 0.3, 0.25, 0.4, 0.5, 0.1];
+        let flat = lab().with_surfaces(a);
+        let banded = lab().with_materials([a; OCTAVES]);
+        let (leader, follower) = (at(6.5, 4.0, 0.0), at(3.0, 2.5, 20.0));
+        let x = impulse_response(flat, leader, follower, 0.5);
+        let y = impulse_response(banded, leader, follower, 0.5);
+        for ear in 0..2 {
+            let peak = x[ear].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let worst = x[ear][..x[ear].len() - SPLIT_DELAY]
+                .iter()
+                .zip(&y[ear][SPLIT_DELAY..])
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f64, f64::max);
+            assert!(
+                worst < 1e-5 * peak,
+                "ear {ear}: {worst:e} against a peak of {peak:e}"
+            );
+            assert!(y[ear][..SPLIT_DELAY].iter().all(|v| v.abs() < 1e-9 * peak));
+        }
+    }
+
+    /// Schroeder's T30 of one octave of `h`, taken out by an FFT's mask (a Hann window over
+    /// `band`, Hz: a brick wall's sinc would ring out of it for longer than the decay).
+    fn octave_t30(h: &[f64], band: (f64, f64), fs: f64) -> f64 {
+        let n = h.len().next_power_of_two() * 2;
+        let mut x = h.to_vec();
+        x.resize(n, 0.0);
+        let mut planner = realfft::RealFftPlanner::<f64>::new();
+        let (fwd, inv) = (planner.plan_fft_forward(n), planner.plan_fft_inverse(n));
+        let mut spec = fwd.make_output_vec();
+        fwd.process(&mut x, &mut spec).unwrap();
+        let df = fs / n as f64;
+        for (k, z) in spec.iter_mut().enumerate() {
+            let u = (k as f64 * df - band.0) / (band.1 - band.0);
+            *z *= if (0.0..=1.0).contains(&u) {
+                0.5 - 0.5 * (std::f64::consts::TAU * u).cos()
+            } else {
+                0.0
+            };
+        }
+        let mut y = inv.make_output_vec();
+        inv.process(&mut spec, &mut y).unwrap();
+        y.truncate(h.len());
+        schroeder_t30(&y, fs)
+    }
+
+    /// Each octave of a room of materials decays at its own reverberation time: a carpeted
+    /// lab (Eyring: 0.30 s at 1 kHz, 0.15 and 0.13 s at 2 and 4 kHz). In each octave its
+    /// impulse response's T30 is within 10 % of that of a frequency-flat room at that
+    /// octave's absorptions, and within 12 % of Eyring's in the 1 and 2 kHz octaves. (The
+    /// flat room itself reads 0.17 s against Eyring's 0.13 in 3.3–4.8 kHz, measured this
+    /// way: a property of the room model there, not of the octaves.)
+    #[test]
+    fn each_octave_decays_at_its_own_reverberation_time() {
+        let c = crate::room::material_octaves("carpet").unwrap();
+        let room = lab().with_materials(std::array::from_fn(|b| [c[b]; 6]));
+        let (leader, follower) = (at(6.5, 4.0, 0.0), at(3.0, 2.5, 0.0));
+        let h = impulse_response(room, leader, follower, 0.6);
+        let fs = 48_000.0;
+        let bands = [(800.0, 1150.0), (1750.0, 2450.0), (3300.0, 4800.0)];
+        for (b, band) in bands.into_iter().enumerate() {
+            let flat_room = room.octave(b).unwrap();
+            let flat = impulse_response(flat_room, leader, follower, 0.6);
+            for ear in 0..2 {
+                let (t30, want) = (
+                    octave_t30(&h[ear], band, fs),
+                    octave_t30(&flat[ear], band, fs),
+                );
+                assert!(
+                    (t30 / want - 1.0).abs() < 0.1,
+                    "octave {b}, ear {ear}: T30 {t30:.3} s, the flat room's {want:.3} s"
+                );
+                if b < 2 {
+                    let eyring = flat_room.rt60_s;
+                    assert!(
+                        (t30 / eyring - 1.0).abs() < 0.12,
+                        "octave {b}, ear {ear}: T30 {t30:.3} s, Eyring's {eyring:.3} s"
+                    );
+                }
             }
         }
     }

@@ -8,8 +8,14 @@
 //! free path 4V/S). The tail's energy is the diffuse field's that arrives after the images
 //! stop: the steady-state reverberant mean square is 16π/R times the direct sound's at 1 m
 //! (R = S·α/(1 − α), the room constant), and of an exponential decay the share after t is
-//! exp(−13.8·t/T60). The tail is not frequency dependent and does not move with the robot:
-//! the standing-wave pattern a tone makes as the robot drives comes from the images.
+//! exp(−13.8·t/T60). The tail does not move with the robot: the standing-wave pattern a
+//! tone makes as the robot drives comes from the images.
+//!
+//! A room of materials ([`RoomConfig::with_materials`]) absorbs per octave band: each
+//! source's signal is split into the [`OCTAVES`] (1, 2 and 4 kHz) as it is played, each
+//! image reflects each band with that band's coefficients, and each band has a tail of its
+//! own at its own reverberation time and late energy ([`RoomConfig::octave`]: the band as a
+//! frequency-flat room). Without materials the room is frequency-flat.
 
 use serde::{Deserialize, Serialize};
 
@@ -38,7 +44,25 @@ pub struct RoomConfig {
     /// [`RoomConfig::with_surfaces`]).
     #[serde(default)]
     pub surfaces: Option<[f64; 6]>,
+    /// Each surface's absorption in each of the [`OCTAVES`] (the materials' 1, 2 and 4 kHz
+    /// octave coefficients), in [`RoomConfig::surfaces`]' order; with them the reflections
+    /// and the tail are synthesized octave by octave ([`RoomConfig::octave`]), and
+    /// `surfaces` holds their mean. `None`: frequency-flat.
+    #[serde(default)]
+    pub octaves: Option<[[f64; 6]; OCTAVES]>,
 }
+
+/// The octave bands a room of materials is synthesized in (centred on 1, 2 and 4 kHz:
+/// every band the hearing listens in lies within them). Below the first split every
+/// surface absorbs as in the 1 kHz octave, above the second as in the 4 kHz one.
+pub const OCTAVES: usize = 3;
+
+/// Where one octave band hands over to the next, Hz: the geometric mid-points of the
+/// octaves' centres (1 kHz·√2, 2 kHz·√2).
+pub const OCTAVE_SPLITS_HZ: [f64; OCTAVES - 1] = [
+    1000.0 * std::f64::consts::SQRT_2,
+    2000.0 * std::f64::consts::SQRT_2,
+];
 
 /// Wall materials' energy absorption per octave band (125, 250, 500, 1000, 2000, 4000 Hz),
 /// typical published values: heavy carpet on concrete, smooth plaster, window glass,
@@ -52,12 +76,17 @@ pub const MATERIALS: [(&str, [f64; 6]); 5] = [
 ];
 
 /// A material's absorption in the hearing's band: the mean of its 1, 2 and 4 kHz octaves
-/// (the synthesis is frequency-flat: each surface takes one coefficient, the band's).
+/// (what sets a room of materials' reverberation time as reported).
 pub fn material_absorption(name: &str) -> Option<f64> {
+    material_octaves(name).map(|a| a.iter().sum::<f64>() / OCTAVES as f64)
+}
+
+/// A material's absorption in each of the [`OCTAVES`]: its 1, 2 and 4 kHz coefficients.
+pub fn material_octaves(name: &str) -> Option<[f64; OCTAVES]> {
     MATERIALS
         .iter()
         .find(|m| m.0 == name)
-        .map(|m| (m.1[3] + m.1[4] + m.1[5]) / 3.0)
+        .map(|m| [m.1[3], m.1[4], m.1[5]])
 }
 
 /// The materials' names.
@@ -78,6 +107,24 @@ pub fn surfaces_of(walls: &str, floor: &str, ceiling: &str) -> Result<[f64; 6], 
     };
     let (w, f, c) = (a(walls)?, a(floor)?, a(ceiling)?);
     Ok([w, w, w, w, f, c])
+}
+
+/// Each surface's absorption in each of the [`OCTAVES`], from the materials of the walls,
+/// the floor and the ceiling (for [`RoomConfig::with_materials`]); an unknown name is
+/// refused, naming the allowed.
+pub fn octaves_of(walls: &str, floor: &str, ceiling: &str) -> Result<[[f64; 6]; OCTAVES], String> {
+    let a = |name: &str| {
+        material_octaves(name).ok_or_else(|| {
+            format!(
+                "{name:?} is not a material; allowed: {}",
+                material_names().join(", ")
+            )
+        })
+    };
+    let (w, f, c) = (a(walls)?, a(floor)?, a(ceiling)?);
+    Ok(std::array::from_fn(|b| {
+        [w[b], w[b], w[b], w[b], f[b], c[b]]
+    }))
 }
 
 /// An image source: its position (world frame, m), its reflection count and the product of
@@ -109,6 +156,7 @@ impl RoomConfig {
             diffuse_tail: true,
             height_m: 0.4,
             surfaces: None,
+            octaves: None,
         };
         match name {
             "anechoic" => Some(None),
@@ -205,11 +253,38 @@ impl RoomConfig {
     pub fn with_surfaces(self, absorption: [f64; 6]) -> Self {
         let mut r = RoomConfig {
             surfaces: Some(absorption),
+            octaves: None,
             ..self
         };
         let mean = r.absorption().min(0.999);
         r.rt60_s = 0.161 * r.volume_m3() / (-r.surface_m2() * (1.0 - mean).ln());
         r
+    }
+
+    /// The room with each surface absorbing per octave band as `octaves` say, synthesized
+    /// band by band; its `surfaces` (and so its reverberation time as reported, and every
+    /// frequency-flat figure) are their mean over the bands.
+    pub fn with_materials(self, octaves: [[f64; 6]; OCTAVES]) -> Self {
+        let mean =
+            std::array::from_fn(|k| octaves.iter().map(|o| o[k]).sum::<f64>() / OCTAVES as f64);
+        RoomConfig {
+            octaves: Some(octaves),
+            ..self.with_surfaces(mean)
+        }
+    }
+
+    /// Octave band `band` of a room of materials as a frequency-flat room of its own: each
+    /// surface at its absorption in that band, the reverberation time Eyring's for them.
+    /// Its images and tail are what the band hears. `None` for a frequency-flat room.
+    pub fn octave(&self, band: usize) -> Option<RoomConfig> {
+        let o = self.octaves?;
+        Some(
+            RoomConfig {
+                octaves: None,
+                ..*self
+            }
+            .with_surfaces(*o.get(band)?),
+        )
     }
 
     /// Each surface's pressure reflection coefficient √(1 − α), in

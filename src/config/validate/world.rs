@@ -105,9 +105,9 @@ pub(super) fn room(
                         r.floor.as_deref().unwrap_or("concrete"),
                         r.ceiling.as_deref().unwrap_or("plaster"),
                     );
-                    let surfaces = earshot_sim::room::surfaces_of(walls, floor, ceiling)
+                    let octaves = earshot_sim::room::octaves_of(walls, floor, ceiling)
                         .map_err(|m| range("world.room.walls", "the materials".into(), &m))?;
-                    Some(room.with_surfaces(surfaces))
+                    Some(room.with_materials(octaves))
                 }
                 (None, true) => {
                     return Err(range(
