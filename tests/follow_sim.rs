@@ -216,3 +216,120 @@ async fn out_of_earshot_the_follower_stands_and_drives_on_when_it_hears_the_lead
     assert!(end.3 < b.3 - 1.0, "closed up: {b:?} -> {end:?}");
     rt.shutdown().await.unwrap();
 }
+
+/// Listening for its leader's code, a follower whose leader falls silent (its speaker muted
+/// for 12 s) does not stand frozen as if its ears had failed: frames still come, the code
+/// is not in them, so within the ears' staleness limit it logs `unheard` and turns in place
+/// to find it (a revolution at the turn rate, 12 s, then it would stand 10 s and turn
+/// again), moving not a centimetre, its ears never counted stale; once the code is back
+/// it is heard within half a second and drives on. (Before, it stood still and counted the
+/// ticks as stale ears, and a convoy's follower that could not hear the robot ahead from
+/// where it stood stood there for good: `course --convoy 3 --room lab` among the fan and the
+/// voice, reactive seed 4, never trained its second follower.)
+#[tokio::test(start_paused = true)]
+async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
+    use earshot::config::{Config, Settings};
+    use earshot::core::lifecycle::LifeEvent;
+    use earshot_sim::{Change, Scheduled};
+    let text = earshot::config::SIM_TOML.replace("[ears]\n", "[ears]\nlisten_for = 3\n")
+        + "\n[leader]\nsignal = \"code\"\ncode = 3\n";
+    let cfg = Config::parse(&text, std::path::Path::new("code.toml")).unwrap();
+    let turn_rate = cfg.run.turn_rate_deg_s;
+    let settings = Settings::resolve(cfg).unwrap();
+    let (quiet_at, back_at) = (30.0, 42.0);
+    let base_db = WorldConfig::default().acoustics.source_level_db;
+    let world_cfg = WorldConfig {
+        schedule: vec![
+            Scheduled {
+                at_s: quiet_at,
+                change: Change::SourceLevelDb {
+                    db: base_db - 300.0,
+                },
+            },
+            Scheduled {
+                at_s: back_at,
+                change: Change::SourceLevelDb { db: base_db },
+            },
+        ],
+        ..WorldConfig::default()
+    };
+    let sim = earshot::daemon::rig::sim(
+        &settings,
+        world_cfg,
+        1,
+        earshot::daemon::rig::Clock::Virtual,
+    )
+    .await
+    .unwrap();
+    let (w, mut rt) = (sim.world, sim.runtime);
+    // (t, follower x, y, yaw, leader–follower distance)
+    let mut track = Vec::new();
+    rt.run_for(Duration::from_secs(70), |r| {
+        let (l, f) = (w.leader_pose(), w.follower_pose());
+        track.push((
+            r.t,
+            f.x_m,
+            f.y_m,
+            f.yaw_rad,
+            (l.x_m - f.x_m).hypot(l.y_m - f.y_m),
+        ));
+    })
+    .await
+    .unwrap();
+    let first = |unheard: bool| {
+        rt.events
+            .iter()
+            .find_map(|e| match e {
+                LifeEvent::Unheard { t } if unheard => Some(*t),
+                LifeEvent::Heard { t } if !unheard && *t > quiet_at => Some(*t),
+                _ => None,
+            })
+            .expect("unheard, then heard again")
+    };
+    let (lost, heard) = (first(true), first(false));
+    eprintln!(
+        "quiet at {quiet_at} s: unheard at {lost:.1} s; back at {back_at} s: heard at {heard:.1} s; \
+         {} ticks turning, {} stale stops",
+        rt.unheard_ticks, rt.stale_stops
+    );
+    assert!(
+        lost > quiet_at && lost <= quiet_at + 1.0,
+        "unheard at {lost}"
+    );
+    assert!(
+        heard >= back_at && heard <= back_at + 0.5,
+        "heard at {heard}"
+    );
+    // (The first tick, before any frame, counts as stale, as ever.)
+    let stale_after: Vec<f64> = rt
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            LifeEvent::EarsStale { t } if *t > 1.0 => Some(*t),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        stale_after.is_empty(),
+        "frames came all along, yet stale at {stale_after:?}"
+    );
+    assert!(rt.unheard_ticks > 90, "{} ticks", rt.unheard_ticks);
+    // It stood where it was (from 2 s after: the profile decelerates from cruise) and
+    // turned: the yaw swept at about the turn rate.
+    let at = |t: f64| *track.iter().find(|p| p.0 >= t).unwrap();
+    let (a, b) = (at(lost + 2.0), at(heard - 0.1));
+    assert!((a.1 - b.1).hypot(a.2 - b.2) < 0.01, "moved: {a:?} -> {b:?}");
+    let mut swept = 0.0;
+    for p in track.windows(2).filter(|p| p[0].0 >= a.0 && p[1].0 <= b.0) {
+        swept += earshot_base::state::wrap_pi(p[1].3 - p[0].3).abs();
+    }
+    let want = turn_rate.to_radians() * (b.0 - a.0);
+    assert!(
+        swept > 0.8 * want && swept < 1.2 * want,
+        "swept {swept:.2} rad, want {want:.2}"
+    );
+    // Heard again, it drives on and closes up.
+    let end = track.last().unwrap();
+    assert!(end.4 < b.4, "it did not close up: {b:?} -> {end:?}");
+    rt.shutdown().await.unwrap();
+}

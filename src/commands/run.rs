@@ -45,6 +45,8 @@ pub struct Summary {
     pub link_stops: u64,
     /// Ticks stood with the leader out of earshot.
     pub inaudible_stops: u64,
+    /// Ticks it turned in place to find its leader's code, none of it heard.
+    pub unheard_ticks: u64,
     /// Times the goal observer fired.
     pub alarms: usize,
     /// Started from this library controller.
@@ -148,6 +150,7 @@ impl Summary {
             stale_stops: rt.stale_stops,
             link_stops: rt.link_stops,
             inaudible_stops: rt.inaudible_stops,
+            unheard_ticks: rt.unheard_ticks,
             alarms: rt.alarms(),
             started_from: f.started_from,
             laps: world.leader().map(|l| l.laps_completed()),
@@ -602,7 +605,7 @@ fn print_summary(
             _ => String::new(),
         };
         crate::outln!(
-            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; tick jitter p99 {:.2} ms",
+            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; code unheard {} ticks; tick jitter p99 {:.2} ms",
             summary.ticks,
             summary.sim_s,
             summary.wall_s,
@@ -612,6 +615,7 @@ fn print_summary(
             summary.alarms,
             summary.stale_stops,
             summary.inaudible_stops,
+            summary.unheard_ticks,
             summary.tick_jitter_p99_ms
         )?;
         crate::outln!("run folder: {}", dir.display())?;

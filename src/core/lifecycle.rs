@@ -146,6 +146,14 @@ pub enum LifeEvent {
         /// Loop time, s.
         t: f64,
     },
+    /// Listening for the leader's code, none is heard in the frames that come: the robot
+    /// turns in place to find it (its ears are cardioids, the leader's speaker may be one) —
+    /// a revolution, then 10 s standing, and again — remembering nothing, until it is heard
+    /// ([`LifeEvent::Heard`]).
+    Unheard {
+        /// Loop time, s.
+        t: f64,
+    },
     /// The leader is heard again: the robot drives on.
     Heard {
         /// Loop time, s.
@@ -278,6 +286,7 @@ impl LifeEvent {
             | LifeEvent::Insufficient { t, .. }
             | LifeEvent::EarStep { t, .. }
             | LifeEvent::Inaudible { t }
+            | LifeEvent::Unheard { t }
             | LifeEvent::Heard { t }
             | LifeEvent::WholeMemory { t, .. }
             | LifeEvent::Kept { t, .. }
@@ -304,6 +313,7 @@ impl LifeEvent {
             LifeEvent::Insufficient { .. }
             | LifeEvent::EarStep { .. }
             | LifeEvent::Inaudible { .. }
+            | LifeEvent::Unheard { .. }
             | LifeEvent::SafetyStop { .. }
             | LifeEvent::IdentityChanged { .. }
             | LifeEvent::StoreFailed { .. }

@@ -127,12 +127,20 @@ pub struct Runtime {
     pub link_stops: u64,
     /// Ticks the robot stood because the leader was out of earshot.
     pub inaudible_stops: u64,
+    /// Ticks the robot turned in place to find its leader's code, frames coming but none
+    /// of the code heard in them.
+    pub unheard_ticks: u64,
+    /// The latest frames came without the code listened for (not heard, not stale).
+    unheard: bool,
+    /// When the code last went unheard, s.
+    unheard_since: f64,
     /// Ticks the base reported its wheels stalled or a bumper pressed (a wall).
     pub blocked_ticks: u64,
     /// The latest SIP said so.
     blocked: bool,
-    /// What the events last said: the phase, the link, the client's safety stops, ears stale.
-    seen: (Option<Phase>, Option<Link>, u64, bool),
+    /// What the events last said: the phase, the link, the client's safety stops, ears
+    /// stale, the code unheard.
+    seen: (Option<Phase>, Option<Link>, u64, bool, bool),
     sessions_seen: u32,
     hold_until: Option<Instant>,
     /// While set, the robot stands by: stopped, its controller and lifecycle not run.
@@ -193,9 +201,12 @@ impl Runtime {
             stale_stops: 0,
             link_stops: 0,
             inaudible_stops: 0,
+            unheard_ticks: 0,
+            unheard: false,
+            unheard_since: 0.0,
             blocked_ticks: 0,
             blocked: false,
-            seen: (None, None, 0, false),
+            seen: (None, None, 0, false, false),
             sessions_seen: 0,
             hold_until: None,
             standby: None,
@@ -485,10 +496,45 @@ impl Runtime {
             self.client.set_velocity(0.0, 0.0).await?;
             return Ok(self.held(t, false, late_ms));
         }
+        if !fresh && self.unheard {
+            // Frames come, the leader's code is not in them: not a failure of the ears but
+            // a leader not heard from here. Standing still would never change that (a
+            // cardioid ear, or the leader's own speaker, turned away); turning in place,
+            // the way it last turned, may. Nothing is remembered: there is no reading.
+            if !self.seen.4 {
+                self.unheard_since = t;
+                self.events.push(LifeEvent::Unheard { t });
+                tracing::warn!(
+                    "t={t:.1} s: the leader's code is not heard (frames come, none of it in \
+                     them): turning in place to find it (a revolution, then 10 s standing, and \
+                     again); check that the leader plays code `[ears] listen_for` and is \
+                     within earshot"
+                );
+            }
+            self.seen.4 = true;
+            self.unheard_ticks += 1;
+            // One revolution, then a wait, and again: a leader that is gone (a convoy's
+            // robot ahead whose daemon ended) is not spun for without end.
+            let rate = self.cfg.turn_rate_deg_s.to_radians();
+            let sweep_s = std::f64::consts::TAU / rate;
+            let sweeping = (t - self.unheard_since) % (sweep_s + UNHEARD_WAIT_S) < sweep_s;
+            let sign = match self.action.turn_sign() {
+                0.0 => 1.0,
+                s => s,
+            };
+            let turn = if sweeping { sign * rate } else { 0.0 };
+            self.client.set_velocity(0.0, turn).await?;
+            return Ok(self.held(t, false, late_ms));
+        }
         if !fresh && !self.seen.3 {
             self.events.push(LifeEvent::EarsStale { t });
         }
         self.seen.3 = !fresh;
+        if fresh && self.seen.4 {
+            self.seen.4 = false;
+            tracing::info!("t={t:.1} s: the leader's code is heard again: driving on");
+            self.events.push(LifeEvent::Heard { t });
+        }
         let Some(s) = self.sense.take().filter(|_| fresh) else {
             // No fresh ear reading: hold the robot until there is one.
             if !fresh {
@@ -705,8 +751,14 @@ impl Runtime {
             }
         }
         let listening_for_code = self.ears.hearing().code().is_some();
+        // Whether a whole period was heard by the last poll (this one's is borrowed below).
+        let code_ready = self.ears.hearing().code_ready();
         let heard = self.ears.poll().context("the ears failed")?;
         let code = heard.cues.code;
+        // Frames came, a whole period of them, and the code did not stand out in them.
+        if !heard.frames.is_empty() {
+            self.unheard = listening_for_code && code.is_none() && code_ready;
+        }
         // Listening for the leader's code, ML and MR are its direct arrival's levels.
         let band = self.normalizer.sense(heard.frames);
         let (mut sense, witness) = if listening_for_code {
@@ -809,6 +861,10 @@ impl Runtime {
 }
 
 /// One line for the log.
+/// How long a follower that swept a whole revolution without hearing its leader's code
+/// stands before it sweeps again, s.
+const UNHEARD_WAIT_S: f64 = 10.0;
+
 fn describe(e: &LifeEvent) -> String {
     serde_json::to_string(e).unwrap_or_else(|_| format!("{e:?}"))
 }

@@ -342,6 +342,12 @@ impl CodeListener {
         self.code
     }
 
+    /// Whether a whole period has been heard since the start or the last restart: before
+    /// that [`CodeListener::hear`] says nothing, heard or not.
+    pub fn ready(&self) -> bool {
+        self.filled >= CODE_PERIOD
+    }
+
     /// Forgets what was heard (after a gap: no period may join audio across it).
     pub fn restart(&mut self) {
         self.filled = 0;

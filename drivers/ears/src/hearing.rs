@@ -360,6 +360,12 @@ impl Hearing {
         self.code.as_ref().map(CodeListener::code)
     }
 
+    /// Whether the code's listener has heard a whole period, so that no code heard means
+    /// the code is not there (`false` when not listening for one).
+    pub fn code_ready(&self) -> bool {
+        self.code.as_ref().is_some_and(CodeListener::ready)
+    }
+
     /// Forgets the samples gathered toward the next frame and the onset detector's
     /// history: after a gap in the stream, no cue joins audio across it.
     pub fn restart(&mut self) {
