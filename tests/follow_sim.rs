@@ -218,13 +218,14 @@ async fn out_of_earshot_the_follower_stands_and_drives_on_when_it_hears_the_lead
 }
 
 /// Listening for its leader's code, a follower whose leader falls silent (its speaker muted
-/// for 12 s) does not stand frozen as if its ears had failed: frames still come, the code
-/// is not in them, so within the ears' staleness limit it logs `unheard` and turns in place
-/// to find it (a revolution at the turn rate, 12 s, then it would stand 10 s and turn
-/// again), moving not a centimetre, its ears never counted stale; once the code is back
-/// it is heard within half a second and drives on. (Before, it stood still and counted the
-/// ticks as stale ears, and a convoy's follower that could not hear the robot ahead from
-/// where it stood stood there for good: `course --convoy 3 --room lab` among the fan and the
+/// for 26 s) does not stand for good as if its ears had failed: frames still come, the code
+/// is not in them, so it logs `unheard` within the ears' staleness limit, stands 10 s (a
+/// code masked a moment is back before it turns away), then turns in place to find it — a
+/// revolution at the turn rate, 12 s — and stands again; it moves not a centimetre, its
+/// ears are never counted stale, and once the code is back it is heard within half a
+/// second and drives on. (Before, it stood still for good and counted the ticks as stale
+/// ears, and a convoy's follower that could not hear the robot ahead from where it stood
+/// stood there until the leader left: `course --convoy 3 --room lab` among the fan and the
 /// voice, reactive seed 4, never trained its second follower.)
 #[tokio::test(start_paused = true)]
 async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
@@ -236,7 +237,7 @@ async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
     let cfg = Config::parse(&text, std::path::Path::new("code.toml")).unwrap();
     let turn_rate = cfg.run.turn_rate_deg_s;
     let settings = Settings::resolve(cfg).unwrap();
-    let (quiet_at, back_at) = (30.0, 42.0);
+    let (quiet_at, back_at) = (30.0, 56.0);
     let base_db = WorldConfig::default().acoustics.source_level_db;
     let world_cfg = WorldConfig {
         schedule: vec![
@@ -264,7 +265,7 @@ async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
     let (w, mut rt) = (sim.world, sim.runtime);
     // (t, follower x, y, yaw, leader–follower distance)
     let mut track = Vec::new();
-    rt.run_for(Duration::from_secs(70), |r| {
+    rt.run_for(Duration::from_secs(85), |r| {
         let (l, f) = (w.leader_pose(), w.follower_pose());
         track.push((
             r.t,
@@ -289,7 +290,7 @@ async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
     let (lost, heard) = (first(true), first(false));
     eprintln!(
         "quiet at {quiet_at} s: unheard at {lost:.1} s; back at {back_at} s: heard at {heard:.1} s; \
-         {} ticks turning, {} stale stops",
+         {} ticks unheard, {} stale stops",
         rt.unheard_ticks, rt.stale_stops
     );
     assert!(
@@ -313,20 +314,33 @@ async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
         stale_after.is_empty(),
         "frames came all along, yet stale at {stale_after:?}"
     );
-    assert!(rt.unheard_ticks > 90, "{} ticks", rt.unheard_ticks);
-    // It stood where it was (from 2 s after: the profile decelerates from cruise) and
-    // turned: the yaw swept at about the turn rate.
+    assert!(rt.unheard_ticks > 250, "{} ticks", rt.unheard_ticks);
+    // It stood where it was (from 2 s after: the profile decelerates from cruise), and
+    // turned only from 10 s after the code went, a revolution at the turn rate.
     let at = |t: f64| *track.iter().find(|p| p.0 >= t).unwrap();
     let (a, b) = (at(lost + 2.0), at(heard - 0.1));
     assert!((a.1 - b.1).hypot(a.2 - b.2) < 0.01, "moved: {a:?} -> {b:?}");
-    let mut swept = 0.0;
-    for p in track.windows(2).filter(|p| p[0].0 >= a.0 && p[1].0 <= b.0) {
-        swept += earshot_base::state::wrap_pi(p[1].3 - p[0].3).abs();
-    }
-    let want = turn_rate.to_radians() * (b.0 - a.0);
+    let swept = |from: f64, to: f64| -> f64 {
+        track
+            .windows(2)
+            .filter(|p| p[0].0 >= from && p[1].0 <= to)
+            .map(|p| earshot_base::state::wrap_pi(p[1].3 - p[0].3).abs())
+            .sum()
+    };
+    let sweep_s = 360.0 / turn_rate;
     assert!(
-        swept > 0.8 * want && swept < 1.2 * want,
-        "swept {swept:.2} rad, want {want:.2}"
+        swept(lost + 2.0, lost + 9.9) < 0.01,
+        "turned while it stood"
+    );
+    let turned = swept(lost + 10.0, lost + 10.0 + sweep_s + 1.0);
+    let want = std::f64::consts::TAU;
+    assert!(
+        (turned - want).abs() < 0.2 * want,
+        "swept {turned:.2} rad, want {want:.2}"
+    );
+    assert!(
+        swept(lost + 11.0 + sweep_s, heard - 0.1) < 0.01,
+        "turned past a revolution"
     );
     // Heard again, it drives on and closes up.
     let end = track.last().unwrap();

@@ -26,7 +26,7 @@ use serde_json::Value;
 /// robot that stands lets the one behind close to the governor's stop, 0.8–1 m from its
 /// centre: under the formation's 1 m, so the test ends with the course.)
 const HEAD_S: f64 = 83.0;
-/// The followers run on after the head stopped: the first looks for it once it is unheard.
+/// The followers run on after the head stopped: the first holds once it is unheard.
 const AFTER_S: f64 = 3.0;
 
 const ROBOTS: [(&str, &str, f64); 4] = [

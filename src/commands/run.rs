@@ -45,7 +45,8 @@ pub struct Summary {
     pub link_stops: u64,
     /// Ticks stood with the leader out of earshot.
     pub inaudible_stops: u64,
-    /// Ticks it turned in place to find its leader's code, none of it heard.
+    /// Ticks its leader's code went unheard in frames that came (it stood, then turned in
+    /// place to find it).
     pub unheard_ticks: u64,
     /// Times the goal observer fired.
     pub alarms: usize,

@@ -147,9 +147,9 @@ pub enum LifeEvent {
         t: f64,
     },
     /// Listening for the leader's code, none is heard in the frames that come: the robot
-    /// turns in place to find it (its ears are cardioids, the leader's speaker may be one) —
-    /// a revolution, then 10 s standing, and again — remembering nothing, until it is heard
-    /// ([`LifeEvent::Heard`]).
+    /// stands 10 s, then turns in place to find it (its ears are cardioids, the leader's
+    /// speaker may be one) — a revolution, then 10 s standing, and again — remembering
+    /// nothing, until it is heard ([`LifeEvent::Heard`]).
     Unheard {
         /// Loop time, s.
         t: f64,

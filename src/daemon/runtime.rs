@@ -127,8 +127,8 @@ pub struct Runtime {
     pub link_stops: u64,
     /// Ticks the robot stood because the leader was out of earshot.
     pub inaudible_stops: u64,
-    /// Ticks the robot turned in place to find its leader's code, frames coming but none
-    /// of the code heard in them.
+    /// Ticks the leader's code went unheard, frames coming but none of the code in them
+    /// (the robot stands, then turns in place to find it).
     pub unheard_ticks: u64,
     /// The latest frames came without the code listened for (not heard, not stale).
     unheard: bool,
@@ -498,26 +498,30 @@ impl Runtime {
         }
         if !fresh && self.unheard {
             // Frames come, the leader's code is not in them: not a failure of the ears but
-            // a leader not heard from here. Standing still would never change that (a
-            // cardioid ear, or the leader's own speaker, turned away); turning in place,
-            // the way it last turned, may. Nothing is remembered: there is no reading.
+            // a leader not heard from here. Standing still for good would never change
+            // that (a cardioid ear, or the leader's own speaker, turned away); turning in
+            // place, the way it last turned, may. Nothing is remembered: there is no
+            // reading.
             if !self.seen.4 {
                 self.unheard_since = t;
                 self.events.push(LifeEvent::Unheard { t });
                 tracing::warn!(
                     "t={t:.1} s: the leader's code is not heard (frames come, none of it in \
-                     them): turning in place to find it (a revolution, then 10 s standing, and \
-                     again); check that the leader plays code `[ears] listen_for` and is \
+                     them): standing 10 s, then turning in place to find it (a revolution, \
+                     then 10 s standing, and again); check that the leader plays code `[ears] listen_for` and is \
                      within earshot"
                 );
             }
             self.seen.4 = true;
             self.unheard_ticks += 1;
-            // One revolution, then a wait, and again: a leader that is gone (a convoy's
-            // robot ahead whose daemon ended) is not spun for without end.
+            // It stands first, as for stale ears (a code masked a moment, by a voice's
+            // syllable, is back before the robot has turned away from it); then one
+            // revolution, a wait, and again: a leader that is gone (a convoy's robot ahead
+            // whose daemon ended) is not spun for without end.
             let rate = self.cfg.turn_rate_deg_s.to_radians();
             let sweep_s = std::f64::consts::TAU / rate;
-            let sweeping = (t - self.unheard_since) % (sweep_s + UNHEARD_WAIT_S) < sweep_s;
+            let since = t - self.unheard_since - UNHEARD_WAIT_S;
+            let sweeping = since >= 0.0 && since % (sweep_s + UNHEARD_WAIT_S) < sweep_s;
             let sign = match self.action.turn_sign() {
                 0.0 => 1.0,
                 s => s,
@@ -861,8 +865,8 @@ impl Runtime {
 }
 
 /// One line for the log.
-/// How long a follower that swept a whole revolution without hearing its leader's code
-/// stands before it sweeps again, s.
+/// How long a follower that does not hear its leader's code stands before it turns in place
+/// to find it, and stands again after a whole revolution without it, s.
 const UNHEARD_WAIT_S: f64 = 10.0;
 
 fn describe(e: &LifeEvent) -> String {
