@@ -1763,27 +1763,11 @@ mod tests {
             ("hall", (12.0, 7.0), at(5.0, 4.0, 30.0)),
         ] {
             let room = RoomConfig::preset(name).unwrap().unwrap();
-            let cfg = AcousticConfig {
-                directivity: Directivity::Omni,
-                noise_db: -300.0,
-                source_level_db: 0.0,
-                signal: Signal::Impulse,
-                room: Some(room),
-                ..AcousticConfig::default()
-            };
-            let fs = f64::from(cfg.sample_rate_hz);
-            let n = (2.0 * room.rt60_s * fs) as usize;
-            let mut pcm = Vec::new();
+            let fs = f64::from(AcousticConfig::default().sample_rate_hz);
             let l = at(leader.0, leader.1, 0.0);
-            Acoustics::new(cfg).synthesize(l, l, follower, follower, n, &mut pcm);
-            for ear in 0..2 {
-                let h: Vec<f64> = pcm
-                    .iter()
-                    .skip(ear)
-                    .step_by(2)
-                    .map(|&x| f64::from(x))
-                    .collect();
-                let t30 = schroeder_t30(&h, fs);
+            let ears = impulse_response(room, l, follower, 2.0 * room.rt60_s);
+            for (ear, h) in ears.iter().enumerate() {
+                let t30 = schroeder_t30(h, fs);
                 assert!(
                     (t30 / room.rt60_s - 1.0).abs() < 0.1,
                     "{name} ear {ear}: T30 {t30:.3} s, configured {} s",
