@@ -425,12 +425,21 @@ struct Emitter {
     bands: Vec<Vec<f32>>,
 }
 
+/// One image's arrival at an ear in a room of materials: each octave band of its
+/// emitter's signal at that band's amplitude, read at one delay.
+struct PendingOctaves {
+    emitter: usize,
+    ear: usize,
+    /// Its delay at the piece's start and end, samples.
+    delay: (f64, f64),
+    /// Each band's amplitude at the piece's start and end.
+    amp: [(f64, f64); OCTAVES],
+}
+
 /// One arrival to add to an ear over the piece.
 struct Pending {
     /// Whose signal (an index into the emitters).
     emitter: usize,
-    /// Which of it: 0 the whole signal, 1 + b its octave band b.
-    band: usize,
     ear: usize,
     /// Its delay at the piece's start and end, samples.
     delay: (f64, f64),
@@ -456,6 +465,8 @@ struct Propagation {
     tail_scratch: [Vec<f64>; 3],
     /// The piece's arrivals, found before they are mixed.
     pending: Vec<Pending>,
+    /// The piece's images in a room of materials, mixed band by band in one pass each.
+    pending_octaves: Vec<PendingOctaves>,
     /// Arrival-samples dropped because their delay exceeded the history (a leader farther
     /// than the room's reach), counted.
     beyond: u64,
@@ -532,6 +543,7 @@ impl Propagation {
             acc: [Vec::new(), Vec::new()],
             tail_scratch: Default::default(),
             pending: Vec::new(),
+            pending_octaves: Vec::new(),
             beyond: 0,
             signs: cfg.room.map_or_else(|| vec![[1.0; 3]], |r| r.image_signs()),
         };
@@ -638,12 +650,8 @@ impl Propagation {
     #[inline(always)]
     fn mix_any(&mut self) {
         for a in &self.pending {
-            let e = &self.emitters[a.emitter];
             Self::add_arrival(
-                match a.band {
-                    0 => &e.hist,
-                    b => &e.bands[b - 1],
-                },
+                &self.emitters[a.emitter].hist,
                 self.reach,
                 &mut self.acc[a.ear],
                 a.delay,
@@ -651,6 +659,16 @@ impl Propagation {
             );
         }
         self.pending.clear();
+        for a in &self.pending_octaves {
+            Self::add_arrival_octaves(
+                &self.emitters[a.emitter].bands,
+                self.reach,
+                &mut self.acc[a.ear],
+                a.delay,
+                &a.amp,
+            );
+        }
+        self.pending_octaves.clear();
     }
 
     /// Moves the piece into the past.
@@ -674,6 +692,68 @@ impl Propagation {
             ((2.0 * MAX_DELAY_ERROR / slope.abs()) as usize).clamp(1, MAX_SUB_BLOCK)
         };
         (slope, gslope, len)
+    }
+
+    /// [`Propagation::add_arrival`] for the octave bands of one image: each band at its own
+    /// amplitude, all read at the one delay, so that the interpolation's weights are found
+    /// once for the three and each output sample is loaded and stored once.
+    #[inline(always)]
+    fn add_arrival_octaves(
+        bands: &[Vec<f32>],
+        reach: usize,
+        acc: &mut [f32],
+        t: (f64, f64),
+        a: &[(f64, f64); OCTAVES],
+    ) {
+        let [h0, h1, h2] = bands else {
+            return;
+        };
+        let n = acc.len();
+        let (slope, _, len) = Self::sub_blocks(n, t, a[0]);
+        let gslope = a.map(|a| (a.1 - a.0) / n as f64);
+        let (nf, lenf, reachf) = (n as f64, len as f64, reach as f64);
+        let mut i0 = 0;
+        while i0 < n {
+            let s = i0 as f64;
+            let m = lenf.min(nf - s);
+            let mid = s + (m - 1.0) / 2.0;
+            let delay = t.0 + slope * mid;
+            let at = reachf + s - delay;
+            let base = at.floor();
+            let mu = at - base;
+            let (p, q, r) = (mu + 1.0, mu - 1.0, mu - 2.0);
+            let lagrange = [
+                -mu * q * r * (1.0 / 6.0),
+                p * q * r * 0.5,
+                -p * mu * r * 0.5,
+                p * mu * q * (1.0 / 6.0),
+            ];
+            let c: [[f32; 4]; OCTAVES] = std::array::from_fn(|b| {
+                let g = a[b].0 + gslope[b] * mid;
+                lagrange.map(|w| (g * w) as f32)
+            });
+            let (base, m) = (base as usize, len.min(n - i0));
+            let (x0, x1, x2) = (
+                &h0[base - 1..base + m + 2],
+                &h1[base - 1..base + m + 2],
+                &h2[base - 1..base + m + 2],
+            );
+            let [c0, c1, c2] = c;
+            for (((o, w0), w1), w2) in acc[i0..i0 + m]
+                .iter_mut()
+                .zip(x0.windows(4))
+                .zip(x1.windows(4))
+                .zip(x2.windows(4))
+            {
+                *o += c0[0] * w0[0]
+                    + c0[1] * w0[1]
+                    + c0[2] * w0[2]
+                    + c0[3] * w0[3]
+                    + (c1[0] * w1[0] + c1[1] * w1[1] + c1[2] * w1[2] + c1[3] * w1[3])
+                    + (c2[0] * w2[0] + c2[1] * w2[1] + c2[2] * w2[2] + c2[3] * w2[3]);
+            }
+            i0 += m;
+        }
     }
 
     /// Adds one arrival to `acc`: the signal read `t0` samples late at the piece's start
@@ -1056,25 +1136,18 @@ impl Acoustics {
                         // as the bands are.
                         Some(_) if e.images.0[i].1 == 0 => p.pending.push(Pending {
                             emitter: k,
-                            band: 0,
                             ear,
                             delay: (t0 + late, t1 + late),
                             amp: (a0 * amp, a1 * amp),
                         }),
-                        Some(o) => {
-                            for (b, &r) in o.refl[i].iter().enumerate() {
-                                p.pending.push(Pending {
-                                    emitter: k,
-                                    band: 1 + b,
-                                    ear,
-                                    delay: (t0, t1),
-                                    amp: (a0 * amp * r, a1 * amp * r),
-                                });
-                            }
-                        }
+                        Some(o) => p.pending_octaves.push(PendingOctaves {
+                            emitter: k,
+                            ear,
+                            delay: (t0, t1),
+                            amp: o.refl[i].map(|r| (a0 * amp * r, a1 * amp * r)),
+                        }),
                         None => p.pending.push(Pending {
                             emitter: k,
-                            band: 0,
                             ear,
                             delay: (t0, t1),
                             amp: (a0 * amp, a1 * amp),
@@ -1360,7 +1433,6 @@ mod tests {
                     for _ in 0..2 {
                         p.pending.push(Pending {
                             emitter: 0,
-                            band: 0,
                             ear: 0,
                             delay: t,
                             amp: a,
