@@ -141,7 +141,11 @@ fn a_run_read_back_by_the_python_mcap_reader_equals_its_telemetry_memory_and_eve
     for (from, to, named) in [
         ("state.distance_m\"", "state.distance\"", "state.distance"),
         ("\"/earshot/trails\"", "\"/earshot/path\"", "/earshot/path"),
-        ("\"followTf\": \"odom\"", "\"followTf\": \"map\"", "'map'"),
+        (
+            "\"followTf\": \"odom\"",
+            "\"followTf\": \"world\"",
+            "'world'",
+        ),
     ] {
         assert!(text.contains(from), "{from}");
         let bad = dir.join("bad-layout.json");
@@ -338,7 +342,7 @@ fn course_plot_writes_each_controllers_run_mcap() {
     assert_eq!(msgs["/earshot/state"].len(), rows.len());
     for (i, (t, data)) in poses.iter().enumerate() {
         let p = PoseInFrame::decode(data.as_slice()).unwrap();
-        assert_eq!(p.frame_id, "world");
+        assert_eq!(p.frame_id, "map");
         let pos = p.pose.unwrap().position.unwrap();
         let want: (f64, f64) = (
             rows[i]["follower_x_m"].parse().unwrap(),

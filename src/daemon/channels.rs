@@ -5,7 +5,7 @@
 //!
 //! Channels (docs/robot.md, "Runs in Foxglove"):
 //! - `/tf` (`foxglove.FrameTransforms`): `odom` → `base_link` from the base's odometry every
-//!   tick; `odom` → `leader` where the leader is known; in the simulator `world` → `odom`
+//!   tick; `odom` → `leader` where the leader is known; in the simulator `map` → `odom`
 //!   (where the odometry started).
 //! - `/earshot/odom`, `/earshot/leader`, `/earshot/follower`, `/earshot/truth`
 //!   (`foxglove.PoseInFrame`): the poses telemetry.csv holds, in its frames.
@@ -41,8 +41,9 @@ pub const ODOM_FRAME: &str = "odom";
 pub const BASE_FRAME: &str = "base_link";
 /// The leader's frame.
 pub const LEADER_FRAME: &str = "leader";
-/// The simulator's fixed frame.
-pub const WORLD_FRAME: &str = "world";
+/// The simulator's fixed frame: REP-105's `map`, the name a convoy's daemons give the frame
+/// they share on ROS 2.
+pub const WORLD_FRAME: &str = "map";
 
 /// Everything one tick tells the channels.
 #[derive(Debug, Clone)]
@@ -61,7 +62,7 @@ pub struct Frame<'a> {
     pub odom_in_world: Option<Pose2>,
     /// Leader and follower in [`Frame::scene_frame`] (telemetry's leader_* and follower_*).
     pub scene: Option<(Pose2, Pose2)>,
-    /// The frame of `scene`: `world` in the simulator, `odom` for a virtual leader.
+    /// The frame of `scene`: `map` in the simulator, `odom` for a virtual leader.
     pub scene_frame: &'static str,
     /// The robot's true pose in the `odom` frame, where the base reports one (the emulator).
     pub truth: Option<Pose2>,
@@ -672,6 +673,11 @@ impl Channels {
 
     /// Records one tick on every channel.
     pub fn tick(&mut self, f: &Frame) -> Result<()> {
+        // Before the tick is written, not after: a file rotated after the run's last tick
+        // would be left holding none.
+        if let Some(m) = &mut self.mcap {
+            m.rotate_if_full(&self.ctx, f.t_s)?;
+        }
         let ns = self.ns(f.t_s);
         let stamp = ts(ns);
         let meta = foxglove::PartialMetadata::with_log_time(ns);
@@ -727,9 +733,6 @@ impl Channels {
         if f.t_s - self.last_flush_s >= FLUSH_EVERY_S {
             self.last_flush_s = f.t_s;
             self.flush()?;
-        }
-        if let Some(m) = &mut self.mcap {
-            m.rotate_if_full(&self.ctx, f.t_s)?;
         }
         Ok(())
     }
