@@ -132,15 +132,14 @@ pub struct Runtime {
     pub unheard_ticks: u64,
     /// The latest frames came without the code listened for (not heard, not stale).
     unheard: bool,
-    /// When the code last went unheard, s.
-    unheard_since: f64,
+    /// Since when the code has gone unheard, s (`None`: heard, or not listening).
+    unheard_since: Option<f64>,
     /// Ticks the base reported its wheels stalled or a bumper pressed (a wall).
     pub blocked_ticks: u64,
     /// The latest SIP said so.
     blocked: bool,
-    /// What the events last said: the phase, the link, the client's safety stops, ears
-    /// stale, the code unheard.
-    seen: (Option<Phase>, Option<Link>, u64, bool, bool),
+    /// What the events last said: the phase, the link, the client's safety stops, ears stale.
+    seen: (Option<Phase>, Option<Link>, u64, bool),
     sessions_seen: u32,
     hold_until: Option<Instant>,
     /// While set, the robot stands by: stopped, its controller and lifecycle not run.
@@ -203,10 +202,10 @@ impl Runtime {
             inaudible_stops: 0,
             unheard_ticks: 0,
             unheard: false,
-            unheard_since: 0.0,
+            unheard_since: None,
             blocked_ticks: 0,
             blocked: false,
-            seen: (None, None, 0, false, false),
+            seen: (None, None, 0, false),
             sessions_seen: 0,
             hold_until: None,
             standby: None,
@@ -502,17 +501,16 @@ impl Runtime {
             // that (a cardioid ear, or the leader's own speaker, turned away); turning in
             // place, the way it last turned, may. Nothing is remembered: there is no
             // reading.
-            if !self.seen.4 {
-                self.unheard_since = t;
+            let since = *self.unheard_since.get_or_insert_with(|| {
                 self.events.push(LifeEvent::Unheard { t });
                 tracing::warn!(
                     "t={t:.1} s: the leader's code is not heard (frames come, none of it in \
-                     them): standing 10 s, then turning in place to find it (a revolution, \
-                     then 10 s standing, and again); check that the leader plays code `[ears] listen_for` and is \
-                     within earshot"
+                     them): standing {UNHEARD_WAIT_S:.0} s, then turning in place to find it \
+                     (a revolution, then {UNHEARD_WAIT_S:.0} s standing, and again); check \
+                     that the leader plays code `[ears] listen_for` and is within earshot"
                 );
-            }
-            self.seen.4 = true;
+                t
+            });
             self.unheard_ticks += 1;
             // It stands first, as for stale ears (a code masked a moment, by a voice's
             // syllable, is back before the robot has turned away from it); then one
@@ -520,7 +518,7 @@ impl Runtime {
             // whose daemon ended) is not spun for without end.
             let rate = self.cfg.turn_rate_deg_s.to_radians();
             let sweep_s = std::f64::consts::TAU / rate;
-            let since = t - self.unheard_since - UNHEARD_WAIT_S;
+            let since = t - since - UNHEARD_WAIT_S;
             let sweeping = since >= 0.0 && since % (sweep_s + UNHEARD_WAIT_S) < sweep_s;
             let sign = match self.action.turn_sign() {
                 0.0 => 1.0,
@@ -534,8 +532,7 @@ impl Runtime {
             self.events.push(LifeEvent::EarsStale { t });
         }
         self.seen.3 = !fresh;
-        if fresh && self.seen.4 {
-            self.seen.4 = false;
+        if fresh && self.unheard_since.take().is_some() {
             tracing::info!("t={t:.1} s: the leader's code is heard again: driving on");
             self.events.push(LifeEvent::Heard { t });
         }
@@ -864,11 +861,11 @@ impl Runtime {
     }
 }
 
-/// One line for the log.
 /// How long a follower that does not hear its leader's code stands before it turns in place
 /// to find it, and stands again after a whole revolution without it, s.
 const UNHEARD_WAIT_S: f64 = 10.0;
 
+/// One line for the log.
 fn describe(e: &LifeEvent) -> String {
     serde_json::to_string(e).unwrap_or_else(|_| format!("{e:?}"))
 }

@@ -75,12 +75,6 @@ pub const MATERIALS: [(&str, [f64; 6]); 5] = [
     ("concrete", [0.10, 0.05, 0.06, 0.07, 0.09, 0.08]),
 ];
 
-/// A material's absorption in the hearing's band: the mean of its 1, 2 and 4 kHz octaves
-/// (what sets a room of materials' reverberation time as reported).
-pub fn material_absorption(name: &str) -> Option<f64> {
-    material_octaves(name).map(|a| a.iter().sum::<f64>() / OCTAVES as f64)
-}
-
 /// A material's absorption in each of the [`OCTAVES`]: its 1, 2 and 4 kHz coefficients.
 pub fn material_octaves(name: &str) -> Option<[f64; OCTAVES]> {
     MATERIALS
@@ -92,21 +86,6 @@ pub fn material_octaves(name: &str) -> Option<[f64; OCTAVES]> {
 /// The materials' names.
 pub fn material_names() -> Vec<&'static str> {
     MATERIALS.iter().map(|m| m.0).collect()
-}
-
-/// Each surface's absorption from the materials of the walls, the floor and the ceiling
-/// (in [`RoomConfig::surfaces`]' order); an unknown name is refused, naming the allowed.
-pub fn surfaces_of(walls: &str, floor: &str, ceiling: &str) -> Result<[f64; 6], String> {
-    let a = |name: &str| {
-        material_absorption(name).ok_or_else(|| {
-            format!(
-                "{name:?} is not a material; allowed: {}",
-                material_names().join(", ")
-            )
-        })
-    };
-    let (w, f, c) = (a(walls)?, a(floor)?, a(ceiling)?);
-    Ok([w, w, w, w, f, c])
 }
 
 /// Each surface's absorption in each of the [`OCTAVES`], from the materials of the walls,
@@ -935,7 +914,7 @@ mod tests {
                 "mz {mz} order {order}: {refl} vs {want}"
             );
         }
-        assert!(surfaces_of("plaster", "carpet", "wool")
+        assert!(octaves_of("plaster", "carpet", "wool")
             .unwrap_err()
             .contains("acoustic-tile"));
     }
