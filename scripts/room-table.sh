@@ -5,6 +5,7 @@
 #   scripts/room-table.sh SIGNAL [SECONDS]      e.g. scripts/room-table.sh beacon 10
 set -euo pipefail
 cd "$(dirname "$0")/.."
+scripts/ensure-deps
 cargo build --release -q
 bin=target/release/earshot
 sig=${1:-beacon}
