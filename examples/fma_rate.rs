@@ -11,23 +11,21 @@ const CHAINS: usize = 12;
 const LANES: usize = 8;
 
 /// `steps` rounds of `acc = acc·m + a` on every lane of every chain; returns the sum (so
-/// the work is not optimized away).
+/// the work is not optimized away). One flat array, walked in order: with chains of
+/// arrays LLVM's znver5 model turned the loop into gathers and scatters through memory
+/// (1.7·10⁹ per second where the core does 10¹¹).
 #[inline(never)]
 fn run(steps: u64, m: f32, a: f32) -> f32 {
-    let mut acc = [[0.0f32; LANES]; CHAINS];
-    for (c, row) in acc.iter_mut().enumerate() {
-        for (l, v) in row.iter_mut().enumerate() {
-            *v = (c * LANES + l) as f32 * 1e-3;
-        }
+    let mut acc = [0.0f32; CHAINS * LANES];
+    for (i, v) in acc.iter_mut().enumerate() {
+        *v = i as f32 * 1e-3;
     }
     for _ in 0..steps {
-        for row in acc.iter_mut() {
-            for v in row.iter_mut() {
-                *v = v.mul_add(m, a);
-            }
+        for v in acc.iter_mut() {
+            *v = v.mul_add(m, a);
         }
     }
-    acc.iter().flatten().sum()
+    acc.iter().sum()
 }
 
 fn main() {
