@@ -29,6 +29,8 @@ use super::trainset::Example;
 const LANES: usize = 16;
 /// Examples between two pruning checks.
 const PRUNE_EVERY: usize = 4 * LANES;
+/// Generations between two orderings of an exact set by what the elite miss.
+const REORDER_EVERY: usize = 20;
 
 /// A training set laid out for fast evaluation.
 #[derive(Debug, Clone)]
@@ -46,6 +48,10 @@ pub struct Dataset {
     /// Weight of the examples from chunk c on, for pruning.
     remaining: Vec<f32>,
     total: f64,
+    /// Set when every weight is a multiple of this power of two and every sum of them is
+    /// exact in f32: then the score does not depend on the order the examples are summed
+    /// in, and a tie with a bound can be told from a miss by a hair.
+    quantum: Option<f32>,
 }
 
 impl Dataset {
@@ -67,23 +73,51 @@ impl Dataset {
         }
         let total = examples.iter().map(|e| e.weight).sum();
         let target_f = target.iter().map(|&t| f32::from(t)).collect();
-        let chunks = padded / LANES;
-        let mut remaining = vec![0.0f32; chunks + 1];
-        for c in (0..chunks).rev() {
-            remaining[c] =
-                remaining[c + 1] + weight[c * LANES..(c + 1) * LANES].iter().sum::<f32>();
-        }
-        Dataset {
+        let quantum = exact_quantum(&weight, total);
+        let mut d = Dataset {
             inputs,
             n,
             cols,
             target_f,
-            remaining,
+            remaining: Vec::new(),
             target,
             weight,
             negative,
             total,
+            quantum,
+        };
+        d.sum_remaining();
+        d
+    }
+
+    fn sum_remaining(&mut self) {
+        let chunks = self.target.len() / LANES;
+        self.remaining.clear();
+        self.remaining.resize(chunks + 1, 0.0);
+        for c in (0..chunks).rev() {
+            self.remaining[c] =
+                self.remaining[c + 1] + self.weight[c * LANES..(c + 1) * LANES].iter().sum::<f32>();
         }
+    }
+
+    /// Lays `src`'s examples out in `order` (a permutation of its `n` examples); `self` is
+    /// a set of the same shape. Only for sets whose sums are exact, where the order cannot
+    /// change a score.
+    fn reorder_from(&mut self, src: &Dataset, order: &[u32]) {
+        debug_assert!(src.quantum.is_some() && order.len() == src.n);
+        for (to, from) in self.cols.iter_mut().zip(&src.cols) {
+            for (t, &j) in to.iter_mut().zip(order) {
+                *t = from[j as usize];
+            }
+        }
+        for (p, &j) in order.iter().enumerate() {
+            let j = j as usize;
+            self.target[p] = src.target[j];
+            self.target_f[p] = src.target_f[j];
+            self.weight[p] = src.weight[j];
+            self.negative[p] = src.negative[j];
+        }
+        self.sum_remaining();
     }
 
     /// Examples in the set.
@@ -115,9 +149,17 @@ impl Dataset {
         if self.total <= 0.0 {
             return 0.0;
         }
-        // A hair under the threshold, so f32 rounding can never prune a network that
-        // would have reached it.
-        let bound = (threshold * self.total * (1.0 - 1e-5)) as f32;
+        let bound = match self.quantum {
+            // Sums are exact: a score at or under the threshold's is told apart exactly, so
+            // a network that can at best tie stops there too (a tie never enters the elite).
+            Some(q) if threshold.is_finite() => {
+                let q = f64::from(q);
+                ((threshold * self.total / q).round() * q + 0.5 * q) as f32
+            }
+            // A hair under the threshold, so f32 rounding can never prune a network that
+            // would have reached it.
+            _ => (threshold * self.total * (1.0 - 1e-5)) as f32,
+        };
         let s = score(self, net, bound);
         // Either the exact score, or (pruned) an upper bound already below `bound`.
         f64::from(s) / self.total
@@ -142,6 +184,21 @@ impl Dataset {
         }
         right as f64 / self.n as f64
     }
+}
+
+/// The power of two that every weight is a whole multiple of, when there is one no finer
+/// than 2⁻⁸ and twice the total in those units stays within f32's 24-bit significand: then
+/// every partial sum of the weights, in any order, and every bound halfway between two such
+/// sums is exact. Integer weights (the peer's data) and the paper's rules' 1 and ½ qualify;
+/// class-balanced weights do not.
+fn exact_quantum(weight: &[f32], total: f64) -> Option<f32> {
+    (0..=8).find_map(|k| {
+        let scale = (1u32 << k) as f32;
+        let whole = weight
+            .iter()
+            .all(|&w| w >= 0.0 && (w * scale).fract() == 0.0);
+        (whole && total * f64::from(scale) * 2.0 <= f64::from(1u32 << 24)).then(|| 1.0 / scale)
+    })
 }
 
 /// A hidden node's transfer function over a lane of examples; `near` as [`Ffnn::near`].
@@ -184,14 +241,15 @@ fn add_node(
     }
 }
 
-/// Scores one lane of examples from the three outputs into the per-lane sums: argmax
-/// (first on ties, branch-free) against the target; a negative example scores when the
-/// network does something else.
+/// Each example's share of the score in one lane of examples, from the three outputs: its
+/// weight when the argmax (first on ties, branch-free) is its target, else 0; a negative
+/// example's when the network does something else.
 #[inline(always)]
-fn score_lanes(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS], lanes: &mut [f32; LANES]) {
+fn lane_shares(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS]) -> [f32; LANES] {
     let t: &[f32; LANES] = d.target_f[base..base + LANES].try_into().expect("lanes");
     let w: &[f32; LANES] = d.weight[base..base + LANES].try_into().expect("lanes");
     let neg: &[f32; LANES] = d.negative[base..base + LANES].try_into().expect("lanes");
+    let mut share = [0.0f32; LANES];
     for l in 0..LANES {
         let (a, b, c) = (out[0][l], out[1][l], out[2][l]);
         // (Plain comparisons: f32::max's NaN rules would keep this loop scalar.)
@@ -199,7 +257,17 @@ fn score_lanes(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS], lanes: &
         let m = if b > a { b } else { a };
         let best = if c > m { 2.0 } else { ab };
         let hit = if best == t[l] { 1.0 } else { 0.0 };
-        lanes[l] += w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
+        share[l] = w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
+    }
+    share
+}
+
+/// Scores one lane of examples into the per-lane sums.
+#[inline(always)]
+fn score_lanes(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS], lanes: &mut [f32; LANES]) {
+    let share = lane_shares(d, base, out);
+    for l in 0..LANES {
+        lanes[l] += share[l];
     }
 }
 
@@ -214,33 +282,45 @@ fn pruned(d: &Dataset, base: usize, n: usize, bound: f32, lanes: &[f32; LANES]) 
     (upper < bound).then_some(upper)
 }
 
-/// The network on [`LANES`] examples at a time, everything in registers: for each hidden
-/// node the weighted sum of the input columns, its transfer function, and its share of the
-/// three outputs, then the argmax against the target, accumulated per lane so the sum runs
-/// in a fixed order (deterministic) and vectorizes.
+/// The network's three outputs on the [`LANES`] examples from `base`, everything in
+/// registers: for each hidden node the weighted sum of the input columns, its transfer
+/// function, and its share of the three outputs.
 #[inline(always)]
-fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+fn outputs_generic<const NEAR: bool>(
+    d: &Dataset,
+    net: &Ffnn,
+    base: usize,
+) -> [[f32; LANES]; OUTPUTS] {
     let (ih, ho) = net.weights.split_at(net.inputs * net.hidden);
     let inputs = net.inputs.min(d.inputs);
+    let mut out = [[0.0f32; LANES]; OUTPUTS];
+    for h in 0..net.hidden {
+        let row = &ih[h * net.inputs..h * net.inputs + inputs];
+        let mut acc = [0.0f32; LANES];
+        for (i, &w) in row.iter().enumerate() {
+            let col: &[f32; LANES] = d.cols[i][base..base + LANES]
+                .try_into()
+                .expect("columns are padded to whole lanes");
+            for l in 0..LANES {
+                acc[l] = w.mul_add(col[l], acc[l]);
+            }
+        }
+        apply_transfer(net.transfer[h], &mut acc, NEAR);
+        add_node(&mut out, ho, net.hidden, h, &acc);
+    }
+    out
+}
+
+/// The network on [`LANES`] examples at a time ([`outputs_generic`]), then the argmax
+/// against the target, accumulated per lane so the sum runs in a fixed order
+/// (deterministic) and vectorizes.
+#[inline(always)]
+fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     let mut lanes = [0.0f32; LANES];
     let n = d.target.len();
     let mut base = 0;
     while base + LANES <= n {
-        let mut out = [[0.0f32; LANES]; OUTPUTS];
-        for h in 0..net.hidden {
-            let row = &ih[h * net.inputs..h * net.inputs + inputs];
-            let mut acc = [0.0f32; LANES];
-            for (i, &w) in row.iter().enumerate() {
-                let col: &[f32; LANES] = d.cols[i][base..base + LANES]
-                    .try_into()
-                    .expect("columns are padded to whole lanes");
-                for l in 0..LANES {
-                    acc[l] = w.mul_add(col[l], acc[l]);
-                }
-            }
-            apply_transfer(net.transfer[h], &mut acc, NEAR);
-            add_node(&mut out, ho, net.hidden, h, &acc);
-        }
+        let out = outputs_generic::<NEAR>(d, net, base);
         score_lanes(d, base, &out, &mut lanes);
         base += LANES;
         if let Some(upper) = pruned(d, base, n, bound, &lanes) {
@@ -248,6 +328,23 @@ fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
         }
     }
     lanes.iter().sum()
+}
+
+/// Each example's share of `net`'s score ([`lane_shares`]) into `share`, in `d`'s order.
+#[inline(always)]
+fn shares_any(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
+    let near = net.near();
+    for (base, to) in (0..d.target.len())
+        .step_by(LANES)
+        .zip(share.chunks_exact_mut(LANES))
+    {
+        let out = if near {
+            outputs_generic::<true>(d, net, base)
+        } else {
+            outputs_generic::<false>(d, net, base)
+        };
+        to.copy_from_slice(&lane_shares(d, base, &out));
+    }
 }
 
 /// The same network on [`LANES`] examples at a time, for a shape known at compile time:
@@ -380,6 +477,39 @@ fn score_avx512(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
 #[target_feature(enable = "avx2,fma")]
 fn score_avx2(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     score_any(d, net, bound)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+fn shares_avx512(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
+    shares_any(d, net, share)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn shares_avx2(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
+    shares_any(d, net, share)
+}
+
+/// Each example's share of `net`'s score on `d`, in `d`'s order, into `share` (one per
+/// padded example; padding's is 0), on the widest unit the CPU has.
+fn shares(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU was just checked for the features the function is compiled
+            // for; it is otherwise the safe generic code.
+            return unsafe { shares_avx512(d, net, share) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above, for AVX2 and FMA.
+            return unsafe { shares_avx2(d, net, share) };
+        }
+    }
+    shares_any(d, net, share)
 }
 
 /// The weighted score of `net` on `d`. Every path runs the same operations in the same
@@ -558,7 +688,7 @@ pub fn evolve(
     let mut next_fit = vec![0.0; pop_n];
     // ln(1 − p) for the geometric gaps between mutated genes: one draw per mutation
     // instead of one per gene.
-    let gap = |rng: &mut ChaCha8Rng, p: f64| -> usize {
+    let gap = |rng: &mut ChaCha8Rng, p: f64, ln_q: f64| -> usize {
         if p <= 0.0 {
             return usize::MAX;
         }
@@ -566,10 +696,20 @@ pub fn evolve(
             return 0;
         }
         let u: f64 = rng.gen_range(f64::MIN_POSITIVE..1.0);
-        (u.ln() / (1.0 - p).ln()).floor().min(1e9) as usize
+        (u.ln() / ln_q).floor().min(1e9) as usize
     };
+    // ln(1 − p) of each rate, once.
+    let ln_weight = (1.0 - cfg.mutation_rate).ln();
+    let ln_transfer = (1.0 - cfg.transfer_mutation_rate).ln();
     let q = Ffnn::weight_count(inputs, hidden);
     let mut masks = vec![0u64; (q + hidden).div_ceil(64)];
+    // A set whose sums are exact is scored hardest examples first (those the elite miss
+    // most, by weight): a child that cannot enter the elite is found out sooner, and the
+    // order cannot change any score.
+    let mut hardest = data.quantum.map(|_| data.clone());
+    let mut share = vec![0.0f32; data.target.len()];
+    let mut missed = vec![0.0f32; data.n];
+    let mut by_miss: Vec<u32> = (0..data.n as u32).collect();
     for g in 1..=cfg.generations {
         // Rank: best first; ties keep the older (lower index) individual first.
         order.sort_by(|&a, &b| fit[b].total_cmp(&fit[a]).then(a.cmp(&b)));
@@ -589,13 +729,16 @@ pub fn evolve(
                 *word = rng.gen();
             }
             let bit = |j: usize| (masks[j / 64] >> (j % 64)) & 1 == 1;
-            for (j, (w, (&wa, &wb))) in child
+            // Sixty-four weights to a mask word, so the choice is a vectorized blend.
+            for ((cw, (aw, bw)), &m) in child
                 .weights
-                .iter_mut()
-                .zip(a.weights.iter().zip(&b.weights))
-                .enumerate()
+                .chunks_mut(64)
+                .zip(a.weights.chunks(64).zip(b.weights.chunks(64)))
+                .zip(masks.iter())
             {
-                *w = if bit(j) { wb } else { wa };
+                for (i, (w, (&wa, &wb))) in cw.iter_mut().zip(aw.iter().zip(bw)).enumerate() {
+                    *w = if (m >> i) & 1 == 1 { wb } else { wa };
+                }
             }
             let q = child.weights.len();
             for (h, (t, (&ta, &tb))) in child
@@ -606,16 +749,16 @@ pub fn evolve(
             {
                 *t = if bit(q + h) { tb } else { ta };
             }
-            let mut j = gap(&mut rng, cfg.mutation_rate);
+            let mut j = gap(&mut rng, cfg.mutation_rate, ln_weight);
             while j < child.weights.len() {
                 let w = &mut child.weights[j];
                 *w = (*w + normal.sample(&mut rng)).clamp(-1.0, 1.0);
-                j = j.saturating_add(1 + gap(&mut rng, cfg.mutation_rate));
+                j = j.saturating_add(1 + gap(&mut rng, cfg.mutation_rate, ln_weight));
             }
-            let mut j = gap(&mut rng, cfg.transfer_mutation_rate);
+            let mut j = gap(&mut rng, cfg.transfer_mutation_rate, ln_transfer);
             while j < child.transfer.len() {
                 child.transfer[j] = Transfer::from_code(rng.gen_range(0..3));
-                j = j.saturating_add(1 + gap(&mut rng, cfg.transfer_mutation_rate));
+                j = j.saturating_add(1 + gap(&mut rng, cfg.transfer_mutation_rate, ln_transfer));
             }
             next_fit[c] = 0.0;
         }
@@ -626,7 +769,25 @@ pub fn evolve(
             .iter()
             .copied()
             .fold(f64::INFINITY, f64::min);
-        evaluate(data, &next, &mut next_fit, elite_n, cfg.threads, threshold);
+        if let Some(h) = hardest.as_mut() {
+            if (g - 1) % REORDER_EVERY == 0 {
+                missed.fill(0.0);
+                for net in &next[..elite_n] {
+                    shares(data, net, &mut share);
+                    for ((m, &s), &w) in missed.iter_mut().zip(&share).zip(&data.weight) {
+                        *m += w - s;
+                    }
+                }
+                by_miss.sort_unstable_by(|&a, &b| {
+                    missed[b as usize]
+                        .total_cmp(&missed[a as usize])
+                        .then(a.cmp(&b))
+                });
+                h.reorder_from(data, &by_miss);
+            }
+        }
+        let set = hardest.as_ref().unwrap_or(data);
+        evaluate(set, &next, &mut next_fit, elite_n, cfg.threads, threshold);
         std::mem::swap(&mut pop, &mut next);
         std::mem::swap(&mut fit, &mut next_fit);
         let best = fit.iter().copied().fold(f64::MIN, f64::max);
@@ -902,5 +1063,99 @@ mod tests {
         );
         assert_eq!(out.fitness, 1.0);
         assert_eq!(out.generations, 1, "stops at the target fitness");
+    }
+
+    #[test]
+    fn a_quantum_is_found_only_when_every_sum_is_exact() {
+        let total = |w: &[f32]| w.iter().map(|&x| f64::from(x)).sum::<f64>();
+        let whole = [1.0f32, 3.0, 0.0, 2.0];
+        assert_eq!(exact_quantum(&whole, total(&whole)), Some(1.0));
+        let halves = [1.0f32, 0.5, 1.5];
+        assert_eq!(exact_quantum(&halves, total(&halves)), Some(0.5));
+        // Class-balanced weights are thirds: no power of two divides them.
+        let thirds = [1.0f32 / 3.0, 2.0 / 3.0];
+        assert_eq!(exact_quantum(&thirds, total(&thirds)), None);
+        assert_eq!(exact_quantum(&[-1.0, 1.0], 0.0), None, "negative weight");
+        // 2²³ whole units: twice that is the last total f32 holds to the unit.
+        assert_eq!(exact_quantum(&[1.0], f64::from(1u32 << 23)), Some(1.0));
+        assert_eq!(exact_quantum(&[1.0], f64::from(1u32 << 23) + 1.0), None);
+    }
+
+    /// Examples with the paper rules' weights (1 and ½), positives and negatives, inputs
+    /// spread so that random networks disagree on many of them.
+    fn exact_examples(rng: &mut ChaCha8Rng, n: usize, inputs: usize) -> Vec<Example> {
+        (0..n)
+            .map(|i| Example {
+                inputs: (0..inputs).map(|_| rng.gen_range(0.0..1.0)).collect(),
+                action: Action::from_index(rng.gen_range(0..3)),
+                positive: i % 7 != 0,
+                weight: if i % 3 == 0 { 0.5 } else { 1.0 },
+                tick: 0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_set_in_any_order_scores_the_same_bits() {
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        for &(inputs, hidden) in &[(2, 6), (8, 8), (5, 4)] {
+            let d = Dataset::new(&exact_examples(&mut rng, 403, inputs), inputs);
+            assert_eq!(d.quantum, Some(0.5));
+            let mut order: Vec<u32> = (0..d.n as u32).collect();
+            for k in (1..order.len()).rev() {
+                order.swap(k, rng.gen_range(0..=k));
+            }
+            let mut shuffled = d.clone();
+            shuffled.reorder_from(&d, &order);
+            for _ in 0..20 {
+                let net = random_net(&mut rng, inputs, hidden);
+                assert_eq!(d.fitness(&net).to_bits(), shuffled.fitness(&net).to_bits());
+                let mut share = vec![0.0f32; d.target.len()];
+                shares(&d, &net, &mut share);
+                let summed: f64 = share.iter().map(|&s| f64::from(s)).sum();
+                assert_eq!(
+                    summed / d.total,
+                    d.fitness(&net),
+                    "shares add up to the score"
+                );
+                // A bound at the exact score lets it through; one a quantum over prunes it.
+                let f = d.fitness(&net);
+                assert_eq!(
+                    shuffled.fitness_above(&net, f - 1e-12).to_bits(),
+                    f.to_bits()
+                );
+                assert!(shuffled.fitness_above(&net, f) <= f);
+            }
+        }
+    }
+
+    /// The exact path (hardest examples first, ties pruned) breeds the very same networks,
+    /// generation by generation, as scoring every child in the set's own order with the
+    /// inexact bound.
+    #[test]
+    fn ordering_the_hardest_first_changes_no_generation() {
+        let mut rng = ChaCha8Rng::seed_from_u64(41);
+        for &(inputs, hidden) in &[(2, 6), (8, 8)] {
+            let exact = Dataset::new(&exact_examples(&mut rng, 500, inputs), inputs);
+            let mut plain = exact.clone();
+            plain.quantum = None;
+            let cfg = GaConfig {
+                population: 40,
+                generations: 3 * REORDER_EVERY + 1,
+                target_fitness: 2.0,
+                ..GaConfig::default()
+            };
+            let (mut fa, mut fb) = (Vec::new(), Vec::new());
+            let a = evolve(&exact, hidden, &cfg, 5, None, |p| fa.push(p.elite_mean));
+            let b = evolve(&plain, hidden, &cfg, 5, None, |p| fb.push(p.elite_mean));
+            assert_eq!(a.best, b.best);
+            assert_eq!(a.history, b.history);
+            assert_eq!(fa, fb, "the same elite every generation");
+            assert!(
+                a.history.last() > a.history.first(),
+                "it learned: {:?}",
+                a.history
+            );
+        }
     }
 }
