@@ -100,23 +100,27 @@ impl Dataset {
         }
     }
 
-    /// Lays `src`'s examples out in `order` (a permutation of its `n` examples); `self` is
-    /// a set of the same shape. Only for sets whose sums are exact, where the order cannot
-    /// change a score.
+    /// Makes this set `src`'s examples at `order` (distinct indices), in that order; its
+    /// total stays `src`'s, so that over all of them a score reads as `src`'s.
     fn reorder_from(&mut self, src: &Dataset, order: &[u32]) {
-        debug_assert!(src.quantum.is_some() && order.len() == src.n);
+        let padded = order.len().div_ceil(LANES) * LANES;
+        fn pick<T: Copy + Default>(to: &mut Vec<T>, from: &[T], order: &[u32], len: usize) {
+            to.clear();
+            to.extend(order.iter().map(|&j| from[j as usize]));
+            to.resize(len, T::default());
+        }
+        self.cols.resize(src.cols.len(), Vec::new());
         for (to, from) in self.cols.iter_mut().zip(&src.cols) {
-            for (t, &j) in to.iter_mut().zip(order) {
-                *t = from[j as usize];
-            }
+            pick(to, from, order, padded);
         }
-        for (p, &j) in order.iter().enumerate() {
-            let j = j as usize;
-            self.target[p] = src.target[j];
-            self.target_f[p] = src.target_f[j];
-            self.weight[p] = src.weight[j];
-            self.negative[p] = src.negative[j];
-        }
+        pick(&mut self.target, &src.target, order, padded);
+        pick(&mut self.target_f, &src.target_f, order, padded);
+        pick(&mut self.weight, &src.weight, order, padded);
+        pick(&mut self.negative, &src.negative, order, padded);
+        self.inputs = src.inputs;
+        self.n = order.len();
+        self.total = src.total;
+        self.quantum = src.quantum;
         self.sum_remaining();
     }
 
@@ -163,6 +167,43 @@ impl Dataset {
         let s = score(self, net, bound);
         // Either the exact score, or (pruned) an upper bound already below `bound`.
         f64::from(s) / self.total
+    }
+
+    /// [`Dataset::fitness_above`], found out first on `hardest` (these examples, hardest
+    /// first). Where sums are exact that is the score itself. Otherwise `hardest` rules a
+    /// network out only when even its upper bound there falls short of the threshold by
+    /// more than f32 rounding in either order can span; a network it cannot rule out has
+    /// every example's share in `rec`, and these are summed in this set's own order, lane
+    /// by lane as the kernels sum: the same bits as scoring it here.
+    fn fitness_above_via(
+        &self,
+        hardest: &Hardest,
+        net: &Ffnn,
+        threshold: f64,
+        rec: &mut [f32],
+    ) -> f64 {
+        if self.quantum.is_some() {
+            return hardest.set.fitness_above(net, threshold);
+        }
+        if self.total <= 0.0 {
+            return 0.0;
+        }
+        // A recursive f32 sum of m non-negative terms is off by at most (m − 1)·u of their
+        // sum (u = 2⁻²⁴); a kernel's sum is sixteen lanes of n/16 terms, their sum, and the
+        // suffix sums of the weights: for both orders together well within (n + 128)·u.
+        let slack = (self.target.len() + 8 * LANES) as f64 * f64::from(f32::EPSILON) / 2.0;
+        let bound = ((threshold - slack) * self.total) as f32;
+        let s = score_rec(&hardest.set, net, bound, rec);
+        if s < bound {
+            return f64::from(s) / self.total;
+        }
+        let mut lanes = [0.0f32; LANES];
+        for at in hardest.at.chunks_exact(LANES) {
+            for (lane, &p) in lanes.iter_mut().zip(at) {
+                *lane += rec[p as usize];
+            }
+        }
+        f64::from(lanes.iter().sum::<f32>()) / self.total
     }
 
     /// Share of positive examples whose action the network takes, and of negative examples
@@ -262,10 +303,20 @@ fn lane_shares(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS]) -> [f32;
     share
 }
 
-/// Scores one lane of examples into the per-lane sums.
+/// Scores one lane of examples into the per-lane sums, and each example's share into `rec`
+/// when it holds them (an empty `rec` records nothing).
 #[inline(always)]
-fn score_lanes(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS], lanes: &mut [f32; LANES]) {
+fn score_lanes(
+    d: &Dataset,
+    base: usize,
+    out: &[[f32; LANES]; OUTPUTS],
+    lanes: &mut [f32; LANES],
+    rec: &mut [f32],
+) {
     let share = lane_shares(d, base, out);
+    if let Some(r) = rec.get_mut(base..base + LANES) {
+        r.copy_from_slice(&share);
+    }
     for l in 0..LANES {
         lanes[l] += share[l];
     }
@@ -315,36 +366,19 @@ fn outputs_generic<const NEAR: bool>(
 /// against the target, accumulated per lane so the sum runs in a fixed order
 /// (deterministic) and vectorizes.
 #[inline(always)]
-fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
     let mut lanes = [0.0f32; LANES];
     let n = d.target.len();
     let mut base = 0;
     while base + LANES <= n {
         let out = outputs_generic::<NEAR>(d, net, base);
-        score_lanes(d, base, &out, &mut lanes);
+        score_lanes(d, base, &out, &mut lanes, rec);
         base += LANES;
         if let Some(upper) = pruned(d, base, n, bound, &lanes) {
             return upper;
         }
     }
     lanes.iter().sum()
-}
-
-/// Each example's share of `net`'s score ([`lane_shares`]) into `share`, in `d`'s order.
-#[inline(always)]
-fn shares_any(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
-    let near = net.near();
-    for (base, to) in (0..d.target.len())
-        .step_by(LANES)
-        .zip(share.chunks_exact_mut(LANES))
-    {
-        let out = if near {
-            outputs_generic::<true>(d, net, base)
-        } else {
-            outputs_generic::<false>(d, net, base)
-        };
-        to.copy_from_slice(&lane_shares(d, base, &out));
-    }
 }
 
 /// The same network on [`LANES`] examples at a time, for a shape known at compile time:
@@ -356,6 +390,7 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
     d: &Dataset,
     net: &Ffnn,
     bound: f32,
+    rec: &mut [f32],
 ) -> f32 {
     let (ih, ho) = net.weights.split_at(I * H);
     let mut w_ih = [[0.0f32; I]; H];
@@ -395,7 +430,7 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
                 }
             }
         }
-        score_lanes(d, base, &out, &mut lanes);
+        score_lanes(d, base, &out, &mut lanes, rec);
         base += LANES;
         if let Some(upper) = pruned(d, base, n, bound, &lanes) {
             return upper;
@@ -411,7 +446,12 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
 /// slow at two inputs, four times at three). The sums run in the general kernel's order.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
-fn score_nodes<const I: usize, const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+fn score_nodes<const I: usize, const NEAR: bool>(
+    d: &Dataset,
+    net: &Ffnn,
+    bound: f32,
+    rec: &mut [f32],
+) -> f32 {
     let (ih, ho) = net.weights.split_at(I * net.hidden);
     let mut lanes = [0.0f32; LANES];
     let n = d.target.len();
@@ -434,7 +474,7 @@ fn score_nodes<const I: usize, const NEAR: bool>(d: &Dataset, net: &Ffnn, bound:
             apply_transfer(t, &mut acc, NEAR);
             add_node(&mut out, ho, net.hidden, h, &acc);
         }
-        score_lanes(d, base, &out, &mut lanes);
+        score_lanes(d, base, &out, &mut lanes, rec);
         base += LANES;
         if let Some(upper) = pruned(d, base, n, bound, &lanes) {
             return upper;
@@ -445,71 +485,38 @@ fn score_nodes<const I: usize, const NEAR: bool>(d: &Dataset, net: &Ffnn, bound:
 
 /// Picks the compiled shape, or the general kernel, and the network's sigmoid.
 #[inline(always)]
-fn score_any(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+fn score_any(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
     let near = net.near();
     if net.inputs == d.inputs {
         match (net.inputs, net.hidden, near) {
-            (2, _, true) => return score_nodes::<2, true>(d, net, bound),
-            (2, _, false) => return score_nodes::<2, false>(d, net, bound),
+            (2, _, true) => return score_nodes::<2, true>(d, net, bound, rec),
+            (2, _, false) => return score_nodes::<2, false>(d, net, bound, rec),
             // With a cue beside ML, MR (`[ears] cues`, a room's default: the sub-band
             // balance).
-            (3, _, false) => return score_nodes::<3, false>(d, net, bound),
-            (8, 8, false) => return score_fixed::<8, 8, false>(d, net, bound),
-            (8, 6, false) => return score_fixed::<8, 6, false>(d, net, bound),
-            (12, 8, false) => return score_fixed::<12, 8, false>(d, net, bound),
+            (3, _, false) => return score_nodes::<3, false>(d, net, bound, rec),
+            (8, 8, false) => return score_fixed::<8, 8, false>(d, net, bound, rec),
+            (8, 6, false) => return score_fixed::<8, 6, false>(d, net, bound, rec),
+            (12, 8, false) => return score_fixed::<12, 8, false>(d, net, bound, rec),
             _ => {}
         }
     }
     if near {
-        score_generic::<true>(d, net, bound)
+        score_generic::<true>(d, net, bound, rec)
     } else {
-        score_generic::<false>(d, net, bound)
+        score_generic::<false>(d, net, bound, rec)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-fn score_avx512(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
-    score_any(d, net, bound)
+fn score_avx512(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+    score_any(d, net, bound, rec)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn score_avx2(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
-    score_any(d, net, bound)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-fn shares_avx512(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
-    shares_any(d, net, share)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn shares_avx2(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
-    shares_any(d, net, share)
-}
-
-/// Each example's share of `net`'s score on `d`, in `d`'s order, into `share` (one per
-/// padded example; padding's is 0), on the widest unit the CPU has.
-fn shares(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU was just checked for the features the function is compiled
-            // for; it is otherwise the safe generic code.
-            return unsafe { shares_avx512(d, net, share) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: as above, for AVX2 and FMA.
-            return unsafe { shares_avx2(d, net, share) };
-        }
-    }
-    shares_any(d, net, share)
+fn score_avx2(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+    score_any(d, net, bound, rec)
 }
 
 /// The weighted score of `net` on `d`. Every path runs the same operations in the same
@@ -517,6 +524,12 @@ fn shares(d: &Dataset, net: &Ffnn, share: &mut [f32]) {
 /// the fixed-shape kernels sum in the general kernel's order), so the result does not
 /// depend on the CPU.
 fn score(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
+    score_rec(d, net, bound, &mut [])
+}
+
+/// [`score`], each example's share written into `rec` (one per padded example) as far as
+/// the evaluation goes.
+fn score_rec(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f")
@@ -524,15 +537,15 @@ fn score(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
         {
             // SAFETY: the CPU was just checked for the features the function is compiled
             // for; it is otherwise the safe generic code.
-            return unsafe { score_avx512(d, net, bound) };
+            return unsafe { score_avx512(d, net, bound, rec) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: as above, for AVX2 and FMA.
-            return unsafe { score_avx2(d, net, bound) };
+            return unsafe { score_avx2(d, net, bound, rec) };
         }
     }
-    score_any(d, net, bound)
+    score_any(d, net, bound, rec)
 }
 
 /// GA settings. Defaults: population 100, top 20 %, 200 generations (§8.4).
@@ -627,9 +640,37 @@ fn random_net(rng: &mut ChaCha8Rng, inputs: usize, hidden: usize) -> Ffnn {
     }
 }
 
-/// Evaluates `pop[from..]` into `fit[from..]`, over `threads` threads.
+/// The examples the elite miss most, by weight, hardest first: where a child that cannot
+/// enter the elite shows it soonest.
+struct Hardest {
+    set: Dataset,
+    /// Where each example of the set in its own order (and each padding) is in `set`.
+    at: Vec<u32>,
+}
+
+impl Hardest {
+    /// `data` in its own order.
+    fn new(data: &Dataset) -> Hardest {
+        Hardest {
+            set: data.clone(),
+            at: (0..data.target.len() as u32).collect(),
+        }
+    }
+
+    /// `data` laid out in `order` (a permutation of its examples).
+    fn reorder(&mut self, data: &Dataset, order: &[u32]) {
+        self.set.reorder_from(data, order);
+        for (p, &j) in order.iter().enumerate() {
+            self.at[j as usize] = p as u32;
+        }
+    }
+}
+
+/// Evaluates `pop[from..]` into `fit[from..]`, over `threads` threads, ruling children
+/// out on `hardest` first ([`Dataset::fitness_above_via`]).
 fn evaluate(
     d: &Dataset,
+    hardest: &Hardest,
     pop: &[Ffnn],
     fit: &mut [f64],
     from: usize,
@@ -639,8 +680,9 @@ fn evaluate(
     let todo = &pop[from..];
     let out = &mut fit[from..];
     if threads <= 1 || todo.len() < 2 * threads {
+        let mut rec = vec![0.0f32; d.target.len()];
         for (net, f) in todo.iter().zip(out) {
-            *f = d.fitness_above(net, threshold);
+            *f = d.fitness_above_via(hardest, net, threshold, &mut rec);
         }
         return;
     }
@@ -648,8 +690,9 @@ fn evaluate(
     std::thread::scope(|s| {
         for (nets, fs) in todo.chunks(per).zip(out.chunks_mut(per)) {
             s.spawn(move || {
+                let mut rec = vec![0.0f32; d.target.len()];
                 for (net, f) in nets.iter().zip(fs) {
-                    *f = d.fitness_above(net, threshold);
+                    *f = d.fitness_above_via(hardest, net, threshold, &mut rec);
                 }
             });
         }
@@ -665,7 +708,21 @@ pub fn evolve(
     cfg: &GaConfig,
     seed: u64,
     seed_net: Option<&Ffnn>,
+    progress: impl FnMut(Progress),
+) -> Outcome {
+    evolve_in(data, hidden, cfg, seed, seed_net, progress, true)
+}
+
+/// [`evolve`], its children scored hardest examples first or (the reference the tests
+/// hold it to) in the set's own order.
+fn evolve_in(
+    data: &Dataset,
+    hidden: usize,
+    cfg: &GaConfig,
+    seed: u64,
+    seed_net: Option<&Ffnn>,
     mut progress: impl FnMut(Progress),
+    hardest_first: bool,
 ) -> Outcome {
     let inputs = data.inputs();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -677,8 +734,20 @@ pub fn evolve(
     if let Some(s) = seed_net.filter(|s| s.inputs == inputs && s.hidden == hidden) {
         pop[0] = s.clone();
     }
+    // Children are scored hardest examples first (those the elite miss most, by weight):
+    // one that cannot enter the elite is found out sooner; see [`Dataset::fitness_above_via`]
+    // for why no score changes.
+    let mut hardest = Hardest::new(data);
     let mut fit = vec![0.0; pop_n];
-    evaluate(data, &pop, &mut fit, 0, cfg.threads, f64::NEG_INFINITY);
+    evaluate(
+        data,
+        &hardest,
+        &pop,
+        &mut fit,
+        0,
+        cfg.threads,
+        f64::NEG_INFINITY,
+    );
     let normal =
         Normal::new(0.0f32, cfg.mutation_sigma as f32).unwrap_or(Normal::new(0.0, 0.25).unwrap());
     let mut history = Vec::with_capacity(cfg.generations);
@@ -703,10 +772,6 @@ pub fn evolve(
     let ln_transfer = (1.0 - cfg.transfer_mutation_rate).ln();
     let q = Ffnn::weight_count(inputs, hidden);
     let mut masks = vec![0u64; (q + hidden).div_ceil(64)];
-    // A set whose sums are exact is scored hardest examples first (those the elite miss
-    // most, by weight): a child that cannot enter the elite is found out sooner, and the
-    // order cannot change any score.
-    let mut hardest = data.quantum.map(|_| data.clone());
     let mut share = vec![0.0f32; data.target.len()];
     let mut missed = vec![0.0f32; data.n];
     let mut by_miss: Vec<u32> = (0..data.n as u32).collect();
@@ -769,25 +834,30 @@ pub fn evolve(
             .iter()
             .copied()
             .fold(f64::INFINITY, f64::min);
-        if let Some(h) = hardest.as_mut() {
-            if (g - 1) % REORDER_EVERY == 0 {
-                missed.fill(0.0);
-                for net in &next[..elite_n] {
-                    shares(data, net, &mut share);
-                    for ((m, &s), &w) in missed.iter_mut().zip(&share).zip(&data.weight) {
-                        *m += w - s;
-                    }
+        if hardest_first && (g - 1) % REORDER_EVERY == 0 {
+            missed.fill(0.0);
+            for net in &next[..elite_n] {
+                score_rec(data, net, f32::NEG_INFINITY, &mut share);
+                for ((m, &s), &w) in missed.iter_mut().zip(&share).zip(&data.weight) {
+                    *m += w - s;
                 }
-                by_miss.sort_unstable_by(|&a, &b| {
-                    missed[b as usize]
-                        .total_cmp(&missed[a as usize])
-                        .then(a.cmp(&b))
-                });
-                h.reorder_from(data, &by_miss);
             }
+            by_miss.sort_unstable_by(|&a, &b| {
+                missed[b as usize]
+                    .total_cmp(&missed[a as usize])
+                    .then(a.cmp(&b))
+            });
+            hardest.reorder(data, &by_miss);
         }
-        let set = hardest.as_ref().unwrap_or(data);
-        evaluate(set, &next, &mut next_fit, elite_n, cfg.threads, threshold);
+        evaluate(
+            data,
+            &hardest,
+            &next,
+            &mut next_fit,
+            elite_n,
+            cfg.threads,
+            threshold,
+        );
         std::mem::swap(&mut pop, &mut next);
         std::mem::swap(&mut fit, &mut next_fit);
         let best = fit.iter().copied().fold(f64::MIN, f64::max);
@@ -908,9 +978,9 @@ mod tests {
                     (
                         "generic",
                         if near {
-                            score_generic::<true>(&d, &net, f32::NEG_INFINITY)
+                            score_generic::<true>(&d, &net, f32::NEG_INFINITY, &mut [])
                         } else {
-                            score_generic::<false>(&d, &net, f32::NEG_INFINITY)
+                            score_generic::<false>(&d, &net, f32::NEG_INFINITY, &mut [])
                         },
                     ),
                 ];
@@ -918,40 +988,40 @@ mod tests {
                     kernels.push((
                         "nodes 2",
                         if near {
-                            score_nodes::<2, true>(&d, &net, f32::NEG_INFINITY)
+                            score_nodes::<2, true>(&d, &net, f32::NEG_INFINITY, &mut [])
                         } else {
-                            score_nodes::<2, false>(&d, &net, f32::NEG_INFINITY)
+                            score_nodes::<2, false>(&d, &net, f32::NEG_INFINITY, &mut [])
                         },
                     ));
                 }
                 if inputs == 3 && !near {
                     kernels.push((
                         "nodes 3",
-                        score_nodes::<3, false>(&d, &net, f32::NEG_INFINITY),
+                        score_nodes::<3, false>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 if !near && (inputs, hidden) == (8, 8) {
                     kernels.push((
                         "fixed 8-8",
-                        score_fixed::<8, 8, false>(&d, &net, f32::NEG_INFINITY),
+                        score_fixed::<8, 8, false>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 if !near && (inputs, hidden) == (8, 6) {
                     kernels.push((
                         "fixed 8-6",
-                        score_fixed::<8, 6, false>(&d, &net, f32::NEG_INFINITY),
+                        score_fixed::<8, 6, false>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 if !near && (inputs, hidden) == (12, 8) {
                     kernels.push((
                         "fixed 12-8",
-                        score_fixed::<12, 8, false>(&d, &net, f32::NEG_INFINITY),
+                        score_fixed::<12, 8, false>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 if !near && (inputs, hidden) == (3, 6) {
                     kernels.push((
                         "fixed 3-6",
-                        score_fixed::<3, 6, false>(&d, &net, f32::NEG_INFINITY),
+                        score_fixed::<3, 6, false>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 // Every kernel sums in the general kernel's order: the same bits.
@@ -1111,7 +1181,7 @@ mod tests {
                 let net = random_net(&mut rng, inputs, hidden);
                 assert_eq!(d.fitness(&net).to_bits(), shuffled.fitness(&net).to_bits());
                 let mut share = vec![0.0f32; d.target.len()];
-                shares(&d, &net, &mut share);
+                score_rec(&d, &net, f32::NEG_INFINITY, &mut share);
                 let summed: f64 = share.iter().map(|&s| f64::from(s)).sum();
                 assert_eq!(
                     summed / d.total,
@@ -1129,33 +1199,52 @@ mod tests {
         }
     }
 
-    /// The exact path (hardest examples first, ties pruned) breeds the very same networks,
-    /// generation by generation, as scoring every child in the set's own order with the
-    /// inexact bound.
+    /// Hardest examples first breeds the very same networks, generation by generation, as
+    /// scoring every child in the set's own order with the inexact bound: on a set whose
+    /// sums are exact (ties cut too) and on one with class-balanced, inexact weights.
     #[test]
     fn ordering_the_hardest_first_changes_no_generation() {
         let mut rng = ChaCha8Rng::seed_from_u64(41);
         for &(inputs, hidden) in &[(2, 6), (8, 8)] {
-            let exact = Dataset::new(&exact_examples(&mut rng, 500, inputs), inputs);
-            let mut plain = exact.clone();
-            plain.quantum = None;
-            let cfg = GaConfig {
-                population: 40,
-                generations: 3 * REORDER_EVERY + 1,
-                target_fitness: 2.0,
-                ..GaConfig::default()
-            };
-            let (mut fa, mut fb) = (Vec::new(), Vec::new());
-            let a = evolve(&exact, hidden, &cfg, 5, None, |p| fa.push(p.elite_mean));
-            let b = evolve(&plain, hidden, &cfg, 5, None, |p| fb.push(p.elite_mean));
-            assert_eq!(a.best, b.best);
-            assert_eq!(a.history, b.history);
-            assert_eq!(fa, fb, "the same elite every generation");
-            assert!(
-                a.history.last() > a.history.first(),
-                "it learned: {:?}",
-                a.history
-            );
+            let examples = exact_examples(&mut rng, 500, inputs);
+            let balanced: Vec<Example> = examples
+                .iter()
+                .map(|e| Example {
+                    weight: [1.0 / 3.0, 0.7, 1.9][e.action.index()],
+                    ..e.clone()
+                })
+                .collect();
+            for (examples, exact) in [(&examples, true), (&balanced, false)] {
+                let d = Dataset::new(examples, inputs);
+                assert_eq!(d.quantum.is_some(), exact);
+                let mut plain = d.clone();
+                plain.quantum = None;
+                let cfg = GaConfig {
+                    population: 40,
+                    generations: 3 * REORDER_EVERY + 1,
+                    target_fitness: 2.0,
+                    ..GaConfig::default()
+                };
+                let (mut fa, mut fb) = (Vec::new(), Vec::new());
+                let a = evolve(&d, hidden, &cfg, 5, None, |p| fa.push(p.elite_mean));
+                let b = evolve_in(
+                    &plain,
+                    hidden,
+                    &cfg,
+                    5,
+                    None,
+                    |p| fb.push(p.elite_mean),
+                    false,
+                );
+                assert_eq!(a.best, b.best);
+                assert_eq!(a.history, b.history);
+                assert_eq!(fa, fb, "the same elite every generation");
+                assert!(
+                    a.history.last() > a.history.first(),
+                    "it learned: {:?}",
+                    a.history
+                );
+            }
         }
     }
 }
