@@ -11,11 +11,14 @@
 //! input), and a network is evaluated on sixteen examples at a time in fixed-size lanes the
 //! compiler vectorizes; on x86-64 with AVX-512 or AVX2 the same code is compiled for those
 //! units and picked at run time. Reactive networks (two inputs) get their own kernel and the
-//! polynomial sigmoid (see [`Ffnn::near`]); a child that cannot enter the elite stops being
-//! scored once that is certain. Measured (`cargo bench --bench ga`, mean over seeds 1–8,
-//! one core of this Xeon, two runs): reactive 2-6-3 18.8–21.7 ms, memory-based 8-8-3 42–50 ms. Evaluation
-//! is pure, so splitting the population over threads cannot change the result: a seed gives
-//! the same network on any number of cores.
+//! polynomial sigmoid (see [`Ffnn::near`]). A child that cannot enter the elite stops being
+//! scored once that is certain, and children are scored on the examples the elite miss most
+//! first (re-ranked every twenty generations), where a weak child shows it soonest: the
+//! order changes no score's bits (`Dataset::fitness_above_via` says why). Measured
+//! (`cargo bench --bench ga`, mean over seeds 1–8, one core of an EPYC with AVX-512):
+//! reactive 2-6-3 7.4 ms, memory-based 8-8-3 17.0 ms. Evaluation is pure, so splitting the
+//! population over threads cannot change the result: a seed gives the same network on any
+//! number of cores.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
