@@ -271,6 +271,33 @@ impl AcousticConfig {
 /// Nearest a source may come to an ear in the model, m (keeps 1/r² finite).
 const MIN_RANGE_M: f64 = 0.1;
 
+/// One ear's tone from one source as a rotating phasor: its value `im` scaled by the
+/// amplitude `a`, both stepped once a sample.
+#[derive(Clone, Copy)]
+struct Phasor {
+    ear: usize,
+    re: f64,
+    im: f64,
+    /// cos and sin of the phase step.
+    dc: f64,
+    ds: f64,
+    a: f64,
+    da: f64,
+}
+
+impl Phasor {
+    /// This sample's value, then one step on.
+    #[inline(always)]
+    fn next(&mut self) -> f32 {
+        let v = (self.a * self.im) as f32;
+        let re = self.re * self.dc - self.im * self.ds;
+        self.im = self.re * self.ds + self.im * self.dc;
+        self.re = re;
+        self.a += self.da;
+        v
+    }
+}
+
 struct Source {
     x: f64,
     y: f64,
@@ -1285,6 +1312,7 @@ impl Acoustics {
             }
         }
         let c = self.cfg.speed_of_sound_m_s;
+        let mut chains = Vec::with_capacity(2 * sources.len());
         for ear in 0..2 {
             for (s0, s1) in &sources {
                 let (a0, d0) = self.at_ear(ear, &follower0, s0);
@@ -1295,17 +1323,34 @@ impl Acoustics {
                 let phase0 = w * (t0 - d0 / c);
                 let phase1 = w * (t0 + span - d1 / c);
                 let step = (phase1 - phase0) / frames as f64;
-                let (mut im, mut re) = phase0.rem_euclid(std::f64::consts::TAU).sin_cos();
+                let (im, re) = phase0.rem_euclid(std::f64::consts::TAU).sin_cos();
                 let (ds, dc) = step.sin_cos();
                 let da = (a1 - a0) / frames as f64;
-                let mut a = a0;
-                for frame in block.chunks_exact_mut(2) {
-                    frame[ear] += (a * im) as f32;
-                    let nre = re * dc - im * ds;
-                    im = re * ds + im * dc;
-                    re = nre;
-                    a += da;
-                }
+                chains.push(Phasor {
+                    ear,
+                    re,
+                    im,
+                    dc,
+                    ds,
+                    a: a0,
+                    da,
+                });
+            }
+        }
+        // Two chains at a time: each sample's rotation waits on the last, so two independent
+        // chains in one loop take the time of one. Every ear sample still adds its sources'
+        // terms in the same order (the chains run ear by ear, source by source).
+        // (Copied out, so that the states stay in registers.)
+        for pair in chains.chunks_exact(2) {
+            let (mut p, mut q) = (pair[0], pair[1]);
+            for frame in block.chunks_exact_mut(2) {
+                frame[p.ear] += p.next();
+                frame[q.ear] += q.next();
+            }
+        }
+        if let Some(&(mut p)) = chains.chunks_exact(2).remainder().first() {
+            for frame in block.chunks_exact_mut(2) {
+                frame[p.ear] += p.next();
             }
         }
         match self.cfg.ego_noise {
@@ -1371,6 +1416,81 @@ mod tests {
             directivity: Directivity::Omni,
             noise_db: -120.0,
             ..AcousticConfig::default()
+        }
+    }
+
+    /// The open world's tones, two phasor chains at a time, are the bits of one chain at a
+    /// time (each ear, each source, the whole block), as first written: with one source
+    /// (the pair spans both ears) and with a distractor (each pair one ear's two sources).
+    #[test]
+    fn paired_phasors_are_one_chain_at_a_time() {
+        let silent = AcousticConfig {
+            noise_db: f64::NEG_INFINITY,
+            ..AcousticConfig::default()
+        };
+        let distracted = AcousticConfig {
+            distractor: Some(Distractor {
+                x_m: 2.0,
+                y_m: -1.0,
+                tone_hz: 1700.0,
+                level_db: -30.0,
+            }),
+            ..silent.clone()
+        };
+        for cfg in [silent, distracted] {
+            let mut ac = Acoustics::new(cfg.clone());
+            assert!(ac.cfg.is_phasor());
+            let (l0, l1) = (at(2.0, 0.5, 0.0), at(2.1, 0.52, 3.0));
+            let (f0, f1) = (at(0.0, 0.0, 10.0), at(0.02, 0.001, 11.0));
+            let frames = 4801;
+            let mut out = Vec::new();
+            ac.synthesize_among(l0, l1, f0, f1, &[], frames, &mut out);
+            let reference = Acoustics::new(cfg.clone());
+            let leader = |p: Pose2| Source {
+                x: p.x_m,
+                y: p.y_m,
+                hz: cfg.tone_hz,
+                level_db: cfg.source_level_db,
+            };
+            let mut sources = vec![(leader(l0), leader(l1))];
+            if let Some(d) = cfg.distractor {
+                let s = || Source {
+                    x: d.x_m,
+                    y: d.y_m,
+                    hz: d.tone_hz,
+                    level_db: d.level_db,
+                };
+                sources.push((s(), s()));
+            }
+            let (c, span) = (
+                cfg.speed_of_sound_m_s,
+                frames as f64 / f64::from(cfg.sample_rate_hz),
+            );
+            let mut want = vec![0.0f32; 2 * frames];
+            for ear in 0..2 {
+                for (s0, s1) in &sources {
+                    let (a0, d0) = reference.at_ear(ear, &f0, s0);
+                    let (a1, d1) = reference.at_ear(ear, &f1, s1);
+                    let w = std::f64::consts::TAU * s0.hz;
+                    let phase0 = w * (0.0 - d0 / c);
+                    let phase1 = w * (span - d1 / c);
+                    let step = (phase1 - phase0) / frames as f64;
+                    let (mut im, mut re) = phase0.rem_euclid(std::f64::consts::TAU).sin_cos();
+                    let (ds, dc) = step.sin_cos();
+                    let da = (a1 - a0) / frames as f64;
+                    let mut a = a0;
+                    for frame in want.chunks_exact_mut(2) {
+                        frame[ear] += (a * im) as f32;
+                        let nre = re * dc - im * ds;
+                        im = re * ds + im * dc;
+                        re = nre;
+                        a += da;
+                    }
+                }
+            }
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert!(want.iter().any(|&x| x.abs() > 1e-4), "a tone is heard");
+            assert_eq!(bits(&out), bits(&want));
         }
     }
 
