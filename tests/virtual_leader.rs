@@ -73,6 +73,7 @@ fn check(out: &Output, dir: &Path, truth: bool) -> Value {
         col("true_x_m"),
     );
     let (mut rows, mut exact, mut moved) = (0, 0, 0.0f64);
+    let mut before: Option<(f64, f64)> = None;
     for l in lines {
         let v: Vec<&str> = l.split(',').collect();
         if v[sips] == "0" {
@@ -83,7 +84,11 @@ fn check(out: &Output, dir: &Path, truth: bool) -> Value {
         // A SIP that came in during the tick moved the odometry after the ears heard it:
         // by at most a SIP period's travel at the top speed.
         assert!(d < 0.04, "the world's follower {d} m off the odometry: {l}");
-        exact += usize::from(d < 2e-4);
+        // Then the world heard the robot at the SIP before, the last row's odometry (on a
+        // loaded machine the tick is longer, and more SIPs land inside it).
+        let d_before = before.map_or(f64::INFINITY, |(x, y)| (num(fx) - x).hypot(num(fy) - y));
+        exact += usize::from(d < 2e-4 || d_before < 2e-4);
+        before = Some((num(ox), num(oy)));
         rows += 1;
         moved = moved.max(num(ox).hypot(num(oy)));
         assert_eq!(v[tx].is_empty(), !truth, "{l}");
