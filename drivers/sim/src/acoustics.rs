@@ -1229,6 +1229,32 @@ impl Acoustics {
         self.synthesize_among(leader0, leader1, follower0, follower1, &[], frames, out);
     }
 
+    /// The steady tones added as phasors, each at a span's start and end: the leader's
+    /// (when the phasor path synthesizes it, from `leader0` to `leader1`) and the
+    /// distractor's.
+    fn tones(&self, leader0: Pose2, leader1: Pose2, phasor: bool) -> Vec<(Source, Source)> {
+        let leader = |p: Pose2| Source {
+            x: p.x_m,
+            y: p.y_m,
+            hz: self.cfg.tone_hz,
+            level_db: self.cfg.source_level_db,
+        };
+        let mut sources = Vec::new();
+        if phasor {
+            sources.push((leader(leader0), leader(leader1)));
+        }
+        if let Some(d) = self.cfg.distractor {
+            let s = || Source {
+                x: d.x_m,
+                y: d.y_m,
+                hz: d.tone_hz,
+                level_db: d.level_db,
+            };
+            sources.push((s(), s()));
+        }
+        sources
+    }
+
     /// [`Acoustics::synthesize`] among a convoy's robots: `robots` holds each robot's pose at
     /// the span's start and end, for the sources they carry (`WorldSource::carried_by`).
     #[allow(clippy::too_many_arguments)]
@@ -1250,32 +1276,7 @@ impl Acoustics {
         let span = frames as f64 * dt;
         let t0 = self.t;
         let phasor = self.cfg.is_phasor();
-        let mut sources = Vec::new();
-        if phasor {
-            sources.push((
-                Source {
-                    x: leader0.x_m,
-                    y: leader0.y_m,
-                    hz: self.cfg.tone_hz,
-                    level_db: self.cfg.source_level_db,
-                },
-                Source {
-                    x: leader1.x_m,
-                    y: leader1.y_m,
-                    hz: self.cfg.tone_hz,
-                    level_db: self.cfg.source_level_db,
-                },
-            ));
-        }
-        if let Some(d) = self.cfg.distractor {
-            let s = || Source {
-                x: d.x_m,
-                y: d.y_m,
-                hz: d.tone_hz,
-                level_db: d.level_db,
-            };
-            sources.push((s(), s()));
-        }
+        let sources = self.tones(leader0, leader1, phasor);
         let start = out.len();
         out.resize(start + 2 * frames, 0.0);
         let block = &mut out[start..];
@@ -1446,22 +1447,7 @@ mod tests {
             let mut out = Vec::new();
             ac.synthesize_among(l0, l1, f0, f1, &[], frames, &mut out);
             let reference = Acoustics::new(cfg.clone());
-            let leader = |p: Pose2| Source {
-                x: p.x_m,
-                y: p.y_m,
-                hz: cfg.tone_hz,
-                level_db: cfg.source_level_db,
-            };
-            let mut sources = vec![(leader(l0), leader(l1))];
-            if let Some(d) = cfg.distractor {
-                let s = || Source {
-                    x: d.x_m,
-                    y: d.y_m,
-                    hz: d.tone_hz,
-                    level_db: d.level_db,
-                };
-                sources.push((s(), s()));
-            }
+            let sources = reference.tones(l0, l1, true);
             let (c, span) = (
                 cfg.speed_of_sound_m_s,
                 frames as f64 / f64::from(cfg.sample_rate_hz),

@@ -32,7 +32,7 @@ use super::trainset::Example;
 const LANES: usize = 16;
 /// Examples between two pruning checks.
 const PRUNE_EVERY: usize = 4 * LANES;
-/// Generations between two orderings of an exact set by what the elite miss.
+/// Generations between two re-rankings of the examples by what the elite miss.
 const REORDER_EVERY: usize = 20;
 
 /// A training set laid out for fast evaluation.
