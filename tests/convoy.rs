@@ -163,6 +163,8 @@ fn a_convoy_of_learners_each_learns_and_keeps_the_robot_ahead() {
         assert_eq!(l["lost"], false, "{l}");
         assert!(f(l, "formation_fraction") >= 0.9, "{l}");
         assert_eq!(l["bump_ticks"], 0, "{l}");
+        // No ear is faulty here: a correction would be a false one.
+        assert_eq!(l["ear_faults"], 0, "{l}");
     }
 }
 

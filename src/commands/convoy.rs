@@ -12,12 +12,13 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use earshot_sim::ConvoySpec;
 use serde::Serialize;
+use tracing::Instrument;
 
 use super::course::{Oracle, Scenario, Who};
 use crate::config::Settings;
 use crate::core::action::NetKind;
 use crate::core::control::{Classic, Explorer};
-use crate::core::lifecycle::Phase;
+use crate::core::lifecycle::{LifeEvent, Phase};
 use crate::core::metrics::{figures, Criteria, Figures, Tick};
 use crate::daemon::event::Ticker;
 use crate::daemon::rig;
@@ -62,6 +63,10 @@ pub struct LinkRow {
     pub wall_ticks: usize,
     /// When its first controller took over, s (null: it never learned, or does not learn).
     pub learned_at_s: Option<f64>,
+    /// One-ear steps its ear-fault watch took for faults and corrected.
+    pub ear_faults: usize,
+    /// One-ear steps it took for motion (the code's time difference off the nose).
+    pub ear_steps_moved: u64,
 }
 
 /// One controller's convoy.
@@ -216,74 +221,79 @@ pub async fn run_one(
         };
         let scene = crate::daemon::scene::Scene::Sim(world.clone());
         let (release, ready, worlds) = (release.clone(), ready.clone(), worlds.clone());
-        drives.push(async move {
-            let mut d = Driven::default();
-            let mut ticker = Ticker::new(cfg.run.tick).until(duration);
-            rt.drive(&mut ticker, |rt, rec| {
-                if let Some(ch) = &mut channels {
-                    ch.tick(&scene.frame(rt, rec, &rt.decided_by()))?;
-                    ch.catch_up(rec.t, &rt.events, rt.trained())?;
-                }
-                if learns && rt.phase() == Phase::Exploring && rt.trained().is_empty() {
-                    d.explore_ticks += 1;
-                }
-                let me = world.emulator().snapshot();
-                let l = match &ahead {
-                    Some(e) => e.snapshot().truth,
-                    None => world.leader_pose(),
-                };
-                let f = me.truth;
-                d.bump_ticks += usize::from(me.against_body);
-                d.wall_ticks += usize::from(me.against_wall);
-                d.ticks.push(Tick {
-                    t: rec.t,
-                    leader: (l.x_m, l.y_m, l.yaw_rad),
-                    follower: (f.x_m, f.y_m, f.yaw_rad),
-                    action: rec.action,
-                });
-                if d.learned_at_s.is_none() && !rt.trained().is_empty() {
-                    d.learned_at_s = Some(rec.t);
-                }
-                if release.get().is_none() {
-                    let learned = !rt.trained().is_empty();
-                    ready.borrow_mut()[k] = learned;
-                    if let Some(next) = next.as_ref().filter(|_| learned) {
-                        next.store(false, std::sync::atomic::Ordering::SeqCst);
+        drives.push(
+            async move {
+                let mut d = Driven::default();
+                let mut ticker = Ticker::new(cfg.run.tick).until(duration);
+                rt.drive(&mut ticker, |rt, rec| {
+                    if let Some(ch) = &mut channels {
+                        ch.tick(&scene.frame(rt, rec, &rt.decided_by()))?;
+                        ch.catch_up(rec.t, &rt.events, rt.trained())?;
                     }
-                    let all = ready.borrow().iter().all(|&r| r);
-                    if all || rec.t >= hold_s {
-                        let at = (rec.t + margin_s).clamp(wait_s, hold_s);
-                        if !all {
-                            tracing::warn!(
+                    if learns && rt.phase() == Phase::Exploring && rt.trained().is_empty() {
+                        d.explore_ticks += 1;
+                    }
+                    let me = world.emulator().snapshot();
+                    let l = match &ahead {
+                        Some(e) => e.snapshot().truth,
+                        None => world.leader_pose(),
+                    };
+                    let f = me.truth;
+                    d.bump_ticks += usize::from(me.against_body);
+                    d.wall_ticks += usize::from(me.against_wall);
+                    d.ticks.push(Tick {
+                        t: rec.t,
+                        leader: (l.x_m, l.y_m, l.yaw_rad),
+                        follower: (f.x_m, f.y_m, f.yaw_rad),
+                        action: rec.action,
+                    });
+                    if d.learned_at_s.is_none() && !rt.trained().is_empty() {
+                        d.learned_at_s = Some(rec.t);
+                    }
+                    if release.get().is_none() {
+                        let learned = !rt.trained().is_empty();
+                        ready.borrow_mut()[k] = learned;
+                        if let Some(next) = next.as_ref().filter(|_| learned) {
+                            next.store(false, std::sync::atomic::Ordering::SeqCst);
+                        }
+                        let all = ready.borrow().iter().all(|&r| r);
+                        if all || rec.t >= hold_s {
+                            let at = (rec.t + margin_s).clamp(wait_s, hold_s);
+                            if !all {
+                                tracing::warn!(
                                 "convoy: not every follower has learned by {:.0} s; the leader \
                                  leaves at {at:.0} s",
                                 rec.t
                             );
-                        }
-                        release.set(Some(at));
-                        for w in &worlds {
-                            w.set_leader_wait_s(at);
-                        }
-                        // Whoever still stands by starts now: standing forever follows
-                        // nobody.
-                        for s in &standby_all {
-                            s.store(false, std::sync::atomic::Ordering::SeqCst);
+                            }
+                            release.set(Some(at));
+                            for w in &worlds {
+                                w.set_leader_wait_s(at);
+                            }
+                            // Whoever still stands by starts now: standing forever follows
+                            // nobody.
+                            for s in &standby_all {
+                                s.store(false, std::sync::atomic::Ordering::SeqCst);
+                            }
                         }
                     }
-                }
-                let done = release.get().is_some_and(|r| rec.t > r + 5.0);
-                Ok(if world.leader().finished() && done {
-                    Flow::Stop
-                } else {
-                    Flow::Go
+                    let done = release.get().is_some_and(|r| rec.t > r + 5.0);
+                    Ok(if world.leader().finished() && done {
+                        Flow::Stop
+                    } else {
+                        Flow::Go
+                    })
                 })
-            })
-            .await?;
-            if let Some(ch) = channels {
-                ch.finish()?;
+                .await?;
+                if let Some(ch) = channels {
+                    ch.finish()?;
+                }
+                anyhow::Ok((rt, d))
             }
-            anyhow::Ok((rt, d))
-        });
+            // Every line a follower logs names it, five robots in one stream (at the error level,
+            // so that no filter that lets a warning through drops its name).
+            .instrument(tracing::error_span!("robot", n = k + 1)),
+        );
     }
     // Every follower's loop on the one virtual clock, polled in line order.
     let driven = join_in_order(drives).await;
@@ -305,6 +315,12 @@ pub async fn run_one(
             bump_ticks: d.bump_ticks,
             wall_ticks: d.wall_ticks,
             learned_at_s: d.learned_at_s,
+            ear_faults: rt
+                .events
+                .iter()
+                .filter(|e| matches!(e, LifeEvent::EarStep { .. }))
+                .count(),
+            ear_steps_moved: rt.ear_steps_moved(),
         });
         ticks.push(d.ticks);
         runtimes.push(rt);
@@ -425,7 +441,7 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
         r.speaker_level_db
     )?;
     crate::outln!(
-        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>5} {:>5} {:>9}",
+        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>5} {:>5} {:>9} {:>6}",
         "follower",
         "hears",
         "plays",
@@ -436,12 +452,13 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
         "re",
         "bumps",
         "walls",
-        "learned_s"
+        "learned_s",
+        "faults"
     )?;
     for l in &r.links {
         let f = &l.figures;
         crate::outln!(
-            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>5} {:>5} {:>9}",
+            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>5} {:>5} {:>9} {:>6}",
             l.follower,
             l.listens_for,
             l.plays,
@@ -453,7 +470,8 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
             l.bump_ticks,
             l.wall_ticks,
             l.learned_at_s
-                .map_or_else(|| "-".to_string(), |t| format!("{t:.1}"))
+                .map_or_else(|| "-".to_string(), |t| format!("{t:.1}")),
+            format!("{}/{}", l.ear_faults, l.ear_steps_moved)
         )?;
     }
     crate::outln!(

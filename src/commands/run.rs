@@ -48,6 +48,9 @@ pub struct Summary {
     /// Ticks its leader's code went unheard in frames that came (it stood, then turned in
     /// place to find it).
     pub unheard_ticks: u64,
+    /// One-ear steps in both the code's and the field's levels that its time difference
+    /// showed to be motion, not an ear fault (not corrected).
+    pub ear_steps_moved: u64,
     /// Times the goal observer fired.
     pub alarms: usize,
     /// Started from this library controller.
@@ -152,6 +155,7 @@ impl Summary {
             link_stops: rt.link_stops,
             inaudible_stops: rt.inaudible_stops,
             unheard_ticks: rt.unheard_ticks,
+            ear_steps_moved: rt.ear_steps_moved(),
             alarms: rt.alarms(),
             started_from: f.started_from,
             laps: world.leader().map(|l| l.laps_completed()),
@@ -606,7 +610,7 @@ fn print_summary(
             _ => String::new(),
         };
         crate::outln!(
-            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; code unheard {} ticks; tick jitter p99 {:.2} ms",
+            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; code unheard {} ticks; ear steps taken for motion {}; tick jitter p99 {:.2} ms",
             summary.ticks,
             summary.sim_s,
             summary.wall_s,
@@ -617,6 +621,7 @@ fn print_summary(
             summary.stale_stops,
             summary.inaudible_stops,
             summary.unheard_ticks,
+            summary.ear_steps_moved,
             summary.tick_jitter_p99_ms
         )?;
         crate::outln!("run folder: {}", dir.display())?;

@@ -11,6 +11,7 @@ use earshot_base::client::Status;
 use tokio::time::{Instant, Interval, MissedTickBehavior};
 
 use crate::core::action::Sense;
+use crate::core::hearing::earwatch::Witness;
 use crate::core::lifecycle::JobResult;
 
 /// A teleop velocity command (ROS 2 `geometry_msgs/Twist` on `cmd_vel`, REP-103: x forward,
@@ -42,9 +43,10 @@ pub enum Event {
         /// What the controllers hear (`None`: no frame came, or the leader's code went
         /// unheard).
         sense: Option<Sense>,
-        /// Listening for the leader's code: the room's total field at each ear (its band
-        /// levels, normalized), in which the ear-fault watch looks for a one-ear step.
-        witness: Option<(f64, f64)>,
+        /// Listening for the leader's code: the room's total field at each ear and the
+        /// direct sound's time difference, by which the ear-fault watch tells a one-ear
+        /// step from motion.
+        witness: Option<Witness>,
     },
     /// The base's link as the client sees it (boxed: it carries identities).
     Link(Box<Status>),

@@ -15,7 +15,7 @@ use super::event::{Event, Stop, Teleop, Ticker};
 use super::trainer::{Policy, Trainer};
 use crate::core::action::{Action, Cue, Sense};
 use crate::core::control::{Controller, SpeedGovernor};
-use crate::core::hearing::earwatch::{EarWatch, EarWatchConfig};
+use crate::core::hearing::earwatch::{EarWatch, EarWatchConfig, Witness};
 use crate::core::hearing::inaudible::{Change, Hearing, HearingConfig};
 use crate::core::hearing::Normalizer;
 use crate::core::learn::memory::{Memory, Sample};
@@ -118,7 +118,7 @@ pub struct Runtime {
     action: Action,
     sense: Option<Sense>,
     /// The total field's levels beside `sense` while listening for a code.
-    witness: Option<(f64, f64)>,
+    witness: Option<Witness>,
     last_sense_at: Option<Instant>,
     epoch: Instant,
     /// Ticks the robot was held stopped because its ears went stale.
@@ -340,6 +340,12 @@ impl Runtime {
             .as_ref()
             .map(|l| l.trained.as_slice())
             .unwrap_or(&[])
+    }
+
+    /// One-ear steps the ear-fault watch took for motion (the leader's code's time
+    /// difference off the nose after them), not corrected.
+    pub fn ear_steps_moved(&self) -> u64 {
+        self.ear_watch.moved()
     }
 
     /// Times the observer fired while a trained controller drove.
@@ -763,11 +769,12 @@ impl Runtime {
         // Listening for the leader's code, ML and MR are its direct arrival's levels.
         let band = self.normalizer.sense(heard.frames);
         let (mut sense, witness) = if listening_for_code {
-            let code = heard
-                .cues
-                .code
-                .map(|c| self.normalizer.sense_db(c.left_db, c.right_db));
-            (code, band.map(|b| (b.left, b.right)))
+            let witness = band.zip(code).map(|(b, c)| Witness {
+                field: (b.left, b.right),
+                itd_s: c.itd_s,
+            });
+            let code = code.map(|c| self.normalizer.sense_db(c.left_db, c.right_db));
+            (code, witness)
         } else {
             (band, None)
         };

@@ -147,6 +147,36 @@ const AGREE_SHARE: f64 = 0.5;
 /// How much looser each stream's own test is with a witness.
 const WITNESS_SLACK: f64 = 2.0;
 
+/// A step is motion when the direct sound's time difference after it (the median of the
+/// step's and the confirmation's ticks) has the leader further off the nose than this, s:
+/// about 20° with the ears 0.3 m apart. A median, because while the matched filter's
+/// window straddles a gain step the time difference jumps (measured at a −7.9 dB fault:
+/// −0.50 and −0.37 ms in two of the five ticks, 0.02–0.03 ms in the others). Measured at
+/// the lab's ear faults (learners and oracle, seeds 1–5) it was within 0.15 ms; at the
+/// convoy's false steps 0.40–0.45 ms on three of seven.
+pub const MAX_AHEAD_ITD_S: f64 = 0.3e-3;
+
+/// A step is motion, too, when the time difference moved this far, s, the way the levels
+/// moved (a left ear louder and the right lagging more: the leader gone left), from the
+/// five ticks before it to the five after: about 8°. At the lab's ear faults it moved so
+/// by at most 0.094 ms; at the convoy's false steps by 0.12–0.21 ms on four of seven.
+pub const MAX_MOVED_ITD_S: f64 = 0.12e-3;
+
+/// Ticks of time difference on each side of a step: the step's two and the confirmation's.
+fn itd_span(cfg: &EarWatchConfig) -> usize {
+    cfg.confirm_ticks + 2
+}
+
+/// A second view of the same ears, while listening for the leader's code: what a gain
+/// fault does not touch the way it touches the direct sound's levels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Witness {
+    /// The room's total field at each ear (its band levels), normalized.
+    pub field: (f64, f64),
+    /// The direct sound's time difference (the right ear's lag behind the left), s.
+    pub itd_s: f64,
+}
+
 /// The watch's state.
 #[derive(Debug, Clone)]
 pub struct EarWatch {
@@ -159,6 +189,10 @@ pub struct EarWatch {
     /// left ear?, the step, ticks waited).
     pending: Option<(bool, bool, f64, u32)>,
     correction: (f64, f64),
+    /// The witness's last time differences, s (the step's and the confirmation's ticks).
+    itds: VecDeque<f64>,
+    /// Steps both views agreed on that the time difference put off the nose: motion.
+    moved: u64,
     /// Which of the tick's cues are level differences (a gain fault shifts them as it
     /// shifts ML − MR); the time difference is not.
     level_cues: Vec<bool>,
@@ -173,6 +207,8 @@ impl EarWatch {
             field: Detector::default(),
             pending: None,
             correction: (0.0, 0.0),
+            itds: VecDeque::new(),
+            moved: 0,
             level_cues: Vec::new(),
         }
     }
@@ -186,6 +222,12 @@ impl EarWatch {
     /// The corrections applied (left, right), normalized.
     pub fn correction(&self) -> (f64, f64) {
         self.correction
+    }
+
+    /// One-ear steps both views showed that were not taken as faults, because the
+    /// direct sound's time difference had the leader off the nose after them.
+    pub fn moved(&self) -> u64 {
+        self.moved
     }
 
     fn corrected(&self, s: Sense) -> Sense {
@@ -221,13 +263,27 @@ impl EarWatch {
     /// steps as a wall or the cardioid's back comes between one ear and the leader, the
     /// total field as a voice starts on one side — but a gain fault steps both, in the
     /// same ear, by the same dB, within a tick or two. Only that is taken as a fault.
-    pub fn observe(&mut self, raw: Sense, witness: Option<(f64, f64)>) -> (Sense, Option<EarStep>) {
+    ///
+    /// And it must leave the leader ahead by the one cue no gain moves: the direct sound's
+    /// time difference. A follower whose leader swings to one side while the other sounds
+    /// mask the first reflections sees both views step in one ear (measured in a convoy,
+    /// a robot ahead turning a corner: −4.8 dB on the left, the right within 0.1 dB, the
+    /// time difference from −0.1 to −0.45 ms); corrected as a fault, such steps added up
+    /// to +8.3 dB and the follower held the leader 40° off its nose. A fault taken with the
+    /// leader ahead leaves the time difference near 0.
+    pub fn observe(&mut self, raw: Sense, witness: Option<Witness>) -> (Sense, Option<EarStep>) {
         if self.cfg.min_step <= 0.0 {
             return (raw, None);
         }
+        if let Some(w) = witness {
+            self.itds.push_back(w.itd_s);
+            while self.itds.len() > 2 * itd_span(&self.cfg) {
+                self.itds.pop_front();
+            }
+        }
         let step = match witness {
             None => self.levels.see(raw, &self.cfg, self.correction),
-            Some((l, r)) => {
+            Some(Witness { field: (l, r), .. }) => {
                 // Each view is noisier than the band levels of a room with one sound, and
                 // the agreement guards against what either does alone: each may let the
                 // other ear move WITNESS_SLACK times as far, the leader stand that much
@@ -239,7 +295,20 @@ impl EarWatch {
                 };
                 let mine = self.levels.see(raw, &loose, self.correction);
                 let theirs = self.field.see(Sense::new(l, r), &loose, self.correction);
-                self.agreed(mine, theirs)
+                let step = self.agreed(mine, theirs);
+                match step.and_then(|st| self.motion(st)) {
+                    Some((after, moved)) => {
+                        self.moved += 1;
+                        tracing::debug!(
+                            "a one-ear step in both views with the time difference at \
+                             {:+.2} ms, moved {:+.2} ms its way: motion, not a fault",
+                            after * 1e3,
+                            moved * 1e3
+                        );
+                        None
+                    }
+                    None => step,
+                }
             }
         };
         let found = step.map(|(left, step)| {
@@ -255,6 +324,28 @@ impl EarWatch {
             }
         });
         (self.corrected(raw), found)
+    }
+
+    /// A step the time difference shows to be motion: (its median after the step, how far
+    /// it moved the way the levels did).
+    fn motion(&self, (left, step): (bool, f64)) -> Option<(f64, f64)> {
+        let span = itd_span(&self.cfg);
+        let n = self.itds.len();
+        let after = median(self.itds.range(n.saturating_sub(span)..));
+        // The levels' difference rose (the left louder, or the right quieter): motion
+        // would have taken the leader left, the right ear lagging more.
+        let rose = left == (step > 0.0);
+        let moved = if n >= 2 * span {
+            let before = median(self.itds.range(..span));
+            if rose {
+                after - before
+            } else {
+                before - after
+            }
+        } else {
+            0.0
+        };
+        (after.abs() > MAX_AHEAD_ITD_S || moved > MAX_MOVED_ITD_S).then_some((after, moved))
     }
 
     /// The levels' step when the witness confirmed the same one within its agree ticks.
@@ -286,12 +377,31 @@ impl EarWatch {
     }
 }
 
+/// The middle value (the mean of the middle two of an even count; 0 of none).
+fn median<'a>(xs: impl Iterator<Item = &'a f64>) -> f64 {
+    let mut v: Vec<f64> = xs.copied().collect();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => v[n / 2],
+        n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn s(left: f64, right: f64) -> Sense {
         Sense::new(left, right)
+    }
+
+    /// The total field at each ear, the leader's direct sound arriving at both at once.
+    fn ahead(left: f64, right: f64) -> Witness {
+        Witness {
+            field: (left, right),
+            itd_s: 0.0,
+        }
     }
 
     fn cfg() -> EarWatchConfig {
@@ -427,7 +537,7 @@ mod tests {
     #[test]
     fn a_witness_decides_what_is_a_fault() {
         let mut w = EarWatch::new(cfg());
-        let field = Some((0.70, 0.70));
+        let field = Some(ahead(0.70, 0.70));
         for _ in 0..3 {
             w.observe(s(0.60, 0.60), field);
         }
@@ -439,7 +549,7 @@ mod tests {
         }
         // A voice starts on the right: the field's right ear rises 6 dB, the direct holds.
         for _ in 0..5 {
-            let (c, st) = w.observe(s(0.50, 0.60), Some((0.70, 0.80)));
+            let (c, st) = w.observe(s(0.50, 0.60), Some(ahead(0.70, 0.80)));
             assert_eq!(st, None);
             assert_eq!(c, s(0.50, 0.60));
         }
@@ -450,7 +560,7 @@ mod tests {
         let mut steps = Vec::new();
         let mut last = s(0.0, 0.0);
         for _ in 0..6 {
-            let (c, st) = w.observe(s(0.40, 0.60), Some((0.60, 0.70)));
+            let (c, st) = w.observe(s(0.40, 0.60), Some(ahead(0.60, 0.70)));
             // (the voice gone again)
             steps.extend(st);
             last = c;
@@ -461,5 +571,55 @@ mod tests {
             "{steps:?}"
         );
         assert!((last.left - 0.50).abs() < 1e-3, "{last:?}");
+    }
+
+    /// The same step in both views is motion when the direct sound's time difference has
+    /// the leader off the nose after it, or moved the way the levels did — the robot ahead
+    /// swinging round a corner — and a fault when it stays where it was, whatever the two
+    /// ticks in which the matched filter's window straddles the step read.
+    #[test]
+    fn a_step_the_time_difference_moved_with_is_motion() {
+        // The left ear 6 dB down in both views (the levels' difference falls: motion would
+        // have taken the leader right, the time difference down), the time difference
+        // `before` over eight ticks and then tick by tick `after(k)`.
+        let run = |before: f64, after: &dyn Fn(usize) -> f64| {
+            let mut w = EarWatch::new(cfg());
+            let at = |l: f64, r: f64, itd_s: f64| Witness {
+                field: (l, r),
+                itd_s,
+            };
+            for _ in 0..8 {
+                w.observe(s(0.60, 0.60), Some(at(0.70, 0.70, before)));
+            }
+            let mut steps = Vec::new();
+            for k in 0..6 {
+                let x = w.observe(s(0.50, 0.60), Some(at(0.60, 0.70, after(k))));
+                steps.extend(x.1);
+            }
+            (steps.len(), w.moved(), w.correction())
+        };
+        // (steps corrected, steps taken for motion)
+        let fault = (1, 0);
+        let motion = (0, 1);
+        let found = |r: (usize, u64, (f64, f64))| (r.0, r.1);
+        // The leader swung 0.45 ms to the right (about 30°): nothing corrected.
+        let r = run(0.0, &|_| -0.45e-3);
+        assert_eq!((r.0, r.1, r.2), (0, 1, (0.0, 0.0)));
+        // Off the nose after it, on either side, whatever it was before; and just within.
+        let a = MAX_AHEAD_ITD_S;
+        assert_eq!(found(run(-1.01 * a, &|_| -1.01 * a)), motion);
+        assert_eq!(found(run(1.01 * a, &|_| 1.01 * a)), motion);
+        assert_eq!(found(run(0.9 * a, &|_| 0.9 * a)), fault);
+        assert_eq!(found(run(-0.9 * a, &|_| -0.9 * a)), fault);
+        // Moved the levels' way (down) past the bound, and within it; moved the other way
+        // as far as the leader may stand off: a fault.
+        let m = MAX_MOVED_ITD_S;
+        assert_eq!(found(run(0.0, &|_| -1.1 * m)), motion);
+        assert_eq!(found(run(0.0, &|_| -0.9 * m)), fault);
+        assert_eq!(found(run(-0.9 * a, &|_| 0.9 * a)), fault);
+        // A fault measured in the lab: the window straddling the step reads −0.50 and
+        // −0.37 ms in two ticks, the leader ahead in the rest.
+        let straddled = [0.02e-3, -0.50e-3, -0.37e-3, 0.03e-3, 0.02e-3, 0.0];
+        assert_eq!(found(run(0.0, &|k| straddled[k])), fault);
     }
 }
