@@ -71,17 +71,48 @@ pub enum Admit {
 }
 
 /// The motion rule: a motion request goes out only on a fresh SIP, and one that asks for
-/// movement not while the robot is blocked (it would drive into what stopped it); a zero
-/// speed, which stops, always passes a fresh SIP.
-pub fn admit(cmds: &[Command], sip_fresh: bool, blocked: bool) -> Admit {
+/// movement not while the robot is blocked (it would drive into what stopped it) unless it
+/// backs away from it; a zero speed, which stops, always passes a fresh SIP.
+pub fn admit(cmds: &[Command], sip_fresh: bool, state: &RobotState) -> Admit {
     if !sip_fresh {
         return Admit::NoFreshSip;
     }
     let moving = cmds.iter().any(is_nonzero_motion);
-    if moving && blocked {
+    if moving && state.blocked() && !backs_away(cmds, state) {
         return Admit::Blocked;
     }
     Admit::Send { moving }
+}
+
+/// Whether `cmds` drive a blocked robot straight away from what blocks it: the bumpers of
+/// one side pressed (the wheels may stall as they push), and every translation away from
+/// that side, at least one of them, with any rotation beside it. A bumper is a switch that
+/// stays pressed while the robot rests against the obstacle, so without this a robot that
+/// bumped a wall could never be backed off it, by its controller or by teleop. Turning in
+/// place at the contact (the bumper ring dragging along it), a heading, a stall with no
+/// bumper (its cause unknown) and both sides pressed stay refused.
+pub fn backs_away(cmds: &[Command], state: &RobotState) -> bool {
+    let (front, rear) = (state.front_bumpers != 0, state.rear_bumpers != 0);
+    if front == rear {
+        return false;
+    }
+    // The sign a translation away from the pressed side has.
+    let away = if front { -1 } else { 1 };
+    let mut translates = false;
+    for c in cmds {
+        match c {
+            Command::Vel(0) | Command::RotVel(_) => {}
+            Command::Vel(v) if v.signum() == away => translates = true,
+            Command::Vel2 { left, right }
+                if i32::from(*left).signum() == away && i32::from(*right).signum() == away =>
+            {
+                translates = true
+            }
+            Command::Vel2 { left: 0, right: 0 } => {}
+            _ => return false,
+        }
+    }
+    translates
 }
 
 /// The command timeout: a moving robot whose caller sent no motion command for `limit`
@@ -150,12 +181,68 @@ mod tests {
     fn nothing_moves_without_a_fresh_sip_or_into_what_blocked_it() {
         let go = [Command::Vel(300), Command::RotVel(0)];
         let halt = [Command::Vel(0), Command::RotVel(0)];
-        assert_eq!(admit(&go, false, false), Admit::NoFreshSip);
-        assert_eq!(admit(&halt, false, false), Admit::NoFreshSip);
-        assert_eq!(admit(&go, true, true), Admit::Blocked);
-        assert_eq!(admit(&halt, true, true), Admit::Send { moving: false });
-        assert_eq!(admit(&go, true, false), Admit::Send { moving: true });
-        assert_eq!(admit(&halt, true, false), Admit::Send { moving: false });
+        let free = RobotState::default();
+        let stalled = RobotState {
+            left_stalled: true,
+            ..RobotState::default()
+        };
+        assert_eq!(admit(&go, false, &free), Admit::NoFreshSip);
+        assert_eq!(admit(&halt, false, &free), Admit::NoFreshSip);
+        assert_eq!(admit(&go, true, &stalled), Admit::Blocked);
+        assert_eq!(admit(&halt, true, &stalled), Admit::Send { moving: false });
+        assert_eq!(admit(&go, true, &free), Admit::Send { moving: true });
+        assert_eq!(admit(&halt, true, &free), Admit::Send { moving: false });
+    }
+
+    /// A robot against something may back straight away from it and do nothing else.
+    #[test]
+    fn a_bumped_robot_may_back_away_and_only_that() {
+        let vel = |v: i32, w: i32| vec![Command::Vel(v), Command::RotVel(w)];
+        let wheels = |left: i8, right: i8| vec![Command::Vel2 { left, right }];
+        // Pushing into it: the wheels stall and the front bumper is pressed.
+        let front = RobotState {
+            left_stalled: true,
+            right_stalled: true,
+            front_bumpers: 0b100,
+            ..RobotState::default()
+        };
+        let rear = RobotState {
+            rear_bumpers: 0b1,
+            ..RobotState::default()
+        };
+        let both = RobotState {
+            rear_bumpers: 0b1,
+            ..front.clone()
+        };
+        let stall_only = RobotState {
+            right_stalled: true,
+            ..RobotState::default()
+        };
+        let sent = Admit::Send { moving: true };
+        for away in [vel(-200, 0), vel(-200, -15), wheels(-3, -1)] {
+            assert_eq!(admit(&away, true, &front), sent, "{away:?}");
+            assert_eq!(admit(&away, true, &rear), Admit::Blocked, "{away:?}");
+            assert_eq!(admit(&away, true, &both), Admit::Blocked, "{away:?}");
+            assert_eq!(admit(&away, true, &stall_only), Admit::Blocked, "{away:?}");
+        }
+        for into in [vel(200, 0), vel(0, 20), wheels(-3, 2), wheels(0, -2)] {
+            assert_eq!(admit(&into, true, &front), Admit::Blocked, "{into:?}");
+        }
+        assert_eq!(admit(&vel(200, 10), true, &rear), sent);
+        assert_eq!(admit(&wheels(2, 2), true, &rear), sent);
+        for other in [
+            vec![Command::Head(90)],
+            vec![Command::DeltaHead(-10)],
+            vec![Command::RotVel(30)],
+            vec![Command::Vel(-200), Command::Head(0)],
+        ] {
+            assert_eq!(admit(&other, true, &front), Admit::Blocked, "{other:?}");
+        }
+        // Stopping always passes.
+        assert_eq!(
+            admit(&vel(0, 0), true, &both),
+            Admit::Send { moving: false }
+        );
     }
 
     #[test]

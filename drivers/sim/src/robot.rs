@@ -191,6 +191,8 @@ pub struct Conditions {
     pub stalled: (bool, bool),
     /// Front bumper bits pressed (0 = none).
     pub front_bumpers: u8,
+    /// Rear bumper bits pressed (0 = none).
+    pub rear_bumpers: u8,
     /// The E-stop button is pressed: no motion, flag set.
     pub estop_button: bool,
 }
@@ -201,6 +203,7 @@ impl Default for Conditions {
             wheel_gain: (1.0, 1.0),
             stalled: (false, false),
             front_bumpers: 0,
+            rear_bumpers: 0,
             estop_button: false,
         }
     }
@@ -714,7 +717,11 @@ impl Robot {
         } else {
             c.front_bumpers & 0x7F
         };
-        let rear: u16 = if self.against_wall < 0 { 0x7F } else { 0 };
+        let rear = u16::from(if self.against_wall < 0 {
+            0x7F
+        } else {
+            c.rear_bumpers & 0x7F
+        });
         let stall_and_bumpers = u16::from(c.stalled.0 || wall)
             | (rear << 1)
             | (u16::from(c.stalled.1 || wall) << 8)

@@ -655,6 +655,74 @@ mod virtual_time {
         assert!(!emu.command_log()[n..]
             .iter()
             .any(|c| matches!(c, Command::Vel(v) if *v > 0)));
+        // So is turning in place against it.
+        let n = emu.command_log().len();
+        client.set_velocity(0.0, 0.5).await.unwrap();
+        client.next_sip().await.unwrap();
+        assert!(!emu.command_log()[n..]
+            .iter()
+            .any(|c| matches!(c, Command::RotVel(w) if *w != 0)));
+        // The bumper stays pressed (the robot rests against what it hit): backing straight
+        // off it goes out and is not stopped, SIP after SIP, with the bumper still pressed.
+        let mut events = client.events();
+        let x0 = emu.snapshot().truth.x_m;
+        for _ in 0..10 {
+            client.set_velocity(-0.2, 0.0).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        assert!(client.status().robot.front_bumpers != 0);
+        assert!(emu.snapshot().linear_m_s < -0.1, "{:?}", emu.snapshot());
+        let backed = x0 - emu.snapshot().truth.x_m;
+        assert!(backed > 0.05, "backed off {backed} m");
+        while let Ok(e) = events.try_recv() {
+            assert!(!matches!(e, BaseEvent::SafetyStop { .. }), "{e:?}");
+        }
+        client.close().await.unwrap();
+    }
+
+    /// A robot pushed from behind (its rear bumper pressed) may drive forward off what
+    /// pressed it and not back into it; a stalled wheel with no bumper, its cause unknown,
+    /// refuses both.
+    #[tokio::test(start_paused = true)]
+    async fn a_rear_bump_lets_it_drive_off_forward_and_a_bare_stall_nowhere() {
+        let emu = p3dx();
+        let mut client = pipe_client(&emu).await;
+        client.next_sip().await.unwrap();
+        emu.set_conditions(Conditions {
+            rear_bumpers: 0b10,
+            ..Conditions::default()
+        });
+        while client.status().robot.rear_bumpers == 0 {
+            client.next_sip().await.unwrap();
+        }
+        let n = emu.command_log().len();
+        client.set_velocity(-0.2, 0.0).await.unwrap();
+        client.next_sip().await.unwrap();
+        assert!(!emu.command_log()[n..]
+            .iter()
+            .any(|c| matches!(c, Command::Vel(v) if *v != 0)));
+        for _ in 0..10 {
+            client.set_velocity(0.2, 0.0).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        assert!(emu.snapshot().linear_m_s > 0.1, "{:?}", emu.snapshot());
+        client.stop().await.unwrap();
+        settle(&mut client).await;
+        emu.set_conditions(Conditions {
+            stalled: (true, false),
+            ..Conditions::default()
+        });
+        while !client.status().robot.left_stalled {
+            client.next_sip().await.unwrap();
+        }
+        let n = emu.command_log().len();
+        for v in [0.2, -0.2] {
+            client.set_velocity(v, 0.0).await.unwrap();
+            client.next_sip().await.unwrap();
+        }
+        assert!(!emu.command_log()[n..]
+            .iter()
+            .any(|c| matches!(c, Command::Vel(v) if *v != 0)));
         client.close().await.unwrap();
     }
 

@@ -46,6 +46,9 @@ struct Sent {
     last_write: Instant,
     last_motion: Instant,
     moving: bool,
+    /// The last motion request that went out: whether it may go on is asked again of
+    /// every SIP that says the robot is blocked.
+    motion: Vec<Command>,
 }
 
 impl Actor {
@@ -130,6 +133,7 @@ impl Actor {
                         last_write: Instant::now(),
                         last_motion: Instant::now(),
                         moving: false,
+                        motion: Vec::new(),
                     };
                     self.shutdown(&mut session.io, &mut sent).await;
                     session.ended = true;
@@ -239,6 +243,7 @@ impl Actor {
             last_write: now,
             last_motion: now,
             moving: false,
+            motion: Vec::new(),
         };
         let mut last_rx = now;
         let mut stale = false;
@@ -274,7 +279,8 @@ impl Actor {
                         self.status.send_modify(|s| s.link = Link::Up);
                         let _ = self.events.send(BaseEvent::SipFresh);
                     }
-                    if sent.moving && self.tracker.state().blocked() {
+                    let state = self.tracker.state();
+                    if sent.moving && state.blocked() && !safety::backs_away(&sent.motion, state) {
                         let why = safety::blocked_reason(self.tracker.state());
                         try_send!(self.safety_stop(io, &mut sent, &why).await);
                     }
@@ -295,8 +301,7 @@ impl Actor {
                         };
                         match (motion, req) {
                             (Some(cmds), _) => {
-                                let blocked = self.tracker.state().blocked();
-                                match safety::admit(&cmds, self.sip_fresh(), blocked) {
+                                match safety::admit(&cmds, self.sip_fresh(), self.tracker.state()) {
                                     Admit::NoFreshSip => {
                                         debug!("motion refused: no fresh SIP");
                                         continue;
@@ -309,6 +314,7 @@ impl Actor {
                                         }
                                         sent.last_motion = Instant::now();
                                         sent.moving = moving;
+                                        sent.motion = cmds;
                                     }
                                 }
                             }
