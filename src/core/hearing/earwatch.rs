@@ -152,7 +152,7 @@ const WITNESS_SLACK: f64 = 2.0;
 /// about 20° with the ears 0.3 m apart. A median, because while the matched filter's
 /// window straddles a gain step the time difference jumps (measured at a −7.9 dB fault:
 /// −0.50 and −0.37 ms in two of the five ticks, 0.02–0.03 ms in the others). Measured at
-/// the lab's ear faults (learners and oracle, seeds 1–5) it was within 0.15 ms; at the
+/// the lab's ear faults (learners and oracle, seeds 1–5) it was within 0.16 ms; at the
 /// convoy's false steps 0.40–0.45 ms on three of seven.
 pub const MAX_AHEAD_ITD_S: f64 = 0.3e-3;
 
@@ -191,7 +191,7 @@ pub struct EarWatch {
     correction: (f64, f64),
     /// The witness's last time differences, s (the step's and the confirmation's ticks).
     itds: VecDeque<f64>,
-    /// Steps both views agreed on that the time difference put off the nose: motion.
+    /// Steps both views agreed on that the time difference showed to be motion.
     moved: u64,
     /// Which of the tick's cues are level differences (a gain fault shifts them as it
     /// shifts ML − MR); the time difference is not.
@@ -225,7 +225,8 @@ impl EarWatch {
     }
 
     /// One-ear steps both views showed that were not taken as faults, because the
-    /// direct sound's time difference had the leader off the nose after them.
+    /// direct sound's time difference had the leader off the nose after them or had
+    /// moved with them.
     pub fn moved(&self) -> u64 {
         self.moved
     }
@@ -264,8 +265,8 @@ impl EarWatch {
     /// total field as a voice starts on one side — but a gain fault steps both, in the
     /// same ear, by the same dB, within a tick or two. Only that is taken as a fault.
     ///
-    /// And it must leave the leader ahead by the one cue no gain moves: the direct sound's
-    /// time difference. A follower whose leader swings to one side while the other sounds
+    /// And it must leave the leader ahead, and unmoved, by the one cue no gain moves: the
+    /// direct sound's time difference ([`MAX_AHEAD_ITD_S`], [`MAX_MOVED_ITD_S`]). A follower whose leader swings to one side while the other sounds
     /// mask the first reflections sees both views step in one ear (measured in a convoy,
     /// a robot ahead turning a corner: −4.8 dB on the left, the right within 0.1 dB, the
     /// time difference from −0.1 to −0.45 ms); corrected as a fault, such steps added up
