@@ -221,79 +221,77 @@ pub async fn run_one(
         };
         let scene = crate::daemon::scene::Scene::Sim(world.clone());
         let (release, ready, worlds) = (release.clone(), ready.clone(), worlds.clone());
-        drives.push(
-            async move {
-                let mut d = Driven::default();
-                let mut ticker = Ticker::new(cfg.run.tick).until(duration);
-                rt.drive(&mut ticker, |rt, rec| {
-                    if let Some(ch) = &mut channels {
-                        ch.tick(&scene.frame(rt, rec, &rt.decided_by()))?;
-                        ch.catch_up(rec.t, &rt.events, rt.trained())?;
+        let drive = async move {
+            let mut d = Driven::default();
+            let mut ticker = Ticker::new(cfg.run.tick).until(duration);
+            rt.drive(&mut ticker, |rt, rec| {
+                if let Some(ch) = &mut channels {
+                    ch.tick(&scene.frame(rt, rec, &rt.decided_by()))?;
+                    ch.catch_up(rec.t, &rt.events, rt.trained())?;
+                }
+                if learns && rt.phase() == Phase::Exploring && rt.trained().is_empty() {
+                    d.explore_ticks += 1;
+                }
+                let me = world.emulator().snapshot();
+                let l = match &ahead {
+                    Some(e) => e.snapshot().truth,
+                    None => world.leader_pose(),
+                };
+                let f = me.truth;
+                d.bump_ticks += usize::from(me.against_body);
+                d.wall_ticks += usize::from(me.against_wall);
+                d.ticks.push(Tick {
+                    t: rec.t,
+                    leader: (l.x_m, l.y_m, l.yaw_rad),
+                    follower: (f.x_m, f.y_m, f.yaw_rad),
+                    action: rec.action,
+                });
+                if d.learned_at_s.is_none() && !rt.trained().is_empty() {
+                    d.learned_at_s = Some(rec.t);
+                }
+                if release.get().is_none() {
+                    let learned = !rt.trained().is_empty();
+                    ready.borrow_mut()[k] = learned;
+                    if let Some(next) = next.as_ref().filter(|_| learned) {
+                        next.store(false, std::sync::atomic::Ordering::SeqCst);
                     }
-                    if learns && rt.phase() == Phase::Exploring && rt.trained().is_empty() {
-                        d.explore_ticks += 1;
-                    }
-                    let me = world.emulator().snapshot();
-                    let l = match &ahead {
-                        Some(e) => e.snapshot().truth,
-                        None => world.leader_pose(),
-                    };
-                    let f = me.truth;
-                    d.bump_ticks += usize::from(me.against_body);
-                    d.wall_ticks += usize::from(me.against_wall);
-                    d.ticks.push(Tick {
-                        t: rec.t,
-                        leader: (l.x_m, l.y_m, l.yaw_rad),
-                        follower: (f.x_m, f.y_m, f.yaw_rad),
-                        action: rec.action,
-                    });
-                    if d.learned_at_s.is_none() && !rt.trained().is_empty() {
-                        d.learned_at_s = Some(rec.t);
-                    }
-                    if release.get().is_none() {
-                        let learned = !rt.trained().is_empty();
-                        ready.borrow_mut()[k] = learned;
-                        if let Some(next) = next.as_ref().filter(|_| learned) {
-                            next.store(false, std::sync::atomic::Ordering::SeqCst);
-                        }
-                        let all = ready.borrow().iter().all(|&r| r);
-                        if all || rec.t >= hold_s {
-                            let at = (rec.t + margin_s).clamp(wait_s, hold_s);
-                            if !all {
-                                tracing::warn!(
+                    let all = ready.borrow().iter().all(|&r| r);
+                    if all || rec.t >= hold_s {
+                        let at = (rec.t + margin_s).clamp(wait_s, hold_s);
+                        if !all {
+                            tracing::warn!(
                                 "convoy: not every follower has learned by {:.0} s; the leader \
                                  leaves at {at:.0} s",
                                 rec.t
                             );
-                            }
-                            release.set(Some(at));
-                            for w in &worlds {
-                                w.set_leader_wait_s(at);
-                            }
-                            // Whoever still stands by starts now: standing forever follows
-                            // nobody.
-                            for s in &standby_all {
-                                s.store(false, std::sync::atomic::Ordering::SeqCst);
-                            }
+                        }
+                        release.set(Some(at));
+                        for w in &worlds {
+                            w.set_leader_wait_s(at);
+                        }
+                        // Whoever still stands by starts now: standing forever follows
+                        // nobody.
+                        for s in &standby_all {
+                            s.store(false, std::sync::atomic::Ordering::SeqCst);
                         }
                     }
-                    let done = release.get().is_some_and(|r| rec.t > r + 5.0);
-                    Ok(if world.leader().finished() && done {
-                        Flow::Stop
-                    } else {
-                        Flow::Go
-                    })
-                })
-                .await?;
-                if let Some(ch) = channels {
-                    ch.finish()?;
                 }
-                anyhow::Ok((rt, d))
+                let done = release.get().is_some_and(|r| rec.t > r + 5.0);
+                Ok(if world.leader().finished() && done {
+                    Flow::Stop
+                } else {
+                    Flow::Go
+                })
+            })
+            .await?;
+            if let Some(ch) = channels {
+                ch.finish()?;
             }
-            // Every line a follower logs names it, five robots in one stream (at the error level,
-            // so that no filter that lets a warning through drops its name).
-            .instrument(tracing::error_span!("robot", n = k + 1)),
-        );
+            anyhow::Ok((rt, d))
+        };
+        // Every line a follower logs names it, five robots in one stream (at the error level,
+        // so that no filter that lets a warning through drops its name).
+        drives.push(drive.instrument(tracing::error_span!("robot", n = k + 1)));
     }
     // Every follower's loop on the one virtual clock, polled in line order.
     let driven = join_in_order(drives).await;

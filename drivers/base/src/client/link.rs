@@ -281,7 +281,7 @@ impl Actor {
                     }
                     let state = self.tracker.state();
                     if sent.moving && state.blocked() && !safety::backs_away(&sent.motion, state) {
-                        let why = safety::blocked_reason(self.tracker.state());
+                        let why = safety::blocked_reason(state);
                         try_send!(self.safety_stop(io, &mut sent, &why).await);
                     }
                 }
