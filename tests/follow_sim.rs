@@ -347,3 +347,115 @@ async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
     assert!(end.4 < b.4, "it did not close up: {b:?} -> {end:?}");
     rt.shutdown().await.unwrap();
 }
+
+/// A code that stays unheard past the first revolution is looked for by moving: from where
+/// it went, the robot stands 10 s, makes a revolution, then six times stands, makes a
+/// quarter turn, drives a leg (0.5, 0.5, 1, 1, 1.5, 1.5 m at 0.2 m/s) and makes a
+/// revolution — a square spiral, each leg at right angles to the one before, measured here
+/// on the emulated base's own truth, not on the plan — and then only stands and turns: it
+/// never goes more than the spiral's 1 m out (on either axis) from where the code went,
+/// however long the leader stays silent. (Turning in place alone never found a leader
+/// whose speaker's null it stood in: `course --convoy 3 --room lab` among the fan and the
+/// voice, reactive seed 5, whose third follower stood 670 s in front of the second and
+/// never trained.)
+#[tokio::test(start_paused = true)]
+async fn a_code_unheard_for_long_is_looked_for_in_a_widening_square() {
+    use earshot::config::{Config, Settings};
+    use earshot_sim::{Change, Scheduled};
+    let text = earshot::config::SIM_TOML.replace("[ears]\n", "[ears]\nlisten_for = 3\n")
+        + "\n[leader]\nsignal = \"code\"\ncode = 3\n";
+    let cfg = Config::parse(&text, std::path::Path::new("code.toml")).unwrap();
+    let settings = Settings::resolve(cfg).unwrap();
+    let quiet_at = 30.0;
+    let base_db = WorldConfig::default().acoustics.source_level_db;
+    let world_cfg = WorldConfig {
+        schedule: vec![Scheduled {
+            at_s: quiet_at,
+            change: Change::SourceLevelDb {
+                db: base_db - 300.0,
+            },
+        }],
+        ..WorldConfig::default()
+    };
+    let sim = earshot::daemon::rig::sim(
+        &settings,
+        world_cfg,
+        1,
+        earshot::daemon::rig::Clock::Virtual,
+    )
+    .await
+    .unwrap();
+    let (w, mut rt) = (sim.world, sim.runtime);
+    // (t, x, y, yaw) of the follower's truth
+    let mut track = Vec::new();
+    rt.run_for(Duration::from_secs(330), |r| {
+        let f = w.follower_pose();
+        track.push((r.t, f.x_m, f.y_m, f.yaw_rad));
+    })
+    .await
+    .unwrap();
+    assert_eq!(rt.search_legs, 6, "legs driven");
+    let lost = rt
+        .events
+        .iter()
+        .find_map(|e| match e {
+            earshot::core::lifecycle::LifeEvent::Unheard { t } => Some(*t),
+            _ => None,
+        })
+        .expect("unheard");
+    // Legs, from the truth: runs of ticks that moved forward more than 5 mm, each (start,
+    // end, start time).
+    type Point = (f64, f64);
+    let mut legs: Vec<(Point, Point, f64)> = Vec::new();
+    let mut moving = false;
+    for p in track.windows(2).filter(|p| p[0].0 >= lost + 2.0) {
+        let step = (p[1].1 - p[0].1).hypot(p[1].2 - p[0].2);
+        if step > 0.005 {
+            if !moving {
+                legs.push(((p[0].1, p[0].2), (p[1].1, p[1].2), p[0].0));
+            }
+            legs.last_mut().unwrap().1 = (p[1].1, p[1].2);
+            moving = true;
+        } else {
+            moving = false;
+        }
+    }
+    eprintln!("lost at {lost:.1} s; legs {legs:?}");
+    assert_eq!(legs.len(), 6, "{legs:?}");
+    let origin = track.iter().find(|p| p.0 >= lost + 2.0).unwrap();
+    let mut dirs = Vec::new();
+    for (k, (a, b, _)) in legs.iter().enumerate() {
+        let len = (b.0 - a.0).hypot(b.1 - a.1);
+        let want = 0.5 * (k / 2 + 1) as f64;
+        // The base's acceleration ramps take a little off each end.
+        assert!(
+            len > want - 0.08 && len < want + 0.02,
+            "leg {}: {len:.3} m, want {want}",
+            k + 1
+        );
+        dirs.push((b.1 - a.1).atan2(b.0 - a.0));
+    }
+    for d in dirs.windows(2) {
+        let turned = earshot_base::state::wrap_pi(d[1] - d[0]).to_degrees().abs();
+        assert!((turned - 90.0).abs() < 10.0, "{turned:.1}° between legs");
+    }
+    // Never beyond the spiral's reach, in the frame of where the code went.
+    let far = track
+        .iter()
+        .filter(|p| p.0 >= lost + 2.0)
+        .map(|p| (p.1 - origin.1).hypot(p.2 - origin.2))
+        .fold(0.0, f64::max);
+    assert!(far < 1.5, "went {far:.2} m from where the code went");
+    // After the last leg, it only turns.
+    let last = legs.last().unwrap().2 + 10.0;
+    let (a, b) = (
+        track.iter().find(|p| p.0 >= last).unwrap(),
+        track.last().unwrap(),
+    );
+    assert!(b.0 - a.0 > 60.0, "ran {:.0} s past the last leg", b.0 - a.0);
+    assert!(
+        (a.1 - b.1).hypot(a.2 - b.2) < 0.01,
+        "moved after the last leg: {a:?} -> {b:?}"
+    );
+    rt.shutdown().await.unwrap();
+}

@@ -67,6 +67,10 @@ pub struct LinkRow {
     pub ear_faults: usize,
     /// One-ear steps it took for motion (the code's time difference off the nose).
     pub ear_steps_moved: u64,
+    /// Ticks it did not hear the robot ahead's code in frames that came.
+    pub unheard_ticks: u64,
+    /// Search legs it drove to find an unheard code (see [`crate::core::search`]).
+    pub search_legs: u64,
 }
 
 /// One controller's convoy.
@@ -319,6 +323,8 @@ pub async fn run_one(
                 .filter(|e| matches!(e, LifeEvent::EarStep { .. }))
                 .count(),
             ear_steps_moved: rt.ear_steps_moved(),
+            unheard_ticks: rt.unheard_ticks,
+            search_legs: rt.search_legs,
         });
         ticks.push(d.ticks);
         runtimes.push(rt);
@@ -439,7 +445,7 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
         r.speaker_level_db
     )?;
     crate::outln!(
-        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>5} {:>5} {:>9} {:>6}",
+        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>5} {:>5} {:>9} {:>6} {:>6}",
         "follower",
         "hears",
         "plays",
@@ -451,12 +457,13 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
         "bumps",
         "walls",
         "learned_s",
-        "faults"
+        "faults",
+        "legs"
     )?;
     for l in &r.links {
         let f = &l.figures;
         crate::outln!(
-            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>5} {:>5} {:>9} {:>6}",
+            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>5} {:>5} {:>9} {:>6} {:>6}",
             l.follower,
             l.listens_for,
             l.plays,
@@ -469,7 +476,8 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
             l.wall_ticks,
             l.learned_at_s
                 .map_or_else(|| "-".to_string(), |t| format!("{t:.1}")),
-            format!("{}/{}", l.ear_faults, l.ear_steps_moved)
+            format!("{}/{}", l.ear_faults, l.ear_steps_moved),
+            l.search_legs
         )?;
     }
     crate::outln!(

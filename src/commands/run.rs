@@ -48,6 +48,8 @@ pub struct Summary {
     /// Ticks its leader's code went unheard in frames that came (it stood, then turned in
     /// place to find it).
     pub unheard_ticks: u64,
+    /// Search legs driven to find an unheard code (see [`crate::core::search`]).
+    pub search_legs: u64,
     /// One-ear steps in both the code's and the field's levels that its time difference
     /// showed to be motion, not an ear fault (not corrected).
     pub ear_steps_moved: u64,
@@ -155,6 +157,7 @@ impl Summary {
             link_stops: rt.link_stops,
             inaudible_stops: rt.inaudible_stops,
             unheard_ticks: rt.unheard_ticks,
+            search_legs: rt.search_legs,
             ear_steps_moved: rt.ear_steps_moved(),
             alarms: rt.alarms(),
             started_from: f.started_from,
@@ -610,7 +613,7 @@ fn print_summary(
             _ => String::new(),
         };
         crate::outln!(
-            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; code unheard {} ticks; ear steps taken for motion {}; tick jitter p99 {:.2} ms",
+            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; code unheard {} ticks (search legs {}); ear steps taken for motion {}; tick jitter p99 {:.2} ms",
             summary.ticks,
             summary.sim_s,
             summary.wall_s,
@@ -621,6 +624,7 @@ fn print_summary(
             summary.stale_stops,
             summary.inaudible_stops,
             summary.unheard_ticks,
+            summary.search_legs,
             summary.ear_steps_moved,
             summary.tick_jitter_p99_ms
         )?;

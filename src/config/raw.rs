@@ -129,6 +129,10 @@ pub struct RawRun {
     pub inaudible_below_band_db: Option<f64>,
     /// ... for this long, ms.
     pub inaudible_hold_ms: Option<u64>,
+    /// Length of the code search's first legs, m; 0 turns in place only.
+    pub search_leg_m: Option<f64>,
+    /// The code search's legs at most.
+    pub search_legs: Option<usize>,
 }
 
 /// The `[world]` table (simulated runs only).

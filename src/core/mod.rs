@@ -9,6 +9,7 @@ pub mod learn;
 pub mod lifecycle;
 pub mod metrics;
 pub mod observer;
+pub mod search;
 
 /// Whole ticks of a loop ticking every `tick` in `seconds` (rounded): the one conversion
 /// from the settings' seconds to the loop's ticks, so a window or horizon means the same

@@ -18,6 +18,7 @@ use crate::core::hearing::earwatch::EarWatchConfig;
 use crate::core::hearing::inaudible::HearingConfig;
 use crate::core::hearing::Normalizer;
 use crate::core::observer::{Observer, ObserverConfig};
+use crate::core::search::{SearchConfig, SEARCH_SPEED_M_S, UNHEARD_WAIT_S};
 
 /// How long the loop remembers, s (20,000 ticks at 10 Hz).
 pub const MEMORY_S: f64 = 2000.0;
@@ -179,6 +180,13 @@ pub fn loop_parts(
                 settings.span_db,
                 ticks(r.inaudible_hold),
             ),
+            search: SearchConfig {
+                wait_s: UNHEARD_WAIT_S,
+                turn_rate_rad_s: r.turn_rate_deg_s.to_radians(),
+                leg_m: r.search_leg_m,
+                legs: r.search_legs,
+                speed_m_s: SEARCH_SPEED_M_S.min(r.max_forward_m_s),
+            },
         },
         ObserverConfig {
             band,

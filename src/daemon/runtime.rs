@@ -22,6 +22,7 @@ use crate::core::learn::memory::{Memory, Sample};
 use crate::core::learn::train::ControllerFile;
 use crate::core::lifecycle::{JobResult, LearningConfig, LifeEvent, Lifecycle, Phase};
 use crate::core::observer::Observer;
+use crate::core::search::SearchConfig;
 use crate::store::library::Library;
 
 /// Loop settings, derived from the config once ([`crate::config::Settings`]).
@@ -45,6 +46,9 @@ pub struct LoopConfig {
     /// When the leader counts as out of earshot and the robot stands (see
     /// [`crate::core::hearing::inaudible`]).
     pub hearing: HearingConfig,
+    /// How a follower that hears frames but not its leader's code looks for it (see
+    /// [`crate::core::search`]).
+    pub search: SearchConfig,
 }
 
 /// What one tick did, for telemetry and tests.
@@ -134,6 +138,10 @@ pub struct Runtime {
     unheard: bool,
     /// Since when the code has gone unheard, s (`None`: heard, or not listening).
     unheard_since: Option<f64>,
+    /// The search leg being driven, if one is.
+    search_leg: Option<usize>,
+    /// Search legs begun, over the run.
+    pub search_legs: u64,
     /// Ticks the base reported its wheels stalled or a bumper pressed (a wall).
     pub blocked_ticks: u64,
     /// The latest SIP said so.
@@ -203,6 +211,8 @@ impl Runtime {
             unheard_ticks: 0,
             unheard: false,
             unheard_since: None,
+            search_leg: None,
+            search_legs: 0,
             blocked_ticks: 0,
             blocked: false,
             seen: (None, None, 0, false),
@@ -511,27 +521,36 @@ impl Runtime {
                 self.events.push(LifeEvent::Unheard { t });
                 tracing::warn!(
                     "t={t:.1} s: the leader's code is not heard (frames come, none of it in \
-                     them): standing {UNHEARD_WAIT_S:.0} s, then turning in place to find it \
-                     (a revolution, then {UNHEARD_WAIT_S:.0} s standing, and again); check \
-                     that the leader plays code `[ears] listen_for` and is within earshot"
+                     them): standing {:.0} s, then turning in place to find it (a \
+                     revolution), then {} short legs of a widening square, each followed by \
+                     a revolution, then turning in place only; check that the leader plays \
+                     code `[ears] listen_for` and is within earshot",
+                    self.cfg.search.wait_s,
+                    self.cfg.search.legs
                 );
                 t
             });
             self.unheard_ticks += 1;
-            // It stands first, as for stale ears (a code masked a moment, by a voice's
-            // syllable, is back before the robot has turned away from it); then one
-            // revolution, a wait, and again: a leader that is gone (a convoy's robot ahead
-            // whose daemon ended) is not spun for without end.
-            let rate = self.cfg.turn_rate_deg_s.to_radians();
-            let sweep_s = std::f64::consts::TAU / rate;
-            let since = t - since - UNHEARD_WAIT_S;
-            let sweeping = since >= 0.0 && since % (sweep_s + UNHEARD_WAIT_S) < sweep_s;
+            // It stands first, as for stale ears; then one revolution; then the search's
+            // legs (`core::search`), bounded, so a leader that is gone (a convoy's robot
+            // ahead whose daemon ended) does not send the robot wandering.
             let sign = match self.action.turn_sign() {
                 0.0 => 1.0,
                 s => s,
             };
-            let turn = if sweeping { sign * rate } else { 0.0 };
-            self.client.set_velocity(0.0, turn).await?;
+            let step = self.cfg.search.step(t - since);
+            if step.leg != self.search_leg {
+                if let Some(k) = step.leg {
+                    self.search_legs += 1;
+                    tracing::info!(
+                        "t={t:.1} s: the code still unheard: driving search leg {k} ({:.1} m)",
+                        self.cfg.search.leg_length_m(k)
+                    );
+                }
+                self.search_leg = step.leg;
+            }
+            let turn = sign * step.turn_rad_s;
+            self.client.set_velocity(step.forward_m_s, turn).await?;
             return Ok(self.held(t, false, late_ms));
         }
         if !fresh && !self.seen.3 {
@@ -539,6 +558,7 @@ impl Runtime {
         }
         self.seen.3 = !fresh;
         if fresh && self.unheard_since.take().is_some() {
+            self.search_leg = None;
             tracing::info!("t={t:.1} s: the leader's code is heard again: driving on");
             self.events.push(LifeEvent::Heard { t });
         }
@@ -867,10 +887,6 @@ impl Runtime {
         Ok(())
     }
 }
-
-/// How long a follower that does not hear its leader's code stands before it turns in place
-/// to find it, and stands again after a whole revolution without it, s.
-const UNHEARD_WAIT_S: f64 = 10.0;
 
 /// One line for the log.
 fn describe(e: &LifeEvent) -> String {

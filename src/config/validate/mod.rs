@@ -157,7 +157,7 @@ macro_rules! num {
         }
     )*};
 }
-num!(f64, u64, u32, u16);
+num!(f64, u64, u32, u16, usize);
 
 /// `v` checked against the range of `key` ([`super::keys::KEYS`]); absent stays absent.
 pub(crate) fn check<T: Num>(

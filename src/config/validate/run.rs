@@ -40,6 +40,10 @@ pub struct RunConfig {
     pub inaudible_below_band_db: f64,
     /// ... held this long.
     pub inaudible_hold: Duration,
+    /// The code search's first legs, m (0: turning in place only).
+    pub search_leg_m: f64,
+    /// The code search's legs at most.
+    pub search_legs: usize,
 }
 
 /// `[run]`.
@@ -117,6 +121,8 @@ pub(super) fn run(r: RawRun, path: &Path) -> Result<RunConfig, ConfigError> {
             "run.inaudible_hold_ms",
             r.inaudible_hold_ms,
         )?),
+        search_leg_m: or_default(path, "run.search_leg_m", r.search_leg_m)?,
+        search_legs: or_default(path, "run.search_legs", r.search_legs)?,
     };
     Ok(run)
 }

@@ -280,6 +280,12 @@ mod tables {
             "[run]\ninaudible_hold_ms = 10",
             &["run.inaudible_hold_ms", "ms"],
         );
+        check_err("[run]\nsearch_leg_m = -0.5", &["run.search_leg_m", "m"]);
+        check_err("[run]\nsearch_legs = 50", &["run.search_legs", "20"]);
+        let c = parse("[run]\nsearch_leg_m = 0.0\nsearch_legs = 2").unwrap();
+        assert_eq!((c.run.search_leg_m, c.run.search_legs), (0.0, 2));
+        let d = parse("").unwrap();
+        assert_eq!((d.run.search_leg_m, d.run.search_legs), (0.5, 6));
     }
 }
 
