@@ -653,11 +653,17 @@ impl Propagation {
     }
 
     /// Adds every pending arrival to its ear's accumulator, in the order they were found,
-    /// and clears them: with AVX2 where the CPU has it (eight lanes, not four; no fused
-    /// multiply-adds, so the sums are the same bits on every CPU).
+    /// and clears them: with AVX-512 or AVX2 where the CPU has it (sixteen or eight lanes,
+    /// not four; no fused multiply-adds, so the sums are the same bits on every CPU).
     fn mix(&mut self) {
         #[cfg(target_arch = "x86_64")]
         {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU was just checked for AVX-512F, the one feature the
+                // function is compiled for; it is otherwise the safe generic code.
+                unsafe { self.mix_avx512() };
+                return;
+            }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU was just checked for AVX2, the one feature the function
                 // is compiled for; it is otherwise the safe generic code.
@@ -671,6 +677,14 @@ impl Propagation {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn mix_avx2(&mut self) {
+        self.mix_any();
+    }
+
+    /// Sixteen lanes where the CPU has them; the same operations in the same order per
+    /// sample (Rust never fuses a multiply and an add it was not asked to), so the same bits.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn mix_avx512(&mut self) {
         self.mix_any();
     }
 

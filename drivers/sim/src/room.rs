@@ -747,6 +747,12 @@ impl Tail {
     pub fn run_block(&mut self, x: &[f64], left: &mut [f64], right: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
         {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU was just checked for AVX-512F, the one feature the
+                // function is compiled for (no fused multiply-adds: the same bits as without).
+                unsafe { self.run_block_avx512(x, left, right) };
+                return;
+            }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU was just checked for AVX2, the one feature the function
                 // is compiled for (no fused multiply-adds: the same bits as without).
@@ -760,6 +766,12 @@ impl Tail {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn run_block_avx2(&mut self, x: &[f64], left: &mut [f64], right: &mut [f64]) {
+        self.run_block_any(x, left, right);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn run_block_avx512(&mut self, x: &[f64], left: &mut [f64], right: &mut [f64]) {
         self.run_block_any(x, left, right);
     }
 
