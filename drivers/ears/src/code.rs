@@ -236,8 +236,10 @@ pub struct CodeListener {
     at: usize,
     filled: usize,
     frame: Vec<f32>,
-    /// Lags' powers, for the medians (kept to spare an allocation per tick).
-    powers: Vec<f32>,
+    /// Lags' powers as their bits, for the medians (kept to spare an allocation per tick):
+    /// a power is never negative, and non-negative floats' bits sort as their values do
+    /// ([`f32::total_cmp`]'s order), so an integer selection finds the same median, faster.
+    powers: Vec<u32>,
     /// The weights' sum at each sample of the folded period.
     norm: Vec<f32>,
     spec: Vec<Complex<f32>>,
@@ -500,11 +502,8 @@ impl CodeListener {
         // One buffer for the three medians of a tick, kept between ticks.
         let mut all = std::mem::take(&mut self.powers);
         all.clear();
-        all.extend((0..n).map(power));
-        let median = all
-            .select_nth_unstable_by(n / 2, f32::total_cmp)
-            .1
-            .max(1e-30);
+        all.extend((0..n).map(|i| power(i).to_bits()));
+        let median = f32::from_bits(*all.select_nth_unstable(n / 2).1).max(1e-30);
         let over = 10f32.powf(ARRIVAL_OVER_FLOOR_DB as f32 / 10.0);
         let wrap = |i: isize| i.rem_euclid(n as isize) as usize;
         // Lag 0 of the correlation is the stream's sample `fed − N` (mod N): the periods are
@@ -579,8 +578,8 @@ impl CodeListener {
         // voice or a fan does not raise the leader's level.
         let mut noise = |c: &[Complex<f32>]| -> f64 {
             all.clear();
-            all.extend(c.iter().map(|z| z.norm_sqr()));
-            f64::from(*all.select_nth_unstable_by(n / 2, f32::total_cmp).1) / std::f64::consts::LN_2
+            all.extend(c.iter().map(|z| z.norm_sqr().to_bits()));
+            f64::from(f32::from_bits(*all.select_nth_unstable(n / 2).1)) / std::f64::consts::LN_2
         };
         let (floor_l, floor_r) = (noise(l), noise(r));
         let width = (b + a + 1.0).round();
