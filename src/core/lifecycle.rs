@@ -508,7 +508,7 @@ impl Lifecycle {
         match self.phase {
             Phase::Exploring => {
                 let due = self.ticks_in_phase >= self.explore_ticks
-                    && (self.ticks_in_phase - self.explore_ticks) % self.retry_ticks == 0;
+                    && (self.ticks_in_phase - self.explore_ticks).is_multiple_of(self.retry_ticks);
                 // The first training learns from everything explored; a retrain from its
                 // recent window plus what the brief exploration added.
                 let window = if self.current_net.is_none() {

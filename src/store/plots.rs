@@ -46,7 +46,7 @@ impl Series {
 
     /// Offers one tick's row; kept if it falls on the stride.
     pub fn push(&mut self, row: Row) {
-        if self.seen % self.stride == 0 {
+        if self.seen.is_multiple_of(self.stride) {
             self.rows.push(row);
             if self.rows.len() >= self.max {
                 let kept = std::mem::take(&mut self.rows);

@@ -671,27 +671,30 @@ impl Propagation {
                 return;
             }
         }
-        self.mix_any();
+        self.mix_any::<false>();
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn mix_avx2(&mut self) {
-        self.mix_any();
+        self.mix_any::<false>();
     }
 
-    /// Sixteen lanes where the CPU has them; the same operations in the same order per
-    /// sample (Rust never fuses a multiply and an add it was not asked to), so the same bits.
+    /// Sixteen lanes where the CPU has them, each sub-block's last lanes masked
+    /// ([`fir4_avx512`]); the same operations in the same order per sample (Rust never
+    /// fuses a multiply and an add it was not asked to), so the same bits.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     fn mix_avx512(&mut self) {
-        self.mix_any();
+        self.mix_any::<true>();
     }
 
+    /// `MASKED`: each sub-block's FIR by [`fir4_avx512`] (only from [`Self::mix_avx512`],
+    /// on a CPU with AVX-512F).
     #[inline(always)]
-    fn mix_any(&mut self) {
+    fn mix_any<const MASKED: bool>(&mut self) {
         for a in &self.pending {
-            Self::add_arrival(
+            Self::add_arrival::<MASKED>(
                 &self.emitters[a.emitter].hist,
                 self.reach,
                 &mut self.acc[a.ear],
@@ -803,7 +806,13 @@ impl Propagation {
     /// samples; sub-blocks are short enough that the held delay errs by at most
     /// [`MAX_DELAY_ERROR`].
     #[inline(always)]
-    fn add_arrival(hist: &[f32], reach: usize, acc: &mut [f32], t: (f64, f64), a: (f64, f64)) {
+    fn add_arrival<const MASKED: bool>(
+        hist: &[f32],
+        reach: usize,
+        acc: &mut [f32],
+        t: (f64, f64),
+        a: (f64, f64),
+    ) {
         let n = acc.len();
         let (slope, gslope, len) = Self::sub_blocks(n, t, a);
         // The sub-blocks' coefficients a batch at a time, computed across sub-blocks (in
@@ -849,12 +858,66 @@ impl Propagation {
             for (c, &base) in coef[..count].iter().zip(&floors) {
                 let (base, m) = (base as usize, len.min(n - i0));
                 let x = &hist[base - 1..base + m + 2];
-                for (o, w) in acc[i0..i0 + m].iter_mut().zip(x.windows(4)) {
+                let out = &mut acc[i0..i0 + m];
+                #[cfg(target_arch = "x86_64")]
+                if MASKED {
+                    // SAFETY: `MASKED` is only set by `mix_avx512`, which runs only on a
+                    // CPU that was checked for AVX-512F; `x` is 3 longer than `out`.
+                    unsafe { fir4_avx512(out, x, c) };
+                    i0 += m;
+                    continue;
+                }
+                for (o, w) in out.iter_mut().zip(x.windows(4)) {
                     *o += c[0] * w[0] + c[1] * w[1] + c[2] * w[2] + c[3] * w[3];
                 }
                 i0 += m;
             }
         }
+    }
+}
+
+/// `out[i] += c[0]·x[i] + c[1]·x[i+1] + c[2]·x[i+2] + c[3]·x[i+3]`, sixteen samples at a
+/// time and the last of a sub-block under a mask. A sub-block is 30–256 samples long (the
+/// delay's drift sets it), so a plain loop, unrolled to 64, spent most of its time in its
+/// 8-lane and scalar remainders. Each lane's sum is the plain loop's expression, multiply
+/// by multiply and add by add in the same order, so the same bits.
+///
+/// # Safety
+/// The CPU must have AVX-512F, and `x` must be at least 3 longer than `out`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn fir4_avx512(out: &mut [f32], x: &[f32], c: &[f32; 4]) {
+    use std::arch::x86_64::{
+        _mm512_add_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_mul_ps, _mm512_set1_ps,
+    };
+    assert!(x.len() >= out.len() + 3, "the FIR reads 3 past each output");
+    let m = out.len();
+    let [c0, c1, c2, c3] = c.map(|v| _mm512_set1_ps(v));
+    let (xp, op) = (x.as_ptr(), out.as_mut_ptr());
+    let mut k = 0;
+    while k < m {
+        let lanes = (m - k).min(16);
+        let mask = (u32::MAX >> (32 - lanes)) as u16;
+        // SAFETY: the unmasked lanes read x[k..k + lanes + 3] and out[k..k + lanes], within
+        // both slices (lanes ≤ m − k, x.len() ≥ m + 3); masked lanes are neither read nor
+        // written, and cannot fault.
+        unsafe {
+            let w0 = _mm512_maskz_loadu_ps(mask, xp.add(k));
+            let w1 = _mm512_maskz_loadu_ps(mask, xp.add(k + 1));
+            let w2 = _mm512_maskz_loadu_ps(mask, xp.add(k + 2));
+            let w3 = _mm512_maskz_loadu_ps(mask, xp.add(k + 3));
+            let o = _mm512_maskz_loadu_ps(mask, op.add(k));
+            let sum = _mm512_add_ps(
+                _mm512_add_ps(
+                    _mm512_add_ps(_mm512_mul_ps(c0, w0), _mm512_mul_ps(c1, w1)),
+                    _mm512_mul_ps(c2, w2),
+                ),
+                _mm512_mul_ps(c3, w3),
+            );
+            _mm512_mask_storeu_ps(op.add(k), mask, _mm512_add_ps(o, sum));
+        }
+        k += 16;
     }
 }
 
@@ -1529,8 +1592,9 @@ mod tests {
         }
     }
 
-    /// Still, gliding slowly and fast (sub-blocks of 256 down to 1 sample), short and long
-    /// pieces: the batched mixer, with and without AVX2, is the reference bit for bit.
+    /// Still, gliding slowly and fast (sub-blocks of 256 down to 1 sample, whole lanes and
+    /// not), short and long pieces: the batched mixer, generic, with AVX2 and with AVX-512's
+    /// masked FIR, is the reference bit for bit.
     #[test]
     fn the_arrival_mixer_is_the_one_sub_block_at_a_time_reference() {
         use rand::Rng;
@@ -1539,8 +1603,14 @@ mod tests {
         let hist: Vec<f32> = (0..reach + CHUNK)
             .map(|_| rng.gen_range(-1.0..1.0))
             .collect();
-        for n in [1usize, 31, 480, 4800] {
-            for (d0, dd) in [(700.3, 0.0), (12.5, 0.9), (2500.0, -4.0), (40.0, 300.0)] {
+        for n in [1usize, 17, 31, 480, 4800] {
+            for (d0, dd) in [
+                (700.3, 0.0),
+                (12.5, 0.9),
+                (2500.0, -4.0),
+                (40.0, 300.0),
+                (333.3, 7.7),
+            ] {
                 let (t, a) = ((d0, d0 + dd), (0.3, 0.3 + dd * 1e-3));
                 let mut want = vec![0.25f32; n];
                 add_arrival_reference(&hist, reach, &mut want, t, a);
@@ -1548,7 +1618,20 @@ mod tests {
                 let mut p = Propagation::new(&AcousticConfig::default());
                 p.reach = reach;
                 p.emitters[0].hist = hist.clone();
-                for generic in [false, true] {
+                // Every path this CPU can run: the generic code, AVX2, AVX-512's masked
+                // FIR, and whichever `mix` picks.
+                for path in ["generic", "avx2", "avx512", "dispatch"] {
+                    #[cfg(target_arch = "x86_64")]
+                    let runs = match path {
+                        "avx2" => std::arch::is_x86_feature_detected!("avx2"),
+                        "avx512" => std::arch::is_x86_feature_detected!("avx512f"),
+                        _ => true,
+                    };
+                    #[cfg(not(target_arch = "x86_64"))]
+                    let runs = matches!(path, "generic" | "dispatch");
+                    if !runs {
+                        continue;
+                    }
                     p.acc = [vec![0.25; n], vec![0.0; n]];
                     for _ in 0..2 {
                         p.pending.push(Pending {
@@ -1558,16 +1641,20 @@ mod tests {
                             amp: a,
                         });
                     }
-                    if generic {
-                        p.mix_any();
-                    } else {
-                        p.mix();
+                    match path {
+                        "generic" => p.mix_any::<false>(),
+                        // SAFETY: each feature was checked just above.
+                        #[cfg(target_arch = "x86_64")]
+                        "avx2" => unsafe { p.mix_avx2() },
+                        #[cfg(target_arch = "x86_64")]
+                        "avx512" => unsafe { p.mix_avx512() },
+                        _ => p.mix(),
                     }
                     let same = p.acc[0]
                         .iter()
                         .zip(&want)
                         .all(|(x, y)| x.to_bits() == y.to_bits());
-                    assert!(same, "n {n}, delay {t:?}, generic {generic}");
+                    assert!(same, "n {n}, delay {t:?}, path {path}");
                     assert!(p.pending.is_empty());
                 }
             }

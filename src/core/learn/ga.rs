@@ -329,7 +329,7 @@ fn score_lanes(
 /// matters (the caller only needs to know it is below); returns that upper bound.
 #[inline(always)]
 fn pruned(d: &Dataset, base: usize, n: usize, bound: f32, lanes: &[f32; LANES]) -> Option<f32> {
-    if base % PRUNE_EVERY != 0 || base >= n {
+    if !base.is_multiple_of(PRUNE_EVERY) || base >= n {
         return None;
     }
     let upper = lanes.iter().sum::<f32>() + d.remaining[base / LANES];
