@@ -217,6 +217,43 @@ async fn out_of_earshot_the_follower_stands_and_drives_on_when_it_hears_the_lead
     rt.shutdown().await.unwrap();
 }
 
+/// A simulated follower listening for code 3, its leader playing it, and the leader's level
+/// muted at `quiet_at` s (by 300 dB) and restored at `back_at` s if given; with its turn
+/// rate, deg/s.
+async fn code_follower(quiet_at: f64, back_at: Option<f64>) -> (World, Runtime, f64) {
+    use earshot::config::{Config, Settings};
+    use earshot_sim::{Change, Scheduled};
+    let text = earshot::config::SIM_TOML.replace("[ears]\n", "[ears]\nlisten_for = 3\n")
+        + "\n[leader]\nsignal = \"code\"\ncode = 3\n";
+    let cfg = Config::parse(&text, std::path::Path::new("code.toml")).unwrap();
+    let turn_rate = cfg.run.turn_rate_deg_s;
+    let settings = Settings::resolve(cfg).unwrap();
+    let base_db = WorldConfig::default().acoustics.source_level_db;
+    let mut schedule = vec![Scheduled {
+        at_s: quiet_at,
+        change: Change::SourceLevelDb {
+            db: base_db - 300.0,
+        },
+    }];
+    schedule.extend(back_at.map(|at_s| Scheduled {
+        at_s,
+        change: Change::SourceLevelDb { db: base_db },
+    }));
+    let world_cfg = WorldConfig {
+        schedule,
+        ..WorldConfig::default()
+    };
+    let sim = earshot::daemon::rig::sim(
+        &settings,
+        world_cfg,
+        1,
+        earshot::daemon::rig::Clock::Virtual,
+    )
+    .await
+    .unwrap();
+    (sim.world, sim.runtime, turn_rate)
+}
+
 /// Listening for its leader's code, a follower whose leader falls silent (its speaker muted
 /// for 26 s) does not stand for good as if its ears had failed: frames still come, the code
 /// is not in them, so it logs `unheard` within the ears' staleness limit, stands 10 s (a
@@ -229,40 +266,9 @@ async fn out_of_earshot_the_follower_stands_and_drives_on_when_it_hears_the_lead
 /// voice, reactive seed 4, never trained its second follower.)
 #[tokio::test(start_paused = true)]
 async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
-    use earshot::config::{Config, Settings};
     use earshot::core::lifecycle::LifeEvent;
-    use earshot_sim::{Change, Scheduled};
-    let text = earshot::config::SIM_TOML.replace("[ears]\n", "[ears]\nlisten_for = 3\n")
-        + "\n[leader]\nsignal = \"code\"\ncode = 3\n";
-    let cfg = Config::parse(&text, std::path::Path::new("code.toml")).unwrap();
-    let turn_rate = cfg.run.turn_rate_deg_s;
-    let settings = Settings::resolve(cfg).unwrap();
     let (quiet_at, back_at) = (30.0, 56.0);
-    let base_db = WorldConfig::default().acoustics.source_level_db;
-    let world_cfg = WorldConfig {
-        schedule: vec![
-            Scheduled {
-                at_s: quiet_at,
-                change: Change::SourceLevelDb {
-                    db: base_db - 300.0,
-                },
-            },
-            Scheduled {
-                at_s: back_at,
-                change: Change::SourceLevelDb { db: base_db },
-            },
-        ],
-        ..WorldConfig::default()
-    };
-    let sim = earshot::daemon::rig::sim(
-        &settings,
-        world_cfg,
-        1,
-        earshot::daemon::rig::Clock::Virtual,
-    )
-    .await
-    .unwrap();
-    let (w, mut rt) = (sim.world, sim.runtime);
+    let (w, mut rt, turn_rate) = code_follower(quiet_at, Some(back_at)).await;
     // (t, follower x, y, yaw, leader–follower distance)
     let mut track = Vec::new();
     rt.run_for(Duration::from_secs(85), |r| {
@@ -360,32 +366,7 @@ async fn a_code_not_heard_is_looked_for_turning_in_place_not_waited_for() {
 /// never trained.)
 #[tokio::test(start_paused = true)]
 async fn a_code_unheard_for_long_is_looked_for_in_a_widening_square() {
-    use earshot::config::{Config, Settings};
-    use earshot_sim::{Change, Scheduled};
-    let text = earshot::config::SIM_TOML.replace("[ears]\n", "[ears]\nlisten_for = 3\n")
-        + "\n[leader]\nsignal = \"code\"\ncode = 3\n";
-    let cfg = Config::parse(&text, std::path::Path::new("code.toml")).unwrap();
-    let settings = Settings::resolve(cfg).unwrap();
-    let quiet_at = 30.0;
-    let base_db = WorldConfig::default().acoustics.source_level_db;
-    let world_cfg = WorldConfig {
-        schedule: vec![Scheduled {
-            at_s: quiet_at,
-            change: Change::SourceLevelDb {
-                db: base_db - 300.0,
-            },
-        }],
-        ..WorldConfig::default()
-    };
-    let sim = earshot::daemon::rig::sim(
-        &settings,
-        world_cfg,
-        1,
-        earshot::daemon::rig::Clock::Virtual,
-    )
-    .await
-    .unwrap();
-    let (w, mut rt) = (sim.world, sim.runtime);
+    let (w, mut rt, _) = code_follower(30.0, None).await;
     // (t, x, y, yaw) of the follower's truth
     let mut track = Vec::new();
     rt.run_for(Duration::from_secs(330), |r| {
