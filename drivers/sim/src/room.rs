@@ -1006,7 +1006,7 @@ mod tests {
     }
 
     /// The block tail is the sample-by-sample tail, bit for bit, over blocks longer and
-    /// shorter than its shortest line, at two rates.
+    /// shorter than its shortest line, at three rates, on every path the CPU has.
     #[test]
     fn the_tail_by_blocks_is_the_tail_sample_by_sample() {
         use rand::{Rng, SeedableRng};
@@ -1016,18 +1016,33 @@ mod tests {
             let blocks = one.clone();
             let x: Vec<f64> = (0..30_000).map(|_| rng.gen_range(-1.0..1.0)).collect();
             let want: Vec<(f64, f64)> = x.iter().map(|&v| one.run(v)).collect();
-            // The dispatched path (AVX2 where the CPU has it) and the generic one.
-            for generic in [false, true] {
+            // The generic path, AVX2 and AVX-512 where the CPU has them, and the dispatch.
+            for path in ["generic", "avx2", "avx512", "dispatch"] {
+                #[cfg(target_arch = "x86_64")]
+                let runs = match path {
+                    "avx2" => std::arch::is_x86_feature_detected!("avx2"),
+                    "avx512" => std::arch::is_x86_feature_detected!("avx512f"),
+                    _ => true,
+                };
+                #[cfg(not(target_arch = "x86_64"))]
+                let runs = matches!(path, "generic" | "dispatch");
+                if !runs {
+                    continue;
+                }
                 let mut blocks = blocks.clone();
                 let (mut l, mut r) = (vec![0.0; x.len()], vec![0.0; x.len()]);
                 let mut at = 0;
                 for len in [1usize, 255, 256, 257, 4800, 1031, 3000].iter().cycle() {
                     let n = (*len).min(x.len() - at);
                     let (xs, ls, rs) = (&x[at..at + n], &mut l[at..at + n], &mut r[at..at + n]);
-                    if generic {
-                        blocks.run_block_any(xs, ls, rs);
-                    } else {
-                        blocks.run_block(xs, ls, rs);
+                    match path {
+                        "generic" => blocks.run_block_any(xs, ls, rs),
+                        // SAFETY: each feature was checked just above.
+                        #[cfg(target_arch = "x86_64")]
+                        "avx2" => unsafe { blocks.run_block_avx2(xs, ls, rs) },
+                        #[cfg(target_arch = "x86_64")]
+                        "avx512" => unsafe { blocks.run_block_avx512(xs, ls, rs) },
+                        _ => blocks.run_block(xs, ls, rs),
                     }
                     at += n;
                     if at == x.len() {
@@ -1037,7 +1052,7 @@ mod tests {
                 for (i, w) in want.iter().enumerate() {
                     assert!(
                         w.0.to_bits() == l[i].to_bits() && w.1.to_bits() == r[i].to_bits(),
-                        "rt60 {rt60} at {rate} Hz, sample {i}, generic {generic}"
+                        "rt60 {rt60} at {rate} Hz, sample {i}, path {path}"
                     );
                 }
             }
