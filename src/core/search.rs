@@ -13,8 +13,7 @@
 //! The plan is a function of the time since the code went, nothing else: a tick recomputes
 //! it, a code heard again ends it, and the next loss starts it afresh.
 
-/// How the search goes. Every length of time in it is in seconds, turned into ticks by the
-/// caller's clock only in that the caller asks once a tick.
+/// How the search goes, in seconds and metres (the caller asks once a tick).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SearchConfig {
     /// Standing before each revolution, s (a code masked a moment, by a voice's syllable,
@@ -57,7 +56,7 @@ impl SearchConfig {
     }
 
     /// The legs the search drives at all (none without a length or a speed).
-    fn legs(&self) -> usize {
+    pub fn legs_driven(&self) -> usize {
         if self.leg_m > 0.0 && self.speed_m_s > 0.0 {
             self.legs
         } else {
@@ -86,7 +85,7 @@ impl SearchConfig {
             return stand;
         }
         let mut t = since_s;
-        for k in 0..=self.legs() {
+        for k in 0..=self.legs_driven() {
             let leg_s = if k == 0 {
                 0.0
             } else {

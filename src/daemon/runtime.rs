@@ -526,7 +526,7 @@ impl Runtime {
                      a revolution, then turning in place only; check that the leader plays \
                      code `[ears] listen_for` and is within earshot",
                     self.cfg.search.wait_s,
-                    self.cfg.search.legs
+                    self.cfg.search.legs_driven()
                 );
                 t
             });

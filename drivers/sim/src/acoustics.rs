@@ -1620,18 +1620,7 @@ mod tests {
                 p.emitters[0].hist = hist.clone();
                 // Every path this CPU can run: the generic code, AVX2, AVX-512's masked
                 // FIR, and whichever `mix` picks.
-                for path in ["generic", "avx2", "avx512", "dispatch"] {
-                    #[cfg(target_arch = "x86_64")]
-                    let runs = match path {
-                        "avx2" => std::arch::is_x86_feature_detected!("avx2"),
-                        "avx512" => std::arch::is_x86_feature_detected!("avx512f"),
-                        _ => true,
-                    };
-                    #[cfg(not(target_arch = "x86_64"))]
-                    let runs = matches!(path, "generic" | "dispatch");
-                    if !runs {
-                        continue;
-                    }
+                for path in crate::kernel_paths() {
                     p.acc = [vec![0.25; n], vec![0.0; n]];
                     for _ in 0..2 {
                         p.pending.push(Pending {

@@ -18,6 +18,24 @@ pub mod room;
 pub mod signal;
 pub mod world;
 
+/// The kernels' paths a test compares with the plain code: the generic one, each vector path
+/// this CPU can run, and the run-time dispatch.
+#[cfg(test)]
+pub(crate) fn kernel_paths() -> Vec<&'static str> {
+    let mut paths = vec!["generic"];
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            paths.push("avx2");
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            paths.push("avx512");
+        }
+    }
+    paths.push("dispatch");
+    paths
+}
+
 pub use acoustics::{AcousticConfig, Acoustics, Directivity, Distractor, EgoNoise, WorldSource};
 pub use course::{bounds, Leader, LeaderPath};
 pub use emulator::{Emulator, Faults, LinkStats, PtyServer, TcpServer};

@@ -1017,18 +1017,7 @@ mod tests {
             let x: Vec<f64> = (0..30_000).map(|_| rng.gen_range(-1.0..1.0)).collect();
             let want: Vec<(f64, f64)> = x.iter().map(|&v| one.run(v)).collect();
             // The generic path, AVX2 and AVX-512 where the CPU has them, and the dispatch.
-            for path in ["generic", "avx2", "avx512", "dispatch"] {
-                #[cfg(target_arch = "x86_64")]
-                let runs = match path {
-                    "avx2" => std::arch::is_x86_feature_detected!("avx2"),
-                    "avx512" => std::arch::is_x86_feature_detected!("avx512f"),
-                    _ => true,
-                };
-                #[cfg(not(target_arch = "x86_64"))]
-                let runs = matches!(path, "generic" | "dispatch");
-                if !runs {
-                    continue;
-                }
+            for path in crate::kernel_paths() {
                 let mut blocks = blocks.clone();
                 let (mut l, mut r) = (vec![0.0; x.len()], vec![0.0; x.len()]);
                 let mut at = 0;
