@@ -30,8 +30,11 @@ use super::trainset::Example;
 
 /// Columns are padded to a multiple of this (padding examples weigh nothing).
 const LANES: usize = 16;
-/// Examples between two pruning checks.
-const PRUNE_EVERY: usize = 4 * LANES;
+/// Examples between two pruning checks: every lane, since a child the elite's own misses
+/// rule out is ruled out as soon as it has missed one more than the elite's weakest (two
+/// lanes into the reactive peer set, 17 into the memory-based one: the earliest lane
+/// possible for most children).
+const PRUNE_EVERY: usize = LANES;
 /// Generations between two re-rankings of the examples by what the elite miss.
 const REORDER_EVERY: usize = 20;
 
@@ -332,7 +335,18 @@ fn pruned(d: &Dataset, base: usize, n: usize, bound: f32, lanes: &[f32; LANES]) 
     if !base.is_multiple_of(PRUNE_EVERY) || base >= n {
         return None;
     }
-    let upper = lanes.iter().sum::<f32>() + d.remaining[base / LANES];
+    // Summed pairwise (a short dependency chain, on every lane): any order is safe here, as
+    // the bound leaves room for f32 rounding in any order, and the value of a pruned score
+    // only has to fall below its bound (no score that is kept is summed here).
+    let mut s = *lanes;
+    let mut w = LANES / 2;
+    while w > 0 {
+        for l in 0..w {
+            s[l] += s[l + w];
+        }
+        w /= 2;
+    }
+    let upper = s[0] + d.remaining[base / LANES];
     (upper < bound).then_some(upper)
 }
 
@@ -456,6 +470,8 @@ fn score_nodes<const I: usize, const NEAR: bool>(
     rec: &mut [f32],
 ) -> f32 {
     let (ih, ho) = net.weights.split_at(I * net.hidden);
+    let (ho0, ho12) = ho.split_at(net.hidden);
+    let (ho1, ho2) = ho12.split_at(net.hidden);
     let mut lanes = [0.0f32; LANES];
     let n = d.target.len();
     let mut base = 0;
@@ -466,8 +482,14 @@ fn score_nodes<const I: usize, const NEAR: bool>(
                 .expect("columns are padded to whole lanes")
         });
         let mut out = [[0.0f32; LANES]; OUTPUTS];
-        for (h, &t) in net.transfer.iter().enumerate() {
-            let w = &ih[I * h..I * (h + 1)];
+        // Each node's input and output weights by iterators, not indices: no bounds checks
+        // between the multiply-adds.
+        for ((&t, w), ((&w0, &w1), &w2)) in net
+            .transfer
+            .iter()
+            .zip(ih.chunks_exact(I))
+            .zip(ho0.iter().zip(ho1).zip(ho2))
+        {
             let mut acc = [0.0f32; LANES];
             for i in 0..I {
                 for l in 0..LANES {
@@ -475,7 +497,11 @@ fn score_nodes<const I: usize, const NEAR: bool>(
                 }
             }
             apply_transfer(t, &mut acc, NEAR);
-            add_node(&mut out, ho, net.hidden, h, &acc);
+            for (o, w) in out.iter_mut().zip([w0, w1, w2]) {
+                for l in 0..LANES {
+                    o[l] = w.mul_add(acc[l], o[l]);
+                }
+            }
         }
         score_lanes(d, base, &out, &mut lanes, rec);
         base += LANES;
@@ -702,6 +728,54 @@ fn evaluate(
     });
 }
 
+/// An integer that orders as `x` does under [`f32::total_cmp`].
+fn total_order_key(x: f32) -> u32 {
+    let b = x.to_bits() as i32;
+    ((b ^ (((b >> 31) as u32) >> 1) as i32) as u32) ^ 0x8000_0000
+}
+
+/// The gaps between the genes a mutation at rate p picks: ⌊ln u / ln(1 − p)⌋ for a uniform
+/// draw u, one draw per mutation instead of one per gene.
+struct Gaps {
+    p: f64,
+    ln_q: f64,
+    /// (1 − p)^k · (1 − 1e-9), k = 0..=genes: a draw under it is surely a gap of at least k
+    /// (the margin is far over the rounding of the logarithm and of the power).
+    surely_past: Vec<f64>,
+}
+
+impl Gaps {
+    fn new(p: f64, genes: usize) -> Gaps {
+        let ln_q = (1.0 - p).ln();
+        let surely_past = (0..=genes)
+            .map(|k| (ln_q * k as f64).exp() * (1.0 - 1e-9))
+            .collect();
+        Gaps {
+            p,
+            ln_q,
+            surely_past,
+        }
+    }
+
+    /// The next gap — or, when the draw alone makes it certain that the gap reaches past
+    /// the `left` genes still to come, `left` itself without the logarithm: either way the
+    /// loop ends there, after the same draws.
+    #[inline(always)]
+    fn draw(&self, rng: &mut ChaCha8Rng, left: usize) -> usize {
+        if self.p <= 0.0 {
+            return usize::MAX;
+        }
+        if self.p >= 1.0 {
+            return 0;
+        }
+        let u: f64 = rng.gen_range(f64::MIN_POSITIVE..1.0);
+        if self.surely_past.get(left).is_some_and(|&t| u < t) {
+            return left;
+        }
+        (u.ln() / self.ln_q).floor().min(1e9) as usize
+    }
+}
+
 /// Runs the Elite GA on `data` for a network with `hidden` nodes, seeded with `seed_net`
 /// when given (the current best, §8.5), deterministic for `seed`. `progress` is called after
 /// every generation.
@@ -758,29 +832,23 @@ fn evolve_in(
     let mut generations = 0;
     let mut next: Vec<Ffnn> = pop.clone();
     let mut next_fit = vec![0.0; pop_n];
-    // ln(1 − p) for the geometric gaps between mutated genes: one draw per mutation
-    // instead of one per gene.
-    let gap = |rng: &mut ChaCha8Rng, p: f64, ln_q: f64| -> usize {
-        if p <= 0.0 {
-            return usize::MAX;
-        }
-        if p >= 1.0 {
-            return 0;
-        }
-        let u: f64 = rng.gen_range(f64::MIN_POSITIVE..1.0);
-        (u.ln() / ln_q).floor().min(1e9) as usize
-    };
-    // ln(1 − p) of each rate, once.
-    let ln_weight = (1.0 - cfg.mutation_rate).ln();
-    let ln_transfer = (1.0 - cfg.transfer_mutation_rate).ln();
+    // The geometric gaps between mutated genes: one draw per mutation instead of one per
+    // gene (see [`Gaps`]).
+    let weight_gaps = Gaps::new(cfg.mutation_rate, Ffnn::weight_count(inputs, hidden));
+    let transfer_gaps = Gaps::new(cfg.transfer_mutation_rate, hidden);
     let q = Ffnn::weight_count(inputs, hidden);
     let mut masks = vec![0u64; (q + hidden).div_ceil(64)];
     let mut share = vec![0.0f32; data.target.len()];
     let mut missed = vec![0.0f32; data.n];
     let mut by_miss: Vec<u32> = (0..data.n as u32).collect();
+    let mut keyed: Vec<u64> = Vec::with_capacity(data.n);
     for g in 1..=cfg.generations {
-        // Rank: best first; ties keep the older (lower index) individual first.
-        order.sort_by(|&a, &b| fit[b].total_cmp(&fit[a]).then(a.cmp(&b)));
+        // Rank: best first; ties keep the older (lower index) individual first. Only the
+        // elite's ranks are used, and the order is total, so selecting them and sorting
+        // those alone gives the same elite in the same order as sorting everyone.
+        let rank = |&a: &usize, &b: &usize| fit[b].total_cmp(&fit[a]).then(a.cmp(&b));
+        order.select_nth_unstable_by(elite_n - 1, rank);
+        order[..elite_n].sort_unstable_by(rank);
         for (slot, &i) in order[..elite_n].iter().enumerate() {
             next[slot].weights.copy_from_slice(&pop[i].weights);
             next[slot].transfer.copy_from_slice(&pop[i].transfer);
@@ -792,41 +860,43 @@ fn evolve_in(
             let a = &elite[rng.gen_range(0..elite_n)];
             let b = &elite[rng.gen_range(0..elite_n)];
             // Uniform crossover: one random bit per gene (weights, then transfer functions)
-            // picks the parent; the bits are drawn first so the copy loops stay branch-free.
+            // picks the parent; the bits are drawn first, and each choice is a mask of its
+            // bit (branch-free: a branch on a random bit mispredicts half the time, and a
+            // select of the parents' addresses compiles to a gather).
             for word in masks.iter_mut() {
                 *word = rng.gen();
             }
-            let bit = |j: usize| (masks[j / 64] >> (j % 64)) & 1 == 1;
-            // Sixty-four weights to a mask word, so the choice is a vectorized blend.
-            for ((cw, (aw, bw)), &m) in child
-                .weights
-                .chunks_mut(64)
-                .zip(a.weights.chunks(64).zip(b.weights.chunks(64)))
-                .zip(masks.iter())
-            {
-                for (i, (w, (&wa, &wb))) in cw.iter_mut().zip(aw.iter().zip(bw)).enumerate() {
-                    *w = if (m >> i) & 1 == 1 { wb } else { wa };
-                }
-            }
+            let bit = |j: usize| ((masks[j / 64] >> (j % 64)) & 1) as u32;
             let q = child.weights.len();
+            for (j, (w, (&wa, &wb))) in child
+                .weights
+                .iter_mut()
+                .zip(a.weights.iter().zip(&b.weights))
+                .enumerate()
+            {
+                let (xa, xb) = (wa.to_bits(), wb.to_bits());
+                *w = f32::from_bits(xa ^ ((xa ^ xb) & bit(j).wrapping_neg()));
+            }
             for (h, (t, (&ta, &tb))) in child
                 .transfer
                 .iter_mut()
                 .zip(a.transfer.iter().zip(&b.transfer))
                 .enumerate()
             {
-                *t = if bit(q + h) { tb } else { ta };
+                let (ca, cb) = (ta.code(), tb.code());
+                *t = Transfer::from_code(ca ^ ((ca ^ cb) & (bit(q + h) as u8).wrapping_neg()));
             }
-            let mut j = gap(&mut rng, cfg.mutation_rate, ln_weight);
-            while j < child.weights.len() {
+            let mut j = weight_gaps.draw(&mut rng, q);
+            while j < q {
                 let w = &mut child.weights[j];
                 *w = (*w + normal.sample(&mut rng)).clamp(-1.0, 1.0);
-                j = j.saturating_add(1 + gap(&mut rng, cfg.mutation_rate, ln_weight));
+                j = j.saturating_add(1 + weight_gaps.draw(&mut rng, q - j - 1));
             }
-            let mut j = gap(&mut rng, cfg.transfer_mutation_rate, ln_transfer);
-            while j < child.transfer.len() {
+            let len = child.transfer.len();
+            let mut j = transfer_gaps.draw(&mut rng, len);
+            while j < len {
                 child.transfer[j] = Transfer::from_code(rng.gen_range(0..3));
-                j = j.saturating_add(1 + gap(&mut rng, cfg.transfer_mutation_rate, ln_transfer));
+                j = j.saturating_add(1 + transfer_gaps.draw(&mut rng, len - j - 1));
             }
             next_fit[c] = 0.0;
         }
@@ -845,11 +915,18 @@ fn evolve_in(
                     *m += w - s;
                 }
             }
-            by_miss.sort_unstable_by(|&a, &b| {
-                missed[b as usize]
-                    .total_cmp(&missed[a as usize])
-                    .then(a.cmp(&b))
-            });
+            // Most missed first, ties by index: as integer keys, one comparison each, in
+            // the order `f32::total_cmp` gives.
+            keyed.clear();
+            keyed.extend(
+                missed
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &m)| (u64::from(!total_order_key(m)) << 32) | j as u64),
+            );
+            keyed.sort_unstable();
+            by_miss.clear();
+            by_miss.extend(keyed.iter().map(|&k| k as u32));
             hardest.reorder(data, &by_miss);
         }
         evaluate(
@@ -899,6 +976,55 @@ mod tests {
             positive,
             weight: 1.0,
             tick: 0,
+        }
+    }
+
+    #[test]
+    fn the_integer_key_orders_as_total_cmp() {
+        let xs = [
+            f32::NEG_INFINITY,
+            -3.5,
+            -0.0,
+            0.0,
+            f32::MIN_POSITIVE,
+            1.0,
+            1.0 + f32::EPSILON,
+            7.25,
+            f32::INFINITY,
+            f32::NAN,
+        ];
+        for &a in &xs {
+            for &b in &xs {
+                assert_eq!(
+                    total_order_key(a).cmp(&total_order_key(b)),
+                    a.total_cmp(&b),
+                    "{a} vs {b}"
+                );
+            }
+        }
+    }
+
+    /// The gaps skip the logarithm only where the gap surely ends the genome: on a sweep of
+    /// draws, each gap is the logarithm's, or (skipped) both reach past what is left.
+    #[test]
+    fn a_gap_skipped_is_one_that_ends_the_genome() {
+        for &p in &[0.02, 0.1, 0.5, 0.9] {
+            let g = Gaps::new(p, 40);
+            for left in 0..=41usize {
+                for i in 1..20_000u32 {
+                    let u = f64::from(i) / 20_000.0;
+                    let exact = (u.ln() / g.ln_q).floor().min(1e9) as usize;
+                    let skipped = g.surely_past.get(left).is_some_and(|&t| u < t);
+                    if skipped {
+                        assert!(exact >= left, "p {p} left {left} u {u}: {exact}");
+                    }
+                }
+                // Just under the threshold it skips; a hair over, it takes the logarithm.
+                if let Some(&t) = g.surely_past.get(left) {
+                    let q = (1.0 - p).powi(left as i32);
+                    assert!(t < q && t > q * (1.0 - 1e-8), "p {p} left {left}");
+                }
+            }
         }
     }
 
