@@ -96,6 +96,61 @@ async fn blank_robot_explores_trains_and_follows() {
     }
 }
 
+/// A controller just swapped in is judged on its own ticks. With an observer that no share
+/// of ticks can satisfy and that fires again every second it stays failing, the exploration keeps it
+/// firing; the trained network that takes over is not fired on until it has driven a whole
+/// window (10 s) itself — before, the exploration's window fired it within a second.
+#[tokio::test(start_paused = true)]
+async fn a_swapped_in_controller_is_judged_on_its_own_window() {
+    use earshot::core::action::NetKind;
+    use earshot::core::lifecycle::{LearningConfig, LifeEvent};
+    use earshot::core::observer::ObserverConfig;
+    let world_cfg = WorldConfig {
+        leader_wait_s: 250.0,
+        ..WorldConfig::default()
+    };
+    let (world, rt) = setup(world_cfg, 4).await;
+    // The rig's band (the training sets' rules take it), but no share is ever enough.
+    let never = ObserverConfig {
+        threshold: 1.01,
+        refractory_s: 1.0,
+        refire_s: 1.0,
+        ..rt.observer().config().clone()
+    };
+    let window_s = never.window_s;
+    let mut rt = rt
+        .observe_with(never)
+        .learn(LearningConfig::blank(NetKind::Reactive, 4));
+    drive(&world, &mut rt, 215).await;
+    let swapped = rt
+        .events
+        .iter()
+        .find_map(|e| match e {
+            LifeEvent::Trained { t, .. } => Some(*t),
+            _ => None,
+        })
+        .expect("trained after 180 s of exploring");
+    let alarm = rt
+        .events
+        .iter()
+        .find_map(|e| match e {
+            LifeEvent::Alarm { t, .. } if *t >= swapped => Some(*t),
+            _ => None,
+        })
+        .expect("the observer fires on the new controller in the end");
+    eprintln!("swapped at {swapped:.1} s, first alarm at {alarm:.1} s");
+    assert!(
+        alarm - swapped >= window_s - 0.15,
+        "fired {:.1} s after the swap, before a window of the new controller's own ticks",
+        alarm - swapped
+    );
+    assert!(
+        alarm - swapped <= window_s + 0.25,
+        "then it fires once the window is full"
+    );
+    rt.shutdown().await.unwrap();
+}
+
 #[test]
 fn run_fast_json_summary_repeats_for_a_seed() {
     let root = std::env::temp_dir().join(format!("earshot-run-{}", std::process::id()));

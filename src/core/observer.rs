@@ -104,6 +104,15 @@ impl Observer {
         }
     }
 
+    /// Starts the window afresh: a controller that has just taken over is judged on its own
+    /// ticks, not on those of the one before it (or of the exploration before the first
+    /// training), so it cannot be fired on before it has driven a whole window. Whether it
+    /// is armed and when it last fired stay as they were.
+    pub fn restart(&mut self) {
+        self.window.clear();
+        self.in_goal = 0;
+    }
+
     /// Takes one tick at time `t_s`; returns true when the observer fires (learning is due).
     pub fn observe(&mut self, s: &Sense, t_s: f64) -> bool {
         let ok = self.in_goal(s);
@@ -237,5 +246,36 @@ mod tests {
             }
         }
         assert_eq!(f2, 2);
+    }
+
+    /// A controller that has just taken over is judged on its own ticks: after a restart
+    /// the observer fires only once a whole window of them falls short, where without one
+    /// the ticks before (the last controller's, the exploration's) fire it at once.
+    #[test]
+    fn a_restarted_window_judges_only_the_ticks_after_it() {
+        let mut o = Observer::new(cfg(), TICK);
+        let mut t = 0.0;
+        for _ in 0..10 {
+            assert!(!o.observe(&good(), t));
+            t += 0.1;
+        }
+        for _ in 0..4 {
+            assert!(!o.observe(&bad(), t));
+            t += 0.1;
+        }
+        let mut kept = o.clone();
+        o.restart();
+        assert_eq!(o.score(), 1.0);
+        let first_alarm = |o: &mut Observer, mut t: f64| {
+            (1..=20).find(|_| {
+                let fired = o.observe(&bad(), t);
+                t += 0.1;
+                fired
+            })
+        };
+        // Without the restart: the sixth bad tick of the window (share 0.4) fires.
+        assert_eq!(first_alarm(&mut kept, t), Some(2));
+        // With it: only the tenth bad tick fills a window, all of it bad.
+        assert_eq!(first_alarm(&mut o, t), Some(10));
     }
 }

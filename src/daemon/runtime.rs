@@ -262,6 +262,13 @@ impl Runtime {
         self
     }
 
+    /// Judges the follower with a goal observer of these settings (the rig's come from the
+    /// world and the config).
+    pub fn observe_with(mut self, cfg: crate::core::observer::ObserverConfig) -> Self {
+        self.observer = Observer::new(cfg, self.cfg.tick);
+        self
+    }
+
     /// Drives with `controller` (no learning).
     pub fn with_controller(mut self, controller: Box<dyn Controller>) -> Self {
         self.controller = controller;
@@ -741,6 +748,7 @@ impl Runtime {
                 self.replaced = Some(self.controller.name());
             }
             self.controller = c;
+            self.observer.restart();
         }
         if let (Some(c), Some(lib)) = (&swap.trained, &self.library) {
             match lib.store(c) {
