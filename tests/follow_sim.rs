@@ -96,10 +96,11 @@ async fn blank_robot_explores_trains_and_follows() {
     }
 }
 
-/// A controller just swapped in is judged on its own ticks. With an observer that no share
-/// of ticks can satisfy and that fires again every second it stays failing, the exploration keeps it
-/// firing; the trained network that takes over is not fired on until it has driven a whole
-/// window (10 s) itself — before, the exploration's window fired it within a second.
+/// Issue 26: a controller just swapped in is judged on its own ticks. With an observer
+/// that no share of ticks can satisfy and that fires again every second it stays failing,
+/// the exploration keeps it firing; the trained network that takes over is not fired on
+/// until it has driven a whole window (10 s) itself — before, the exploration's window
+/// fired it within a second.
 #[tokio::test(start_paused = true)]
 async fn a_swapped_in_controller_is_judged_on_its_own_window() {
     use earshot::core::action::NetKind;
