@@ -3,6 +3,7 @@
 //! balanced within a tolerance. It fires when the share falls below a threshold, re-arms
 //! only once the share has climbed a hysteresis above it, and stays quiet for a refractory
 //! time after firing; a follower still failing `refire_s` after an alarm is given another.
+//! Its window starts afresh whenever a controller takes over ([`Observer::restart`]).
 
 use std::collections::VecDeque;
 
