@@ -159,6 +159,11 @@ fn a_convoy_of_learners_each_learns_and_keeps_the_robot_ahead() {
     assert!(f(r, "leader_left_s") > learned[2], "{r}");
     for l in r["links"].as_array().unwrap() {
         assert!(l["retrains"].as_u64().unwrap() >= 1, "{l}");
+        // Every controller after the first was asked for by an alarm.
+        assert!(
+            l["alarms"].as_u64().unwrap() + 1 >= l["retrains"].as_u64().unwrap(),
+            "{l}"
+        );
         assert!(l["explore_ticks"].as_u64().unwrap() > 1000, "{l}");
         assert_eq!(l["lost"], false, "{l}");
         assert!(f(l, "formation_fraction") >= 0.9, "{l}");

@@ -48,6 +48,7 @@ fn every_controller_completes_the_course_and_a_seed_repeats() {
             "explore_ticks",
             "lost",
             "retrains",
+            "alarms",
             "sim_s",
         ] {
             assert!(r.get(key).is_some(), "{key} missing in {r}");

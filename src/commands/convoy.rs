@@ -57,6 +57,8 @@ pub struct LinkRow {
     pub figures: Figures,
     /// Controllers it trained.
     pub retrains: usize,
+    /// Times its goal observer fired while a trained controller drove.
+    pub alarms: usize,
     /// Ticks it spent pushing against another robot (stalled, bumpers pressed).
     pub bump_ticks: usize,
     /// Ticks it spent pushing against a wall.
@@ -314,6 +316,7 @@ pub async fn run_one(
             plays: codes[k].1,
             figures: fig,
             retrains: rt.trained().len(),
+            alarms: rt.alarms(),
             bump_ticks: d.bump_ticks,
             wall_ticks: d.wall_ticks,
             learned_at_s: d.learned_at_s,
@@ -445,7 +448,7 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
         r.speaker_level_db
     )?;
     crate::outln!(
-        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>5} {:>5} {:>9} {:>6} {:>6}",
+        "  {:>8} {:>6} {:>5} {:>6} {:>6} {:>6} {:>5} {:>3} {:>3} {:>5} {:>5} {:>9} {:>6} {:>6}",
         "follower",
         "hears",
         "plays",
@@ -454,6 +457,7 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
         "form",
         "lost",
         "re",
+        "al",
         "bumps",
         "walls",
         "learned_s",
@@ -463,7 +467,7 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
     for l in &r.links {
         let f = &l.figures;
         crate::outln!(
-            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>5} {:>5} {:>9} {:>6} {:>6}",
+            "  {:>8} {:>6} {:>5} {:>6.2} {:>6.2} {:>6.3} {:>5} {:>3} {:>3} {:>5} {:>5} {:>9} {:>6} {:>6}",
             l.follower,
             l.listens_for,
             l.plays,
@@ -472,6 +476,7 @@ fn print_row(r: &ConvoyRow) -> Result<()> {
             f.formation_fraction,
             f.lost,
             l.retrains,
+            l.alarms,
             l.bump_ticks,
             l.wall_ticks,
             l.learned_at_s

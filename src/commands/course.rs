@@ -348,6 +348,9 @@ pub struct Row {
     pub figures: Figures,
     /// Controllers trained.
     pub retrains: usize,
+    /// Times the goal observer fired while a trained controller drove (each asks for a
+    /// retrain; a retrain not better on the held-out memory is not swapped in).
+    pub alarms: usize,
     /// When the scenario's event happened, s (null on the plain course).
     pub event_s: Option<f64>,
     /// From the event until back in formation (5 s unbroken), s; null if never.
@@ -504,6 +507,7 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         laps_completed: world.leader().laps_completed(),
         figures: fig,
         retrains: rt.trained().len(),
+        alarms: rt.alarms(),
         sim_s: start.elapsed().as_secs_f64(),
         wall_s: wall.elapsed().as_secs_f64(),
     };
@@ -643,7 +647,7 @@ pub async fn run(settings: &Settings, opts: &CourseOptions, json: bool) -> Resul
     }
     if !json {
         crate::outln!(
-            "{:<9} {:>4} {:>6} {:>6} {:>6} {:>7} {:>8} {:>8} {:>6} {:>7} {:>5} {:>3} {:>7}",
+            "{:<9} {:>4} {:>6} {:>6} {:>6} {:>7} {:>8} {:>8} {:>6} {:>7} {:>5} {:>3} {:>3} {:>7}",
             "controller",
             "laps",
             "mean_m",
@@ -656,12 +660,13 @@ pub async fn run(settings: &Settings, opts: &CourseOptions, json: bool) -> Resul
             "explore",
             "lost",
             "re",
+            "al",
             "wall_s"
         )?;
         for r in &rows {
             let f = &r.figures;
             crate::outln!(
-                "{:<9} {:>4} {:>6.2} {:>6.2} {:>6.2} {:>7.1} {:>8.1} {:>8.1} {:>6.3} {:>7} {:>5} {:>3} {:>7.2}",
+                "{:<9} {:>4} {:>6.2} {:>6.2} {:>6.2} {:>7.1} {:>8.1} {:>8.1} {:>6.3} {:>7} {:>5} {:>3} {:>3} {:>7.2}",
                 r.controller,
                 r.laps_completed,
                 f.mean_distance_m,
@@ -674,6 +679,7 @@ pub async fn run(settings: &Settings, opts: &CourseOptions, json: bool) -> Resul
                 f.explore_ticks,
                 f.lost,
                 r.retrains,
+                r.alarms,
                 r.wall_s
             )?;
         }
