@@ -271,17 +271,11 @@ fn apply_transfer(t: Transfer, acc: &mut [f32; LANES], near: bool) {
     }
 }
 
-/// Adds hidden node `h`'s activations, times its output weights, to the three outputs.
+/// Adds a hidden node's activations, times its output weights `w` (one per output), to the
+/// three outputs.
 #[inline(always)]
-fn add_node(
-    out: &mut [[f32; LANES]; OUTPUTS],
-    ho: &[f32],
-    hidden: usize,
-    h: usize,
-    acc: &[f32; LANES],
-) {
-    for (k, o) in out.iter_mut().enumerate() {
-        let w = ho[k * hidden + h];
+fn add_node(out: &mut [[f32; LANES]; OUTPUTS], w: [f32; OUTPUTS], acc: &[f32; LANES]) {
+    for (o, w) in out.iter_mut().zip(w) {
         for l in 0..LANES {
             o[l] = w.mul_add(acc[l], o[l]);
         }
@@ -374,7 +368,8 @@ fn outputs_generic<const NEAR: bool>(
             }
         }
         apply_transfer(net.transfer[h], &mut acc, NEAR);
-        add_node(&mut out, ho, net.hidden, h, &acc);
+        let hd = net.hidden;
+        add_node(&mut out, [ho[h], ho[hd + h], ho[2 * hd + h]], &acc);
     }
     out
 }
@@ -497,11 +492,7 @@ fn score_nodes<const I: usize, const NEAR: bool>(
                 }
             }
             apply_transfer(t, &mut acc, NEAR);
-            for (o, w) in out.iter_mut().zip([w0, w1, w2]) {
-                for l in 0..LANES {
-                    o[l] = w.mul_add(acc[l], o[l]);
-                }
-            }
+            add_node(&mut out, [w0, w1, w2], &acc);
         }
         score_lanes(d, base, &out, &mut lanes, rec);
         base += LANES;
@@ -772,6 +763,11 @@ impl Gaps {
         if self.surely_past.get(left).is_some_and(|&t| u < t) {
             return left;
         }
+        self.of(u)
+    }
+
+    /// The gap a draw `u` makes, by the logarithm.
+    fn of(&self, u: f64) -> usize {
         (u.ln() / self.ln_q).floor().min(1e9) as usize
     }
 }
@@ -1013,13 +1009,13 @@ mod tests {
             for left in 0..=41usize {
                 for i in 1..20_000u32 {
                     let u = f64::from(i) / 20_000.0;
-                    let exact = (u.ln() / g.ln_q).floor().min(1e9) as usize;
+                    let exact = g.of(u);
                     let skipped = g.surely_past.get(left).is_some_and(|&t| u < t);
                     if skipped {
                         assert!(exact >= left, "p {p} left {left} u {u}: {exact}");
                     }
                 }
-                // Just under the threshold it skips; a hair over, it takes the logarithm.
+                // The threshold sits a hair under (1 − p)^left.
                 if let Some(&t) = g.surely_past.get(left) {
                     let q = (1.0 - p).powi(left as i32);
                     assert!(t < q && t > q * (1.0 - 1e-8), "p {p} left {left}");
