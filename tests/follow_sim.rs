@@ -152,6 +152,79 @@ async fn a_swapped_in_controller_is_judged_on_its_own_window() {
     rt.shutdown().await.unwrap();
 }
 
+/// Issue 26: a follower that stood minutes behind its waiting leader, fired on, learned
+/// from the last 120 s of memory, which was all standing (a convoy's follower, retrained on
+/// 115 s of standing and 5 s of driving, lagged every corner after it). The ticks it stands
+/// still are marked in the memory, and a retrain's window reaches back past them to 120 s
+/// of driving.
+#[tokio::test(start_paused = true)]
+async fn a_retrain_after_a_long_wait_learns_from_the_driving_before_it() {
+    use earshot::core::action::NetKind;
+    use earshot::core::lifecycle::{LearningConfig, LifeEvent};
+    use earshot::core::observer::ObserverConfig;
+    let world_cfg = WorldConfig {
+        leader_wait_s: 600.0,
+        ..WorldConfig::default()
+    };
+    let (world, rt) = setup(world_cfg, 4).await;
+    // Fires once a window after the first swap, then again 200 s later, whatever it hears.
+    let never = ObserverConfig {
+        threshold: 1.01,
+        refractory_s: 200.0,
+        refire_s: 200.0,
+        ..rt.observer().config().clone()
+    };
+    let learning = LearningConfig::blank(NetKind::Reactive, 4);
+    let recent = earshot::core::ticks(learning.recent_s, rt.config().tick);
+    let mut rt = rt.observe_with(never).learn(learning);
+    drive(&world, &mut rt, 420).await;
+    let memory = rt.memory().to_vec();
+    let started: Vec<(f64, usize)> = rt
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            LifeEvent::TrainingStarted { t, ticks, reason } if reason == "alarm" => {
+                Some((*t, *ticks))
+            }
+            _ => None,
+        })
+        .collect();
+    let &(t, ticks) = started.last().expect("a retrain after the wait");
+    assert!(
+        t > 380.0,
+        "the second alarm, 200 s into the wait, at {t:.1} s"
+    );
+    // Its window: the `ticks` remembered up to the alarm's tick.
+    let end = memory
+        .iter()
+        .position(|s| s.t > t + 1e-6)
+        .unwrap_or(memory.len());
+    let window = &memory[end - ticks..end];
+    let driven = window.iter().filter(|s| !s.still).count();
+    let standing = memory
+        .iter()
+        .filter(|s| s.t > t - 120.0 && s.t <= t)
+        .filter(|s| s.still)
+        .count();
+    eprintln!(
+        "retrain at {t:.1} s on {ticks} ticks from {:.1} s, {driven} driven; still on \
+         {standing} of the last 1200 ticks",
+        window[0].t
+    );
+    assert!(
+        standing >= 600,
+        "held at the governor's stop behind the waiting leader, the robot stands still: \
+         {standing} of the last 1200 ticks"
+    );
+    assert_eq!(driven, recent, "the window holds 120 s of driving");
+    assert!(
+        window[0].t < t - 200.0,
+        "and reaches back past the standing, to {:.1} s",
+        window[0].t
+    );
+    rt.shutdown().await.unwrap();
+}
+
 #[test]
 fn run_fast_json_summary_repeats_for_a_seed() {
     let root = std::env::temp_dir().join(format!("earshot-run-{}", std::process::id()));

@@ -38,6 +38,7 @@ fn a_straight_approach_rises_at_the_robust_epsilon() {
                 right: i,
                 action: Action::Straight,
                 cues: Default::default(),
+                still: false,
             }
         })
         .collect();

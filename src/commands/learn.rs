@@ -424,6 +424,7 @@ mod tests {
                 right: 0.5,
                 action: Action::Straight,
                 cues: Default::default(),
+                still: false,
             })
             .collect()
     }

@@ -146,7 +146,7 @@ pub const KEYS: &[Key] = &[
     other("learning.rules", Ty::Text, Text("robust"), "`robust`, or `paper`: the explorer and the training sets as the paper writes them, for comparison (`course --rules` overrides it)"),
     float("learning.explore_s", (1.0, 3600.0), "s", Num(180.0), "least exploration of a blank robot before its first training"),
     flag("learning.retrain", true, "retrain when the goal observer fires"),
-    float("learning.recent_s", (10.0, 3600.0), "s", Num(120.0), "a retrain learns from this much recent memory"),
+    float("learning.recent_s", (10.0, 3600.0), "s", Num(120.0), "a retrain learns from this much recent driving (ticks stood still do not count)"),
     float("learning.retrain_explore_s", (0.0, 600.0), "s", Num(10.0), "exploration when that memory lacks an action"),
     other("learning.library", Ty::Text, Text("library"), "controller library folder (one sub-folder per robot)"),
     flag("learning.start_from_library", true, "start from the library's best controller for this robot and kind that takes the `[ears] cues` and was trained at this `[run] tick_ms` (one from before the tick was recorded counts as 100 ms); the others are skipped with a warning naming each file and why"),

@@ -35,7 +35,8 @@ pub struct LearningConfig {
     pub seed: u64,
     /// Retrain from recent memory when the observer fires.
     pub retrain_on_alarm: bool,
-    /// A retrain learns from this many of the latest seconds.
+    /// A retrain learns from the latest stretch of memory that holds this many seconds of
+    /// driving ([`TrainJob::window_start`]).
     pub recent_s: f64,
     /// When the recent memory does not suffice, explore this long before trying again, s
     /// (brief, so the leader stays in earshot).
@@ -363,11 +364,7 @@ impl TrainJob {
     /// whole of it when the window lacks an action (exploring while the leader drives on
     /// loses it). `train_ms` is left 0 for the runner to fill.
     pub fn run(mut self, memory: &[Sample]) -> JobResult {
-        let from = if self.window_ticks > 0 {
-            memory.len().saturating_sub(self.window_ticks)
-        } else {
-            0
-        };
+        let from = self.window_start(memory);
         if self.train.options.ear_span.is_none() {
             // Until a controller is trained the ears' spread is measured on what is to be
             // learned from; the first success fixes it for every later retrain.
@@ -402,13 +399,29 @@ impl TrainJob {
         }
     }
 
-    /// Ticks of memory it will learn from, of `len` remembered.
-    pub fn ticks_of(&self, len: usize) -> usize {
-        if self.window_ticks > 0 {
-            len.min(self.window_ticks)
-        } else {
-            len
+    /// Where its window starts in `memory`: the latest stretch that holds `window_ticks`
+    /// ticks in which the robot drove (0: all of it). Ticks it stood still do not count,
+    /// so a follower that waited minutes behind a stopped leader and fails when the leader
+    /// drives off learns from its driving before the wait as well, not from the wait alone
+    /// (a convoy's follower retrained on 115 s of standing and 5 s of driving lagged every
+    /// corner after it).
+    pub fn window_start(&self, memory: &[Sample]) -> usize {
+        if self.window_ticks == 0 {
+            return 0;
         }
+        let mut driven = 0;
+        for (i, s) in memory.iter().enumerate().rev() {
+            driven += usize::from(!s.still);
+            if driven == self.window_ticks {
+                return i;
+            }
+        }
+        0
+    }
+
+    /// Ticks of `memory` it will learn from.
+    pub fn ticks_of(&self, memory: &[Sample]) -> usize {
+        memory.len() - self.window_start(memory)
     }
 }
 
@@ -547,11 +560,11 @@ impl Lifecycle {
         })
     }
 
-    /// Records that `job` started at `t` on `remembered` ticks of memory.
-    pub fn started(t: f64, job: &TrainJob, remembered: usize, log: &mut Vec<LifeEvent>) {
+    /// Records that `job` started at `t` on `memory`.
+    pub fn started(t: f64, job: &TrainJob, memory: &[Sample], log: &mut Vec<LifeEvent>) {
         log.push(LifeEvent::TrainingStarted {
             t,
-            ticks: job.ticks_of(remembered),
+            ticks: job.ticks_of(memory),
             reason: job.reason.into(),
         });
     }
@@ -640,5 +653,54 @@ impl Lifecycle {
                 swap
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::action::{Action, Cues};
+
+    fn job(window_ticks: usize) -> TrainJob {
+        TrainJob {
+            kind: NetKind::Reactive,
+            train: TrainConfig::default(),
+            seed: 1,
+            seed_net: None,
+            window_ticks,
+            conditions: BTreeMap::new(),
+            reason: "alarm",
+        }
+    }
+
+    fn memory(runs: &[(usize, bool)]) -> Vec<Sample> {
+        runs.iter()
+            .flat_map(|&(n, still)| std::iter::repeat_n(still, n))
+            .enumerate()
+            .map(|(i, still)| Sample {
+                t: i as f64 * 0.1,
+                left: 0.5,
+                right: 0.5,
+                action: Action::Straight,
+                cues: Cues::default(),
+                still,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_window_counts_the_ticks_driven_and_reaches_back_past_standing() {
+        // Driving only: the last 50 ticks.
+        let m = memory(&[(100, false)]);
+        assert_eq!(job(50).window_start(&m), 50);
+        assert_eq!(job(50).ticks_of(&m), 50);
+        // 100 driven, 300 standing, 10 driven: 40 of the first run, the standing, the 10.
+        let m = memory(&[(100, false), (300, true), (10, false)]);
+        assert_eq!(job(50).window_start(&m), 60);
+        assert_eq!(job(50).ticks_of(&m), 350);
+        // Fewer driven than the window: everything; no window: everything.
+        assert_eq!(job(500).window_start(&m), 0);
+        assert_eq!(job(0).window_start(&m), 0);
+        assert_eq!(job(0).ticks_of(&m), m.len());
     }
 }

@@ -645,13 +645,14 @@ impl Runtime {
             right: s.right,
             action: self.action,
             cues: s.cues,
+            still: speed == 0.0 && self.action == Action::Straight,
         });
         let alarm = self.observer.observe(&s, t);
         let score = self.observer.score();
         if let Some(lc) = &mut self.lifecycle {
             if let Some(job) = lc.on_tick(t, alarm, score, &mut self.events) {
                 let memory = self.memory.to_vec();
-                Lifecycle::started(t, &job, memory.len(), &mut self.events);
+                Lifecycle::started(t, &job, &memory, &mut self.events);
                 if !self.trainer.start(job, memory) {
                     lc.not_started();
                 }

@@ -46,12 +46,23 @@ mod tests {
             right: 0.25,
             action: Action::Left,
             cues: Default::default(),
+            still: false,
         };
         m.push(s(1.0));
         m.save(&path).unwrap();
-        m.push(s(2.0));
+        m.push(Sample {
+            still: true,
+            ..s(2.0)
+        });
         m.save(&path).unwrap();
         assert_eq!(Memory::load(&path).unwrap().memory, m);
+        // `still` is written only when true, and a file without it reads false.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(
+            !lines[0].contains("still") && lines[1].contains("\"still\":true"),
+            "{text}"
+        );
         let missing = Memory::load(&dir.join("nope.jsonl"))
             .unwrap_err()
             .to_string();

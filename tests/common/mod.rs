@@ -64,6 +64,7 @@ pub fn explore(ticks: usize, noise_db: f64, seed: u64) -> Vec<Tick> {
                 right: s.right,
                 action,
                 cues: Default::default(),
+                still: false,
             },
             bearing,
             range,

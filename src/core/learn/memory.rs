@@ -22,6 +22,11 @@ pub struct Sample {
     /// default, and then not written).
     #[serde(default, skip_serializing_if = "Cues::is_empty")]
     pub cues: Cues,
+    /// The robot stood still this tick: going straight with no forward speed (held at the
+    /// governor's stop, or standing while the leader was out of earshot). Written only
+    /// when true; older files read false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub still: bool,
 }
 
 impl Sample {
@@ -183,6 +188,7 @@ mod tests {
             right: 0.25,
             action: a,
             cues: Cues::default(),
+            still: false,
         }
     }
 

@@ -776,6 +776,7 @@ mod tests {
                 right,
                 action,
                 cues: Default::default(),
+                still: false,
             })
             .collect()
     }
