@@ -96,6 +96,27 @@ async fn blank_robot_explores_trains_and_follows() {
     }
 }
 
+/// The sim world (seed 4) with the leader waiting `leader_wait_s`, and an observer with
+/// the rig's band (the training sets' rules take it) that no share of ticks satisfies,
+/// firing again every `refire_s` (its refractory time too) while it stays failing.
+async fn never_satisfied(
+    leader_wait_s: f64,
+    refire_s: f64,
+) -> (World, Runtime, earshot::core::observer::ObserverConfig) {
+    let world_cfg = WorldConfig {
+        leader_wait_s,
+        ..WorldConfig::default()
+    };
+    let (world, rt) = setup(world_cfg, 4).await;
+    let never = earshot::core::observer::ObserverConfig {
+        threshold: 1.01,
+        refractory_s: refire_s,
+        refire_s,
+        ..rt.observer().config().clone()
+    };
+    (world, rt, never)
+}
+
 /// Issue 26: a controller just swapped in is judged on its own ticks. With an observer
 /// that no share of ticks can satisfy and that fires again every second it stays failing,
 /// the exploration keeps it firing; the trained network that takes over is not fired on
@@ -105,19 +126,7 @@ async fn blank_robot_explores_trains_and_follows() {
 async fn a_swapped_in_controller_is_judged_on_its_own_window() {
     use earshot::core::action::NetKind;
     use earshot::core::lifecycle::{LearningConfig, LifeEvent};
-    use earshot::core::observer::ObserverConfig;
-    let world_cfg = WorldConfig {
-        leader_wait_s: 250.0,
-        ..WorldConfig::default()
-    };
-    let (world, rt) = setup(world_cfg, 4).await;
-    // The rig's band (the training sets' rules take it), but no share is ever enough.
-    let never = ObserverConfig {
-        threshold: 1.01,
-        refractory_s: 1.0,
-        refire_s: 1.0,
-        ..rt.observer().config().clone()
-    };
+    let (world, rt, never) = never_satisfied(250.0, 1.0).await;
     let window_s = never.window_s;
     let mut rt = rt
         .observe_with(never)
@@ -161,19 +170,8 @@ async fn a_swapped_in_controller_is_judged_on_its_own_window() {
 async fn a_retrain_after_a_long_wait_learns_from_the_driving_before_it() {
     use earshot::core::action::NetKind;
     use earshot::core::lifecycle::{LearningConfig, LifeEvent};
-    use earshot::core::observer::ObserverConfig;
-    let world_cfg = WorldConfig {
-        leader_wait_s: 600.0,
-        ..WorldConfig::default()
-    };
-    let (world, rt) = setup(world_cfg, 4).await;
     // Fires once a window after the first swap, then again 200 s later, whatever it hears.
-    let never = ObserverConfig {
-        threshold: 1.01,
-        refractory_s: 200.0,
-        refire_s: 200.0,
-        ..rt.observer().config().clone()
-    };
+    let (world, rt, never) = never_satisfied(600.0, 200.0).await;
     let learning = LearningConfig::blank(NetKind::Reactive, 4);
     let recent = earshot::core::ticks(learning.recent_s, rt.config().tick);
     let mut rt = rt.observe_with(never).learn(learning);
