@@ -159,7 +159,7 @@ pub const KEYS: &[Key] = &[
     float("run.far_level", (0.0, 1.0), "(normalized level)", Said("from the world"), "full speed below it (required for real ears, with `stop_level`)"),
     float("run.stop_level", (0.0, 1.0), "(normalized level)", Said("from the world"), "stand at it, above `far_level`"),
     other("run.observer_band", Ty::List, Said("from the world"), "`[low, high]` normalized levels of a follower in formation, 0 ≤ low < high ≤ 1 (required for real ears)"),
-    float("run.balance_tolerance", (0.0, 1.0), "(normalized)", Num(0.04), "the observer's `|left − right|` of a healthy follower"),
+    float("run.balance_tolerance", (0.0, 1.0), "(normalized)", Num(0.06), "the observer's `|left − right|` of a healthy follower (a convoy follower behind a weaving robot ahead holds it off the nose: at 0.04 it was fired on while driving well)"),
     other("run.out_dir", Ty::Text, Text("runs"), "run folders go here"),
     float("run.memory_file_max_mb", (0.01, 10_000.0), "MB", Num(64.0), "`memory.jsonl` rotates to `memory.N.jsonl` at this size"),
     float("run.telemetry_file_max_mb", (0.01, 10_000.0), "MB", Num(64.0), "`telemetry.csv` rotates to `telemetry.N.csv` at this size (each file with its header)"),
