@@ -132,18 +132,23 @@ fn a_classic_convoy_of_three_keeps_every_link_in_the_hall() {
 /// Three learners, one after another, each exploring around the robot ahead of it while
 /// that one stands in formation, training on its own memory and following by its own
 /// network: the leader leaves when the last of them has its first controller, and every
-/// link keeps its predecessor without a bump.
+/// link keeps its predecessor without a bump. Memory-based, seed 5 (issue 26): with the
+/// observer's balance tolerance at 0.04 the third follower, riding behind a robot that
+/// weaves with it 10–20° off its nose, was fired on while in formation, retrained on its
+/// following and was lost (0.741); and before a retrain's window reached back past
+/// standing, the second retrained on its wait at the chain's start (training accuracy
+/// 0.17).
 #[test]
 fn a_convoy_of_learners_each_learns_and_keeps_the_robot_ahead() {
     let rows = convoy(&[
         "--convoy",
         "3",
         "--controller",
-        "reactive",
+        "memory",
         "--room",
         "hall",
         "--seed",
-        "2",
+        "5",
     ]);
     let r = &rows[0];
     eprintln!("{r}");
