@@ -315,8 +315,6 @@ const MAX_DELAY_ERROR: f64 = 0.02;
 
 /// Longest sub-block, samples (a still scene).
 const MAX_SUB_BLOCK: usize = 256;
-/// Pieces' room after each history's window of the past ([`Propagation::off`]).
-const HIST_SLACK: usize = 8;
 
 /// Samples the octave bands of a room of materials come out late: half the splitter's
 /// lowpasses' length (they are linear-phase). Every arrival in such a room is heard this
@@ -383,7 +381,7 @@ impl Octaves {
 
     /// Splits `hist[from..from + n]` into `bands` at the same indices, each band
     /// [`SPLIT_DELAY`] late (it reads up to 2·[`SPLIT_DELAY`] samples back).
-    fn split(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [&mut [f32]]) {
+    fn split(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [Vec<f32>]) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
@@ -398,12 +396,12 @@ impl Octaves {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn split_avx2(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [&mut [f32]]) {
+    fn split_avx2(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [Vec<f32>]) {
         self.split_any(hist, from, n, bands);
     }
 
     #[inline(always)]
-    fn split_any(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [&mut [f32]]) {
+    fn split_any(&mut self, hist: &[f32], from: usize, n: usize, bands: &mut [Vec<f32>]) {
         for (low, taps) in self.low.iter_mut().zip(&self.taps) {
             low.clear();
             low.resize(n, 0.0);
@@ -440,8 +438,8 @@ struct TailState {
 /// One sound source on the ring path: the leader (first) or another.
 struct Emitter {
     gen: SignalGen,
-    /// The signal as played: from [`Propagation::off`], `reach` past samples, then the
-    /// piece being synthesized (f32: the output's precision, and twice the lanes).
+    /// The signal as played: `reach` past samples, then the piece being synthesized (f32:
+    /// the output's precision, and twice the lanes).
     hist: Vec<f32>,
     /// Its images at the piece's start and end.
     images: (Vec<Image>, Vec<Image>),
@@ -484,10 +482,6 @@ struct Propagation {
     /// The leader, then each other source in the config's order.
     emitters: Vec<Emitter>,
     reach: usize,
-    /// Where the window of `reach` past samples starts in each history: it slides on a
-    /// piece at a time and is moved back to 0 only when the next piece would not fit, so
-    /// that the past is copied once per [`HIST_SLACK`] pieces, not once per piece.
-    off: usize,
     /// The diffuse tail: none, one (a frequency-flat room), or one per octave band, each
     /// fed that band.
     tails: Vec<TailState>,
@@ -553,13 +547,13 @@ impl Propagation {
         let emitter = |signal: Signal, seed: u64| Emitter {
             gen: SignalGen::new(signal, cfg.sample_rate_hz, seed),
             // Silence before the first sample played.
-            hist: vec![0.0; reach + HIST_SLACK * CHUNK],
+            hist: vec![0.0; reach + CHUNK],
             images: (Vec::new(), Vec::new()),
             arrivals: [Vec::new(), Vec::new()],
             ends: [Vec::new(), Vec::new()],
             fresh: Vec::new(),
             bands: if octaves.is_some() {
-                vec![vec![0.0; reach + HIST_SLACK * CHUNK]; OCTAVES]
+                vec![vec![0.0; reach + CHUNK]; OCTAVES]
             } else {
                 Vec::new()
             },
@@ -571,7 +565,6 @@ impl Propagation {
             built_sources: cfg.sources.clone(),
             emitters,
             reach,
-            off: 0,
             tails,
             octaves,
             acc: [Vec::new(), Vec::new()],
@@ -614,28 +607,26 @@ impl Propagation {
         gains: Option<(f64, f64, [f64; 2])>,
         weights: &[f64],
     ) {
-        let (r, off) = (self.reach, self.off);
+        let r = self.reach;
         for e in &mut self.emitters {
             e.fresh.resize(n, 0.0);
             e.gen.fill(tone_hz, &mut e.fresh);
-            for (h, &v) in e.hist[off + r..off + r + n].iter_mut().zip(&e.fresh) {
+            for (h, &v) in e.hist[r..r + n].iter_mut().zip(&e.fresh) {
                 *h = v as f32;
             }
             if let Some(o) = &mut self.octaves {
-                let mut bands: Vec<&mut [f32]> =
-                    e.bands.iter_mut().map(|b| &mut b[off..]).collect();
-                o.split(&e.hist[off..], r, n, &mut bands);
+                o.split(&e.hist, r, n, &mut e.bands);
             }
         }
         let banded = self.octaves.is_some();
         for (b, t) in self.tails.iter_mut().enumerate() {
             let [acc_l, acc_r] = &mut self.acc;
             let (leader, others) = self.emitters.split_at(1);
-            fn heard(e: &Emitter, band: Option<usize>, off: usize) -> &[f32] {
-                &band.map_or(&e.hist, |b| &e.bands[b])[off..]
+            fn heard(e: &Emitter, band: Option<usize>) -> &[f32] {
+                band.map_or(&e.hist, |b| &e.bands[b])
             }
             let band = banded.then_some(b);
-            let signal = |e| heard(e, band, off);
+            let signal = |e| heard(e, band);
             let [x, l, rt] = &mut self.tail_scratch;
             x.clear();
             let at = r - t.pre;
@@ -704,7 +695,7 @@ impl Propagation {
     fn mix_any<const MASKED: bool>(&mut self) {
         for a in &self.pending {
             Self::add_arrival::<MASKED>(
-                &self.emitters[a.emitter].hist[self.off..],
+                &self.emitters[a.emitter].hist,
                 self.reach,
                 &mut self.acc[a.ear],
                 a.delay,
@@ -715,7 +706,6 @@ impl Propagation {
         for a in &self.pending_octaves {
             Self::add_arrival_octaves(
                 &self.emitters[a.emitter].bands,
-                self.off,
                 self.reach,
                 &mut self.acc[a.ear],
                 a.delay,
@@ -725,22 +715,14 @@ impl Propagation {
         self.pending_octaves.clear();
     }
 
-    /// Moves the piece into the past: the window slides on by `n`, and back to the
-    /// histories' start when the next piece would not fit after it.
+    /// Moves the piece into the past.
     fn advance(&mut self, n: usize) {
-        self.off += n;
-        let (off, r) = (self.off, self.reach);
-        let len = self.emitters.first().map_or(0, |e| e.hist.len());
-        if off + r + CHUNK <= len {
-            return;
-        }
         for e in &mut self.emitters {
-            e.hist.copy_within(off..off + r, 0);
+            e.hist.copy_within(n..self.reach + n, 0);
             for b in &mut e.bands {
-                b.copy_within(off..off + r, 0);
+                b.copy_within(n..self.reach + n, 0);
             }
         }
-        self.off = 0;
     }
 
     /// An arrival's delay and gain slopes over a piece of `n` samples, and its sub-blocks'
@@ -762,7 +744,6 @@ impl Propagation {
     #[inline(always)]
     fn add_arrival_octaves(
         bands: &[Vec<f32>],
-        off: usize,
         reach: usize,
         acc: &mut [f32],
         t: (f64, f64),
@@ -796,11 +777,10 @@ impl Propagation {
                 lagrange.map(|w| (g * w) as f32)
             });
             let (base, m) = (base as usize, len.min(n - i0));
-            let from = off + base - 1;
             let (x0, x1, x2) = (
-                &h0[from..from + m + 3],
-                &h1[from..from + m + 3],
-                &h2[from..from + m + 3],
+                &h0[base - 1..base + m + 2],
+                &h1[base - 1..base + m + 2],
+                &h2[base - 1..base + m + 2],
             );
             let [c0, c1, c2] = c;
             for (((o, w0), w1), w2) in acc[i0..i0 + m]
@@ -1637,11 +1617,7 @@ mod tests {
                 add_arrival_reference(&hist, reach, &mut want, t, a);
                 let mut p = Propagation::new(&AcousticConfig::default());
                 p.reach = reach;
-                // The window of the past where the history's slide has left it: junk
-                // before it is never read.
-                p.off = 1234;
-                p.emitters[0].hist = vec![f32::NAN; p.off];
-                p.emitters[0].hist.extend(&hist);
+                p.emitters[0].hist = hist.clone();
                 // Every path this CPU can run: the generic code, AVX2, AVX-512's masked
                 // FIR, and whichever `mix` picks.
                 for path in crate::kernel_paths() {
