@@ -567,3 +567,58 @@ async fn a_code_unheard_for_long_is_looked_for_in_a_widening_square() {
     );
     rt.shutdown().await.unwrap();
 }
+
+/// The classic follower's front bumper held pressed from 20 s to 40 s (another robot, a
+/// wall it cannot hear): it does not press on against it. From the contact it stands,
+/// turning only, for as long as the bumper stays pressed and the bump hold after, then
+/// drives on. (Pushing against a body that frees the bumper when the push stops, it tries
+/// once per hold: a convoy follower pressed against the robot ahead, 3,305 → 312 ticks.)
+#[tokio::test(start_paused = true)]
+async fn a_blocked_follower_stands_for_the_bump_hold_instead_of_pressing_on() {
+    use earshot::core::control::BUMP_HOLD_S;
+    let (world, mut rt) = setup(WorldConfig::default(), 1).await;
+    let (press_at, free_at) = (20.0, 40.0);
+    let emu = world.emulator().clone();
+    let mut ticks = Vec::new();
+    rt.run_for(Duration::from_secs(50), |r| {
+        let mut c = emu.with_robot(|robot| robot.conditions());
+        c.front_bumpers = u8::from((press_at..free_at).contains(&r.t));
+        emu.set_conditions(c);
+        ticks.push((r.t, r.speed_m_s));
+    })
+    .await
+    .unwrap();
+    let driving = |from: f64, to: f64| {
+        ticks
+            .iter()
+            .filter(|&&(t, v)| t >= from && t < to && v > 0.0)
+            .count()
+    };
+    let before = driving(press_at - 10.0, press_at);
+    let pressed = driving(press_at + 0.3, free_at);
+    let after = ticks
+        .iter()
+        .find(|&&(t, v)| t >= free_at && v > 0.0)
+        .map(|&(t, _)| t);
+    eprintln!(
+        "driving ticks: {before} of the 10 s before, {pressed} while pressed; holds {}, \
+         held ticks {}, blocked ticks {}; drove again at {after:?}",
+        rt.bump_holds, rt.bump_hold_ticks, rt.blocked_ticks
+    );
+    assert!(before > 80, "it was driving before: {before}");
+    // Within a SIP of the press it stands, and stays standing while pressed.
+    assert_eq!(pressed, 0, "ticks that drove into it");
+    assert_eq!(rt.bump_holds, 1, "one contact");
+    assert!(
+        rt.blocked_ticks >= 190,
+        "blocked ticks {}",
+        rt.blocked_ticks
+    );
+    // Free, it stands out the hold, then drives on.
+    let after = after.expect("it drove again once the bumper was free");
+    assert!(
+        after >= free_at + BUMP_HOLD_S - 0.2 && after <= free_at + BUMP_HOLD_S + 0.3,
+        "drove again at {after}"
+    );
+    rt.shutdown().await.unwrap();
+}

@@ -63,6 +63,9 @@ pub struct LinkRow {
     pub bump_ticks: usize,
     /// Ticks it spent pushing against a wall.
     pub wall_ticks: usize,
+    /// Contacts after which its controller, not turning away by itself, was held at no
+    /// forward speed for the bump hold.
+    pub bump_holds: u64,
     /// When its first controller took over, s (null: it never learned, or does not learn).
     pub learned_at_s: Option<f64>,
     /// One-ear steps its ear-fault watch took for faults and corrected.
@@ -319,6 +322,7 @@ pub async fn run_one(
             alarms: rt.alarms(),
             bump_ticks: d.bump_ticks,
             wall_ticks: d.wall_ticks,
+            bump_holds: rt.bump_holds,
             learned_at_s: d.learned_at_s,
             ear_faults: rt
                 .events

@@ -339,6 +339,9 @@ pub struct Row {
     pub course_scale: f64,
     /// Ticks the follower spent pushing against a wall (its wheels stalled).
     pub wall_ticks: usize,
+    /// Contacts after which its controller, not turning away by itself, was held at no
+    /// forward speed for the bump hold.
+    pub bump_holds: u64,
     /// Seed.
     pub seed: u64,
     /// Laps the leader completed.
@@ -503,6 +506,7 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         cues: cfg.ears.cues.clone(),
         course_scale: scale,
         wall_ticks,
+        bump_holds: rt.bump_holds,
         seed: opts.seed,
         laps_completed: world.leader().laps_completed(),
         figures: fig,

@@ -45,6 +45,11 @@ pub struct Summary {
     pub link_stops: u64,
     /// Ticks stood with the leader out of earshot.
     pub inaudible_stops: u64,
+    /// Contacts (a bumper, a stall) after which a controller that does not turn away by
+    /// itself was held at no forward speed, and the ticks it stood so.
+    pub bump_holds: u64,
+    /// See `bump_holds`.
+    pub bump_hold_ticks: u64,
     /// Ticks its leader's code went unheard in frames that came (it stood, then turned in
     /// place to find it).
     pub unheard_ticks: u64,
@@ -156,6 +161,8 @@ impl Summary {
             stale_stops: rt.stale_stops,
             link_stops: rt.link_stops,
             inaudible_stops: rt.inaudible_stops,
+            bump_holds: rt.bump_holds,
+            bump_hold_ticks: rt.bump_hold_ticks,
             unheard_ticks: rt.unheard_ticks,
             search_legs: rt.search_legs,
             ear_steps_moved: rt.ear_steps_moved(),

@@ -28,8 +28,13 @@ pub trait Controller: Send {
         governor
     }
     /// Called before [`Controller::decide`] on a tick at which the base reports its wheels
-    /// stalled or a bumper pressed (a wall): the last command did not move it.
-    fn blocked(&mut self) {}
+    /// stalled or a bumper pressed (a wall, another robot): the last command did not move
+    /// it. Returns whether the controller moves away by itself; if not, the runtime holds
+    /// its forward speed at 0 for [`BUMP_HOLD_S`] (turning only), so that it does not press
+    /// on against what stopped it.
+    fn blocked(&mut self) -> bool {
+        false
+    }
 }
 
 /// No controller: the robot stands (`run --no-controller`), moved only by teleop.
@@ -114,6 +119,12 @@ pub struct Explorer {
 /// How long a blocked explorer holds its turn away from the wall, s (at the paper's
 /// 30 °/s: 90°, enough to drive along the wall instead of into it).
 pub const WALL_TURN_S: f64 = 3.0;
+
+/// How long a blocked controller that does not turn away by itself is held at no forward
+/// speed (turning only), s. A trained network following a robot it cannot tell is touching
+/// (its speaker heard from the side, as from a metre) crept on at the governor's speed and
+/// pressed against it every other tick for 750 s; held, it tries again once per hold.
+pub const BUMP_HOLD_S: f64 = 2.0;
 
 /// The robust explorer holds a random pick for up to this long, s: with omni ears every
 /// bearing is "close" and each tick a fresh pick, so turns never lasted the horizon that
@@ -211,11 +222,12 @@ impl Controller for Explorer {
         2.max(self.stand_after_falling + 1)
     }
 
-    fn blocked(&mut self) {
+    fn blocked(&mut self) -> bool {
         // Pushing into a wall teaches nothing: turn away, once per contact.
         if self.wall_turn.0 == 0 {
             self.turn_away = true;
         }
+        true
     }
 
     fn speed_m_s(&mut self, governor: f64) -> f64 {

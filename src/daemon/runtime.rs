@@ -144,6 +144,13 @@ pub struct Runtime {
     pub search_legs: u64,
     /// Ticks the base reported its wheels stalled or a bumper pressed (a wall).
     pub blocked_ticks: u64,
+    /// Contacts after which the controller was held at no forward speed
+    /// ([`crate::core::control::BUMP_HOLD_S`]).
+    pub bump_holds: u64,
+    /// Ticks stood (turning only) in those holds.
+    pub bump_hold_ticks: u64,
+    /// Ticks left of the current hold.
+    bump_hold: usize,
     /// The latest SIP said so.
     blocked: bool,
     /// What the events last said: the phase, the link, the client's safety stops, ears stale.
@@ -214,6 +221,9 @@ impl Runtime {
             search_leg: None,
             search_legs: 0,
             blocked_ticks: 0,
+            bump_holds: 0,
+            bump_hold_ticks: 0,
+            bump_hold: 0,
             blocked: false,
             seen: (None, None, 0, false),
             sessions_seen: 0,
@@ -606,7 +616,19 @@ impl Runtime {
             // What it last commanded did not happen: the controller is told (the explorer
             // turns away), the count is kept.
             self.blocked_ticks += 1;
-            self.controller.blocked();
+            if !self.controller.blocked() {
+                if self.bump_hold == 0 {
+                    self.bump_holds += 1;
+                    tracing::warn!(
+                        "t={t:.1} s: blocked (a bumper pressed or the wheels stalled) while                          {} drove: no forward speed for {:.0} s, turning only (contact {})",
+                        self.controller.name(),
+                        crate::core::control::BUMP_HOLD_S,
+                        self.bump_holds
+                    );
+                }
+                self.bump_hold =
+                    crate::core::ticks(crate::core::control::BUMP_HOLD_S, self.cfg.tick).max(1);
+            }
         }
         self.action = self.controller.decide(&self.history, self.action);
         // The louder ear, not the mean: cardioid ears turned away from a close leader hear
@@ -631,6 +653,10 @@ impl Runtime {
         }
         let speed = if self.hearing.lost() {
             self.inaudible_stops += 1;
+            0.0
+        } else if self.bump_hold > 0 {
+            self.bump_hold -= 1;
+            self.bump_hold_ticks += 1;
             0.0
         } else {
             self.controller
