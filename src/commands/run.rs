@@ -46,9 +46,9 @@ pub struct Summary {
     /// Ticks stood with the leader out of earshot.
     pub inaudible_stops: u64,
     /// Contacts (a bumper, a stall) after which a controller that does not turn away by
-    /// itself was held at no forward speed, and the ticks it stood so.
+    /// itself was held at no forward speed.
     pub bump_holds: u64,
-    /// See `bump_holds`.
+    /// Ticks it stood (turning only) in those holds.
     pub bump_hold_ticks: u64,
     /// Ticks its leader's code went unheard in frames that came (it stood, then turned in
     /// place to find it).

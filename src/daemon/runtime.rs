@@ -614,13 +614,15 @@ impl Runtime {
         }
         if self.blocked {
             // What it last commanded did not happen: the controller is told (the explorer
-            // turns away), the count is kept.
+            // turns away); one that does not move away by itself is held at no forward
+            // speed. The count is kept.
             self.blocked_ticks += 1;
             if !self.controller.blocked() {
                 if self.bump_hold == 0 {
                     self.bump_holds += 1;
                     tracing::warn!(
-                        "t={t:.1} s: blocked (a bumper pressed or the wheels stalled) while                          {} drove: no forward speed for {:.0} s, turning only (contact {})",
+                        "t={t:.1} s: blocked (a bumper pressed or the wheels stalled) while \
+                         {} drove: no forward speed for {:.0} s, turning only (contact {})",
                         self.controller.name(),
                         crate::core::control::BUMP_HOLD_S,
                         self.bump_holds
