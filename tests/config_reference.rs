@@ -122,6 +122,10 @@ fn the_kernels_defaults_are_the_key_tables() {
     assert_eq!(l.explore_s, num("learning.explore_s"));
     assert_eq!(l.recent_s, num("learning.recent_s"));
     assert_eq!(l.retrain_explore_s, num("learning.retrain_explore_s"));
+    assert_eq!(
+        l.train.retrain_min_accuracy_ratio,
+        num("learning.retrain_min_accuracy_ratio")
+    );
     let c =
         earshot_base::ClientConfig::new(earshot_base::Endpoint::parse("/dev/null", None).unwrap());
     assert_eq!(c.sip_stale.as_millis() as f64, num("base.sip_stale_ms"));

@@ -178,6 +178,65 @@ fn a_convoy_of_learners_each_learns_and_keeps_the_robot_ahead() {
     }
 }
 
+/// The hall's convoy of two memory-based learners, seed 3: the second follower's
+/// observer fires at 507.8 s, and the retrain's network reproduces its memory at 0.59
+/// where the driving one had reproduced its own at 0.86. It beats the driving network on
+/// the held-out memory, so it used to be swapped in; it turned the wrong way at the next
+/// corner and drove into a wall with the robot ahead behind it (the link lost, formation
+/// 0.59). Refused as inconsistent, the driving network drives on and keeps the robot
+/// ahead. The same run with the refusal off (`retrain_min_accuracy_ratio = 0`) is lost.
+fn second_learner(ratio: &str) -> Value {
+    let dir = bin::tmp("convoy", &format!("inconsistent-{ratio}"));
+    let cfg = dir.join("sim.toml");
+    let sim =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/sim.toml")).unwrap();
+    let line = sim
+        .lines()
+        .find(|l| l.starts_with("retrain_min_accuracy_ratio"))
+        .expect("configs/sim.toml names the ratio");
+    std::fs::write(
+        &cfg,
+        sim.replace(line, &format!("retrain_min_accuracy_ratio = {ratio}")),
+    )
+    .unwrap();
+    let args = [
+        "--convoy",
+        "2",
+        "--controller",
+        "memory",
+        "--room",
+        "hall",
+        "--seed",
+        "3",
+        "--config",
+        cfg.to_str().unwrap(),
+    ];
+    let rows = convoy(&args);
+    rows[0]["links"][1].clone()
+}
+
+#[test]
+fn a_retrain_far_less_consistent_than_the_driving_network_is_refused_and_the_link_holds() {
+    let l = second_learner("0.8");
+    eprintln!("{l}");
+    assert_eq!(l["inconsistent_retrains"], 1, "{l}");
+    // Only the first training drove.
+    assert_eq!(l["retrains"], 1, "{l}");
+    assert_eq!(l["lost"], false, "{l}");
+    assert!(f(&l, "formation_fraction") >= 0.85, "{l}");
+    assert_eq!(l["wall_ticks"], 0, "{l}");
+}
+
+#[test]
+fn without_the_refusal_the_inconsistent_retrain_drives_and_the_link_is_lost() {
+    let l = second_learner("0");
+    eprintln!("{l}");
+    assert_eq!(l["inconsistent_retrains"], 0, "{l}");
+    assert!(l["retrains"].as_u64().unwrap() >= 2, "{l}");
+    assert_eq!(l["lost"], true, "{l}");
+    assert!(f(&l, "formation_fraction") < 0.7, "{l}");
+}
+
 /// Speakers 10 dB quieter than the leader: each follower behind the first sets its ears'
 /// scale and its governor from the level the robot ahead plays, and keeps its distance.
 #[test]

@@ -138,3 +138,69 @@ fn a_retrain_that_validates_worse_than_the_current_network_is_refused() {
     }
     assert!(train(&memory, NetKind::Reactive, &cfg, 2, None, |_, _| {}).is_ok());
 }
+
+/// A retrain must also hold a strategy about as consistent as the one driving: from a
+/// memory heard through ears so noisy that no network reproduces it well, the retrain's
+/// network fits its set under `retrain_min_accuracy_ratio` of the driving network's
+/// accuracy on its own, and is refused — though it beats that network on the held-out
+/// memory, which is just as noisy. At a ratio of 0 the same job swaps it in.
+#[test]
+fn a_retrain_that_fits_its_memory_far_worse_than_the_driving_network_fit_its_own_is_refused() {
+    use earshot::core::learn::memory::Sample;
+    use earshot::core::learn::train::{train, TrainConfig, TrainError};
+    use earshot::core::lifecycle::TrainJob;
+    let samples =
+        |v: Vec<common::Tick>| -> Vec<Sample> { v.into_iter().map(|t| t.sample).collect() };
+    let cfg = TrainConfig::default();
+    let driving = train(
+        &samples(common::explore(2400, 0.2, 7)),
+        NetKind::Reactive,
+        &cfg,
+        1,
+        None,
+        |_, _| {},
+    )
+    .unwrap();
+    let noisy = samples(common::explore(2400, NOISY_DB, 9));
+    let job = |ratio: f64| TrainJob {
+        kind: NetKind::Reactive,
+        train: TrainConfig {
+            retrain_min_accuracy_ratio: ratio,
+            ..cfg.clone()
+        },
+        seed: 2,
+        seed_net: Some(driving.network.clone()),
+        incumbent_accuracy: Some(driving.accuracy),
+        window_ticks: 0,
+        conditions: Default::default(),
+        reason: "alarm",
+    };
+    let refused = job(0.8).run(&noisy).result;
+    eprintln!("driving accuracy {:.3}: {refused:?}", driving.accuracy);
+    match refused {
+        Err(TrainError::Inconsistent {
+            candidate,
+            incumbent,
+            ratio,
+        }) => {
+            assert_eq!(incumbent, driving.accuracy);
+            assert_eq!(ratio, 0.8);
+            assert!(candidate < 0.8 * incumbent, "{candidate} {incumbent}");
+        }
+        other => panic!("expected the retrain refused as inconsistent, got {other:?}"),
+    }
+    // The same job without the floor: the candidate validates better and is taken, with
+    // the training accuracy the refusal named.
+    let taken = job(0.0)
+        .run(&noisy)
+        .result
+        .expect("swapped in without the floor");
+    assert!(
+        taken.accuracy < 0.8 * driving.accuracy,
+        "{}",
+        taken.accuracy
+    );
+}
+
+/// Ear noise per tick, dB, under which the explored memory's labels contradict each other.
+const NOISY_DB: f64 = 10.0;

@@ -59,6 +59,8 @@ pub struct LinkRow {
     pub retrains: usize,
     /// Times its goal observer fired while a trained controller drove.
     pub alarms: usize,
+    /// Its retrains not swapped in as inconsistent (see the course row's).
+    pub inconsistent_retrains: usize,
     /// Ticks it spent pushing against another robot (stalled, bumpers pressed).
     pub bump_ticks: usize,
     /// Ticks it spent pushing against a wall.
@@ -320,6 +322,7 @@ pub async fn run_one(
             figures: fig,
             retrains: rt.trained().len(),
             alarms: rt.alarms(),
+            inconsistent_retrains: rt.inconsistent_retrains(),
             bump_ticks: d.bump_ticks,
             wall_ticks: d.wall_ticks,
             bump_holds: rt.bump_holds,

@@ -354,6 +354,9 @@ pub struct Row {
     /// Times the goal observer fired while a trained controller drove (each asks for a
     /// retrain; a retrain not better on the held-out memory is not swapped in).
     pub alarms: usize,
+    /// Retrains not swapped in because their network reproduced its training set under
+    /// `learning.retrain_min_accuracy_ratio` of the driving network's accuracy on its own.
+    pub inconsistent_retrains: usize,
     /// When the scenario's event happened, s (null on the plain course).
     pub event_s: Option<f64>,
     /// From the event until back in formation (5 s unbroken), s; null if never.
@@ -512,6 +515,7 @@ pub async fn run_one(settings: &Settings, who: Who, opts: &CourseOptions) -> Res
         figures: fig,
         retrains: rt.trained().len(),
         alarms: rt.alarms(),
+        inconsistent_retrains: rt.inconsistent_retrains(),
         sim_s: start.elapsed().as_secs_f64(),
         wall_s: wall.elapsed().as_secs_f64(),
     };

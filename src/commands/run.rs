@@ -60,6 +60,9 @@ pub struct Summary {
     pub ear_steps_moved: u64,
     /// Times the goal observer fired.
     pub alarms: usize,
+    /// Retrains not swapped in because they reproduced their memory much less well than
+    /// the network driving had its own.
+    pub inconsistent_retrains: usize,
     /// Started from this library controller.
     pub started_from: Option<String>,
     /// Laps the leader completed (simulation only).
@@ -167,6 +170,7 @@ impl Summary {
             search_legs: rt.search_legs,
             ear_steps_moved: rt.ear_steps_moved(),
             alarms: rt.alarms(),
+            inconsistent_retrains: rt.inconsistent_retrains(),
             started_from: f.started_from,
             laps: world.leader().map(|l| l.laps_completed()),
             mean_distance_m: world
@@ -620,7 +624,7 @@ fn print_summary(
             _ => String::new(),
         };
         crate::outln!(
-            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {}; stale stops {}; out of earshot {} ticks; code unheard {} ticks (search legs {}); ear steps taken for motion {}; tick jitter p99 {:.2} ms",
+            "{} ticks ({:.0} s in {:.1} s wall): {} controller(s) trained, now {} ({}){laps}{dist}; observer alarms {} (retrains refused as inconsistent {}); stale stops {}; out of earshot {} ticks; code unheard {} ticks (search legs {}); ear steps taken for motion {}; tick jitter p99 {:.2} ms",
             summary.ticks,
             summary.sim_s,
             summary.wall_s,
@@ -628,6 +632,7 @@ fn print_summary(
             summary.state,
             summary.controller,
             summary.alarms,
+            summary.inconsistent_retrains,
             summary.stale_stops,
             summary.inaudible_stops,
             summary.unheard_ticks,

@@ -78,6 +78,8 @@ pub struct RawLearning {
     pub recent_s: Option<f64>,
     /// Exploration when the recent memory does not suffice, s.
     pub retrain_explore_s: Option<f64>,
+    /// A retrain's least training accuracy, as a share of the driving network's.
+    pub retrain_min_accuracy_ratio: Option<f64>,
     /// Controller library folder, relative to the working directory.
     pub library: Option<String>,
     /// Start from the library's best controller for this robot.

@@ -91,6 +91,7 @@ impl Settings {
         c.retrain_on_alarm = l.retrain;
         c.recent_s = l.recent_s;
         c.retrain_explore_s = l.retrain_explore_s;
+        c.train.retrain_min_accuracy_ratio = l.retrain_min_accuracy_ratio;
         c.train.options.cues = self.config.ears.cues.clone();
         c
     }

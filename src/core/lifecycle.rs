@@ -339,6 +339,9 @@ pub struct TrainJob {
     pub seed: u64,
     /// The network driving now: it seeds the population and must be beaten (§8.5).
     pub seed_net: Option<Ffnn>,
+    /// Its training accuracy, when known: a candidate must reach
+    /// [`TrainConfig::retrain_min_accuracy_ratio`] of it ([`TrainError::Inconsistent`]).
+    pub incumbent_accuracy: Option<f64>,
     /// Learn from the last this many ticks of memory (0: all of it).
     pub window_ticks: usize,
     /// Written into the controller's `conditions`.
@@ -391,6 +394,18 @@ impl TrainJob {
                 (go(memory), Some((why, memory.len())))
             }
             _ => (out, None),
+        };
+        let result = match (result, self.incumbent_accuracy) {
+            (Ok(c), Some(incumbent))
+                if c.accuracy < self.train.retrain_min_accuracy_ratio * incumbent =>
+            {
+                Err(TrainError::Inconsistent {
+                    candidate: c.accuracy,
+                    incumbent,
+                    ratio: self.train.retrain_min_accuracy_ratio,
+                })
+            }
+            (result, _) => result,
         };
         JobResult {
             result,
@@ -448,10 +463,15 @@ pub struct Lifecycle {
     busy: bool,
     /// The network driving, when it is one (it seeds a retrain's population, §8.5).
     current_net: Option<Ffnn>,
+    /// Its training accuracy (a retrain must reach a share of it).
+    current_accuracy: Option<f64>,
     /// Every controller trained, in order.
     pub trained: Vec<ControllerFile>,
     /// Times the observer fired while a trained controller drove.
     pub alarms: usize,
+    /// Retrains not swapped in because they reproduced their memory much less well than
+    /// the network driving had its own ([`TrainError::Inconsistent`]).
+    pub inconsistent: usize,
 }
 
 impl Lifecycle {
@@ -471,13 +491,16 @@ impl Lifecycle {
             explore_ticks: 0,
             busy: false,
             current_net: None,
+            current_accuracy: None,
             trained: Vec::new(),
             alarms: 0,
+            inconsistent: 0,
             cfg: cfg.clone(),
         };
         let controller: Box<dyn Controller> = if let Some(c) = &cfg.start_from {
             cfg.train.options.ear_span = cfg.train.options.ear_span.or(c.options.ear_span);
             me.current_net = Some(c.network.clone());
+            me.current_accuracy = Some(c.accuracy);
             me.phase = Phase::Following;
             Box::new(Neural::of(c, format!("{}-stored", cfg.kind.name())))
         } else {
@@ -554,6 +577,7 @@ impl Lifecycle {
             train: self.cfg.train.clone(),
             seed: self.cfg.seed.wrapping_add(self.trained.len() as u64 * 1000),
             seed_net: self.current_net.clone(),
+            incumbent_accuracy: self.current_net.as_ref().and(self.current_accuracy),
             window_ticks,
             conditions: self.cfg.conditions.clone(),
             reason,
@@ -606,14 +630,19 @@ impl Lifecycle {
                     self.cfg.train.options.ear_span.or(c.options.ear_span);
                 self.trained.push(c.clone());
                 self.current_net = Some(c.network.clone());
+                self.current_accuracy = Some(c.accuracy);
                 Swap {
                     controller: Some(self.follow_with(c.network.clone())),
                     trained: Some(c),
                 }
             }
-            Err(e @ TrainError::NoBetter { .. }) => {
-                // The current network validates better: it drives on (and takes the wheel
-                // back if a brief exploration had it).
+            Err(e @ (TrainError::NoBetter { .. } | TrainError::Inconsistent { .. })) => {
+                // The current network validates better, or the retrain holds a much less
+                // consistent strategy: it drives on (and takes the wheel back if a brief
+                // exploration had it).
+                if matches!(e, TrainError::Inconsistent { .. }) {
+                    self.inconsistent += 1;
+                }
                 log.push(LifeEvent::Kept {
                     t,
                     why: e.to_string(),
@@ -667,6 +696,7 @@ mod tests {
             train: TrainConfig::default(),
             seed: 1,
             seed_net: None,
+            incumbent_accuracy: None,
             window_ticks,
             conditions: BTreeMap::new(),
             reason: "alarm",

@@ -380,6 +380,12 @@ impl Runtime {
         self.lifecycle.as_ref().map(|l| l.alarms).unwrap_or(0)
     }
 
+    /// Retrains not swapped in because they reproduced their memory much less well than
+    /// the network driving had its own.
+    pub fn inconsistent_retrains(&self) -> usize {
+        self.lifecycle.as_ref().map(|l| l.inconsistent).unwrap_or(0)
+    }
+
     /// The memory recorded so far.
     pub fn memory(&self) -> &Memory {
         &self.memory

@@ -23,6 +23,8 @@ pub struct LearnConfig {
     pub recent_s: f64,
     /// Brief exploration, s.
     pub retrain_explore_s: f64,
+    /// A retrain's least training accuracy, as a share of the driving network's.
+    pub retrain_min_accuracy_ratio: f64,
     /// Library folder.
     pub library: PathBuf,
     /// Start from the library.
@@ -44,6 +46,11 @@ pub(super) fn learning(l: RawLearning, path: &Path) -> Result<LearnConfig, Confi
         retrain: l.retrain.unwrap_or(keys::key("learning.retrain").flag()),
         recent_s: or_default(path, "learning.recent_s", l.recent_s)?,
         retrain_explore_s: or_default(path, "learning.retrain_explore_s", l.retrain_explore_s)?,
+        retrain_min_accuracy_ratio: or_default(
+            path,
+            "learning.retrain_min_accuracy_ratio",
+            l.retrain_min_accuracy_ratio,
+        )?,
         library: PathBuf::from(
             l.library
                 .unwrap_or_else(|| keys::key("learning.library").text().into()),

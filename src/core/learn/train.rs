@@ -29,6 +29,11 @@ pub struct TrainConfig {
     pub min_per_action: usize,
     /// Fewest ticks of memory to learn from ([`MIN_MEMORY_S`] at the loop's tick).
     pub min_ticks: usize,
+    /// A retrain is swapped in only if its network reproduces its own training set at
+    /// least this share as well as the driving network reproduced its own (training
+    /// accuracy over training accuracy); 0 never refuses. See
+    /// [`TrainError::Inconsistent`].
+    pub retrain_min_accuracy_ratio: f64,
 }
 
 /// Least memory to learn from, s: less holds a moment, not a strategy (a wrong controller's
@@ -59,6 +64,9 @@ impl Default for TrainConfig {
             min_per_action: 4,
             // MIN_MEMORY_S at 100 ms; `at_tick` converts for another.
             min_ticks: 300,
+            // Healthy retrains measured 0.97–1.24 of the network they replaced (seven, in
+            // the lab and hall courses and convoys); the one that lost a convoy link, 0.69.
+            retrain_min_accuracy_ratio: 0.8,
         }
     }
 }
@@ -132,6 +140,21 @@ pub enum TrainError {
         candidate: f64,
         /// The current network's.
         incumbent: f64,
+    },
+    /// A retrain's network reproduces its own training set much less well than the
+    /// driving network reproduced its own: the recent memory holds no strategy as
+    /// consistent as the one driving, and it is not swapped in. (A convoy follower
+    /// retrained at accuracy 0.59 after an alarm, where its network had trained at 0.86,
+    /// beat that network on the held-out memory, swapped in, turned the wrong way at the
+    /// next corner and drove into a wall with the robot ahead behind it.)
+    #[error("the retrained network reproduces {candidate:.3} of its training set, under {ratio} of the current one's {incumbent:.3}: keeping the current one")]
+    Inconsistent {
+        /// The candidate's training accuracy.
+        candidate: f64,
+        /// The driving network's, on its own training set.
+        incumbent: f64,
+        /// The least share of it a candidate must reach.
+        ratio: f64,
     },
     /// Bad settings.
     #[error("training settings: {0}")]
