@@ -178,13 +178,8 @@ fn a_convoy_of_learners_each_learns_and_keeps_the_robot_ahead() {
     }
 }
 
-/// The hall's convoy of two memory-based learners, seed 3: the second follower's
-/// observer fires at 507.8 s, and the retrain's network reproduces its memory at 0.59
-/// where the driving one had reproduced its own at 0.86. It beats the driving network on
-/// the held-out memory, so it used to be swapped in; it turned the wrong way at the next
-/// corner and drove into a wall with the robot ahead behind it (the link lost, formation
-/// 0.59). Refused as inconsistent, the driving network drives on and keeps the robot
-/// ahead. The same run with the refusal off (`retrain_min_accuracy_ratio = 0`) is lost.
+/// The second follower's link in the hall's convoy of two memory-based learners, seed 3,
+/// with `[learning] retrain_min_accuracy_ratio` at `ratio`.
 fn second_learner(ratio: &str) -> Value {
     let dir = bin::tmp("convoy", &format!("inconsistent-{ratio}"));
     let cfg = dir.join("sim.toml");
@@ -215,6 +210,13 @@ fn second_learner(ratio: &str) -> Value {
     rows[0]["links"][1].clone()
 }
 
+/// Issue 26: in the hall's convoy of two memory-based learners, seed 3, the second
+/// follower's observer fires at 507.8 s, and the retrain's network reproduces its memory at
+/// 0.59 where the driving one had reproduced its own at 0.86. It beats the driving network
+/// on the held-out memory, so it used to be swapped in; it turned the wrong way at the next
+/// corner and drove into a wall with the robot ahead behind it (the link lost, formation
+/// 0.587). Refused as inconsistent, the driving network drives on and keeps the robot
+/// ahead.
 #[test]
 fn a_retrain_far_less_consistent_than_the_driving_network_is_refused_and_the_link_holds() {
     let l = second_learner("0.8");
@@ -227,6 +229,8 @@ fn a_retrain_far_less_consistent_than_the_driving_network_is_refused_and_the_lin
     assert_eq!(l["wall_ticks"], 0, "{l}");
 }
 
+/// The same run with the refusal off (`retrain_min_accuracy_ratio = 0`): the retrain
+/// drives, and the link is lost.
 #[test]
 fn without_the_refusal_the_inconsistent_retrain_drives_and_the_link_is_lost() {
     let l = second_learner("0");
