@@ -148,7 +148,7 @@ pub const KEYS: &[Key] = &[
     flag("learning.retrain", true, "retrain when the goal observer fires"),
     float("learning.recent_s", (10.0, 3600.0), "s", Num(120.0), "a retrain learns from this much recent driving (ticks stood still do not count)"),
     float("learning.retrain_explore_s", (0.0, 600.0), "s", Num(10.0), "exploration when that memory lacks an action"),
-    float("learning.retrain_min_accuracy_ratio", (0.0, 1.0), "", Num(0.8), "a retrain drives only if its network reproduces its training set at least this share as well as the network driving reproduced its own (else that one drives on, counted as `inconsistent_retrains`); 0 never refuses"),
+    float("learning.retrain_min_accuracy_ratio", (0.0, 1.0), "", Num(0.8), "a retrain drives only if its network reproduces its training set at least this share as well as the network driving reproduced its own (else that one drives on, counted as `inconsistent_retrains`; it refuses one such retrain, and the next that validates better takes over); 0 never refuses"),
     other("learning.library", Ty::Text, Text("library"), "controller library folder (one sub-folder per robot)"),
     flag("learning.start_from_library", true, "start from the library's best controller for this robot and kind that takes the `[ears] cues` and was trained at this `[run] tick_ms` (one from before the tick was recorded counts as 100 ms); the others are skipped with a warning naming each file and why"),
     other("learning.robot", Ty::Text, Said("profile key"), "the robot's name in the library"),

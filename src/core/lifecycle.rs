@@ -465,6 +465,11 @@ pub struct Lifecycle {
     current_net: Option<Ffnn>,
     /// Its training accuracy (a retrain must reach a share of it).
     current_accuracy: Option<f64>,
+    /// Whether it has already refused a retrain as inconsistent: it refuses one only. A
+    /// network fired on again after that is failing where no more consistent strategy is to
+    /// be had (a stored network met a room unlike the one it learned in, whose every
+    /// strategy fits less well), and the next retrain that validates better takes over.
+    refused_once: bool,
     /// Every controller trained, in order.
     pub trained: Vec<ControllerFile>,
     /// Times the observer fired while a trained controller drove.
@@ -492,6 +497,7 @@ impl Lifecycle {
             busy: false,
             current_net: None,
             current_accuracy: None,
+            refused_once: false,
             trained: Vec::new(),
             alarms: 0,
             inconsistent: 0,
@@ -577,7 +583,11 @@ impl Lifecycle {
             train: self.cfg.train.clone(),
             seed: self.cfg.seed.wrapping_add(self.trained.len() as u64 * 1000),
             seed_net: self.current_net.clone(),
-            incumbent_accuracy: self.current_net.as_ref().and(self.current_accuracy),
+            incumbent_accuracy: self
+                .current_net
+                .as_ref()
+                .and(self.current_accuracy)
+                .filter(|_| !self.refused_once),
             window_ticks,
             conditions: self.cfg.conditions.clone(),
             reason,
@@ -631,6 +641,7 @@ impl Lifecycle {
                 self.trained.push(c.clone());
                 self.current_net = Some(c.network.clone());
                 self.current_accuracy = Some(c.accuracy);
+                self.refused_once = false;
                 Swap {
                     controller: Some(self.follow_with(c.network.clone())),
                     trained: Some(c),
@@ -642,6 +653,7 @@ impl Lifecycle {
                 // exploration had it).
                 if matches!(e, TrainError::Inconsistent { .. }) {
                     self.inconsistent += 1;
+                    self.refused_once = true;
                 }
                 log.push(LifeEvent::Kept {
                     t,
@@ -716,6 +728,63 @@ mod tests {
                 still,
             })
             .collect()
+    }
+
+    /// A driving network refuses one inconsistent retrain: the job after that refusal
+    /// carries no accuracy to reach, and a swap gives the new network its own refusal.
+    #[test]
+    fn a_driving_network_refuses_one_inconsistent_retrain_only() {
+        use crate::core::learn::ffnn::Ffnn;
+        use crate::core::learn::train::{ControllerFile, CONTROLLER_FORMAT};
+        let stored = |accuracy: f64| ControllerFile {
+            format: CONTROLLER_FORMAT,
+            kind: NetKind::Reactive,
+            inputs: 2,
+            network: Ffnn::zeros(2, 6),
+            training: Default::default(),
+            options: Default::default(),
+            fitness: accuracy,
+            accuracy,
+            validation_accuracy: None,
+            validation_examples: 0,
+            validation_ticks: 0,
+            generations: 1,
+            seed: 1,
+            created_unix_s: 0,
+            conditions: BTreeMap::new(),
+        };
+        let mut cfg = LearningConfig::blank(NetKind::Reactive, 1);
+        cfg.start_from = Some(stored(0.9));
+        let (mut life, _) = Lifecycle::new(cfg, Duration::from_millis(100));
+        let mut log = Vec::new();
+        let alarm = |life: &mut Lifecycle, log: &mut Vec<LifeEvent>| {
+            life.on_tick(1.0, true, 0.2, log)
+                .expect("an alarm asks for a retrain")
+        };
+        let done = |result| JobResult {
+            result,
+            fallback: None,
+            train_ms: 0.0,
+        };
+        assert_eq!(alarm(&mut life, &mut log).incumbent_accuracy, Some(0.9));
+        let refused = TrainError::Inconsistent {
+            candidate: 0.5,
+            incumbent: 0.9,
+            ratio: 0.8,
+        };
+        let swap = life.on_trained(2.0, done(Err(refused)), &mut log);
+        assert!(swap.controller.is_none(), "the driving network drives on");
+        assert_eq!(life.inconsistent, 1);
+        assert!(
+            matches!(log.last(), Some(LifeEvent::Kept { .. })),
+            "{log:?}"
+        );
+        // Fired on again: the next retrain is judged on validation alone.
+        assert_eq!(alarm(&mut life, &mut log).incumbent_accuracy, None);
+        let swap = life.on_trained(3.0, done(Ok(stored(0.6))), &mut log);
+        assert!(swap.controller.is_some(), "swapped in");
+        // The new network's own accuracy, and its own refusal.
+        assert_eq!(alarm(&mut life, &mut log).incumbent_accuracy, Some(0.6));
     }
 
     #[test]

@@ -31,8 +31,8 @@ pub struct TrainConfig {
     pub min_ticks: usize,
     /// A retrain is swapped in only if its network reproduces its own training set at
     /// least this share as well as the driving network reproduced its own (training
-    /// accuracy over training accuracy); 0 never refuses. See
-    /// [`TrainError::Inconsistent`].
+    /// accuracy over training accuracy); 0 never refuses. A driving network refuses one
+    /// retrain so (see [`TrainError::Inconsistent`] and the lifecycle).
     pub retrain_min_accuracy_ratio: f64,
 }
 
