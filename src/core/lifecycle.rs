@@ -463,13 +463,12 @@ pub struct Lifecycle {
     busy: bool,
     /// The network driving, when it is one (it seeds a retrain's population, §8.5).
     current_net: Option<Ffnn>,
-    /// Its training accuracy (a retrain must reach a share of it).
-    current_accuracy: Option<f64>,
-    /// Whether it has already refused a retrain as inconsistent: it refuses one only. A
-    /// network fired on again after that is failing where no more consistent strategy is to
-    /// be had (a stored network met a room unlike the one it learned in, whose every
-    /// strategy fits less well), and the next retrain that validates better takes over.
-    refused_once: bool,
+    /// Its training accuracy, which a retrain must reach a share of — until it has refused
+    /// one retrain as inconsistent (then `None`): a network fired on again after that is
+    /// failing where no more consistent strategy is to be had (a stored network met a room
+    /// unlike the one it learned in, whose every strategy fits less well), and the next
+    /// retrain that validates better takes over.
+    incumbent_accuracy: Option<f64>,
     /// Every controller trained, in order.
     pub trained: Vec<ControllerFile>,
     /// Times the observer fired while a trained controller drove.
@@ -496,8 +495,7 @@ impl Lifecycle {
             explore_ticks: 0,
             busy: false,
             current_net: None,
-            current_accuracy: None,
-            refused_once: false,
+            incumbent_accuracy: None,
             trained: Vec::new(),
             alarms: 0,
             inconsistent: 0,
@@ -506,7 +504,7 @@ impl Lifecycle {
         let controller: Box<dyn Controller> = if let Some(c) = &cfg.start_from {
             cfg.train.options.ear_span = cfg.train.options.ear_span.or(c.options.ear_span);
             me.current_net = Some(c.network.clone());
-            me.current_accuracy = Some(c.accuracy);
+            me.incumbent_accuracy = Some(c.accuracy);
             me.phase = Phase::Following;
             Box::new(Neural::of(c, format!("{}-stored", cfg.kind.name())))
         } else {
@@ -583,11 +581,7 @@ impl Lifecycle {
             train: self.cfg.train.clone(),
             seed: self.cfg.seed.wrapping_add(self.trained.len() as u64 * 1000),
             seed_net: self.current_net.clone(),
-            incumbent_accuracy: self
-                .current_net
-                .as_ref()
-                .and(self.current_accuracy)
-                .filter(|_| !self.refused_once),
+            incumbent_accuracy: self.incumbent_accuracy,
             window_ticks,
             conditions: self.cfg.conditions.clone(),
             reason,
@@ -640,8 +634,7 @@ impl Lifecycle {
                     self.cfg.train.options.ear_span.or(c.options.ear_span);
                 self.trained.push(c.clone());
                 self.current_net = Some(c.network.clone());
-                self.current_accuracy = Some(c.accuracy);
-                self.refused_once = false;
+                self.incumbent_accuracy = Some(c.accuracy);
                 Swap {
                     controller: Some(self.follow_with(c.network.clone())),
                     trained: Some(c),
@@ -653,7 +646,7 @@ impl Lifecycle {
                 // exploration had it).
                 if matches!(e, TrainError::Inconsistent { .. }) {
                     self.inconsistent += 1;
-                    self.refused_once = true;
+                    self.incumbent_accuracy = None;
                 }
                 log.push(LifeEvent::Kept {
                     t,
