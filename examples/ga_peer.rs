@@ -68,7 +68,7 @@ fn main() -> Result<(), String> {
     let out = evolve(&data, hidden, &cfg, seed, None, |_| {});
     let loop_s = t0.elapsed().as_secs_f64();
     println!(
-        "{{\"impl\":\"earshot\",\"net\":\"{net}\",\"seed\":{seed},\"n\":{},\"best\":{:.4},\"loop_s\":{loop_s:.4}}}",
+        "{{\"impl\":\"earshot\",\"net\":\"{net}\",\"seed\":{seed},\"n\":{},\"best\":{:.4},\"loop_s\":{loop_s:.6}}}",
         examples.len(),
         out.fitness
     );

@@ -304,15 +304,18 @@ fn lane_shares(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS]) -> [f32;
 }
 
 /// Scores one lane of examples into the per-lane sums, and each example's share into `rec`
-/// when it holds them (an empty `rec` records nothing).
+/// when it holds them (an empty `rec` records nothing); returns the lane's sum, for
+/// pruning. (Summing each lane's shares into a running total, rather than the per-lane
+/// sums at every check, keeps those sums one vector: summed at the checks, the compiler
+/// kept them as eight pairs, two dozen shuffles and adds per lane.)
 #[inline(always)]
-fn score_lanes(
+fn score_lanes<S: LaneSum>(
     d: &Dataset,
     base: usize,
     out: &[[f32; LANES]; OUTPUTS],
     lanes: &mut [f32; LANES],
     rec: &mut [f32],
-) {
+) -> f32 {
     let share = lane_shares(d, base, out);
     if let Some(r) = rec.get_mut(base..base + LANES) {
         r.copy_from_slice(&share);
@@ -320,27 +323,94 @@ fn score_lanes(
     for l in 0..LANES {
         lanes[l] += share[l];
     }
+    S::sum(&share)
+}
+
+/// The sum of a lane of examples' shares, for pruning only: any order will do there (see
+/// [`pruned`]), so each vector unit sums a register its own way. (Written portably, the
+/// compiler builds the sum from two-float pieces: two dozen shuffles and adds per lane.)
+trait LaneSum {
+    /// The sixteen values' sum, in some order.
+    fn sum(x: &[f32; LANES]) -> f32;
+}
+
+/// In turn, on any CPU.
+struct Portable;
+
+impl LaneSum for Portable {
+    #[inline(always)]
+    fn sum(x: &[f32; LANES]) -> f32 {
+        x.iter().sum()
+    }
+}
+
+/// One AVX-512 register's halves added down to one value. Only the kernels compiled for
+/// AVX-512 (`score_avx512`, reached only once the CPU was checked for it) use this type.
+#[cfg(target_arch = "x86_64")]
+struct Avx512;
+
+#[cfg(target_arch = "x86_64")]
+impl LaneSum for Avx512 {
+    #[inline(always)]
+    fn sum(x: &[f32; LANES]) -> f32 {
+        // SAFETY: this type is used only inside `score_avx512`, which runs only once the
+        // CPU was checked for AVX-512F.
+        unsafe { sum_avx512(x) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn sum_avx512(x: &[f32; LANES]) -> f32 {
+    use std::arch::x86_64::{_mm512_loadu_ps, _mm512_reduce_add_ps};
+    // SAFETY: `x` is sixteen readable floats.
+    _mm512_reduce_add_ps(unsafe { _mm512_loadu_ps(x.as_ptr()) })
+}
+
+/// Two AVX registers added, then halved down to one value; used only by `score_avx2`.
+#[cfg(target_arch = "x86_64")]
+struct Avx2;
+
+#[cfg(target_arch = "x86_64")]
+impl LaneSum for Avx2 {
+    #[inline(always)]
+    fn sum(x: &[f32; LANES]) -> f32 {
+        // SAFETY: this type is used only inside `score_avx2`, which runs only once the CPU
+        // was checked for AVX2.
+        unsafe { sum_avx2(x) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn sum_avx2(x: &[f32; LANES]) -> f32 {
+    use std::arch::x86_64::*;
+    // SAFETY: `x` is sixteen readable floats, read as two halves of eight.
+    let (lo, hi) = unsafe {
+        (
+            _mm256_loadu_ps(x.as_ptr()),
+            _mm256_loadu_ps(x.as_ptr().add(8)),
+        )
+    };
+    let v = _mm256_add_ps(lo, hi);
+    let v = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+    let v = _mm_add_ps(v, _mm_movehl_ps(v, v));
+    _mm_cvtss_f32(_mm_add_ss(v, _mm_movehdup_ps(v)))
 }
 
 /// Pruning: once even a perfect rest could not reach `bound`, the exact score no longer
 /// matters (the caller only needs to know it is below); returns that upper bound.
 #[inline(always)]
-fn pruned(d: &Dataset, base: usize, n: usize, bound: f32, lanes: &[f32; LANES]) -> Option<f32> {
+fn pruned(d: &Dataset, base: usize, n: usize, bound: f32, run: f32) -> Option<f32> {
     if !base.is_multiple_of(PRUNE_EVERY) || base >= n {
         return None;
     }
-    // Summed pairwise (a short dependency chain, on every lane): any order is safe here, as
-    // the bound leaves room for f32 rounding in any order, and the value of a pruned score
-    // only has to fall below its bound (no score that is kept is summed here).
-    let mut s = *lanes;
-    let mut w = LANES / 2;
-    while w > 0 {
-        for l in 0..w {
-            s[l] += s[l + w];
-        }
-        w /= 2;
-    }
-    let upper = s[0] + d.remaining[base / LANES];
+    // `run` is the lanes' sums summed in turn: any order is safe here, as the bound leaves
+    // room for f32 rounding in any order, and the value of a pruned score only has to fall
+    // below its bound (no score that is kept is summed here).
+    let upper = run + d.remaining[base / LANES];
     (upper < bound).then_some(upper)
 }
 
@@ -378,15 +448,21 @@ fn outputs_generic<const NEAR: bool>(
 /// against the target, accumulated per lane so the sum runs in a fixed order
 /// (deterministic) and vectorizes.
 #[inline(always)]
-fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+fn score_generic<const NEAR: bool, S: LaneSum>(
+    d: &Dataset,
+    net: &Ffnn,
+    bound: f32,
+    rec: &mut [f32],
+) -> f32 {
     let mut lanes = [0.0f32; LANES];
+    let mut run = 0.0f32;
     let n = d.target.len();
     let mut base = 0;
     while base + LANES <= n {
         let out = outputs_generic::<NEAR>(d, net, base);
-        score_lanes(d, base, &out, &mut lanes, rec);
+        run += score_lanes::<S>(d, base, &out, &mut lanes, rec);
         base += LANES;
-        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+        if let Some(upper) = pruned(d, base, n, bound, run) {
             return upper;
         }
     }
@@ -398,7 +474,7 @@ fn score_generic<const NEAR: bool>(d: &Dataset, net: &Ffnn, bound: f32, rec: &mu
 /// different nodes are independent (no latency chain), and everything stays in registers.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
-fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
+fn score_fixed<const I: usize, const H: usize, const NEAR: bool, S: LaneSum>(
     d: &Dataset,
     net: &Ffnn,
     bound: f32,
@@ -415,6 +491,7 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
     }
     let transfer: [Transfer; H] = std::array::from_fn(|h| net.transfer[h]);
     let mut lanes = [0.0f32; LANES];
+    let mut run = 0.0f32;
     let n = d.target.len();
     let mut base = 0;
     while base + LANES <= n {
@@ -442,9 +519,9 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
                 }
             }
         }
-        score_lanes(d, base, &out, &mut lanes, rec);
+        run += score_lanes::<S>(d, base, &out, &mut lanes, rec);
         base += LANES;
-        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+        if let Some(upper) = pruned(d, base, n, bound, run) {
             return upper;
         }
     }
@@ -458,7 +535,7 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool>(
 /// slow at two inputs, four times at three). The sums run in the general kernel's order.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
-fn score_nodes<const I: usize, const NEAR: bool>(
+fn score_nodes<const I: usize, const NEAR: bool, S: LaneSum>(
     d: &Dataset,
     net: &Ffnn,
     bound: f32,
@@ -468,6 +545,7 @@ fn score_nodes<const I: usize, const NEAR: bool>(
     let (ho0, ho12) = ho.split_at(net.hidden);
     let (ho1, ho2) = ho12.split_at(net.hidden);
     let mut lanes = [0.0f32; LANES];
+    let mut run = 0.0f32;
     let n = d.target.len();
     let mut base = 0;
     while base + LANES <= n {
@@ -494,9 +572,9 @@ fn score_nodes<const I: usize, const NEAR: bool>(
             apply_transfer(t, &mut acc, NEAR);
             add_node(&mut out, [w0, w1, w2], &acc);
         }
-        score_lanes(d, base, &out, &mut lanes, rec);
+        run += score_lanes::<S>(d, base, &out, &mut lanes, rec);
         base += LANES;
-        if let Some(upper) = pruned(d, base, n, bound, &lanes) {
+        if let Some(upper) = pruned(d, base, n, bound, run) {
             return upper;
         }
     }
@@ -505,38 +583,38 @@ fn score_nodes<const I: usize, const NEAR: bool>(
 
 /// Picks the compiled shape, or the general kernel, and the network's sigmoid.
 #[inline(always)]
-fn score_any(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+fn score_any<S: LaneSum>(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
     let near = net.near();
     if net.inputs == d.inputs {
         match (net.inputs, net.hidden, near) {
-            (2, _, true) => return score_nodes::<2, true>(d, net, bound, rec),
-            (2, _, false) => return score_nodes::<2, false>(d, net, bound, rec),
+            (2, _, true) => return score_nodes::<2, true, S>(d, net, bound, rec),
+            (2, _, false) => return score_nodes::<2, false, S>(d, net, bound, rec),
             // With a cue beside ML, MR (`[ears] cues`, a room's default: the sub-band
             // balance).
-            (3, _, false) => return score_nodes::<3, false>(d, net, bound, rec),
-            (8, 8, false) => return score_fixed::<8, 8, false>(d, net, bound, rec),
-            (8, 6, false) => return score_fixed::<8, 6, false>(d, net, bound, rec),
-            (12, 8, false) => return score_fixed::<12, 8, false>(d, net, bound, rec),
+            (3, _, false) => return score_nodes::<3, false, S>(d, net, bound, rec),
+            (8, 8, false) => return score_fixed::<8, 8, false, S>(d, net, bound, rec),
+            (8, 6, false) => return score_fixed::<8, 6, false, S>(d, net, bound, rec),
+            (12, 8, false) => return score_fixed::<12, 8, false, S>(d, net, bound, rec),
             _ => {}
         }
     }
     if near {
-        score_generic::<true>(d, net, bound, rec)
+        score_generic::<true, S>(d, net, bound, rec)
     } else {
-        score_generic::<false>(d, net, bound, rec)
+        score_generic::<false, S>(d, net, bound, rec)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 fn score_avx512(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
-    score_any(d, net, bound, rec)
+    score_any::<Avx512>(d, net, bound, rec)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn score_avx2(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
-    score_any(d, net, bound, rec)
+    score_any::<Avx2>(d, net, bound, rec)
 }
 
 /// The weighted score of `net` on `d`. Every path runs the same operations in the same
@@ -565,7 +643,7 @@ fn score_rec(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
             return unsafe { score_avx2(d, net, bound, rec) };
         }
     }
-    score_any(d, net, bound, rec)
+    score_any::<Portable>(d, net, bound, rec)
 }
 
 /// GA settings. Defaults: population 100, top 20 %, 200 generations (§8.4).
@@ -725,6 +803,9 @@ fn total_order_key(x: f32) -> u32 {
     ((b ^ (((b >> 31) as u32) >> 1) as i32) as u32) ^ 0x8000_0000
 }
 
+/// Powers of [`Gaps`] compared at once.
+const GAP_LANES: usize = 8;
+
 /// The gaps between the genes a mutation at rate p picks: ⌊ln u / ln(1 − p)⌋ for a uniform
 /// draw u, one draw per mutation instead of one per gene.
 struct Gaps {
@@ -733,18 +814,23 @@ struct Gaps {
     /// (1 − p)^k · (1 − 1e-9), k = 0..=genes: a draw under it is surely a gap of at least k
     /// (the margin is far over the rounding of the logarithm and of the power).
     surely_past: Vec<f64>,
+    /// (1 − p)^k, k = 0..=genes + 1, decreasing: the gap is k exactly when
+    /// (1 − p)^(k+1) < u ≤ (1 − p)^k, so k is how many of the powers from k = 1 on are at
+    /// least u. Then −1 (under every draw) to a whole number of vector lanes past k = 1.
+    power: Vec<f64>,
 }
 
 impl Gaps {
     fn new(p: f64, genes: usize) -> Gaps {
         let ln_q = (1.0 - p).ln();
-        let surely_past = (0..=genes)
-            .map(|k| (ln_q * k as f64).exp() * (1.0 - 1e-9))
-            .collect();
+        let mut power: Vec<f64> = (0..=genes + 1).map(|k| (ln_q * k as f64).exp()).collect();
+        let surely_past = power[..=genes].iter().map(|&t| t * (1.0 - 1e-9)).collect();
+        power.resize(1 + (genes + 1).div_ceil(GAP_LANES) * GAP_LANES, -1.0);
         Gaps {
             p,
             ln_q,
             surely_past,
+            power,
         }
     }
 
@@ -766,9 +852,66 @@ impl Gaps {
         self.of(u)
     }
 
-    /// The gap a draw `u` makes, by the logarithm.
+    /// The gap a draw `u` makes: ⌊ln u / ln(1 − p)⌋. Counted in the table of powers (every
+    /// power compared at once in vector lanes: no branch, no chain) where `u` is clear of
+    /// both powers that bracket it by far more than the logarithm's and the powers'
+    /// rounding (then the logarithm gives the same k), by the logarithm itself otherwise:
+    /// the same gaps.
+    #[inline(always)]
     fn of(&self, u: f64) -> usize {
+        let mut count = [0u64; GAP_LANES];
+        for chunk in self.power[1..].chunks_exact(GAP_LANES) {
+            for (c, &t) in count.iter_mut().zip(chunk) {
+                *c += u64::from(t >= u);
+            }
+        }
+        let k = count.iter().sum::<u64>() as usize;
+        if let (Some(&hi), Some(&lo)) = (self.power.get(k), self.power.get(k + 1)) {
+            // (A padding `lo` means the gap reaches past the table: the logarithm says how far.)
+            if u < hi * (1.0 - 1e-9) && lo > 0.0 && u > lo * (1.0 + 1e-9) {
+                return k;
+            }
+        }
+        self.by_log(u)
+    }
+
+    /// The gap by the logarithm.
+    fn by_log(&self, u: f64) -> usize {
         (u.ln() / self.ln_q).floor().min(1e9) as usize
+    }
+}
+
+/// Uniform crossover of the weights: bit j of `masks` picks `b`'s weight j over `a`'s. A
+/// word of bits at a time, each bit widened to a lane mask by a shift, so the loop runs in
+/// vector lanes (one load per parent, a blend) where picking each parent's address by its
+/// bit compiled to one scalar load per weight.
+#[inline]
+fn cross_weights(child: &mut [f32], a: &[f32], b: &[f32], masks: &[u64]) {
+    const W: usize = 32;
+    let words = masks.iter().flat_map(|&m| [m as u32, (m >> 32) as u32]);
+    for (((c, a), b), word) in child
+        .chunks_mut(W)
+        .zip(a.chunks(W))
+        .zip(b.chunks(W))
+        .zip(words)
+    {
+        if let (Ok(c), Ok(a), Ok(b)) = (
+            <&mut [f32; W]>::try_from(&mut *c),
+            <&[f32; W]>::try_from(a),
+            <&[f32; W]>::try_from(b),
+        ) {
+            for k in 0..W {
+                let m = ((word >> k) & 1).wrapping_neg();
+                let (xa, xb) = (a[k].to_bits(), b[k].to_bits());
+                c[k] = f32::from_bits(xa ^ ((xa ^ xb) & m));
+            }
+        } else {
+            for (k, (c, (&wa, &wb))) in c.iter_mut().zip(a.iter().zip(b)).enumerate() {
+                let m = ((word >> k) & 1).wrapping_neg();
+                let (xa, xb) = (wa.to_bits(), wb.to_bits());
+                *c = f32::from_bits(xa ^ ((xa ^ xb) & m));
+            }
+        }
     }
 }
 
@@ -856,31 +999,22 @@ fn evolve_in(
             let a = &elite[rng.gen_range(0..elite_n)];
             let b = &elite[rng.gen_range(0..elite_n)];
             // Uniform crossover: one random bit per gene (weights, then transfer functions)
-            // picks the parent; the bits are drawn first, and each choice is a mask of its
-            // bit (branch-free: a branch on a random bit mispredicts half the time, and a
-            // select of the parents' addresses compiles to a gather).
+            // picks the parent; the bits are drawn first, and each choice is branch-free (a
+            // branch on a random bit mispredicts half the time).
             for word in masks.iter_mut() {
                 *word = rng.gen();
             }
-            let bit = |j: usize| ((masks[j / 64] >> (j % 64)) & 1) as u32;
             let q = child.weights.len();
-            for (j, (w, (&wa, &wb))) in child
-                .weights
-                .iter_mut()
-                .zip(a.weights.iter().zip(&b.weights))
-                .enumerate()
-            {
-                let (xa, xb) = (wa.to_bits(), wb.to_bits());
-                *w = f32::from_bits(xa ^ ((xa ^ xb) & bit(j).wrapping_neg()));
-            }
+            cross_weights(&mut child.weights, &a.weights, &b.weights, &masks);
+            let bit = |j: usize| (masks[j / 64] >> (j % 64)) & 1 != 0;
             for (h, (t, (&ta, &tb))) in child
                 .transfer
                 .iter_mut()
                 .zip(a.transfer.iter().zip(&b.transfer))
                 .enumerate()
             {
-                let (ca, cb) = (ta.code(), tb.code());
-                *t = Transfer::from_code(ca ^ ((ca ^ cb) & (bit(q + h) as u8).wrapping_neg()));
+                // A select (a cmov), not a branch on the random bit.
+                *t = std::hint::select_unpredictable(bit(q + h), tb, ta);
             }
             let mut j = weight_gaps.draw(&mut rng, q);
             while j < q {
@@ -1009,7 +1143,7 @@ mod tests {
             for left in 0..=41usize {
                 for i in 1..20_000u32 {
                     let u = f64::from(i) / 20_000.0;
-                    let exact = g.of(u);
+                    let exact = g.by_log(u);
                     let skipped = g.surely_past.get(left).is_some_and(|&t| u < t);
                     if skipped {
                         assert!(exact >= left, "p {p} left {left} u {u}: {exact}");
@@ -1019,6 +1153,37 @@ mod tests {
                 if let Some(&t) = g.surely_past.get(left) {
                     let q = (1.0 - p).powi(left as i32);
                     assert!(t < q && t > q * (1.0 - 1e-8), "p {p} left {left}");
+                }
+            }
+        }
+    }
+
+    /// The table of powers gives the logarithm's gap for every draw: on a sweep, on random
+    /// draws, and on draws a few ulps either side of each power (where the table defers to
+    /// the logarithm).
+    #[test]
+    fn the_table_of_powers_gives_the_logarithms_gap() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for &p in &[0.02, 0.05, 0.1, 0.5, 0.9] {
+            for genes in [6usize, 30, 88] {
+                let g = Gaps::new(p, genes);
+                let mut draws: Vec<f64> = (1..20_000u32).map(|i| f64::from(i) / 20_000.0).collect();
+                draws.extend((0..20_000).map(|_| rng.gen_range(f64::MIN_POSITIVE..1.0)));
+                for &t in &g.power {
+                    let mut x = t;
+                    for _ in 0..4 {
+                        x = x.next_down();
+                        draws.push(x);
+                    }
+                    let mut x = t;
+                    for _ in 0..4 {
+                        x = x.next_up();
+                        draws.push(x);
+                    }
+                    draws.push(t);
+                }
+                for &u in draws.iter().filter(|u| **u > 0.0 && **u < 1.0) {
+                    assert_eq!(g.of(u), g.by_log(u), "p {p} genes {genes} u {u:e}");
                 }
             }
         }
@@ -1058,6 +1223,66 @@ mod tests {
     /// per-example forward pass ([`Ffnn::outputs`], argmax), on weighted positives and
     /// negatives. Examples whose two best outputs lie within 1e-4 may round either way
     /// (the kernels fuse multiply-adds); their weight is the only slack allowed.
+    /// Pruning sums each lane its own way on each vector unit; on every one a bound under
+    /// the exact score never prunes (the score comes back, the same bits), and a bound over
+    /// it gets a value under it.
+    #[test]
+    fn every_vector_units_pruning_keeps_a_score_that_reaches_its_bound() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        for &(inputs, hidden) in &[(2, 6), (3, 6), (8, 8), (4, 3)] {
+            let examples: Vec<Example> = (0..997)
+                .map(|i| Example {
+                    inputs: (0..inputs).map(|_| rng.gen_range(0.0..1.0)).collect(),
+                    action: Action::from_index(i % 3),
+                    positive: i % 7 != 0,
+                    weight: rng.gen_range(0.1..2.0),
+                    tick: 0,
+                })
+                .collect();
+            let d = Dataset::new(&examples, inputs);
+            assert!(d.quantum.is_none(), "weights that round: the inexact case");
+            type Kernel = fn(&Dataset, &Ffnn, f32, &mut [f32]) -> f32;
+            let mut units: Vec<(&str, Kernel)> = vec![("portable", score_any::<Portable>)];
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU was just checked for the kernel's features.
+                    units.push(("avx512", |d, n, b, r| unsafe { score_avx512(d, n, b, r) }));
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: as above.
+                    units.push(("avx2", |d, n, b, r| unsafe { score_avx2(d, n, b, r) }));
+                }
+            }
+            let mut pruned = vec![0; units.len()];
+            for _ in 0..40 {
+                let net = random_net(&mut rng, inputs, hidden);
+                let exact = score_any::<Portable>(&d, &net, f32::NEG_INFINITY, &mut []);
+                for (&(name, unit), pruned) in units.iter().zip(&mut pruned) {
+                    let under = exact * (1.0 - 1e-4);
+                    let got = unit(&d, &net, under, &mut []);
+                    assert_eq!(got.to_bits(), exact.to_bits(), "{name} {inputs}-{hidden}");
+                    let over = exact * 1.2 + 1.0;
+                    let got = unit(&d, &net, over, &mut []);
+                    assert!(
+                        got < over,
+                        "{name} {inputs}-{hidden}: {got} vs bound {over}"
+                    );
+                    *pruned += usize::from(got != exact);
+                }
+            }
+            // Each unit's pruning ran (it did not just score everything).
+            assert!(
+                pruned.iter().all(|&p| p > 20),
+                "{inputs}-{hidden}: {pruned:?}"
+            );
+        }
+    }
+
     #[test]
     fn every_kernel_equals_a_plain_forward_pass() {
         let mut rng = ChaCha8Rng::seed_from_u64(21);
@@ -1103,9 +1328,9 @@ mod tests {
                     (
                         "generic",
                         if near {
-                            score_generic::<true>(&d, &net, f32::NEG_INFINITY, &mut [])
+                            score_generic::<true, Portable>(&d, &net, f32::NEG_INFINITY, &mut [])
                         } else {
-                            score_generic::<false>(&d, &net, f32::NEG_INFINITY, &mut [])
+                            score_generic::<false, Portable>(&d, &net, f32::NEG_INFINITY, &mut [])
                         },
                     ),
                 ];
@@ -1113,40 +1338,40 @@ mod tests {
                     kernels.push((
                         "nodes 2",
                         if near {
-                            score_nodes::<2, true>(&d, &net, f32::NEG_INFINITY, &mut [])
+                            score_nodes::<2, true, Portable>(&d, &net, f32::NEG_INFINITY, &mut [])
                         } else {
-                            score_nodes::<2, false>(&d, &net, f32::NEG_INFINITY, &mut [])
+                            score_nodes::<2, false, Portable>(&d, &net, f32::NEG_INFINITY, &mut [])
                         },
                     ));
                 }
                 if inputs == 3 && !near {
                     kernels.push((
                         "nodes 3",
-                        score_nodes::<3, false>(&d, &net, f32::NEG_INFINITY, &mut []),
+                        score_nodes::<3, false, Portable>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 if !near && (inputs, hidden) == (8, 8) {
                     kernels.push((
                         "fixed 8-8",
-                        score_fixed::<8, 8, false>(&d, &net, f32::NEG_INFINITY, &mut []),
+                        score_fixed::<8, 8, false, Portable>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 if !near && (inputs, hidden) == (8, 6) {
                     kernels.push((
                         "fixed 8-6",
-                        score_fixed::<8, 6, false>(&d, &net, f32::NEG_INFINITY, &mut []),
+                        score_fixed::<8, 6, false, Portable>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 if !near && (inputs, hidden) == (12, 8) {
                     kernels.push((
                         "fixed 12-8",
-                        score_fixed::<12, 8, false>(&d, &net, f32::NEG_INFINITY, &mut []),
+                        score_fixed::<12, 8, false, Portable>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 if !near && (inputs, hidden) == (3, 6) {
                     kernels.push((
                         "fixed 3-6",
-                        score_fixed::<3, 6, false>(&d, &net, f32::NEG_INFINITY, &mut []),
+                        score_fixed::<3, 6, false, Portable>(&d, &net, f32::NEG_INFINITY, &mut []),
                     ));
                 }
                 // Every kernel sums in the general kernel's order: the same bits.
