@@ -805,6 +805,10 @@ fn total_order_key(x: f32) -> u32 {
 
 /// Powers of [`Gaps`] compared at once.
 const GAP_LANES: usize = 8;
+/// Gaps counted in the table of powers; a longer one (about one draw in five at the GA's
+/// rate 0.1) takes the logarithm. (A table as long as the genome cost the memory-based
+/// net's 88 genes more than the logarithms it saved.)
+const GAP_TABLE: usize = 2 * GAP_LANES;
 
 /// The gaps between the genes a mutation at rate p picks: ⌊ln u / ln(1 − p)⌋ for a uniform
 /// draw u, one draw per mutation instead of one per gene.
@@ -814,18 +818,18 @@ struct Gaps {
     /// (1 − p)^k · (1 − 1e-9), k = 0..=genes: a draw under it is surely a gap of at least k
     /// (the margin is far over the rounding of the logarithm and of the power).
     surely_past: Vec<f64>,
-    /// (1 − p)^k, k = 0..=genes + 1, decreasing: the gap is k exactly when
-    /// (1 − p)^(k+1) < u ≤ (1 − p)^k, so k is how many of the powers from k = 1 on are at
-    /// least u. Then −1 (under every draw) to a whole number of vector lanes past k = 1.
-    power: Vec<f64>,
+    /// (1 − p)^k, k = 0..=min(genes + 1, [`GAP_TABLE`]), decreasing: the gap is k exactly
+    /// when (1 − p)^(k+1) < u ≤ (1 − p)^k, so k is how many of the powers from k = 1 on are
+    /// at least u. Then −1 (under every draw) to [`GAP_TABLE`] entries past k = 0.
+    power: [f64; GAP_TABLE + 1],
 }
 
 impl Gaps {
     fn new(p: f64, genes: usize) -> Gaps {
         let ln_q = (1.0 - p).ln();
-        let mut power: Vec<f64> = (0..=genes + 1).map(|k| (ln_q * k as f64).exp()).collect();
-        let surely_past = power[..=genes].iter().map(|&t| t * (1.0 - 1e-9)).collect();
-        power.resize(1 + (genes + 1).div_ceil(GAP_LANES) * GAP_LANES, -1.0);
+        let pow = |k: usize| (ln_q * k as f64).exp();
+        let surely_past = (0..=genes).map(|k| pow(k) * (1.0 - 1e-9)).collect();
+        let power = std::array::from_fn(|k| if k <= genes + 1 { pow(k) } else { -1.0 });
         Gaps {
             p,
             ln_q,
@@ -867,7 +871,8 @@ impl Gaps {
         }
         let k = count.iter().sum::<u64>() as usize;
         if let (Some(&hi), Some(&lo)) = (self.power.get(k), self.power.get(k + 1)) {
-            // (A padding `lo` means the gap reaches past the table: the logarithm says how far.)
+            // (No `lo`, or a padding one, means the gap reaches past the table: the logarithm
+            // says how far.)
             if u < hi * (1.0 - 1e-9) && lo > 0.0 && u > lo * (1.0 + 1e-9) {
                 return k;
             }
@@ -878,6 +883,42 @@ impl Gaps {
     /// The gap by the logarithm.
     fn by_log(&self, u: f64) -> usize {
         (u.ln() / self.ln_q).floor().min(1e9) as usize
+    }
+}
+
+/// Uniform crossover of the transfer functions: bit `first + h` of `masks` picks `b`'s
+/// function h over `a`'s. Sixteen at a time as bytes in vector lanes: one at a time, the
+/// compiler turns the pick into a branch on the random bit (mispredicted half the time)
+/// whatever the source says.
+#[inline]
+fn cross_transfers(
+    child: &mut [Transfer],
+    a: &[Transfer],
+    b: &[Transfer],
+    masks: &[u64],
+    first: usize,
+) {
+    const W: usize = 16;
+    let bit = |j: usize| (masks[j / 64] >> (j % 64)) & 1;
+    for (s, ((c, a), b)) in child
+        .chunks_mut(W)
+        .zip(a.chunks(W))
+        .zip(b.chunks(W))
+        .enumerate()
+    {
+        let word = (0..c.len()).fold(0u64, |w, k| w | (bit(first + s * W + k) << k));
+        let (mut ca, mut cb) = ([0u8; W], [0u8; W]);
+        for ((x, y), (&ta, &tb)) in ca.iter_mut().zip(&mut cb).zip(a.iter().zip(b)) {
+            (*x, *y) = (ta.code(), tb.code());
+        }
+        let mut cc = [0u8; W];
+        for k in 0..W {
+            let m = (((word >> k) & 1) as u8).wrapping_neg();
+            cc[k] = ca[k] ^ ((ca[k] ^ cb[k]) & m);
+        }
+        for (t, &code) in c.iter_mut().zip(&cc) {
+            *t = Transfer::from_code(code);
+        }
     }
 }
 
@@ -1006,16 +1047,7 @@ fn evolve_in(
             }
             let q = child.weights.len();
             cross_weights(&mut child.weights, &a.weights, &b.weights, &masks);
-            let bit = |j: usize| (masks[j / 64] >> (j % 64)) & 1 != 0;
-            for (h, (t, (&ta, &tb))) in child
-                .transfer
-                .iter_mut()
-                .zip(a.transfer.iter().zip(&b.transfer))
-                .enumerate()
-            {
-                // A select (a cmov), not a branch on the random bit.
-                *t = std::hint::select_unpredictable(bit(q + h), tb, ta);
-            }
+            cross_transfers(&mut child.transfer, &a.transfer, &b.transfer, &masks, q);
             let mut j = weight_gaps.draw(&mut rng, q);
             while j < q {
                 let w = &mut child.weights[j];
