@@ -308,6 +308,11 @@ struct Source {
 /// Frames synthesized per piece on the ring path (bounds the history's headroom).
 const CHUNK: usize = 4800;
 
+/// Pieces the history slides forward over before its past is copied back to its start:
+/// the copy of a hall's reach (tens of thousands of samples per source, in every band) at
+/// every piece was a few per cent of a convoy's time.
+const SLIDE_PIECES: usize = 8;
+
 /// Largest delay error a sub-block may make, samples: within a sub-block an arrival's delay
 /// is held at its mid-point value, and sub-blocks are as long as keeps it within this
 /// (0.02 samples, 0.4 µs, is 0.01 rad of phase at 4 kHz and 1/50 of a sample of ITD).
@@ -438,8 +443,8 @@ struct TailState {
 /// One sound source on the ring path: the leader (first) or another.
 struct Emitter {
     gen: SignalGen,
-    /// The signal as played: `reach` past samples, then the piece being synthesized (f32:
-    /// the output's precision, and twice the lanes).
+    /// The signal as played: from [`Propagation::off`], `reach` past samples, then the
+    /// piece being synthesized (f32: the output's precision, and twice the lanes).
     hist: Vec<f32>,
     /// Its images at the piece's start and end.
     images: (Vec<Image>, Vec<Image>),
@@ -447,8 +452,8 @@ struct Emitter {
     ends: [Vec<(f64, f64)>; 2],
     /// The piece as generated, before it is stored at the output's precision.
     fresh: Vec<f64>,
-    /// In a room of materials, the signal's octave bands laid out as `hist` is, each
-    /// [`SPLIT_DELAY`] late; else empty.
+    /// In a room of materials, the signal's octave bands laid out as `hist` is (from the
+    /// same offset), each [`SPLIT_DELAY`] late; else empty.
     bands: Vec<Vec<f32>>,
 }
 
@@ -482,6 +487,9 @@ struct Propagation {
     /// The leader, then each other source in the config's order.
     emitters: Vec<Emitter>,
     reach: usize,
+    /// Where every emitter's live history starts in its buffers: it slides forward a piece
+    /// at a time, and back to 0 (the past copied with it) when the next piece would not fit.
+    off: usize,
     /// The diffuse tail: none, one (a frequency-flat room), or one per octave band, each
     /// fed that band.
     tails: Vec<TailState>,
@@ -547,13 +555,13 @@ impl Propagation {
         let emitter = |signal: Signal, seed: u64| Emitter {
             gen: SignalGen::new(signal, cfg.sample_rate_hz, seed),
             // Silence before the first sample played.
-            hist: vec![0.0; reach + CHUNK],
+            hist: vec![0.0; reach + SLIDE_PIECES * CHUNK],
             images: (Vec::new(), Vec::new()),
             arrivals: [Vec::new(), Vec::new()],
             ends: [Vec::new(), Vec::new()],
             fresh: Vec::new(),
             bands: if octaves.is_some() {
-                vec![vec![0.0; reach + CHUNK]; OCTAVES]
+                vec![vec![0.0; reach + SLIDE_PIECES * CHUNK]; OCTAVES]
             } else {
                 Vec::new()
             },
@@ -565,6 +573,7 @@ impl Propagation {
             built_sources: cfg.sources.clone(),
             emitters,
             reach,
+            off: 0,
             tails,
             octaves,
             acc: [Vec::new(), Vec::new()],
@@ -608,25 +617,26 @@ impl Propagation {
         weights: &[f64],
     ) {
         let r = self.reach;
+        let off = self.off;
         for e in &mut self.emitters {
             e.fresh.resize(n, 0.0);
             e.gen.fill(tone_hz, &mut e.fresh);
-            for (h, &v) in e.hist[r..r + n].iter_mut().zip(&e.fresh) {
+            for (h, &v) in e.hist[off + r..off + r + n].iter_mut().zip(&e.fresh) {
                 *h = v as f32;
             }
             if let Some(o) = &mut self.octaves {
-                o.split(&e.hist, r, n, &mut e.bands);
+                o.split(&e.hist, off + r, n, &mut e.bands);
             }
         }
         let banded = self.octaves.is_some();
         for (b, t) in self.tails.iter_mut().enumerate() {
             let [acc_l, acc_r] = &mut self.acc;
             let (leader, others) = self.emitters.split_at(1);
-            fn heard(e: &Emitter, band: Option<usize>) -> &[f32] {
-                band.map_or(&e.hist, |b| &e.bands[b])
+            fn heard(e: &Emitter, band: Option<usize>, off: usize) -> &[f32] {
+                &band.map_or(&e.hist, |b| &e.bands[b])[off..]
             }
             let band = banded.then_some(b);
-            let signal = |e| heard(e, band);
+            let signal = |e| heard(e, band, off);
             let [x, l, rt] = &mut self.tail_scratch;
             x.clear();
             let at = r - t.pre;
@@ -695,7 +705,7 @@ impl Propagation {
     fn mix_any<const MASKED: bool>(&mut self) {
         for a in &self.pending {
             Self::add_arrival::<MASKED>(
-                &self.emitters[a.emitter].hist,
+                &self.emitters[a.emitter].hist[self.off..],
                 self.reach,
                 &mut self.acc[a.ear],
                 a.delay,
@@ -706,6 +716,7 @@ impl Propagation {
         for a in &self.pending_octaves {
             Self::add_arrival_octaves(
                 &self.emitters[a.emitter].bands,
+                self.off,
                 self.reach,
                 &mut self.acc[a.ear],
                 a.delay,
@@ -715,13 +726,20 @@ impl Propagation {
         self.pending_octaves.clear();
     }
 
-    /// Moves the piece into the past.
+    /// Moves the piece into the past: the live history slides `n` on, and back to the
+    /// buffers' start (every emitter's are as long) when the next piece would not fit.
     fn advance(&mut self, n: usize) {
-        for e in &mut self.emitters {
-            e.hist.copy_within(n..self.reach + n, 0);
-            for b in &mut e.bands {
-                b.copy_within(n..self.reach + n, 0);
+        self.off += n;
+        let (off, reach) = (self.off, self.reach);
+        let len = self.emitters.first().map_or(0, |e| e.hist.len());
+        if off + reach + CHUNK > len {
+            for e in &mut self.emitters {
+                e.hist.copy_within(off..off + reach, 0);
+                for b in &mut e.bands {
+                    b.copy_within(off..off + reach, 0);
+                }
             }
+            self.off = 0;
         }
     }
 
@@ -744,6 +762,7 @@ impl Propagation {
     #[inline(always)]
     fn add_arrival_octaves(
         bands: &[Vec<f32>],
+        off: usize,
         reach: usize,
         acc: &mut [f32],
         t: (f64, f64),
@@ -752,6 +771,7 @@ impl Propagation {
         let [h0, h1, h2] = bands else {
             return;
         };
+        let (h0, h1, h2) = (&h0[off..], &h1[off..], &h2[off..]);
         let n = acc.len();
         let (slope, _, len) = Self::sub_blocks(n, t, a[0]);
         let gslope = a.map(|a| (a.1 - a.0) / n as f64);
@@ -1592,6 +1612,43 @@ mod tests {
         }
     }
 
+    /// The history slides over many pieces and back: after every piece its live window is
+    /// the last `reach` samples played and the piece, whatever the pieces' lengths.
+    #[test]
+    fn the_sliding_history_holds_the_last_samples_played() {
+        let mut p = Propagation::new(&AcousticConfig {
+            signal: Signal::Noise {
+                low_hz: 500.0,
+                high_hz: 4000.0,
+            },
+            ..AcousticConfig::default()
+        });
+        let reach = p.reach;
+        let mut played: Vec<f32> = Vec::new();
+        let mut wrapped = 0;
+        for (i, n) in [4800usize, 17, 4800, 1, 960, 4800]
+            .iter()
+            .cycle()
+            .take(60)
+            .enumerate()
+        {
+            p.play(*n, 0.0, None, &[]);
+            played.extend(p.emitters[0].fresh.iter().map(|&v| v as f32));
+            if played.len() >= reach + n {
+                let want = &played[played.len() - reach - n..];
+                let got = &p.emitters[0].hist[p.off..p.off + reach + n];
+                assert_eq!(got, want, "piece {i}");
+            }
+            let before = p.off;
+            p.advance(*n);
+            wrapped += usize::from(p.off < before);
+        }
+        assert!(
+            wrapped >= 3,
+            "the history went back to its start {wrapped} times"
+        );
+    }
+
     /// Still, gliding slowly and fast (sub-blocks of 256 down to 1 sample, whole lanes and
     /// not), short and long pieces: the batched mixer, generic, with AVX2 and with AVX-512's
     /// masked FIR, is the reference bit for bit.
@@ -1617,6 +1674,7 @@ mod tests {
                 add_arrival_reference(&hist, reach, &mut want, t, a);
                 let mut p = Propagation::new(&AcousticConfig::default());
                 p.reach = reach;
+                p.off = 0;
                 p.emitters[0].hist = hist.clone();
                 // Every path this CPU can run: the generic code, AVX2, AVX-512's masked
                 // FIR, and whichever `mix` picks.
