@@ -236,6 +236,8 @@ struct BandNoise {
     shape: Option<Vec<f64>>,
     spectrum: Vec<Complex<f64>>,
     frame: Vec<f64>,
+    /// The inverse FFT's workspace, kept (its `process` allocates one per frame).
+    scratch: Vec<Complex<f64>>,
 }
 
 impl BandNoise {
@@ -264,6 +266,7 @@ impl BandNoise {
         let mut noise = Self {
             spectrum: ifft.make_input_vec(),
             frame: ifft.make_output_vec(),
+            scratch: ifft.make_scratch_vec(),
             ifft,
             bins,
             window: (0..n)
@@ -323,7 +326,7 @@ impl BandNoise {
             };
         }
         self.ifft
-            .process(&mut self.spectrum, &mut self.frame)
+            .process_with_scratch(&mut self.spectrum, &mut self.frame, &mut self.scratch)
             .expect("lengths from the plan");
         let half = self.hop.len();
         for i in 0..half {
