@@ -942,18 +942,22 @@ fn cross_weights(child: &mut [f32], a: &[f32], b: &[f32], masks: &[u64]) {
             <&[f32; W]>::try_from(b),
         ) {
             for k in 0..W {
-                let m = ((word >> k) & 1).wrapping_neg();
-                let (xa, xb) = (a[k].to_bits(), b[k].to_bits());
-                c[k] = f32::from_bits(xa ^ ((xa ^ xb) & m));
+                c[k] = pick(a[k], b[k], word, k);
             }
         } else {
             for (k, (c, (&wa, &wb))) in c.iter_mut().zip(a.iter().zip(b)).enumerate() {
-                let m = ((word >> k) & 1).wrapping_neg();
-                let (xa, xb) = (wa.to_bits(), wb.to_bits());
-                *c = f32::from_bits(xa ^ ((xa ^ xb) & m));
+                *c = pick(wa, wb, word, k);
             }
         }
     }
+}
+
+/// `b` where bit `k` of `word` is set, else `a`: by a mask, not a branch.
+#[inline(always)]
+fn pick(a: f32, b: f32, word: u32, k: usize) -> f32 {
+    let m = ((word >> k) & 1).wrapping_neg();
+    let (xa, xb) = (a.to_bits(), b.to_bits());
+    f32::from_bits(xa ^ ((xa ^ xb) & m))
 }
 
 /// Runs the Elite GA on `data` for a network with `hidden` nodes, seeded with `seed_net`
@@ -1045,7 +1049,6 @@ fn evolve_in(
             for word in masks.iter_mut() {
                 *word = rng.gen();
             }
-            let q = child.weights.len();
             cross_weights(&mut child.weights, &a.weights, &b.weights, &masks);
             cross_transfers(&mut child.transfer, &a.transfer, &b.transfer, &masks, q);
             let mut j = weight_gaps.draw(&mut rng, q);
