@@ -528,11 +528,14 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool, S: LaneSum>(
     lanes.iter().sum()
 }
 
-/// A few inputs (the reactive shapes: ML, MR, and a cue or not), any hidden count, on
-/// [`LANES`] examples at a time: the input lanes loaded once per lane, then node by node its
-/// pre-activation, transfer and share of the outputs, so only the three output lanes stay
-/// live (the all-nodes-at-once layout of [`score_fixed`] spills at these shapes: twice as
-/// slow at two inputs, four times at three). The sums run in the general kernel's order.
+/// A few inputs (the reactive shapes: ML, MR, and a cue or not), up to [`NODES_MAX`]
+/// hidden nodes, on [`LANES`] examples at a time: the input lanes loaded once per lane, then
+/// node by node its pre-activation, transfer and share of the outputs, so only the three
+/// output lanes stay live (the all-nodes-at-once layout of [`score_fixed`] spills at these
+/// shapes: twice as slow at two inputs, four times at three). Each output weight is spread
+/// over a lane once per network: read as a scalar, each cost a load and a broadcast per
+/// node in every lane, a fifth of the lane's vector work (spread, the peer's reactive job
+/// ran 1.03–1.13× as fast). The sums run in the general kernel's order.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops over fixed lanes are what vectorizes
 fn score_nodes<const I: usize, const NEAR: bool, S: LaneSum>(
@@ -541,9 +544,21 @@ fn score_nodes<const I: usize, const NEAR: bool, S: LaneSum>(
     bound: f32,
     rec: &mut [f32],
 ) -> f32 {
+    // [`score_rec`] sends more nodes to the general kernel. (With that choice made in this
+    // kernel or in [`score_any`], or the spread weights built by `array::from_fn`, the
+    // kernel compiled to 0.91–0.95× the speed.)
+    debug_assert!(
+        net.hidden <= NODES_MAX,
+        "score_rec sends more to the general kernel"
+    );
+    let hidden = net.hidden.min(NODES_MAX);
     let (ih, ho) = net.weights.split_at(I * net.hidden);
     let (ho0, ho12) = ho.split_at(net.hidden);
     let (ho1, ho2) = ho12.split_at(net.hidden);
+    let mut spread = [[[0.0f32; LANES]; OUTPUTS]; NODES_MAX];
+    for h in 0..hidden {
+        spread[h] = [[ho0[h]; LANES], [ho1[h]; LANES], [ho2[h]; LANES]];
+    }
     let mut lanes = [0.0f32; LANES];
     let mut run = 0.0f32;
     let n = d.target.len();
@@ -557,11 +572,11 @@ fn score_nodes<const I: usize, const NEAR: bool, S: LaneSum>(
         let mut out = [[0.0f32; LANES]; OUTPUTS];
         // Each node's input and output weights by iterators, not indices: no bounds checks
         // between the multiply-adds.
-        for ((&t, w), ((&w0, &w1), &w2)) in net
+        for ((&t, w), wo) in net
             .transfer
             .iter()
             .zip(ih.chunks_exact(I))
-            .zip(ho0.iter().zip(ho1).zip(ho2))
+            .zip(&spread[..hidden])
         {
             let mut acc = [0.0f32; LANES];
             for i in 0..I {
@@ -570,7 +585,11 @@ fn score_nodes<const I: usize, const NEAR: bool, S: LaneSum>(
                 }
             }
             apply_transfer(t, &mut acc, NEAR);
-            add_node(&mut out, [w0, w1, w2], &acc);
+            for (o, wk) in out.iter_mut().zip(wo) {
+                for l in 0..LANES {
+                    o[l] = wk[l].mul_add(acc[l], o[l]);
+                }
+            }
         }
         run += score_lanes::<S>(d, base, &out, &mut lanes, rec);
         base += LANES;
@@ -580,6 +599,10 @@ fn score_nodes<const I: usize, const NEAR: bool, S: LaneSum>(
     }
     lanes.iter().sum()
 }
+
+/// Hidden nodes [`score_nodes`] takes; [`score_rec`] sends more to [`score_generic`] (the
+/// same sums).
+const NODES_MAX: usize = 8;
 
 /// Picks the compiled shape, or the general kernel, and the network's sigmoid.
 #[inline(always)]
@@ -598,11 +621,7 @@ fn score_any<S: LaneSum>(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -
             _ => {}
         }
     }
-    if near {
-        score_generic::<true, S>(d, net, bound, rec)
-    } else {
-        score_generic::<false, S>(d, net, bound, rec)
-    }
+    score_generic_any::<S>(d, net, bound, rec)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -628,6 +647,9 @@ fn score(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
 /// [`score`], each example's share written into `rec` (one per padded example) as far as
 /// the evaluation goes.
 fn score_rec(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+    if net.hidden > NODES_MAX && net.inputs <= 3 {
+        return score_wide(d, net, bound, rec);
+    }
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f")
@@ -644,6 +666,50 @@ fn score_rec(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
         }
     }
     score_any::<Portable>(d, net, bound, rec)
+}
+
+/// A network of a few inputs and more than [`NODES_MAX`] hidden nodes: the general kernel
+/// (the same sums), chosen here so that [`score_any`] need not ask (see [`score_nodes`]).
+#[inline(never)]
+fn score_wide(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU was just checked for the features the function is compiled
+            // for; it is otherwise the safe generic code.
+            return unsafe { score_wide_avx512(d, net, bound, rec) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above, for AVX2 and FMA.
+            return unsafe { score_wide_avx2(d, net, bound, rec) };
+        }
+    }
+    score_generic_any::<Portable>(d, net, bound, rec)
+}
+
+/// The general kernel with the network's sigmoid.
+#[inline(always)]
+fn score_generic_any<S: LaneSum>(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+    if net.near() {
+        score_generic::<true, S>(d, net, bound, rec)
+    } else {
+        score_generic::<false, S>(d, net, bound, rec)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+fn score_wide_avx512(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+    score_generic_any::<Avx512>(d, net, bound, rec)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn score_wide_avx2(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+    score_generic_any::<Avx2>(d, net, bound, rec)
 }
 
 /// GA settings. Defaults: population 100, top 20 %, 200 generations (§8.4).
@@ -1324,6 +1390,10 @@ mod tests {
         for &(inputs, hidden) in &[
             (2, 6),
             (2, 3),
+            // At `NODES_MAX`, and past it (the general kernel's turn).
+            (2, 8),
+            (2, 11),
+            (3, 9),
             (8, 8),
             (8, 6),
             (8, 5),
@@ -1369,7 +1439,7 @@ mod tests {
                         },
                     ),
                 ];
-                if inputs == 2 {
+                if inputs == 2 && hidden <= NODES_MAX {
                     kernels.push((
                         "nodes 2",
                         if near {
@@ -1379,7 +1449,7 @@ mod tests {
                         },
                     ));
                 }
-                if inputs == 3 && !near {
+                if inputs == 3 && !near && hidden <= NODES_MAX {
                     kernels.push((
                         "nodes 3",
                         score_nodes::<3, false, Portable>(&d, &net, f32::NEG_INFINITY, &mut []),
