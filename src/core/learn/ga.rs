@@ -297,8 +297,11 @@ fn lane_shares(d: &Dataset, base: usize, out: &[[f32; LANES]; OUTPUTS]) -> [f32;
         let ab = if b > a { 1.0 } else { 0.0 };
         let m = if b > a { b } else { a };
         let best = if c > m { 2.0 } else { ab };
-        let hit = if best == t[l] { 1.0 } else { 0.0 };
-        share[l] = w[l] * (hit + neg[l] * (1.0 - 2.0 * hit));
+        // It pays when the argmax is the target of a positive or not the target of a
+        // negative: a factor of exactly 1 or 0, as `hit + neg·(1 − 2·hit)` was, by two
+        // comparisons and a select instead of five operations.
+        let pays = (best == t[l]) != (neg[l] != 0.0);
+        share[l] = w[l] * if pays { 1.0 } else { 0.0 };
     }
     share
 }
