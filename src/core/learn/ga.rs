@@ -872,12 +872,10 @@ fn total_order_key(x: f32) -> u32 {
     ((b ^ (((b >> 31) as u32) >> 1) as i32) as u32) ^ 0x8000_0000
 }
 
-/// Powers of [`Gaps`] compared at once.
-const GAP_LANES: usize = 8;
 /// Gaps counted in the table of powers; a longer one (about one draw in five at the GA's
 /// rate 0.1) takes the logarithm. (A table as long as the genome cost the memory-based
 /// net's 88 genes more than the logarithms it saved.)
-const GAP_TABLE: usize = 2 * GAP_LANES;
+const GAP_TABLE: usize = 16;
 
 /// The gaps between the genes a mutation at rate p picks: ⌊ln u / ln(1 − p)⌋ for a uniform
 /// draw u, one draw per mutation instead of one per gene.
@@ -926,19 +924,19 @@ impl Gaps {
     }
 
     /// The gap a draw `u` makes: ⌊ln u / ln(1 − p)⌋. Counted in the table of powers (every
-    /// power compared at once in vector lanes: no branch, no chain) where `u` is clear of
+    /// power compared at once, one bit each, the bits counted: no branch, no chain; summed
+    /// as 64-bit lanes the count cost 1.04–1.07× the reactive job's time) where `u` is clear of
     /// both powers that bracket it by far more than the logarithm's and the powers'
     /// rounding (then the logarithm gives the same k), by the logarithm itself otherwise:
     /// the same gaps.
     #[inline(always)]
     fn of(&self, u: f64) -> usize {
-        let mut count = [0u64; GAP_LANES];
-        for chunk in self.power[1..].chunks_exact(GAP_LANES) {
-            for (c, &t) in count.iter_mut().zip(chunk) {
-                *c += u64::from(t >= u);
-            }
+        // One bit per power (the comparisons' masks), counted.
+        let mut at_least = 0u32;
+        for (j, &t) in self.power[1..].iter().enumerate() {
+            at_least |= u32::from(t >= u) << j;
         }
-        let k = count.iter().sum::<u64>() as usize;
+        let k = at_least.count_ones() as usize;
         if let (Some(&hi), Some(&lo)) = (self.power.get(k), self.power.get(k + 1)) {
             // (No `lo`, or a padding one, means the gap reaches past the table: the logarithm
             // says how far.)
