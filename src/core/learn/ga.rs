@@ -496,11 +496,15 @@ fn score_fixed<const I: usize, const H: usize, const NEAR: bool, S: LaneSum>(
     let mut lanes = [0.0f32; LANES];
     let mut run = 0.0f32;
     let n = d.target.len();
+    // Every column cut to the examples' length once: in the lane loop each is then a
+    // pointer already at hand, checked against the loop's own bound (read through the
+    // set, each lane reloaded every column's pointer and length and checked it).
+    let cols: [&[f32]; I] = std::array::from_fn(|i| &d.cols[i][..n]);
     let mut base = 0;
     while base + LANES <= n {
         let mut acc = [[0.0f32; LANES]; H];
         for i in 0..I {
-            let col: &[f32; LANES] = d.cols[i][base..base + LANES]
+            let col: &[f32; LANES] = cols[i][base..base + LANES]
                 .try_into()
                 .expect("columns are padded to whole lanes");
             for h in 0..H {
