@@ -651,50 +651,54 @@ fn score(d: &Dataset, net: &Ffnn, bound: f32) -> f32 {
     score_rec(d, net, bound, &mut [])
 }
 
-/// [`score`], each example's share written into `rec` (one per padded example) as far as
-/// the evaluation goes.
-fn score_rec(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
-    if net.hidden > NODES_MAX && net.inputs <= 3 {
-        return score_wide(d, net, bound, rec);
-    }
+/// The vector unit the kernels run on: the widest this CPU has of those they are compiled
+/// for.
+#[derive(Clone, Copy)]
+enum Unit {
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU was just checked for the features the function is compiled
-            // for; it is otherwise the safe generic code.
-            return unsafe { score_avx512(d, net, bound, rec) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: as above, for AVX2 and FMA.
-            return unsafe { score_avx2(d, net, bound, rec) };
-        }
-    }
-    score_any::<Portable>(d, net, bound, rec)
+    Avx512,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    Portable,
 }
 
-/// A network of a few inputs and more than [`NODES_MAX`] hidden nodes: the general kernel
-/// (the same sums), chosen here so that [`score_any`] need not ask (see [`score_nodes`]).
-#[inline(never)]
-fn score_wide(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+fn unit() -> Unit {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f")
             && std::arch::is_x86_feature_detected!("fma")
         {
-            // SAFETY: the CPU was just checked for the features the function is compiled
-            // for; it is otherwise the safe generic code.
-            return unsafe { score_wide_avx512(d, net, bound, rec) };
+            return Unit::Avx512;
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            // SAFETY: as above, for AVX2 and FMA.
-            return unsafe { score_wide_avx2(d, net, bound, rec) };
+            return Unit::Avx2;
         }
     }
-    score_generic_any::<Portable>(d, net, bound, rec)
+    Unit::Portable
+}
+
+/// [`score`], each example's share written into `rec` (one per padded example) as far as
+/// the evaluation goes. A network of a few inputs and more than [`NODES_MAX`] hidden nodes
+/// takes the general kernel (the same sums), chosen here so that [`score_any`] need not ask
+/// (see [`score_nodes`]).
+fn score_rec(d: &Dataset, net: &Ffnn, bound: f32, rec: &mut [f32]) -> f32 {
+    let wide = net.hidden > NODES_MAX && net.inputs <= 3;
+    match (unit(), wide) {
+        // SAFETY (each vector unit's arm): `unit` names a unit only once the CPU was
+        // checked for the features its functions are compiled for; they are otherwise the
+        // safe generic code.
+        #[cfg(target_arch = "x86_64")]
+        (Unit::Avx512, false) => unsafe { score_avx512(d, net, bound, rec) },
+        #[cfg(target_arch = "x86_64")]
+        (Unit::Avx512, true) => unsafe { score_wide_avx512(d, net, bound, rec) },
+        #[cfg(target_arch = "x86_64")]
+        (Unit::Avx2, false) => unsafe { score_avx2(d, net, bound, rec) },
+        #[cfg(target_arch = "x86_64")]
+        (Unit::Avx2, true) => unsafe { score_wide_avx2(d, net, bound, rec) },
+        (Unit::Portable, false) => score_any::<Portable>(d, net, bound, rec),
+        (Unit::Portable, true) => score_generic_any::<Portable>(d, net, bound, rec),
+    }
 }
 
 /// The general kernel with the network's sigmoid.
